@@ -1,0 +1,1 @@
+"""Versioned JSON payloads carried in std_msgs/String (events, run metadata, results)."""

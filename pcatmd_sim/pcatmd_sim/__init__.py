@@ -1,0 +1,1 @@
+"""Plant side of pcatmd: simulated shaking table, ground motions, offline simulator, bags."""

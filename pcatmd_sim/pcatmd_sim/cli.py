@@ -1,0 +1,17 @@
+"""``pcatmd`` command: one entry point, one subcommand per job (filled in per issue)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="pcatmd", description="PCA-ATMD design, simulation and experiments")
+    parser.add_subparsers(dest="command", required=True)
+    parser.parse_args(argv)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,12 @@
+# Sourced by every pcatmd entry script: the venv on PATH, the ament index pointing at it, and
+# DDS kept on loopback (REFERENCE §5). A caller may pin ROS_DOMAIN_ID; otherwise a per-process
+# one is chosen so that parallel runs on one machine never talk to each other.
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export VIRTUAL_ENV="$ROOT/.venv"
+export PATH="$VIRTUAL_ENV/bin:$PATH"
+export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 100 ))}"
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+export MPLBACKEND=Agg
+export PCATMD_ROOT="$ROOT"

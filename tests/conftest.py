@@ -1,0 +1,34 @@
+"""Shared fixtures. Every test process keeps DDS on loopback with its own domain (scripts/test
+sets both; these defaults cover a bare `pytest` run too)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+REPO = Path(__file__).resolve().parents[1]
+os.environ.setdefault("PCATMD_ROOT", str(REPO))
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def paper_config(repo_root: Path) -> Path:
+    return repo_root / "config" / "paper_specimen.yaml"
+
+
+@pytest.fixture(scope="session")
+def specimen(paper_config: Path):
+    from pcatmd_control.specimen import load_specimen
+
+    return load_specimen(paper_config)
