@@ -207,3 +207,25 @@ def default_config_path() -> Path:
         if c.is_file():
             return c
     raise ConfigError("config/paper_specimen.yaml: not found (run from the repo root or pass --config)")
+
+
+def load_gains(path: str | Path) -> PhaseGains:
+    """Gains from a parameter file with ``gains: {Ga: ..., ga: ...}`` (what ``pcatmd design``
+    writes, and what ``config/paper_specimen.yaml`` carries)."""
+    params = read_parameter_file(path)
+    if "gains.Ga" not in params or "gains.ga" not in params:
+        missing = "gains.Ga" if "gains.Ga" not in params else "gains.ga"
+        raise ConfigError(f"{path}: {missing}: missing key")
+    try:
+        return PhaseGains(Ga=float(params["gains.Ga"]), ga=float(params["gains.ga"]))
+    except (TypeError, ValueError):
+        raise ConfigError(f"{path}: gains.Ga and gains.ga must be numbers") from None
+
+
+def gains_parameter_file_text(gains: PhaseGains, comment: str = "") -> str:
+    """A ROS 2 ``--params-file`` holding the gains for every pcatmd node."""
+    head = "".join(f"# {line}\n" for line in comment.splitlines())
+    return (
+        f"{head}/**:\n  ros__parameters:\n    gains:\n"
+        f"      Ga: {gains.Ga!r}\n      ga: {gains.ga!r}\n"
+    )

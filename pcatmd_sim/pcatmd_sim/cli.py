@@ -1,16 +1,72 @@
-"""``pcatmd`` command: one entry point, one subcommand per job (filled in per issue)."""
+"""``pcatmd`` -- one command, one subcommand per job.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds a parser
+whose ``func(args) -> int`` runs the job. Modules are imported only for the subcommand used, so
+``pcatmd records`` does not pay for rclpy. Bad input ends in one line on stderr, exit code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+
+from pcatmd_control.errors import PcatmdError
+
+#: subcommand -> module that implements it.
+COMMANDS: dict[str, str] = {
+    "design": "pcatmd_control.design_command",
+    "records": "pcatmd_sim.ground_motions.command",
+    "simulate": "pcatmd_sim.simulate_command",
+    "experiment": "pcatmd_sim.experiment_command",
+    "analyze": "pcatmd_sim.analyze_command",
+    "benchmark": "pcatmd_sim.benchmark_command",
+}
+
+HELP = {
+    "design": "design the PCA-ATMD gains (discrete-time direct output feedback) and report",
+    "records": "list the bundled ground motions, or plot one",
+    "simulate": "offline time-history simulation (uncontrolled / passive / PCA-ATMD / LQR)",
+    "experiment": "run the ROS 2 node set against the simulated shaking table, record bags",
+    "analyze": "post-process experiment bags into RL1/RL2 tables and plots",
+    "benchmark": "measure lock-step throughput, real-time latency and bag I/O",
+}
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pcatmd", description="PCA-ATMD design, simulation and ROS 2 experiments"
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, module in COMMANDS.items():
+        if wanted == name:
+            try:
+                importlib.import_module(module).register(sub)
+            except ModuleNotFoundError as err:
+                if not (err.name and module.startswith(err.name)):
+                    raise
+                sub.add_parser(name, help=HELP[name] + " (not available in this build)")
+        else:
+            sub.add_parser(name, help=HELP[name], add_help=False)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="pcatmd", description="PCA-ATMD design, simulation and experiments")
-    parser.add_subparsers(dest="command", required=True)
-    parser.parse_args(argv)
-    return 0
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.error(f"'{args.command}' is not available in this build")
+    try:
+        return int(func(args) or 0)
+    except PcatmdError as err:
+        print(f"pcatmd {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pcatmd {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
