@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import sys
 
@@ -38,11 +39,9 @@ def run(args: argparse.Namespace) -> int:
         except ModuleNotFoundError as err:
             raise PcatmdError(f"benchmark {name}: not available in this build ({err.name})") from None
         print(f"== {name}: {title}", file=sys.stderr if args.json else sys.stdout)
-        kwargs = {"quick": True} if args.quick else {}
-        try:
-            results[name] = module.run_benchmark(print_fn=_printer(args.json), **kwargs)
-        except TypeError:
-            results[name] = module.run_benchmark(print_fn=_printer(args.json))
+        bench = module.run_benchmark
+        kwargs = {"quick": True} if args.quick and "quick" in inspect.signature(bench).parameters else {}
+        results[name] = bench(print_fn=_printer(args.json), **kwargs)
     if args.json:
         print(json.dumps(results, indent=2, default=float))
     return 0
