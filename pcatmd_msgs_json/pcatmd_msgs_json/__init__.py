@@ -1,1 +1,13 @@
-"""Versioned JSON payloads carried in std_msgs/String (events, run metadata, results)."""
+"""Versioned JSON payloads carried in std_msgs/String (events, run metadata, results).
+
+``encode(payload, kind)`` validates and serialises, ``decode(text)`` parses and validates,
+``validate(payload)`` checks; a non-conforming payload raises :class:`SchemaError` naming the
+field. Kinds: ``run_metadata``, ``experiment_event``, ``evaluation_result`` (schemas/*.json).
+"""
+
+from .builders import event, new_run_id, run_metadata, software_versions, utc_now
+from .errors import SchemaError
+from .schema import KINDS, decode, encode, kind_of, load_schema, validate
+
+__all__ = ["KINDS", "SchemaError", "decode", "encode", "event", "kind_of", "load_schema", "new_run_id",
+           "run_metadata", "software_versions", "utc_now", "validate"]

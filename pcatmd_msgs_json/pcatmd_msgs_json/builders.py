@@ -1,0 +1,74 @@
+"""Helpers that build valid payloads (events, run metadata) with the bookkeeping filled in."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import uuid
+from importlib import metadata as _md
+from typing import Any
+
+from .schema import encode
+
+
+def utc_now() -> str:
+    """ISO-8601 UTC time with milliseconds, e.g. ``2026-12-13T19:20:00.123Z``."""
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def new_run_id(prefix: str = "run") -> str:
+    """A unique run id: ``<prefix>-<utc yyyymmddThhmmss>-<8 hex>``."""
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+    return f"{prefix}-{stamp}-{uuid.uuid4().hex[:8]}"
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return _md.version(dist)
+    except _md.PackageNotFoundError:
+        return None
+
+
+def software_versions() -> dict[str, str | None]:
+    """Versions of python and the packages a run depends on (None where not installed)."""
+    rclpy = _version("ros-jazzy-rclpy") or _version("rclpy")
+    return {
+        "python": platform.python_version(),
+        "pcatmd": _version("pcatmd_sim") or _version("pcatmd-sim"),
+        "rclpy": rclpy,
+        "rosbags": _version("rosbags"),
+    }
+
+
+def event(event_name: str, run_id: str, *, reason: str | None = None, sim_time_s: float | None = None,
+          source: str | None = None, details: dict | None = None) -> str:
+    """Encoded experiment event (``run_started``, ``run_finished``, ``run_aborted`` + reason, ...)."""
+    payload: dict[str, Any] = {"event": event_name, "run_id": run_id, "time": utc_now()}
+    for key, value in (("reason", reason), ("sim_time_s", sim_time_s), ("source", source),
+                       ("details", details)):
+        if value is not None:
+            payload[key] = value
+    return encode(payload, "experiment_event")
+
+
+def run_metadata(*, run_id: str, specimen_name: str, specimen_parameters: dict, record_key: str,
+                 substitute_for: str | None, provenance: dict | None, pga_gal: float, case: str,
+                 gains: dict | None, filter_sos: list | None, clock: str, actuator: str,
+                 noise: dict | None, dt_s: float | None = None, duration_s: float | None = None,
+                 campaign: str | None = None, started_at: str | None = None) -> dict:
+    """A validated run-metadata dict (encode it with ``encode(md, 'run_metadata')``).
+
+    ``pga_gal`` in gal (cm/s²), ``dt_s`` and ``duration_s`` in s, ``gains`` = {Ga (N·s/m), ga (s)}.
+    """
+    md = {
+        "schema": "pcatmd/run_metadata", "version": 1, "run_id": run_id, "campaign": campaign,
+        "specimen": {"name": specimen_name, "parameters": specimen_parameters},
+        "record": {"key": record_key, "substitute_for": substitute_for, "provenance": provenance,
+                   "duration_s": duration_s},
+        "pga_gal": pga_gal, "case": case, "gains": gains,
+        "filter": None if filter_sos is None else {"sos": [list(map(float, s)) for s in filter_sos]},
+        "clock": clock, "actuator": actuator, "dt_s": dt_s, "noise": noise,
+        "software": software_versions(), "started_at": started_at or utc_now(),
+    }
+    encode(md)  # validates
+    return md
