@@ -1,0 +1,128 @@
+"""Record processing: exact PGA scaling, anti-aliased resampling, baseline correction.
+
+The order :func:`pcatmd_sim.ground_motions.load_record` applies is
+``baseline_correct -> resample -> scale_to_pga``: scaling last keeps the requested PGA exact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from fractions import Fraction
+
+import numpy as np
+from scipy import signal
+
+from .records import GAL, G, GroundMotion, RecordError
+
+#: unit name -> factor to m/s²
+PGA_UNITS = {"gal": GAL, "g": G, "m/s2": 1.0, "m/s²": 1.0}
+
+
+def pga_to_si(pga: float, unit: str = "gal") -> float:
+    """A PGA value in ``unit`` ("gal", "g" or "m/s2") converted to m/s²."""
+    if unit not in PGA_UNITS:
+        raise RecordError(f"pga unit must be one of {sorted(PGA_UNITS)}, got {unit!r}")
+    try:
+        value = float(pga)
+    except (TypeError, ValueError):
+        raise RecordError(f"pga must be a number, got {pga!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise RecordError(f"pga must be a positive finite number of {unit}, got {pga!r}")
+    return value * PGA_UNITS[unit]
+
+
+def scale_to_pga(record: GroundMotion, pga: float, unit: str = "gal") -> GroundMotion:
+    """The record scaled so that max|a| equals ``pga`` (in ``unit``) exactly.
+
+    A plain multiplication can land one ulp off the target; the scaled samples are therefore
+    clipped to ±target (a change of at most one ulp), which makes ``result.pga == target`` hold
+    in floating point.
+    """
+    target = pga_to_si(pga, unit)
+    peak = record.pga
+    if peak <= 0:
+        raise RecordError(f"{record.name}: cannot scale an all-zero record to a PGA")
+    factor = target / peak
+    accel = np.clip(record.accel * factor, -target, target)
+    k = int(np.argmax(np.abs(accel)))
+    accel[k] = np.copysign(target, accel[k])
+    prov = dict(record.provenance)
+    prov["scaling"] = {
+        "target_pga": float(pga),
+        "unit": unit,
+        "target_pga_m_s2": target,
+        "factor": factor,
+        "pga_before_m_s2": peak,
+    }
+    return dataclasses.replace(record, accel=accel, provenance=prov)
+
+
+def _ratio(dt_in: float, dt_out: float) -> tuple[int, int]:
+    """(up, down) with up/down = dt_in/dt_out exactly enough (1e-9 relative)."""
+    ratio = Fraction(dt_in / dt_out).limit_denominator(1000)
+    if ratio <= 0 or abs(float(ratio) - dt_in / dt_out) > 1e-9 * (dt_in / dt_out):
+        raise RecordError(f"cannot resample from dt={dt_in} s to dt={dt_out} s: the ratio is not rational")
+    return ratio.numerator, ratio.denominator
+
+
+def resample(record: GroundMotion, dt: float = 0.005) -> GroundMotion:
+    """The record resampled to ``dt`` (s), band-limited.
+
+    Uses polyphase filtering (:func:`scipy.signal.resample_poly`, rational ratio up/down): the
+    signal is upsampled by ``up``, low-pass filtered by a Kaiser-windowed FIR at the lower of the two
+    Nyquist frequencies — which is the anti-aliasing step when decimating (e.g. 400 Hz -> 200 Hz)
+    and the interpolation filter when upsampling (100 Hz -> 200 Hz) — and downsampled by ``down``.
+    The FIR is linear-phase and its delay is compensated, so samples stay time-aligned. The record
+    length becomes ceil(n·up/down).
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise RecordError(f"resample: dt must be a positive number of seconds, got {dt!r}")
+    if abs(record.dt - dt) <= 1e-12 * dt:
+        return dataclasses.replace(record, dt=dt)
+    up, down = _ratio(record.dt, dt)
+    accel = signal.resample_poly(record.accel, up, down, window=("kaiser", 8.0))
+    prov = dict(record.provenance)
+    step = (
+        f"resampled {1 / record.dt:g} Hz -> {1 / dt:g} Hz (scipy.signal.resample_poly up={up} down={down}, "
+        "Kaiser beta 8 FIR low-pass at the lower Nyquist frequency)"
+    )
+    prov["processing"] = [*prov.get("processing", []), step]
+    return dataclasses.replace(record, accel=accel, dt=dt, provenance=prov)
+
+
+def baseline_correct(record: GroundMotion, order: int = 2) -> GroundMotion:
+    """Remove the polynomial trend of the velocity (least squares, degree ``order``).
+
+    The velocity v = ∫a dt (trapezoidal) of a raw record drifts because of a small offset and
+    instrument tilt; fitting v(t) ≈ Σ c_j t^j (j = 0…order) and subtracting the derivative
+    Σ j·c_j t^(j−1) from the acceleration leaves a velocity with no polynomial trend — the
+    classical correction (e.g. Boore 2001, BSSA 91(5)). order = 2 corrects a constant-plus-linear
+    error in acceleration. With order = 0 nothing changes (a constant velocity has no derivative).
+    """
+    if order < 0:
+        raise RecordError(f"baseline_correct: order must be >= 0, got {order}")
+    t = record.t
+    a = record.accel
+    v = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * record.dt)))
+    # scale time to [0, 1] so the Vandermonde fit is well conditioned
+    tau = t / max(t[-1], record.dt)
+    coeffs = np.polynomial.polynomial.polyfit(tau, v, order)
+    dcoeffs = np.polynomial.polynomial.polyder(coeffs) / max(t[-1], record.dt)
+    correction = np.polynomial.polynomial.polyval(tau, dcoeffs) if dcoeffs.size else np.zeros_like(a)
+    prov = dict(record.provenance)
+    step = f"baseline: removed degree-{order} least-squares polynomial trend of velocity"
+    prov["processing"] = [*prov.get("processing", []), step]
+    return dataclasses.replace(record, accel=a - correction, provenance=prov)
+
+
+def taper(record: GroundMotion, seconds: float = 0.5) -> GroundMotion:
+    """Cosine (Tukey) taper of ``seconds`` at both ends, so a record starts and ends at rest."""
+    n = record.accel.size
+    m = min(round(seconds / record.dt), n // 2)
+    if m < 1:
+        return record
+    w = np.ones(n)
+    ramp = 0.5 * (1 - np.cos(np.pi * np.arange(m) / m))
+    w[:m] = ramp
+    w[n - m:] = ramp[::-1]
+    return dataclasses.replace(record, accel=record.accel * w)
