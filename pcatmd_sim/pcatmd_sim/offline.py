@@ -1,0 +1,455 @@
+"""Offline time-history simulator of the complete discrete model (building + ATMD + filter).
+
+Four cases, all on the ZOH-discretised model of Eq. 4 at the specimen's Δt:
+
+``uncontrolled``
+    The slider locked to its floor (``BuildingWithAtmds.with_atmds_locked``): the bare frame of
+    :func:`pcatmd_control.state_space.bare_frame_model` with md added to the roof; no ATMD state.
+``passive``
+    A TMD: the motor's virtual spring kd and damper cd only, ``u = 0``.
+``pca_atmd``
+    Eq. 12 with the IIR filter in the loop, optional seeded accelerometer noise and an optional
+    force limit (saturation).
+``lqr``
+    Full-state feedback ``u[k] = -K z_s[k]`` (no filter, no noise).
+
+Sampled-data contract (docs/topics.md, :meth:`CompleteModel.sampled_closed_loop`) -- the ROS graph
+is checked against this to 1e-9, so it is kept exact. With ``u[-1] = 0``, the filter at rest and
+``z_s[0] = 0``, at every sample k::
+
+    a[k]     = C_sa z_s[k] + D_sa u[k-1] + noise[k]   # accelerometer: sees the HELD force u[k-1]
+    y_f[k]   = filter step on a[k]                    # IirFilter DF2T; registers = CompleteModel z_f
+    v_rel[k] = relative_velocity_row · z_s[k]
+    u[k]     = PhaseControlLaw.force(v_rel[k], y_f[k])  # Ga·(v_rel + ga·y_f), Eq. 12, clipped
+    z_s[k+1] = Ad z_s[k] + Bd u[k] + Ed ẍg[k]         # u[k] held over [t_k, t_k+1) (ZOH)
+
+The reported "true" absolute acceleration of a floor at ``t_k`` is ``C_sa z_s[k] + D_sa u[k-1]``
+(the accelerometer's value without noise: the left limit at ``t_k``, when u[k-1] still acts). The
+same definition is used for every case, so RL1/RL2 compare like with like.
+
+Speed: every case without saturation is linear in ``x = [z_s; z_f; u[k-1]]`` driven by
+``w = [ẍg; noise]``, so :func:`propagate` runs it block-wise (matrix powers inside blocks of L
+samples, one small recurrence across blocks) instead of a Python loop per sample. The plain
+per-sample loop :func:`simulate_stepwise` (IirFilter.step + PhaseControlLaw.force, exactly what
+the nodes do) is the reference the tests hold the fast path to, and the path a saturated run takes.
+
+Units: m, m/s, m/s², N, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.iir_filter import IirFilter
+from pcatmd_control.phase_control import PhaseControlLaw
+from pcatmd_control.specimen import Specimen
+from pcatmd_control.state_space import StructureModel, bare_frame_model
+
+CASES = ("uncontrolled", "passive", "pca_atmd", "lqr")
+
+
+@dataclass(frozen=True)
+class Response:
+    """Time history of one case. Per-floor arrays are ``(n_samples, N)`` with columns floor 1..N
+    (bottom-up, as a table is read); column ``N-1`` is the roof.
+
+    Attributes:
+        case: one of :data:`CASES`.
+        dt: sample time (s).
+        t: ``k·dt`` (s).
+        ground_accel: ẍg[k] (m/s²).
+        roof_abs_accel: true absolute roof acceleration at t_k (m/s², no noise).
+        floor_disp, floor_vel: relative to the base (m, m/s).
+        floor_abs_accel: true absolute acceleration of every floor (m/s²).
+        drift: inter-storey drift ``x_i - x_{i-1}`` (x_0 = base), storeys 1..N (m).
+        stroke: ATMD stroke ``x_d - x_j`` (m); zeros when uncontrolled.
+        rel_velocity: slider velocity relative to its floor (m/s).
+        force: control force u[k] (N), held over [t_k, t_k+1).
+        measured_accel: accelerometer sample a[k] incl. noise (m/s²), pca_atmd only.
+        filtered_accel: y_f[k] (m/s²), pca_atmd only.
+        saturated_samples: samples at which |u| hit the force limit.
+    """
+
+    case: str
+    dt: float
+    t: np.ndarray
+    ground_accel: np.ndarray
+    roof_abs_accel: np.ndarray
+    floor_disp: np.ndarray
+    floor_vel: np.ndarray
+    floor_abs_accel: np.ndarray
+    drift: np.ndarray
+    stroke: np.ndarray
+    rel_velocity: np.ndarray
+    force: np.ndarray
+    measured_accel: np.ndarray | None = None
+    filtered_accel: np.ndarray | None = None
+    saturated_samples: int = 0
+
+
+@dataclass(frozen=True)
+class LinearLoop:
+    """``x[k+1] = A x + B w``, ``y[k] = C x + D w`` with ``w = [ẍg; noise]`` (m/s²).
+
+    Output rows: floor displacements (N, floor 1..N), velocities (N), absolute accelerations (N),
+    stroke, relative velocity, force, measured acceleration, filtered acceleration.
+    """
+
+    case: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    n_floors: int
+
+
+# --- inputs -------------------------------------------------------------------------------
+def _ground_array(specimen: Specimen, ground_accel: object) -> np.ndarray:
+    """Accept a 1-D array (m/s², at specimen.dt) or anything with ``.accel`` and ``.dt``."""
+    if hasattr(ground_accel, "accel") and hasattr(ground_accel, "dt"):
+        dt = float(ground_accel.dt)  # type: ignore[attr-defined]
+        if not math.isclose(dt, specimen.dt, rel_tol=1e-9):
+            raise PcatmdError(
+                f"ground_accel.dt: record sampled at {dt} s, the controller at {specimen.dt} s "
+                f"(load it with dt={specimen.dt})"
+            )
+        ground_accel = ground_accel.accel  # type: ignore[attr-defined]
+    xg = np.asarray(ground_accel, dtype=float)
+    if xg.ndim != 1 or xg.size < 2:
+        raise PcatmdError(f"ground_accel: expected a 1-D array of >= 2 samples, got shape {xg.shape}")
+    if not np.all(np.isfinite(xg)):
+        raise PcatmdError("ground_accel: contains NaN or infinite values")
+    return xg
+
+
+def _noise_array(noise: np.ndarray | None, n: int) -> np.ndarray:
+    if noise is None:
+        return np.zeros(n)
+    arr = np.asarray(noise, dtype=float)
+    if arr.shape != (n,):
+        raise PcatmdError(f"noise: expected {n} samples (one per ground sample), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise PcatmdError("noise: contains NaN or infinite values")
+    return arr
+
+
+def _single_atmd(specimen: Specimen) -> None:
+    if specimen.system.n_atmds != 1:
+        raise ConfigError(f"atmd: the offline simulator handles one ATMD, got {specimen.system.n_atmds}")
+
+
+def _lqr_matrix(K: np.ndarray | None, ns: int) -> np.ndarray:
+    if K is None:
+        raise PcatmdError("lqr_gain: the lqr case needs a state-feedback gain K (u = -K z_s)")
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    if K.shape != (1, ns):
+        raise PcatmdError(f"lqr_gain: expected shape (1, {ns}), got {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise PcatmdError("lqr_gain: contains NaN or infinite values")
+    return K
+
+
+# --- the four closed loops ----------------------------------------------------------------
+def _structure_rows(sm: StructureModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows on z_s (and on u[k-1] for accelerations) for every floor, bottom-up."""
+    N = sm.system.building.n_floors
+    disp = np.array([sm.displacement_row(f) for f in range(1, N + 1)])
+    vel = np.array([sm.velocity_row(f) for f in range(1, N + 1)])
+    acc = [sm.absolute_acceleration(f) for f in range(1, N + 1)]
+    acc_z = np.array([c for c, _ in acc])
+    acc_u = np.array([np.atleast_1d(d)[0] for _, d in acc])
+    return disp, vel, acc_z, acc_u
+
+
+def uncontrolled_loop(specimen: Specimen) -> LinearLoop:
+    """The slider locked to its floor: the bare frame with md on the ATMD's floor, ``x = z_frame``."""
+    frame = specimen.system.with_atmds_locked()
+    cont, disc = bare_frame_model(frame, specimen.dt)
+    N = frame.n_floors
+    nx = 2 * N
+    A = disc.Ad
+    B = np.hstack([disc.Ed, np.zeros((nx, 1))])
+    C = np.zeros((3 * N + 5, nx))
+    for f in range(1, N + 1):
+        i = N - f  # bare-frame order is top floor first
+        C[f - 1, i] = 1.0
+        C[N + f - 1, N + i] = 1.0
+        # Absolute = relative (A z + E ẍg, E = -1) + ẍg: the ground term cancels.
+        C[2 * N + f - 1] = cont.A[N + i]
+    return LinearLoop("uncontrolled", A, B, C, np.zeros((3 * N + 5, 2)), N)
+
+
+def _structural_loop(
+    specimen: Specimen, case: str, gains: PhaseGains | None = None, lqr_gain: np.ndarray | None = None
+) -> LinearLoop:
+    """passive / pca_atmd / lqr on ``x = [z_s; z_f; u[k-1]]`` (z_f only for pca_atmd)."""
+    _single_atmd(specimen)
+    sm = specimen.structure_model()
+    disc = sm.discrete
+    ns = sm.n_states
+    N = sm.system.building.n_floors
+    atmd_floor = sm.system.atmds[0].floor
+    c_sa, d_sa = sm.absolute_acceleration(atmd_floor)
+    d_sa = float(np.atleast_1d(d_sa)[0])
+    if case == "pca_atmd":
+        if gains is None:
+            raise PcatmdError("gains: the pca_atmd case needs PhaseGains (Ga, ga)")
+        fss = specimen.filter.state_space()
+        Af, Bf, Cf, Df = fss.Af, fss.Bf, fss.Cf, fss.Df
+    else:
+        Af, Bf, Cf, Df = np.zeros((0, 0)), np.zeros(0), np.zeros(0), 0.0
+    nf = Af.shape[0]
+    nx = ns + nf + 1
+    iz, izf, iu = slice(0, ns), slice(ns, ns + nf), ns + nf
+    # Measured acceleration a[k] = meas_x·x + meas_w·w (w = [ẍg, noise]).
+    meas_x = np.zeros(nx)
+    meas_x[iz] = c_sa
+    meas_x[iu] = d_sa
+    meas_w = np.array([0.0, 1.0])
+    # Filtered y_f[k] = Cf z_f + Df a[k].
+    filt_x = Df * meas_x
+    filt_x[izf] += Cf
+    filt_w = Df * meas_w
+    # Force u[k] = u_x·x + u_w·w.
+    u_x = np.zeros(nx)
+    u_w = np.zeros(2)
+    if case == "pca_atmd":
+        u_x[iz] = gains.Ga * sm.relative_velocity_row(0)
+        u_x += gains.Ga * gains.ga * filt_x
+        u_w = gains.Ga * gains.ga * filt_w
+    elif case == "lqr":
+        u_x[iz] = -_lqr_matrix(lqr_gain, ns)[0]
+    elif case != "passive":
+        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
+    Bd = disc.Bd[:, 0]
+    A = np.zeros((nx, nx))
+    B = np.zeros((nx, 2))
+    A[iz, iz] = disc.Ad
+    A[iz] += np.outer(Bd, u_x)
+    B[iz] += np.outer(Bd, u_w)
+    B[iz, 0] += disc.Ed[:, 0]
+    if nf:
+        A[izf] += np.outer(Bf, meas_x)
+        A[izf, izf] += Af
+        B[izf] += np.outer(Bf, meas_w)
+    A[iu] = u_x
+    B[iu] = u_w
+    disp, vel, acc_z, acc_u = _structure_rows(sm)
+    ny = 3 * N + 5
+    C = np.zeros((ny, nx))
+    D = np.zeros((ny, 2))
+    C[:N, iz] = disp
+    C[N : 2 * N, iz] = vel
+    C[2 * N : 3 * N, iz] = acc_z
+    C[2 * N : 3 * N, iu] = acc_u
+    C[3 * N, iz] = sm.stroke_row(0)
+    C[3 * N + 1, iz] = sm.relative_velocity_row(0)
+    C[3 * N + 2], D[3 * N + 2] = u_x, u_w
+    C[3 * N + 3], D[3 * N + 3] = meas_x, meas_w
+    C[3 * N + 4], D[3 * N + 4] = filt_x, filt_w
+    return LinearLoop(case, A, B, C, D, N)
+
+
+def closed_loop(
+    specimen: Specimen, case: str, gains: PhaseGains | None = None, lqr_gain: np.ndarray | None = None
+) -> LinearLoop:
+    """The linear closed loop of one case (no saturation)."""
+    if case == "uncontrolled":
+        return uncontrolled_loop(specimen)
+    return _structural_loop(specimen, case, gains, lqr_gain)
+
+
+# --- fast propagation -----------------------------------------------------------------------
+def propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None = None) -> np.ndarray:
+    """States ``x[0..n-1]`` (rows) of ``x[k+1] = A x[k] + B w[k]``, ``x[0] = 0``; W is (n, p).
+
+    Inside a block of L samples ``x[jL+i] = A^i x_j + Σ_{m<i} A^(i-1-m) B w[jL+m]`` is one matrix
+    product for all blocks at once; only ``x_{j+1} = A^L x_j + Γ W_j`` runs as a loop (n/L steps).
+    The powers are formed by repeated multiplication, so the result equals the per-sample
+    recurrence to rounding (no eigen-decomposition, whose conditioning would cost digits).
+    """
+    W = np.asarray(W, dtype=float)
+    n, p = W.shape
+    nx = A.shape[0]
+    L = block or int(min(max(16, round(math.sqrt(n) / 2)), 128))
+    nb = -(-n // L)
+    Wp = np.zeros((nb * L, p))
+    Wp[:n] = W
+    Wb = Wp.reshape(nb, L * p)  # row j = [w[jL], w[jL+1], ...] flattened
+    powers = np.empty((L + 1, nx, nx))
+    powers[0] = np.eye(nx)
+    for i in range(1, L + 1):
+        powers[i] = A @ powers[i - 1]
+    H = powers[:L] @ B  # H[i] = A^i B
+    # T[i, :, m, :] = A^(i-1-m) B for m < i.
+    T = np.zeros((L, nx, L, p))
+    for i in range(1, L):
+        T[i, :, :i, :] = H[i - 1 :: -1].transpose(1, 0, 2)
+    T = T.reshape(L * nx, L * p)
+    gamma = H[::-1].transpose(1, 0, 2).reshape(nx, L * p)  # [A^(L-1)B, ..., B]
+    drive = Wb @ gamma.T  # (nb, nx)
+    AL = powers[L]
+    xs = np.zeros((nb, nx))
+    x = np.zeros(nx)
+    for j in range(nb):
+        xs[j] = x
+        x = AL @ x + drive[j]
+    P = powers[:L].reshape(L * nx, nx)
+    X = P @ xs.T + T @ Wb.T  # (L*nx, nb)
+    return X.reshape(L, nx, nb).transpose(2, 0, 1).reshape(nb * L, nx)[:n]
+
+
+def _response(case: str, dt: float, xg: np.ndarray, Y: np.ndarray, N: int, saturated: int = 0) -> Response:
+    """Response from the stacked outputs Y (n, 3N+5) (layout of :class:`LinearLoop`)."""
+    disp, vel, acc = Y[:, :N], Y[:, N : 2 * N], Y[:, 2 * N : 3 * N]
+    drift = np.diff(np.hstack([np.zeros((len(xg), 1)), disp]), axis=1)
+    pca = case == "pca_atmd"
+    return Response(
+        case=case,
+        dt=dt,
+        t=np.arange(len(xg)) * dt,
+        ground_accel=xg,
+        roof_abs_accel=acc[:, N - 1].copy(),
+        floor_disp=disp,
+        floor_vel=vel,
+        floor_abs_accel=acc,
+        drift=drift,
+        stroke=Y[:, 3 * N].copy(),
+        rel_velocity=Y[:, 3 * N + 1].copy(),
+        force=Y[:, 3 * N + 2].copy(),
+        measured_accel=Y[:, 3 * N + 3].copy() if pca else None,
+        filtered_accel=Y[:, 3 * N + 4].copy() if pca else None,
+        saturated_samples=saturated,
+    )
+
+
+def run_loop(loop: LinearLoop, xg: np.ndarray, noise: np.ndarray, dt: float) -> Response:
+    """Vectorised run of a linear closed loop."""
+    W = np.column_stack([xg, noise])
+    X = propagate(loop.A, loop.B, W)
+    Y = X @ loop.C.T + W @ loop.D.T
+    return _response(loop.case, dt, xg, Y, loop.n_floors)
+
+
+def simulate(
+    specimen: Specimen,
+    ground_accel: object,
+    case: str,
+    gains: PhaseGains | None = None,
+    lqr_gain: np.ndarray | None = None,
+    noise: np.ndarray | None = None,
+    force_limit: float = math.inf,
+) -> Response:
+    """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²).
+
+    Args:
+        gains: Eq. 12's (Ga, ga), for ``pca_atmd``.
+        lqr_gain: K (1 × n_s) with ``u = -K z_s``, for ``lqr``.
+        noise: accelerometer noise per sample (m/s²), e.g.
+            :func:`pcatmd_sim.sensor_noise.accelerometer_noise`; only ``pca_atmd`` measures.
+        force_limit: |u| limit (N) of the pca_atmd controller. If the linear run never exceeds it
+            the linear result is exact; otherwise the case is re-run step by step with clipping.
+    """
+    xg = _ground_array(specimen, ground_accel)
+    w_noise = _noise_array(noise, xg.size)
+    if case not in CASES:
+        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
+    if not force_limit > 0:
+        raise PcatmdError(f"force_limit: must be > 0 N, got {force_limit}")
+    resp = run_loop(closed_loop(specimen, case, gains, lqr_gain), xg, w_noise, specimen.dt)
+    if case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit:
+        return simulate_stepwise(specimen, xg, case, gains, lqr_gain, w_noise, force_limit)
+    return resp
+
+
+def simulate_all(
+    specimen: Specimen,
+    ground_accel: object,
+    gains: PhaseGains,
+    lqr_gain: np.ndarray | None,
+    noise: np.ndarray | None = None,
+    force_limit: float = math.inf,
+    cases: tuple[str, ...] = CASES,
+) -> dict[str, Response]:
+    """Every case of ``cases`` under the same record (``lqr`` skipped when ``lqr_gain`` is None)."""
+    out = {}
+    for case in cases:
+        if case == "lqr" and lqr_gain is None:
+            continue
+        out[case] = simulate(specimen, ground_accel, case, gains, lqr_gain, noise, force_limit)
+    return out
+
+
+# --- reference: one sample at a time -------------------------------------------------------
+def simulate_stepwise(
+    specimen: Specimen,
+    ground_accel: object,
+    case: str,
+    gains: PhaseGains | None = None,
+    lqr_gain: np.ndarray | None = None,
+    noise: np.ndarray | None = None,
+    force_limit: float = math.inf,
+) -> Response:
+    """The sampled-data contract of the module docstring, literally, one sample per iteration:
+    :class:`IirFilter.step` on the measured sample, :meth:`PhaseControlLaw.force`, then the ZOH
+    state update. Slow (a Python loop) but nonlinear-capable (force saturation)."""
+    xg = _ground_array(specimen, ground_accel)
+    w_noise = _noise_array(noise, xg.size)
+    n = xg.size
+    if case == "uncontrolled":
+        loop = uncontrolled_loop(specimen)
+        z = np.zeros(loop.A.shape[0])
+        Ed = loop.B[:, 0]
+        Y = np.empty((n, loop.C.shape[0]))
+        for k in range(n):
+            Y[k] = loop.C @ z
+            z = loop.A @ z + Ed * xg[k]
+        return _response(case, specimen.dt, xg, Y, loop.n_floors)
+    if case not in CASES:
+        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
+    _single_atmd(specimen)
+    sm = specimen.structure_model()
+    disc = sm.discrete
+    N = sm.system.building.n_floors
+    Ad, Bd, Ed = disc.Ad, disc.Bd[:, 0], disc.Ed[:, 0]
+    c_sa, d_sa = sm.absolute_acceleration(sm.system.atmds[0].floor)
+    d_sa = float(np.atleast_1d(d_sa)[0])
+    d_rv = sm.relative_velocity_row(0)
+    disp, vel, acc_z, acc_u = _structure_rows(sm)
+    stroke_row = sm.stroke_row(0)
+    K = _lqr_matrix(lqr_gain, sm.n_states)[0] if case == "lqr" else None
+    if case == "pca_atmd":
+        if gains is None:
+            raise PcatmdError("gains: the pca_atmd case needs PhaseGains (Ga, ga)")
+        law = PhaseControlLaw(gains, force_limit)
+        filt = IirFilter(specimen.filter.sos)  # a fresh filter, at rest
+    Y = np.zeros((n, 3 * N + 5))
+    z = np.zeros(sm.n_states)
+    u_prev = 0.0
+    saturated = 0
+    for k in range(n):
+        Y[k, :N] = disp @ z
+        Y[k, N : 2 * N] = vel @ z
+        Y[k, 2 * N : 3 * N] = acc_z @ z + acc_u * u_prev
+        Y[k, 3 * N] = stroke_row @ z
+        v_rel = float(d_rv @ z)
+        Y[k, 3 * N + 1] = v_rel
+        if case == "pca_atmd":
+            a = float(c_sa @ z) + d_sa * u_prev + float(w_noise[k])
+            y_f = filt.step(a)
+            u, sat = law.force(v_rel, y_f)
+            saturated += sat
+            Y[k, 3 * N + 3] = a
+            Y[k, 3 * N + 4] = y_f
+        elif case == "lqr":
+            u = -float(K @ z)
+        else:
+            u = 0.0
+        Y[k, 3 * N + 2] = u
+        z = Ad @ z + Bd * u + Ed * xg[k]
+        u_prev = u
+    return _response(case, specimen.dt, xg, Y, N, saturated)

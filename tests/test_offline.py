@@ -1,0 +1,182 @@
+"""The offline simulator (pcatmd_sim.offline) against the sampled-data contract and physics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
+from pcatmd_control.errors import PcatmdError
+from pcatmd_sim.offline import CASES, closed_loop, propagate, simulate, simulate_all, simulate_stepwise
+from pcatmd_sim.sensor_noise import accelerometer_noise
+from scipy import signal
+from scipy.linalg import solve_discrete_are
+
+FIELDS = ("roof_abs_accel", "floor_disp", "floor_vel", "floor_abs_accel", "drift", "stroke",
+          "rel_velocity", "force")
+
+
+def _ground(n: int = 3000, seed: int = 7) -> np.ndarray:
+    """Band-limited random ground acceleration (m/s², ~1 m/s² peak) sampled at 200 Hz."""
+    rng = np.random.default_rng(seed)
+    b, a = signal.butter(2, [0.5, 12.0], btype="band", fs=200.0)
+    x = signal.lfilter(b, a, rng.normal(0.0, 1.0, n))
+    return x / np.max(np.abs(x))
+
+
+def _lqr_gain(specimen) -> np.ndarray:
+    """A plain discrete LQR on the structure (stand-in for pcatmd_control.lqr in these tests)."""
+    d = specimen.structure_model().discrete
+    Q = np.eye(d.Ad.shape[0])
+    R = np.array([[1e-4]])
+    P = solve_discrete_are(d.Ad, d.Bd, Q, R)
+    return np.linalg.solve(R + d.Bd.T @ P @ d.Bd, d.Bd.T @ P @ d.Ad)
+
+
+def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    return float(np.max(np.abs(a - b))) / scale
+
+
+def test_fast_simulator_equals_stepwise_state_update_to_1e12(specimen) -> None:
+    xg = _ground()
+    noise = accelerometer_noise(xg.size, seed=3)
+    K = _lqr_gain(specimen)
+    for case in CASES:
+        fast = simulate(specimen, xg, case, PAPER_GAINS, K, noise)
+        slow = simulate_stepwise(specimen, xg, case, PAPER_GAINS, K, noise)
+        for name in FIELDS:
+            if np.any(getattr(slow, name)):
+                assert _rel_err(getattr(fast, name), getattr(slow, name)) < 1e-12, (case, name)
+        if case == "pca_atmd":
+            for name in ("measured_accel", "filtered_accel"):
+                assert _rel_err(getattr(fast, name), getattr(slow, name)) < 1e-12, name
+
+
+def test_pca_loop_is_complete_model_sampled_closed_loop(specimen) -> None:
+    # Same state order [z_s; z_f; u[k-1]]: the simulator runs exactly the foundation's loop.
+    loop = closed_loop(specimen, "pca_atmd", PAPER_GAINS)
+    ref = specimen.complete_model().sampled_closed_loop(PAPER_GAINS)
+    np.testing.assert_allclose(loop.A, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_measured_sample_sees_the_held_force_plus_noise(specimen) -> None:
+    # The ATMD is on the roof: a[k] - noise[k] is the true roof acceleration C_sa z + D_sa u[k-1].
+    xg = _ground(1500)
+    noise = accelerometer_noise(xg.size, seed=11)
+    r = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=noise)
+    np.testing.assert_allclose(r.measured_accel - noise, r.roof_abs_accel, atol=1e-12)
+    # and u[k] follows Eq. 12 from this sample's v_rel and y_f.
+    np.testing.assert_allclose(
+        r.force, PAPER_GAINS.Ga * (r.rel_velocity + PAPER_GAINS.ga * r.filtered_accel), atol=1e-9
+    )
+
+
+def test_seeded_noise_run_repeats_bit_for_bit(specimen) -> None:
+    xg = _ground(2000)
+    a = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=accelerometer_noise(xg.size, seed=5))
+    b = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=accelerometer_noise(xg.size, seed=5))
+    c = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=accelerometer_noise(xg.size, seed=6))
+    assert np.array_equal(a.roof_abs_accel, b.roof_abs_accel)
+    assert np.array_equal(a.force, b.force)
+    assert not np.array_equal(a.force, c.force)
+
+
+def test_pca_with_zero_gains_equals_passive(specimen) -> None:
+    xg = _ground(2000)
+    zero = simulate(specimen, xg, "pca_atmd", PhaseGains(0.0, 0.0), noise=accelerometer_noise(xg.size))
+    passive = simulate(specimen, xg, "passive")
+    for name in FIELDS:
+        if np.any(getattr(passive, name)):
+            assert _rel_err(getattr(zero, name), getattr(passive, name)) < 1e-12, name
+    assert np.all(zero.force == 0)
+
+
+def test_uncontrolled_equals_direct_expm_integration_of_locked_frame(specimen) -> None:
+    # Built here from scratch, bottom-up, with md added to the roof; integrated by lsim (ZOH).
+    b = specimen.system.building
+    m = np.array(b.floor_masses)
+    m[-1] += specimen.atmd.slider_mass
+    k = np.array(b.storey_stiffnesses)
+    n = m.size
+    K = np.zeros((n, n))
+    for i in range(n):
+        K[i, i] += k[i]
+        if i + 1 < n:
+            K[i, i] += k[i + 1]
+            K[i, i + 1] = K[i + 1, i] = -k[i + 1]
+    M = np.diag(m)
+    w2, phi = np.linalg.eig(np.linalg.solve(M, K))
+    order = np.argsort(w2)
+    w, phi = np.sqrt(w2[order]), phi[:, order]
+    phi = phi / np.sqrt(np.diag(phi.T @ M @ phi))
+    C = M @ phi @ np.diag(2 * 0.003 * w) @ phi.T @ M
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    E = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+    Cout = A[n:]  # absolute acceleration = relative + ẍg, the ẍg terms cancel
+    xg = _ground(2500)
+    t = np.arange(xg.size) * specimen.dt
+    _, y, _ = signal.lsim((A, E, Cout, np.zeros((n, 1))), xg, t, interp=False)
+    r = simulate(specimen, xg, "uncontrolled")
+    assert _rel_err(r.floor_abs_accel, y) < 1e-9
+    assert np.all(r.stroke == 0) and np.all(r.force == 0)
+
+
+def test_pca_reduces_el_centro_rms_roof_acceleration(specimen) -> None:
+    from pcatmd_sim.ground_motions import load_record
+
+    rec = load_record("el_centro", pga_gal=65.0, dt=specimen.dt)
+    res = simulate_all(specimen, rec, PAPER_GAINS, None, accelerometer_noise(rec.accel.size, seed=0))
+    rms = {c: float(np.sqrt(np.mean(r.roof_abs_accel**2))) for c, r in res.items()}
+    assert rms["pca_atmd"] < 0.6 * rms["uncontrolled"]
+    assert rms["pca_atmd"] < rms["passive"] < rms["uncontrolled"]
+
+
+def test_force_limit_saturates_through_the_stepwise_path(specimen) -> None:
+    xg = 3.0 * _ground(2000)
+    free = simulate(specimen, xg, "pca_atmd", PAPER_GAINS)
+    limit = 0.3 * float(np.max(np.abs(free.force)))
+    r = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, force_limit=limit)
+    assert np.max(np.abs(r.force)) <= limit
+    assert r.saturated_samples > 0
+    # A limit never reached leaves the linear result untouched.
+    loose = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, force_limit=10 * limit / 0.3)
+    assert loose.saturated_samples == 0 and np.array_equal(loose.force, free.force)
+
+
+def test_propagate_equals_plain_recurrence_for_ragged_length() -> None:
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(5, 5))
+    A *= 0.97 / np.max(np.abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(5, 2))
+    W = rng.normal(size=(1003, 2))
+    x = np.zeros(5)
+    ref = np.empty((1003, 5))
+    for k in range(1003):
+        ref[k] = x
+        x = A @ x + B @ W[k]
+    for block in (None, 1, 7, 64):
+        assert _rel_err(propagate(A, B, W, block), ref) < 1e-12
+
+
+def test_bad_inputs_are_refused_with_one_line(specimen) -> None:
+    xg = _ground(100)
+    bad = xg.copy()
+    bad[5] = np.nan
+    with pytest.raises(PcatmdError, match="ground_accel"):
+        simulate(specimen, bad, "passive")
+    with pytest.raises(PcatmdError, match="noise"):
+        simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=np.zeros(10))
+    with pytest.raises(PcatmdError, match="case"):
+        simulate(specimen, xg, "semi_active")
+    with pytest.raises(PcatmdError, match="lqr_gain"):
+        simulate(specimen, xg, "lqr")
+    with pytest.raises(PcatmdError, match="gains"):
+        simulate(specimen, xg, "pca_atmd")
+
+    class Rec:
+        accel = xg
+        dt = 0.01
+
+    with pytest.raises(PcatmdError, match="dt"):
+        simulate(specimen, Rec(), "passive")
