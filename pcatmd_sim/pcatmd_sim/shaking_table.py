@@ -1,0 +1,305 @@
+"""The simulated shaking table: the specimen (frame + ATMD) on a uniaxial table playing a record.
+
+A pure object (no rclpy): ``plant_node`` wraps it, the tests step it directly. It follows the
+sampling contract of docs/topics.md exactly (the offline simulator's, see
+:mod:`pcatmd_sim.offline`): at sample k the state is ``z_s[k]``; the accelerometer reads
+``C_sa z_s[k] + D_sa·u_applied[k-1] + noise[k]``; the command answering sample k is held over
+``[t_k, t_k+1)`` and ``z_s[k+1] = Ad z_s[k] + Bd u_applied[k] + Ed ẍg[k]``.
+
+Cases: ``uncontrolled`` (the slider locked to its floor: the bare frame with md on that floor),
+``passive`` (u = 0: the motor's virtual spring and damper only) and ``pca_atmd``.
+
+Actuator modes:
+
+``force``
+    The commanded force u (N) is applied, plus the slider's friction (below).
+``servo_velocity``
+    Sec. 4.3: the motor's own velocity loop (PI plus reference feed-forward, at ``substeps``
+    inner steps per sample, 2 kHz by default) makes the slider track the reference velocity
+    v_ref[k+1] (m/s) from the predictor. The mechanics are then the specimen with kd = cd = 0:
+    the virtual spring and damper are whatever the tracked reference implies.
+
+Friction (Coulomb + viscous) acts between slider and floor against the relative velocity. With
+``b = -dᵀ`` (``u > 0`` decelerates the relative motion, building.py) it enters as ``+F(v_rel)``.
+The Coulomb sign is regularised (``tanh(v/v_eps)``) so the discrete model does not chatter.
+
+Encoder: 131,072 counts/rev on a 40 mm-lead ball screw -> 40e-3/131072 m per count (Sec. 4.1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pcatmd_control.building import Atmd, BuildingWithAtmds
+from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.specimen import Specimen
+from pcatmd_control.state_space import StructureModel, bare_frame_model
+from pcatmd_control.velocity_predictor import VelocityPredictor
+
+CASES = ("uncontrolled", "passive", "pca_atmd")
+ACTUATORS = ("force", "servo_velocity")
+ENCODER_COUNTS_PER_REV = 131_072
+BALL_SCREW_LEAD_M = 40e-3
+ENCODER_RESOLUTION_M = BALL_SCREW_LEAD_M / ENCODER_COUNTS_PER_REV
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Slider friction ``F(v) = Fc·tanh(v/v_eps) + cv·v`` (N), opposing the relative motion.
+
+    Attributes:
+        coulomb_n: Fc (N).
+        viscous_n_s_per_m: cv (N·s/m).
+        smoothing_m_per_s: v_eps (m/s), width of the regularised sign.
+    """
+
+    coulomb_n: float = 0.0
+    viscous_n_s_per_m: float = 0.0
+    smoothing_m_per_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("coulomb_n", "viscous_n_s_per_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"friction.{name}: must be >= 0, got {v}")
+        if not (math.isfinite(self.smoothing_m_per_s) and self.smoothing_m_per_s > 0):
+            raise ConfigError(f"friction.smoothing_m_per_s: must be > 0 m/s, got {self.smoothing_m_per_s}")
+
+    def force(self, v_rel: float) -> float:
+        return self.coulomb_n * math.tanh(v_rel / self.smoothing_m_per_s) + self.viscous_n_s_per_m * v_rel
+
+
+#: Default friction when friction is switched on: a small ball-screw slider (Fc ≈ 2 N, cv ≈ 5 N·s/m,
+#: an assumption -- the paper gives no friction figures).
+DEFAULT_FRICTION = Friction(coulomb_n=2.0, viscous_n_s_per_m=5.0)
+
+
+@dataclass(frozen=True)
+class ServoLoop:
+    """The motor driver's velocity loop (servo-velocity mode).
+
+    Attributes:
+        bandwidth_hz: proportional gain ``kp = m·2π·f`` on the moving mass m = md + mi.
+        integral_hz: ``ki = kp·2π·f_i``.
+        substeps: inner steps per control sample (10 at Δt = 5 ms -> 2 kHz).
+    """
+
+    bandwidth_hz: float = 80.0
+    integral_hz: float = 10.0
+    substeps: int = 10
+
+    def __post_init__(self) -> None:
+        if not (self.bandwidth_hz > 0 and self.integral_hz >= 0):
+            raise ConfigError("servo.bandwidth_hz must be > 0 and servo.integral_hz >= 0")
+        if int(self.substeps) < 1:
+            raise ConfigError(f"servo.substeps: must be >= 1, got {self.substeps}")
+
+
+@dataclass
+class Sample:
+    """What the plant shows at sample k (SI units). ``measured_*`` are the sensor values, the
+    rest is ground truth. Per-floor arrays are floor 1..N (bottom-up)."""
+
+    k: int
+    t: float
+    ground_accel: float
+    measured_accel: float
+    stroke: float
+    rel_velocity: float
+    applied_force: float
+    floor_disp: np.ndarray
+    floor_vel: np.ndarray
+    floor_abs_accel: np.ndarray
+    true_stroke: float
+    true_rel_velocity: float
+
+
+class ShakingTablePlant:
+    """The discrete plant, one sample at a time.
+
+    Args:
+        specimen: the set-up (one ATMD).
+        ground_accel: ẍg[k] (m/s²) sampled at ``specimen.dt``.
+        case: ``uncontrolled`` | ``passive`` | ``pca_atmd``.
+        actuator: ``force`` | ``servo_velocity``.
+        noise: accelerometer noise per sample (m/s²), from
+            :func:`pcatmd_sim.sensor_noise.accelerometer_noise`; None = none.
+        friction: slider friction, None = none.
+        quantize: encoder quantisation of the stroke and velocity.
+        servo: the motor velocity loop (servo_velocity mode).
+    """
+
+    def __init__(
+        self,
+        specimen: Specimen,
+        ground_accel: np.ndarray,
+        case: str = "pca_atmd",
+        actuator: str = "force",
+        noise: np.ndarray | None = None,
+        friction: Friction | None = None,
+        quantize: bool = False,
+        servo: ServoLoop | None = None,
+    ) -> None:
+        if case not in CASES:
+            raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
+        if actuator not in ACTUATORS:
+            raise PcatmdError(f"actuator: expected one of {', '.join(ACTUATORS)}, got {actuator!r}")
+        if len(specimen.system.atmds) != 1:
+            raise PcatmdError("specimen: the shaking-table plant carries exactly one ATMD")
+        xg = np.asarray(ground_accel, dtype=float)
+        if xg.ndim != 1 or xg.size < 2 or not np.all(np.isfinite(xg)):
+            raise PcatmdError("ground_accel: expected a finite 1-D array of >= 2 samples (m/s²)")
+        self.specimen = specimen
+        self.case = case
+        self.actuator = actuator if case != "uncontrolled" else "force"
+        self.dt = specimen.dt
+        self.xg = xg
+        self.n_samples = xg.size
+        if noise is None:
+            noise = np.zeros(xg.size)
+        self.noise = np.asarray(noise, dtype=float)
+        if self.noise.shape != xg.shape:
+            raise PcatmdError(f"noise: expected {xg.size} samples, got {self.noise.size}")
+        self.friction = friction
+        self.quantize = bool(quantize)
+        self.servo = servo or ServoLoop()
+        self.atmd: Atmd = specimen.atmd
+        self.n_floors = specimen.system.building.n_floors
+        self.predictor = VelocityPredictor(self.atmd, self.dt)
+        self.k = 0
+        self.u_held = 0.0  # force acting just before t_k (N): what the accelerometer sees
+        self.u_mean = 0.0  # force averaged over the last step (N): JointState effort
+        self.v_ref = 0.0  # reference tracked over the last step (m/s)
+        self._integ = 0.0
+        self._build()
+
+    # --- models ---------------------------------------------------------------------------
+    def _build(self) -> None:
+        N = self.n_floors
+        if self.case == "uncontrolled":
+            frame = self.specimen.system.with_atmds_locked()
+            cont, disc = bare_frame_model(frame, self.dt)
+            self._Ad, self._Bd, self._Ed = disc.Ad, np.zeros(disc.Ad.shape[0]), disc.Ed[:, 0]
+            # State [x (top-down); ẋ]: floor f sits at index N - f.
+            idx = [N - f for f in range(1, N + 1)]
+            self._disp = np.eye(2 * N)[idx]
+            self._vel = np.eye(2 * N)[[N + i for i in idx]]
+            self._acc_z = self._vel @ cont.A
+            self._acc_u = np.zeros(N)
+            self._stroke = np.zeros(2 * N)
+            self._rv = np.zeros(2 * N)
+            self._c_sa = self._acc_z[self.atmd.floor - 1]
+            self._d_sa = 0.0
+            self.z = np.zeros(2 * N)
+            return
+        sm = self.specimen.structure_model()
+        self._set_rows(sm)
+        d = sm.discrete
+        self._Ad, self._Bd, self._Ed = d.Ad, d.Bd[:, 0], d.Ed[:, 0]
+        if self.actuator == "servo_velocity":
+            # The motor makes the spring and damper: the mechanics have kd = cd = 0.
+            bare = replace(self.atmd, stiffness=0.0, damping=0.0)
+            system = BuildingWithAtmds(self.specimen.system.building, (bare,))
+            h = self.dt / int(self.servo.substeps)
+            inner = StructureModel.build(system, h)
+            self._set_rows(inner)
+            di = inner.discrete
+            self._Ad, self._Bd, self._Ed = di.Ad, di.Bd[:, 0], di.Ed[:, 0]
+            m = self.atmd.moving_mass
+            self._kp = m * 2 * math.pi * self.servo.bandwidth_hz
+            self._ki = self._kp * 2 * math.pi * self.servo.integral_hz
+            self._h = h
+        self.z = np.zeros(sm.n_states)
+
+    def _set_rows(self, sm: StructureModel) -> None:
+        floors = range(1, self.n_floors + 1)
+        self._disp = np.vstack([sm.displacement_row(f) for f in floors])
+        self._vel = np.vstack([sm.velocity_row(f) for f in floors])
+        acc = [sm.absolute_acceleration(f) for f in floors]
+        self._acc_z = np.vstack([a[0] for a in acc])
+        self._acc_u = np.array([float(np.atleast_1d(a[1])[0]) for a in acc])
+        self._stroke = sm.stroke_row(0)
+        self._rv = sm.relative_velocity_row(0)
+        c, d = sm.absolute_acceleration(self.atmd.floor)
+        self._c_sa, self._d_sa = c, float(np.atleast_1d(d)[0])
+
+    # --- sampling -------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.k >= self.n_samples
+
+    def _quantize(self, stroke: float, v: float) -> tuple[float, float]:
+        if not self.quantize:
+            return stroke, v
+        q = ENCODER_RESOLUTION_M
+        # The drive's velocity is counts per sample: resolution q/Δt.
+        return round(stroke / q) * q, round(v * self.dt / q) * q / self.dt
+
+    def sample(self) -> Sample:
+        """The sensors and the ground truth at the current sample k (does not advance)."""
+        if self.done:
+            raise PcatmdError(f"plant: the record has {self.n_samples} samples; nothing at k={self.k}")
+        z, k = self.z, self.k
+        acc = self._acc_z @ z + self._acc_u * self.u_held
+        stroke = float(self._stroke @ z)
+        v = float(self._rv @ z)
+        s_m, v_m = self._quantize(stroke, v)
+        a = float(self._c_sa @ z) + self._d_sa * self.u_held + float(self.noise[k])
+        return Sample(
+            k=k, t=k * self.dt, ground_accel=float(self.xg[k]), measured_accel=a, stroke=s_m,
+            rel_velocity=v_m, applied_force=self.u_mean, floor_disp=self._disp @ z,
+            floor_vel=self._vel @ z, floor_abs_accel=acc, true_stroke=stroke, true_rel_velocity=v,
+        )
+
+    def passive_command(self, sample: Sample) -> float:
+        """The command of the passive TMD (the fail-safe): u = 0 in force mode; in servo mode the
+        reference velocity Eq. 18 predicts with u = 0 (virtual spring and damper only)."""
+        if self.actuator == "force":
+            return 0.0
+        _, v = self.predictor.predict(sample.stroke, sample.rel_velocity, 0.0, sample.measured_accel)
+        return v
+
+    def advance(self, command: float) -> None:
+        """Hold ``command`` over ``[t_k, t_k+1)`` and move to sample k+1.
+
+        ``command`` is u[k] (N) in force mode and v_ref[k+1] (m/s) in servo-velocity mode; it is
+        ignored when uncontrolled (slider locked) and for the passive case in force mode (u = 0).
+        """
+        if self.done:
+            raise PcatmdError("plant: the record is over")
+        if not math.isfinite(command):
+            raise PcatmdError(f"command: must be finite, got {command}")
+        xg = float(self.xg[self.k])
+        if self.case == "uncontrolled":
+            self.z = self._Ad @ self.z + self._Ed * xg
+        elif self.actuator == "force":
+            u = 0.0 if self.case == "passive" else float(command)
+            if self.friction is not None:
+                u += self.friction.force(float(self._rv @ self.z))
+            self.z = self._Ad @ self.z + self._Bd * u + self._Ed * xg
+            self.u_held = self.u_mean = u
+        else:
+            self._servo_step(float(command), xg)
+        self.k += 1
+
+    def _servo_step(self, v_target: float, xg: float) -> None:
+        n = int(self.servo.substeps)
+        m = self.atmd.moving_mass
+        v0 = self.v_ref
+        # Feed-forward of the reference's acceleration: u > 0 decelerates the relative motion.
+        u_ff = -m * (v_target - v0) / self.dt
+        total = 0.0
+        for j in range(1, n + 1):
+            r = v0 + (v_target - v0) * j / n
+            e = r - float(self._rv @ self.z)
+            self._integ += e * self._h
+            u = u_ff - self._kp * e - self._ki * self._integ
+            if self.friction is not None:
+                u += self.friction.force(float(self._rv @ self.z))
+            self.z = self._Ad @ self.z + self._Bd * u + self._Ed * xg
+            total += u
+        self.u_held = u
+        self.u_mean = total / n
+        self.v_ref = v_target
