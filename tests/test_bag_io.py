@@ -1,0 +1,177 @@
+"""Bag writer/reader: real rosbag2 bags (read back with rosbags AnyReader), numpy decoding equal to
+rosbags deserialize, recovery of a bag whose writer was SIGKILLed, one-line errors for bad bags."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pcatmd_control.errors import PcatmdError
+from pcatmd_sim.bag_reader import decode_imu, decode_joint_state, decode_strings, deserialize_all, load_bag
+from pcatmd_sim.bag_writer import BagWriter
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+Imu = TS.types["sensor_msgs/msg/Imu"]
+JointState = TS.types["sensor_msgs/msg/JointState"]
+Header = TS.types["std_msgs/msg/Header"]
+Time = TS.types["builtin_interfaces/msg/Time"]
+Vector3 = TS.types["geometry_msgs/msg/Vector3"]
+Quaternion = TS.types["geometry_msgs/msg/Quaternion"]
+String = TS.types["std_msgs/msg/String"]
+DT = 0.005
+SRC = os.pathsep.join(str(Path(__file__).resolve().parents[1] / p)
+                      for p in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"))
+
+
+def _header(k: int, frame: str = "floor3") -> object:
+    ns = round(k * DT * 1e9)
+    return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+
+def imu_bytes(k: int, ax: float) -> bytes:
+    z = np.zeros(9)
+    msg = Imu(header=_header(k), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=z,
+              angular_velocity=Vector3(x=0.0, y=0.0, z=k * 1e-3), angular_velocity_covariance=z,
+              linear_acceleration=Vector3(x=ax, y=-ax, z=9.81), linear_acceleration_covariance=z)
+    return bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/Imu"))
+
+
+def js_bytes(k: int, names: list[str], pos, vel, eff) -> bytes:
+    msg = JointState(header=_header(k, ""), name=names, position=np.asarray(pos, float),
+                     velocity=np.asarray(vel, float), effort=np.asarray(eff, float))
+    return bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+
+def str_bytes(text: str) -> bytes:
+    return bytes(TS.serialize_cdr(String(data=text), "std_msgs/msg/String"))
+
+
+def _write(path: Path, storage: str, n: int) -> None:
+    with BagWriter(path, storage, flush_interval_s=0.5) as bag:
+        bag.add_topic("/t/imu", "sensor_msgs/msg/Imu")
+        bag.add_topic("/t/js", "sensor_msgs/msg/JointState")
+        bag.add_topic("/t/ev", "std_msgs/msg/String")
+        bag.set_custom_data("pcatmd.test", "hello")
+        bag.write("/t/ev", 1, str_bytes("start é"))
+        for k in range(n):
+            t_ns = 10**9 + k * 5_000_000
+            bag.write("/t/imu", t_ns, imu_bytes(k, np.sin(k * 0.1)))
+            names = ["floor1", "floor2", "floor3", "atmd3"]
+            bag.write("/t/js", t_ns, js_bytes(k, names, [k, 2 * k, 3 * k, 0.5], [0.1] * 4,
+                                              [-k, 0.0, 1.0, 2.0]))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_written_bag_reads_back_with_anyreader_and_numpy_decode(tmp_path, storage):
+    path = tmp_path / "bag"
+    _write(path, storage, 300)
+    with AnyReader([path], default_typestore=TS) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        types = {c.topic: c.msgtype for c in reader.connections}
+        first = next(m for c, _, m in reader.messages() if c.topic == "/t/imu")
+        assert reader.deserialize(first, "sensor_msgs/msg/Imu").header.frame_id == "floor3"
+    assert counts == {"/t/imu": 300, "/t/js": 300, "/t/ev": 1}
+    assert types["/t/js"] == "sensor_msgs/msg/JointState"
+    bag = load_bag(path)
+    assert bag.complete and bag.custom_data["pcatmd.test"] == "hello"
+    imu = decode_imu(bag.topics["/t/imu"])
+    k = np.arange(300)
+    np.testing.assert_array_equal(imu["linear_acceleration"][:, 0], np.sin(k * 0.1))
+    np.testing.assert_allclose(imu["t"], k * DT, atol=1e-9)
+    slow = deserialize_all(bag.topics["/t/imu"])
+    assert [m.linear_acceleration.y for m in slow] == list(imu["linear_acceleration"][:, 1])
+    js = decode_joint_state(bag.topics["/t/js"])
+    assert js["names"] == ["floor1", "floor2", "floor3", "atmd3"]
+    np.testing.assert_array_equal(js["position"][:, 2], 3 * k)
+    np.testing.assert_array_equal(js["effort"][:, 0], -k)
+    assert decode_strings(bag.topics["/t/ev"]) == ["start é"]
+
+
+def test_joint_state_with_odd_messages_falls_back_per_message(tmp_path):
+    path = tmp_path / "bag"
+    with BagWriter(path) as bag:
+        bag.add_topic("/js", "sensor_msgs/msg/JointState")
+        for k in range(10):
+            eff = [] if k == 4 else [float(k)]  # one message without effort: NaN, not garbage
+            bag.write("/js", k + 1, js_bytes(k, ["atmd3"], [k * 0.01], [k * 0.1], eff))
+    js = decode_joint_state(load_bag(path).topics["/js"])
+    assert np.isnan(js["effort"][4, 0])
+    np.testing.assert_array_equal(np.delete(js["effort"][:, 0], 4), np.delete(np.arange(10.0), 4))
+    np.testing.assert_allclose(js["position"][:, 0], np.arange(10) * 0.01)
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_of_a_killed_writer_is_readable_up_to_its_last_flush(tmp_path, storage):
+    path = tmp_path / "bag"
+    code = f"""
+import os, signal, sys
+sys.path[:0] = {SRC!r}.split(os.pathsep) + [{str(Path(__file__).parent)!r}]
+from test_bag_io import imu_bytes
+from pcatmd_sim.bag_writer import BagWriter
+bag = BagWriter({str(path)!r}, {storage!r}, flush_interval_s=3600).open()
+bag.add_topic('/t/imu', 'sensor_msgs/msg/Imu')
+for k in range(500):
+    bag.write('/t/imu', 10**9 + k, imu_bytes(k, 0.1 * k))
+bag.flush()
+for k in range(500, 700):
+    bag.write('/t/imu', 10**9 + k, imu_bytes(k, 0.1 * k))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], timeout=60, capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert not (path / "metadata.yaml").exists()
+    bag = load_bag(path)
+    assert not bag.complete
+    imu = decode_imu(bag.topics["/t/imu"])
+    assert len(imu["t"]) == 500  # exactly what was flushed; the 200 unflushed ones are gone
+    np.testing.assert_allclose(imu["linear_acceleration"][:, 0], 0.1 * np.arange(500))
+
+
+def test_bad_bags_give_one_clear_line(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(PcatmdError, match="not a rosbag2 bag"):
+        load_bag(empty)
+    (tmp_path / "zero").mkdir()
+    (tmp_path / "zero" / "zero.mcap").write_bytes(b"")
+    with pytest.raises(PcatmdError, match="bag is empty"):
+        load_bag(tmp_path / "zero")
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "junk.mcap").write_bytes(b"hello world, not a bag")
+    with pytest.raises(PcatmdError, match="not an mcap file"):
+        load_bag(tmp_path / "junk")
+    (tmp_path / "junkdb").mkdir()
+    (tmp_path / "junkdb" / "junkdb.db3").write_bytes(b"x" * 4096)
+    with pytest.raises(PcatmdError, match="corrupt sqlite3 bag"):
+        load_bag(tmp_path / "junkdb")
+    # a finished bag with its metadata.yaml garbled
+    good = tmp_path / "good"
+    _write(good, "mcap", 5)
+    (good / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    with pytest.raises(PcatmdError, match="unreadable bag"):
+        load_bag(good)
+
+
+def test_truncated_mcap_is_recovered_to_the_last_whole_chunk(tmp_path):
+    path = tmp_path / "bag"
+    bag = BagWriter(path, "mcap", flush_interval_s=3600).open()
+    bag.add_topic("/t/imu", "sensor_msgs/msg/Imu")
+    for k in range(300):
+        bag.write("/t/imu", 10**9 + k, imu_bytes(k, 1.0))
+        if k in (99, 199):
+            bag.flush()
+    bag.close()
+    (path / "metadata.yaml").unlink()
+    mcap = next(path.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2 + 1000])  # cuts into the middle of the second/third chunk
+    got = load_bag(path)
+    n = len(got.topics["/t/imu"])
+    assert n in (100, 200) and got.problem and not got.complete
