@@ -1,0 +1,100 @@
+"""`pcatmd simulate`, run in-process through the dispatcher."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.specimen import gains_parameter_file_text
+from pcatmd_sim.cli import main
+from pcatmd_sim.offline import CASES
+
+CASE_FIELDS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m", "peak_force_N",
+               "peak_drift_m", "criteria")
+
+
+def _json_run(capsys, *args: str) -> list[dict]:
+    assert main(["simulate", *args, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_json_has_every_case_and_field_in_si_units(capsys, tmp_path) -> None:
+    out = _json_run(capsys, "--record", "el_centro", "--pga-gal", "65", "--gains", "paper",
+                    "--out", str(tmp_path))
+    assert len(out) == 1
+    rec = out[0]
+    assert rec["record"] == "el_centro"
+    assert rec["pga_gal"] == pytest.approx(65.0, rel=1e-9)
+    assert rec["substitute_for"] is None
+    for case in CASES:
+        assert set(CASE_FIELDS) <= set(rec[case]), case
+        assert set(rec[case]["criteria"]) == {"J1", "J2", "J3", "J4", "J6", "J7", "J8", "J9"}
+    assert rec["uncontrolled"]["RL1_pct"] == 0 and rec["uncontrolled"]["peak_stroke_m"] == 0
+    pca = rec["pca_atmd"]
+    # SI: the stroke is metres (a few cm), the force newtons, the accelerations m/s².
+    assert 0.01 < pca["peak_stroke_m"] < 0.5
+    assert pca["RL2_pct"] > 50 and pca["rms_abs_accel"] < rec["uncontrolled"]["rms_abs_accel"]
+    assert rec["gains"]["Ga"] == PAPER_GAINS.Ga and rec["noise"]["seed"] == 0
+    assert rec["paper_table5"]["RL2_pct"] == 80.1
+    # Plots were written where asked.
+    assert {p.split("/")[-1] for p in rec["plots"]} == {"roof_accel.png", "stroke.png", "force.png"}
+    assert all((tmp_path / n).stat().st_size > 1000 for n in ("roof_accel.png", "stroke.png", "force.png"))
+
+
+def test_noise_seed_repeats_and_no_noise_differs(capsys) -> None:
+    a = _json_run(capsys, "--record", "el_centro", "--gains", "paper", "--no-plots", "--noise-seed", "4")
+    b = _json_run(capsys, "--record", "el_centro", "--gains", "paper", "--no-plots", "--noise-seed", "4")
+    c = _json_run(capsys, "--record", "el_centro", "--gains", "paper", "--no-plots", "--no-noise")
+    assert a[0]["pca_atmd"] == b[0]["pca_atmd"]
+    assert a[0]["pca_atmd"]["peak_force_N"] != c[0]["pca_atmd"]["peak_force_N"]
+    assert c[0]["noise"]["seed"] is None
+    # Noise does not reach the cases that do not measure.
+    assert a[0]["passive"] == c[0]["passive"]
+
+
+def test_gains_file_is_used(capsys, tmp_path) -> None:
+    path = tmp_path / "gains.yaml"
+    path.write_text(gains_parameter_file_text(PAPER_GAINS))
+    a = _json_run(capsys, "--record", "el_centro", "--gains", str(path), "--no-plots")
+    b = _json_run(capsys, "--record", "el_centro", "--gains", "paper", "--no-plots")
+    assert a[0]["pca_atmd"] == b[0]["pca_atmd"]
+
+
+def test_table_output_shows_paper_numbers_beside_ours(capsys) -> None:
+    assert main(["simulate", "--record", "el_centro", "--gains", "paper", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "3.770" in text and "80.1" in text  # Table 5's El Centro row
+    for case in CASES:
+        assert case in text
+
+
+def test_record_all_runs_seven_cases_marks_substitutes_and_averages(capsys) -> None:
+    out = _json_run(capsys, "--record", "all", "--gains", "paper", "--no-plots", "--no-noise")
+    assert [r["record"] for r in out] == ["el_centro", "kobe", "tap100", "kumamoto", "tcu109", "hwa048",
+                                          "tap020"]
+    assert [r["pga_gal"] for r in out] == pytest.approx([65, 55, 60, 60, 150, 100, 35], rel=1e-9)
+    assert out[0]["substitute_for"] is None
+    assert all(r["substitute_for"] for r in out[1:])
+    assert np.mean([r["pca_atmd"]["RL2_pct"] for r in out]) > 50
+    assert main(["simulate", "--record", "all", "--gains", "paper", "--no-plots", "--no-noise"]) == 0
+    captured = capsys.readouterr()
+    assert "average" in captured.out and "kobe*" in captured.out and "substitute for" in captured.out
+    assert "7/7" in captured.err  # the progress bar
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--record", "no_such_quake"], "no_such_quake"),
+        (["--pga-gal", "-5"], "--pga-gal"),
+        (["--gains", "/nonexistent/gains.yaml"], "gains"),
+        (["--noise-std", "-1"], "--noise-std"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(capsys, args, needle) -> None:
+    assert main(["simulate", *args, "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and needle in err[-1] and "Traceback" not in "\n".join(err)
+    assert err[-1].startswith("pcatmd simulate: error:")
