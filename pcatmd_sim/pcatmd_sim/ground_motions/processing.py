@@ -65,26 +65,44 @@ def _ratio(dt_in: float, dt_out: float) -> tuple[int, int]:
     return ratio.numerator, ratio.denominator
 
 
+#: anti-aliasing FIR design: pass band to 80 % of the lower Nyquist frequency (40 Hz at 200 -> 100 Hz),
+#: stop band from 100 % of it, 80 dB stop-band attenuation (Kaiser window, scipy.signal.kaiserord).
+AA_PASS, AA_STOP, AA_ATTEN_DB = 0.8, 1.0, 80.0
+
+
+def antialias_fir(up: int, down: int) -> np.ndarray:
+    """Linear-phase low-pass FIR for ``resample_poly(x, up, down)``, at the upsampled rate.
+
+    Cutoff midway between AA_PASS and AA_STOP of the lower of the input/output Nyquist frequencies;
+    odd length, so its delay is an integer number of samples and resample_poly compensates it.
+    """
+    m = max(up, down)
+    numtaps, beta = signal.kaiserord(AA_ATTEN_DB, (AA_STOP - AA_PASS) / m)
+    numtaps |= 1
+    return signal.firwin(numtaps, 0.5 * (AA_PASS + AA_STOP) / m, window=("kaiser", beta))
+
+
 def resample(record: GroundMotion, dt: float = 0.005) -> GroundMotion:
     """The record resampled to ``dt`` (s), band-limited.
 
-    Uses polyphase filtering (:func:`scipy.signal.resample_poly`, rational ratio up/down): the
-    signal is upsampled by ``up``, low-pass filtered by a Kaiser-windowed FIR at the lower of the two
-    Nyquist frequencies — which is the anti-aliasing step when decimating (e.g. 400 Hz -> 200 Hz)
-    and the interpolation filter when upsampling (100 Hz -> 200 Hz) — and downsampled by ``down``.
-    The FIR is linear-phase and its delay is compensated, so samples stay time-aligned. The record
-    length becomes ceil(n·up/down).
+    Polyphase filtering (:func:`scipy.signal.resample_poly`, rational ratio up/down): the signal is
+    upsampled by ``up``, low-pass filtered by :func:`antialias_fir` — pass band flat to 80 % of the
+    lower of the two Nyquist frequencies, −80 dB from 100 % of it — and downsampled by ``down``. When
+    decimating (e.g. 400 Hz -> 200 Hz) this is the anti-aliasing step; when upsampling
+    (100 Hz -> 200 Hz) it is the interpolation filter. The FIR is linear-phase and its delay is
+    compensated, so samples stay time-aligned. The record length becomes ceil(n·up/down).
     """
     if not (np.isfinite(dt) and dt > 0):
         raise RecordError(f"resample: dt must be a positive number of seconds, got {dt!r}")
     if abs(record.dt - dt) <= 1e-12 * dt:
         return dataclasses.replace(record, dt=dt)
     up, down = _ratio(record.dt, dt)
-    accel = signal.resample_poly(record.accel, up, down, window=("kaiser", 8.0))
+    h = antialias_fir(up, down)
+    accel = signal.resample_poly(record.accel, up, down, window=h)
     prov = dict(record.provenance)
     step = (
         f"resampled {1 / record.dt:g} Hz -> {1 / dt:g} Hz (scipy.signal.resample_poly up={up} down={down}, "
-        "Kaiser beta 8 FIR low-pass at the lower Nyquist frequency)"
+        f"{h.size}-tap Kaiser FIR, flat to {AA_PASS:.0%} of the lower Nyquist, -{AA_ATTEN_DB:g} dB above it)"
     )
     prov["processing"] = [*prov.get("processing", []), step]
     return dataclasses.replace(record, accel=accel, dt=dt, provenance=prov)
