@@ -1,0 +1,90 @@
+"""PNG plots for ``pcatmd design`` (matplotlib, Agg backend, no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from .frequency_response import CASE_LABELS, LoopCase, atmd_phase_deg, frf
+from .iir_filter import IirFilter
+from .stability import StableRange
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_frfs(cases: dict[str, LoopCase], out_dir: Path, f_max: float = 10.0) -> list[Path]:
+    """Figs. 10-11: |FRF| of roof displacement (m per m/s²) and roof absolute acceleration."""
+    f = np.geomspace(0.3, f_max, 1500)
+    paths = []
+    for output, ylabel, fname in (
+        ("disp", "roof displacement / ground accel. (s²)", "frf_displacement.png"),
+        ("acc", "roof abs. acceleration / ground accel. (-)", "frf_acceleration.png"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for name, case in cases.items():
+            ax.semilogy(f, np.abs(frf(case, f, output)), label=CASE_LABELS.get(name, name))
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        paths.append(_save(fig, out_dir / fname))
+    return paths
+
+
+def plot_atmd_phase(cases: dict[str, LoopCase], out_dir: Path, f1_hz: float) -> Path:
+    """Fig. 12: phase of the ATMD stroke relative to its floor's absolute displacement."""
+    f = np.linspace(0.3, 8.0, 1500)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, case in cases.items():
+        if case.C_stroke is not None:
+            ax.plot(f, atmd_phase_deg(case, f), label=CASE_LABELS.get(name, name))
+    ax.axvline(f1_hz, color="k", lw=0.8, ls=":")
+    ax.axhline(-90, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("ATMD phase relative to floor (deg)")
+    ax.set_ylim(-180, 180)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    return _save(fig, out_dir / "atmd_phase.png")
+
+
+def plot_stability(ranges: dict[str, StableRange], out_dir: Path, label: str) -> list[Path]:
+    """Figs. 13-14: spectral radius of A + BGV while one gain is swept (% of design point)."""
+    paths = []
+    for which, r in ranges.items():
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(r.pct, r.rho)
+        ax.axhline(1.0, color="r", lw=0.8)
+        if np.isfinite(r.hi_pct):
+            ax.axvline(r.hi_pct, color="k", lw=0.8, ls="--", label=f"stable to {r.hi_pct:.1f} %")
+            ax.legend()
+        ax.set_xlabel(f"{which} (% of {label})")
+        ax.set_ylabel("spectral radius of A+BGV")
+        ax.grid(True, alpha=0.3)
+        paths.append(_save(fig, out_dir / f"stability_{which}.png"))
+    return paths
+
+
+def plot_filter_bode(filt: IirFilter, dt: float, out_dir: Path) -> Path:
+    """Fig. 9: the accelerometer filter's gain and phase."""
+    f = np.geomspace(0.05, 0.5 / dt * 0.999, 2000)
+    h = filt.frequency_response(f, dt)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    a1.semilogx(f, 20 * np.log10(np.maximum(np.abs(h), 1e-12)))
+    a1.set_ylabel("gain (dB)")
+    a2.semilogx(f, np.degrees(np.unwrap(np.angle(h))))
+    a2.set_ylabel("phase (deg)")
+    a2.set_xlabel("frequency (Hz)")
+    for a in (a1, a2):
+        a.grid(True, which="both", alpha=0.3)
+    return _save(fig, out_dir / "filter_bode.png")
