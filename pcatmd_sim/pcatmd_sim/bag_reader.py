@@ -285,9 +285,10 @@ def _strided(joined: bytes, n: int, stride: int, offset: int, width: int) -> np.
 
 
 def _stamps(joined: bytes, n: int, stride: int) -> np.ndarray:
+    """Header stamps (ns, int64) of n rows."""
     sec = np.ndarray((n,), dtype="<i4", buffer=joined, offset=4, strides=(stride,))
     nsec = np.ndarray((n,), dtype="<u4", buffer=joined, offset=8, strides=(stride,))
-    return sec.astype(np.float64) + nsec.astype(np.float64) * 1e-9
+    return sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
 
 
 def _groups(datas: list[bytes]) -> dict[int, list[int]]:
@@ -304,10 +305,10 @@ def _same_prefix(joined: bytes, n: int, stride: int, start: int, stop: int) -> n
 
 
 def decode_imu(topic: Topic) -> dict[str, np.ndarray]:
-    """sensor_msgs/Imu -> ``t`` (s, header stamp), ``linear_acceleration`` (n, 3) m/s²,
+    """sensor_msgs/Imu -> ``t`` (s, header stamp), ``stamp_ns`` (int), ``linear_acceleration`` (n, 3) m/s²,
     ``angular_velocity`` (n, 3) rad/s; sorted by stamp."""
     n = len(topic)
-    t = np.empty(n)
+    t = np.empty(n, dtype=np.int64)
     lin = np.empty((n, 3))
     ang = np.empty((n, 3))
     for length, idx in _groups(topic.data).items():
@@ -326,12 +327,12 @@ def decode_imu(topic: Topic) -> dict[str, np.ndarray]:
         for k in np.flatnonzero(~ok):
             msg = jazzy_typestore().deserialize_cdr(topic.data[idx[k]], "sensor_msgs/msg/Imu")
             i = idx[k]
-            t[i] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            t[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             la, av = msg.linear_acceleration, msg.angular_velocity
             lin[i] = (la.x, la.y, la.z)
             ang[i] = (av.x, av.y, av.z)
     order = np.argsort(t, kind="stable")
-    return {"t": t[order], "linear_acceleration": lin[order], "angular_velocity": ang[order]}
+    return {"t": t[order] * 1e-9, "stamp_ns": t[order], "linear_acceleration": lin[order], "angular_velocity": ang[order]}
 
 
 def _joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int]]]:
@@ -361,7 +362,7 @@ def _joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int
 
 
 def decode_joint_state(topic: Topic) -> dict:
-    """sensor_msgs/JointState -> ``names`` (list), ``t`` (s), ``position``/``velocity``/``effort``
+    """sensor_msgs/JointState -> ``names`` (list), ``t`` (s), ``stamp_ns``, ``position``/``velocity``/``effort``
     (n, len(names)) with NaN where a message carried no value; sorted by stamp.
 
     The names of the first message define the columns; a message with other names is an error
@@ -369,10 +370,10 @@ def decode_joint_state(topic: Topic) -> dict:
     """
     n = len(topic)
     if n == 0:
-        return {"names": [], "t": np.empty(0), "position": np.empty((0, 0)),
+        return {"names": [], "t": np.empty(0), "stamp_ns": np.empty(0, dtype=np.int64), "position": np.empty((0, 0)),
                 "velocity": np.empty((0, 0)), "effort": np.empty((0, 0))}
     names = None
-    t = np.empty(n)
+    t = np.empty(n, dtype=np.int64)
     out = None
     for length, idx in _groups(topic.data).items():
         first = topic.data[idx[0]]
@@ -404,12 +405,12 @@ def decode_joint_state(topic: Topic) -> dict:
                 out = {k2: np.full((n, len(names)), np.nan) for k2 in ("position", "velocity", "effort")}
             if list(msg.name) != names:
                 raise BagError(f"{topic.name}: joint names changed from {names} to {list(msg.name)}")
-            t[i] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            t[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             for key in ("position", "velocity", "effort"):
                 vals = np.asarray(getattr(msg, key), dtype=float)
                 out[key][i] = vals if len(vals) == len(names) else np.nan
     order = np.argsort(t, kind="stable")
-    res = {"names": names, "t": t[order]}
+    res = {"names": names, "t": t[order] * 1e-9, "stamp_ns": t[order]}
     res.update({k: v[order] for k, v in out.items()})
     return res
 
