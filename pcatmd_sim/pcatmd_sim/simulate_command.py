@@ -73,9 +73,24 @@ def resolve_gains(specimen: Specimen, spec: str | None) -> tuple[PhaseGains, str
     return load_gains(path), f"file {spec}"
 
 
-def resolve_lqr(specimen: Specimen, gains: PhaseGains) -> tuple[np.ndarray, str]:
+_LQR_CACHE: dict[tuple, tuple[np.ndarray, str]] = {}
+
+
+def resolve_lqr(specimen: Specimen, gains: PhaseGains, key: tuple | None = None) -> tuple[np.ndarray, str]:
     """K of the LQR baseline (u = -K z_s): ``pcatmd_control.lqr.matched_lqr`` when present,
-    otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in)."""
+    otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in).
+
+    The matched design takes seconds (a bisection on H2 norms), so it is kept per ``key``
+    (config file, its mtime, the gains) for repeated runs in one process."""
+    if key is not None and key in _LQR_CACHE:
+        return _LQR_CACHE[key]
+    out = _resolve_lqr(specimen, gains)
+    if key is not None:
+        _LQR_CACHE[key] = out
+    return out
+
+
+def _resolve_lqr(specimen: Specimen, gains: PhaseGains) -> tuple[np.ndarray, str]:
     try:
         from pcatmd_control.lqr import matched_lqr
 
@@ -225,7 +240,8 @@ def run(args: argparse.Namespace) -> int:
         raise PcatmdError(f"--noise-std: must be >= 0 m/s², got {args.noise_std}")
     if not args.force_limit > 0:
         raise PcatmdError(f"--force-limit: must be > 0 N, got {args.force_limit}")
-    specimen = load_specimen(args.config or default_config_path())
+    config = Path(args.config or default_config_path())
+    specimen = load_specimen(config)
     if args.record == "all":
         from .ground_motions import PAPER_CASES
 
@@ -238,13 +254,14 @@ def run(args: argparse.Namespace) -> int:
     records = [load_input(specimen, name, pga) for name, pga in names]
     gains, gains_src = resolve_gains(specimen, args.gains)
     _check_stable(specimen, gains)
-    K, lqr_src = resolve_lqr(specimen, gains)
+    K, lqr_src = resolve_lqr(specimen, gains, (str(config.resolve()), config.stat().st_mtime, gains))
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
     print(f"gains: Ga = {gains.Ga:.4f} N·s/m, ga = {gains.ga:.4f} s ({gains_src}); LQR: {lqr_src}", file=log)
     print(f"noise: {'off' if seed is None else f'seed {seed}, σ = {args.noise_std:.4f} m/s²'}", file=log)
 
     rows, objs = [], []
+    all_plots: list[str] = []
     progress = None
     if len(names) > 1:
         from .progress import Progress
@@ -270,14 +287,16 @@ def run(args: argparse.Namespace) -> int:
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
         }))
+        all_plots += plots
         if progress:
             progress.advance(name)
-        if plots and not args.json:
-            print("plots: " + ", ".join(plots), file=log)
     if progress:
         progress.__exit__()
     if args.json:
         print(json.dumps(objs, indent=2))
     else:
         print(format_table(rows))
+        if all_plots:
+            print("\nplots written:")
+            print("\n".join(f"  {p}" for p in all_plots))
     return 0
