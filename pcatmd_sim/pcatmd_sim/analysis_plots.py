@@ -1,0 +1,117 @@
+"""PNG plots of an evaluation read from bags (the paper's Figs. 15, 17/19, 18, 20a)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .bag_analysis import Evaluation
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
+    """Write the plots of one record into ``out_dir``; returns the paths written.
+
+    - ``roof_accel.png``: roof absolute acceleration with and without control (Figs. 17/19);
+    - ``stroke_force.png``: ATMD stroke (cm) and control force (N) (Fig. 18);
+    - ``hysteresis.png``: force vs stroke loop (Fig. 20a);
+    - ``velocity_tracking.png``: reference vs measured slider velocity, servo-velocity runs (Fig. 15).
+    """
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sub = f" (substitute for {ev.substitute_for})" if ev.substitute_for else ""
+    title = f"{ev.record} at {ev.pga_gal:g} gal{sub} — from bags"
+    ctrl_case = "pca_atmd" if "pca_atmd" in ev.runs else "passive"
+    unc, ctrl = ev.runs["uncontrolled"].response, ev.runs[ctrl_case].response
+    label = {"pca_atmd": "PCA-ATMD", "passive": "passive TMD"}[ctrl_case]
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(9, 3.4), layout="constrained")
+    ax.plot(unc.t, unc.roof_abs_accel, color="0.55", lw=0.8, label="w/o control")
+    ax.plot(ctrl.t, ctrl.roof_abs_accel, color="tab:red", lw=0.9, label=label)
+    ax.set(xlabel="time (s)", ylabel="roof absolute acceleration (m/s²)", title=title)
+    ax.title.set_fontsize(9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    paths.append(out / "roof_accel.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    run = ev.runs[ctrl_case]
+    applied = run.applied_force
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
+    a1.plot(ctrl.t, ctrl.stroke * 100, color="tab:red", lw=0.8)
+    a1.set(ylabel="stroke (cm)", title=title)
+    a1.title.set_fontsize(9)
+    a2.plot(ctrl.t, ctrl.force, color="tab:blue", lw=0.8, label="command u")
+    if applied is not None and np.any(np.isfinite(applied)):
+        a2.plot(ctrl.t, applied, color="tab:orange", lw=0.6, alpha=0.8, label="applied (joint_states)")
+    a2.set(xlabel="time (s)", ylabel="force (N)")
+    a2.legend(fontsize=8, loc="upper right")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    paths.append(out / "stroke_force.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4.5), layout="constrained")
+    force = applied if applied is not None and np.all(np.isfinite(applied)) else ctrl.force
+    ax.plot(ctrl.stroke * 100, force, color="tab:purple", lw=0.6)
+    ax.set(xlabel="stroke (cm)", ylabel="force (N)", title=f"hysteresis loop — {ev.record}")
+    ax.title.set_fontsize(9)
+    ax.grid(alpha=0.3)
+    paths.append(out / "hysteresis.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    vref = run.velocity_reference
+    if vref is not None and run.metadata.get("actuator") == "servo_velocity":
+        t_ref, v_ref = vref
+        err = v_ref - np.interp(t_ref, ctrl.t, ctrl.rel_velocity)
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
+        a1.plot(t_ref, v_ref, color="tab:blue", lw=0.8, label="reference v_ref")
+        a1.plot(ctrl.t, ctrl.rel_velocity, color="tab:red", lw=0.6, label="measured")
+        a1.set(ylabel="slider velocity (m/s)", title=title)
+        a1.title.set_fontsize(9)
+        a1.legend(fontsize=8, loc="upper right")
+        a2.plot(t_ref, err, color="0.3", lw=0.6)
+        a2.set(xlabel="time (s)", ylabel=f"error (m/s), max {np.max(np.abs(err)):.4f}")
+        for a in (a1, a2):
+            a.grid(alpha=0.3)
+        paths.append(out / "velocity_tracking.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+def plot_summary(evaluations: list[Evaluation], out_dir: str | Path) -> Path | None:
+    """``rl_summary.png``: RL1 and RL2 per record (bars), for a campaign of several records."""
+    if not evaluations:
+        return None
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = [ev.record for ev in evaluations]
+    case = lambda ev: ev.metrics.get("pca_atmd") or ev.metrics["passive"]  # noqa: E731
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(names) + 2), 3.6), layout="constrained")
+    ax.bar(x - 0.2, [case(ev).RL1_pct for ev in evaluations], 0.4, label="RL1 (peak, Eq. 19)")
+    ax.bar(x + 0.2, [case(ev).RL2_pct for ev in evaluations], 0.4, label="RL2 (L2 norm, Eq. 20)")
+    ax.set_xticks(x, names, rotation=20)
+    ax.set(ylabel="reduction (%)", title="roof absolute acceleration reduction — from bags")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    path = out / "rl_summary.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

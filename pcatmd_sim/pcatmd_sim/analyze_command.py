@@ -1,0 +1,78 @@
+"""``pcatmd analyze PATH [PATH ...] [--csv | --json] [--out DIR]`` -- experiment bags -> Table 5.
+
+Each PATH is a bag directory or a folder searched recursively for bags. Every controlled run is
+paired with the uncontrolled run of the same record and PGA (from the run metadata in the bag).
+A bag that cannot be used (empty, truncated beyond recovery, foreign topics, no partner) is one
+line on stderr; the rest is still analysed. Nothing usable at all -> exit 2 with that line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pcatmd_control.errors import PcatmdError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("analyze", help="post-process experiment bags into RL1/RL2 tables and plots")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="bag directories, or folders holding bags")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--csv", action="store_true", help="print CSV (one line per record and case)")
+    fmt.add_argument("--json", action="store_true",
+                     help="print JSON (the fields of `pcatmd simulate --json`)")
+    p.add_argument("--out", metavar="DIR", help="write PNG plots to DIR/<record>/ (and rl_summary.png)")
+    p.set_defaults(func=run)
+
+
+def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "text",
+           stream=None, err_stream=None) -> tuple[list, list[str]]:
+    """Analyse ``paths``, print the table/CSV/JSON to ``stream`` and problems to ``err_stream``."""
+    from .bag_analysis import analyze_paths, format_csv, format_table
+
+    stream = stream or sys.stdout
+    err_stream = err_stream or sys.stderr
+    evaluations, problems = analyze_paths(list(paths))
+    # Each problem is one line; with nothing to analyse the last one is the command's error line.
+    shown = problems if evaluations else problems[:-1]
+    for line in shown:
+        print(f"pcatmd analyze: {line}", file=err_stream)
+    if not evaluations:
+        raise PcatmdError(problems[-1] if problems else "no controlled/uncontrolled pair of runs found")
+    plots: dict[str, list[str]] = {}
+    if out is not None:
+        from .analysis_plots import plot_evaluation, plot_summary
+
+        for ev in evaluations:
+            name = f"{ev.record}_{ev.pga_gal:g}gal"
+            plots[name] = [str(p) for p in plot_evaluation(ev, Path(out) / name)]
+        if len(evaluations) > 1:
+            summary = plot_summary(evaluations, out)
+            plots["summary"] = [str(summary)]
+    if fmt == "json":
+        objs = []
+        for ev in evaluations:
+            obj = ev.as_json()
+            obj["plots"] = plots.get(f"{ev.record}_{ev.pga_gal:g}gal", [])
+            objs.append(obj)
+        print(json.dumps(objs, indent=2), file=stream)
+    elif fmt == "csv":
+        print(format_csv(evaluations), end="", file=stream)
+    else:
+        print(format_table(evaluations), file=stream)
+        for ev in evaluations:
+            for w in ev.warnings:
+                print(f"  warning ({ev.record}): {w}", file=stream)
+            bags = ", ".join(f"{c}={r.path}" for c, r in ev.runs.items())
+            print(f"  bags ({ev.record}): {bags}", file=stream)
+        for name, ps in plots.items():
+            print(f"  plots ({name}): " + ", ".join(ps), file=stream)
+    return evaluations, problems
+
+
+def run(args: argparse.Namespace) -> int:
+    fmt = "json" if args.json else "csv" if args.csv else "text"
+    _, problems = report(args.paths, args.out, fmt)
+    return 1 if problems else 0
