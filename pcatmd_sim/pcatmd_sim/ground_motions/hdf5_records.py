@@ -22,7 +22,6 @@ from __future__ import annotations
 import importlib.util
 import re
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -102,18 +101,6 @@ class Hdf5Record:
     @property
     def accel_si(self) -> np.ndarray:
         return self.accel_g * G
-
-
-@lru_cache(maxsize=8)
-def catalogue(set_name: str) -> tuple[tuple[dict, ...], tuple[dict, ...]]:
-    """(records rows, groundmotions rows) of a FEMA P695 set."""
-    path = set_path(set_name)
-    h5py = _h5py()
-    try:
-        with h5py.File(path, "r") as h5:
-            return tuple(_table_rows(h5, "records", path)), tuple(_table_rows(h5, "groundmotions", path))
-    except OSError as err:
-        raise RecordError(f"{path.name}: cannot read HDF5 file ({err})") from None
 
 
 def set_path(set_name: str) -> Path:
