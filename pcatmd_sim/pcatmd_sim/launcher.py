@@ -1,0 +1,337 @@
+"""Start the pcatmd node set, one process per node, run one record, and stop everything cleanly.
+
+Each node is started as
+
+* ``ros2 run PKG EXE --ros-args --params-file config/<specimen>.yaml --params-file <run>.yaml
+  -r __ns:=<namespace>`` when the ROS 2 CLI is installed (``shutil.which("ros2")``);
+* otherwise the same installed executable, ``<get_package_prefix(PKG)>/lib/PKG/EXE``, run with
+  ``sys.executable`` so the venv's Python is used;
+* or, with ``mode="modules"``, ``sys.executable -m <pkg>.nodes.<exe>`` (a source checkout whose
+  installed copy may be older; tests use this).
+
+The plant waits (with a deadline) until the graph is connected -- the subscriber counts it needs,
+plus a handshake on sample 0 -- then plays the record and exits; the launcher then stops the other
+processes: SIGINT, then SIGTERM, then SIGKILL, each with a deadline. Ctrl-C (SIGINT) or SIGTERM on
+the launcher stops every child the same way before it returns: no orphans, no wait without a
+deadline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from pcatmd_control.errors import PcatmdError
+
+MODES = ("installed", "modules")
+RECORDER_MODULE = "pcatmd_sim.nodes.bag_recorder_node"
+
+
+class LaunchError(PcatmdError):
+    """A node did not start, the graph did not connect, or a run did not finish in time."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node process: package, executable (= module ``<package>.nodes.<executable>``) and its
+    run-specific parameters (on top of the specimen params file)."""
+
+    package: str
+    executable: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def recorder_available() -> bool:
+    try:
+        return importlib.util.find_spec(RECORDER_MODULE) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def child_env() -> dict[str, str]:
+    """The children's environment: this one, DDS on loopback (REFERENCE §5), our source tree on
+    PYTHONPATH when running modules, and the ament index pointing at the venv."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    prefix = sys.prefix
+    amp = env.get("AMENT_PREFIX_PATH", "")
+    if prefix not in amp.split(":"):
+        env["AMENT_PREFIX_PATH"] = f"{prefix}:{amp}" if amp else prefix
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+class Launcher:
+    """Owns the node processes of one run.
+
+    Args:
+        params_file: the specimen ``--params-file`` (``config/paper_specimen.yaml``).
+        namespace: topic namespace and ROS namespace of every node (unique per run in tests).
+        mode: ``installed`` (``ros2 run`` or the installed executable) or ``modules``.
+        run_dir: where run-specific params files and node logs go.
+    """
+
+    def __init__(self, params_file: str | Path, namespace: str = "/pcatmd", mode: str = "installed",
+                 run_dir: str | Path | None = None) -> None:
+        if mode not in MODES:
+            raise LaunchError(f"launch mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        self.params_file = Path(params_file).resolve()
+        if not self.params_file.is_file():
+            raise LaunchError(f"{self.params_file}: no such params file")
+        self.namespace = namespace if namespace.startswith("/") else "/" + namespace
+        self.mode = mode
+        self.run_dir = Path(run_dir) if run_dir else Path(tempfile.mkdtemp(prefix="pcatmd_run_"))
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, Any] = {}
+        self.env = child_env()
+
+    # --- commands -------------------------------------------------------------------------
+    def command(self, spec: NodeSpec) -> list[str]:
+        run_params = self.run_dir / f"{spec.executable}.params.yaml"
+        params = {"namespace": self.namespace, **spec.params}
+        run_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=True))
+        ros_args = ["--ros-args", "--params-file", str(self.params_file), "--params-file", str(run_params),
+                    "-r", f"__ns:={self.namespace}"]
+        if self.mode == "modules":
+            return [sys.executable, "-m", f"{spec.package}.nodes.{spec.executable}", *ros_args]
+        ros2 = shutil.which("ros2")
+        if ros2:
+            return [ros2, "run", spec.package, spec.executable, *ros_args]
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+        try:
+            exe = Path(get_package_prefix(spec.package)) / "lib" / spec.package / spec.executable
+        except PackageNotFoundError:
+            raise LaunchError(f"{spec.package}: not installed in the ament index (AMENT_PREFIX_PATH="
+                              f"{self.env.get('AMENT_PREFIX_PATH', '')}); run scripts/bootstrap") from None
+        if not exe.is_file():
+            raise LaunchError(f"{exe}: node executable not installed; run scripts/bootstrap")
+        return [sys.executable, str(exe), *ros_args]
+
+    def start(self, spec: NodeSpec) -> subprocess.Popen:
+        cmd = self.command(spec)
+        log = open(self.run_dir / f"{spec.executable}.log", "wb")  # noqa: SIM115 - closed in stop_all
+        self._logs[spec.executable] = log
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.procs[spec.executable] = proc
+        return proc
+
+    def log_tail(self, executable: str, lines: int = 15) -> str:
+        p = self.run_dir / f"{executable}.log"
+        if not p.is_file():
+            return ""
+        return "\n".join(p.read_text(errors="replace").splitlines()[-lines:])
+
+    # --- stopping -------------------------------------------------------------------------
+    def stop(self, executable: str, sigint_s: float = 5.0, sigterm_s: float = 3.0,
+             interrupted: bool = False) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL, each with a deadline. Returns the exit code.
+
+        A second SIGINT is never sent: rclpy restores the default handler while it shuts down,
+        and a repeated Ctrl-C would then kill the node half-way through its cleanup."""
+        proc = self.procs.get(executable)
+        if proc is None:
+            return None
+        stages = ((signal.SIGINT, sigint_s), (signal.SIGTERM, sigterm_s), (signal.SIGKILL, 5.0))
+        for i, (sig, wait) in enumerate(stages):
+            if proc.poll() is not None:
+                break
+            if not (i == 0 and interrupted):
+                try:
+                    proc.send_signal(sig)
+                except ProcessLookupError:
+                    break
+            try:
+                proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return proc.poll()
+
+    def kill(self, executable: str) -> None:
+        """SIGKILL one node (tests: a controller crash)."""
+        proc = self.procs.get(executable)
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5.0)
+
+    def stop_all(self) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        # Interrupt everyone first so they shut down in parallel, then escalate one by one.
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGINT)
+        for name in list(self.procs):
+            codes[name] = self.stop(name, interrupted=True)
+        for log in self._logs.values():
+            log.close()
+        self._logs.clear()
+        return codes
+
+    def __enter__(self) -> Launcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _raise_interrupt(signum, frame):
+    raise _Interrupted(signal.Signals(signum).name)
+
+
+def wait_for_exit(proc: subprocess.Popen, timeout_s: float) -> int | None:
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def graph_nodes(case: str, actuator: str, recorder: bool) -> list[tuple[str, str]]:
+    """(package, executable) of the nodes a case needs besides the plant."""
+    nodes = []
+    if case == "pca_atmd":
+        nodes += [("pcatmd_control", "filter_node"), ("pcatmd_control", "phase_controller_node")]
+        if actuator == "servo_velocity":
+            nodes.append(("pcatmd_control", "velocity_predictor_node"))
+    if recorder:
+        nodes.append(("pcatmd_sim", "bag_recorder_node"))
+    return nodes
+
+
+def wait_list(case: str, actuator: str, recorder: bool, floor: int) -> list[str]:
+    """``wait_subscribers`` for the plant: who must be listening before sample 0."""
+    rec = int(recorder)
+    if case != "pca_atmd":
+        return [f"ground/acceleration:{rec}"] if rec else []
+    pred = int(actuator == "servo_velocity")
+    out = [f"floor{floor}/acceleration:{1 + pred + rec}", f"atmd/joint_states:{1 + pred + rec}"]
+    if rec:
+        out.append(f"ground/acceleration:{rec}")
+    return out
+
+
+RECORDED_TOPICS = ("ground/acceleration", "floor{j}/acceleration", "floor{j}/acceleration/filtered",
+                   "atmd/joint_states", "atmd/force_command", "atmd/velocity_reference",
+                   "structure/response", "experiment/events")
+
+
+def run_graph(
+    *,
+    params_file: str | Path,
+    ground_accel: np.ndarray,
+    case: str,
+    actuator: str = "force",
+    clock: str = "lockstep",
+    gains: tuple[float, float] | None = None,
+    noise_seed: int | None = None,
+    noise_std: float | None = None,
+    friction: bool = False,
+    quantize: bool = False,
+    force_limit_n: float | None = None,
+    bag: str | Path | None = None,
+    metadata_json: str = "",
+    storage_id: str = "mcap",
+    namespace: str | None = None,
+    mode: str = "installed",
+    run_dir: str | Path | None = None,
+    command_timeout_s: float | None = None,
+    floor: int = 3,
+    plant_params: dict[str, Any] | None = None,
+    timeout_s: float | None = None,
+) -> dict[str, Any]:
+    """Run one case of one record through the node graph and return the plant's measured result
+    (the arrays of its ``result_file`` plus ``meta``) and ``bag`` (path or None)."""
+    namespace = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
+    launcher = Launcher(params_file, namespace, mode, run_dir)
+    record_file = launcher.run_dir / f"{case}.record.npy"
+    np.save(record_file, np.asarray(ground_accel, dtype=float))
+    result_file = launcher.run_dir / f"{case}.result.npz"
+    if result_file.exists():
+        result_file.unlink()
+    recorder = bag is not None and recorder_available()
+    plant = {"case": case, "actuator": actuator, "clock": clock, "record_file": str(record_file),
+             "result_file": str(result_file), "noise_seed": -1 if noise_seed is None else int(noise_seed),
+             "friction": bool(friction), "quantize": bool(quantize),
+             "wait_subscribers": wait_list(case, actuator, recorder, floor) or [""]}
+    if noise_std is not None:
+        plant["noise_std"] = float(noise_std)
+    if command_timeout_s is not None:
+        plant["command_timeout_s"] = float(command_timeout_s)
+    plant.update(plant_params or {})
+    ctrl: dict[str, Any] = {}
+    if gains is not None:
+        ctrl["gains.Ga"], ctrl["gains.ga"] = float(gains[0]), float(gains[1])
+    if force_limit_n is not None:
+        ctrl["force_limit_n"] = float(force_limit_n)
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    in_main = _is_main_thread()
+    try:
+        if in_main:
+            for s in old:
+                signal.signal(s, _raise_interrupt)
+        for pkg, exe in graph_nodes(case, actuator, recorder):
+            params: dict[str, Any] = dict(ctrl) if exe in ("phase_controller_node",) else {}
+            if gains is not None:
+                params.setdefault("gains.Ga", float(gains[0]))
+                params.setdefault("gains.ga", float(gains[1]))
+            if exe == "bag_recorder_node":
+                Path(bag).parent.mkdir(parents=True, exist_ok=True)  # type: ignore[arg-type]
+                params = {"output": str(bag), "storage_id": storage_id, "metadata_json": metadata_json,
+                          "topics": [f"{namespace}/{t.format(j=floor)}" for t in RECORDED_TOPICS]
+                          + ["/diagnostics"]}
+            launcher.start(NodeSpec(pkg, exe, params))
+        proc = launcher.start(NodeSpec("pcatmd_sim", "plant_node", plant))
+        n = len(ground_accel)
+        dt = 0.005
+        limit = timeout_s or (60.0 + 3.0 * n * dt)
+        code = wait_for_exit(proc, limit)
+        if code is None:
+            raise LaunchError(f"plant_node: run did not finish within {limit:.0f} s (logs in {launcher.run_dir})")
+        if code != 0 or not result_file.is_file():
+            raise LaunchError(f"plant_node: exited with code {code}: {launcher.log_tail('plant_node', 5)}")
+        codes = launcher.stop_all()
+        out = load_result(result_file)
+        out["bag"] = str(bag) if recorder else None
+        out["exit_codes"] = codes
+        out["run_dir"] = str(launcher.run_dir)
+        return out
+    except _Interrupted as err:
+        launcher.stop_all()
+        raise KeyboardInterrupt(str(err)) from None
+    finally:
+        launcher.stop_all()
+        if in_main:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
+def _is_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def load_result(path: str | Path) -> dict[str, Any]:
+    """The plant's ``result_file``: arrays by name plus ``meta`` (dict)."""
+    with np.load(path, allow_pickle=False) as z:
+        out: dict[str, Any] = {k: z[k] for k in z.files if k != "meta"}
+        out["meta"] = json.loads(str(z["meta"]))
+    return out
