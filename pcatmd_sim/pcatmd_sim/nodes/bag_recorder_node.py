@@ -32,6 +32,7 @@ import time
 
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, spin_node
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -109,6 +110,7 @@ class BagRecorderNode(PcatmdNode):
 
         self.bag = BagWriter(self.output, storage, flush_s).open()
         self.received: dict[str, int] = {}
+        self.written: dict[str, int] = {}  # received messages written (the recorder's own events excluded)
         self.write_errors: dict[str, int] = {}
         self._subs: dict[str, object] = {}
         self.closed = False
@@ -134,7 +136,10 @@ class BagRecorderNode(PcatmdNode):
     def _string_array(self, name: str, default: list[str]) -> list[str]:
         if not self.has_parameter(name):
             self.declare_parameter(name, default or Parameter.Type.STRING_ARRAY)
-        value = self.get_parameter(name).value
+        try:
+            value = self.get_parameter(name).value
+        except ParameterUninitializedException:  # declared by type only (empty default)
+            value = None
         if value is None:
             return list(default)
         if isinstance(value, str):  # `-p topics:=/a` gives a string
@@ -157,6 +162,7 @@ class BagRecorderNode(PcatmdNode):
         cls = msg_class(msgtype)
         self.bag.add_topic(name, msgtype)
         self.received.setdefault(name, 0)
+        self.written.setdefault(name, 0)
         self.write_errors.setdefault(name, 0)
         is_events = name == self.events_topic
 
@@ -172,6 +178,7 @@ class BagRecorderNode(PcatmdNode):
                 if self.write_errors[name] == 1:
                     self.get_logger().error(f"{name}: write failed: {err}")
                 return
+            self.written[name] += 1
             if is_events and self.stop_on_run_end and (b"run_finished" in data or b"run_aborted" in data):
                 self.finished = True
 
@@ -194,13 +201,12 @@ class BagRecorderNode(PcatmdNode):
 
     # -- health -------------------------------------------------------------------------
     def loss(self) -> dict[str, int]:
-        return {n: self.received[n] - self.bag.counts.get(n, 0) for n in self.received
-                if self.received[n] != self.bag.counts.get(n, 0)}
+        return {n: r - self.written[n] for n, r in self.received.items() if r != self.written[n]}
 
     def _beat(self) -> None:
         lost = self.loss()
         self.health.update(
-            received=sum(self.received.values()), written=sum(self.bag.counts.values()),
+            received=sum(self.received.values()), written=sum(self.written.values()),
             flushes=self.bag.flushes, waiting_for=[n for n in self.types if n not in self._subs],
             lost=lost)
         if lost:
@@ -218,7 +224,7 @@ class BagRecorderNode(PcatmdNode):
             return
         self.closed = True
         lost = self.loss()
-        counts = {n: {"received": r, "written": self.bag.counts.get(n, 0)} for n, r in self.received.items()}
+        counts = {n: {"received": r, "written": self.written[n]} for n, r in self.received.items()}
         try:
             if self.events_topic not in self.bag.topics:
                 self.bag.add_topic(self.events_topic, "std_msgs/msg/String")
@@ -229,8 +235,9 @@ class BagRecorderNode(PcatmdNode):
                 "recorder_stopped", self.run_id, source="bag_recorder", details={"counts": counts})))
         finally:
             self.bag.close()
-        total_r, total_w = sum(self.received.values()), sum(self.bag.counts.values())
-        line = f"bag {self.output} closed: {total_w} messages written, {total_r} received"
+        total_r, total_w = sum(self.received.values()), sum(self.written.values())
+        line = (f"bag {self.output} closed: {total_r} messages received, {total_w} written "
+                f"(+{sum(self.bag.counts.values()) - total_w} recorder events)")
         print(line + (f"; LOST {lost}" if lost else "; no loss"), file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:

@@ -1,0 +1,203 @@
+"""The real bag_recorder_node as a subprocess: messages from an rclpy publisher end up in a bag that
+rosbags AnyReader reads back (counts, types, stamps); SIGINT and SIGTERM close it cleanly; after
+SIGKILL the bag is readable up to its last flush and the analysis says from when data may be missing.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from pcatmd_sim.bag_analysis import analyze_paths, load_run
+from pcatmd_sim.bag_reader import decode_imu, decode_joint_state, load_bag
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+from pcatmd_msgs_json import decode, encode, event, run_metadata
+
+REPO = Path(__file__).resolve().parents[1]
+SRC = os.pathsep.join(str(REPO / p) for p in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"))
+DT = 0.005
+N = 300
+QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2000)
+
+
+def _metadata(case: str = "pca_atmd", run_id: str = "rec-test") -> dict:
+    return run_metadata(run_id=run_id, specimen_name="paper", specimen_parameters={}, record_key="el_centro",
+                        substitute_for=None, provenance=None, pga_gal=65.0, case=case,
+                        gains={"Ga": 420.7233, "ga": 0.9026} if case != "uncontrolled" else None,
+                        filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=DT)
+
+
+@pytest.fixture(scope="module")
+def ros():
+    rclpy.init()
+    node = rclpy.create_node(f"recorder_test_{uuid.uuid4().hex[:8]}")
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+class Rig:
+    """A recorder subprocess on a unique namespace plus the test's publishers."""
+
+    def __init__(self, node, tmp_path: Path, flush_s: float = 0.2, storage: str = "mcap") -> None:
+        self.node = node
+        self.ns = f"/pcatmd_test_{uuid.uuid4().hex[:10]}"
+        self.out = tmp_path / "bag"
+        self.topics = [f"{self.ns}/ground/acceleration", f"{self.ns}/structure/response",
+                       f"{self.ns}/experiment/events"]
+        params = tmp_path / "recorder.yaml"
+        params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+            "output": str(self.out), "namespace": self.ns, "topics": self.topics, "storage_id": storage,
+            "metadata_json": encode(_metadata()), "flush_interval_s": flush_s}}}))
+        env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "pcatmd_sim.nodes.bag_recorder_node", "--ros-args",
+             "--params-file", str(params)],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.imu = node.create_publisher(Imu, self.topics[0], QOS)
+        self.resp = node.create_publisher(JointState, self.topics[1], QOS)
+        self.events = node.create_publisher(String, self.topics[2], QOS)
+        self.received = -1
+        self.diag = node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        deadline = time.monotonic() + 30
+        while any(p.get_subscription_count() < 1 for p in (self.imu, self.resp, self.events)):
+            assert self.proc.poll() is None, self.proc.communicate()[1]
+            assert time.monotonic() < deadline, "recorder did not subscribe within 30 s"
+            rclpy.spin_once(node, timeout_sec=0.05)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if values.get("output") == str(self.out):
+                self.received = int(values.get("received", -1))
+
+    def publish(self, k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            ns = round(k * DT * 1e9)
+            imu = Imu()
+            imu.header.stamp.sec, imu.header.stamp.nanosec = ns // 10**9, ns % 10**9
+            imu.linear_acceleration.x = float(np.sin(0.05 * k))
+            self.imu.publish(imu)
+            js = JointState()
+            js.header.stamp = imu.header.stamp
+            js.name = ["floor1", "floor2", "floor3", "atmd3"]
+            a = float(np.sin(0.05 * k))
+            js.position = [0.001 * a, 0.002 * a, 0.003 * a, 0.003 * a + 0.01 * np.cos(0.05 * k)]
+            js.velocity = [0.0, 0.0, 0.0, 0.0]
+            js.effort = [a, 2 * a, 3 * a, 0.0]
+            self.resp.publish(js)
+
+    def wait_received(self, count: int, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while self.received < count:
+            assert time.monotonic() < deadline, f"recorder got {self.received} of {count} in {timeout} s"
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def stop(self, sig: int, timeout: float = 30.0) -> tuple[int, str]:
+        self.proc.send_signal(sig)
+        try:
+            _, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+        finally:
+            for ent in (self.imu, self.resp, self.events):
+                self.node.destroy_publisher(ent)
+            self.node.destroy_subscription(self.diag)
+        return self.proc.returncode, err
+
+
+@pytest.mark.parametrize(("sig", "storage"), [(signal.SIGINT, "mcap"), (signal.SIGTERM, "sqlite3")])
+def test_recorded_bag_reads_back_with_counts_types_and_stamps(ros, tmp_path, sig, storage):
+    rig = Rig(ros, tmp_path, storage=storage)
+    t_before = time.time_ns()
+    rig.publish(0, N)
+    done = String()
+    done.data = event("run_finished", "rec-test", sim_time_s=(N - 1) * DT)
+    rig.events.publish(done)
+    rig.wait_received(2 * N + 1)
+    t_after = time.time_ns()
+    rc, err = rig.stop(sig)
+    assert rc == 0, err
+    assert "no loss" in err
+    assert (rig.out / "metadata.yaml").is_file()  # closed cleanly
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([rig.out], default_typestore=ts) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns[rig.topics[0]].msgtype == "sensor_msgs/msg/Imu"
+        assert conns[rig.topics[1]].msgtype == "sensor_msgs/msg/JointState"
+        assert conns[rig.topics[0]].msgcount == N and conns[rig.topics[1]].msgcount == N
+        stamps, times, events = [], [], []
+        for conn, t_ns, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == rig.topics[1]:
+                stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                times.append(t_ns)
+            elif conn.topic == rig.topics[2]:
+                events.append(decode(msg.data))
+    np.testing.assert_array_equal(stamps, [round(k * DT * 1e9) for k in range(N)])
+    assert t_before <= times[0] and times[-1] <= t_after and np.all(np.diff(times) >= 0)
+    kinds = [e.get("event", e["schema"]) for e in events]
+    assert kinds == ["pcatmd/run_metadata", "run_finished", "recorder_stopped"]
+    assert events[-1]["details"]["counts"][rig.topics[1]] == {"received": N, "written": N}
+    bag = load_bag(rig.out)
+    assert bag.complete and decode(bag.custom_data["pcatmd.run_metadata"])["run_id"] == "rec-test"
+    imu = decode_imu(bag.topics[rig.topics[0]])
+    np.testing.assert_array_equal(imu["linear_acceleration"][:, 0], np.sin(0.05 * np.arange(N)))
+
+
+def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
+    from pcatmd_sim.bag_synth import write_response_bag
+
+    rig = Rig(ros, tmp_path, flush_s=0.2)
+    rig.publish(0, N)
+    rig.wait_received(2 * N)
+    time.sleep(0.8)  # > flush_interval_s: the first N samples are durable now
+    rig.publish(N, N + 100)
+    rc, _ = rig.stop(signal.SIGKILL)
+    assert rc == -signal.SIGKILL
+    assert not (rig.out / "metadata.yaml").exists()
+    bag = load_bag(rig.out)
+    assert not bag.complete
+    n = len(decode_joint_state(bag.topics[rig.topics[1]])["t"])
+    assert N <= n <= N + 100
+    run = load_run(rig.out)
+    assert any("bag was not closed cleanly; data after t=" in w for w in run.warnings), run.warnings
+    # ... and the analysis still evaluates what is there against an uncontrolled partner
+    unc = run.response
+    write_response_bag(tmp_path / "unc", type(unc)(**{**vars(unc), "case": "uncontrolled"}),
+                       _metadata("uncontrolled", "unc"), namespace=rig.ns)
+    evaluations, problems = analyze_paths([rig.out, tmp_path / "unc"])
+    assert problems == [] and len(evaluations) == 1
+    assert any("not closed cleanly" in w for w in evaluations[0].warnings)
+    assert evaluations[0].metrics["pca_atmd"].RL1_pct == pytest.approx(0.0, abs=1e-9)  # same signal
+
+
+def test_recorder_refuses_an_existing_nonempty_output(tmp_path):
+    out = tmp_path / "bag"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    env = dict(os.environ, PYTHONPATH=SRC)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pcatmd_sim.nodes.bag_recorder_node", "--ros-args", "-p", f"output:={out}"],
+        env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "exists and is not empty" in lines[0], proc.stderr
