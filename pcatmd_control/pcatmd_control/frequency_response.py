@@ -27,7 +27,7 @@ from scipy.optimize import minimize_scalar
 
 from .complete_model import PhaseGains
 from .specimen import Specimen
-from .state_space import bare_frame_model
+from .state_space import StructureModel, bare_frame_model
 
 CASE_LABELS = {
     "uncontrolled": "uncontrolled (slider locked)",
@@ -73,17 +73,18 @@ def uncontrolled_case(specimen: Specimen) -> LoopCase:
     return LoopCase("uncontrolled", disc.Ad, disc.Ed, c_disp, c_acc, None, None, specimen.dt)
 
 
-def _structure_rows(specimen: Specimen) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    sm = specimen.structure_model()
+def _structure_rows(specimen: Specimen, sm: StructureModel
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     roof = specimen.system.building.n_floors
     c_sa, d_sa = sm.absolute_acceleration(roof)
     return (sm.displacement_row(roof), c_sa, d_sa, sm.stroke_row(0),
             sm.displacement_row(specimen.atmd.floor))
 
 
-def passive_case(specimen: Specimen) -> LoopCase:
-    disc = specimen.structure_model().discrete
-    c_disp, c_sa, _d, c_st, c_fl = _structure_rows(specimen)
+def passive_case(specimen: Specimen, structure: StructureModel | None = None) -> LoopCase:
+    sm = structure or specimen.structure_model()
+    disc = sm.discrete
+    c_disp, c_sa, _d, c_st, c_fl = _structure_rows(specimen, sm)
     return LoopCase("passive", disc.Ad, disc.Ed, c_disp, c_sa, c_st, c_fl, specimen.dt)
 
 
@@ -97,15 +98,16 @@ def pca_case(specimen: Specimen, gains: PhaseGains) -> LoopCase:
         out[:ns] = row
         return out
 
-    c_disp, c_sa, d_sa, c_st, c_fl = _structure_rows(specimen)
+    c_disp, c_sa, d_sa, c_st, c_fl = _structure_rows(specimen, model.structure)
     c_acc = pad(c_sa) + (d_sa @ GV)
     return LoopCase("pca", model.A + model.B @ GV, model.E, pad(c_disp), c_acc, pad(c_st), pad(c_fl),
                     specimen.dt)
 
 
-def lqr_case(specimen: Specimen, K: np.ndarray) -> LoopCase:
-    disc = specimen.structure_model().discrete
-    c_disp, c_sa, d_sa, c_st, c_fl = _structure_rows(specimen)
+def lqr_case(specimen: Specimen, K: np.ndarray, structure: StructureModel | None = None) -> LoopCase:
+    sm = structure or specimen.structure_model()
+    disc = sm.discrete
+    c_disp, c_sa, d_sa, c_st, c_fl = _structure_rows(specimen, sm)
     K = np.atleast_2d(K)
     return LoopCase("lqr", disc.Ad - disc.Bd @ K, disc.Ed, c_disp, c_sa - d_sa @ K, c_st, c_fl, specimen.dt)
 

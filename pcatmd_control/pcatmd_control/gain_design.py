@@ -17,6 +17,7 @@ from .complete_model import PAPER_GAINS, CompleteModel, PhaseGains
 from .errors import UnstableError
 from .output_feedback import Margin, OutputFeedbackProblem, OutputFeedbackResult, optimise_output_feedback
 from .specimen import Specimen
+from .state_space import StructureModel
 
 #: Neutral start: a small trajectory gain with a unit amplitude ratio (N·s/m, s).
 NEUTRAL_GAINS = PhaseGains(Ga=10.0, ga=1.0)
@@ -51,18 +52,23 @@ class PhaseDesign:
     result: OutputFeedbackResult
 
 
-def structure_weight_matrix(specimen: Specimen, model: CompleteModel | None = None) -> np.ndarray:
-    """Q of Sec. 4.5 on the complete state (zeros on slider and filter states)."""
-    model = model or specimen.complete_model()
-    sm = model.structure
+def structure_state_weight(specimen: Specimen, structure: StructureModel | None = None) -> np.ndarray:
+    """Sec. 4.5's Q on the structure + ATMD states ``z_s`` (zeros on the slider)."""
+    sm = structure or specimen.structure_model()
     b = specimen.system.building
     floors = range(b.n_floors, 0, -1)  # ks and ms are top floor first
     Px = np.vstack([sm.displacement_row(f) for f in floors])
     Pv = np.vstack([sm.velocity_row(f) for f in floors])
     w = specimen.design.structure_weight
-    Qs = w * (Px.T @ b.stiffness_matrix() @ Px + Pv.T @ b.mass_matrix() @ Pv)
+    return w * (Px.T @ b.stiffness_matrix() @ Px + Pv.T @ b.mass_matrix() @ Pv)
+
+
+def structure_weight_matrix(specimen: Specimen, model: CompleteModel | None = None) -> np.ndarray:
+    """Q of Sec. 4.5 on the complete state (zeros on slider and filter states)."""
+    model = model or specimen.complete_model()
+    ns = model.structure.n_states
     Q = np.zeros((model.n_states, model.n_states))
-    Q[: sm.n_states, : sm.n_states] = Qs
+    Q[:ns, :ns] = structure_state_weight(specimen, model.structure)
     return Q
 
 

@@ -18,7 +18,9 @@ from scipy.linalg import solve_discrete_are
 
 from .complete_model import PhaseGains
 from .errors import PcatmdError
+from .gain_design import structure_state_weight
 from .specimen import Specimen
+from .state_space import StructureModel
 
 
 @dataclass(frozen=True)
@@ -39,21 +41,13 @@ class LqrDesign:
     h2_target: float
 
 
-def structure_state_weight(specimen: Specimen) -> np.ndarray:
-    """Sec. 4.5's Q on the structure + ATMD states only (zeros on the slider)."""
-    from .gain_design import structure_weight_matrix
-
-    sm = specimen.structure_model()
-    return structure_weight_matrix(specimen)[: sm.n_states, : sm.n_states]
-
-
-def lqr_gain(specimen: Specimen, q_scale: float = 1.0) -> np.ndarray:
+def lqr_gain(specimen: Specimen, q_scale: float = 1.0, structure: StructureModel | None = None) -> np.ndarray:
     """K of ``u[k] = -K z_s[k]`` minimising ``Σ q_scale·zᵀQ_s z + uᵀRu`` (discrete Riccati)."""
     if not (np.isfinite(q_scale) and q_scale > 0):
         raise PcatmdError(f"lqr q_scale: must be > 0, got {q_scale}")
-    disc = specimen.structure_model().discrete
-    A, B = disc.Ad, disc.Bd
-    Q = q_scale * structure_state_weight(specimen)
+    sm = structure or specimen.structure_model()
+    A, B = sm.discrete.Ad, sm.discrete.Bd
+    Q = q_scale * structure_state_weight(specimen, sm)
     R = specimen.design.control_weight_R * np.eye(B.shape[1])
     P = solve_discrete_are(A, B, Q, R)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
@@ -69,24 +63,25 @@ def matched_lqr(specimen: Specimen, pca_gains: PhaseGains) -> LqrDesign:
     """
     from .frequency_response import h2_norm, lqr_case, pca_case
 
+    sm = specimen.structure_model()
     target = h2_norm(pca_case(specimen, pca_gains), "acc")
 
     def h2_at(log_q: float) -> float:
-        return h2_norm(lqr_case(specimen, lqr_gain(specimen, 10.0**log_q)), "acc")
+        return h2_norm(lqr_case(specimen, lqr_gain(specimen, 10.0**log_q, sm), sm), "acc")
 
-    grid = np.linspace(-6.0, 8.0, 57)
+    grid = np.linspace(-6.0, 8.0, 29)
     h = np.array([h2_at(q) for q in grid])
     below = np.flatnonzero(h <= target)
     if below.size == 0 or below[0] == 0:
         q = float(grid[int(np.argmin(h))]) if below.size == 0 else float(grid[0])
     else:
         lo, hi = float(grid[below[0] - 1]), float(grid[below[0]])
-        while hi - lo > 1e-9:
+        while hi - lo > 1e-7:
             mid = 0.5 * (lo + hi)
             if h2_at(mid) > target:
                 lo = mid
             else:
                 hi = mid
         q = 0.5 * (lo + hi)
-    K = lqr_gain(specimen, 10.0**q)
-    return LqrDesign(K, 10.0**q, h2_norm(lqr_case(specimen, K), "acc"), target)
+    K = lqr_gain(specimen, 10.0**q, sm)
+    return LqrDesign(K, 10.0**q, h2_norm(lqr_case(specimen, K, sm), "acc"), target)

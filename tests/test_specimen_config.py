@@ -1,0 +1,88 @@
+"""Bad specimen files stop with one line naming the field (library and `pcatmd design`)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from pcatmd_control.errors import ConfigError, UnstableError
+from pcatmd_control.specimen import load_specimen
+from pcatmd_sim.cli import main
+
+
+def _spec_tree(paper_config: Path) -> dict:
+    return yaml.safe_load(paper_config.read_text())
+
+
+def _write(tmp_path: Path, tree: dict, name: str) -> Path:
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(tree))
+    return p
+
+
+def _bad_mass(s):
+    s["building"]["floor_masses_kg"][1] = -12.95
+
+
+def _bad_floor(s):
+    s["atmd"]["floor"] = 4
+
+
+def _bad_R(s):
+    s["design"]["control_weight_R"] = 0.0
+
+
+def _missing(s):
+    del s["sample_time_s"]
+
+
+def _unstable_filter(s):
+    sos = list(s["filter"]["sos"])
+    sos[10], sos[11] = -1.9, 1.01  # second section, a1 and a2: pole radius sqrt(1.01)
+    s["filter"]["sos"] = sos
+
+
+CASES = [
+    ("bad_mass", _bad_mass, ConfigError, "floor_masses"),
+    ("bad_floor", _bad_floor, ConfigError, "atmd.floor"),
+    ("bad_R", _bad_R, ConfigError, "control_weight_R"),
+    ("missing_key", _missing, ConfigError, "sample_time_s"),
+    ("unstable_filter", _unstable_filter, UnstableError, "section 2"),
+]
+
+
+@pytest.mark.parametrize(("name", "edit", "error", "field"), CASES, ids=[c[0] for c in CASES])
+def test_bad_config_names_the_field(tmp_path, paper_config, capsys, name, edit, error, field):
+    tree = _spec_tree(paper_config)
+    edit(tree["/**"]["ros__parameters"]["specimen"])
+    path = _write(tmp_path, tree, name)
+    with pytest.raises(error, match=field):
+        load_specimen(path)
+    rc = main(["design", "--config", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    captured = capsys.readouterr()
+    assert rc == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pcatmd design: error:") and field in lines[0]
+    assert "Traceback" not in captured.err and captured.out == ""
+
+
+def test_design_subprocess_bad_config_exits_2_with_one_line(tmp_path, paper_config, repo_root):
+    tree = _spec_tree(paper_config)
+    _bad_R(tree["/**"]["ros__parameters"]["specimen"])
+    path = _write(tmp_path, tree, "bad_R")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        str(repo_root / d) for d in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"))
+    python = repo_root / ".venv" / "bin" / "python"
+    proc = subprocess.run(
+        [str(python if python.exists() else sys.executable), "-m", "pcatmd_sim.cli", "design",
+         "--config", str(path), "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, env=env, timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "control_weight_R" in lines[0], proc.stderr
