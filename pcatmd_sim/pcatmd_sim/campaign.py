@@ -1,0 +1,156 @@
+"""A campaign: for each (record, PGA) an uncontrolled and a controlled run, one bag per run, then
+the report (table txt/csv/json + plots) from the bags -- resumable.
+
+Layout under ``campaign_dir``::
+
+    campaign.json                      settings + the list of cases (a resume must match it)
+    <record>/<case>/                   the bag of one run (rosbag2 directory)
+    <record>/<case>.run.json           what run_one returned; written only after the bag is done
+    <record>/<case>.incomplete-<utc>/  a bag left by an interrupted run, moved aside on resume
+    report.txt, report.csv, report.json, plots/   the campaign report (from the bags only)
+
+A run counts as finished when its bag has metadata.yaml (closed cleanly) *and* its ``.run.json``
+exists; anything else found at the bag path is moved aside and the run is done again.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from pcatmd_control.errors import PcatmdError
+
+from .progress import Progress
+
+RUN_CASES = ("uncontrolled", "pca_atmd")
+
+
+def _utc_stamp() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+
+
+def run_finished(bag_path: Path) -> bool:
+    """True when the run at ``bag_path`` finished: bag closed cleanly and its result recorded."""
+    marker = bag_path.with_name(bag_path.name + ".run.json")
+    return (bag_path / "metadata.yaml").is_file() and marker.is_file()
+
+
+def _move_aside(bag_path: Path) -> Path | None:
+    if not bag_path.exists():
+        return None
+    target = bag_path.with_name(f"{bag_path.name}.incomplete-{_utc_stamp()}")
+    n = 1
+    while target.exists():
+        target = bag_path.with_name(f"{bag_path.name}.incomplete-{_utc_stamp()}-{n}")
+        n += 1
+    bag_path.rename(target)
+    return target
+
+
+def _check_cases(cases: Sequence[tuple[str, float]]) -> list[tuple[str, float]]:
+    out = []
+    for i, item in enumerate(cases):
+        try:
+            key, pga = item
+            pga = float(pga)
+        except (TypeError, ValueError):
+            raise PcatmdError(f"cases[{i}]: expected (record_key, pga_gal), got {item!r}") from None
+        if not (isinstance(key, str) and key and "/" not in key):
+            raise PcatmdError(f"cases[{i}]: record key must be a non-empty name, got {key!r}")
+        if not (pga > 0 and pga < float("inf")):
+            raise PcatmdError(f"cases[{i}]: pga_gal must be > 0 gal, got {pga!r}")
+        out.append((key, pga))
+    keys = [k for k, _ in out]
+    if len(set(keys)) != len(keys):
+        raise PcatmdError("cases: each record may appear once per campaign (bags are <record>/<case>/)")
+    return out
+
+
+def run_campaign(campaign_dir: str | Path, cases: Sequence[tuple[str, float]],
+                 run_one: Callable[[dict], dict], progress: bool = True, *,
+                 settings: dict[str, Any] | None = None, controlled_case: str = "pca_atmd") -> Path:
+    """Run (or resume) a campaign; returns the path of ``report.txt``.
+
+    Args:
+        cases: (record_key, pga_gal) pairs, e.g. the paper's Table 4.
+        run_one: runs one experiment and writes its bag at ``spec['bag_path']`` (must not exist);
+            ``spec`` = settings + record, pga_gal, case, bag_path. Returns a JSON-able dict.
+        settings: the same for every run (gains, noise_seed, clock, actuator, ...); stored in
+            campaign.json, and a resume with different settings or cases is refused.
+        controlled_case: ``pca_atmd`` (default) or ``passive``.
+    """
+    if controlled_case not in ("pca_atmd", "passive"):
+        raise PcatmdError(f"controlled_case: must be pca_atmd or passive, got {controlled_case!r}")
+    root = Path(campaign_dir)
+    checked = _check_cases(cases)
+    settings = dict(settings or {})
+    manifest = {"cases": [[k, p] for k, p in checked], "settings": settings,
+                "controlled_case": controlled_case}
+    root.mkdir(parents=True, exist_ok=True)
+    mpath = root / "campaign.json"
+    if mpath.is_file():
+        try:
+            old = json.loads(mpath.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as err:
+            raise PcatmdError(f"{mpath}: not valid JSON ({err})") from None
+        if {k: old.get(k) for k in manifest} != json.loads(json.dumps(manifest)):
+            raise PcatmdError(f"{root}: a campaign with other cases or settings was started here "
+                              f"(see {mpath}); use another directory")
+    else:
+        mpath.write_text(json.dumps({**manifest, "started_at": _utc_stamp()}, indent=2), encoding="utf-8")
+
+    runs = [(key, pga, case) for key, pga in checked for case in ("uncontrolled", controlled_case)]
+    bar = Progress(len(runs), "campaign") if progress else None
+    try:
+        for key, pga, case in runs:
+            bag_path = root / key / case
+            if run_finished(bag_path):
+                if bar:
+                    bar.advance(f"{key} {case} (done before)")
+                continue
+            _move_aside(bag_path)
+            bag_path.parent.mkdir(parents=True, exist_ok=True)
+            spec = {**settings, "record": key, "pga_gal": pga, "case": case, "bag_path": str(bag_path),
+                    "campaign": root.name}
+            result = run_one(spec)
+            if not (bag_path / "metadata.yaml").is_file():
+                raise PcatmdError(f"{bag_path}: run_one returned but left no finished bag (no metadata.yaml)")
+            marker = bag_path.with_name(bag_path.name + ".run.json")
+            marker.write_text(json.dumps(result, indent=2, default=str), encoding="utf-8")
+            if bar:
+                bar.advance(f"{key} {case}")
+    finally:
+        if bar:
+            bar.__exit__()
+    return write_report(root)
+
+
+def write_report(root: str | Path) -> Path:
+    """The campaign report from the bags under ``root``: report.txt/.csv/.json and plots/."""
+    from .analysis_plots import plot_evaluation, plot_summary
+    from .bag_analysis import analyze_paths, format_csv, format_table
+
+    root = Path(root)
+    evaluations, problems = analyze_paths([root])
+    if not evaluations:
+        raise PcatmdError(problems[-1] if problems else f"{root}: no runs to report")
+    plots_dir = root / "plots"
+    objs = []
+    for ev in evaluations:
+        name = f"{ev.record}_{ev.pga_gal:g}gal"
+        obj = ev.as_json()
+        obj["plots"] = [str(p) for p in plot_evaluation(ev, plots_dir / name)]
+        objs.append(obj)
+    summary = plot_summary(evaluations, plots_dir)
+    text = format_table(evaluations)
+    if problems:
+        text += "\n\nProblems:\n" + "\n".join(f"  {p}" for p in problems)
+    (root / "report.txt").write_text(text + "\n", encoding="utf-8")
+    (root / "report.csv").write_text(format_csv(evaluations), encoding="utf-8")
+    (root / "report.json").write_text(json.dumps(
+        {"records": objs, "problems": problems, "summary_plot": str(summary) if summary else None},
+        indent=2), encoding="utf-8")
+    return root / "report.txt"
