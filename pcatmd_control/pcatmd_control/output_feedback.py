@@ -19,11 +19,12 @@ result says the margin decided (``margin_active``).
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
+from scipy.linalg import LinAlgWarning, matrix_balance, solve_discrete_lyapunov
 from scipy.optimize import minimize
 
 from .errors import ConfigError, UnstableError
@@ -53,33 +54,48 @@ class Margin:
             raise ConfigError("min_damping_ratio: needs the sample time dt > 0 s")
 
 
-def _lyapunov_pair(Acl: np.ndarray, Qbar: np.ndarray, Z0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _lyapunov_pair(Acl: np.ndarray, Qbar: np.ndarray, Z0: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Solve ``Aclᵀ H Acl - H + Qbar = 0`` (Eq. A9) and ``Acl L Aclᵀ - L + Z0 = 0`` (Eq. A10).
 
-    Through the eigen-decomposition ``Acl = W Λ W⁻¹``: ``(WᵀHW)_ij = (WᵀQW)_ij / (1 - λiλj)``,
-    O(n³) and reusing one decomposition for both equations. If W is ill-conditioned (nearly
-    defective Acl) the residual check fails and the Kronecker solve is used instead. scipy's
-    default ("bilinear") method maps λ = -1 to s = 0 and loses accuracy when a pole nears -1,
-    which happens on the paper's model at large Ga.
+    The states are first rescaled by a diagonal balancing ``Acl = D Ab D⁻¹`` (filter registers
+    in companion form differ from the structure's by many decades); then through the
+    eigen-decomposition ``Ab = W Λ W⁻¹``: ``(WᵀHbW)_ij = (WᵀQbW)_ij / (1 - λiλj)``, O(n³), one
+    decomposition for both equations. If W is ill-conditioned (nearly defective loop) or the
+    residual is poor, the Kronecker ("direct") solve is used. scipy's default ("bilinear") method
+    maps λ = -1 to s = 0 and loses accuracy when a pole nears -1, which happens on the paper's
+    model at large Ga.
+
+    Returns:
+        H, L and the smallest eigenvalue of the balanced ``Hb = D H D`` relative to its largest
+        (same inertia as H; negative means H is not positive semi-definite).
     """
-    lam, W = np.linalg.eig(Acl)
-    try:
+    Ab, (d, _perm) = matrix_balance(Acl, permute=False, separate=True)
+    Qb = d[:, None] * Qbar * d[None, :]
+    Zb = Z0 / d[:, None] / d[None, :]
+    Hb = Lb = None
+    lam, W = np.linalg.eig(Ab)
+    if np.linalg.cond(W) < 1e8:
         Winv = np.linalg.inv(W)
-    except np.linalg.LinAlgError:
-        Winv = None
-    if Winv is not None and np.linalg.cond(W) < 1e8:
         den = 1.0 - np.outer(lam, lam)
-        Y = (W.T @ Qbar @ W) / den
-        H = np.real(Winv.T @ Y @ Winv)
-        X = (Winv @ Z0 @ Winv.T) / den
-        L = np.real(W @ X @ W.T)
-        nq = max(np.linalg.norm(Qbar), 1e-300)
-        nz = max(np.linalg.norm(Z0), 1e-300)
-        if (np.linalg.norm(Acl.T @ H @ Acl - H + Qbar) < 1e-9 * nq
-                and np.linalg.norm(Acl @ L @ Acl.T - L + Z0) < 1e-9 * nz):
-            return H, L
-    return (solve_discrete_lyapunov(Acl.T, Qbar, method="direct"),
-            solve_discrete_lyapunov(Acl, Z0, method="direct"))
+        Hb = np.real(Winv.T @ ((W.T @ Qb @ W) / den) @ Winv)
+        Lb = np.real(W @ ((Winv @ Zb @ Winv.T) / den) @ W.T)
+        nq = max(np.linalg.norm(Qb), 1e-300)
+        nz = max(np.linalg.norm(Zb), 1e-300)
+        if not (np.linalg.norm(Ab.T @ Hb @ Ab - Hb + Qb) < 1e-9 * nq
+                and np.linalg.norm(Ab @ Lb @ Ab.T - Lb + Zb) < 1e-9 * nz):
+            Hb = Lb = None
+    if Hb is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", LinAlgWarning)
+            Hb = solve_discrete_lyapunov(Ab.T, Qb, method="direct")
+            Lb = solve_discrete_lyapunov(Ab, Zb, method="direct")
+    Hb = 0.5 * (Hb + Hb.T)
+    Lb = 0.5 * (Lb + Lb.T)
+    h_eig = np.linalg.eigvalsh(Hb)
+    h_rel = float(h_eig[0] / max(abs(h_eig[-1]), 1e-300))
+    H = Hb / d[:, None] / d[None, :]
+    L = d[:, None] * Lb * d[None, :]
+    return H, L, h_rel
 
 
 def discrete_damping_ratios(eigs: np.ndarray, dt: float) -> np.ndarray:
@@ -223,14 +239,11 @@ class OutputFeedbackProblem:
             raise UnstableError(f"gains: closed loop A+BGV has spectral radius {rho:.6f} >= 1")
         K = G @ self.V
         Qbar = self.Q + K.T @ self.R @ K
-        H, L = _lyapunov_pair(Acl, Qbar, self.Z0)
-        H = 0.5 * (H + H.T)
-        L = 0.5 * (L + L.T)
+        H, L, h_rel = _lyapunov_pair(Acl, Qbar, self.Z0)
         res = float(np.linalg.norm(Acl.T @ H @ Acl - H + Qbar) / max(np.linalg.norm(Qbar), 1e-300))
-        h_eig = np.linalg.eigvalsh(H)
-        if h_eig[0] < -1e-8 * max(abs(h_eig[-1]), 1e-300) or res > 1e-6:
+        if h_rel < -1e-8 or res > 1e-6:
             raise UnstableError(
-                f"gains: Lyapunov solution H not positive semi-definite (min eig {h_eig[0]:.3g}, "
+                f"gains: Lyapunov solution H not positive semi-definite (relative min eig {h_rel:.3g}, "
                 f"residual {res:.1e}): too close to the stability boundary"
             )
         J = float(np.trace(H @ self.Z0))
