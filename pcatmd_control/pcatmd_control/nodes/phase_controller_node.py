@@ -62,8 +62,7 @@ class PhaseControllerNode(PcatmdNode):
         self._vel: dict[int, float] = {}
         self._last_ns = -1
         self._last_out: JointState | None = None
-        self._last_pair = time.monotonic()
-        self._last_input = 0.0
+        self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self.pub = self.create_publisher(JointState, self.topic("atmd/force_command"), data_qos())
         self.create_subscription(Imu, self.topic(f"floor{floor}/acceleration/filtered"), self._on_accel,
                                  data_qos())
@@ -124,7 +123,6 @@ class PhaseControllerNode(PcatmdNode):
         self._on_input(stamp_ns(msg.header.stamp), msg.velocity[0], self._vel, msg.header)
 
     def _on_input(self, ns: int, value: float, store: dict[int, float], header) -> None:
-        self._last_input = time.monotonic()
         if ns <= self._last_ns:
             if ns == self._last_ns and self._last_out is not None and store is self._vel:
                 self.health["retransmissions"] += 1
@@ -137,6 +135,8 @@ class PhaseControllerNode(PcatmdNode):
         store[ns] = value
         if ns in self._acc and ns in self._vel:
             self._answer(ns, header)
+        elif self._pending_since is None:
+            self._pending_since = time.monotonic()
         elif len(store) > MAX_PENDING:
             store.pop(min(store))
 
@@ -153,7 +153,7 @@ class PhaseControllerNode(PcatmdNode):
         out.effort = [u]
         self.pub.publish(out)
         self._last_ns, self._last_out = ns, out
-        self._last_pair = time.monotonic()
+        self._pending_since = None if not (self._acc or self._vel) else time.monotonic()
         self.health["commands"] += 1
         if saturated:
             self.health["saturated"] += 1
@@ -163,12 +163,12 @@ class PhaseControllerNode(PcatmdNode):
 
     def _check_stale(self) -> None:
         now = time.monotonic()
-        waiting = now - self._last_input < self.stale_timeout and now - self._last_pair > self.stale_timeout
-        if waiting and self.level != ERROR:
+        stale = self._pending_since is not None and now - self._pending_since > self.stale_timeout
+        if stale and self.level != ERROR:
             self.health["stale_events"] += 1
             missing = "atmd/joint_states" if self._acc else "filtered acceleration"
-            self.set_status(ERROR, f"stale input: no {missing} pairing within {self.stale_timeout:g} s")
-        elif not waiting and self.level == ERROR and now - self._last_pair < self.stale_timeout:
+            self.set_status(ERROR, f"stale input: no {missing} to pair with within {self.stale_timeout:g} s")
+        elif not stale and self.level == ERROR:
             self.set_status(OK, "ok")
 
 
