@@ -91,6 +91,9 @@ def load_run(path: str | Path) -> RunData:
     bag = load_bag(path)
     path = bag.path
     if bag.message_count == 0:
+        if not bag.complete:
+            why = f" ({bag.problem})" if bag.problem else ""
+            raise BagError(f"{path}: bag was not closed cleanly and holds no complete message{why}")
         raise BagError(f"{path}: bag is empty (no messages)")
     resp_topic = _find_topic(bag, "structure/response", "sensor_msgs/msg/JointState")
     if resp_topic is None or not len(bag.topics[resp_topic]):

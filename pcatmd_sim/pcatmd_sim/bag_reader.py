@@ -332,7 +332,8 @@ def decode_imu(topic: Topic) -> dict[str, np.ndarray]:
             lin[i] = (la.x, la.y, la.z)
             ang[i] = (av.x, av.y, av.z)
     order = np.argsort(t, kind="stable")
-    return {"t": t[order] * 1e-9, "stamp_ns": t[order], "linear_acceleration": lin[order], "angular_velocity": ang[order]}
+    return {"t": t[order] * 1e-9, "stamp_ns": t[order], "linear_acceleration": lin[order],
+            "angular_velocity": ang[order]}
 
 
 def _joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int]]]:
@@ -362,16 +363,17 @@ def _joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int
 
 
 def decode_joint_state(topic: Topic) -> dict:
-    """sensor_msgs/JointState -> ``names`` (list), ``t`` (s), ``stamp_ns``, ``position``/``velocity``/``effort``
-    (n, len(names)) with NaN where a message carried no value; sorted by stamp.
+    """sensor_msgs/JointState -> ``names`` (list), ``t`` (s), ``stamp_ns``,
+    ``position``/``velocity``/``effort`` (n, len(names)) with NaN where a message carried no value;
+    sorted by stamp.
 
     The names of the first message define the columns; a message with other names is an error
     (this recorder's topics have fixed names).
     """
     n = len(topic)
     if n == 0:
-        return {"names": [], "t": np.empty(0), "stamp_ns": np.empty(0, dtype=np.int64), "position": np.empty((0, 0)),
-                "velocity": np.empty((0, 0)), "effort": np.empty((0, 0))}
+        return {"names": [], "t": np.empty(0), "stamp_ns": np.empty(0, dtype=np.int64),
+                "position": np.empty((0, 0)), "velocity": np.empty((0, 0)), "effort": np.empty((0, 0))}
     names = None
     t = np.empty(n, dtype=np.int64)
     out = None

@@ -85,11 +85,13 @@ def string_message(text: str) -> bytes:
 
 def write_response_bag(path: str | Path, response: Response, metadata: dict, *, namespace: str = "/pcatmd",
                        storage_id: str = "mcap", atmd_floor: int | None = None,
-                       stop_after: int | None = None, on_sample: Callable[[int], None] | None = None) -> Path:
+                       stop_after: int | None = None, on_sample: Callable[[int], None] | None = None,
+                       velocity_reference: np.ndarray | None = None) -> Path:
     """Write the bag of one run. ``metadata`` is a run_metadata dict (validated here).
 
     ``stop_after`` (samples): write only that many structure samples and return without closing
     (simulates a run killed mid-way; the bag is flushed but has no metadata.yaml).
+    ``velocity_reference`` (m/s): v_ref[k+1] stamped k, as the predictor publishes in servo-velocity mode.
     """
     md_text = encode(metadata)
     run_id = metadata["run_id"]
@@ -123,6 +125,9 @@ def write_response_bag(path: str | Path, response: Response, metadata: dict, *, 
     if metadata["case"] == "pca_atmd":
         topics[f"{ns}/atmd/force_command"] = ("sensor_msgs/msg/JointState", joint_state_messages(
             stamps, [f"atmd{j}"], None, None, response.force[:, None]))
+    if velocity_reference is not None:
+        topics[f"{ns}/atmd/velocity_reference"] = ("sensor_msgs/msg/JointState", joint_state_messages(
+            stamps, [f"atmd{j}"], None, np.asarray(velocity_reference, float)[:, None], None))
     events = f"{ns}/experiment/events"
     bag = BagWriter(path, storage_id, flush_interval_s=0.5).open()
     bag.set_custom_data(METADATA_KEY, md_text)
