@@ -283,7 +283,8 @@ class PlantNode(PcatmdNode):
         if not controlled:
             self.health["passive_fallback_samples"] += int(self.controlled)
         self.plant.advance(command)
-        self._pub_time.pop(k, None)
+        # Keep the send time of recent samples: a late answer still gets its latency measured.
+        self._pub_time.pop(k - 200, None)
         if self.plant.done:
             self._finish()
         else:

@@ -1,0 +1,129 @@
+"""The whole node graph over short records, one process per node (and composed): the distributed
+controller equals the offline simulator; the controller can die and come back; nothing hangs."""
+
+from __future__ import annotations
+
+import os
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
+    p = str(REPO / sub)
+    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
+        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+
+from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+
+from pcatmd_sim import offline  # noqa: E402
+from pcatmd_sim.composed import run_composed  # noqa: E402
+from pcatmd_sim.launcher import Launcher, NodeSpec, load_result, run_graph, wait_for_exit, wait_list  # noqa: E402
+from pcatmd_sim.sensor_noise import accelerometer_noise  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def record(specimen):
+    """The first 4 s of El Centro at 65 gal (the strong part starts at once)."""
+    from pcatmd_sim.ground_motions import load_record
+
+    return load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:800]
+
+
+def _ns() -> str:
+    return f"/pcatmd_test_{uuid.uuid4().hex[:8]}"
+
+
+def _assert_equal(got, want, what):
+    scale = np.max(np.abs(want))
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * scale, err_msg=what)
+
+
+def test_lockstep_force_mode_equals_the_offline_simulator(paper_config, specimen, record, tmp_path):
+    """Process per node, noise and friction off: roof acceleration, stroke and force to 1e-9."""
+    r = run_graph(params_file=paper_config, ground_accel=record, case="pca_atmd", gains=(PAPER_GAINS.Ga,
+                  PAPER_GAINS.ga), namespace=_ns(), mode="modules", run_dir=tmp_path)
+    ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
+    assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
+    _assert_equal(r["floor_abs_accel"][:, -1], ref.roof_abs_accel, "roof absolute acceleration")
+    _assert_equal(r["stroke"], ref.stroke, "stroke")
+    _assert_equal(r["command"], ref.force, "force")
+    assert all(c == 0 for c in r["exit_codes"].values()), r["exit_codes"]
+
+
+def test_composed_graph_with_noise_equals_the_offline_simulator(paper_config, specimen, record, tmp_path):
+    """All nodes on one EventsExecutor, seeded noise on: the same numbers as offline."""
+    rec = tmp_path / "rec.npy"
+    np.save(rec, record)
+    out = tmp_path / "res.npz"
+    for case in ("pca_atmd", "uncontrolled"):
+        health = run_composed(paper_config, {"case": case, "record_file": str(rec), "result_file": str(out),
+                                             "noise_seed": 11}, namespace=_ns(), timeout_s=120)
+        assert health["samples"] == record.size
+        r = load_result(out)
+        noise = accelerometer_noise(record.size, seed=11) if case == "pca_atmd" else None
+        ref = offline.simulate(specimen, record, case, PAPER_GAINS, noise=noise)
+        _assert_equal(r["floor_abs_accel"], ref.floor_abs_accel, f"{case}: floor accelerations")
+        if case == "pca_atmd":
+            _assert_equal(r["measured_accel"], ref.measured_accel, "measured acceleration")
+            _assert_equal(r["command"], ref.force, "force")
+
+
+def test_servo_velocity_mode_tracks_the_reference(paper_config, specimen, record, tmp_path):
+    r = run_graph(params_file=paper_config, ground_accel=record[:400], case="pca_atmd", actuator="servo_velocity",
+                  friction=True, namespace=_ns(), mode="modules", run_dir=tmp_path)
+    assert r["controlled"].all()
+    err = np.nanmax(np.abs(r["tracking_error"]))
+    assert 0 < err < 0.010  # the paper's Fig. 15: 0.010 m/s maximum
+    assert np.all(np.isfinite(r["v_ref"]))
+
+
+def test_realtime_mode_measures_latency_and_deadlines(paper_config, record, tmp_path):
+    t0 = time.monotonic()
+    r = run_graph(params_file=paper_config, ground_accel=record[:300], case="pca_atmd", clock="realtime",
+                  namespace=_ns(), mode="modules", run_dir=tmp_path)
+    lat = r["latency_s"][np.isfinite(r["latency_s"])]
+    assert lat.size > 290 and np.median(lat) < 0.005  # answered inside the 5 ms period, mostly
+    # Every answer later than the next tick is a counted miss (a loaded 2-core CI box has some).
+    late = int(np.sum(r["latency_s"] > 0.010))  # two periods: surely after the next tick
+    assert late <= r["meta"]["deadline_misses"] <= 0.3 * 300
+    assert r["meta"]["wall_time_s"] == pytest.approx(300 * 0.005, rel=0.2)  # wall-clock paced
+    assert time.monotonic() - t0 < 60
+
+
+def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_config, specimen, tmp_path):
+    """SIGKILL the controller mid-run: the plant goes on as a passive TMD (u = 0), says so, and
+    takes control back when a new controller answers."""
+    from pcatmd_sim.ground_motions import load_record
+
+    xg = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:6000]
+    np.save(tmp_path / "rec.npy", xg)
+    ns = _ns()
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        la.start(NodeSpec("pcatmd_control", "filter_node"))
+        la.start(NodeSpec("pcatmd_control", "phase_controller_node"))
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
+            "record_file": str(tmp_path / "rec.npy"), "result_file": str(tmp_path / "res.npz"),
+            "command_timeout_s": 0.1, "wait_subscribers": wait_list("pca_atmd", "force", False, 3)}))
+        time.sleep(6.0)  # start-up (~3 s) plus a few seconds of controlled run
+        assert plant.poll() is None
+        la.kill("phase_controller_node")
+        time.sleep(1.0)
+        la.start(NodeSpec("pcatmd_control", "phase_controller_node"))
+        assert wait_for_exit(plant, 120) == 0
+    finally:
+        codes = la.stop_all()
+    assert all(c is not None for c in codes.values())
+    r = load_result(tmp_path / "res.npz")
+    c = r["controlled"]
+    assert r["meta"]["fallback_events"] >= 1
+    first_gap = int(np.argmin(c))
+    assert c[:first_gap].all() and first_gap > 100  # controlled before the kill
+    assert not c[first_gap : first_gap + 100].any()  # passive after it ...
+    assert r["command"][~c].max() == 0.0 == r["command"][~c].min()  # ... with u = 0
+    assert c[-500:].all()  # ... and controlled again after the restart
+    assert np.all(np.isfinite(r["floor_abs_accel"]))
