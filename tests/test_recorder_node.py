@@ -56,7 +56,8 @@ def ros():
 class Rig:
     """A recorder subprocess on a unique namespace plus the test's publishers."""
 
-    def __init__(self, node, tmp_path: Path, flush_s: float = 0.2, storage: str = "mcap") -> None:
+    def __init__(self, node, tmp_path: Path, flush_s: float = 0.2, storage: str = "mcap",
+                 executor: str = "single") -> None:
         self.node = node
         self.ns = f"/pcatmd_test_{uuid.uuid4().hex[:10]}"
         self.out = tmp_path / "bag"
@@ -65,7 +66,7 @@ class Rig:
         params = tmp_path / "recorder.yaml"
         params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
             "output": str(self.out), "namespace": self.ns, "topics": self.topics, "storage_id": storage,
-            "metadata_json": encode(_metadata()), "flush_interval_s": flush_s}}}))
+            "metadata_json": encode(_metadata()), "flush_interval_s": flush_s, "executor": executor}}}))
         env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "pcatmd_sim.nodes.bag_recorder_node", "--ros-args",
@@ -124,9 +125,11 @@ class Rig:
         return self.proc.returncode, err
 
 
-@pytest.mark.parametrize(("sig", "storage"), [(signal.SIGINT, "mcap"), (signal.SIGTERM, "sqlite3")])
-def test_recorded_bag_reads_back_with_counts_types_and_stamps(ros, tmp_path, sig, storage):
-    rig = Rig(ros, tmp_path, storage=storage)
+@pytest.mark.parametrize(("sig", "storage", "executor"), [
+    (signal.SIGINT, "mcap", "single"), (signal.SIGTERM, "sqlite3", "single"),
+    (signal.SIGTERM, "mcap", "events"), (signal.SIGINT, "sqlite3", "events")])
+def test_recorded_bag_reads_back_with_counts_types_and_stamps(ros, tmp_path, sig, storage, executor):
+    rig = Rig(ros, tmp_path, storage=storage, executor=executor)
     t_before = time.time_ns()
     rig.publish(0, N)
     done = String()
@@ -166,7 +169,7 @@ def test_recorded_bag_reads_back_with_counts_types_and_stamps(ros, tmp_path, sig
 def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
     from pcatmd_sim.bag_synth import write_response_bag
 
-    rig = Rig(ros, tmp_path, flush_s=0.2)
+    rig = Rig(ros, tmp_path, flush_s=0.2, executor="events")
     rig.publish(0, N)
     rig.wait_received(2 * N)
     time.sleep(0.8)  # > flush_interval_s: the first N samples are durable now

@@ -53,7 +53,7 @@ def imu_messages(stamps_ns: np.ndarray, accel_x: np.ndarray, frame: str = "") ->
     arr = np.tile(np.frombuffer(tmpl, np.uint8), (len(stamps_ns), 1))
     _put_stamps(arr, np.asarray(stamps_ns, np.int64))
     off = _pad(_header_end(tmpl), 8) + 8 * 25
-    arr[:, off:off + 8] = np.asarray(accel_x, "<f8").view(np.uint8).reshape(-1, 8)
+    arr[:, off:off + 8] = np.ascontiguousarray(accel_x, "<f8").view(np.uint8).reshape(-1, 8)
     return _rows(arr)
 
 

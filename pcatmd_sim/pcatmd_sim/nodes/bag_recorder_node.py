@@ -17,6 +17,8 @@ Parameters:
     flush_interval_s (float, s): longest time between durable flushes (default 1.0).
     qos_depth (int): subscription history depth (default 1000; lock-step bursts).
     stop_on_run_end (bool): finish the bag and exit when a run_finished/run_aborted event arrives.
+    executor (str): ``events`` (default: rclpy's experimental C++ EventsExecutor, about 2x the
+        message rate) or ``single`` (rclpy SingleThreadedExecutor).
 
 Shutdown: Ctrl-C or SIGTERM finish the bag (index + metadata.yaml). After SIGKILL the bag holds
 everything up to the last flush; ``pcatmd analyze`` reads it and says from when data may be missing.
@@ -30,9 +32,11 @@ import importlib
 import sys
 import time
 
+import rclpy
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, spin_node
+from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -84,6 +88,9 @@ class BagRecorderNode(PcatmdNode):
         if self.depth < 1:
             raise PcatmdError(f"qos_depth: must be >= 1, got {self.depth}")
         self.stop_on_run_end = bool(self.param("stop_on_run_end", False))
+        self.executor_kind = str(self.param("executor", "events"))
+        if self.executor_kind not in ("single", "events"):
+            raise PcatmdError(f"executor: must be single or events, got {self.executor_kind!r}")
         known = default_topics(self.topic_ns)
         topics = self._string_array("topics", list(known))
         self.types: dict[str, str | None] = {}
@@ -254,7 +261,32 @@ def _string_cdr(text: str) -> bytes:
 
 
 def main(args: list[str] | None = None) -> int:
-    return spin_node(BagRecorderNode, args)
+    """Spin until Ctrl-C / SIGTERM / stop_on_run_end; the bag is finished in destroy_node."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = BagRecorderNode()
+        if node.executor_kind == "events":
+            # rclpy's C++ EventsExecutor: several times the message rate of the Python
+            # SingleThreadedExecutor (docs/bags.md has the figures).
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except PcatmdError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
