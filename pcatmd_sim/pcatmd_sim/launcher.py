@@ -74,6 +74,19 @@ def child_env() -> dict[str, str]:
     return env
 
 
+def _source_paths() -> list[str]:
+    """Directories holding the pcatmd packages this process imported (module mode runs them)."""
+    import pcatmd_control
+    import pcatmd_sim
+
+    paths = [str(Path(pcatmd_control.__file__).resolve().parents[1]), str(Path(__file__).resolve().parents[1])]
+    spec = importlib.util.find_spec("pcatmd_msgs_json")
+    if spec is not None and spec.origin:
+        paths.append(str(Path(spec.origin).resolve().parents[1]))
+    del pcatmd_sim
+    return paths
+
+
 class Launcher:
     """Owns the node processes of one run.
 
@@ -98,6 +111,9 @@ class Launcher:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, Any] = {}
         self.env = child_env()
+        if mode == "modules":
+            old = [p for p in self.env.get("PYTHONPATH", "").split(os.pathsep) if p]
+            self.env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys([*_source_paths(), *old]))
 
     # --- commands -------------------------------------------------------------------------
     def command(self, spec: NodeSpec) -> list[str]:

@@ -165,6 +165,7 @@ class PlantNode(PcatmdNode):
         self._fallback = False
         self._current: object = None
         self._start_wall = 0.0
+        self._handshake_until: float | None = None
         self._timer = self.create_timer(0.005 if self.clock_mode == "lockstep" else self.dt, self._tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.set_status(OK, "waiting for the graph")
@@ -251,9 +252,24 @@ class PlantNode(PcatmdNode):
 
     # --- real time ------------------------------------------------------------------------
     def _realtime_tick(self, now: float) -> None:
-        if self.plant.k == 0 and not self._pub_time and self.health["samples"] == 0:
+        if self.health["samples"] == 0:
             self._publish_sample()
+            self._handshake_until = now + self.handshake_period
             return
+        if self.controlled and self._handshake_until is not None:
+            # Wall-clock ticks start once the loop has answered sample 0 end to end (a node still
+            # starting up would otherwise answer the first samples from a backlog, late).
+            if self._latest is not None and self._latest[0] == 0:
+                self._handshake_until = None
+                self._start_wall = now
+            elif now - self._start_wall > self.startup_timeout:
+                self._handshake_until = None
+            else:
+                if now >= self._handshake_until:
+                    self.health["retransmissions"] += 1
+                    self._publish_sample(resend=True)
+                    self._handshake_until = now + self.handshake_period
+                return
         k = self.plant.k  # the sample the command must answer
         if not self.controlled:
             self._advance(self._passive(), controlled=False)
