@@ -15,8 +15,10 @@ exists; anything else found at the bag path is moved aside and the run is done a
 
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
 import json
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -69,10 +71,13 @@ def _check_cases(cases: Sequence[tuple[str, float]]) -> list[tuple[str, float]]:
     return out
 
 
-def run_campaign(campaign_dir: str | Path, cases: Sequence[tuple[str, float]],
-                 run_one: Callable[[dict], dict], progress: bool = True, *,
+def run_campaign(campaign_dir: str | Path | argparse.Namespace, cases: Sequence[tuple[str, float]] = (),
+                 run_one: Callable[[dict], dict] | None = None, progress: bool = True, *,
                  settings: dict[str, Any] | None = None, controlled_case: str = "pca_atmd") -> Path:
     """Run (or resume) a campaign; returns the path of ``report.txt``.
+
+    (Called with an argparse Namespace -- ``run_campaign(args, run_one=...)`` -- it runs
+    :func:`run_campaign_from_args` and returns its exit code.)
 
     Args:
         cases: (record_key, pga_gal) pairs, e.g. the paper's Table 4.
@@ -82,6 +87,8 @@ def run_campaign(campaign_dir: str | Path, cases: Sequence[tuple[str, float]],
             campaign.json, and a resume with different settings or cases is refused.
         controlled_case: ``pca_atmd`` (default) or ``passive``.
     """
+    if isinstance(campaign_dir, argparse.Namespace):  # `pcatmd experiment --record all`
+        return run_campaign_from_args(campaign_dir, run_one if run_one is not None else cases)
     if controlled_case not in ("pca_atmd", "passive"):
         raise PcatmdError(f"controlled_case: must be pca_atmd or passive, got {controlled_case!r}")
     root = Path(campaign_dir)
@@ -114,18 +121,76 @@ def run_campaign(campaign_dir: str | Path, cases: Sequence[tuple[str, float]],
             _move_aside(bag_path)
             bag_path.parent.mkdir(parents=True, exist_ok=True)
             spec = {**settings, "record": key, "pga_gal": pga, "case": case, "bag_path": str(bag_path),
-                    "campaign": root.name}
+                    "bag": str(bag_path), "campaign": root.name}
             result = run_one(spec)
             if not (bag_path / "metadata.yaml").is_file():
                 raise PcatmdError(f"{bag_path}: run_one returned but left no finished bag (no metadata.yaml)")
             marker = bag_path.with_name(bag_path.name + ".run.json")
-            marker.write_text(json.dumps(result, indent=2, default=str), encoding="utf-8")
+            marker.write_text(json.dumps(_jsonable(result), indent=2), encoding="utf-8")
             if bar:
                 bar.advance(f"{key} {case}")
     finally:
         if bar:
             bar.__exit__()
     return write_report(root)
+
+
+def _jsonable(value: Any) -> Any:
+    """What of run_one's result can go into JSON (numbers, strings, dicts, lists); arrays and
+    objects (e.g. an offline.Response) are left out -- the bag is the record of the run."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items() if _keep(v)}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value if _keep(v)]
+    if hasattr(value, "item") and getattr(value, "ndim", 1) == 0:
+        return value.item()
+    return value
+
+
+def _keep(value: Any) -> bool:
+    if isinstance(value, float) and not math.isfinite(value):
+        return False
+    return value is None or isinstance(value, str | int | float | bool | dict | list | tuple) or (
+        hasattr(value, "item") and getattr(value, "ndim", 1) == 0)
+
+
+def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], dict]) -> int:
+    """``pcatmd experiment --record all``: the paper's seven cases (Table 4 PGAs, or ``--pga-gal``
+    for all) under ``--out`` (default ``bags/<YYYYmmdd-HHMMSS>_campaign``); prints the report."""
+    import time
+
+    from pcatmd_control.specimen import default_config_path, load_specimen
+
+    from .ground_motions import PAPER_CASES
+    from .simulate_command import resolve_gains
+
+    config = str(getattr(args, "config", None) or default_config_path())
+    gains, _ = resolve_gains(load_specimen(config), getattr(args, "gains", None))
+    pga = getattr(args, "pga_gal", None)
+    cases = [(c.key, pga if pga is not None else c.pga_gal) for c in PAPER_CASES]
+    seed = None if getattr(args, "no_noise", False) else getattr(args, "noise_seed", None)
+    settings = {
+        "gains": {"Ga": float(gains.Ga), "ga": float(gains.ga)}, "noise_seed": seed,
+        "noise_std": getattr(args, "noise_std", None), "clock": getattr(args, "clock", "lockstep"),
+        "actuator": str(getattr(args, "actuator", "force")).replace("-", "_"),
+        "friction": bool(getattr(args, "friction", False)),
+        "quantize": bool(getattr(args, "quantize", False)),
+        "force_limit_n": getattr(args, "force_limit", None), "duration_s": getattr(args, "duration", 0.0),
+        "config": config, "launch": getattr(args, "launch", None),
+    }
+    settings = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in settings.items()}
+    default_out = Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_campaign"
+    out = Path(args.out) if getattr(args, "out", None) else default_out
+    report = run_campaign(out, cases, run_one, progress=True, settings=settings)
+    if getattr(args, "json", False):
+        print(json.dumps(json.loads((out / "report.json").read_text(encoding="utf-8"))["records"], indent=2))
+    else:
+        print(report.read_text(encoding="utf-8"), end="")
+        print(f"campaign report: {report}, {out / 'report.csv'}, {out / 'report.json'}; "
+              f"plots in {out / 'plots'}")
+        print(f"bags: {out}/<record>/<case>/")
+    return 0
 
 
 def write_report(root: str | Path) -> Path:
