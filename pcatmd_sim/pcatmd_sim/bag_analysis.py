@@ -180,6 +180,11 @@ def load_run(path: str | Path) -> RunData:
         v = decode_joint_state(bag.topics[vr])
         # v_ref[k+1] is stamped with sample k: it is the velocity wanted one step later.
         vref = ((v["stamp_ns"] - t0) * 1e-9 + dt, np.nan_to_num(v["velocity"][:, 0]))
+    for name, topic in sorted(bag.topics.items()):
+        # A sampled topic (one message per k·Δt) with fewer messages than the ground truth lost some.
+        if name != resp_topic and topic.msgtype in ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState") \
+                and 0 < len(topic) < n and not name.endswith("/velocity_reference"):
+            warnings.append(f"{name}: {len(topic)} of {n} samples recorded")
     events = []
     for name, topic in bag.topics.items():
         if topic.msgtype == "std_msgs/msg/String" and name.endswith("/experiment/events"):
