@@ -18,11 +18,11 @@ for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
         os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
 
 from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
-
-from pcatmd_sim import offline  # noqa: E402
 from pcatmd_sim.composed import run_composed  # noqa: E402
 from pcatmd_sim.launcher import Launcher, NodeSpec, load_result, run_graph, wait_for_exit, wait_list  # noqa: E402
 from pcatmd_sim.sensor_noise import accelerometer_noise  # noqa: E402
+
+from pcatmd_sim import offline  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +73,8 @@ def test_composed_graph_with_noise_equals_the_offline_simulator(paper_config, sp
 
 
 def test_servo_velocity_mode_tracks_the_reference(paper_config, specimen, record, tmp_path):
-    r = run_graph(params_file=paper_config, ground_accel=record[:400], case="pca_atmd", actuator="servo_velocity",
-                  friction=True, namespace=_ns(), mode="modules", run_dir=tmp_path)
+    r = run_graph(params_file=paper_config, ground_accel=record[:400], case="pca_atmd",
+                  actuator="servo_velocity", friction=True, namespace=_ns(), mode="modules", run_dir=tmp_path)
     assert r["controlled"].all()
     err = np.nanmax(np.abs(r["tracking_error"]))
     assert 0 < err < 0.010  # the paper's Fig. 15: 0.010 m/s maximum

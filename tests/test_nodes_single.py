@@ -135,8 +135,8 @@ def _set(g, ns, node_name, **values):
     assert cli.wait_for_service(timeout_sec=20.0), "parameter service not available"
     req = SetParameters.Request()
     for name, v in values.items():
-        req.parameters.append(ParamMsg(name=name.replace("__", "."),
-                                       value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)))
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+        req.parameters.append(ParamMsg(name=name.replace("__", "."), value=value))
     fut = cli.call_async(req)
     assert spin_until(g, fut.done, 10.0), "set_parameters did not answer"
     g["node"].destroy_client(cli)

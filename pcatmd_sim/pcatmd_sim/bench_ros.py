@@ -52,8 +52,8 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False,
     tmp = Path(tempfile.mkdtemp(prefix="pcatmd_bench_"))
 
     t0 = time.monotonic()
-    r = run_graph(params_file=config, ground_accel=xg, case="pca_atmd", namespace=f"/pcatmd_bench_{uuid.uuid4().hex[:6]}",
-                  mode=mode, run_dir=tmp / "procs")
+    r = run_graph(params_file=config, ground_accel=xg, case="pca_atmd",
+                  namespace=f"/pcatmd_bench_{uuid.uuid4().hex[:6]}", mode=mode, run_dir=tmp / "procs")
     total = time.monotonic() - t0
     sps = float(r["meta"]["steps_per_s"])
     out["lockstep_process_per_node"] = {"steps": n_lock, "steps_per_s": sps, "x_realtime": sps * dt,
@@ -79,16 +79,20 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False,
                   namespace=f"/pcatmd_bench_{uuid.uuid4().hex[:6]}", mode=mode, run_dir=tmp / "rt")
     lat = r["latency_s"]
     ok = lat[np.isfinite(lat)]
-    p50, p99, mx = (float(np.percentile(ok, 50)), float(np.percentile(ok, 99)), float(ok.max())) if ok.size else (
-        float("nan"),) * 3
+    nan = float("nan")
+    p50, p99, mx = (nan, nan, nan)
+    if ok.size:
+        p50, p99, mx = float(np.percentile(ok, 50)), float(np.percentile(ok, 99)), float(ok.max())
     misses = int(r["meta"]["deadline_misses"])
     out["realtime_process_per_node"] = {
         "seconds": seconds, "samples": int(xr.size), "latency_p50_ms": p50 * 1e3, "latency_p99_ms": p99 * 1e3,
-        "latency_max_ms": mx * 1e3, "unanswered_samples": int(np.sum(~np.isfinite(lat))), "deadline_misses": misses,
+        "latency_max_ms": mx * 1e3, "unanswered_samples": int(np.sum(~np.isfinite(lat))),
+        "deadline_misses": misses,
         "passive_fallback_samples": int(r["meta"]["passive_fallback_samples"]),
         "achieved_rate_hz": xr.size / r["meta"]["wall_time_s"],
     }
-    print_fn(f"real time 200 Hz, process per node, {seconds:.0f} s: latency sample->command p50 {p50 * 1e3:.2f} ms, "
+    print_fn(f"real time 200 Hz, process per node, {seconds:.0f} s: latency sample->command "
+             f"p50 {p50 * 1e3:.2f} ms, "
              f"p99 {p99 * 1e3:.2f} ms, max {mx * 1e3:.2f} ms; deadline misses {misses}/{xr.size} "
              f"({100 * misses / xr.size:.2f} %)")
     res = tmp / "composed_rt.npz"
@@ -104,7 +108,8 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False,
         "deadline_misses": c_misses,
     }
     c = out["realtime_composed_events"]
-    print_fn(f"real time 200 Hz, composed (EventsExecutor), {seconds:.0f} s: latency p50 {c['latency_p50_ms']:.2f} ms, "
+    print_fn(f"real time 200 Hz, composed (EventsExecutor), {seconds:.0f} s: "
+             f"latency p50 {c['latency_p50_ms']:.2f} ms, "
              f"p99 {c['latency_p99_ms']:.2f} ms, max {c['latency_max_ms']:.2f} ms; deadline misses "
              f"{c_misses}/{xr.size}")
     best = max(out["lockstep_process_per_node"]["x_realtime"], out["lockstep_composed_events"]["x_realtime"])

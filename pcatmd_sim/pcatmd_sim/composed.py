@@ -32,13 +32,15 @@ def _overrides(flat: dict[str, Any]) -> list[Parameter]:
     out = []
     for name, value in flat.items():
         if isinstance(value, list | tuple):
-            value = [float(v) for v in value] if all(isinstance(v, int | float) for v in value) else list(value)
+            numeric = all(isinstance(v, int | float) for v in value)
+            value = [float(v) for v in value] if numeric else list(value)
         out.append(Parameter(name, value=value))
     return out
 
 
-def run_composed(params_file: str | Path, plant_params: dict[str, Any], controller_params: dict[str, Any] | None = None,
-                 namespace: str | None = None, executor: str = "events", timeout_s: float = 600.0,
+def run_composed(params_file: str | Path, plant_params: dict[str, Any],
+                 controller_params: dict[str, Any] | None = None, namespace: str | None = None,
+                 executor: str = "events", timeout_s: float = 600.0,
                  extra_nodes: bool = True) -> dict[str, Any]:
     """Build the nodes ``plant_params['case']``/``['actuator']`` need in this process, spin until the
     plant has finished (or ``timeout_s`` of wall time), and return the plant's health dict."""
@@ -73,7 +75,8 @@ def run_composed(params_file: str | Path, plant_params: dict[str, Any], controll
         else:
             ex = SingleThreadedExecutor(context=context)
         for cls, params in classes:
-            node = cls(context=context, namespace=namespace, parameter_overrides=_overrides({**base, **params}))
+            overrides = _overrides({**base, **params})
+            node = cls(context=context, namespace=namespace, parameter_overrides=overrides)
             nodes.append(node)
             ex.add_node(node)
         plant = nodes[-1]
@@ -103,9 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--namespace", default=None)
     args = ap.parse_args(argv)
     try:
-        health = run_composed(args.params_file, {"case": args.case, "actuator": args.actuator, "clock": args.clock,
-                                                 "record_file": args.record_file, "result_file": args.result_file},
-                              namespace=args.namespace, executor=args.executor)
+        plant = {"case": args.case, "actuator": args.actuator, "clock": args.clock,
+                 "record_file": args.record_file, "result_file": args.result_file}
+        health = run_composed(args.params_file, plant, namespace=args.namespace, executor=args.executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     except PcatmdError as err:

@@ -43,12 +43,14 @@ LAUNCH_MODES = ("installed", "modules", "composed")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("experiment", help="run a record through the ROS 2 node set (plant + controller)")
+    p = subparsers.add_parser("experiment",
+                              help="run a record through the ROS 2 node set (plant + controller)")
     p.add_argument("--record", default="el_centro", help="record name (see `pcatmd records`) or 'all'")
     p.add_argument("--pga-gal", type=float, default=None,
                    help="scale the record to this PGA (gal); default: Table 4's PGA for a paper case")
     p.add_argument("--gains", default=None,
-                   help="'paper' or a parameter file with gains: {Ga, ga}; default: designed for the specimen")
+                   help="'paper' or a parameter file with gains: {Ga, ga}; "
+                        "default: designed for the specimen")
     noise = p.add_mutually_exclusive_group()
     noise.add_argument("--noise-seed", type=int, default=0, help="accelerometer noise seed (default 0)")
     noise.add_argument("--no-noise", action="store_true", help="noise-free accelerometer")
@@ -60,7 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="comma-separated: uncontrolled, pca_atmd, passive (default uncontrolled,pca_atmd)")
     fr = p.add_mutually_exclusive_group()
     fr.add_argument("--friction", dest="friction", action="store_true", help="slider friction on")
-    fr.add_argument("--no-friction", dest="friction", action="store_false", help="slider friction off (default)")
+    fr.add_argument("--no-friction", dest="friction", action="store_false",
+                    help="slider friction off (default)")
     p.set_defaults(friction=False)
     p.add_argument("--quantize", action="store_true", help="encoder quantisation (40 mm / 131072 counts)")
     p.add_argument("--out", default=None, help="bag directory (default bags/<YYYYmmdd-HHMMSS>_<record>/)")
@@ -68,7 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="installed executables (ros2 run if present; default), source modules, or all "
                         "nodes composed in one process")
     p.add_argument("--duration", type=float, default=0.0, help="play only the first S seconds (0 = all)")
-    p.add_argument("--config", default=None, help="specimen parameter file (default config/paper_specimen.yaml)")
+    p.add_argument("--config", default=None,
+                   help="specimen parameter file (default config/paper_specimen.yaml)")
     p.add_argument("--json", action="store_true", help="print the same fields as `pcatmd simulate --json`")
     p.set_defaults(func=run)
 
@@ -106,7 +110,8 @@ def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, 
         filter_sos=specimen.filter.sos.tolist(),
         clock=spec.get("clock", "lockstep"),
         actuator=spec.get("actuator", "force").replace("-", "_"),
-        noise=None if seed is None else {"seed": int(seed), "std": float(spec.get("noise_std", DEFAULT_NOISE_STD))},
+        noise=None if seed is None else {"seed": int(seed),
+                                         "std": float(spec.get("noise_std") or DEFAULT_NOISE_STD)},
         dt_s=specimen.dt,
         duration_s=len(gm.accel) * specimen.dt if hasattr(gm, "accel") else None,
         campaign=spec.get("campaign"),
@@ -155,7 +160,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     if force_limit is not None and not math.isfinite(force_limit):
         force_limit = None
     common = dict(
-        params_file=config, ground_accel=xg, case=case, actuator=actuator, clock=spec.get("clock", "lockstep"),
+        params_file=config, ground_accel=xg, case=case, actuator=actuator,
+        clock=spec.get("clock", "lockstep"),
         gains=gains, noise_seed=spec.get("noise_seed"), noise_std=spec.get("noise_std"),
         friction=bool(spec.get("friction", False)), quantize=bool(spec.get("quantize", False)),
         force_limit_n=force_limit, floor=specimen.atmd.floor,
@@ -204,7 +210,8 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any) -> dict[str, An
     try:
         if launcher is not None:
             Path(bag).parent.mkdir(parents=True, exist_ok=True)
-            launcher.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {"output": str(bag), "metadata_json": md}))
+            launcher.start(NodeSpec("pcatmd_sim", "bag_recorder_node",
+                                    {"output": str(bag), "metadata_json": md}))
         run_composed(common["params_file"], plant, ctrl, namespace=ns)
     finally:
         if launcher is not None:
@@ -332,17 +339,20 @@ def format_row(gm: Any, metrics: dict) -> str:
     from .paper_results import paper_row
 
     unc = metrics["uncontrolled"]
-    lines = [f"{'record':<13}{'PGA':>6}  {'case':<13}{'w/o ctrl':>9}{'peak':>8}{'stroke':>8}{'RL1':>7}{'RL2':>7}",
+    lines = [f"{'record':<13}{'PGA':>6}  {'case':<13}{'w/o ctrl':>9}{'peak':>8}{'stroke':>8}"
+             f"{'RL1':>7}{'RL2':>7}",
              f"{'':<13}{'gal':>6}  {'':<13}{'m/s²':>9}{'m/s²':>8}{'cm':>8}{'%':>7}{'%':>7}"]
     name = gm.name + ("*" if gm.substitute_for else "")
     for case in ("pca_atmd", "passive"):
         if case in metrics:
             c = metrics[case]
             lines.append(f"{name:<13}{gm.pga_gal:>6.1f}  {case:<13}{unc.peak_abs_accel:>9.3f}"
-                         f"{c.peak_abs_accel:>8.3f}{c.peak_stroke_m * 100:>8.2f}{c.RL1_pct:>7.1f}{c.RL2_pct:>7.1f}")
+                         f"{c.peak_abs_accel:>8.3f}{c.peak_stroke_m * 100:>8.2f}{c.RL1_pct:>7.1f}"
+                         f"{c.RL2_pct:>7.1f}")
     p = paper_row(gm.name)
     if p is not None:
-        lines.append(f"{'paper Tab. 5':<13}{'':>6}  {'pca_atmd':<13}{p.uncontrolled_peak:>9.3f}{p.pca_peak:>8.3f}"
+        lines.append(f"{'paper Tab. 5':<13}{'':>6}  {'pca_atmd':<13}{p.uncontrolled_peak:>9.3f}"
+                     f"{p.pca_peak:>8.3f}"
                      f"{p.stroke_cm:>8.2f}{p.RL1_pct:>7.1f}{p.RL2_pct:>7.1f}")
     if gm.substitute_for:
         lines.append(f"* {gm.name}: substitute for {gm.substitute_for}")

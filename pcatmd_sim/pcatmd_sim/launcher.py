@@ -79,7 +79,8 @@ def _source_paths() -> list[str]:
     import pcatmd_control
     import pcatmd_sim
 
-    paths = [str(Path(pcatmd_control.__file__).resolve().parents[1]), str(Path(__file__).resolve().parents[1])]
+    paths = [str(Path(pcatmd_control.__file__).resolve().parents[1]),
+             str(Path(__file__).resolve().parents[1])]
     spec = importlib.util.find_spec("pcatmd_msgs_json")
     if spec is not None and spec.origin:
         paths.append(str(Path(spec.origin).resolve().parents[1]))
@@ -142,7 +143,8 @@ class Launcher:
         cmd = self.command(spec)
         log = open(self.run_dir / f"{spec.executable}.log", "wb")  # noqa: SIM115 - closed in stop_all
         self._logs[spec.executable] = log
-        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
         self.procs[spec.executable] = proc
         return proc
 
@@ -205,12 +207,12 @@ class Launcher:
         self.stop_all()
 
 
-class _Interrupted(Exception):
+class _InterruptedError(Exception):
     pass
 
 
 def _raise_interrupt(signum, frame):
-    raise _Interrupted(signal.Signals(signum).name)
+    raise _InterruptedError(signal.Signals(signum).name)
 
 
 def wait_for_exit(proc: subprocess.Popen, timeout_s: float) -> int | None:
@@ -320,7 +322,8 @@ def run_graph(
         limit = timeout_s or (60.0 + 3.0 * n * dt)
         code = wait_for_exit(proc, limit)
         if code is None:
-            raise LaunchError(f"plant_node: run did not finish within {limit:.0f} s (logs in {launcher.run_dir})")
+            raise LaunchError(f"plant_node: run did not finish within {limit:.0f} s "
+                              f"(logs in {launcher.run_dir})")
         if code != 0 or not result_file.is_file():
             raise LaunchError(f"plant_node: exited with code {code}: {launcher.log_tail('plant_node', 5)}")
         codes = launcher.stop_all()
@@ -329,7 +332,7 @@ def run_graph(
         out["exit_codes"] = codes
         out["run_dir"] = str(launcher.run_dir)
         return out
-    except _Interrupted as err:
+    except _InterruptedError as err:
         launcher.stop_all()
         raise KeyboardInterrupt(str(err)) from None
     finally:

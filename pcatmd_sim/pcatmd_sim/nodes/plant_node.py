@@ -138,10 +138,12 @@ class PlantNode(PcatmdNode):
         N = self.plant.n_floors
         self.rec = {
             "t": np.arange(n) * self.dt, "ground_accel": xg.copy(), "measured_accel": np.zeros(n),
-            "floor_abs_accel": np.zeros((n, N)), "floor_disp": np.zeros((n, N)), "floor_vel": np.zeros((n, N)),
+            "floor_abs_accel": np.zeros((n, N)), "floor_disp": np.zeros((n, N)),
+            "floor_vel": np.zeros((n, N)),
             "stroke": np.zeros(n), "rel_velocity": np.zeros(n), "command": np.full(n, np.nan),
             "applied_force": np.zeros(n), "controlled": np.zeros(n, dtype=bool),
-            "latency_s": np.full(n, np.nan), "v_ref": np.full(n, np.nan), "tracking_error": np.full(n, np.nan),
+            "latency_s": np.full(n, np.nan), "v_ref": np.full(n, np.nan),
+            "tracking_error": np.full(n, np.nan),
         }
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
                        "deadline_misses": 0, "late_commands": 0, "retransmissions": 0,
@@ -199,7 +201,8 @@ class PlantNode(PcatmdNode):
         self._start_wall = now
         self.health["mode"] = "controlled" if self.controlled else self.case
         self._event("run_started", sim_time_s=0.0)
-        self.get_logger().info(f"graph connected after {now - self._t0:.2f} s: starting {self.plant.n_samples} samples")
+        self.get_logger().info(f"graph connected after {now - self._t0:.2f} s: "
+                               f"starting {self.plant.n_samples} samples")
         self.set_status(OK, f"running {self.case} ({self.clock_mode}, {self.actuator})")
         if self.clock_mode == "lockstep":
             self._publish_sample()
@@ -325,7 +328,8 @@ class PlantNode(PcatmdNode):
             self.health["samples"] = k + 1
             if abs(s.true_stroke) > self.stroke_limit:
                 self.health["stroke_limit_exceeded"] += 1
-                self.set_status(WARN, f"stroke {s.true_stroke:.3f} m beyond the limit {self.stroke_limit:g} m")
+                self.set_status(WARN, f"stroke {s.true_stroke:.3f} m beyond the limit "
+                                      f"{self.stroke_limit:g} m")
         g = Imu()
         g.header.stamp = stamp
         g.header.frame_id = "table"
@@ -383,7 +387,8 @@ class PlantNode(PcatmdNode):
                                f"{self.health['retransmissions']} handshake re-sends")
         self._event("run_finished", sim_time_s=n * self.dt,
                     details={k: v for k, v in self.health.items() if isinstance(v, int | float | str)})
-        self.set_status(OK if not self.health["fallback_events"] else WARN, f"finished {n} samples in {wall:.2f} s")
+        self.set_status(OK if not self.health["fallback_events"] else WARN,
+                        f"finished {n} samples in {wall:.2f} s")
         self.publish_diagnostics()
         # Linger briefly so reliable subscribers (the recorder) get the last samples.
         self._deadline = time.monotonic() + 0.3 if self.exit_when_done else math.inf
