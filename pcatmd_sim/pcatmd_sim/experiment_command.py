@@ -126,9 +126,10 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     GroundMotion at the specimen's Δt), ``pga_gal`` (None = Table 4's / unscaled), ``case``
     (uncontrolled | passive | pca_atmd), ``gains`` (PhaseGains, {Ga, ga} or (Ga, ga); None = the
     config's), ``noise_seed`` (int or None = no noise), ``noise_std`` (m/s²), ``clock``
-    (lockstep | realtime), ``actuator`` (force | servo_velocity), ``bag`` (bag directory to create,
-    or None), ``friction`` (bool), ``quantize`` (bool), ``force_limit_n``, ``duration_s``,
-    ``config`` (params file), ``launch`` (installed | modules | composed), ``run_id``, ``campaign``.
+    (lockstep | realtime), ``actuator`` (force | servo_velocity), ``bag`` or ``bag_path`` (bag
+    directory to create, or None), ``friction`` (bool), ``quantize`` (bool), ``force_limit_n``,
+    ``duration_s``, ``config`` (params file), ``launch`` (installed | modules | composed),
+    ``run_id``, ``campaign``.
 
     Returns ``{"case", "response": offline.Response, "bag": path or None, "meta": the plant's
     counters (samples, steps_per_s, passive_fallback_samples, deadline_misses, ...),
@@ -154,7 +155,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     launch = spec.get("launch", "installed")
     if launch not in LAUNCH_MODES:
         raise PcatmdError(f"launch: expected one of {', '.join(LAUNCH_MODES)}, got {launch!r}")
-    bag = spec.get("bag")
+    bag = spec.get("bag") or spec.get("bag_path")  # the campaign says bag_path
     md = _metadata_json(dict(spec, case=case), specimen, gm, gains) if bag else ""
     force_limit = spec.get("force_limit_n")
     if force_limit is not None and not math.isfinite(force_limit):

@@ -1,0 +1,88 @@
+"""`pcatmd experiment`: the user's way in, end to end through the node processes, and how the
+launcher builds node commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_sim.metrics import building_weight, record_metrics
+from pcatmd_sim.offline import simulate
+
+from pcatmd_sim import launcher as launcher_mod
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
+    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def _pcatmd(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", *args], cwd=REPO, env=_env(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_experiment_json_equals_the_offline_metrics_and_writes_bags(specimen, tmp_path):
+    out = tmp_path / "bags"
+    p = _pcatmd("experiment", "--record", "el_centro", "--pga-gal", "65", "--gains", "paper", "--no-noise",
+                "--duration", "3", "--launch", "modules", "--json", "--out", str(out))
+    assert p.returncode == 0, p.stderr[-2000:]
+    obj = json.loads(p.stdout)[0]
+    assert obj["record"] == "el_centro" and obj["pga_gal"] == pytest.approx(65.0)
+    from pcatmd_sim.ground_motions import load_record
+
+    xg = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:600]
+    ref = record_metrics({c: simulate(specimen, xg, c, PAPER_GAINS) for c in ("uncontrolled", "pca_atmd")},
+                         building_weight(specimen))
+    for case in ("uncontrolled", "pca_atmd"):
+        for key in ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m", "peak_force_N"):
+            assert obj[case][key] == pytest.approx(getattr(ref[case], key), rel=1e-9, abs=1e-12), (case, key)
+    assert obj["runs"]["pca_atmd"]["passive_fallback_samples"] == 0
+    if launcher_mod.recorder_available():
+        for case in ("uncontrolled", "pca_atmd"):
+            bag = Path(obj["bags"][case])
+            assert bag == out / case and (bag / "metadata.yaml").is_file()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--cases", "uncontrolled,bogus"], "--cases"),
+    (["--pga-gal", "-3"], "--pga-gal"),
+    (["--duration", "nan"], "--duration"),
+])
+def test_bad_options_are_one_line_errors(args, field):
+    p = _pcatmd("experiment", "--record", "el_centro", *args, timeout=60)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in p.stderr
+
+
+def test_launcher_uses_ros2_run_or_the_installed_executable(paper_config, tmp_path, monkeypatch):
+    la = launcher_mod.Launcher(paper_config, "/pcatmd_cmd_test", "installed", tmp_path)
+    spec = launcher_mod.NodeSpec("pcatmd_control", "filter_node", {"stale_timeout_s": 1.0})
+    monkeypatch.setattr(launcher_mod.shutil, "which", lambda name: "/opt/ros/jazzy/bin/ros2")
+    cmd = la.command(spec)
+    assert cmd[:4] == ["/opt/ros/jazzy/bin/ros2", "run", "pcatmd_control", "filter_node"]
+    assert cmd[4:7] == ["--ros-args", "--params-file", str(Path(paper_config).resolve())]
+    monkeypatch.setattr(launcher_mod.shutil, "which", lambda name: None)
+    from ament_index_python.packages import get_package_prefix
+
+    prefix = get_package_prefix("pcatmd_control")
+    cmd = la.command(spec)
+    assert cmd[:2] == [sys.executable, str(Path(prefix) / "lib" / "pcatmd_control" / "filter_node")]
+    assert "__ns:=/pcatmd_cmd_test" in cmd
+    run_params = tmp_path / "filter_node.params.yaml"
+    assert "stale_timeout_s: 1.0" in run_params.read_text()
+    mods = launcher_mod.Launcher(paper_config, "/x", "modules", tmp_path).command(spec)
+    assert mods[:3] == [sys.executable, "-m", "pcatmd_control.nodes.filter_node"]
+    np.testing.assert_equal(launcher_mod.wait_list("uncontrolled", "force", False, 3), [])
