@@ -264,7 +264,7 @@ def _weight(md: dict) -> float:
 def evaluate(runs: list[RunData]) -> tuple[list[Evaluation], list[str]]:
     """Pair each controlled run with the uncontrolled run of the same record and PGA.
 
-    Returns the evaluations (sorted by record) and one-line problems (e.g. no partner). When a
+    Returns the evaluations (in Table 4's order, then by record name) and one-line problems (e.g. no partner). When a
     record/PGA has several runs of one case, the latest (``started_at``) is taken.
     """
     from .metrics import record_metrics
@@ -273,7 +273,7 @@ def evaluate(runs: list[RunData]) -> tuple[list[Evaluation], list[str]]:
     for run in sorted(runs, key=lambda r: r.metadata.get("started_at", "")):
         groups.setdefault(run.key, {})[run.case] = run
     evaluations, problems = [], []
-    for (record, pga), by_case in sorted(groups.items()):
+    for (record, pga), by_case in sorted(groups.items(), key=lambda kv: (_table4_index(kv[0][0]), kv[0])):
         controlled = [c for c in CONTROLLED if c in by_case]
         if "uncontrolled" not in by_case:
             for c in controlled:
@@ -298,6 +298,16 @@ def evaluate(runs: list[RunData]) -> tuple[list[Evaluation], list[str]]:
         sub = by_case["uncontrolled"].metadata["record"].get("substitute_for")
         evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics, warnings))
     return evaluations, problems
+
+
+def _table4_index(record: str) -> int:
+    """Position of a record in the paper's Table 4 (others after, alphabetically)."""
+    try:
+        from .ground_motions import PAPER_CASES
+    except ImportError:
+        return 99
+    keys = [c.key for c in PAPER_CASES]
+    return keys.index(record) if record in keys else len(keys)
 
 
 def analyze_paths(paths: list[str | Path]) -> tuple[list[Evaluation], list[str]]:
