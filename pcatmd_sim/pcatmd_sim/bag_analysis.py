@@ -264,8 +264,9 @@ def _weight(md: dict) -> float:
 def evaluate(runs: list[RunData]) -> tuple[list[Evaluation], list[str]]:
     """Pair each controlled run with the uncontrolled run of the same record and PGA.
 
-    Returns the evaluations (in Table 4's order, then by record name) and one-line problems (e.g. no partner). When a
-    record/PGA has several runs of one case, the latest (``started_at``) is taken.
+    Returns the evaluations (in Table 4's order, then by record name) and one-line problems
+    (e.g. no partner). When a record/PGA has several runs of one case, the latest
+    (``started_at``) is taken.
     """
     from .metrics import record_metrics
 
