@@ -186,7 +186,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any) -> dict[str, An
     import tempfile
 
     from .composed import run_composed
-    from .launcher import Launcher, NodeSpec, load_result, recorder_available, wait_list
+    from .launcher import RECORDER_GRACE_S, Launcher, NodeSpec, load_result, recorder_available, wait_list
 
     ns = f"/pcatmd_{uuid.uuid4().hex[:8]}"
     rd = Path(run_dir or tempfile.mkdtemp(prefix="pcatmd_run_"))
@@ -198,8 +198,8 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any) -> dict[str, An
     plant = {"case": case, "actuator": actuator, "clock": common["clock"], "record_file": str(record_file),
              "result_file": str(result_file), "friction": common["friction"], "quantize": common["quantize"],
              "noise_seed": -1 if common["noise_seed"] is None else int(common["noise_seed"]),
-             "wait_subscribers": [w for w in wait_list(case, actuator, recorder, common["floor"])
-                                  if w.startswith("ground/")] or [""]}
+             # In one process the controller nodes exist before the plant: wait for the recorder only.
+             "wait_subscribers": wait_list("uncontrolled", actuator, recorder, common["floor"]) or [""]}
     if common["noise_std"] is not None:
         plant["noise_std"] = float(common["noise_std"])
     ctrl: dict[str, Any] = {}
@@ -214,6 +214,8 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any) -> dict[str, An
             launcher.start(NodeSpec("pcatmd_sim", "bag_recorder_node",
                                     {"output": str(bag), "metadata_json": md}))
         run_composed(common["params_file"], plant, ctrl, namespace=ns)
+        if launcher is not None:
+            time.sleep(RECORDER_GRACE_S)  # let the recorder drain what the plant sent last
     finally:
         if launcher is not None:
             launcher.stop_all()

@@ -27,6 +27,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,8 @@ from pcatmd_control.errors import PcatmdError
 
 MODES = ("installed", "modules")
 RECORDER_MODULE = "pcatmd_sim.nodes.bag_recorder_node"
+#: After the plant has finished, the recorder gets this long (s) to take its queued messages.
+RECORDER_GRACE_S = 1.0
 
 
 class LaunchError(PcatmdError):
@@ -235,15 +238,15 @@ def graph_nodes(case: str, actuator: str, recorder: bool) -> list[tuple[str, str
 
 
 def wait_list(case: str, actuator: str, recorder: bool, floor: int) -> list[str]:
-    """``wait_subscribers`` for the plant: who must be listening before sample 0."""
+    """``wait_subscribers`` for the plant: who must be listening before sample 0 (the recorder on
+    every topic the plant publishes, the controller nodes on their inputs)."""
     rec = int(recorder)
-    if case != "pca_atmd":
-        return [f"ground/acceleration:{rec}"] if rec else []
-    pred = int(actuator == "servo_velocity")
-    out = [f"floor{floor}/acceleration:{1 + pred + rec}", f"atmd/joint_states:{1 + pred + rec}"]
-    if rec:
-        out.append(f"ground/acceleration:{rec}")
-    return out
+    ctrl = case == "pca_atmd"
+    pred = int(ctrl and actuator == "servo_velocity")
+    counts = {f"floor{floor}/acceleration": rec + (1 + pred if ctrl else 0),
+              "atmd/joint_states": rec + (1 + pred if ctrl else 0),
+              "ground/acceleration": rec, "structure/response": rec}
+    return [f"{t}:{n}" for t, n in counts.items() if n > 0]
 
 
 RECORDED_TOPICS = ("ground/acceleration", "floor{j}/acceleration", "floor{j}/acceleration/filtered",
@@ -326,6 +329,8 @@ def run_graph(
                               f"(logs in {launcher.run_dir})")
         if code != 0 or not result_file.is_file():
             raise LaunchError(f"plant_node: exited with code {code}: {launcher.log_tail('plant_node', 5)}")
+        if recorder:
+            time.sleep(RECORDER_GRACE_S)  # let the recorder drain what the plant sent last
         codes = launcher.stop_all()
         out = load_result(result_file)
         out["bag"] = str(bag) if recorder else None

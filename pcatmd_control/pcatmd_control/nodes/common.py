@@ -37,8 +37,9 @@ DEFAULT_NAMESPACE = "/pcatmd"
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
-def data_qos(depth: int = 100) -> QoSProfile:
-    """Reliable, keep-last: lock-step has one sample in flight, real time a few."""
+def data_qos(depth: int = 1000) -> QoSProfile:
+    """Reliable, keep-last. Lock-step has one sample in flight, but a recorder may fall behind for
+    a moment: the deep history keeps a reliable writer from overwriting what it has not taken."""
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 

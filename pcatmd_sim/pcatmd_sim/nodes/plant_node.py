@@ -130,6 +130,7 @@ class PlantNode(PcatmdNode):
         self.result_file = str(self.param("result_file", ""))
         self.exit_when_done = bool(self.param("exit_when_done", True))
         self.run_id = str(self.param("run_id", "run"))
+        self.linger = _positive(self, "linger_s", 1.0)
         self.wait_subscribers = _parse_wait(self.param("wait_subscribers", [""]))
         self.controlled = self.case == "pca_atmd"
         self.floor = spec.atmd.floor
@@ -148,7 +149,8 @@ class PlantNode(PcatmdNode):
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
                        "deadline_misses": 0, "late_commands": 0, "retransmissions": 0,
                        "stroke_limit_exceeded": 0, "mode": "starting"}
-        qos = data_qos()
+        # Deep publisher history: a recorder that falls behind for a moment must not lose samples.
+        qos = data_qos(1000)
         self.pub_ground = self.create_publisher(Imu, self.topic("ground/acceleration"), qos)
         self.pub_acc = self.create_publisher(Imu, self.topic(f"floor{self.floor}/acceleration"), qos)
         self.pub_joint = self.create_publisher(JointState, self.topic("atmd/joint_states"), qos)
@@ -156,7 +158,7 @@ class PlantNode(PcatmdNode):
         self.pub_events = self.create_publisher(String, self.topic("experiment/events"), 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10)
         cmd_topic = "atmd/force_command" if self.actuator == "force" else "atmd/velocity_reference"
-        self.create_subscription(JointState, self.topic(cmd_topic), self._on_command, qos)
+        self.create_subscription(JointState, self.topic(cmd_topic), self._on_command, data_qos())
         self._pub_time: dict[int, float] = {}
         self._cmd: float | None = None  # command answering the current sample (lock-step)
         self._latest: tuple[int, float] | None = None  # (k, value) of the newest command (real time)
@@ -391,7 +393,7 @@ class PlantNode(PcatmdNode):
                         f"finished {n} samples in {wall:.2f} s")
         self.publish_diagnostics()
         # Linger briefly so reliable subscribers (the recorder) get the last samples.
-        self._deadline = time.monotonic() + 0.3 if self.exit_when_done else math.inf
+        self._deadline = time.monotonic() + self.linger if self.exit_when_done else math.inf
 
     def _write_result(self, wall: float) -> None:
         path = Path(self.result_file)
