@@ -86,3 +86,47 @@ def test_launcher_uses_ros2_run_or_the_installed_executable(paper_config, tmp_pa
     mods = launcher_mod.Launcher(paper_config, "/x", "modules", tmp_path).command(spec)
     assert mods[:3] == [sys.executable, "-m", "pcatmd_control.nodes.filter_node"]
     np.testing.assert_equal(launcher_mod.wait_list("uncontrolled", "force", False, 3), [])
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def test_ctrl_c_stops_every_node_process(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) mid-run: the command
+    returns 130 within its deadlines and leaves no node process behind."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
+                             "--gains", "paper", "--no-noise", "--duration", "40", "--launch", "modules",
+                             "--cases", "pca_atmd", "--out", str(tmp_path / "bags")],
+                            cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        end = time.monotonic() + 60
+        kids: list[int] = []
+        while time.monotonic() < end and len(kids) < 3 and proc.poll() is None:
+            time.sleep(0.2)
+            kids = _children(proc.pid)
+        assert len(kids) >= 3, f"node processes did not start: {kids}"
+        time.sleep(3.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        rc = proc.wait(timeout=40)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+    err = proc.stderr.read().decode()
+    assert rc == 130, err[-1500:]
+    assert "interrupted" in err and "Traceback" not in err
+    assert not [k for k in kids if Path(f"/proc/{k}").exists()], "orphaned node processes"

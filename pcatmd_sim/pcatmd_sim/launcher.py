@@ -182,6 +182,18 @@ class Launcher:
                 continue
         return proc.poll()
 
+    def wait_all(self, timeout_s: float) -> None:
+        """Wait (at most ``timeout_s`` in all) for the children to exit by themselves."""
+        end = time.monotonic() + timeout_s
+        for proc in self.procs.values():
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                proc.wait(timeout=left)
+            except subprocess.TimeoutExpired:
+                return
+
     def kill(self, executable: str) -> None:
         """SIGKILL one node (tests: a controller crash)."""
         proc = self.procs.get(executable)
@@ -338,6 +350,9 @@ def run_graph(
         out["run_dir"] = str(launcher.run_dir)
         return out
     except _InterruptedError as err:
+        # A terminal Ctrl-C reaches the whole process group: give the nodes a moment to finish on
+        # their own (a second SIGINT during rclpy's shutdown would kill them half-way).
+        launcher.wait_all(2.0)
         launcher.stop_all()
         raise KeyboardInterrupt(str(err)) from None
     finally:
