@@ -151,10 +151,15 @@ def test_bad_bags_give_one_clear_line(tmp_path):
     (tmp_path / "junkdb" / "junkdb.db3").write_bytes(b"x" * 4096)
     with pytest.raises(PcatmdError, match="corrupt sqlite3 bag"):
         load_bag(tmp_path / "junkdb")
-    # a finished bag with its metadata.yaml garbled
+    # a finished bag with its metadata.yaml garbled: recovered from the mcap file, marked incomplete
     good = tmp_path / "good"
     _write(good, "mcap", 5)
     (good / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    bag = load_bag(good)
+    assert not bag.complete and "recovered from the storage file" in bag.problem
+    assert len(bag.topics["/t/imu"]) == 5
+    # ... and with the mcap garbled as well: one line
+    next(good.glob("*.mcap")).write_bytes(b"garbage")
     with pytest.raises(PcatmdError, match="unreadable bag"):
         load_bag(good)
 

@@ -100,9 +100,23 @@ def load_bag(path: str | Path) -> Bag:
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"{path}: not a bag directory")
-    if (path / "metadata.yaml").is_file():
-        return _load_finished(path)
     mcaps, dbs = sorted(path.glob("*.mcap")), sorted(path.glob("*.db3"))
+    if (path / "metadata.yaml").is_file():
+        try:
+            return _load_finished(path)
+        except BagError as err:
+            # metadata.yaml or the index is damaged: read what the storage file itself holds.
+            try:
+                bag = (_recover_mcap(path, mcaps[0]) if mcaps else
+                       _recover_sqlite(path, dbs[0]) if dbs else None)
+            except BagError:
+                bag = None
+            if bag is None or bag.message_count == 0:
+                raise err from None
+            bag.complete = False
+            why = str(err).split(": ", 1)[-1]
+            bag.problem = f"finished bag unreadable ({why}); recovered from the storage file"
+            return bag
     if mcaps:
         return _recover_mcap(path, mcaps[0])
     if dbs:
