@@ -83,6 +83,8 @@ def run_composed(params_file: str | Path, plant_params: dict[str, Any],
         deadline = time.monotonic() + timeout_s
         while context.ok() and not plant.finished and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.1)
+        if not context.ok():  # rclpy's SIGINT/SIGTERM handler shut the context down
+            raise KeyboardInterrupt("composed run interrupted")
         if not plant.finished:
             raise PcatmdError(f"composed run: the plant did not finish within {timeout_s:g} s")
         if plant.exit_code:
