@@ -9,7 +9,6 @@ is its 3σ band.
 from __future__ import annotations
 
 import numpy as np
-
 from pcatmd_control.errors import PcatmdError
 
 DEFAULT_NOISE_STD = 0.1 / 3.0  # m/s²
