@@ -29,6 +29,7 @@ class FilterNode(PcatmdNode):
         self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0}
         self._last_ns = -1
         self._last_out: Imu | None = None
+        self._out = Imu()
         self.pub = self.create_publisher(Imu, self.topic(f"floor{floor}/acceleration/filtered"), data_qos())
         self.sub = self.create_subscription(Imu, self.topic(f"floor{floor}/acceleration"), self._on_sample,
                                             data_qos())
@@ -46,8 +47,9 @@ class FilterNode(PcatmdNode):
             self.health["rejected_samples"] += 1
             self.set_status(WARN, f"rejected non-finite sample at t={ns * 1e-9:.3f} s")
             return
-        out = Imu()
-        out.header = msg.header
+        out = self._out  # refilled, not rebuilt: publish() serialises at the call
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = msg.header.frame_id
         out.linear_acceleration.x = self.filter.step(x)
         self._last_ns, self._last_out = ns, out
         self.health["samples"] += 1

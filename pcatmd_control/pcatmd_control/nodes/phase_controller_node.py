@@ -62,6 +62,7 @@ class PhaseControllerNode(PcatmdNode):
         self._vel: dict[int, float] = {}
         self._last_ns = -1
         self._last_out: JointState | None = None
+        self._out = JointState(name=[self.joint])
         self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self.pub = self.create_publisher(JointState, self.topic("atmd/force_command"), data_qos())
         self.create_subscription(Imu, self.topic(f"floor{floor}/acceleration/filtered"), self._on_accel,
@@ -147,9 +148,8 @@ class PhaseControllerNode(PcatmdNode):
             for old in [s for s in store if s < ns]:
                 del store[old]
         u, saturated = self.law.force(v_rel, y_f)
-        out = JointState()
-        out.header = header
-        out.name = [self.joint]
+        out = self._out  # refilled, not rebuilt: publish() serialises at the call
+        out.header.stamp = header.stamp
         out.effort = [u]
         self.pub.publish(out)
         self._last_ns, self._last_out = ns, out

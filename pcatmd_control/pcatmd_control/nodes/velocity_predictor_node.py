@@ -37,6 +37,7 @@ class VelocityPredictorNode(PcatmdNode):
         self._force: dict[int, float] = {}
         self._last_ns = -1
         self._last_out: JointState | None = None
+        self._out = JointState(name=[self.joint])
         self.pub = self.create_publisher(JointState, self.topic("atmd/velocity_reference"), data_qos())
         self.create_subscription(Imu, self.topic(f"floor{floor}/acceleration"), self._on_accel, data_qos())
         self.create_subscription(JointState, self.topic("atmd/joint_states"), self._on_joint, data_qos())
@@ -85,9 +86,8 @@ class VelocityPredictorNode(PcatmdNode):
             self.predictor.reset()  # a gap: the old prediction is not this sample's velocity
             self.health["restarts"] += 1
         v_ref = self.predictor.step(stroke, u, a, measured_velocity=v_meas)
-        out = JointState()
-        out.header = header
-        out.name = [self.joint]
+        out = self._out  # refilled, not rebuilt: publish() serialises at the call
+        out.header.stamp = header.stamp
         out.velocity = [v_ref]
         self.pub.publish(out)
         self._last_ns, self._last_out = ns, out

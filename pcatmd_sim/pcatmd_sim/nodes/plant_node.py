@@ -160,6 +160,12 @@ class PlantNode(PcatmdNode):
         cmd_topic = "atmd/force_command" if self.actuator == "force" else "atmd/velocity_reference"
         self.create_subscription(JointState, self.topic(cmd_topic), self._on_command, data_qos())
         self._pub_time: dict[int, float] = {}
+        g, a, j, t = Imu(), Imu(), JointState(), JointState()
+        g.header.frame_id = "table"
+        a.header.frame_id = f"floor{self.floor}"
+        j.name = [self.joint]
+        t.name = [f"floor{i}" for i in range(1, self.plant.n_floors + 1)] + [self.joint]
+        self._msgs = (g, a, j, t, Clock())
         self._cmd: float | None = None  # command answering the current sample (lock-step)
         self._latest: tuple[int, float] | None = None  # (k, value) of the newest command (real time)
         self._latest_wall = -math.inf
@@ -332,32 +338,31 @@ class PlantNode(PcatmdNode):
                 self.health["stroke_limit_exceeded"] += 1
                 self.set_status(WARN, f"stroke {s.true_stroke:.3f} m beyond the limit "
                                       f"{self.stroke_limit:g} m")
-        g = Imu()
-        g.header.stamp = stamp
-        g.header.frame_id = "table"
-        g.linear_acceleration.x = s.ground_accel
-        a = Imu()
+        # The messages are built once and refilled: publish() serialises at the call, and message
+        # construction was the plant's largest per-sample cost. Topics nobody listens to are
+        # skipped (a recorder or a sim-time user subscribes and gets them).
+        g, a, j, t, c = self._msgs
         a.header.stamp = stamp
-        a.header.frame_id = f"floor{self.floor}"
         a.linear_acceleration.x = s.measured_accel
-        j = JointState()
         j.header.stamp = stamp
-        j.name = [self.joint]
         j.position = [s.stroke]
         j.velocity = [s.rel_velocity]
         j.effort = [s.applied_force]
         if not resend:
-            c = Clock()
-            c.clock = stamp
-            self.pub_clock.publish(c)
-            self.pub_ground.publish(g)
-            t = JointState()
-            t.header.stamp = stamp
-            t.name = [f"floor{i}" for i in range(1, self.plant.n_floors + 1)] + [self.joint]
-            t.position = [float(x) for x in s.floor_disp] + [s.floor_disp[self.floor - 1] + s.true_stroke]
-            t.velocity = [float(x) for x in s.floor_vel] + [s.floor_vel[self.floor - 1] + s.true_rel_velocity]
-            t.effort = [float(x) for x in s.floor_abs_accel] + [math.nan]
-            self.pub_truth.publish(t)
+            if self.pub_clock.get_subscription_count():
+                c.clock = stamp
+                self.pub_clock.publish(c)
+            if self.pub_ground.get_subscription_count():
+                g.header.stamp = stamp
+                g.linear_acceleration.x = s.ground_accel
+                self.pub_ground.publish(g)
+            if self.pub_truth.get_subscription_count():
+                f = self.floor - 1
+                t.header.stamp = stamp
+                t.position = [*s.floor_disp.tolist(), float(s.floor_disp[f]) + s.true_stroke]
+                t.velocity = [*s.floor_vel.tolist(), float(s.floor_vel[f]) + s.true_rel_velocity]
+                t.effort = [*s.floor_abs_accel.tolist(), math.nan]
+                self.pub_truth.publish(t)
         self._pub_time[k] = time.monotonic()
         self.pub_joint.publish(j)
         self.pub_acc.publish(a)
