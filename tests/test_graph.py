@@ -109,7 +109,11 @@ def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_
         plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
             "record_file": str(tmp_path / "rec.npy"), "result_file": str(tmp_path / "res.npz"),
             "command_timeout_s": 0.1, "wait_subscribers": wait_list("pca_atmd", "force", False, 3)}))
-        time.sleep(6.0)  # start-up (~3 s) plus a few seconds of controlled run
+        log = tmp_path / "plant_node.log"
+        end = time.monotonic() + 60
+        while time.monotonic() < end and "graph connected" not in (log.read_text() if log.exists() else ""):
+            time.sleep(0.1)
+        time.sleep(2.0)  # a couple of seconds of controlled run
         assert plant.poll() is None
         la.kill("phase_controller_node")
         time.sleep(1.0)
