@@ -318,16 +318,19 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps([record_json(gm, metrics, extra)], indent=2, default=_json_default))
         return 0
-    print(format_row(gm, metrics))
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
     bags = [r["bag"] for r in results.values() if r["bag"]]
-    if bags:
-        print("bags written:")
-        for b in bags:
-            print(f"  {b}")
-    else:
+    if not bags:
+        print(format_row(gm, metrics))
         print("bags: none (pcatmd_sim.nodes.bag_recorder_node not in this build)")
+        return 0
+    # The table a user keeps is the one computed from the bags alone (what `pcatmd analyze`
+    # prints for a real table's bags too), followed by the bag and plot paths.
+    from .analyze_command import report
+
+    print(f"analysis of the bags (pcatmd analyze {out}):")
+    report(bags, out=out / "plots")
     return 0
 
 
