@@ -259,12 +259,9 @@ def _cases(text: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and args.pga_gal > 0):
-        raise PcatmdError(f"--pga-gal: must be a positive number of gal, got {args.pga_gal}")
-    if not (math.isfinite(args.noise_std) and args.noise_std >= 0):
-        raise PcatmdError(f"--noise-std: must be >= 0 m/s², got {args.noise_std}")
-    if not args.force_limit > 0:
-        raise PcatmdError(f"--force-limit: must be > 0 N, got {args.force_limit}")
+    from .simulate_command import check_run_options
+
+    check_run_options(args)
     if not (math.isfinite(args.duration) and args.duration >= 0):
         raise PcatmdError(f"--duration: must be >= 0 s, got {args.duration}")
     cases = _cases(args.cases)

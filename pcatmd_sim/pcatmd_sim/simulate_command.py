@@ -233,13 +233,18 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]]) -> str:
 
 
 # --- command ------------------------------------------------------------------------------
-def run(args: argparse.Namespace) -> int:
+def check_run_options(args: argparse.Namespace) -> None:
+    """The options `simulate` and `experiment` share: one line naming the bad one."""
     if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and args.pga_gal > 0):
         raise PcatmdError(f"--pga-gal: must be a positive number of gal, got {args.pga_gal}")
     if not (math.isfinite(args.noise_std) and args.noise_std >= 0):
         raise PcatmdError(f"--noise-std: must be >= 0 m/s², got {args.noise_std}")
     if not args.force_limit > 0:
         raise PcatmdError(f"--force-limit: must be > 0 N, got {args.force_limit}")
+
+
+def run(args: argparse.Namespace) -> int:
+    check_run_options(args)
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     if args.record == "all":
