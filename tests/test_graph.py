@@ -47,6 +47,7 @@ def test_lockstep_force_mode_equals_the_offline_simulator(paper_config, specimen
     r = run_graph(params_file=paper_config, ground_accel=record, case="pca_atmd", gains=(PAPER_GAINS.Ga,
                   PAPER_GAINS.ga), namespace=_ns(), mode="modules", run_dir=tmp_path)
     ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
+    assert r["meta"]["executor"] == "events"  # the default node executor (test_node_executors.py)
     assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
     _assert_equal(r["floor_abs_accel"][:, -1], ref.roof_abs_accel, "roof absolute acceleration")
     _assert_equal(r["stroke"], ref.stroke, "stroke")

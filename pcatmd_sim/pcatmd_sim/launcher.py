@@ -289,9 +289,11 @@ def run_graph(
     floor: int = 3,
     plant_params: dict[str, Any] | None = None,
     timeout_s: float | None = None,
+    executor: str | None = None,
 ) -> dict[str, Any]:
     """Run one case of one record through the node graph and return the plant's measured result
-    (the arrays of its ``result_file`` plus ``meta``) and ``bag`` (path or None)."""
+    (the arrays of its ``result_file`` plus ``meta``) and ``bag`` (path or None). ``executor``
+    (``events`` | ``single``, None = the nodes' default) is given to every node process."""
     namespace = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
     launcher = Launcher(params_file, namespace, mode, run_dir)
     record_file = launcher.run_dir / f"{case}.record.npy"
@@ -309,6 +311,8 @@ def run_graph(
     if command_timeout_s is not None:
         plant["command_timeout_s"] = float(command_timeout_s)
     plant.update(plant_params or {})
+    common: dict[str, Any] = {} if executor is None else {"executor": str(executor)}
+    plant.update(common)
     ctrl: dict[str, Any] = {}
     if gains is not None:
         ctrl["gains.Ga"], ctrl["gains.ga"] = float(gains[0]), float(gains[1])
@@ -330,7 +334,7 @@ def run_graph(
                 params = {"output": str(bag), "storage_id": storage_id, "metadata_json": metadata_json,
                           "topics": [f"{namespace}/{t.format(j=floor)}" for t in RECORDED_TOPICS]
                           + ["/diagnostics"]}
-            launcher.start(NodeSpec(pkg, exe, params))
+            launcher.start(NodeSpec(pkg, exe, {**params, **common}))
         proc = launcher.start(NodeSpec("pcatmd_sim", "plant_node", plant))
         n = len(ground_accel)
         dt = 0.005

@@ -11,9 +11,12 @@ the same tree from the repo's default config, so it never runs on a half-declare
 
 from __future__ import annotations
 
+import gc
 import json
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -24,6 +27,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import (
@@ -133,17 +137,78 @@ def parameter_value(p: Parameter) -> Any:
     return p.value
 
 
+#: Executors a node process can spin on (parameter ``executor``). ``events`` is rclpy's C++
+#: EventsExecutor: per message it skips the wait-set rebuild the Python SingleThreadedExecutor
+#: does, which is most of a hop's cost in a lock-step chain (docs/nodes.md has the figures).
+EXECUTORS = ("events", "single")
+DEFAULT_EXECUTOR = "events"
+
+
+def make_executor(kind: str, context: Any = None) -> Any:
+    """An executor of ``kind`` (``events`` | ``single``) on ``context`` (None = the default)."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    raise PcatmdError(f"executor: expected one of {', '.join(EXECUTORS)}, got {kind!r}")
+
+
+class StopOnSignal:
+    """SIGINT/SIGTERM handlers that only set a flag, installed instead of rclpy's own.
+
+    rclpy's handler shuts the context down from inside the signal; the EventsExecutor does not
+    watch for that, and REFERENCE §5 saw relay processes on it ignore SIGTERM. Here the handler
+    just records the signal; the spin loop checks the flag between ``spin_once`` calls, whose
+    timeout bounds the reaction time. The previous handlers are restored by :meth:`restore`.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    @property
+    def stopped(self) -> bool:
+        return self.signum is not None
+
+    def restore(self) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
+
+
 def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) -> int:
-    """Jazzy-safe main: ``rclpy.init`` returns None (no context manager); spin until Ctrl-C,
-    SIGTERM, or the node says it is finished; always destroy and ``try_shutdown``."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    """Jazzy-safe main: ``rclpy.init`` returns None (no context manager); spin (parameter
+    ``executor``: ``events`` | ``single``) until SIGINT/SIGTERM or the node says it is finished;
+    always destroy the node and ``try_shutdown``. A signal ends the loop within ``SPIN_TIMEOUT_S``."""
+    stop = StopOnSignal()
     node = None
+    executor = None
     try:
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        if stop.stopped:
+            return 0
         node = factory()
-        executor = SingleThreadedExecutor()
+        kind = str(node.param("executor", DEFAULT_EXECUTOR))
+        executor = make_executor(kind)
+        node.health.setdefault("executor", kind)
         executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
+        # Everything built so far (rclpy, numpy, scipy, the node) lives for the whole run: moving it
+        # out of the collector's generations keeps a full collection from pausing the loop for ms.
+        gc.collect()
+        gc.freeze()
+        while not stop.stopped and rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         return int(node.exit_code)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -151,6 +216,13 @@ def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) 
         print(f"error: {err}", file=sys.stderr)
         return 2
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
+
+
+#: Longest blocking wait of the spin loop (s): bounds how long a signal waits to be seen.
+SPIN_TIMEOUT_S = 0.1

@@ -1,0 +1,116 @@
+"""Node processes on the chosen executor (parameter ``executor``, default ``events``): every node
+ends promptly on SIGTERM and on SIGINT (no hang), a bad executor name is a one-line error, and a
+process-per-node lock-step run on the other executor (``single``) equals the offline simulator as
+the default one does (tests/test_graph.py). Every wait has a deadline."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
+    p = str(REPO / sub)
+    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
+        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+
+import rclpy  # noqa: E402
+from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+from pcatmd_control.nodes.common import DEFAULT_EXECUTOR  # noqa: E402
+from pcatmd_sim.launcher import Launcher, NodeSpec, run_graph, wait_for_exit  # noqa: E402
+
+from pcatmd_sim import offline  # noqa: E402
+
+NODES = [("pcatmd_control", "filter_node"), ("pcatmd_control", "phase_controller_node"),
+         ("pcatmd_control", "velocity_predictor_node"), ("pcatmd_sim", "plant_node")]
+#: A node must be gone this long (s) after the signal: spin_once's 0.1 s timeout + teardown.
+EXIT_DEADLINE_S = 3.0
+START_DEADLINE_S = 30.0
+
+
+def _node_params(exe: str) -> dict:
+    if exe == "plant_node":
+        # Wait for a subscriber that never comes: the plant sits in its start-up wait (a timer
+        # on the executor), the state a node is in for most of a stopped run.
+        return {"record": "el_centro", "duration_s": 1.0, "wait_subscribers": ["nobody:1"],
+                "startup_timeout_s": 120.0}
+    return {}
+
+
+def test_every_node_process_ends_promptly_on_sigterm_and_sigint(paper_config, tmp_path):
+    assert DEFAULT_EXECUTOR == "events"
+    tag = uuid.uuid4().hex[:8]
+    runs = []  # (launcher, exe, signal)
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        for pkg, exe in NODES:
+            ns = f"/pcatmd_exec_{tag}_{sig.name.lower()}_{exe}"
+            la = Launcher(paper_config, ns, "modules", tmp_path / f"{sig.name}_{exe}")
+            la.start(NodeSpec(pkg, exe, _node_params(exe)))
+            runs.append((la, exe, sig))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    probe = rclpy.create_node(f"pcatmd_exec_probe_{tag}", context=ctx)
+    try:
+        # Signal each node only once it is on the graph (spinning), not while Python starts.
+        want = {(la.namespace, exe) for la, exe, _ in runs}
+        end = time.monotonic() + START_DEADLINE_S
+        while time.monotonic() < end:
+            if want <= set((ns, name) for name, ns in probe.get_node_names_and_namespaces()):
+                break
+            time.sleep(0.1)
+        seen = set((ns, name) for name, ns in probe.get_node_names_and_namespaces())
+        assert want <= seen, f"nodes not on the graph within {START_DEADLINE_S} s: {sorted(want - seen)}"
+        time.sleep(0.5)  # past add_node: in the spin loop
+        for la, exe, sig in runs:
+            assert la.procs[exe].poll() is None, f"{exe} exited early: {la.log_tail(exe)}"
+            la.procs[exe].send_signal(sig)
+        t0 = time.monotonic()
+        slow = []
+        for la, exe, sig in runs:
+            code = wait_for_exit(la.procs[exe], max(0.1, t0 + EXIT_DEADLINE_S - time.monotonic()))
+            if code != 0:
+                slow.append((exe, sig.name, code, la.log_tail(exe, 5)))
+        assert not slow, f"not ended with code 0 within {EXIT_DEADLINE_S} s of the signal: {slow}"
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for la, _, _ in runs:
+            la.stop_all()
+
+
+def test_an_unknown_executor_is_a_one_line_error(paper_config, tmp_path):
+    la = Launcher(paper_config, f"/pcatmd_exec_bad_{uuid.uuid4().hex[:8]}", "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", {"executor": "multi"}))
+        assert wait_for_exit(proc, 30.0) == 2
+        err = la.log_tail("filter_node", 3)
+        assert "error: executor: expected one of events, single, got 'multi'" in err
+        assert "Traceback" not in err
+    finally:
+        la.stop_all()
+
+
+@pytest.mark.parametrize("executor", ["single"])
+def test_lockstep_on_the_other_executor_equals_the_offline_simulator(paper_config, specimen, tmp_path,
+                                                                     executor):
+    """The executor changes when callbacks run, never what they compute (the default executor
+    is covered by test_graph.py's equivalence test)."""
+    import numpy as np
+    from pcatmd_sim.ground_motions import load_record
+
+    record = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:300]
+    r = run_graph(params_file=paper_config, ground_accel=record, case="pca_atmd",
+                  gains=(PAPER_GAINS.Ga, PAPER_GAINS.ga), namespace=f"/pcatmd_exec_{uuid.uuid4().hex[:8]}",
+                  mode="modules", run_dir=tmp_path, executor=executor)
+    ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
+    assert r["meta"]["executor"] == executor
+    assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
+    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke),
+                      (r["command"], ref.force)):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
+    assert all(c == 0 for c in r["exit_codes"].values()), r["exit_codes"]
