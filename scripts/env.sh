@@ -6,7 +6,9 @@ export VIRTUAL_ENV="$ROOT/.venv"
 export PATH="$VIRTUAL_ENV/bin:$PATH"
 export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 100 ))}"
+# ROS 2 docs: on Linux, domain IDs 0-101 are the safe range (higher ones can hit ephemeral ports);
+# pcatmd runs take 51-100, test runs 1-50 (scripts/test).
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 50) + 51 ))}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export MPLBACKEND=Agg
 export PCATMD_ROOT="$ROOT"
