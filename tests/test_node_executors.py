@@ -114,3 +114,31 @@ def test_lockstep_on_the_other_executor_equals_the_offline_simulator(paper_confi
                       (r["command"], ref.force)):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
     assert all(c == 0 for c in r["exit_codes"].values()), r["exit_codes"]
+
+
+def test_imu_cdr_bytes_equal_rclpys_serialisation_and_read_back_exactly():
+    """The nodes' raw Imu path (imu_cdr) is bit-for-bit rclpy's: reading gives the exact stamp and
+    float, writing gives the bytes serialize_message gives, for frame ids of every padding."""
+    import random
+
+    from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Imu
+
+    rng = random.Random(4)
+    for fid in ["", "a", "table", "floor3", "abcdefg", "abcdefgh", "x" * 13]:
+        w = ImuWriter(fid)
+        for _ in range(20):
+            m = Imu()
+            m.header.frame_id = fid
+            m.header.stamp.sec, m.header.stamp.nanosec = rng.randrange(2**31), rng.randrange(10**9)
+            m.linear_acceleration.x = rng.uniform(-1, 1) * 10.0 ** rng.randint(-300, 300)
+            raw = serialize_message(m)
+            assert read_imu(raw) == (m.header.stamp.sec, m.header.stamp.nanosec, m.linear_acceleration.x)
+            assert frame_id_of(raw) == fid.encode()
+            out = w.bytes(m.header.stamp.sec, m.header.stamp.nanosec, m.linear_acceleration.x)
+            assert out == raw
+            back = deserialize_message(out, Imu)
+            assert back.linear_acceleration.x == m.linear_acceleration.x and back.header.frame_id == fid
+    with pytest.raises(ValueError):
+        read_imu(b"\x00\x00" + raw[2:])  # big-endian CDR is refused (the nodes then deserialise)

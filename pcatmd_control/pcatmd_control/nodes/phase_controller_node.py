@@ -17,15 +17,18 @@ so on /diagnostics.
 from __future__ import annotations
 
 import math
+import struct
 import sys
 import time
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, data_qos, spin_node, stamp_ns
+from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, data_qos, ns_stamp, spin_node, stamp_ns
+from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.phase_control import PhaseControlLaw
 
 try:  # the gain-design module owns the stability check; same test if it is absent
@@ -65,8 +68,10 @@ class PhaseControllerNode(PcatmdNode):
         self._out = JointState(name=[self.joint])
         self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self.pub = self.create_publisher(JointState, self.topic("atmd/force_command"), data_qos())
+        # raw=True: only the stamp and x are read, from the CDR bytes (imu_cdr: faster than rclpy's
+        # conversion to a Python Imu).
         self.create_subscription(Imu, self.topic(f"floor{floor}/acceleration/filtered"), self._on_accel,
-                                 data_qos())
+                                 data_qos(), raw=True)
         self.create_subscription(JointState, self.topic("atmd/joint_states"), self._on_joint, data_qos())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(0.1, self._check_stale)
@@ -114,8 +119,13 @@ class PhaseControllerNode(PcatmdNode):
         return SetParametersResult(successful=False, reason=reason)
 
     # --- the loop -------------------------------------------------------------------------
-    def _on_accel(self, msg: Imu) -> None:
-        self._on_input(stamp_ns(msg.header.stamp), msg.linear_acceleration.x, self._acc, msg.header)
+    def _on_accel(self, raw: bytes) -> None:
+        try:
+            sec, nsec, x = read_imu(raw)
+        except (ValueError, struct.error):  # not little-endian CDR: let rclpy convert it
+            msg = deserialize_message(raw, Imu)
+            sec, nsec, x = msg.header.stamp.sec, msg.header.stamp.nanosec, msg.linear_acceleration.x
+        self._on_input(sec * 1_000_000_000 + nsec, x, self._acc, None)
 
     def _on_joint(self, msg: JointState) -> None:
         if not msg.velocity:
@@ -149,7 +159,7 @@ class PhaseControllerNode(PcatmdNode):
                 del store[old]
         u, saturated = self.law.force(v_rel, y_f)
         out = self._out  # refilled, not rebuilt: publish() serialises at the call
-        out.header.stamp = header.stamp
+        out.header.stamp = ns_stamp(ns)  # the stamp of the pair (same sec/nanosec as its inputs)
         out.effort = [u]
         self.pub.publish(out)
         self._last_ns, self._last_out = ns, out

@@ -54,6 +54,7 @@ from pcatmd_control.nodes.common import (
     spin_node,
     stamp_ns,
 )
+from pcatmd_control.nodes.imu_cdr import ImuWriter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
@@ -166,6 +167,7 @@ class PlantNode(PcatmdNode):
         j.name = [self.joint]
         t.name = [f"floor{i}" for i in range(1, self.plant.n_floors + 1)] + [self.joint]
         self._msgs = (g, a, j, t, Clock())
+        self._acc_cdr = ImuWriter(a.header.frame_id)  # the floor Imu as CDR bytes (imu_cdr: faster)
         self._cmd: float | None = None  # command answering the current sample (lock-step)
         self._latest: tuple[int, float] | None = None  # (k, value) of the newest command (real time)
         self._latest_wall = -math.inf
@@ -322,50 +324,51 @@ class PlantNode(PcatmdNode):
         self._current = s
         k = s.k
         stamp = ns_stamp(sample_ns(k, self.dt))
-        if not resend:
-            r = self.rec
-            r["measured_accel"][k] = s.measured_accel
-            r["floor_abs_accel"][k] = s.floor_abs_accel
-            r["floor_disp"][k] = s.floor_disp
-            r["floor_vel"][k] = s.floor_vel
-            r["stroke"][k] = s.true_stroke
-            r["rel_velocity"][k] = s.true_rel_velocity
-            r["applied_force"][k] = s.applied_force
-            if self.actuator == "servo_velocity" and k > 0 and np.isfinite(r["v_ref"][k - 1]):
-                r["tracking_error"][k] = r["v_ref"][k - 1] - s.true_rel_velocity
-            self.health["samples"] = k + 1
-            if abs(s.true_stroke) > self.stroke_limit:
-                self.health["stroke_limit_exceeded"] += 1
-                self.set_status(WARN, f"stroke {s.true_stroke:.3f} m beyond the limit "
-                                      f"{self.stroke_limit:g} m")
         # The messages are built once and refilled: publish() serialises at the call, and message
-        # construction was the plant's largest per-sample cost. Topics nobody listens to are
-        # skipped (a recorder or a sim-time user subscribes and gets them).
-        g, a, j, t, c = self._msgs
-        a.header.stamp = stamp
-        a.linear_acceleration.x = s.measured_accel
+        # construction was the plant's largest per-sample cost. The floor acceleration goes out
+        # first: it starts the longest chain (filter -> controller), while atmd/joint_states goes
+        # to the controller directly. The bookkeeping below runs while the loop computes.
+        g, _, j, t, c = self._msgs
         j.header.stamp = stamp
         j.position = [s.stroke]
         j.velocity = [s.rel_velocity]
         j.effort = [s.applied_force]
-        if not resend:
-            if self.pub_clock.get_subscription_count():
-                c.clock = stamp
-                self.pub_clock.publish(c)
-            if self.pub_ground.get_subscription_count():
-                g.header.stamp = stamp
-                g.linear_acceleration.x = s.ground_accel
-                self.pub_ground.publish(g)
-            if self.pub_truth.get_subscription_count():
-                f = self.floor - 1
-                t.header.stamp = stamp
-                t.position = [*s.floor_disp.tolist(), float(s.floor_disp[f]) + s.true_stroke]
-                t.velocity = [*s.floor_vel.tolist(), float(s.floor_vel[f]) + s.true_rel_velocity]
-                t.effort = [*s.floor_abs_accel.tolist(), math.nan]
-                self.pub_truth.publish(t)
         self._pub_time[k] = time.monotonic()
+        self.pub_acc.publish(self._acc_cdr.bytes(stamp.sec, stamp.nanosec, s.measured_accel))
         self.pub_joint.publish(j)
-        self.pub_acc.publish(a)
+        if resend:
+            return
+        r = self.rec
+        r["measured_accel"][k] = s.measured_accel
+        r["floor_abs_accel"][k] = s.floor_abs_accel
+        r["floor_disp"][k] = s.floor_disp
+        r["floor_vel"][k] = s.floor_vel
+        r["stroke"][k] = s.true_stroke
+        r["rel_velocity"][k] = s.true_rel_velocity
+        r["applied_force"][k] = s.applied_force
+        if self.actuator == "servo_velocity" and k > 0 and np.isfinite(r["v_ref"][k - 1]):
+            r["tracking_error"][k] = r["v_ref"][k - 1] - s.true_rel_velocity
+        self.health["samples"] = k + 1
+        if abs(s.true_stroke) > self.stroke_limit:
+            self.health["stroke_limit_exceeded"] += 1
+            self.set_status(WARN, f"stroke {s.true_stroke:.3f} m beyond the limit "
+                                  f"{self.stroke_limit:g} m")
+        # Topics nobody listens to are skipped (a recorder or a sim-time user subscribes and gets
+        # them).
+        if self.pub_clock.get_subscription_count():
+            c.clock = stamp
+            self.pub_clock.publish(c)
+        if self.pub_ground.get_subscription_count():
+            g.header.stamp = stamp
+            g.linear_acceleration.x = s.ground_accel
+            self.pub_ground.publish(g)
+        if self.pub_truth.get_subscription_count():
+            f = self.floor - 1
+            t.header.stamp = stamp
+            t.position = [*s.floor_disp.tolist(), float(s.floor_disp[f]) + s.true_stroke]
+            t.velocity = [*s.floor_vel.tolist(), float(s.floor_vel[f]) + s.true_rel_velocity]
+            t.effort = [*s.floor_abs_accel.tolist(), math.nan]
+            self.pub_truth.publish(t)
 
     def _enter_fallback(self, why: str) -> None:
         if not self._fallback:
