@@ -41,6 +41,10 @@ MODES = ("installed", "modules")
 RECORDER_MODULE = "pcatmd_sim.nodes.bag_recorder_node"
 #: After the plant has finished, the recorder gets this long (s) to take its queued messages.
 RECORDER_GRACE_S = 1.0
+#: With a recorder the plant waits this long (s) once the graph looks connected: it sees only its
+#: own matches, and the recorder's readers of the controllers' topics may match a moment later
+#: (the fast lock-step's first commands follow sample 0 within a millisecond).
+RECORDER_START_DELAY_S = 0.3
 
 
 class LaunchError(PcatmdError):
@@ -258,6 +262,15 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int) -> list[str]
     counts = {f"floor{floor}/acceleration": rec + (1 + pred if ctrl else 0),
               "atmd/joint_states": rec + (1 + pred if ctrl else 0),
               "ground/acceleration": rec, "structure/response": rec}
+    if rec:
+        # The recorder also takes what the controller nodes publish: wait until its readers are
+        # on the graph too (with the fast lock-step the first commands follow sample 0 within a
+        # millisecond, so a reader discovered late would miss them). The base counts are the
+        # subscribers that are there anyway (the plant's command input, the controller).
+        force = actuator == "force"
+        counts.update({"atmd/force_command": rec + (1 if force else pred),
+                       "atmd/velocity_reference": rec + (0 if force else 1),
+                       f"floor{floor}/acceleration/filtered": rec + int(ctrl)})
     return [f"{t}:{n}" for t, n in counts.items() if n > 0]
 
 
@@ -305,7 +318,8 @@ def run_graph(
     plant = {"case": case, "actuator": actuator, "clock": clock, "record_file": str(record_file),
              "result_file": str(result_file), "noise_seed": -1 if noise_seed is None else int(noise_seed),
              "friction": bool(friction), "quantize": bool(quantize),
-             "wait_subscribers": wait_list(case, actuator, recorder, floor) or [""]}
+             "wait_subscribers": wait_list(case, actuator, recorder, floor) or [""],
+             "start_delay_s": RECORDER_START_DELAY_S if recorder else 0.0}
     if noise_std is not None:
         plant["noise_std"] = float(noise_std)
     if command_timeout_s is not None:

@@ -133,6 +133,12 @@ class PlantNode(PcatmdNode):
         self.run_id = str(self.param("run_id", "run"))
         self.linger = _positive(self, "linger_s", 1.0)
         self.wait_subscribers = _parse_wait(self.param("wait_subscribers", [""]))
+        # Extra wait after the graph looks connected (s): the plant sees its own matches only, and
+        # a recorder's readers of the controllers' topics may be matched a moment later.
+        self.start_delay = float(self.param("start_delay_s", 0.0))
+        if not (self.start_delay >= 0):
+            raise ConfigError(f"start_delay_s: must be >= 0, got {self.start_delay}")
+        self._ready_at: float | None = None
         self.controlled = self.case == "pca_atmd"
         self.floor = spec.atmd.floor
         self.joint = f"atmd{self.floor}"
@@ -192,7 +198,9 @@ class PlantNode(PcatmdNode):
     def _tick(self) -> None:
         now = time.monotonic()
         if self._state == "waiting_graph":
-            if self._graph_ready():
+            if self._ready_at is None and self._graph_ready():
+                self._ready_at = now
+            if self._ready_at is not None and now - self._ready_at >= self.start_delay:
                 self._start(now)
             elif now - self._t0 > self.startup_timeout:
                 self._abort(f"graph not connected within {self.startup_timeout:g} s: {self.wait_subscribers}")
