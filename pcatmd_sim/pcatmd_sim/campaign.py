@@ -177,6 +177,7 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
         "quantize": bool(getattr(args, "quantize", False)),
         "force_limit_n": getattr(args, "force_limit", None), "duration_s": getattr(args, "duration", 0.0),
         "config": config, "launch": getattr(args, "launch", None),
+        "namespace": getattr(args, "namespace", None),
     }
     settings = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in settings.items()}

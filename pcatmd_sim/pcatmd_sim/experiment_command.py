@@ -71,6 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="installed executables (ros2 run if present; default), source modules, or all "
                         "nodes composed in one process")
     p.add_argument("--duration", type=float, default=0.0, help="play only the first S seconds (0 = all)")
+    p.add_argument("--namespace", default="/pcatmd",
+                   help="topic namespace of the node set (default /pcatmd, the documented contract)")
     p.add_argument("--config", default=None,
                    help="specimen parameter file (default config/paper_specimen.yaml)")
     p.add_argument("--json", action="store_true", help="print the same fields as `pcatmd simulate --json`")
@@ -129,7 +131,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     (lockstep | realtime), ``actuator`` (force | servo_velocity), ``bag`` or ``bag_path`` (bag
     directory to create, or None), ``friction`` (bool), ``quantize`` (bool), ``force_limit_n``,
     ``duration_s``, ``config`` (params file), ``launch`` (installed | modules | composed),
-    ``run_id``, ``campaign``.
+    ``run_id``, ``campaign``, ``namespace`` (topic namespace; None = a fresh one per run).
 
     Returns ``{"case", "response": offline.Response, "bag": path or None, "meta": the plant's
     counters (samples, steps_per_s, passive_fallback_samples, deadline_misses, ...),
@@ -167,12 +169,14 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
         friction=bool(spec.get("friction", False)), quantize=bool(spec.get("quantize", False)),
         force_limit_n=force_limit, floor=specimen.atmd.floor,
     )
+    namespace = spec.get("namespace")  # None: a fresh one per run (tests running side by side)
     if launch == "composed":
-        result = _run_composed(common, bag, md, spec.get("run_dir"))
+        result = _run_composed(common, bag, md, spec.get("run_dir"), namespace)
     else:
         from .launcher import run_graph
 
         result = run_graph(**common, bag=bag, metadata_json=md, mode=launch, run_dir=spec.get("run_dir"),
+                           namespace=namespace,
                            plant_params={"run_id": spec.get("run_id", "run")})
     resp = result_response(result, case, specimen.dt)
     te = result.get("tracking_error")
@@ -181,14 +185,14 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
             "tracking_error_max": te_max, "latency_s": result.get("latency_s"), "ground_motion": gm}
 
 
-def _run_composed(common: dict, bag: Any, md: str, run_dir: Any) -> dict[str, Any]:
+def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str | None) -> dict[str, Any]:
     """All nodes in this process (EventsExecutor); the recorder, if any, as its own process."""
     import tempfile
 
     from .composed import run_composed
     from .launcher import RECORDER_GRACE_S, Launcher, NodeSpec, load_result, recorder_available, wait_list
 
-    ns = f"/pcatmd_{uuid.uuid4().hex[:8]}"
+    ns = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
     rd = Path(run_dir or tempfile.mkdtemp(prefix="pcatmd_run_"))
     rd.mkdir(parents=True, exist_ok=True)
     case, actuator = common["case"], common["actuator"]
@@ -293,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
             "noise_std": args.noise_std, "clock": args.clock, "actuator": args.actuator,
             "bag": str(out / case), "friction": args.friction, "quantize": args.quantize,
             "force_limit_n": args.force_limit, "duration_s": args.duration, "config": str(config),
-            "launch": args.launch,
+            "launch": args.launch, "namespace": args.namespace,
         })
         m = res["meta"]
         print(f"  {case}: {m['samples']} samples in {time.monotonic() - t0:.1f} s "
