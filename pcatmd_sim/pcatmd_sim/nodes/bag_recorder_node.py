@@ -34,9 +34,9 @@ import time
 
 import rclpy
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode
+from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, make_executor
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -266,14 +266,9 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = BagRecorderNode()
-        if node.executor_kind == "events":
-            # rclpy's C++ EventsExecutor: several times the message rate of the Python
-            # SingleThreadedExecutor (docs/bags.md has the figures).
-            from rclpy.experimental import EventsExecutor
-
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
+        # rclpy's C++ EventsExecutor by default: several times the message rate of the Python
+        # SingleThreadedExecutor (docs/bags.md has the figures).
+        executor = make_executor(node.executor_kind)
         executor.add_node(node)
         while rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
