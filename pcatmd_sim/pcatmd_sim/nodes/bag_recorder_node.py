@@ -32,11 +32,9 @@ import importlib
 import sys
 import time
 
-import rclpy
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, make_executor
+from pcatmd_control.nodes.common import ERROR, OK, WARN, PcatmdNode, spin_node
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -261,27 +259,13 @@ def _string_cdr(text: str) -> bytes:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Spin until Ctrl-C / SIGTERM / stop_on_run_end; the bag is finished in destroy_node."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = BagRecorderNode()
-        # rclpy's C++ EventsExecutor by default: several times the message rate of the Python
-        # SingleThreadedExecutor (docs/bags.md has the figures).
-        executor = make_executor(node.executor_kind)
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except PcatmdError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Spin until Ctrl-C / SIGTERM / stop_on_run_end; the bag is finished in destroy_node.
+
+    The shared node main: flag-only signal handlers, so a signal never invalidates the context
+    under a running callback (rclpy's own handler did, and a diagnostics timer then failed to
+    publish after SIGINT), and the parameter ``executor`` (EventsExecutor by default: several
+    times the message rate of the Python SingleThreadedExecutor, docs/bags.md)."""
+    return spin_node(BagRecorderNode, args)
 
 
 if __name__ == "__main__":
