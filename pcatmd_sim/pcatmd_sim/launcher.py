@@ -274,6 +274,9 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int) -> list[str]
     return [f"{t}:{n}" for t, n in counts.items() if n > 0]
 
 
+#: Nodes between the plant's samples and its command; each has one output topic.
+RELAY_NODES = ("filter_node", "phase_controller_node", "velocity_predictor_node")
+
 RECORDED_TOPICS = ("ground/acceleration", "floor{j}/acceleration", "floor{j}/acceleration/filtered",
                    "atmd/joint_states", "atmd/force_command", "atmd/velocity_reference",
                    "structure/response", "experiment/events")
@@ -343,6 +346,10 @@ def run_graph(
             if gains is not None:
                 params.setdefault("gains.Ga", float(gains[0]))
                 params.setdefault("gains.ga", float(gains[1]))
+            if exe in RELAY_NODES:
+                # Each relay answers its first sample only once all its readers are matched:
+                # the next node of the loop, and the recorder when there is one.
+                params["min_subscribers"] = 1 + int(recorder)
             if exe == "bag_recorder_node":
                 Path(bag).parent.mkdir(parents=True, exist_ok=True)  # type: ignore[arg-type]
                 params = {"output": str(bag), "storage_id": storage_id, "metadata_json": metadata_json,

@@ -76,6 +76,24 @@ class PcatmdNode(Node):
         self.level = OK
         self.message = "ok"
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._min_readers = int(self.param("min_subscribers", 0))
+        self._readers_ready = self._min_readers <= 0
+
+    def readers_ready(self, pub: Any) -> bool:
+        """Whether ``pub`` is matched with at least ``min_subscribers`` readers (parameter, 0 =
+        don't wait).
+
+        Seeing a reader on the graph is not the same as this publisher being matched with it.
+        A relay node that holds back its first answer until its own readers (the recorder among
+        them) are matched makes the lock-step handshake -- the plant re-sends sample 0 until the
+        loop answers -- wait for them, so no reader misses the start of a run. Latched once true.
+        """
+        if not self._readers_ready:
+            if pub.get_subscription_count() >= self._min_readers:
+                self._readers_ready = True
+            else:
+                self.health["waiting_for_readers"] = self.health.get("waiting_for_readers", 0) + 1
+        return self._readers_ready
 
     # --- parameters -----------------------------------------------------------------------
     def param(self, name: str, default: Any) -> Any:

@@ -57,6 +57,8 @@ class FilterNode(PcatmdNode):
                 self.health["retransmissions"] += 1
                 self.pub.publish(self._last_out)
             return
+        if not self.readers_ready(self.pub):
+            return  # the plant re-sends this sample (handshake); registers untouched
         if not math.isfinite(x):
             self.health["rejected_samples"] += 1
             self.set_status(WARN, f"rejected non-finite sample at t={ns * 1e-9:.3f} s")

@@ -145,7 +145,8 @@ class PhaseControllerNode(PcatmdNode):
             return
         store[ns] = value
         if ns in self._acc and ns in self._vel:
-            self._answer(ns, header)
+            if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the pair
+                self._answer(ns, header)
         elif self._pending_since is None:
             self._pending_since = time.monotonic()
         elif len(store) > MAX_PENDING:

@@ -72,7 +72,8 @@ class VelocityPredictorNode(PcatmdNode):
             return
         store[ns] = value
         if ns in self._acc and ns in self._joint and ns in self._force:
-            self._answer(ns, header)
+            if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the set
+                self._answer(ns, header)
         elif len(store) > MAX_PENDING:
             store.pop(min(store))
 
