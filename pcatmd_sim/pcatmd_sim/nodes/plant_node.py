@@ -298,6 +298,10 @@ class PlantNode(PcatmdNode):
         if self._latest is not None and self._latest[0] == k:
             if self._fallback:
                 self._leave_fallback()
+            if self.rec["latency_s"][k] > self.dt:
+                # There by this tick, but later than one period after its sample: a stall of this
+                # process delayed the tick as well. Against the wall-clock schedule it is a miss.
+                self.health["deadline_misses"] += 1
             self._advance(self._latest[1], controlled=True)
             return
         self.health["deadline_misses"] += 1
