@@ -77,8 +77,10 @@ def connect(g, pubs, sub_topic, msg_type, timeout=20.0):
     """Wait (deadline) until our publishers and subscription are matched with the node."""
     got = []
     sub = g["node"].create_subscription(msg_type, sub_topic, got.append, data_qos())
+    # Matched, not merely seen on the graph: a publisher seen before it has matched our
+    # subscription would drop the first outputs.
     ok = spin_until(g, lambda: all(p.get_subscription_count() > 0 for p in pubs)
-                    and g["node"].count_publishers(sub_topic) > 0, timeout)
+                    and sub.get_publisher_count() > 0, timeout)
     assert ok, f"graph not connected within {timeout} s"
     return got, sub
 
