@@ -45,17 +45,9 @@ LAUNCH_MODES = ("installed", "modules", "composed")
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment",
                               help="run a record through the ROS 2 node set (plant + controller)")
-    p.add_argument("--record", default="el_centro", help="record name (see `pcatmd records`) or 'all'")
-    p.add_argument("--pga-gal", type=float, default=None,
-                   help="scale the record to this PGA (gal); default: Table 4's PGA for a paper case")
-    p.add_argument("--gains", default=None,
-                   help="'paper' or a parameter file with gains: {Ga, ga}; "
-                        "default: designed for the specimen")
-    noise = p.add_mutually_exclusive_group()
-    noise.add_argument("--noise-seed", type=int, default=0, help="accelerometer noise seed (default 0)")
-    noise.add_argument("--no-noise", action="store_true", help="noise-free accelerometer")
-    p.add_argument("--noise-std", type=float, default=DEFAULT_NOISE_STD, help="accelerometer noise σ (m/s²)")
-    p.add_argument("--force-limit", type=float, default=math.inf, help="PCA-ATMD force limit |u| (N)")
+    from .simulate_command import add_run_options
+
+    add_run_options(p)
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--actuator", choices=("force", "servo-velocity"), default="force")
     p.add_argument("--cases", default="uncontrolled,pca_atmd",

@@ -37,6 +37,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "simulate", help="offline time-history simulation (uncontrolled / passive / PCA-ATMD / LQR)"
     )
+    add_run_options(p)
+    p.add_argument("--config", default=None,
+                   help="specimen parameter file (default config/paper_specimen.yaml)")
+    p.add_argument("--out", default=None, help="plot directory (default out/simulate/<record>/)")
+    p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
+    p.set_defaults(func=run)
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options `simulate` and `experiment` share (record, PGA, gains, noise, force limit)."""
     p.add_argument("--record", default="el_centro",
                    help="record name (see `pcatmd records`) or 'all' for the paper's seven cases")
     p.add_argument("--pga-gal", type=float, default=None,
@@ -50,12 +61,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-std", type=float, default=DEFAULT_NOISE_STD,
                    help=f"accelerometer noise σ (m/s², default {DEFAULT_NOISE_STD:.4f})")
     p.add_argument("--force-limit", type=float, default=math.inf, help="PCA-ATMD force limit |u| (N)")
-    p.add_argument("--config", default=None,
-                   help="specimen parameter file (default config/paper_specimen.yaml)")
-    p.add_argument("--out", default=None, help="plot directory (default out/simulate/<record>/)")
-    p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
-    p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
-    p.set_defaults(func=run)
 
 
 # --- inputs -------------------------------------------------------------------------------
