@@ -38,7 +38,7 @@ class PhaseControlLaw:
 
         Returns ``(u, saturated)``.
         """
-        u = self.gains.Ga * (v_rel + self.gains.ga * y_f)
+        u = self.gains.Ga * self.trajectory_error(v_rel, y_f)
         if u > self.force_limit:
             return self.force_limit, True
         if u < -self.force_limit:

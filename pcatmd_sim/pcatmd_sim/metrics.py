@@ -33,7 +33,7 @@ given here and ``worst_over_records`` forms that maximum.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from pcatmd_control.errors import PcatmdError
@@ -120,9 +120,6 @@ class CaseMetrics:
     rms_force_N: float
     peak_roof_disp_m: float
     criteria: dict[str, float]
-
-    def as_dict(self) -> dict[str, object]:
-        return asdict(self)
 
 
 def _col_rms(x: np.ndarray) -> np.ndarray:

@@ -25,7 +25,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
@@ -149,10 +148,6 @@ def _text(v: Any) -> str:
     if isinstance(v, dict | list):
         return json.dumps(v)
     return str(v)
-
-
-def parameter_value(p: Parameter) -> Any:
-    return p.value
 
 
 #: Executors a node process can spin on (parameter ``executor``). ``events`` is rclpy's C++
