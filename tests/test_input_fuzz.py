@@ -370,7 +370,7 @@ def test_experiment_options_are_checked_before_the_graph(files, tmp_path_factory
         assert _finite_nonneg(g.Ga) and _finite_nonneg(g.ga)
         assert spec["noise_seed"] is None or spec["noise_seed"] >= 0
         assert math.isfinite(spec["duration_s"]) and spec["duration_s"] >= 0
-        assert not Path(spec["bag"]).exists()
+        assert spec["bag"] is None or not Path(spec["bag"]).exists()  # None: the real-time pre-flight
         _count("experiment (let through)")
         return
     assert rc == 2 and not valid, (argv, rc, err)

@@ -75,7 +75,8 @@ def run_metadata(*, run_id: str, specimen_name: str, specimen_parameters: dict, 
                  friction: dict | None = None, quantize: dict | None = None,
                  force_limit_n: float | None = None, gains_source: str | None = None,
                  specimen_limits: dict | None = None, launch: str | None = None,
-                 namespace: str | None = None, atmds: list | None = None) -> dict:
+                 namespace: str | None = None, atmds: list | None = None,
+                 preflight: dict | None = None) -> dict:
     """A validated run-metadata dict (encode it with ``encode(md, 'run_metadata')``): what ran.
 
     ``pga_gal`` in gal (cm/s²); ``dt_s``, ``duration_s`` (the whole record) and
@@ -86,6 +87,9 @@ def run_metadata(*, run_id: str, specimen_name: str, specimen_parameters: dict, 
     runs of one experiment (the analysis pairs runs by it), None when unknown. ``atmds``: with
     several ATMDs, one ``{name, floor, namespace, gains, filter}`` per ATMD (``namespace`` = the
     ATMD's topic namespace relative to the run's, e.g. ``atmd_floor8``); not written for one ATMD.
+    ``preflight``: a real-time run's pre-flight (``p50_s``, ``p99_s`` round trip in s against
+    ``dt_s`` and ``fraction``, ``ok``, ``line``, ...; pcatmd_sim.experiment.preflight); not written
+    when none ran.
     """
     md = {
         "schema": "pcatmd/run_metadata", "version": 2, "run_id": run_id, "experiment_id": experiment_id,
@@ -103,5 +107,7 @@ def run_metadata(*, run_id: str, specimen_name: str, specimen_parameters: dict, 
     }
     if atmds is not None:
         md["atmds"] = atmds
+    if preflight is not None:
+        md["preflight"] = preflight
     encode(md)  # validates
     return md

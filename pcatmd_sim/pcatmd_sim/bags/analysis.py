@@ -544,6 +544,7 @@ class Evaluation:
             "gains_applied": _json_applied(ctrl),
             "noise": md.get("noise"),
             "clock": md.get("clock"),
+            "preflight": md.get("preflight"),
             "actuator": md.get("actuator"),
             "friction": md.get("friction"),
             "quantize": md.get("quantize"),
@@ -571,7 +572,7 @@ class Evaluation:
             "gains_source": md.get("gains_source"), "gains_applied": _json_applied(ctrl),
             "lqr_design": None,  # bags hold no LQR run
             "source": "bags", "experiment_id": self.experiment_id, "noise": md.get("noise"),
-            "clock": md.get("clock"), "actuator": md.get("actuator"),
+            "clock": md.get("clock"), "preflight": md.get("preflight"), "actuator": md.get("actuator"),
             "criteria_definitions": CRITERIA_DOC,
             "bags": {case: str(r.path) for case, r in self.runs.items()},
             "plots": list(self.plots), "warnings": list(self.warnings),

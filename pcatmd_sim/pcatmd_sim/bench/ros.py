@@ -411,6 +411,28 @@ def _realtime(
             print_fn(stats.line(entry[k]))
         section[key] = entry
     out["realtime"] = section
+    out["preflight_calibration"] = _preflight_calibration(section, dt, mode, print_fn)
+
+
+def _preflight_calibration(section: dict[str, Any], dt: float, mode: str,
+                           print_fn: Callable[..., None]) -> dict[str, Any]:
+    """The real-time pre-flight (:mod:`pcatmd_sim.experiment.preflight`) of each real-time shape,
+    beside the deadline misses that shape's real-time runs just had: whether its verdict (p99 of
+    the lock-step round trip against 60 % of Δt) foretold them on this machine."""
+    from pcatmd_sim.experiment.preflight import measure
+
+    cal: dict[str, Any] = {}
+    for key, shape, _rec in REALTIME_SHAPES:
+        launch = "composed" if shape == "composed" else mode
+        v = measure({"config": str(default_config_path()), "launch": launch, "actuator": "force"}, dt, 1)
+        misses = section[key]["deadline_misses"]
+        runs, per_run = len(misses["figure"]["values"]), misses["samples_per_run"]
+        cal[key] = {"preflight": v.as_dict(), "realtime_misses_total": misses["figure_total"],
+                    "realtime_samples_total": runs * per_run}
+        print_fn(f"  pre-flight of {key.replace('_', ' ')}: p99 {v.p99_s * 1e3:.2f} ms = "
+                 f"{100 * v.p99_s / dt:.0f} % of Δt -> {'passes' if v.ok else 'refuses'}; its real-time runs "
+                 f"missed {misses['figure_total']} of {runs * per_run} deadlines")
+    return cal
 
 
 def _targets(out: dict, print_fn: Callable[..., None]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ undefined.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform
@@ -74,9 +75,72 @@ def compare_counts(
     return out
 
 
+def _cpuinfo() -> tuple[str | None, bool]:
+    """(CPU model name, runs under a hypervisor) from /proc/cpuinfo (Linux; (None, False) elsewhere)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return None, False
+    model = None
+    flags: list[str] = []
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key in ("model name", "Model", "Hardware") and model is None and value.strip():
+            model = value.strip()
+        elif key == "flags" and not flags:
+            flags = value.split()
+    return model, "hypervisor" in flags
+
+
+def _hypervisor() -> str | None:
+    """The hypervisor's vendor as lscpu reads it from CPUID (KVM, Microsoft, VMware, ...); None when
+    lscpu is absent or says none."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("lscpu")
+    if exe is None:
+        return None
+    try:
+        out = subprocess.run([exe], capture_output=True, text=True, timeout=5,
+                             env={"LC_ALL": "C", "PATH": os.environ.get("PATH", "")}).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    for line in out.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "Hypervisor vendor":
+            return value.strip() or None
+    return None
+
+
+@functools.lru_cache(maxsize=1)
+def machine() -> dict[str, Any]:
+    """Which computer measured the figures: CPU model, core count, kernel, virtualisation (figures
+    of two machines are never one comparison)."""
+    model, guest = _cpuinfo()
+    vendor = _hypervisor() if guest else None
+    return {
+        "cpu_model": model or platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "kernel": f"{platform.system()} {platform.release()}",
+        "virtualisation": ((f"guest of {vendor}" if vendor else "guest (hypervisor flag)") if guest
+                           else "none seen"),
+        "python": sys.version.split()[0],
+    }
+
+
+def machine_text(m: dict[str, Any]) -> str:
+    """``CPU model, N CPUs, kernel, virtualisation`` of :func:`machine` in one phrase."""
+    return (f"{m['cpu_model']}, {m['cpus']} CPUs, {m['kernel']}, virtualisation: {m['virtualisation']}, "
+            f"Python {m['python']}")
+
+
 def machine_state() -> dict[str, Any]:
     """What else was going on: the load averages (os.getloadavg: runnable processes averaged over
-    1, 5, 15 min), CPUs, and the versions that set the figures."""
+    1, 5, 15 min), and which machine it was (:func:`machine`: CPU model, CPUs, kernel,
+    virtualisation) with the versions that set the figures."""
     try:
         load = list(os.getloadavg())
     except OSError:
@@ -84,15 +148,19 @@ def machine_state() -> dict[str, Any]:
     return {
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "loadavg_1_5_15": load,
-        "cpus": os.cpu_count(),
-        "python": sys.version.split()[0],
+        **machine(),
         "platform": platform.platform(),
     }
 
 
 def load_text(state: dict[str, Any]) -> str:
+    """The load averages and, when ``state`` has them, which machine (CPU model, kernel,
+    virtualisation)."""
     one, five, fifteen = state["loadavg_1_5_15"]
-    return f"load average {one:.2f} / {five:.2f} / {fifteen:.2f} (1/5/15 min) on {state['cpus']} CPUs"
+    text = f"load average {one:.2f} / {five:.2f} / {fifteen:.2f} (1/5/15 min) on {state['cpus']} CPUs"
+    if "cpu_model" in state:
+        text += f" ({state['cpu_model']}, {state['kernel']}, virtualisation: {state['virtualisation']})"
+    return text
 
 
 def repeat(fn: Callable[[], float], repeats: int) -> list[float]:

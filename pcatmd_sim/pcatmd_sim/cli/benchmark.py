@@ -1,4 +1,4 @@
-"""``pcatmd benchmark [offline|ros|bags|all]`` -- speed figures, printed (never asserted in tests).
+"""``pcatmd benchmark [offline|ros|bags|hops|all]`` -- speed figures, printed (never asserted in tests).
 
 Each part lives in its own module of :mod:`pcatmd_sim.bench` with ``run_benchmark(print_fn, quick,
 repeats, ...) -> dict`` and measures every figure ``--repeats`` times (at least 3) beside a
@@ -27,6 +27,10 @@ PARTS = {
         "node graph vs a bare rclpy chain: lock-step, real time, start-up, memory",
     ),
     "bags": ("pcatmd_sim.bench.bags", "rosbag2 write / read / decode vs rosbags used directly"),
+    "hops": (
+        "pcatmd_sim.bench.hops",
+        "one lock-step step traced hop by hop (per process and composed) beside UDP loopback",
+    ),
 }
 LAUNCH_MODES = ("modules", "installed")
 

@@ -47,6 +47,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="lockstep (default): the plant waits for each command, deterministic, sim time "
                         "on /clock; realtime: 200 Hz on the wall clock, the latest command applied, "
                         "deadline misses counted")
+    p.add_argument("--no-preflight", action="store_true",
+                   help="realtime: skip the pre-flight (a short lock-step run of the same graph shape that "
+                        "refuses real time when its round trip's p99 exceeds --preflight-fraction of Δt)")
+    p.add_argument("--preflight-fraction", type=float, default=None, metavar="F",
+                   help="realtime: the share of the sample period the pre-flight's p99 round trip may take "
+                        "(0 < F <= 1; default 0.6)")
     p.add_argument("--actuator", choices=("force", "servo-velocity"), default="force",
                    help="force (default): the plant applies the commanded force u; servo-velocity: "
                         "velocity_predictor_node turns u into a reference velocity (Eqs. 16-18) that "
@@ -131,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and args.duration >= 0):
         raise PcatmdError(f"--duration: must be >= 0 s, got {args.duration}")
     cases = _cases(args.cases)
+    check_preflight_options(args)
     args.namespace = check_namespace(args.namespace)  # absolute
     kill = _kill_option(getattr(args, "kill_controller", None), args)
     # A run never joins another one: refused before anything starts.
@@ -155,7 +162,9 @@ def run(args: argparse.Namespace) -> int:
             check_output_dir(args.out)
         from pcatmd_sim.experiment import campaign
 
-        return int(campaign.run_campaign(args, run_one=run_one))
+        pf = preflight(args, config, {"launch": args.launch, "actuator": args.actuator,
+                                      "force_limit_n": args.force_limit})
+        return int(campaign.run_campaign(args, run_one=with_preflight(run_one, pf)))
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     _check_config_keys(config, cases, args.actuator)
@@ -186,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         "criteria_definitions": CRITERIA_DOC,
         "bags": {c: r["bag"] for c, r in results.items()},
         "runs": {c: r["meta"] for c, r in results.items()},
+        "preflight": results.get("uncontrolled", {}).get("preflight"),
     }
     if te is not None:
         extra["velocity_tracking_error_max_m_per_s"] = te
@@ -210,6 +220,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
+    if extra["preflight"] is not None:
+        print(extra["preflight"]["line"])
     print(f"analysis of the bags (pcatmd analyze {out}):")
     report(bags, out=out / "plots")
     return 0
@@ -225,22 +237,65 @@ def _run_cases(args: argparse.Namespace, cases: list[str], gm: Any, gains: Any, 
 
     experiment_id = new_run_id("experiment")
     results: dict[str, dict[str, Any]] = {}
+    base = {"gains": gains, "gains_source": gains_src, "actuator": args.actuator, "friction": args.friction,
+            "quantize": args.quantize, "force_limit_n": args.force_limit, "config": str(config),
+            "launch": args.launch}
+    pf = preflight(args, config, base)
     for case in cases:
         t0 = time.monotonic()
         res = run_one({
-            "ground_motion": gm, "record": gm.name, "case": case, "gains": gains, "gains_source": gains_src,
-            "noise_seed": seed, "noise_std": args.noise_std, "clock": args.clock, "actuator": args.actuator,
-            "bag": str(out / case), "friction": args.friction, "quantize": args.quantize,
-            "force_limit_n": args.force_limit, "duration_s": args.duration, "config": str(config),
-            "launch": args.launch, "namespace": args.namespace, "experiment_id": experiment_id,
+            **base, "ground_motion": gm, "record": gm.name, "case": case,
+            "noise_seed": seed, "noise_std": args.noise_std, "clock": args.clock,
+            "bag": str(out / case), "duration_s": args.duration,
+            "namespace": args.namespace, "experiment_id": experiment_id, "preflight": pf,
             **((pca_extra or {}) if case == "pca_atmd" else {}),
         })
+        res["preflight"] = pf
         m = res["meta"]
         print(f"  {case}: {m['samples']} samples in {time.monotonic() - t0:.1f} s "
               f"({m.get('steps_per_s', 0):.0f} steps/s in the loop), passive-fallback samples "
               f"{m['passive_fallback_samples']}, deadline misses {m['deadline_misses']}", file=sys.stderr)
         results[case] = res
     return experiment_id, results
+
+
+def check_preflight_options(args: argparse.Namespace) -> None:
+    """``--preflight-fraction``: a share of the sample period, 0 < F <= 1 (one line, exit 2)."""
+    frac = getattr(args, "preflight_fraction", None)
+    if frac is not None and not (math.isfinite(frac) and 0 < frac <= 1):
+        raise PcatmdError(f"--preflight-fraction: a share of the sample period, 0 < F <= 1 (e.g. 0.6), "
+                          f"got {frac:g}")
+
+
+def preflight(args: argparse.Namespace, config: Path, spec: dict[str, Any]) -> dict[str, Any] | None:
+    """Real time only, unless ``--no-preflight``: the pre-flight's lock-step loop of the run's graph
+    shape (:mod:`pcatmd_sim.experiment.preflight`), its line on stderr; refused real time raises
+    with that line (exit 2, before any run). Returns the figures for the run metadata, or None."""
+    if getattr(args, "clock", "lockstep") != "realtime" or getattr(args, "no_preflight", False):
+        return None
+    from pcatmd_control.multi_specimen import is_list_form, load_multi_specimen
+    from pcatmd_control.specimen import read_parameter_file
+
+    from pcatmd_sim.experiment.preflight import DEFAULT_FRACTION, measure
+
+    multi = is_list_form(read_parameter_file(config))
+    specimen = load_multi_specimen(config) if multi else load_specimen(config)
+    n_atmds = specimen.n_atmds if multi else 1
+    frac = getattr(args, "preflight_fraction", None) or DEFAULT_FRACTION
+    print(f"pre-flight: a {frac:.0%}-of-Δt check of the loop's round trip (lock-step, "
+          f"{args.launch} launch; --no-preflight skips it) ...", file=sys.stderr)
+    result = measure(dict(spec, config=str(config)), specimen.dt, n_atmds, frac, run_one=run_one)
+    if not result.ok:
+        raise PcatmdError(result.line)
+    print(f"  {result.line}", file=sys.stderr)
+    return result.as_dict()
+
+
+def with_preflight(run_one_fn: Any, pf: dict[str, Any] | None) -> Any:
+    """``run_one`` whose every run's metadata carries the pre-flight's figures (the campaign)."""
+    if pf is None:
+        return run_one_fn
+    return lambda spec: run_one_fn(dict(spec, preflight=pf))
 
 
 class _Null:
@@ -292,7 +347,9 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
             check_output_dir(args.out)
         from pcatmd_sim.experiment import campaign
 
-        return int(campaign.run_campaign(args, run_one=run_one))
+        pf = preflight(args, config, {"launch": args.launch, "actuator": args.actuator,
+                                      "force_limit_n": args.force_limit})
+        return int(campaign.run_campaign(args, run_one=with_preflight(run_one, pf)))
     if kill is not None and kill[0] not in ms.names:
         raise PcatmdError(f"--kill-controller: {kill[0]!r} is not an ATMD of {config} "
                           f"(ATMDs: {', '.join(ms.names)})")
@@ -346,6 +403,9 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
         return 0
+    pf = results.get("uncontrolled", {}).get("preflight")
+    if pf is not None:
+        print(pf["line"])
     print(f"analysis of the bags (pcatmd analyze {out}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:

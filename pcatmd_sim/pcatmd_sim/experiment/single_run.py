@@ -118,6 +118,7 @@ def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, 
         launch=spec.get("launch"),
         namespace=spec.get("namespace"),
         atmds=atmds,
+        preflight=spec.get("preflight"),
     )
     return encode(md, "run_metadata")
 

@@ -166,6 +166,12 @@ PARAMS = (
     S("clock_period_s", 0.01, "double", "lock-step: sim time between two /clock messages (s); 0 = every "
       "sample. The other nodes' clocks (their /diagnostics stamps, the recorder's receive times) "
       "advance in these steps", low=0.0, high=3600.0),
+    S("preflight_samples", 0, "int", "real time, pca_atmd: before sample 0, send this many zero samples one "
+      "at a time, each once the previous one is answered (the running graph's lock-step round trip), and "
+      "refuse to start (run_aborted, exit code 3) when the round trip's p99 exceeds preflight_fraction of "
+      "Δt; 0 = no pre-flight", low=0, high=100000),
+    S("preflight_fraction", 0.6, "double", "real time: the share of the sample period the pre-flight's p99 "
+      "round trip may take", low=1e-3, high=1.0),
     S("start_delay_s", 0.0, "double", "extra wait (s) once the graph looks connected (readers of other "
       "nodes' topics may match a moment later)", low=0.0, high=3600.0),
 )
@@ -174,6 +180,8 @@ PARAMS = (
 LATE_POLL_S = 0.01
 #: A command stamp this many samples old is forgotten (its latency can no longer be measured).
 KEEP_SENT = 400
+#: Real-time pre-flight: a zero sample not answered within this long (s) counts as unanswered.
+PREFLIGHT_ANSWER_S = 0.5
 
 
 def load_ground_accel(record_file: str, record: str, pga_gal: float, dt: float):
@@ -266,6 +274,9 @@ class PlantNode(PcatmdNode):
         # Extra wait after the graph looks connected (s): the plant sees its own matches only, and
         # a recorder's readers of the controllers' topics may be matched a moment later.
         self.start_delay = float(self.p("start_delay_s"))
+        self.preflight_samples = int(self.p("preflight_samples"))
+        self.preflight_fraction = float(self.p("preflight_fraction"))
+        self._pf: dict | None = None  # the running pre-flight: sent stamp, send time, latencies
         self._ready_at: float | None = None
         self.controlled = self.case == "pca_atmd"
         self.floor = self.floors[0]
@@ -445,7 +456,10 @@ class PlantNode(PcatmdNode):
             if self._ready_at is None and self._graph_ready():
                 self._ready_at = now
             if self._ready_at is not None and now - self._ready_at >= self.start_delay:
-                self._start(now)
+                if not self.lockstep and self.controlled and self.preflight_samples > 0:
+                    self._preflight_begin(now)
+                else:
+                    self._start(now)
             elif now - self._t0 > self.startup_timeout:
                 self._abort(f"graph not connected within {self.startup_timeout:g} s: "
                             f"{[f'{t}:{c}' for t, c in self.wait_subscribers]}")
@@ -453,6 +467,9 @@ class PlantNode(PcatmdNode):
         if self._state == "done":
             if now > self._deadline:
                 self.finished = True
+            return
+        if self._state == "preflight":
+            self._preflight_tick(now)
             return
         if self.lockstep:
             self._lockstep_tick(now)
@@ -549,6 +566,75 @@ class PlantNode(PcatmdNode):
             wait = self.fallback_wait if all(self._fb) else self.command_timeout
             self._deadline = time.monotonic() + wait
 
+    # --- real-time pre-flight ------------------------------------------------------------
+    def _preflight_begin(self, now: float) -> None:
+        """Real time, before sample 0: zero samples one at a time (nothing moves: a zero input
+        leaves the filter and controller states at zero), each sent once the previous one was
+        answered by every ATMD; the first is re-sent every handshake period until answered."""
+        self._state = "preflight"
+        self._pf = {"ns": None, "sent": 0.0, "answers": 0, "lat": [], "warm": False}
+        self.set_status(OK, f"pre-flight: {self.preflight_samples} lock-step round trips")
+        self._preflight_send(now)
+
+    def _preflight_send(self, now: float) -> None:
+        pf = self._pf
+        assert pf is not None
+        ns = self.get_clock().now().nanoseconds
+        sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
+        pf.update(ns=ns, sent=now, answers=0, got=[False] * self.m)
+        for i in range(self.m):
+            self.pub_accs[i].publish(self._acc_cdrs[i].bytes(sec, nsec, 0.0))
+            self.pub_joints[i].publish(self._joint_cdrs[i].bytes(sec, nsec, (0.0,), (0.0,), (0.0,)))
+
+    def _preflight_answer(self, ns: int, i: int, now: float) -> None:
+        pf = self._pf
+        if pf is None or ns != pf["ns"] or pf["got"][i]:
+            return
+        pf["got"][i] = True
+        if not all(pf["got"]):
+            return
+        if pf["warm"]:
+            pf["lat"].append(now - pf["sent"])
+        pf["warm"] = True  # the first answer proves the graph is matched: it is not counted
+        if len(pf["lat"]) >= self.preflight_samples:
+            self._preflight_end(now)
+        else:
+            self._preflight_send(now)
+
+    def _preflight_tick(self, now: float) -> None:
+        pf = self._pf
+        assert pf is not None
+        if not pf["warm"]:
+            if now - self._ready_at > self.startup_timeout:  # type: ignore[operator]
+                self._abort(f"pre-flight: the loop never answered a sample within {self.startup_timeout:g} s")
+            elif now - pf["sent"] >= self.handshake_period:
+                self._preflight_send(now)
+            return
+        if now - pf["sent"] > PREFLIGHT_ANSWER_S:
+            pf["lat"].append(math.inf)  # unanswered (dropped as stale by a node, or lost)
+            if len(pf["lat"]) >= self.preflight_samples:
+                self._preflight_end(now)
+            else:
+                self._preflight_send(now)
+
+    def _preflight_end(self, now: float) -> None:
+        from pcatmd_sim.experiment.preflight import decide, round_trips
+
+        pf = self._pf
+        assert pf is not None
+        self._pf = None
+        p50, p99, n = round_trips(np.asarray(pf["lat"]), warmup=0)
+        procs = 1 + self.m * (2 + int(self.actuator == "servo_velocity"))
+        verdict = decide(p50, p99, self.dt, self.preflight_fraction, samples=n, launch="hand-started",
+                         processes=procs)
+        self.health["preflight"] = verdict.as_dict()
+        if not verdict.ok:
+            self._abort(verdict.line.replace(" (--no-preflight runs anyway)",
+                                             " (preflight_samples:=0 runs anyway)"))
+            return
+        self.get_logger().info(verdict.line)
+        self._start(now)
+
     def _on_command(self, raw: bytes, i: int = 0) -> None:
         try:
             sec, nsec, *fields = read_joint_state(raw)
@@ -556,6 +642,9 @@ class PlantNode(PcatmdNode):
             msg = deserialize_message(raw, JointState)
             sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
             fields = [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
+        if self._state == "preflight":
+            self._preflight_answer(sec * 1_000_000_000 + nsec, i, time.monotonic())
+            return
         values = fields[self._cmd_index]
         if not values or not math.isfinite(values[0]) or self._state != "running":
             return

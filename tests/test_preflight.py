@@ -1,0 +1,166 @@
+"""The real-time pre-flight: the decision as a pure function of the measured round trip and the
+sample period, the figures from the plant's latencies, the CLI's option checks, and one real
+lock-step pre-flight run of each kind (no wall time asserted: the verdict must follow the figures
+whichever way this machine's load makes them come out)."""
+
+from __future__ import annotations
+
+import math
+import uuid
+
+import numpy as np
+import pytest
+from pcatmd_sim.experiment.preflight import (
+    DEFAULT_FRACTION,
+    PREFLIGHT_SAMPLES,
+    WARMUP_SAMPLES,
+    decide,
+    measure,
+    node_processes,
+    round_trips,
+)
+
+DT = 0.005
+
+
+def test_preflight_passes_a_p99_within_the_share_of_the_period():
+    v = decide(0.0012, 0.0029, DT, samples=280, launch="composed", processes=1)
+    assert v.ok
+    assert v.line.startswith("pre-flight passed:")
+    assert "p99 2.90 ms = 58 % of Δt 5 ms" in v.line
+
+
+def test_preflight_at_exactly_the_share_passes_and_just_above_is_refused():
+    assert decide(0.001, DEFAULT_FRACTION * DT, DT).ok
+    assert not decide(0.001, DEFAULT_FRACTION * DT * 1.001, DT).ok
+
+
+def test_refusal_is_one_line_naming_the_measurement_the_margin_and_what_would_fit():
+    v = decide(0.0021, 0.0031, DT, samples=280, launch="installed", processes=3, loadavg_1min=4.2)
+    assert not v.ok
+    assert "\n" not in v.line
+    assert v.line.startswith("pre-flight refused real time:")
+    # what it measured, with the machine's load
+    assert "median 2.10 ms, p99 3.10 ms = 62 % of Δt 5 ms" in v.line
+    assert "280 samples" in v.line and "3 node processes" in v.line and "load average 4.2" in v.line
+    # the margin it needs
+    assert "p99 <= 60 % of Δt (3.00 ms)" in v.line
+    # what would fit: composed, a longer sample time (p99 / 0.6 = 5.17 ms), fewer processes
+    assert "--launch composed" in v.line
+    assert "at least 5.2 ms" in v.line
+    assert "fewer node processes" in v.line
+    assert "--no-preflight" in v.line
+
+
+def test_a_composed_refusal_does_not_suggest_composed():
+    v = decide(0.003, 0.004, DT, launch="composed", processes=1)
+    assert not v.ok
+    assert "--launch composed" not in v.line
+    assert "at least 6.7 ms" in v.line
+
+
+def test_unanswered_samples_are_refused_without_a_sample_time_to_suggest():
+    v = decide(0.001, math.inf, DT, launch="modules")
+    assert not v.ok
+    assert "p99 no answer" in v.line
+    assert "sample time" not in v.line and "--launch composed" in v.line
+    assert v.as_dict()["p99_s"] is None  # JSON-ready: no Infinity in the run metadata
+
+
+def test_the_fraction_is_the_one_given():
+    assert decide(0.001, 0.0035, DT, fraction=0.8).ok
+    assert not decide(0.001, 0.0035, DT, fraction=0.5).ok
+    with pytest.raises(ValueError, match="fraction"):
+        decide(0.001, 0.002, DT, fraction=0.0)
+    with pytest.raises(ValueError, match="dt_s"):
+        decide(0.001, 0.002, 0.0)
+
+
+def test_round_trips_leave_out_the_warm_up_and_take_the_slowest_atmd():
+    lat = np.full(100, 0.001)
+    lat[:WARMUP_SAMPLES] = 1.0  # start-up: not the loop
+    lat[-1] = 0.004
+    p50, p99, n = round_trips(lat)
+    assert n == 100 - WARMUP_SAMPLES and p50 == pytest.approx(0.001)
+    assert 0.001 < p99 <= 0.004
+    two = np.column_stack([np.full(100, 0.001), np.full(100, 0.002)])
+    assert round_trips(two)[0] == pytest.approx(0.002)  # the step waits for every ATMD
+    two[50, 1] = np.nan
+    assert round_trips(two)[1] == math.inf  # an unanswered sample
+
+
+def test_node_processes_of_each_shape():
+    assert node_processes("installed", 1, "force", False) == 3
+    assert node_processes("modules", 3, "servo-velocity", True) == 1 + 3 * 3 + 1
+    assert node_processes("composed", 3, "force", True) == 2
+
+
+@pytest.mark.parametrize("bad", ["0", "1.5", "nan", "-0.2"])
+def test_preflight_fraction_out_of_range_is_one_line_exit_2(capsys, bad):
+    from pcatmd_sim.cli import main
+
+    rc = main(["experiment", "--record", "el_centro", "--clock", "realtime", "--preflight-fraction", bad])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "--preflight-fraction: a share of the sample period, 0 < F <= 1" in err
+
+
+def test_lockstep_and_no_preflight_start_no_preflight(monkeypatch, capsys, tmp_path):
+    import pcatmd_sim.cli.experiment as exp
+    from pcatmd_sim.cli import main
+
+    seen: list[dict] = []
+
+    class StopError(Exception):
+        pass
+
+    def stand_in(spec):
+        seen.append(spec)
+        raise StopError
+
+    monkeypatch.setattr(exp, "run_one", stand_in)
+    for extra in (["--clock", "lockstep"], ["--clock", "realtime", "--no-preflight"],
+                  ["--clock", "realtime"]):
+        seen.clear()
+        with pytest.raises(StopError):
+            main(["experiment", "--record", "el_centro", "--duration", "1", "--out",
+                  str(tmp_path / uuid.uuid4().hex), "--namespace", f"/pf_{uuid.uuid4().hex[:8]}", *extra])
+        first = seen[0]
+        if extra[-1] == "realtime":  # the pre-flight runs first: lock-step, no bag, same launch
+            assert first["clock"] == "lockstep" and first["bag"] is None and first["run_id"] == "preflight"
+            assert first["launch"] == "installed" and len(first["ground_motion"].accel) == PREFLIGHT_SAMPLES
+        else:
+            assert first["clock"] == extra[1] and first["case"] == "uncontrolled"
+
+
+@pytest.mark.ros
+def test_a_real_preflight_reports_figures_its_verdict_follows(paper_config):
+    v = measure({"config": str(paper_config), "launch": "composed", "actuator": "force"}, DT, 1)
+    assert v.samples == PREFLIGHT_SAMPLES - WARMUP_SAMPLES
+    assert math.isfinite(v.p50_s) and 0 < v.p50_s <= v.p99_s
+    assert v.ok == (v.p99_s <= DEFAULT_FRACTION * DT)
+    assert v.line == decide(v.p50_s, v.p99_s, DT, samples=v.samples, launch="composed", processes=1,
+                            steps_per_s=v.steps_per_s, loadavg_1min=v.loadavg_1min).line
+
+
+@pytest.mark.ros
+def test_hand_started_plant_preflight_counts_its_round_trips_then_runs_or_refuses(paper_config, tmp_path):
+    from pcatmd_sim.experiment.launcher import LaunchError, run_graph
+    from pcatmd_sim.ground_motions import load_record
+
+    xg = load_record("el_centro", pga_gal=65, dt=DT).accel[:100]
+    try:
+        r = run_graph(params_file=paper_config, ground_accel=xg, case="pca_atmd", clock="realtime",
+                      namespace=f"/pf_{uuid.uuid4().hex[:8]}", mode="modules", run_dir=tmp_path,
+                      plant_params={"preflight_samples": 40, "preflight_fraction": 1.0})
+    except LaunchError as err:  # this machine's loop did not fit: refused in the plant's one line
+        assert "pre-flight refused real time" in str(err) or "pre-flight refused" in _plant_log(tmp_path)
+        return
+    pf = r["meta"]["preflight"]
+    assert pf["samples"] == 40 and pf["ok"] and pf["launch"] == "hand-started"
+    assert pf["p99_s"] <= 1.0 * DT
+    assert r["meta"]["samples"] == 100  # then the run itself played every sample
+
+
+def _plant_log(run_dir) -> str:
+    return "".join(p.read_text(errors="replace") for p in run_dir.rglob("plant_node*.log"))
