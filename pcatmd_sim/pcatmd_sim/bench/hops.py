@@ -178,8 +178,10 @@ def breakdown(events: list[tuple[int, str, str]], ns: str, floor: int = 3,
                            ("round trip (publish -> command)", t0, t["p_cb"]),
                            ("step", t0, t_next)):
             segs.setdefault(name, []).append(y - x)
-    return {k: {"median_s": float(np.median(v)), "p99_s": float(np.percentile(v, 99)), "n": len(v)}
-            for k, v in segs.items()}
+    # The mean too: each step has its slow hop in a different place, so the medians of the segments
+    # add up to much less than the round trip's median; the means add up to the round trip's mean.
+    return {k: {"median_s": float(np.median(v)), "mean_s": float(np.mean(v)),
+                "p99_s": float(np.percentile(v, 99)), "n": len(v)} for k, v in segs.items()}
 
 
 def _traced_run(shape: str, tmp: Path) -> dict[str, Any]:
@@ -290,8 +292,8 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
                  f"{r['steps_per_s']:.0f} steps/s")
         for name, v in r.items():
             if isinstance(v, dict):
-                print_fn(f"    {name:<38} median {v['median_s'] * 1e3:7.3f} ms   "
-                         f"p99 {v['p99_s'] * 1e3:7.3f} ms")
+                print_fn(f"    {name:<38} median {v['median_s'] * 1e3:7.3f}   "
+                         f"mean {v['mean_s'] * 1e3:7.3f}   p99 {v['p99_s'] * 1e3:7.3f} ms")
     u = out["udp_loopback_round_trip"]
     print_fn(f"  platform: UDP loopback round trip between two plain Python processes: median "
              f"{u['median_s'] * 1e3:.3f} ms, p99 {u['p99_s'] * 1e3:.3f} ms")

@@ -288,18 +288,27 @@ def run_benchmark(
         f"ros graph benchmark, {repeats} repeats per figure, alternating project / bare chain; "
         f"{stats.load_text(state)}"
     )
+    took: dict[str, float] = {}
+    out["section_wall_s"] = took  # where a --quick run's minutes go, on this machine at this load
     try:
+        t0 = time.monotonic()
         _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn)
+        took["lockstep"] = time.monotonic() - t0
+        t0 = time.monotonic()
         _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn)
+        took["realtime_and_preflight"] = time.monotonic() - t0
         from pcatmd_sim.bench.startup import run_startup
 
+        t0 = time.monotonic()
         print_fn("start-up to first matched subscription, and peak RSS, per node process:")
         out["startup"] = run_startup(default_config_path(), repeats, print_fn)
+        took["startup"] = time.monotonic() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     out["machine_after"] = stats.machine_state()
     out["targets"] = _targets(out, print_fn)
-    print_fn(f"machine after: {stats.load_text(out['machine_after'])}")
+    spent = ", ".join(f"{k.replace('_', ' ')} {v:.0f} s" for k, v in took.items())
+    print_fn(f"wall time per section: {spent}; machine after: {stats.load_text(out['machine_after'])}")
     return out
 
 

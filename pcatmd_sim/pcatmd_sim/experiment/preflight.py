@@ -109,7 +109,8 @@ def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FR
     if math.isfinite(p99_s):
         fits.append(f"a sample time of at least {p99_s / fraction * 1e3:.1f} ms (specimen.dt; the "
                     "filter and gains are designed for it)")
-    fits.append("fewer node processes or other programs on this computer")
+    fits.append("fewer other programs on this computer" if launch == "composed"
+                else "fewer node processes or other programs on this computer")
     return Preflight(p50_s, p99_s, dt_s, fraction, samples, launch, processes, False,
                      f"pre-flight refused real time: {measured}; {need}; what would fit: "
                      f"{', or '.join(fits)} (--no-preflight runs anyway)", steps_per_s, loadavg_1min)
