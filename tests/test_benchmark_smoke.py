@@ -19,6 +19,8 @@ def _run(capfd, part: str) -> dict:
     out = json.loads(capfd.readouterr().out)
     assert set(out) >= {"about", "machine", part}
     assert len(out["machine"]["loadavg_1_5_15"]) == 3
+    # which machine measured it: figures of two machines are never one comparison
+    assert out["machine"]["cpu_model"] and out["machine"]["kernel"] and out["machine"]["virtualisation"]
     return out[part]
 
 

@@ -164,3 +164,27 @@ def test_hand_started_plant_preflight_counts_its_round_trips_then_runs_or_refuse
 
 def _plant_log(run_dir) -> str:
     return "".join(p.read_text(errors="replace") for p in run_dir.rglob("plant_node*.log"))
+
+
+def test_hop_breakdown_cuts_each_step_into_its_hops_in_order():
+    from pcatmd_sim.bench.hops import breakdown
+
+    ns = "/x"
+    acc, filt = f"{ns}/floor3/acceleration", f"{ns}/floor3/acceleration/filtered"
+    cmd = f"{ns}/atmd/force_command"
+    events = []
+    for k in range(5):  # one step every 1000 ns: each segment 100 ns apart
+        t = k * 1000
+        events += [(t, "pub_begin", acc), (t + 100, "pub_end", acc), (t + 200, "cb_begin", acc),
+                   (t + 300, "pub_begin", filt), (t + 400, "pub_end", filt), (t + 450, "cb_end", acc),
+                   (t + 500, "cb_begin", filt), (t + 600, "pub_begin", cmd), (t + 700, "pub_end", cmd),
+                   (t + 800, "cb_begin", cmd)]
+    events.append((5000, "pub_begin", acc))
+    b = breakdown(sorted(events), ns, warmup=1)
+    assert b["step"]["n"] == 4 and b["step"]["median_s"] == pytest.approx(1000e-9)
+    assert b["hop plant -> filter"]["median_s"] == pytest.approx(100e-9)
+    assert b["round trip (publish -> command)"]["median_s"] == pytest.approx(800e-9)
+    assert b["plant callback to the next sample"]["median_s"] == pytest.approx(200e-9)
+    # the segments of a step add up to the step
+    parts = [v["mean_s"] for k, v in b.items() if not k.startswith(("step", "round trip"))]
+    assert sum(parts) == pytest.approx(b["step"]["mean_s"])
