@@ -188,3 +188,33 @@ def test_hop_breakdown_cuts_each_step_into_its_hops_in_order():
     # the segments of a step add up to the step
     parts = [v["mean_s"] for k, v in b.items() if not k.startswith(("step", "round trip"))]
     assert sum(parts) == pytest.approx(b["step"]["mean_s"])
+
+
+def test_a_passed_preflight_goes_into_every_runs_spec_and_the_run_metadata(monkeypatch, tmp_path):
+    import pcatmd_sim.cli.experiment as exp
+    import pcatmd_sim.experiment.preflight as pf_mod
+    from pcatmd_sim.cli import main
+
+    from pcatmd_msgs_json import decode, encode, run_metadata
+
+    passed = decide(0.0005, 0.0012, DT, samples=280, launch="installed", processes=3)
+    monkeypatch.setattr(pf_mod, "measure", lambda *a, **k: passed)
+    seen: list[dict] = []
+
+    class StopError(Exception):
+        pass
+
+    def stand_in(spec):
+        seen.append(spec)
+        raise StopError
+
+    monkeypatch.setattr(exp, "run_one", stand_in)
+    with pytest.raises(StopError):
+        main(["experiment", "--record", "el_centro", "--clock", "realtime", "--duration", "1", "--out",
+              str(tmp_path / "new"), "--namespace", f"/pf_{uuid.uuid4().hex[:8]}"])
+    assert seen[0]["case"] == "uncontrolled" and seen[0]["preflight"] == passed.as_dict()
+    md = run_metadata(run_id="r1", specimen_name="paper", specimen_parameters={}, record_key="el_centro",
+                      substitute_for=None, provenance=None, pga_gal=65.0, case="pca_atmd",
+                      gains={"Ga": 1.0, "ga": 0.5}, filter_sos=None, clock="realtime", actuator="force",
+                      noise=None, preflight=seen[0]["preflight"])
+    assert decode(encode(md, "run_metadata"), "run_metadata")["preflight"]["p99_s"] == pytest.approx(0.0012)
