@@ -85,6 +85,10 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
                 print(f"  warning ({ev.record}): {w}", file=stream)
             if ev.experiment_id:
                 print(f"  experiment ({ev.record}): {ev.experiment_id}", file=stream)
+            pf = next((r.metadata.get("preflight") for r in ev.runs.values() if r.metadata.get("preflight")),
+                      None)
+            if pf:  # a real-time run's pre-flight (docs/realtime.md): what its loop measured first
+                print(f"  real-time {pf.get('line', '')} ({ev.record})", file=stream)
             bags = ", ".join(f"{c}={r.path}" for c, r in ev.runs.items())
             print(f"  bags ({ev.record}): {bags}", file=stream)
         for name, ps in plots.items():

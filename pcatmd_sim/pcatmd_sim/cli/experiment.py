@@ -220,8 +220,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
-    if extra["preflight"] is not None:
-        print(extra["preflight"]["line"])
     print(f"analysis of the bags (pcatmd analyze {out}):")
     report(bags, out=out / "plots")
     return 0
@@ -403,9 +401,6 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
         return 0
-    pf = results.get("uncontrolled", {}).get("preflight")
-    if pf is not None:
-        print(pf["line"])
     print(f"analysis of the bags (pcatmd analyze {out}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:
