@@ -5,6 +5,7 @@ whichever way this machine's load makes them come out)."""
 
 from __future__ import annotations
 
+import json
 import math
 import uuid
 
@@ -218,3 +219,33 @@ def test_a_passed_preflight_goes_into_every_runs_spec_and_the_run_metadata(monke
                       gains={"Ga": 1.0, "ga": 0.5}, filter_sos=None, clock="realtime", actuator="force",
                       noise=None, preflight=seen[0]["preflight"])
     assert decode(encode(md, "run_metadata"), "run_metadata")["preflight"]["p99_s"] == pytest.approx(0.0012)
+
+
+def test_analyze_prints_a_real_time_runs_preflight_under_the_table_and_in_json(tmp_path, capsys):
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_sim.bags.synth import write_response_bag
+    from pcatmd_sim.cli import main
+    from pcatmd_sim.ground_motions.library import load_record
+    from pcatmd_sim.plant.offline import simulate_all
+
+    from pcatmd_msgs_json import run_metadata
+
+    spec = load_specimen(default_config_path())
+    xg = load_record("el_centro", 65.0, spec.dt).accel[:600]
+    res = simulate_all(spec, xg, PAPER_GAINS, None, np.zeros(xg.size), cases=("uncontrolled", "pca_atmd"))
+    passed = decide(0.0005, 0.0012, DT, samples=280, launch="composed", processes=1).as_dict()
+    for case in ("uncontrolled", "pca_atmd"):
+        gains = None if case == "uncontrolled" else {"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga}
+        md = run_metadata(run_id=case, specimen_name=spec.name, specimen_parameters={},
+                          record_key="el_centro", substitute_for=None, provenance=None, pga_gal=65.0,
+                          case=case, gains=gains,
+                          filter_sos=None, clock="realtime", actuator="force", noise=None, dt_s=spec.dt,
+                          experiment_id="pf-test", preflight=passed)
+        write_response_bag(tmp_path / case, res[case], md)
+    assert main(["analyze", str(tmp_path / "uncontrolled"), str(tmp_path / "pca_atmd")]) == 0
+    out = capsys.readouterr().out
+    assert f"real-time {passed['line']} (el_centro)" in out
+    assert main(["analyze", str(tmp_path / "uncontrolled"), str(tmp_path / "pca_atmd"), "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj[0]["preflight"]["ok"] is True and obj[0]["preflight"]["p99_s"] == pytest.approx(0.0012)
