@@ -1,0 +1,34 @@
+"""`pcatmd benchmark hops --quick --json`: one lock-step step traced hop by hop in both shapes,
+beside the platform references, with the machine named. No time is asserted: only that every hop
+of every step was seen in every node process (the trace reached them) and that they add up."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from pcatmd_sim.cli import main
+
+SEGMENTS = ("plant publish", "hop plant -> filter", "filter callback to its publish", "filter publish",
+            "hop filter -> controller", "controller callback to its publish", "controller publish",
+            "hop controller -> plant", "plant callback to the next sample")
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_hops_benchmark_traces_every_hop_of_both_shapes(capfd):
+    assert main(["benchmark", "hops", "--quick", "--json"]) == 0
+    out = json.loads(capfd.readouterr().out)
+    hops = out["hops"]
+    assert hops["machine_before"]["cpu_model"] and hops["machine_after"]["kernel"]
+    for shape in ("process", "composed"):
+        r = hops[shape]
+        steps = r["step"]["n"]
+        assert steps >= 0.9 * (hops["steps"] - hops["warmup"] - 1)  # nearly every step matched
+        for seg in SEGMENTS:
+            assert r[seg]["n"] == steps, (shape, seg)
+            assert 0 <= r[seg]["median_s"] <= r[seg]["p99_s"]
+        total = sum(r[seg]["mean_s"] for seg in SEGMENTS)
+        assert total == pytest.approx(r["step"]["mean_s"], rel=1e-6)
+    assert hops["udp_loopback_round_trip"]["n"] > 0
+    assert set(hops["serialize_message"]) == {"Imu", "JointState"}
