@@ -27,7 +27,9 @@ def test_hops_benchmark_traces_every_hop_of_both_shapes(capfd):
         assert steps >= 0.9 * (hops["steps"] - hops["warmup"] - 1)  # nearly every step matched
         for seg in SEGMENTS:
             assert r[seg]["n"] == steps, (shape, seg)
-            assert 0 <= r[seg]["median_s"] <= r[seg]["p99_s"]
+            assert r[seg]["median_s"] <= r[seg]["p99_s"]
+            if not seg.startswith("hop"):  # a hop is negative when the receiver started first
+                assert r[seg]["median_s"] >= 0
         total = sum(r[seg]["mean_s"] for seg in SEGMENTS)
         assert total == pytest.approx(r["step"]["mean_s"], rel=1e-6)
     assert hops["udp_loopback_round_trip"]["n"] > 0

@@ -16,7 +16,8 @@ A step k (k past the warm-up) is cut into, in order:
   built before, by the plant's own CDR templates);
 * ``hop plant -> filter``: from that publish's return to the filter's callback starting: the DDS
   transport on loopback, Fast DDS's receive thread, its hand-over to the executor and the
-  executor's wake-up (one Python thread switch under the GIL) -- nothing of ours runs there;
+  executor's wake-up (one Python thread switch under the GIL) -- nothing of ours runs there
+  (negative when the filter, on the other CPU, started before the plant's publish call returned);
 * ``filter callback`` up to its publish, ``filter publish``, the filter's callback after it;
 * ``hop filter -> controller``, ``controller callback`` (its pairing of the two inputs and the
   gain, Eq. 14), ``controller publish``;
@@ -148,21 +149,21 @@ def breakdown(events: list[tuple[int, str, str]], ns: str, floor: int = 3,
                 return j
         return None
 
+    # (key, event, topic, key whose event the search starts at): a receiver's callback is looked
+    # for from its sender's publish *begin* -- on two CPUs it can start before the sender's
+    # publish call has returned (the hop is then negative; the segments still add up to the step).
+    order = [("p_pub_end", "pub_end", acc, "a"), ("f_cb", "cb_begin", acc, "a"),
+             ("f_pub", "pub_begin", filt, "f_cb"), ("f_pub_end", "pub_end", filt, "f_pub"),
+             ("c_cb", "cb_begin", filt, "f_pub"), ("c_pub", "pub_begin", cmd, "c_cb"),
+             ("c_pub_end", "pub_end", cmd, "c_pub"), ("p_cb", "cb_begin", cmd, "c_pub")]
     for a, b in zip(starts[warmup:], starts[warmup + 1:], strict=False):
-        idx = {}
-        order = [("p_pub_end", "pub_end", acc), ("f_cb", "cb_begin", acc), ("f_pub", "pub_begin", filt),
-                 ("f_pub_end", "pub_end", filt), ("f_cb_end", "cb_end", acc), ("c_cb", "cb_begin", filt),
-                 ("c_pub", "pub_begin", cmd), ("c_pub_end", "pub_end", cmd), ("p_cb", "cb_begin", cmd)]
-        pos = a
-        for key, kind, topic in order:
-            # callbacks and publishes of one node run in order; a hop's receiver starts after it
-            j = first(pos if key not in ("f_cb_end",) else idx["f_pub_end"], b, kind, topic)
+        idx = {"a": a}
+        for key, kind, topic, after in order:
+            j = first(idx[after], b, kind, topic)
             if j is None:
                 break
             idx[key] = j
-            if key != "f_cb_end":
-                pos = j
-        if len(idx) != len(order):
+        if len(idx) != len(order) + 1:
             continue
         t = {k: events[j][0] * 1e-9 for k, j in idx.items()}
         t0, t_next = events[a][0] * 1e-9, events[b][0] * 1e-9
