@@ -61,11 +61,28 @@ def test_a_composed_refusal_does_not_suggest_composed():
 
 
 def test_unanswered_samples_are_refused_without_a_sample_time_to_suggest():
-    v = decide(0.001, math.inf, DT, launch="modules")
+    v = decide(0.001, math.inf, DT, launch="modules", samples=280, unanswered=3)
     assert not v.ok
-    assert "p99 no answer" in v.line
+    assert "p99 no answer (3 of 280 samples never answered" in v.line
     assert "sample time" not in v.line and "--launch composed" in v.line
     assert v.as_dict()["p99_s"] is None  # JSON-ready: no Infinity in the run metadata
+
+
+def test_a_hand_started_refusal_suggests_composing_the_nodes():
+    v = decide(0.003, 0.004, DT, launch="hand-started", processes=3)
+    assert "the nodes composed in one process" in v.line and "fewer node processes" in v.line
+
+
+def test_unanswered_counts_the_samples_without_an_answer_after_the_warm_up():
+    from pcatmd_sim.experiment.preflight import unanswered
+
+    lat = np.full(100, 0.001)
+    lat[:WARMUP_SAMPLES] = np.nan  # start-up: not counted
+    lat[[40, 60]] = [np.nan, np.inf]
+    assert unanswered(lat) == 2
+    two = np.column_stack([np.full(100, 0.001), np.full(100, 0.002)])
+    two[50, 0] = np.nan
+    assert unanswered(two) == 1
 
 
 def test_the_fraction_is_the_one_given():

@@ -80,7 +80,7 @@ def _ms(x: float) -> str:
 
 def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FRACTION, *,
            samples: int = 0, launch: str = "installed", processes: int = 4,
-           steps_per_s: float = math.nan, loadavg_1min: float = math.nan) -> Preflight:
+           steps_per_s: float = math.nan, loadavg_1min: float = math.nan, unanswered: int = 0) -> Preflight:
     """The verdict on measured round trips (s) against the sample period ``dt_s`` (s).
 
     Real time is refused when ``p99_s > fraction * dt_s`` (or p99 is not finite: samples went
@@ -96,6 +96,9 @@ def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FR
     ok = math.isfinite(p99_s) and p99_s <= budget
     load = f", load average {loadavg_1min:.1f}" if math.isfinite(loadavg_1min) else ""
     share = f" = {100 * p99_s / dt_s:.0f} % of Δt {dt_s * 1e3:g} ms" if math.isfinite(p99_s) else ""
+    if unanswered:
+        share += (f" ({unanswered} of {samples} samples never answered: dropped by a node as older than "
+                  "a period, or lost)")
     measured = (f"lock-step round trip plant -> filter -> controller -> plant over {samples} samples, "
                 f"{launch} launch, {processes} node process{'es' if processes != 1 else ''}{load}: "
                 f"median {_ms(p50_s)}, p99 {_ms(p99_s)}{share}")
@@ -104,7 +107,9 @@ def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FR
         return Preflight(p50_s, p99_s, dt_s, fraction, samples, launch, processes, True,
                          f"pre-flight passed: {measured}; {need}", steps_per_s, loadavg_1min)
     fits = []
-    if launch != "composed":
+    if launch == "hand-started":
+        fits.append("the nodes composed in one process (as pcatmd experiment --launch composed runs them)")
+    elif launch != "composed":
         fits.append("--launch composed (every node in one process)")
     if math.isfinite(p99_s):
         fits.append(f"a sample time of at least {p99_s / fraction * 1e3:.1f} ms (specimen.dt; the "
@@ -114,6 +119,16 @@ def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FR
     return Preflight(p50_s, p99_s, dt_s, fraction, samples, launch, processes, False,
                      f"pre-flight refused real time: {measured}; {need}; what would fit: "
                      f"{', or '.join(fits)} (--no-preflight runs anyway)", steps_per_s, loadavg_1min)
+
+
+def unanswered(latency_s: Any, warmup: int = WARMUP_SAMPLES) -> int:
+    """Samples after the warm-up without an answer (NaN or infinite latency) in :func:`round_trips`'
+    sense (several ATMDs: a sample any ATMD left unanswered)."""
+    lat = np.asarray(latency_s, dtype=float)
+    if lat.ndim == 2:
+        lat = np.where(np.isfinite(lat).all(axis=1), 0.0, np.nan)
+    lat = lat[warmup:] if lat.size > warmup + 10 else lat
+    return int(np.sum(~np.isfinite(lat)))
 
 
 def round_trips(latency_s: Any, warmup: int = WARMUP_SAMPLES) -> tuple[float, float, int]:
@@ -159,4 +174,5 @@ def measure(spec: dict[str, Any], dt_s: float, n_atmds: int, fraction: float = D
         load = math.nan
     procs = node_processes(launch, n_atmds, str(spec.get("actuator", "force")), recorder=False)
     return decide(p50, p99, dt_s, fraction, samples=n, launch=launch, processes=procs,
-                  steps_per_s=float(res["meta"].get("steps_per_s", math.nan)), loadavg_1min=load)
+                  steps_per_s=float(res["meta"].get("steps_per_s", math.nan)), loadavg_1min=load,
+                  unanswered=unanswered(res["latency_s"]))

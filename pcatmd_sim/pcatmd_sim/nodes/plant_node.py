@@ -618,15 +618,16 @@ class PlantNode(PcatmdNode):
                 self._preflight_send(now)
 
     def _preflight_end(self, now: float) -> None:
-        from pcatmd_sim.experiment.preflight import decide, round_trips
+        from pcatmd_sim.experiment.preflight import decide, round_trips, unanswered
 
         pf = self._pf
         assert pf is not None
         self._pf = None
-        p50, p99, n = round_trips(np.asarray(pf["lat"]), warmup=0)
+        lat = np.asarray(pf["lat"])
+        p50, p99, n = round_trips(lat, warmup=0)
         procs = 1 + self.m * (2 + int(self.actuator == "servo_velocity"))
         verdict = decide(p50, p99, self.dt, self.preflight_fraction, samples=n, launch="hand-started",
-                         processes=procs)
+                         processes=procs, unanswered=unanswered(lat, warmup=0))
         self.health["preflight"] = verdict.as_dict()
         if not verdict.ok:
             self._abort(verdict.line.replace(" (--no-preflight runs anyway)",
