@@ -6,6 +6,8 @@ They are deliberately *not* console_scripts, so a colcon build does not install 
 different file under the same name.
 """
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = "pcatmd_control"
@@ -14,6 +16,9 @@ NODE_EXECUTABLES = ["filter_node", "phase_controller_node", "velocity_predictor_
 data_files = [
     ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
     (f"share/{PACKAGE}", ["package.xml"]),
+    # The specimen configs (config/ is a link to the repo's config/): a node started with no
+    # --params-file finds config/paper_specimen.yaml here through the ament index.
+    (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
 ]
 if NODE_EXECUTABLES:
     data_files.append((f"lib/{PACKAGE}", [f"scripts/{exe}" for exe in NODE_EXECUTABLES]))

@@ -600,17 +600,41 @@ def load_specimen(path: str | Path) -> Specimen:
         raise type(err)(f"{path}: {err}") from None
 
 
+def installed_config_dir() -> Path | None:
+    """``share/pcatmd_control/config`` of the install the ament index names first
+    (``AMENT_PREFIX_PATH``: a colcon install, or the venv scripts/bootstrap fills); None if the
+    package is not in the index."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except ImportError:  # no ament_index_python: look the index up by hand (same rule)
+        for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+            if (Path(prefix) / "share/ament_index/resource_index/packages/pcatmd_control").is_file():
+                return Path(prefix) / "share" / "pcatmd_control" / "config"
+        return None
+    try:
+        return Path(get_package_share_directory("pcatmd_control")) / "config"
+    except (PackageNotFoundError, ValueError):
+        return None
+
+
 def default_config_path() -> Path:
-    """The repo's ``config/paper_specimen.yaml`` (found from the working tree or the package)."""
-    candidates = [Path.cwd() / "config" / "paper_specimen.yaml"]
+    """``config/paper_specimen.yaml``: of the repo ``$PCATMD_ROOT`` names, of the working
+    directory, of the installed package (through the ament index: ``share/pcatmd_control/
+    config``, so ``ros2 run`` works from anywhere), or of a source tree holding this module."""
+    name = Path("config") / "paper_specimen.yaml"
+    candidates = [Path.cwd() / name]
     if os.environ.get("PCATMD_ROOT"):
-        candidates.insert(0, Path(os.environ["PCATMD_ROOT"]) / "config" / "paper_specimen.yaml")
+        candidates.insert(0, Path(os.environ["PCATMD_ROOT"]) / name)
+    share = installed_config_dir()
+    if share is not None:
+        candidates.append(share / name.name)
     here = Path(__file__).resolve()
-    candidates += [parent / "config" / "paper_specimen.yaml" for parent in here.parents]
+    candidates += [parent / name for parent in here.parents]
     for c in candidates:
         if c.is_file():
             return c
-    raise ConfigError("config/paper_specimen.yaml: not found (run from the repo root or pass --config)")
+    raise ConfigError("config/paper_specimen.yaml: not found in the working directory, $PCATMD_ROOT or "
+                      "share/pcatmd_control/config of the ament index (AMENT_PREFIX_PATH); pass --config")
 
 
 def load_gains(path: str | Path) -> PhaseGains:
