@@ -17,3 +17,13 @@ class NamespaceInUseError(LaunchError):
         self.users = list(users)
         super().__init__(f"namespace {namespace} is in use by {', '.join(users)}: "
                          "stop them or pass --namespace")
+
+
+class ClockInUseError(LaunchError):
+    """A lock-step run would be a second ``/clock`` publisher in its ROS domain."""
+
+    def __init__(self, domain: int, holder: str) -> None:
+        self.domain = domain
+        self.holder = holder
+        super().__init__(f"/clock of ROS_DOMAIN_ID {domain} is already published by {holder}: a second "
+                         "lock-step run would share it; use another ROS_DOMAIN_ID or --clock realtime")

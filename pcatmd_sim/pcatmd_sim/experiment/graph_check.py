@@ -22,7 +22,7 @@ import os
 import time
 from typing import Any
 
-from pcatmd_sim.experiment.errors import NamespaceInUseError
+from pcatmd_sim.experiment.errors import ClockInUseError, NamespaceInUseError
 
 #: How old the graph watch must be before a namespace counts as free (s); see the module docstring.
 DISCOVERY_S = 3.5
@@ -87,6 +87,19 @@ class GraphWatch:
             if self.age_s >= discovery_s:
                 return []
             time.sleep(0.05)
+
+    def clock_publishers(self) -> list[str]:
+        """Nodes of live processes that publish ``/clock`` (Fast DDS GUIDs; stale ones left out
+        as in :meth:`users`)."""
+        found: set[str] = set()
+        live = _live_pids16() if os.path.isdir("/proc") else None
+        for info in self.node.get_publishers_info_by_topic("/clock"):
+            gid = bytes(info.endpoint_gid)
+            if live is not None and gid[:2] == _EPROSIMA and len(gid) >= 6 \
+                    and int.from_bytes(gid[4:6], "little") not in live:
+                continue
+            found.add(_fqn(info.node_name, info.node_namespace))
+        return sorted(found)
 
     def close(self) -> None:
         try:
@@ -155,14 +168,25 @@ def close_watch() -> None:
 _CLAIMED: set[str] = set()
 
 
-def ensure_namespace_free(namespace: str, discovery_s: float = DISCOVERY_S) -> float:
-    """Raise :class:`NamespaceInUseError` if nodes use ``namespace``; returns the seconds it took.
-    A namespace this process already claimed is not looked at again (see ``_CLAIMED``)."""
+def ensure_namespace_free(namespace: str, discovery_s: float = DISCOVERY_S,
+                          clock: str | None = None) -> float:
+    """Raise :class:`NamespaceInUseError` if nodes use ``namespace`` and, for a ``lockstep``
+    ``clock``, :class:`ClockInUseError` if a node anywhere in the domain publishes ``/clock``;
+    returns the seconds it took. A namespace this process already claimed is not looked at again
+    (see ``_CLAIMED``). The race of two runs starting together on one host is closed before this,
+    by :func:`.run_claim.claim_run`; this sees the runs of other hosts too."""
     t0 = time.monotonic()
     if namespace in _CLAIMED:
         return 0.0
-    users = watch().wait_users(namespace, discovery_s)
+    w = watch()
+    users = w.wait_users(namespace, discovery_s)
     if users:
         raise NamespaceInUseError(namespace, users)
+    if clock == "lockstep":
+        clocks = w.clock_publishers()
+        if clocks:
+            from pcatmd_sim.experiment.run_claim import domain_id
+
+            raise ClockInUseError(domain_id(), ", ".join(clocks))
     _CLAIMED.add(namespace)
     return time.monotonic() - t0
