@@ -561,8 +561,8 @@ def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) 
     watch_parent()  # a node goes with its parent (launcher or `ros2 run`): SIGTERM, caught above
     node = None
     executor = None
-    use_fast_discovery()
     try:
+        use_fast_discovery()
         try:
             rclpy.init(args=args if args is not None else sys.argv,
                        signal_handler_options=SignalHandlerOptions.NO)
@@ -620,9 +620,16 @@ def use_fast_discovery(env: dict[str, str] | None = None) -> None:
     3 s by default; and its samples, sent over shared memory, did not reach it for 1-3 s when it
     took the place of one killed a moment before (the profile's comment has the details). Must
     run before the process's first participant is created (``rclpy.init``/first node).
+
+    With ``PCATMD_NETWORK`` set (``subnet``: an ATMD's node set on another computer), the
+    discovery range and profile of that network instead (:func:`pcatmd_control.network.apply_network`).
     """
     env = os.environ if env is None else env
-    if FAST_DISCOVERY_PROFILE.is_file():
+    from pcatmd_control.network import NETWORK_ENV, apply_network
+
+    if env.get(NETWORK_ENV):
+        apply_network(env)
+    elif FAST_DISCOVERY_PROFILE.is_file():
         env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FAST_DISCOVERY_PROFILE))
 
 

@@ -51,13 +51,14 @@ def prepare_environment(environ: MutableMapping[str, str] | None = None) -> None
         env.setdefault("VIRTUAL_ENV", prefix)
     _prepend(env, "PATH", str(Path(sys.executable).parent))
     _prepend(env, "AMENT_PREFIX_PATH", prefix)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 50 + RUN_DOMAIN_BASE))
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env.setdefault("MPLBACKEND", "Agg")
-    profile = fast_dds_profile()
-    if profile is not None:  # this process's own participants (graph check, fault probes), the
-        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profile))  # ros2 daemon it may start
+    # Loopback unless PCATMD_NETWORK=subnet, for this process's own participants (graph check,
+    # fault probes), the ros2 daemon it may start and the nodes (pcatmd_control.network).
+    from pcatmd_control.network import apply_network
+
+    apply_network(env)
     root = Path(prefix).parent  # the repo that holds .venv/
     if "PCATMD_ROOT" not in env and (root / "config" / "paper_specimen.yaml").is_file():
         env["PCATMD_ROOT"] = str(root)

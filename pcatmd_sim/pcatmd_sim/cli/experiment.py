@@ -72,6 +72,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=0.0,
                    help="play only the first S seconds (0 = the whole record); a shorter run is flagged "
                         "as not comparable with Table 5")
+    p.add_argument("--network", choices=("loopback", "subnet"), default=None,
+                   help="where DDS traffic goes: loopback (default; or $PCATMD_NETWORK), or subnet: node "
+                        "sets on other computers of the subnet exchange data with the plant (docs/nodes.md)")
+    p.add_argument("--launch-prefix", action="append", default=[], metavar="SET=COMMAND",
+                   help="start node set SET (atmd_<name>, or plant) behind COMMAND, e.g. "
+                        "atmd_floor9='ip netns exec host2' (repeatable; or $PCATMD_LAUNCH_PREFIX)")
     p.add_argument("--namespace", default="/pcatmd",
                    help="topic namespace of the node set (default /pcatmd, the documented contract); "
                         "letters, digits, '_' and '/'")
@@ -133,10 +139,44 @@ def run(args: argparse.Namespace) -> int:
     cases = _cases(args.cases)
     args.namespace = check_namespace(args.namespace)  # absolute
     kill = _kill_option(getattr(args, "kill_controller", None), args)
-    # A run never joins another one: refused before anything starts.
+    _apply_network_options(args)
+    # A run never joins another one: refused before anything starts. The claim (a lock per
+    # domain and namespace, and per domain's /clock in lock-step) comes first: two runs started
+    # together both see a free graph.
     from pcatmd_sim.experiment.graph_check import ensure_namespace_free
+    from pcatmd_sim.experiment.run_claim import claim_run
 
-    ensure_namespace_free(args.namespace)
+    claim = claim_run(args.namespace, args.clock)
+    try:
+        ensure_namespace_free(args.namespace, clock=args.clock)
+        return _run_claimed(args, cases, kill)
+    finally:
+        claim.release()
+
+
+def _apply_network_options(args: argparse.Namespace) -> None:
+    """--network and --launch-prefix into this process's environment, which the graph check, the
+    launcher and every node inherit (pcatmd_control.network, launcher.launch_prefixes)."""
+    import os
+
+    from pcatmd_control.network import apply_network
+
+    from pcatmd_sim.experiment.launcher import LAUNCH_PREFIX_ENV, launch_prefixes
+
+    apply_network(os.environ, args.network)
+    given = list(getattr(args, "launch_prefix", None) or [])
+    if given:
+        try:
+            launch_prefixes(";".join(given))
+        except PcatmdError as err:
+            raise PcatmdError(str(err).replace(LAUNCH_PREFIX_ENV, "--launch-prefix", 1)) from None
+        os.environ[LAUNCH_PREFIX_ENV] = ";".join(given)
+    else:
+        launch_prefixes()  # a malformed $PCATMD_LAUNCH_PREFIX is said before anything starts
+
+
+def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
+    """:func:`run` once this process holds the namespace (and /clock)."""
     from pcatmd_control.multi_specimen import is_list_form
     from pcatmd_control.specimen import read_parameter_file
 

@@ -92,13 +92,40 @@ def child_env() -> dict[str, str]:
     """The children's environment: this one, DDS on loopback (REFERENCE §5), our source tree on
     PYTHONPATH when running modules, and the ament index pointing at the venv."""
     env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from pcatmd_control.network import apply_network
+
+    apply_network(env)  # loopback unless PCATMD_NETWORK=subnet
     prefix = sys.prefix
     amp = env.get("AMENT_PREFIX_PATH", "")
     if prefix not in amp.split(":"):
         env["AMENT_PREFIX_PATH"] = f"{prefix}:{amp}" if amp else prefix
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
+
+
+#: ``SET=COMMAND[;SET=COMMAND...]``: the node set ``SET`` (``atmd_<name>``, or ``plant`` for the
+#: run's own nodes) is started behind ``COMMAND`` (split like a shell line), e.g.
+#: ``atmd_floor9=ip netns exec host2`` (the network-namespace test) or a wrapper that starts it on
+#: another computer with the same environment (docs/nodes.md, "An ATMD per computer").
+LAUNCH_PREFIX_ENV = "PCATMD_LAUNCH_PREFIX"
+
+
+def launch_prefixes(value: str | None = None) -> dict[str, list[str]]:
+    """Node set (the NodeSpec namespace: '' for the plant's, ``atmd_<name>``) -> command prefix,
+    from ``$PCATMD_LAUNCH_PREFIX`` (or ``value``); a malformed entry is a :class:`LaunchError`."""
+    import shlex
+
+    text = os.environ.get(LAUNCH_PREFIX_ENV, "") if value is None else value
+    out: dict[str, list[str]] = {}
+    for entry in filter(None, (e.strip() for e in text.split(";"))):
+        name, sep, cmd = entry.partition("=")
+        name = name.strip()
+        words = shlex.split(cmd) if sep else []
+        if not name or not words:
+            raise LaunchError(f"{LAUNCH_PREFIX_ENV}: expected SET=COMMAND entries separated by ';' "
+                              f"(SET: plant or atmd_<name>), got {entry!r}")
+        out["" if name == "plant" else name] = words
+    return out
 
 
 def _source_paths() -> list[str]:
@@ -160,6 +187,7 @@ class Launcher:
         self.marker = f"{outer}/{own}" if outer else own
         self.env = child_env()
         self.env[processes.RUN_MARKER_ENV] = self.marker
+        self.prefixes = launch_prefixes()
         if mode == "modules":
             old = [p for p in self.env.get("PYTHONPATH", "").split(os.pathsep) if p]
             self.env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys([*_source_paths(), *old]))
@@ -196,14 +224,18 @@ class Launcher:
         return [sys.executable, str(exe), *ros_args]
 
     def start(self, spec: NodeSpec) -> subprocess.Popen:
-        """Start one node as the leader of a new process group (docs: Process lifecycle)."""
+        """Start one node as the leader of a new process group (docs: Process lifecycle), behind
+        its node set's launch prefix if there is one (:func:`launch_prefixes`)."""
         cmd = self.command(spec)
+        prefix = self.prefixes.get(spec.namespace, [])
+        cmd = [*prefix, *cmd]
         old = self._logs.pop(spec.key, None)
         if old is not None:
             old.close()
         log = open(self.run_dir / f"{spec.key}.log", "ab")  # noqa: SIM115 - closed in stop_all
         self._logs[spec.key] = log
-        wrapper = self.mode == "installed" and len(cmd) > 1 and cmd[1] == "run" and cmd[0] == self._ros2()
+        wrapper = (self.mode == "installed" and len(cmd) > len(prefix) + 1 and cmd[len(prefix) + 1] == "run"
+                   and cmd[len(prefix)] == self._ros2())
         proc = processes.spawn(cmd, self.env, log, wrapper=wrapper)
         self.procs[spec.key] = proc
         return proc
@@ -376,13 +408,28 @@ class GraphRun:
                  plant_params: dict[str, Any] | None = None, timeout_s: float | None = None,
                  executor: str | None = None, ros2: str | bool | None = None,
                  atmds: list[tuple[str, int]] | None = None) -> None:
-        if namespace is not None:
-            from pcatmd_sim.experiment.graph_check import ensure_namespace_free
+        from pcatmd_control.nodes.common import use_fast_discovery
 
+        from pcatmd_sim.experiment.run_claim import claim_run
+
+        # This process's own participants (graph watch, probes) on the nodes' network and profile
+        # (PCATMD_NETWORK=subnet: a probe must reach an ATMD's node set on another host).
+        use_fast_discovery()
+        if namespace is not None:
             namespace = namespace if namespace.startswith("/") else "/" + namespace
-            ensure_namespace_free(namespace)
-        self.namespace = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
-        self.launcher = Launcher(params_file, self.namespace, mode, run_dir, ros2=ros2)
+        # One run per namespace and /clock on this host, taken before the graph is looked at (two
+        # runs started together both see a free graph); released by close().
+        self.claim = claim_run(namespace, clock)
+        try:
+            if namespace is not None:
+                from pcatmd_sim.experiment.graph_check import ensure_namespace_free
+
+                ensure_namespace_free(namespace, clock=clock)
+            self.namespace = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
+            self.launcher = Launcher(params_file, self.namespace, mode, run_dir, ros2=ros2)
+        except BaseException:
+            self.claim.release()
+            raise
         self.case, self.bag, self.floor = case, bag, floor
         #: Several ATMDs (a list-form config): (name, floor) each, one node set per ATMD in the
         #: child namespace atmd_<name>; None = one ATMD, the documented names.
@@ -525,10 +572,14 @@ class GraphRun:
         return out
 
     def close(self, ok: bool) -> None:
-        """Stop whatever still runs; remove the scratch directory after a successful run."""
-        self.launcher.stop_all()
-        if ok:
-            self.launcher.remove_scratch()
+        """Stop whatever still runs; remove the scratch directory after a successful run; give up
+        the claim on the namespace and /clock."""
+        try:
+            self.launcher.stop_all()
+            if ok:
+                self.launcher.remove_scratch()
+        finally:
+            self.claim.release()
 
 
 def run_graph(**kwargs: Any) -> dict[str, Any]:

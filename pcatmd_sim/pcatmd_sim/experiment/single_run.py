@@ -132,7 +132,9 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     (lockstep | realtime), ``actuator`` (force | servo_velocity), ``bag`` or ``bag_path`` (bag
     directory to create, or None), ``friction`` (bool), ``quantize`` (bool), ``force_limit_n``,
     ``duration_s``, ``config`` (params file), ``launch`` (installed | modules | composed),
-    ``run_id``, ``campaign``, ``namespace`` (topic namespace; None = a fresh one per run; a given
+    ``run_id``, ``campaign``, ``kill_controller`` ((ATMD name, s): its controller SIGKILLed
+    after s seconds of commands; with ``fault``, a callable, that is called instead),
+    ``namespace`` (topic namespace; None = a fresh one per run; a given
     one is checked to be free first), ``ros2`` (path of the ROS 2 CLI, False = never, None = PATH).
 
     Returns ``{"case", "response": offline.Response, "bag": path or None, "meta": the plant's
@@ -215,7 +217,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
         result = _run_graph_killing(dict(common, bag=bag, metadata_json=md, mode=launch,
                                          run_dir=spec.get("run_dir"), namespace=namespace,
                                          ros2=spec.get("ros2"), plant_params=plant_params),
-                                    name, after)
+                                    name, after, spec.get("fault"))
     elif launch == "composed":
         result = _run_composed(common, bag, md, spec.get("run_dir"), namespace, spec.get("ros2"))
     else:
@@ -238,11 +240,13 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
             "killed_at_unix_s": result.get("killed_at_unix_s")}
 
 
-def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int) -> dict[str, Any]:
+def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int,
+                       fault: Any = None) -> dict[str, Any]:
     """:func:`launcher.run_graph` with ATMD ``name``'s controller SIGKILLed once it has answered
     ``after_samples`` samples (counted by a probe on its ``atmd/force_command``, so the kill comes
     at that point of the run whatever the load). The result's ``meta`` says what was killed and
-    when (``controller_killed``)."""
+    when (``controller_killed``). ``fault``: a callable run at that point instead of the SIGKILL
+    (``run_one``'s spec key ``fault``: e.g. the network-namespace test cuts that ATMD host's link)."""
     from pcatmd_sim.experiment.launcher import GraphRun, LaunchError
     from pcatmd_sim.experiment.probe import TopicCounter
     from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
@@ -268,7 +272,10 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int) ->
             if not reached:
                 raise LaunchError(f"kill_controller: {name}'s controller answered {probe.count} samples, "
                                   f"not {after_samples} (node logs kept in {run.run_dir})")
-            run.launcher.kill(victim)
+            if fault is None:
+                run.launcher.kill(victim)
+            else:
+                fault()
             killed_at = time.time()  # wall clock, as the plant's event times (pcatmd faults)
             run.wait(stop)
             out = run.finish(stop)
@@ -321,12 +328,19 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
     # the node processes' Fast DDS profile (heartbeats every 0.1 s: what a slow recorder missed is
     # resent at once; composed.run_composed).
     use_fast_discovery()
-    if namespace is not None:
-        from pcatmd_sim.experiment.graph_check import ensure_namespace_free
+    from pcatmd_sim.experiment.run_claim import claim_run
 
-        ensure_namespace_free(namespace)
-    ns = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
-    launcher = Launcher(common["params_file"], ns, "installed", run_dir, ros2=ros2)
+    claim = claim_run(namespace, common["clock"])  # released with the launcher, below
+    try:
+        if namespace is not None:
+            from pcatmd_sim.experiment.graph_check import ensure_namespace_free
+
+            ensure_namespace_free(namespace, clock=common["clock"])
+        ns = namespace or f"/pcatmd_{uuid.uuid4().hex[:8]}"
+        launcher = Launcher(common["params_file"], ns, "installed", run_dir, ros2=ros2)
+    except BaseException:
+        claim.release()
+        raise
     rd = launcher.run_dir
     case, actuator = common["case"], common["actuator"]
     record_file, result_file = rd / f"{case}.record.npy", rd / f"{case}.result.npz"
@@ -398,9 +412,12 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
             launcher.stop_all()
             raise Interrupted(f"{err}; run files kept in {rd}") from None
         finally:
-            launcher.stop_all()
-            if ok:
-                launcher.remove_scratch()
+            try:
+                launcher.stop_all()
+                if ok:
+                    launcher.remove_scratch()
+            finally:
+                claim.release()
     out["bag"] = str(bag) if recorder else None
     return out
 
