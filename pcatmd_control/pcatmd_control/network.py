@@ -60,7 +60,9 @@ def apply_network(env: MutableMapping[str, str] | None = None, net: str | None =
     env[NETWORK_ENV] = net
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = rng
     current = env.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")
-    ours = {p.name for _, p in _SETTINGS.values()}
-    if profile.is_file() and (not current or Path(current).name in ours):
+    # Kept: a user's own file, and this network's profile wherever it was found (the repo's or
+    # the installed copy); replaced: none, or the other network's profile.
+    others = {p.name for n, (_, p) in _SETTINGS.items() if n != net}
+    if profile.is_file() and (not current or Path(current).name in others):
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
     return net

@@ -73,7 +73,11 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    prepare_environment()
+    try:
+        prepare_environment()
+    except PcatmdError as err:  # a bad PCATMD_NETWORK
+        print(f"pcatmd: error: {_one_line(err)}", file=sys.stderr)
+        return 2
     if argv[:1] == ["simulate"] and "numpy" not in sys.modules:
         # Its matrices are small (the specimen's closed loops have 16 states): OpenBLAS's second
         # thread, started when numpy loads, only spins -- half the command's CPU time (issue 12).
