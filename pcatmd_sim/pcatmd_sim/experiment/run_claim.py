@@ -20,6 +20,7 @@ campaign follow each other in one namespace) and held until the last :meth:`RunC
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import sys
@@ -67,16 +68,28 @@ def _try_lock(path: Path) -> bool:
     if path in _HELD:
         _HELD[path][1] += 1
         return True
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    if not path.parent.is_dir():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Shared by every user of the host, like /tmp (sticky: each removes only its own files).
+        with contextlib.suppress(OSError):
+            path.parent.chmod(0o1777)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        writable = True
+    except PermissionError:  # another user's file: flock needs no write access
+        fd = os.open(path, os.O_RDONLY)
+        writable = False
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         os.close(fd)
         return False
-    cmd = " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv[:6]))
-    os.ftruncate(fd, 0)
-    os.write(fd, f"pid {os.getpid()} ({cmd})\n".encode())
+    if writable:
+        cmd = " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv[:6]))
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()} ({cmd})\n".encode())
+        with contextlib.suppress(OSError):
+            os.fchmod(fd, 0o666)  # the next holder may be another user
     _HELD[path] = [fd, 1]
     return True
 
@@ -90,6 +103,8 @@ def _unlock(path: Path) -> None:
         del _HELD[path]
         try:
             os.ftruncate(held[0], 0)  # the file stays (unlinking it would race a new claimant)
+        except OSError:
+            pass  # opened read-only (another user's file)
         finally:
             os.close(held[0])  # releases the flock
 
