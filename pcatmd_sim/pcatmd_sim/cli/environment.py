@@ -5,7 +5,8 @@ So ``.venv/bin/pcatmd experiment ...`` (or ``python -m pcatmd_sim.cli``) works w
 ``share/ament_index`` and ``lib/<pkg>/<exe>`` are installed, REFERENCE §5), the venv's ``bin`` (and
 so its ``ros2``) is on PATH, DDS stays on loopback, and a ROS domain is picked when none is given.
 A value the caller set is kept, except the discovery range: every process pcatmd starts keeps DDS
-on loopback (the brief's ground rule), whatever the shell says.
+on loopback (the brief's ground rule), whatever the shell says, unless ``PCATMD_NETWORK=subnet``
+asks for the hosts' subnet (:mod:`pcatmd_control.network`).
 """
 
 from __future__ import annotations
@@ -25,24 +26,6 @@ def _prepend(environ: MutableMapping[str, str], name: str, entry: str) -> None:
         environ[name] = os.pathsep.join([entry, *parts])
 
 
-def fast_dds_profile() -> Path | None:
-    """The Fast DDS profile of the pcatmd node processes (``pcatmd_control/nodes/
-    fastdds_discovery.xml``), found without importing rclpy; None if it is not installed.
-
-    Every ROS process pcatmd starts (and ``scripts/env.sh`` exports it for the shell) uses it, not
-    only the nodes: a participant on the default profile sends and takes topics over shared
-    memory, and a node's samples to it went through Fast DDS's shared-memory health check, which
-    can sleep 333 ms in the sending thread (measured: 336 ms lock-step stalls in 2 of 8 runs with
-    a ``ros2 daemon`` on the default profile, none with it on this one)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("pcatmd_control")
-    if spec is None or not spec.origin:
-        return None
-    path = Path(spec.origin).parent / "nodes" / "fastdds_discovery.xml"
-    return path if path.is_file() else None
-
-
 def prepare_environment(environ: MutableMapping[str, str] | None = None) -> None:
     """Fill in what ``scripts/env.sh`` would have set (idempotent; caller's values win)."""
     env = os.environ if environ is None else environ
@@ -54,8 +37,13 @@ def prepare_environment(environ: MutableMapping[str, str] | None = None) -> None
     env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 50 + RUN_DOMAIN_BASE))
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env.setdefault("MPLBACKEND", "Agg")
-    # Loopback unless PCATMD_NETWORK=subnet, for this process's own participants (graph check,
-    # fault probes), the ros2 daemon it may start and the nodes (pcatmd_control.network).
+    # Loopback unless PCATMD_NETWORK=subnet, and the nodes' Fast DDS profile, for this process's
+    # own participants (graph check, fault probes), the ros2 daemon it may start and the nodes
+    # (pcatmd_control.network; no rclpy import). Every ROS process, not only the nodes: a
+    # participant on Fast DDS's default profile takes topics over shared memory, and a node's
+    # samples to it went through the shared-memory health check, which can sleep 333 ms in the
+    # sending thread (measured: 336 ms lock-step stalls in 2 of 8 runs with a `ros2 daemon` on
+    # the default profile, none with it on the nodes' one).
     from pcatmd_control.network import apply_network
 
     apply_network(env)
