@@ -61,3 +61,25 @@ def test_a_bad_network_stops_the_cli_and_a_node_in_one_line(cmd):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, lines
     assert "PCATMD_NETWORK: expected one of loopback, subnet, got 'wan'" in lines[0], lines
+
+
+def test_a_malformed_launch_prefix_is_one_line_before_anything_starts(tmp_path):
+    env = dict(os.environ)
+    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
+    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
+                        "--duration", "0.5", "--launch-prefix", "atmd_floor9", "--out", str(tmp_path / "b")],
+                       env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == ["pcatmd experiment: error: --launch-prefix: expected SET=COMMAND entries separated by "
+                     "';' (SET: plant or atmd_<name>), got 'atmd_floor9'"], lines
+    assert not (tmp_path / "b").exists()
+
+
+def test_launch_prefixes_parse_sets_and_commands():
+    from pcatmd_sim.experiment.launcher import launch_prefixes
+
+    assert launch_prefixes("atmd_floor9=ip netns exec h2; plant=nice -n 5") == {
+        "atmd_floor9": ["ip", "netns", "exec", "h2"], "": ["nice", "-n", "5"]}
+    assert launch_prefixes("") == {}
