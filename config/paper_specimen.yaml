@@ -51,6 +51,7 @@
           max_corners: 512                                # corners checked (2^9 = 512: all of them)
           random_samples: 128                             # + uniform random models, seeded
           seed: 0
+          command_delay_samples: 2                        # stable with the command held 0..2 extra samples
     gains:
       Ga: 420.7233                                        # paper, Sec. 4.5 (N·s/m)
       ga: 0.9026                                          # paper, Sec. 4.5 (s)

@@ -82,7 +82,18 @@ def test_default_design_is_robust_and_reports_margins_beside_the_nominal_and_pap
     assert r["cost_J_nominal_optimum"] == pytest.approx(nom["cost_J"], rel=1e-9)
     assert 0 <= rb["cost_of_robustness_pct"] == pytest.approx(100 * (r["cost_J"] / nom["cost_J"] - 1))
     assert rb["cost_of_robustness_pct"] <= 0.5 and nom["robustness"]["cost_of_robustness_pct"] == 0.0
-    assert rb["active_constraints"] == ["Ga x 2"] and "Ga x 2" in rb["decided_by"]
+    assert rb["active_constraints"] == ["command delay 2 samples"] and "command delay 2" in rb["decided_by"]
+    assert rb["required"]["command_delay_samples"] == 2
+    # The delay margin: at least the 2 samples the design keeps (10 ms), none for --nominal (its
+    # loop is unstable with the command held one sample), 3 for the paper's gains.
+    dm = r["delay_margin"]
+    assert dm["required_samples"] == 2 and dm["sample_time_ms"] == pytest.approx(5.0)
+    assert dm["designed"]["samples"] == 2 and dm["designed"]["ms"] == pytest.approx(10.0)
+    assert max(dm["designed"]["spectral_radius_by_delay"][:3]) < 1.0
+    assert dm["designed"]["spectral_radius_by_delay"][3] > 1.0
+    assert dm["nominal_optimum"]["samples"] == 0 and dm["nominal_optimum"]["ms"] == 0.0
+    assert dm["paper_gains"]["samples"] == 3 and dm["paper_gains"]["ms"] == pytest.approx(15.0)
+    assert nom["delay_margin"]["designed"]["samples"] == 0
     assert rb["worst_case_spectral_radius"]["value"] < 1 and rb["stable_fraction"] == 1.0
     assert rb["min_damping_ratio"]["over_stable_models"] == rb["min_damping_ratio"]["models"] == 640
     assert rb["worst_case_spectral_radius"]["model"].startswith("k ")
@@ -102,7 +113,10 @@ def test_default_design_is_robust_and_reports_margins_beside_the_nominal_and_pap
     report = (out / "report.txt").read_text()
     header = next(line for line in report.splitlines() if "nominal opt." in line)
     assert header.split() == ["designed", "nominal", "opt.", "paper", "gains"]
-    assert "cost of robustness: J +0.01" in report and "decided by: constraint decided: Ga x 2" in report
+    assert "cost of robustness: J +0.11" in report
+    assert "decided by: constraint decided: command delay 2 samples" in report
+    assert "delay margin (the command held d extra samples of 5 ms; required: stable for d = 0..2)" in report
+    assert "designed         2 samples (10 ms)" in report and "paper gains      3 samples (15 ms)" in report
     assert "(robust, start: neutral)" in report
 
 
@@ -124,6 +138,7 @@ def test_building_where_the_paper_gains_are_unstable_designs_and_says_so(tmp_pat
     r = _json_run(capsys, "--config", str(cfg), "--out", str(out), "--check-robustness", "20")
     assert not r["paper_gains_stable"] and r["cost_J_paper_gains"] is None
     assert r["stable_range_pct"]["paper_gains"] is None
+    assert r["delay_margin"]["paper_gains"] is None  # not the paper's specimen: its gains are not reported
     assert r["atmd_phase_first_mode_deg_paper_gains"] is None
     assert r["robustness"]["paper_gains"]["gain_margin_db"]["Ga"]["stable"] is False
     assert r["stable_range_pct"]["designed_gains"]["Ga"][1] >= 200.0

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 from pcatmd_control.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
+from pcatmd_control.command_delay import delay_scenarios
 from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.gain_design import (
@@ -46,6 +47,18 @@ def designs(specimens):
     return {k: design_phase_gains(s) for k, s in specimens.items()}
 
 
+def _without_delay_margin(spec):
+    """The specimen with ``design.robustness.command_delay_samples: 0`` (the gain margins and the
+    error set only)."""
+    rob = dataclasses.replace(spec.design.robustness, command_delay_samples=0)
+    return dataclasses.replace(spec, design=dataclasses.replace(spec.design, robustness=rob))
+
+
+@pytest.fixture(scope="module")
+def designs_no_delay(specimens):
+    return {k: design_phase_gains(_without_delay_margin(s)) for k, s in specimens.items()}
+
+
 def test_variant_config_is_the_28kg_roof_frame_tuned_like_the_paper(specimens):
     s = specimens["variant_28kg_roof"]
     b, a = s.system.building, s.atmd
@@ -58,7 +71,8 @@ def test_variant_config_is_the_28kg_roof_frame_tuned_like_the_paper(specimens):
 
 
 @pytest.mark.parametrize("name", SPECIMENS)
-def test_robust_design_keeps_the_gain_margins_at_under_half_a_percent_of_J(specimens, designs, name):
+def test_robust_design_keeps_the_gain_margins_at_under_half_a_percent_of_J(specimens, designs,
+                                                                         designs_no_delay, name):
     spec, d = specimens[name], designs[name]
     model = spec.complete_model()
     r_Ga = stable_range(model, d.gains, "Ga")
@@ -69,11 +83,16 @@ def test_robust_design_keeps_the_gain_margins_at_under_half_a_percent_of_J(speci
     assert d.nominal.cost_J == pytest.approx(nominal.cost_J, rel=1e-9)
     assert nominal.cost_J <= d.cost_J <= 1.005 * nominal.cost_J
     assert d.cost_of_robustness_pct == pytest.approx(100 * (d.cost_J / nominal.cost_J - 1))
-    # Where the nominal optimum gives the margin away, the robust design is decided by it.
+    # Where the nominal optimum gives the margin away, the robust design without the delay
+    # margin is decided by it; with the default delay margin (2 samples) that decides, lower.
     assert stable_range(model, nominal.gains, "Ga").hi_pct < 200.0
-    assert d.robust and d.active == ("Ga x 2",), d.margin_reason
-    assert "Ga x 2: spectral radius" in d.margin_reason
-    assert d.gains.Ga > 0 and d.gains.ga > 0
+    d0 = designs_no_delay[name]
+    assert d0.robust and d0.active == ("Ga x 2",), d0.margin_reason
+    assert "Ga x 2: spectral radius" in d0.margin_reason
+    assert d.robust and d.active == ("command delay 2 samples",), d.margin_reason
+    assert "command delay 2 samples: spectral radius" in d.margin_reason
+    assert 0 < d.gains.Ga < d0.gains.Ga and d.gains.ga > 0
+    assert d0.cost_J <= d.cost_J
 
 
 @pytest.mark.parametrize("name", SPECIMENS)
@@ -111,13 +130,20 @@ def _free_gradients(problem, G, scenario):
     return gJ, g_rho
 
 
+@pytest.mark.parametrize("delay", [False, True])
 @pytest.mark.parametrize("name", SPECIMENS)
-def test_robust_optimum_is_a_kkt_point_of_J_on_the_active_margin(specimens, designs, name):
-    spec, d = specimens[name], designs[name]
+def test_robust_optimum_is_a_kkt_point_of_J_on_the_active_margin(specimens, designs, designs_no_delay, name,
+                                                                 delay):
+    """Without the delay margin the Ga x 2 scaling is active, with it (the default) the loop with
+    the command held 2 samples: stationary on either."""
+    spec, d = specimens[name], (designs if delay else designs_no_delay)[name]
     model = spec.complete_model()
     problem = design_problem(spec, model)
     A, B, V, F = model.A, model.B, model.output_matrix(), model.output_feedthrough()
-    scen = Scenario("Ga x 2", A, B, V, F, F, np.array([[2.0, 2.0]]), spec.design.max_spectral_radius)
+    if delay:
+        scen = delay_scenarios(model, 2, spec.design.max_spectral_radius)[2]
+    else:
+        scen = Scenario("Ga x 2", A, B, V, F, F, np.array([[2.0, 2.0]]), spec.design.max_spectral_radius)
     assert scen.spectral_radius(d.G) == pytest.approx(spec.design.max_spectral_radius, abs=1e-9)
     gJ, g_rho = _free_gradients(problem, d.G, scen)
     # Stationary on the boundary: grad J = -mu grad rho with mu > 0 (J falls only outwards).
@@ -162,7 +188,7 @@ def test_constrained_optimiser_reaches_the_same_point_from_two_starts(specimens,
     assert a.feasible and b.feasible
     assert pytest.approx(b.J, rel=1e-8) == a.J
     np.testing.assert_allclose(a.G, b.G, rtol=1e-4)
-    assert a.active == b.active == ["Ga x 2"]
+    assert a.active == b.active == ["command delay 2 samples"]
 
 
 def test_constrained_optimiser_on_a_general_system_with_many_gains():

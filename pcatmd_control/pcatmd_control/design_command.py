@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .command_delay import delay_margin_lines, delay_margin_section
 from .complete_model import PAPER_GAINS, PhaseGains
 from .errors import ConfigError
 from .frequency_response import CASE_LABELS, all_cases, atmd_phase_deg, pca_case, response_table
@@ -37,7 +38,7 @@ from .robustness import (
     gains_robustness,
     stability_fractions,
 )
-from .specimen import default_config_path, gains_parameter_file_text, load_specimen
+from .specimen import default_config_path, gains_parameter_file_text, is_paper_specimen, load_specimen
 from .stability import MAX_PCT, StabilityMap, stability_map, stable_ranges
 
 
@@ -95,7 +96,8 @@ def _robustness_section(specimen: Any, design: PhaseDesign, stack: Any, paper_ok
         **mine,
         "cost_of_robustness_pct": design.cost_of_robustness_pct,
         "required": {"Ga_scale": spec.Ga_scale, "ga_scale": spec.ga_scale,
-                     "Ga_up_db": 20 * math.log10(spec.Ga_scale), "ga_up_db": 20 * math.log10(spec.ga_scale)},
+                     "Ga_up_db": 20 * math.log10(spec.Ga_scale), "ga_up_db": 20 * math.log10(spec.ga_scale),
+                     "command_delay_samples": spec.command_delay_samples},
         "active_constraints": list(design.active),
         "constraints": [{"name": c.name, "value": c.value, "limit": c.limit, "active": c.active}
                         for c in design.constraints],
@@ -211,6 +213,10 @@ def run(args: argparse.Namespace) -> int:
     stack = design.check_set if design.check_set is not None else check_models(specimen)
     robustness = _robustness_section(specimen, design, stack, paper_ok)
     nominal = design.nominal or design
+    delay = delay_margin_section(model, {
+        "designed": gains, "nominal_optimum": nominal.gains,
+        "paper_gains": PAPER_GAINS if paper_ok and is_paper_specimen(specimen) else None,
+    }, specimen.design.robustness.command_delay_samples)
     points = {"paper": PAPER_GAINS, "nominal_optimum": nominal.gains, "designed": gains}
     rs = specimen.design.robustness
     # Wide enough to show the Ga and ga boundaries past every point and the robustness segments.
@@ -286,6 +292,7 @@ def run(args: argparse.Namespace) -> int:
         "design_time_s": t_design,
         "optimiser_time_s": design.elapsed_s,
         "robustness": robustness,
+        "delay_margin": delay,
         "stable_range_pct": {
             k: {g: [_finite(x) for x in r.as_list()] for g, r in v.items()} for k, v in ranges.items()
         },
@@ -384,7 +391,8 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
     lines = [
         f"robustness ({rb['design']} design; required: Ga x [0, {req['Ga_scale']:g}] = "
         f"{req['Ga_up_db']:+.2f} dB, ga x [0, {req['ga_scale']:g}] = {req['ga_up_db']:+.2f} dB, "
-        "every model of the error set stable)",
+        f"every model of the error set stable, the command held 0..{req['command_delay_samples']} "
+        "extra samples)",
     ]
     # Columns at least 16 wide and always a space apart: "217401.0, 5.3719" (the tall building's
     # gains) filled 16 and ran into the next column.
@@ -465,6 +473,8 @@ def _report_text(r: dict[str, Any], table: dict[str, dict[str, float]], b: np.nd
         f"  {r['margin_reason']}",
         "",
         *_robustness_lines(r),
+        "",
+        *delay_margin_lines(r["delay_margin"]),
         "",
         "stable ranges (% of the point, other gain fixed):",
     ]

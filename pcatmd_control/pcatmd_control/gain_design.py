@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .command_delay import delay_scenarios
 from .complete_model import PAPER_GAINS, CompleteModel, PhaseGains
 from .errors import PcatmdError, UnstableError
 from .gain_margin import scaled_loop, stable_over
@@ -316,9 +317,12 @@ def _robust_stage(model: CompleteModel, problem: OutputFeedbackProblem, G_nom: n
 
 def robust_scenarios(model: CompleteModel, problem: OutputFeedbackProblem, spec: RobustnessSpec,
                      stack: ModelStack) -> tuple[list[Scenario], Callable[..., list[Scenario]]]:
-    """Issue 10's margins as scenarios: each gain scaling's end points, and ``verify(G, exact=True)``
-    returning the scenarios G violates (the exact scaling checks' first unstable scale, the three
-    worst models of the check set over the limit) for an exchange method."""
+    """The robustness margins as scenarios: each gain scaling's end points, the sampled loop with
+    the command held d = 0..``spec.command_delay_samples`` extra samples
+    (:func:`pcatmd_control.command_delay.delay_scenarios`), and ``verify(G, exact=True)`` returning
+    the scenarios G violates (the exact scaling checks' first unstable scale, the three worst
+    models of the check set over the limit) for an exchange method. The one-ATMD robust design and
+    the decentralised design of N ATMDs both take their constraints from here."""
     A, B, V, F = model.A, model.B, model.output_matrix(), model.output_feedthrough()
     lim = min(problem.margin.max_spectral_radius, 1.0)
     scalings = gain_scalings(model.n_atmds, spec)
@@ -327,6 +331,7 @@ def robust_scenarios(model: CompleteModel, problem: OutputFeedbackProblem, spec:
         scen.append(Scenario(f"{name} x {hi:g}", A, B, V, F, F, _scale_matrix(pat, hi), lim))
         if name.startswith("ga"):
             scen.append(Scenario(f"{name} x {lo:g}", A, B, V, F, F, _scale_matrix(pat, lo), lim))
+    scen += delay_scenarios(model, spec.command_delay_samples, lim)
     ones = np.ones((model.n_atmds, 2 * model.n_atmds))
 
     def verify(G: np.ndarray, exact: bool = True) -> list[Scenario]:

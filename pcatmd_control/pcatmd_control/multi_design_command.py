@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .blas import one_blas_thread
+from .command_delay import delay_margin_lines, delay_margin_section
 from .complete_model import PhaseGains
 from .decentralised_design import (
     DecentralisedDesign,
@@ -216,7 +217,11 @@ def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int
                         for c in design.constraints],
         "response_limits": _limits_section(specimen, design),
         "robustness": design.robustness,
-        "required": {"Ga_scale": rs.Ga_scale, "ga_scale": rs.ga_scale},
+        "required": {"Ga_scale": rs.Ga_scale, "ga_scale": rs.ga_scale,
+                     "command_delay_samples": rs.command_delay_samples},
+        "delay_margin": delay_margin_section(model, {"designed": design.gains,
+                                                     "nominal_optimum": design.nominal_gains},
+                                             rs.command_delay_samples),
         "nominal_optimum": {"gains": _gains_list(specimen.names, design.nominal_gains),
                             "cost_J": design.cost_J_nominal, "decided_by": design.nominal_decided_by,
                             "robustness": nominal_rob},
@@ -299,6 +304,7 @@ def _report(r: dict[str, Any]) -> str:
         lines.append("  nominal optimum: " + "; ".join(f"{g['name']} Ga {g['Ga']:.6g}, ga {g['ga']:.5g}"
                                                        for g in nom["gains"])
                      + " -- " + _robust_line(nom["robustness"]))
+    lines += delay_margin_lines(r["delay_margin"])
     lines.append(f"  {r['iterations']} iterations, {r['evaluations']} evaluations, "
                  f"{r['design_time_s']:.2f} s")
     lines += ["", "H2 norm ground -> roof absolute acceleration: " + ", ".join(

@@ -4,7 +4,8 @@ Self-contained (imports nothing from the model): :func:`robustness_from_paramete
 flat ROS parameters (``specimen.design.robustness.*``) and every problem is a
 :class:`ConfigError` naming the key. Defaults (issue 10): Ga stable when scaled over [0, 2]
 (a 6 dB gain margin), ga over [0, 1.25]; every storey stiffness and floor mass ±10 %, the ATMD's
-kd and cd ±10 %, its mass (slider md and inertial mi together) ±5 %.
+kd and cd ±10 %, its mass (slider md and inertial mi together) ±5 %; the sampled loop stable with
+the command held 0, 1 or 2 extra samples (:mod:`pcatmd_control.command_delay`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from typing import Any
 from .errors import ConfigError
 
 SECTION = "design.robustness"
+#: Largest ``command_delay_samples`` (samples): a longer hold is a stopped controller, not a delay.
+MAX_COMMAND_DELAY_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,10 @@ class RobustnessSpec:
             else this many distinct random corners).
         random_samples: uniform random models checked besides the corners.
         seed: seed of the random corners and samples (the check set is reproducible).
+        command_delay_samples: D: the sampled closed loop (structure, filter, the loop the nodes
+            run) stays within the spectral-radius limit with the command held for every d = 0..D
+            extra samples (a real-time deadline miss holds the previous command;
+            :mod:`pcatmd_control.command_delay`). 0..10.
     """
 
     Ga_scale: float = 2.0
@@ -46,6 +53,7 @@ class RobustnessSpec:
     max_corners: int = 512
     random_samples: int = 128
     seed: int = 0
+    command_delay_samples: int = 2
 
     def __post_init__(self) -> None:
         for name in ("Ga_scale", "ga_scale"):
@@ -61,6 +69,10 @@ class RobustnessSpec:
             v = getattr(self, name)
             if not v >= lo:
                 raise ConfigError(f"{SECTION}.{name}: must be an integer >= {lo}, got {v!r}")
+        d = self.command_delay_samples
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_COMMAND_DELAY_SAMPLES:
+            raise ConfigError(f"{SECTION}.command_delay_samples: must be a whole number of samples in "
+                              f"0..{MAX_COMMAND_DELAY_SAMPLES}, got {d!r}")
         if self.max_corners + self.random_samples > 100_000:
             raise ConfigError(f"{SECTION}: max_corners + random_samples must be <= 100000 "
                               "(each is one model)")

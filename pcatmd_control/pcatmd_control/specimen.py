@@ -613,6 +613,23 @@ def default_config_path() -> Path:
     raise ConfigError("config/paper_specimen.yaml: not found (run from the repo root or pass --config)")
 
 
+def is_paper_specimen(specimen: Any) -> bool:
+    """Is ``specimen`` the paper's, the one Table 5 was measured on (frame and ATMD of
+    config/paper_specimen.yaml, Tables 1-2)? Compared by content (the design cache's fingerprint of
+    ``specimen.system``). True when either is unknown (no specimen, the repo's config not found):
+    the columns are then shown as before. Beside the 10-storey building the paper's 3-storey
+    figures were shown as if they were its reference."""
+    if specimen is None:
+        return True
+    from .design_cache import FingerprintError, fingerprint
+
+    try:
+        paper = load_specimen(default_config_path())
+        return fingerprint(specimen.system) == fingerprint(paper.system)
+    except (PcatmdError, OSError, FingerprintError):
+        return True
+
+
 def load_gains(path: str | Path) -> PhaseGains:
     """Gains from a parameter file with ``gains: {Ga: ..., ga: ...}`` (what ``pcatmd design``
     writes, and what ``config/paper_specimen.yaml`` carries)."""

@@ -521,7 +521,7 @@ class Evaluation:
     @property
     def paper_specimen(self) -> bool:
         """Were the runs made on the paper's specimen (the one Table 5 was measured on)?"""
-        from pcatmd_sim.plant.table5 import is_paper_specimen
+        from pcatmd_control.specimen import is_paper_specimen
 
         md = self.runs["uncontrolled"].metadata
         return not md.get("specimen", {}).get("parameters") or is_paper_specimen(_specimen(md))

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.multi_specimen import MultiSpecimen
-from pcatmd_control.specimen import Specimen, default_config_path, load_specimen
+from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import check_noise_seed, check_output_dir
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, reference_floor
@@ -36,7 +36,7 @@ from pcatmd_sim.plant.run_inputs import (
     resolve_lqr,
 )
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, MAX_NOISE_STD
-from pcatmd_sim.plant.table5 import assess, format_table, is_paper_specimen, record_json, simulate_record
+from pcatmd_sim.plant.table5 import assess, format_table, record_json, simulate_record
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

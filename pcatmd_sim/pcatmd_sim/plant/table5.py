@@ -105,7 +105,8 @@ def _num(x: Any) -> float | None:
 def record_json(gm: Any, metrics: dict[str, CaseMetrics], extra: dict,
                 assessment: Assessment | None = None, paper: bool = True) -> dict:
     """The JSON object of one record (SI units); a case that did not run is null; ``paper_table5``
-    is null unless the specimen is the paper's (``paper``, :func:`is_paper_specimen`)."""
+    is null unless the specimen is the paper's (``paper``,
+    :func:`pcatmd_control.specimen.is_paper_specimen`)."""
     obj: dict[str, Any] = {
         "record": gm.name,
         "pga_gal": float(gm.pga_gal),
@@ -128,25 +129,6 @@ def record_json(gm: Any, metrics: dict[str, CaseMetrics], extra: dict,
         obj.update(assessment.json())
     obj.update(extra)
     return obj
-
-
-def is_paper_specimen(specimen: Specimen | None) -> bool:
-    """Is ``specimen`` the paper's, the one Table 5 was measured on (frame and ATMD of
-    config/paper_specimen.yaml, Tables 1-2)? Compared by content (the design cache's fingerprint of
-    ``specimen.system``). True when either is unknown (no specimen, the repo's config not found):
-    the columns are then shown as before. Beside the 10-storey building the paper's 3-storey
-    figures were shown as if they were its reference."""
-    if specimen is None:
-        return True
-    from pcatmd_control.design_cache import FingerprintError, fingerprint
-    from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import default_config_path, load_specimen
-
-    try:
-        paper = load_specimen(default_config_path())
-        return fingerprint(specimen.system) == fingerprint(paper.system)
-    except (PcatmdError, OSError, FingerprintError):
-        return True
 
 
 # --- table --------------------------------------------------------------------------------
