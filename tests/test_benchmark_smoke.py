@@ -96,3 +96,18 @@ def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None
     composed = targets["lockstep_composed_ge_1_3_x_before"]
     assert composed["required_ratio"] == pytest.approx(1.3 * 0.91)
     assert math.isfinite(composed["ratio_to_bare_process_chain"]) and isinstance(composed["met"], bool)
+
+
+def test_delay_benchmark_json_has_rl2_ratios_against_the_design_without_the_delay_margin(capfd) -> None:
+    part = _run(capfd, "delay")  # --quick: El Centro only
+    sets = ["robust default", "no delay margin (baseline)", "nominal"]
+    assert list(part["gains"]) == sets and part["required_delay_samples"] == 2
+    (row,) = part["records"]
+    assert row["record"] == "el_centro" and row["RL2_ratio"]["no delay margin (baseline)"] == 1.0
+    for name in sets:
+        assert math.isfinite(row["RL2_ratio"][name]) and row["RL2_ratio"][name] > 0
+        assert 0 < row["RL2_pct"][name] < 100
+    dm = part["delay_margin"]
+    assert dm["robust default"]["samples"] >= 2 > dm["no delay margin (baseline)"]["samples"]
+    for key in ("machine_before", "machine_after"):
+        assert len(part[key]["loadavg_1_5_15"]) == 3

@@ -1,4 +1,5 @@
-"""``pcatmd benchmark [offline|ros|bags|all]`` -- speed figures, printed (never asserted in tests).
+"""``pcatmd benchmark [offline|ros|bags|delay|all]`` -- speed figures (and ``delay``: what the delay
+margin costs in RL2), printed (never asserted in tests).
 
 Each part lives in its own module of :mod:`pcatmd_sim.bench` with ``run_benchmark(print_fn, quick,
 repeats, ...) -> dict`` and measures every figure ``--repeats`` times (at least 3) beside a
@@ -27,6 +28,10 @@ PARTS = {
         "node graph vs a bare rclpy chain: lock-step, real time, start-up, memory",
     ),
     "bags": ("pcatmd_sim.bench.bags", "rosbag2 write / read / decode vs rosbags used directly"),
+    "delay": (
+        "pcatmd_sim.bench.delay",
+        "RL2 on the seven records: the delay-robust default vs the design without the delay margin",
+    ),
 }
 LAUNCH_MODES = ("modules", "installed")
 
