@@ -18,7 +18,7 @@ from pcatmd_control.command_delay import (
     delayed_spectral_radii,
 )
 from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.decentralised_design import design_decentralised_gains
+from pcatmd_control.decentralised_design import design_decentralised_gains, robustness_report
 from pcatmd_control.design_cache import fingerprint
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.gain_design import design_phase_gains
@@ -137,6 +137,11 @@ def test_decentralised_design_keeps_the_same_delay_margin_as_the_one_atmd_design
     assert max(delayed_spectral_radii(model, d.gains, 2)) < 1.0
     assert d.gains[0].Ga == pytest.approx(default_design.gains.Ga, rel=1e-4)
     assert d.gains[0].ga == pytest.approx(default_design.gains.ga, rel=1e-4)
+    # Its report says the delay margin holds; the gains designed without it do not keep it.
+    assert d.robustness["command_delay"]["within_limit"] and d.robustness["all_held"]
+    old = robustness_report(as_multi(specimen), (OLD_ROBUST_DEFAULT,))
+    assert old["command_delay"]["spectral_radius_by_delay"][2] > 1.0
+    assert not old["command_delay"]["within_limit"] and not old["all_held"]
     # Two ATMDs' loop matrices: each ATMD's command has its own d registers.
     two = load_specimen(repo_root / "config" / "sadek_10storey_2atmd.yaml").complete_model()
     A_d, B_d, V_d = delayed_loop_matrices(two, 2)

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .blas import one_blas_thread
+from .command_delay import delayed_spectral_radii
 from .complete_model import CompleteModel, PhaseGains
 from .errors import ConfigError, PcatmdError, UnstableError
 from .gain_design import DesignError, design_problem, robust_scenarios
@@ -224,8 +225,9 @@ def velocity_loop_guards(specimen: Specimen) -> np.ndarray:
 def robustness_report(specimen: Specimen, gains: tuple[PhaseGains, ...],
                       stack: ModelStack | None = None) -> dict:
     """Which margins of ``design.robustness`` the gains keep: per ATMD, Ga_i scaled over
-    [0, k_Ga] and ga_i over [0, k_ga] (exact, on the nominal model), and the spectral radius of
-    every model of the error set's check set (``stack``, if already built) against the
+    [0, k_Ga] and ga_i over [0, k_ga] (exact, on the nominal model), the spectral radius of
+    every model of the error set's check set (``stack``, if already built) and of the sampled
+    loop with the command held d = 0..``command_delay_samples`` extra samples against the
     specimen's limit."""
     from .gain_design import gain_scalings
     from .gain_margin import scaled_loop, stable_over
@@ -246,8 +248,12 @@ def robustness_report(specimen: Specimen, gains: tuple[PhaseGains, ...],
     check = {"models": len(stack), "worst_spectral_radius": worst if rho.size else None,
              "limit": lim, "within_limit": bool(rho.size == 0 or worst <= lim),
              "worst_model": stack.perturbations[int(np.argmax(rho))].describe() if rho.size else None}
-    held = all(x["stable"] for x in scalings) and check["within_limit"]
-    return {"all_held": held, "gain_scaling": scalings, "check_set": check}
+    D = spec.command_delay_samples
+    radii = delayed_spectral_radii(model, gains, D)
+    delay = {"samples_required": D, "spectral_radius_by_delay": [float(r) for r in radii], "limit": lim,
+             "within_limit": bool(max(radii) <= lim)}
+    held = all(x["stable"] for x in scalings) and check["within_limit"] and delay["within_limit"]
+    return {"all_held": held, "gain_scaling": scalings, "check_set": check, "command_delay": delay}
 
 
 def design_decentralised_gains(specimen: Specimen, margin: Margin | None = None,

@@ -351,4 +351,9 @@ def _robust_line(rob: dict[str, Any] | None) -> str:
         parts.append(f"{cs['models']} error-set models, worst spectral radius "
                      f"{cs['worst_spectral_radius']:.6f} "
                      f"({'within' if cs['within_limit'] else 'OVER'} the limit {cs['limit']})")
+    cd = rob.get("command_delay")
+    if cd is not None:
+        parts.append(f"command held 0..{cd['samples_required']} samples: spectral radius "
+                     f"{max(cd['spectral_radius_by_delay']):.6f} "
+                     f"({'within' if cd['within_limit'] else 'OVER'} the limit {cd['limit']})")
     return ("ALL HELD: " if rob["all_held"] else "NOT ALL HELD: ") + "; ".join(parts)
