@@ -187,3 +187,16 @@ def test_a_bad_command_delay_in_the_config_is_one_line_and_exit_2(tmp_path, pape
 def test_the_design_cache_key_depends_on_the_command_delay(specimen):
     assert fingerprint(specimen) != fingerprint(_with_delay(specimen, 3))
     assert fingerprint(specimen) == fingerprint(_with_delay(specimen, 2))
+
+
+def test_every_robustness_key_is_a_specimen_parameter_the_nodes_accept(paper_config):
+    """The nodes load the same config file: a design key they did not know would stop them."""
+    from pcatmd_control.nodes.parameters import SPECIMEN, specimen_specs
+    from pcatmd_control.specimen import read_parameter_file
+
+    for name in RobustnessSpec.__dataclass_fields__:
+        assert f"specimen.design.robustness.{name}" in SPECIMEN, name
+    params = read_parameter_file(paper_config)
+    assert params["specimen.design.robustness.command_delay_samples"] == 2
+    names = {s.name for s in specimen_specs(params)}
+    assert "specimen.design.robustness.command_delay_samples" in names

@@ -267,6 +267,8 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
     "specimen.design.robustness.max_corners": ("int", "error set: corners checked", 0, None),
     "specimen.design.robustness.random_samples": ("int", "error set: random models checked", 0, None),
     "specimen.design.robustness.seed": ("int", "error set: seed of the random models", 0, None),
+    "specimen.design.robustness.command_delay_samples": ("int", "robust design: stable with the command held "
+                                                         "0..D extra samples (samples)", 0, 10),
     # Stroke / force limits of the gain design (issue 11, docs/design.md): read by the design only.
     "specimen.design.response_limits.stroke_peak_m": ("double", "gain design: peak stroke of every ATMD (m)",
                                                       0.0, None),
