@@ -1,4 +1,5 @@
-"""``pcatmd benchmark [offline|ros|bags|hops|all]`` -- speed figures, printed (never asserted in tests).
+"""``pcatmd benchmark [offline|ros|bags|hops|delay|all]`` -- speed figures (and ``delay``: what the
+delay margin costs in RL2), printed (never asserted in tests).
 
 Each part lives in its own module of :mod:`pcatmd_sim.bench` with ``run_benchmark(print_fn, quick,
 repeats, ...) -> dict`` and measures every figure ``--repeats`` times (at least 3) beside a
@@ -30,6 +31,10 @@ PARTS = {
     "hops": (
         "pcatmd_sim.bench.hops",
         "one lock-step step traced hop by hop (per process and composed) beside UDP loopback",
+    ),
+    "delay": (
+        "pcatmd_sim.bench.delay",
+        "RL2 on the seven records: the delay-robust default vs the design without the delay margin",
     ),
 }
 LAUNCH_MODES = ("modules", "installed")
