@@ -22,10 +22,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
 from scipy.optimize import minimize_scalar
 
 from .complete_model import PhaseGains
+from .output_feedback import solve_stein
 from .specimen import Specimen
 from .state_space import StructureModel, bare_frame_model
 
@@ -130,7 +130,7 @@ def frf(case: LoopCase, f_hz: np.ndarray, output: str = "acc") -> np.ndarray:
 def h2_norm(case: LoopCase, output: str = "acc") -> float:
     """Discrete H2 norm ground acceleration -> ``output`` (module docstring)."""
     C = case.C_disp if output == "disp" else case.C_acc
-    P = solve_discrete_lyapunov(case.A, case.E @ case.E.T, method="direct")
+    P = solve_stein(case.A, case.E @ case.E.T)
     return float(np.sqrt(max(C @ P @ C, 0.0)))
 
 

@@ -19,12 +19,11 @@ result says the margin decided (``margin_active``).
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import LinAlgWarning, matrix_balance, solve_discrete_lyapunov
+from scipy.linalg import matrix_balance, rsf2csf, schur, solve_triangular
 from scipy.optimize import minimize
 
 from .errors import ConfigError, UnstableError
@@ -54,80 +53,130 @@ class Margin:
             raise ConfigError("min_damping_ratio: needs the sample time dt > 0 s")
 
 
-def _lyapunov_pair(Acl: np.ndarray, Qbar: np.ndarray, Z0: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Solve ``Aclᵀ H Acl - H + Qbar = 0`` (Eq. A9) and ``Acl L Aclᵀ - L + Z0 = 0`` (Eq. A10).
+class SchurLoop:
+    """One complex Schur factorisation of a closed loop ``Acl``, shared by every Lyapunov (Stein)
+    equation on it: H of Eq. A9, L of Eq. A10, the adjoints of the RMS limits, the H2 norm.
 
     The states are first rescaled by a diagonal balancing ``Acl = D Ab D⁻¹`` (filter registers
-    in companion form differ from the structure's by many decades); then through the
-    eigen-decomposition ``Ab = W Λ W⁻¹``: ``(WᵀHbW)_ij = (WᵀQbW)_ij / (1 - λiλj)``, O(n³), one
-    decomposition for both equations. If W is ill-conditioned (nearly defective loop) or the
-    residual is poor, the Kronecker ("direct") solve is used. scipy's default ("bilinear") method
-    maps λ = -1 to s = 0 and loses accuracy when a pole nears -1, which happens on the paper's
-    model at large Ga.
+    in companion form differ from the structure's by many decades); then ``Ab = U T Uᴴ`` (complex
+    Schur, T upper triangular, U unitary; backward stable, O(n³)). In those coordinates
+    ``T Y Tᴴ - Y + C̃ = 0`` is solved one column at a time by triangular solves with the
+    diagonal ``1 - conj(λj)·λi`` (Kitagawa 1977; Barraud 1977), O(n³) in all -- the same
+    coefficients as the exact solution, so unlike scipy's "bilinear" method it keeps its accuracy
+    when a pole nears λ = -1 (which happens on the paper's model at large Ga), and unlike an
+    eigen-decomposition it needs no well-conditioned eigenvectors (a tall building's loop is
+    close to defective). The Kronecker ("direct") solve, O(n⁶) time and O(n⁴) memory, is used
+    nowhere.
+
+    Attributes:
+        eigenvalues: the eigenvalues of ``Acl`` (the diagonal of T).
+    """
+
+    def __init__(self, Acl: np.ndarray) -> None:
+        Acl = np.asarray(Acl, dtype=float)
+        Ab, (d, _perm) = matrix_balance(Acl, permute=False, separate=True)
+        self.d = d
+        # Real Schur then its complex form: the same T as a complex Schur, at about half its cost.
+        self.T, self.U = rsf2csf(*schur(Ab, output="real"))
+        self.eigenvalues = np.diag(self.T).copy()
+        self.n = Acl.shape[0]
+
+    def _to_schur(self, C: np.ndarray) -> np.ndarray:
+        return self.U.conj().T @ C @ self.U
+
+    def _from_schur(self, Y: np.ndarray) -> np.ndarray:
+        X = np.real(self.U @ Y @ self.U.conj().T)
+        return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+    def _stein(self, Ct: np.ndarray, adjoint: bool) -> np.ndarray:
+        """``T Y Tᴴ - Y + Ct = 0`` (``adjoint``: ``Tᴴ Y T - Y + Ct = 0``) for a stack ``Ct``
+        (k×n×n), one column of Y at a time: column j of ``T Y Tᴴ`` is ``T·Σ_{l>=j} conj(T_jl)·y_l``
+        (of ``Tᴴ Y T``: ``Tᴴ·Σ_{l<=j} T_lj·y_l``), so each column is one triangular solve with
+        the columns already known on the right-hand side, for all k at once."""
+        T, n = self.T, self.n
+        k = Ct.shape[0]
+        Th = np.ascontiguousarray(T.conj().T)
+        # cols[l] = column l of every Y of the stack (n×k), contiguous so that the weighted sum
+        # over the known columns is one matrix-vector product.
+        cols = np.zeros((n, n, k), dtype=complex)
+        rhs_all = -np.transpose(Ct, (2, 1, 0))  # rhs_all[j] = -(column j of every Ct), n×k
+        M = np.empty((n, n), dtype=complex)
+        order = range(n) if adjoint else range(n - 1, -1, -1)
+        for j in order:
+            rhs = rhs_all[j]
+            if adjoint:
+                if j:
+                    acc = (T[:j, j] @ cols[:j].reshape(j, n * k)).reshape(n, k)
+                    rhs = rhs - Th @ acc
+                np.multiply(Th, T[j, j], out=M)
+            else:
+                if j < n - 1:
+                    acc = (T[j, j + 1:].conj() @ cols[j + 1:].reshape(n - 1 - j, n * k)).reshape(n, k)
+                    rhs = rhs - T @ acc
+                np.multiply(T, np.conj(T[j, j]), out=M)
+            M.flat[:: n + 1] -= 1.0
+            cols[j] = solve_triangular(M, rhs, lower=adjoint, check_finite=False)
+        return np.transpose(cols, (2, 1, 0))  # Y[s][i, l] = cols[l][i, s]
+
+    def solve(self, C: np.ndarray) -> np.ndarray:
+        """X with ``Acl X Aclᵀ - X + C = 0`` (the form of Eq. A10); C symmetric n×n or a stack
+        k×n×n."""
+        C = np.asarray(C, dtype=float)
+        stack = C if C.ndim == 3 else C[None]
+        Cb = stack / self.d[:, None] / self.d[None, :]
+        Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=False))
+        X = self.d[:, None] * Xb * self.d[None, :]
+        return X if C.ndim == 3 else X[0]
+
+    def solve_adjoint(self, C: np.ndarray) -> np.ndarray:
+        """X with ``Aclᵀ X Acl - X + C = 0`` (the form of Eq. A9); C symmetric n×n or a stack
+        k×n×n."""
+        C = np.asarray(C, dtype=float)
+        stack = C if C.ndim == 3 else C[None]
+        Cb = self.d[:, None] * stack * self.d[None, :]
+        Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=True))
+        X = Xb / self.d[:, None] / self.d[None, :]
+        return X if C.ndim == 3 else X[0]
+
+    def adjoint_min_eig_rel(self, X: np.ndarray) -> float:
+        """Smallest eigenvalue of the balanced ``D X D`` relative to its largest (the same
+        inertia as X; negative means X is not positive semi-definite)."""
+        Xb = self.d[:, None] * X * self.d[None, :]
+        e = np.linalg.eigvalsh(0.5 * (Xb + Xb.T))
+        return float(e[0] / max(abs(e[-1]), 1e-300))
+
+
+def solve_stein(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """X with ``A X Aᵀ - X + C = 0`` for a Schur-stable A, O(n³) (:class:`SchurLoop`)."""
+    return SchurLoop(A).solve(C)
+
+
+def _lyapunov_pair(Acl: np.ndarray, Qbar: np.ndarray, Z0: np.ndarray,
+                   loop: SchurLoop | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Solve ``Aclᵀ H Acl - H + Qbar = 0`` (Eq. A9) and ``Acl L Aclᵀ - L + Z0 = 0`` (Eq. A10) on
+    one Schur factorisation (:class:`SchurLoop`, ``loop`` when already made for Acl).
 
     Returns:
         H, L and the smallest eigenvalue of the balanced ``Hb = D H D`` relative to its largest
         (same inertia as H; negative means H is not positive semi-definite).
     """
-    Ab, (d, _perm) = matrix_balance(Acl, permute=False, separate=True)
-    Qb = d[:, None] * Qbar * d[None, :]
-    Zb = Z0 / d[:, None] / d[None, :]
-    Hb = Lb = None
-    lam, W = np.linalg.eig(Ab)
-    if np.linalg.cond(W) < 1e8:
-        Winv = np.linalg.inv(W)
-        den = 1.0 - np.outer(lam, lam)
-        Hb = np.real(Winv.T @ ((W.T @ Qb @ W) / den) @ Winv)
-        Lb = np.real(W @ ((Winv @ Zb @ Winv.T) / den) @ W.T)
-        nq = max(np.linalg.norm(Qb), 1e-300)
-        nz = max(np.linalg.norm(Zb), 1e-300)
-        if not (np.linalg.norm(Ab.T @ Hb @ Ab - Hb + Qb) < 1e-9 * nq
-                and np.linalg.norm(Ab @ Lb @ Ab.T - Lb + Zb) < 1e-9 * nz):
-            Hb = Lb = None
-    if Hb is None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", LinAlgWarning)
-            Hb = solve_discrete_lyapunov(Ab.T, Qb, method="direct")
-            Lb = solve_discrete_lyapunov(Ab, Zb, method="direct")
-    Hb = 0.5 * (Hb + Hb.T)
-    Lb = 0.5 * (Lb + Lb.T)
-    h_eig = np.linalg.eigvalsh(Hb)
-    h_rel = float(h_eig[0] / max(abs(h_eig[-1]), 1e-300))
-    H = Hb / d[:, None] / d[None, :]
-    L = d[:, None] * Lb * d[None, :]
-    return H, L, h_rel
+    loop = loop or SchurLoop(Acl)
+    H = loop.solve_adjoint(Qbar)
+    L = loop.solve(Z0)
+    return H, L, loop.adjoint_min_eig_rel(H)
 
 
-def _lyapunov_adjoints(Acl: np.ndarray, W: np.ndarray, Z0: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """L of Eq. A10 and, for every row w of W, P with ``Aclᵀ P Acl - P + wᵀw = 0``: one balancing
-    and one eigen-decomposition for all of them (as :func:`_lyapunov_pair`, whose Kronecker
-    fallback is used when the eigenvectors are ill-conditioned or a residual is poor)."""
-    Ab, (d, _perm) = matrix_balance(Acl, permute=False, separate=True)
-    lam, V = np.linalg.eig(Ab)
-    if np.linalg.cond(V) < 1e8:
-        Vinv = np.linalg.inv(V)
-        den = 1.0 - np.outer(lam, lam)
-        Zb = Z0 / d[:, None] / d[None, :]
-        Lb = np.real(V @ ((Vinv @ Zb @ Vinv.T) / den) @ V.T)
-        nz = max(np.linalg.norm(Zb), 1e-300)
-        if np.linalg.norm(Ab @ Lb @ Ab.T - Lb + Zb) < 1e-9 * nz:
-            Lb = 0.5 * (Lb + Lb.T)
-            L = d[:, None] * Lb * d[None, :]
-            Ps = []
-            for w in np.atleast_2d(W):
-                wb = w * d  # Qb = D wᵀw D
-                y = wb @ V
-                Pb = np.real(Vinv.T @ (np.outer(y, y) / den) @ Vinv)
-                Pb = 0.5 * (Pb + Pb.T)
-                Ps.append(Pb / d[:, None] / d[None, :])
-            return L, Ps
-    Ps, L = [], None
-    for w in np.atleast_2d(W):
-        P, L, _h = _lyapunov_pair(Acl, np.outer(w, w), Z0)
-        Ps.append(P)
-    if L is None:
-        _H, L, _h = _lyapunov_pair(Acl, np.zeros_like(Acl), Z0)
-    return L, Ps
+def _lyapunov_adjoints(Acl: np.ndarray, W: np.ndarray, Z0: np.ndarray,
+                       loop: SchurLoop | None = None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """L of Eq. A10 and, for every row w of W, P with ``Aclᵀ P Acl - P + wᵀw = 0``: one Schur
+    factorisation for all of them (:class:`SchurLoop`)."""
+    loop = loop or SchurLoop(Acl)
+    L = loop.solve(Z0)
+    W = np.atleast_2d(W)
+    if W.shape[0] == 0:
+        return L, []
+    Ps = loop.solve_adjoint(W[:, :, None] * W[:, None, :])
+    return L, list(Ps)
 
 
 def discrete_damping_ratios(eigs: np.ndarray, dt: float) -> np.ndarray:
@@ -268,6 +317,29 @@ class OutputFeedbackProblem:
                 raise ConfigError(f"output limit {lim.name}: expected a row of length {n}, scale > 0 "
                                   "and limit > 0")
         self.n_evaluations = 0
+        self._loops: dict[bytes, SchurLoop] = {}
+
+    #: Closed loops whose Schur factorisation is kept: the line search, SLSQP's objective, its
+    #: constraints and their Jacobian each ask at the same G, and a step rejected by the margin
+    #: never needs its factorisation again.
+    LOOP_CACHE_SIZE = 4
+
+    def schur_loop(self, G: np.ndarray) -> SchurLoop:
+        """The :class:`SchurLoop` of ``A + BGV``: one factorisation per G, shared by the margin
+        (its eigenvalues), J and its gradient (Eqs. A9-A11) and the RMS limits."""
+        G = np.ascontiguousarray(np.asarray(G, dtype=float).reshape(self.gain_shape))
+        key = G.tobytes()
+        loop = self._loops.pop(key, None)
+        if loop is None:
+            loop = SchurLoop(self.closed_loop(G))
+            while len(self._loops) >= self.LOOP_CACHE_SIZE:
+                self._loops.pop(next(iter(self._loops)))
+        self._loops[key] = loop
+        return loop
+
+    def eigenvalues(self, G: np.ndarray) -> np.ndarray:
+        """The eigenvalues of ``A + BGV`` (from :meth:`schur_loop`)."""
+        return self.schur_loop(G).eigenvalues
 
     @property
     def gain_shape(self) -> tuple[int, int]:
@@ -278,7 +350,7 @@ class OutputFeedbackProblem:
 
     def margin_values(self, G: np.ndarray) -> tuple[float, float]:
         """(spectral radius, smallest damping ratio or nan) of ``A + BGV``."""
-        eigs = np.linalg.eigvals(self.closed_loop(G))
+        eigs = self.eigenvalues(G)
         rho = float(np.max(np.abs(eigs)))
         if self.margin.dt:
             zeta = float(np.min(discrete_damping_ratios(eigs, self.margin.dt))) if rho < 1 else -1.0
@@ -307,7 +379,7 @@ class OutputFeedbackProblem:
             raise UnstableError(f"gains: closed loop A+BGV has spectral radius {rho:.6f} >= 1")
         K = G @ self.V
         Qbar = self.Q + K.T @ self.R @ K
-        H, L, h_rel = _lyapunov_pair(Acl, Qbar, self.Z0)
+        H, L, h_rel = _lyapunov_pair(Acl, Qbar, self.Z0, self.schur_loop(G))
         res = float(np.linalg.norm(Acl.T @ H @ Acl - H + Qbar) / max(np.linalg.norm(Qbar), 1e-300))
         if h_rel < -1e-8 or res > 1e-6:
             raise UnstableError(
@@ -327,10 +399,11 @@ class OutputFeedbackProblem:
         """``scale·sqrt(c·L·cᵀ)`` of every output limit at G (inf where the loop is unstable)."""
         if not self.output_limits:
             return np.zeros(0)
-        Acl = self.closed_loop(np.asarray(G, dtype=float).reshape(self.gain_shape))
-        if not np.max(np.abs(np.linalg.eigvals(Acl))) < 1.0:
+        G = np.asarray(G, dtype=float).reshape(self.gain_shape)
+        loop = self.schur_loop(G)
+        if not np.max(np.abs(loop.eigenvalues)) < 1.0:
             return np.full(len(self.output_limits), np.inf)
-        L, _P = _lyapunov_adjoints(Acl, np.zeros((0, Acl.shape[0])), self.Z0)
+        L = loop.solve(self.Z0)
         out = []
         for o in self.output_limits:
             w = o.weights(G, self.V)
@@ -348,7 +421,7 @@ class OutputFeedbackProblem:
         Acl = self.closed_loop(G)
         rms, grads = [], []
         ws = [o.weights(G, self.V) for o in self.output_limits]
-        L, Ps = _lyapunov_adjoints(Acl, np.array(ws), self.Z0)
+        L, Ps = _lyapunov_adjoints(Acl, np.array(ws), self.Z0, self.schur_loop(G))
         for o, w, P in zip(self.output_limits, ws, Ps, strict=True):
             s_val = max(float(w @ L @ w), 1e-300)
             ds = 2.0 * self.B.T @ P @ Acl @ L @ self.V.T
@@ -693,7 +766,11 @@ def _constraint_values(problem: OutputFeedbackProblem, G: np.ndarray, scenarios:
 
 def _top_moduli(Acl: np.ndarray, q: int) -> np.ndarray:
     """The ``q`` largest eigenvalue moduli of a real matrix, one per conjugate pair, padded."""
-    lam = np.linalg.eigvals(Acl)
+    return _top_moduli_of(np.linalg.eigvals(Acl), q)
+
+
+def _top_moduli_of(lam: np.ndarray, q: int) -> np.ndarray:
+    """:func:`_top_moduli` from the eigenvalues ``lam``."""
     mod = np.sort(np.abs(lam[lam.imag >= 0]))[::-1]
     return np.pad(mod[:q], (0, max(0, q - mod.size)), constant_values=0.0)
 
@@ -731,7 +808,7 @@ def _slack_vector(problem: OutputFeedbackProblem, G: np.ndarray, scenarios: list
     """
     mg = problem.margin
     lim = min(mg.max_spectral_radius, 1.0)
-    parts = [(lim - _top_moduli(problem.closed_loop(G), q)) / max(1.0 - lim, 1e-6)]
+    parts = [(lim - _top_moduli_of(problem.eigenvalues(G), q)) / max(1.0 - lim, 1e-6)]
     if mg.min_damping_ratio > 0:
         _rho, zeta = problem.margin_values(G)
         parts.append(np.array([(zeta - mg.min_damping_ratio) / mg.min_damping_ratio]))
@@ -766,7 +843,7 @@ def _slack_jacobian(problem: OutputFeedbackProblem, G: np.ndarray, scenarios: li
         _m, jac = _top_moduli_jacobian(sc.A + sc.B @ Gs @ sc.V, sc.B, sc.V, dGs, q)
         rows.append(-jac / max(1.0 - sc.max_spectral_radius, 1e-6))
     if problem.output_limits:
-        if np.max(np.abs(np.linalg.eigvals(problem.closed_loop(G)))) < 1.0:
+        if np.max(np.abs(problem.eigenvalues(G))) < 1.0:
             _rms, grads = problem.output_rms_grad(G)
             rows.append(np.array([[-float(np.sum(g * d)) / o.limit for d in dirs]
                                   for o, g in zip(problem.output_limits, grads, strict=True)]))

@@ -1,0 +1,111 @@
+"""Design cost that grows as O(n³): the Schur solver of the Lyapunov (Stein) equations of J and its
+gradient (Eqs. A9-A11), the generated tall specimens the scale benchmark designs."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.gain_design import NEUTRAL_GAINS, design_problem
+from pcatmd_control.generated_configs import (
+    sadek_atmd_per_floor_parameters,
+    uniform_frame_parameters,
+)
+from pcatmd_control.output_feedback import SchurLoop, solve_stein
+from pcatmd_control.specimen import flatten, load_specimen, read_parameter_file
+from scipy.linalg import solve_discrete_lyapunov
+
+
+def _problem_and_G(config: Path, gains):
+    specimen = load_specimen(config)
+    problem = design_problem(specimen)
+    model = specimen.complete_model()
+    return problem, model.phase_gain_matrix(gains)
+
+
+def test_j_and_gradient_equal_the_kronecker_solve_on_the_paper_specimen(repo_root):
+    problem, G = _problem_and_G(repo_root / "config" / "paper_specimen.yaml", PAPER_GAINS)
+    ev = problem.evaluate(G)
+    Acl = problem.closed_loop(G)
+    K = G @ problem.V
+    H = solve_discrete_lyapunov(Acl.T, problem.Q + K.T @ problem.R @ K, method="direct")
+    L = solve_discrete_lyapunov(Acl, problem.Z0, method="direct")
+    J = float(np.trace(H @ problem.Z0))
+    assert abs(ev.J - J) <= 1e-10 * abs(J)
+    BH = problem.B.T @ H
+    V = problem.V
+    grad = 2.0 * ((problem.R + BH @ problem.B) @ G @ V @ L @ V.T + BH @ problem.A @ L @ V.T)
+    assert np.allclose(ev.grad, grad, rtol=1e-8, atol=1e-10 * np.max(np.abs(grad)))
+
+
+@pytest.mark.parametrize("config", ["uniform_30storey.yaml", "uniform_60storey.yaml",
+                                    "sadek_10storey_3atmd.yaml"])
+def test_schur_solutions_have_a_small_residual_on_the_tall_loops(repo_root, config):
+    specimen = load_specimen(repo_root / "config" / config)
+    model = specimen.complete_model()
+    gains = tuple([NEUTRAL_GAINS] * model.n_atmds) if model.n_atmds > 1 else NEUTRAL_GAINS
+    Acl = model.closed_loop(gains)
+    n = Acl.shape[0]
+    assert n >= 40
+    rng = np.random.default_rng(0)
+    W = rng.normal(size=(3, n))
+    Q = model.E @ model.E.T + W.T @ W
+    loop = SchurLoop(Acl)
+    X = loop.solve(Q)
+    Y = loop.solve_adjoint(Q)
+    scale = np.linalg.norm(Q)
+    assert np.linalg.norm(Acl @ X @ Acl.T - X + Q) < 1e-10 * scale * max(1.0, np.linalg.norm(X) / scale)
+    assert np.linalg.norm(Acl.T @ Y @ Acl - Y + Q) < 1e-10 * scale * max(1.0, np.linalg.norm(Y) / scale)
+    # A stack of right-hand sides gives each one's own solution.
+    stack = loop.solve_adjoint(np.stack([Q, W.T @ W]))
+    assert np.allclose(stack[0], Y, rtol=1e-12, atol=1e-12 * np.max(np.abs(Y)))
+    assert np.linalg.eigvalsh(X)[0] > -1e-9 * np.linalg.eigvalsh(X)[-1]
+
+
+def test_schur_solver_keeps_accuracy_with_a_pole_near_minus_one():
+    # scipy's bilinear method maps λ = -1 to s = 0; the Schur recursion's diagonal is 1 - λ̄iλj.
+    rng = np.random.default_rng(1)
+    lam = np.array([-0.99999, 0.5, 0.3 + 0.4j, 0.3 - 0.4j, -0.2])
+    T = np.diag(lam) + np.triu(rng.normal(size=(5, 5)), 1)
+    Qr = np.linalg.qr(rng.normal(size=(5, 5)))[0]
+    A = np.real(Qr @ _real_block(T) @ Qr.T)
+    C = np.eye(5)
+    X = solve_stein(A, C)
+    Xd = solve_discrete_lyapunov(A, C, method="direct")
+    assert np.linalg.norm(X - Xd) < 1e-9 * np.linalg.norm(Xd)
+
+
+def _real_block(T: np.ndarray) -> np.ndarray:
+    """A real matrix with the eigenvalues of the upper triangular T (the pair 0.3 ± 0.4i as a 2×2 block)."""
+    R = np.real(T).copy()
+    R[2, 3], R[3, 2] = 0.4, -0.4
+    R[2, 2] = R[3, 3] = 0.3
+    return R
+
+
+def test_no_command_path_uses_the_kronecker_lyapunov_solver(repo_root):
+    pattern = re.compile(r"solve_discrete_lyapunov|method\s*=\s*[\"']direct[\"']")
+    offenders = []
+    for pkg in ("pcatmd_control", "pcatmd_sim"):
+        for path in (repo_root / pkg / pkg).rglob("*.py"):
+            if pattern.search(path.read_text(encoding="utf-8")):
+                offenders.append(str(path.relative_to(repo_root)))
+    assert offenders == []
+
+
+@pytest.mark.parametrize("n", [30, 60])
+def test_uniform_frame_configs_hold_what_the_generator_gives(repo_root, n):
+    params = read_parameter_file(repo_root / "config" / f"uniform_{n}storey.yaml")
+    assert params == flatten(uniform_frame_parameters(n))
+    assert params["specimen.building.floor_masses_kg"] == [30.0] * n
+    assert params["specimen.building.storey_stiffness_n_per_m"] == [4.0e5] * n
+    assert params["specimen.atmd.floor"] == n
+
+
+def test_ten_atmd_config_holds_what_the_generator_gives(repo_root):
+    params = read_parameter_file(repo_root / "config" / "sadek_10storey_10atmd.yaml")
+    assert params == flatten(sadek_atmd_per_floor_parameters(10))
+    assert sorted(params["specimen.atmds.names"]) == sorted(f"floor{i}" for i in range(1, 11))
