@@ -193,3 +193,37 @@ def test_a_cached_lqr_gain_that_does_not_stabilise_the_structure_is_redesigned(s
     err = capsys.readouterr().err
     assert "ignoring the unreadable design cache file" in err and "spectral radius" in err
     np.testing.assert_array_equal(again, K)
+
+
+def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cache, capsys, monkeypatch,
+                                                                            repo_root) -> None:
+    """The decentralised design of a list-form config (and its centralised LQR) is cached as the
+    one-ATMD design is: the second `simulate` of the same config designs nothing."""
+    from types import SimpleNamespace
+
+    from pcatmd_sim.cli import main, simulate_multi
+
+    from pcatmd_control import decentralised_design
+
+    calls = []
+
+    def design(specimen, *args, **kwargs):
+        calls.append(specimen.n_atmds)
+        # Small stable gains stand in for the design (minutes under load; not what is tested).
+        return SimpleNamespace(gains=(PhaseGains(100.0, 1.0),) * specimen.n_atmds, decided_by="stand-in")
+
+    monkeypatch.setattr(decentralised_design, "design_decentralised_gains", design)
+    monkeypatch.setattr(simulate_multi, "_LQR_CACHE", {})  # this process's memo of K: not what is tested
+    args = ["simulate", "--config", str(repo_root / "config" / "sadek_10storey_3atmd.yaml"),
+            "--record", "el_centro", "--json"]
+    assert main(args) == 0
+    cold = capsys.readouterr()
+    simulate_multi._LQR_CACHE.clear()
+    assert main(args) == 0
+    warm = capsys.readouterr()
+    assert calls == [3]
+    assert "read from the design cache" not in cold.err
+    assert warm.err.count("read from the design cache") == 2  # gains and the centralised LQR
+    assert {p.name.split("-")[0] for p in cache.glob("*.json")} == {"decentralised_gains", "centralised_lqr"}
+    a, b = json.loads(cold.out), json.loads(warm.out)
+    assert a[0]["pca_atmd"] == b[0]["pca_atmd"]

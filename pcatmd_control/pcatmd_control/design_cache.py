@@ -199,13 +199,17 @@ def finite_float(x: Any, what: str) -> float:
 def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None = None,
                    warn: Callable[[str], None] = _stderr,
                    check: Callable[[tuple[Any, ...]], None] | None = None,
+                   kind: str = "phase_gains",
                    ) -> tuple[tuple[Any, ...], Path | None]:
     """Every ATMD's gains of the default (robust) design of ``specimen``, from the cache or from
     :func:`pcatmd_control.gain_design.design_phase_gains`; and the cache file they came from.
     A design that fails raises as the design does and is not cached. ``check`` (raising
     ValueError) is applied to gains read from the cache: an entry that fails it is ignored with
     the warning and replaced, as any unreadable one (a file that held unstable gains would
-    otherwise stop every later run with "unstable gains" and never be redesigned)."""
+    otherwise stop every later run with "unstable gains" and never be redesigned). ``kind``
+    names the design (``"decentralised_gains"``: all ATMDs of a list-form config at once, by
+    :func:`pcatmd_control.decentralised_design.design_decentralised_gains` given as ``design``),
+    so two designs of one specimen never share an entry."""
     from .complete_model import PhaseGains
 
     def compute() -> tuple[PhaseGains, ...]:
@@ -226,7 +230,7 @@ def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None =
             check(out)
         return out
 
-    return cached("phase_gains", (specimen,), compute,
+    return cached(kind, (specimen,), compute,
                   lambda gs: [{"Ga": g.Ga, "ga": g.ga} for g in gs], decode, warn)
 
 
@@ -234,12 +238,15 @@ def matched_lqr_gain(specimen: Any, gains: Any, shape: tuple[int, int],
                      compute: Callable[[], tuple[np.ndarray, float]],
                      warn: Callable[[str], None] = _stderr,
                      check: Callable[[np.ndarray], None] | None = None,
+                     kind: str = "matched_lqr",
                      ) -> tuple[tuple[np.ndarray, float], Path | None]:
     """``(K, q_scale)`` of :func:`pcatmd_control.lqr.matched_lqr` for ``specimen`` at the PCA-ATMD
     ``gains``, from the cache or ``compute()``; ``shape`` is K's (ATMDs × structure states).
     ``check`` (raising ValueError) is applied to a K read from the cache, as in
     :func:`designed_gains`: a finite K of the right shape can still be one that does not
-    stabilise the structure, and would run as "the LQR" without a word."""
+    stabilise the structure, and would run as "the LQR" without a word. ``kind``:
+    ``"centralised_lqr"`` for the full-state LQR of several ATMDs
+    (:func:`pcatmd_control.decentralised_design.centralised_lqr`)."""
 
     def decode(v: Any) -> tuple[np.ndarray, float]:
         K = np.array(v["K"], dtype=float)
@@ -249,5 +256,5 @@ def matched_lqr_gain(specimen: Any, gains: Any, shape: tuple[int, int],
             check(K)
         return K, finite_float(v["q_scale"], "q_scale")
 
-    return cached("matched_lqr", (specimen, gains), compute,
+    return cached(kind, (specimen, gains), compute,
                   lambda r: {"K": np.atleast_2d(r[0]).tolist(), "q_scale": float(r[1])}, decode, warn)

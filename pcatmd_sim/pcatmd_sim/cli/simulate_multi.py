@@ -42,17 +42,38 @@ def resolve_multi_gains(specimen: MultiSpecimen, spec: str | None) -> tuple[tupl
     """(one pair per ATMD, where they came from) for ``--gains`` (module docstring)."""
     m = specimen.n_atmds
     if spec is None or spec == "designed":
-        if m == 1:
-            from pcatmd_control.gain_design import design_phase_gains
+        # Designed once per specimen and code (pcatmd_control.design_cache, keyed as the one-ATMD
+        # design): a second run of the same config reads the gains back.
+        from pcatmd_control.design_cache import designed_gains
 
-            return (design_phase_gains(specimen).gains,), "designed (pcatmd_control.gain_design)"
-        from pcatmd_control.decentralised_design import design_decentralised_gains
+        def check(gs: tuple[PhaseGains, ...]) -> None:
+            try:
+                check_multi_stable(specimen, gs)
+            except UnstableError as err:
+                raise ValueError(str(err)) from None
 
-        # Said first: 3 ATMDs take about a second, 10 took more than 5 minutes without a word.
-        print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; about a second "
-              "for 3, minutes for 10; --gains FILE skips it) ...", file=sys.stderr, flush=True)
-        d = design_decentralised_gains(specimen)
-        return d.gains, f"designed, decentralised, all {m} at once ({d.decided_by})"
+        decided: list[str] = []
+
+        def design() -> tuple[PhaseGains, ...]:
+            if m == 1:
+                from pcatmd_control.gain_design import design_phase_gains
+
+                return (design_phase_gains(specimen).gains,)
+            from pcatmd_control.decentralised_design import design_decentralised_gains
+
+            print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; --gains FILE "
+                  "skips it) ...", file=sys.stderr, flush=True)
+            d = design_decentralised_gains(specimen)
+            decided.append(d.decided_by)
+            return d.gains
+
+        gains, cached_in = designed_gains(specimen, design, check=check,
+                                          kind="phase_gains" if m == 1 else "decentralised_gains")
+        src = ("designed (pcatmd_control.gain_design)" if m == 1
+               else f"designed, decentralised, all {m} at once")
+        if cached_in is not None:
+            return gains, f"{src}, read from the design cache {cached_in}"
+        return gains, f"{src} ({decided[0]})" if decided else src
     if spec == "paper":
         if m != 1:
             raise PcatmdError(f"--gains paper: the paper's gains are for one ATMD, this config has {m} "
@@ -77,10 +98,18 @@ def resolve_centralised_lqr(specimen: MultiSpecimen, gains: tuple[PhaseGains, ..
     if key is not None and key in _LQR_CACHE:
         return _LQR_CACHE[key]
     from pcatmd_control.decentralised_design import centralised_lqr
+    from pcatmd_control.design_cache import matched_lqr_gain
 
-    d = centralised_lqr(specimen, gains)
-    out = (np.atleast_2d(d.K), f"centralised full-state LQR driving all {specimen.n_atmds} ATMDs "
-                               f"(H2 of roof accel. matched to the PCA-ATMDs, q_scale {d.q_scale:.3g})")
+    def compute() -> tuple[np.ndarray, float]:
+        d = centralised_lqr(specimen, gains)
+        return np.atleast_2d(d.K), float(d.q_scale)
+
+    n_s = specimen.structure_model().n_states
+    (K, q_scale), cached_in = matched_lqr_gain(specimen, gains, (specimen.n_atmds, n_s), compute,
+                                               kind="centralised_lqr")
+    where = "" if cached_in is None else f", read from the design cache {cached_in}"
+    out = (np.atleast_2d(K), f"centralised full-state LQR driving all {specimen.n_atmds} ATMDs "
+                             f"(H2 of roof accel. matched to the PCA-ATMDs, q_scale {q_scale:.3g}{where})")
     if key is not None:
         _LQR_CACHE[key] = out
     return out
