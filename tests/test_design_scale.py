@@ -109,3 +109,63 @@ def test_ten_atmd_config_holds_what_the_generator_gives(repo_root):
     params = read_parameter_file(repo_root / "config" / "sadek_10storey_10atmd.yaml")
     assert params == flatten(sadek_atmd_per_floor_parameters(10))
     assert sorted(params["specimen.atmds.names"]) == sorted(f"floor{i}" for i in range(1, 11))
+
+
+def test_a_long_design_prints_its_stage_iteration_and_j_to_the_progress_stream(repo_root, capsys):
+    import io
+
+    from pcatmd_control.gain_design import design_phase_gains
+    from pcatmd_control.progress import reporting
+
+    specimen = load_specimen(repo_root / "config" / "paper_specimen.yaml")
+    out = io.StringIO()
+    with reporting("pcatmd design", out, first_after_s=0.0, every_s=0.0):
+        design = design_phase_gains(specimen, robust=False)
+    lines = out.getvalue().splitlines()
+    bfgs = [ln for ln in lines if ln.startswith("pcatmd design: unconstrained optimum (BFGS): iteration ")]
+    assert len(bfgs) >= 3
+    last_j = float(bfgs[-1].split("J = ")[1].split()[0])
+    assert last_j >= design.cost_J * (1 - 1e-8)
+    # Outside a command's reporting block the optimisers print nothing.
+    capsys.readouterr()
+    design_phase_gains(specimen, robust=False)
+    assert "iteration" not in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_a_long_design_with_one_line_and_exit_130(repo_root, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    env = {**os.environ, "PCATMD_CACHE_DIR": "off", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pcatmd_sim.cli", "design", "--config",
+         str(repo_root / "config" / "uniform_60storey.yaml"), "--nominal", "--no-plots", "--out",
+         str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        cwd=repo_root)
+    started = threading.Event()
+    err_lines: list[str] = []
+
+    def read_err() -> None:
+        for line in proc.stderr:
+            err_lines.append(line.rstrip("\n"))
+            if line.startswith("pcatmd design: designing"):
+                started.set()
+
+    reader = threading.Thread(target=read_err, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(300), f"the design never started: {err_lines}"
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(10)
+    assert rc == 130
+    assert err_lines[-1] == "pcatmd design: interrupted"
+    assert sum("interrupted" in ln for ln in err_lines) == 1
+    assert not any("Traceback" in ln for ln in err_lines)

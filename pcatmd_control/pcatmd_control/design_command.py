@@ -164,6 +164,17 @@ def margin_from_args(args: argparse.Namespace, specimen: Any) -> tuple[Margin, f
 
 
 def run(args: argparse.Namespace) -> int:
+    """The ``design`` command: on one BLAS thread (matrices of tens to a few hundred states,
+    :mod:`pcatmd_control.blas`), with progress lines of the optimisers on stderr
+    (:mod:`pcatmd_control.progress`)."""
+    from .blas import one_blas_thread
+    from .progress import reporting
+
+    with one_blas_thread(), reporting("pcatmd design"):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     if args.check_robustness < 0 or args.check_robustness > 1_000_000:
         raise ConfigError("--check-robustness: expected a number of models in 0..1000000, "
@@ -205,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
 
     model = specimen.complete_model()
     t = time.perf_counter()
+    _progress(f"J = {design.cost_J:.8g} after {design.iterations} iterations ({t_design:.1f} s); "
+              "stable ranges, robustness check and stability map ...")
     ranges = {"designed_gains": stable_ranges(model, gains)}
     if paper_ok:
         ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS)

@@ -44,6 +44,7 @@ from .frequency_response import (
 )
 from .multi_specimen import MultiSpecimen, atmd_gains_parameter_file_text
 from .output_dir import prepare_output_dir
+from .progress import report as report_progress
 from .stability import stability_map_of_atmd, stable_ranges_of_atmd
 
 
@@ -154,7 +155,8 @@ def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int
     print(f"pcatmd design: {specimen.n_atmds} ATMDs, all gains at once (decentralised, {kind}) ...",
           file=sys.stderr, flush=True)
     design = design_decentralised_gains(specimen, margin, robust=not args.nominal)
-    print("pcatmd design: centralised LQR matched to the PCA-ATMDs' H2 norm ...", file=sys.stderr, flush=True)
+    print(f"pcatmd design: J = {design.cost_J:.8g} ({design.elapsed_s:.1f} s); centralised LQR matched to "
+          "the PCA-ATMDs' H2 norm ...", file=sys.stderr, flush=True)
     t = time.perf_counter()
     lqr = centralised_lqr(specimen, design.gains)
     t_lqr = time.perf_counter() - t
@@ -165,7 +167,11 @@ def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int
     h2 = {k: h2_norm(c, "acc") for k, c in cases.items()}
     model = specimen.complete_model()
     t = time.perf_counter()
-    ranges = [stable_ranges_of_atmd(model, design.gains, i) for i in range(specimen.n_atmds)]
+    print(f"pcatmd design: stable ranges of the {specimen.n_atmds} ATMDs ...", file=sys.stderr, flush=True)
+    ranges = []
+    for i in range(specimen.n_atmds):
+        ranges.append(stable_ranges_of_atmd(model, design.gains, i))
+        report_progress("stable ranges", i + 1, unit="ATMD")
     t_ranges = time.perf_counter() - t
     nominal_rob = (design.robustness if not design.robust or design.nominal_gains == design.gains
                    else robustness_report(specimen, design.nominal_gains, design.check_set))

@@ -27,6 +27,7 @@ from scipy.linalg import matrix_balance, rsf2csf, schur, solve_triangular
 from scipy.optimize import minimize
 
 from .errors import ConfigError, UnstableError
+from .progress import report
 
 
 @dataclass(frozen=True)
@@ -548,6 +549,7 @@ def optimise_output_feedback(
         stalls = stalls + 1 if (J - J_new) <= 1e-15 * abs(J) else 0
         x, J, g, ev = x_new, J_new, g_new, ev_new
         history.append(to_G(x))
+        report("unconstrained optimum (BFGS)", iterations, J)
         if callback:
             callback(history[-1], J)
         if stalls >= 3 or margin_hits >= 3:
@@ -622,6 +624,7 @@ def _polish_on_margin(
             ev = problem.evaluate(to_G(x))
         except UnstableError:
             return 10.0, np.zeros_like(x)
+        report("polish on the stability margin (SLSQP)", problem.n_evaluations, ev.J, "evaluation")
         return ev.J / abs(J), ev.grad[mask] * scale / abs(J)
 
     def cons(x: np.ndarray) -> np.ndarray:
@@ -1003,7 +1006,12 @@ def find_feasible(
         Gx[mask] = x * scale
         return Gx
 
+    calls = [0]
+
     def cons(y: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        report(f"phase one: a start inside every constraint ({len(scenarios)} scenarios)", calls[0],
+               unit="evaluation")
         return _slack_vector(problem, to_G(y[:-1]), scenarios) - y[-1]
 
     n = int(mask.sum())
@@ -1062,6 +1070,8 @@ def _slsqp_once(problem: OutputFeedbackProblem, G_start: np.ndarray, scen: list[
             ev = problem.evaluate(to_G(x))
         except (UnstableError, np.linalg.LinAlgError):
             return 1e3, np.zeros_like(x)
+        report(f"constrained optimum (SLSQP, {len(scen)} scenarios)", problem.n_evaluations, ev.J,
+               "evaluation")
         return ev.J / J_start, ev.grad[mask] * scale / J_start
 
     def cons(x: np.ndarray) -> np.ndarray:
