@@ -122,6 +122,12 @@ def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     return [(c.key, c.pga_gal) for c in PAPER_CASES]
 
 
+def simulate_record_job(job: tuple) -> tuple[dict, dict]:
+    """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
+    noise seed, noise std, force limit)`` (a job of :func:`pcatmd_sim.plant.workers.process_map`)."""
+    return simulate_record(*job)
+
+
 def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     names = record_names(args)
     # Every input is checked (records found, PGAs valid, gains file read) before any long work.
@@ -146,9 +152,22 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(names), "simulate")
-    for gm in records:
+    from pcatmd_sim.plant.offline import loop_states
+    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+
+    # A suite of records on a large building is worth every core (one process each, one BLAS
+    # thread each); the paper's seven records on its 16-state model are not (a second process
+    # costs more than it saves).
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit) for gm in records]
+    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), 4)
+    workers = default_workers(len(jobs), work)
+    if workers > 1:
+        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
+    done = process_map(simulate_record_job, jobs, workers,
+                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
+                       if progress else None)
+    for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
-        res, metrics = simulate_record(specimen, gm, gains, K, seed, args.noise_std, args.force_limit)
         duration = gm.accel.size * specimen.dt
         assessment = assess(metrics, specimen.limits, duration, duration, floor)
         plots: list[str] = []
@@ -170,8 +189,6 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "plots": plots,
         }, assessment, paper))
         all_plots += plots
-        if progress:
-            progress.advance(name)
     if progress:
         progress.__exit__()
     if args.json:

@@ -14,16 +14,11 @@ pcatmd_sim is installed: the dependency direction stays ``pcatmd_sim -> pcatmd_c
 from __future__ import annotations
 
 import os
-import pickle
-import subprocess
-import sys
 import time
-from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
 from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.errors import PcatmdError
 from pcatmd_control.robustness import draw_models, stability_fractions
 from pcatmd_control.specimen import Specimen
 
@@ -31,6 +26,7 @@ from pcatmd_sim.plant.metrics import rl1, rl2
 from pcatmd_sim.plant.offline import closed_loop, run_loop
 from pcatmd_sim.plant.run_inputs import load_input
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, accelerometer_noise
+from pcatmd_sim.plant.workers import process_map
 
 
 def _spread(values: list[float]) -> dict[str, float] | None:
@@ -70,52 +66,6 @@ def _simulate_chunk(args: tuple) -> dict[str, dict[str, Any]]:
     return out
 
 
-_ONE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-
-
-def _map(func: Callable[[tuple], dict], args: list[tuple], workers: int) -> Iterable[dict]:
-    """``map`` over ``workers`` child interpreters whose BLAS runs one thread.
-
-    The thread count is read when a process loads numpy, so each worker is a fresh
-    ``python -c`` with the variables set (no multiprocessing: its spawn mode re-runs the
-    caller's ``__main__``, which ``python -m pcatmd_sim.cli`` does not guard). Arguments and
-    results travel pickled over the pipes.
-    """
-    if workers <= 1:
-        return [func(a) for a in args]
-    env = {**os.environ, **_ONE_THREAD}
-    code = "import sys; from pcatmd_sim.plant.robustness_check import _worker_main; _worker_main()"
-    shares = [args[k::workers] for k in range(workers)]
-    procs = [subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              env=env) for _ in shares]
-    try:
-        for p, share in zip(procs, shares, strict=True):
-            assert p.stdin is not None
-            p.stdin.write(pickle.dumps((func, share)))
-            p.stdin.close()
-        results: list[dict] = []
-        for p in procs:
-            assert p.stdout is not None
-            data = p.stdout.read()
-            if p.wait() != 0:
-                raise PcatmdError(f"--check-robustness: a simulation worker failed (exit code "
-                                  f"{p.returncode})")
-            results += pickle.loads(data)
-        return results
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-
-
-def _worker_main() -> None:
-    """Child side of :func:`_map`: read (func, args) from stdin, write the results to stdout."""
-    func, share = pickle.loads(sys.stdin.buffer.read())
-    sys.stdout.buffer.write(pickle.dumps([func(a) for a in share]))
-    sys.stdout.buffer.flush()
-
-
 def monte_carlo(
     specimen: Specimen,
     gains: dict[str, PhaseGains],
@@ -152,7 +102,7 @@ def monte_carlo(
     n_workers = max(1, min(workers or os.cpu_count() or 1, 2, len(jobs)))
     chunks = [jobs[k::n_workers * 4] for k in range(n_workers * 4)] if n_workers > 1 else [jobs]
     args = [(specimen, gains, c, xg, noise) for c in chunks if c]
-    for part in _map(_simulate_chunk, args, n_workers):
+    for part in process_map(_simulate_chunk, args, n_workers):
         for name in gains:
             per[name]["RL1"] += part[name]["RL1"]
             per[name]["RL2"] += part[name]["RL2"]
