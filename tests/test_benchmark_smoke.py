@@ -96,3 +96,16 @@ def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None
     composed = targets["lockstep_composed_ge_1_3_x_before"]
     assert composed["required_ratio"] == pytest.approx(1.3 * 0.91)
     assert math.isfinite(composed["ratio_to_bare_process_chain"]) and isinstance(composed["met"], bool)
+
+
+def test_design_benchmark_json_has_the_scaling_table_designs_and_campaign(capfd, tmp_path) -> None:
+    assert main(["benchmark", "design", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capfd.readouterr().out)
+    part = out["design"]
+    rows = part["scaling"]["rows"]
+    assert [r["states"] for r in rows] == sorted(r["states"] for r in rows) and rows[0]["states"] >= 16
+    assert math.isfinite(part["scaling"]["exponent"]) and math.isfinite(part["scaling"]["baseline_exponent"])
+    assert part["plot"] and (tmp_path / "design_scaling.png").stat().st_size > 0
+    paths = _check_comparisons(part, len(rows) + 2)
+    assert any("designs.nominal_30_storey" in p for p in paths)
+    assert part["campaign"]["workers"] >= 2

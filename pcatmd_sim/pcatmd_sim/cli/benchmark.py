@@ -14,6 +14,7 @@ import importlib
 import json
 import math
 import sys
+from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 
@@ -27,6 +28,9 @@ PARTS = {
         "node graph vs a bare rclpy chain: lock-step, real time, start-up, memory",
     ),
     "bags": ("pcatmd_sim.bench.bags", "rosbag2 write / read / decode vs rosbags used directly"),
+    "design": ("pcatmd_sim.bench.design",
+               "gain design against model size (n = 16 ... 150 states, 30-/60-storey, 10 ATMDs) vs one "
+               "scipy Lyapunov solve; record-suite campaign on every core vs one"),
 }
 LAUNCH_MODES = ("modules", "installed")
 
@@ -60,6 +64,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="ros: length of each real-time run (default 60 s; --quick 1 s)",
     )
+    p.add_argument("--out", type=Path, default=Path("out") / "benchmark",
+                   help="design: directory of the log-log plot design_scaling.png (default out/benchmark)")
     p.set_defaults(func=run)
 
 
@@ -99,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         kwargs: dict[str, object] = {"quick": args.quick, "repeats": args.repeats}
         if name == "ros":
             kwargs.update(mode=args.launch, executor=args.executor, realtime_s=args.realtime_seconds)
+        if name == "design":
+            kwargs.update(out=args.out)
         results[name] = module.run_benchmark(print_fn=emit, **kwargs)
     if args.json:
         print(json.dumps(results, indent=2, default=_json_default))
