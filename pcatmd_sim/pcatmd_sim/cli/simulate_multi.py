@@ -125,6 +125,14 @@ def check_multi_stable(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> Non
                             f"(spectral radius {rho:.6f} >= 1)")
 
 
+def simulate_multi_job(job: tuple) -> dict[str, Any]:
+    """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
+    limit, closed loops)`` (a job of :func:`pcatmd_sim.plant.workers.process_map`)."""
+    ms, gm, gains, K, noise_std, seed, force_limit, loops = job
+    noise = multi_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
+    return simulate_multi_all(ms, gm, gains, K, noise, force_limit, CASES, loops)
+
+
 def run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """The ``simulate`` command for :class:`MultiSpecimen` (module docstring), on one BLAS thread
     (tens of states: :mod:`pcatmd_control.blas`)."""
@@ -164,9 +172,19 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
-    for gm in records:
-        noise = multi_noise(gm.accel.size, ms.n_atmds, args.noise_std, seed)
-        res = simulate_multi_all(ms, gm, gains, K, noise, args.force_limit, CASES, loops)
+    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+
+    # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
+    jobs = [(ms, gm, gains, K, args.noise_std, seed, args.force_limit, loops) for gm in records]
+    n_states = max(lp.A.shape[0] for lp in loops.values())
+    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
+                                                           len(CASES)))
+    if workers > 1:
+        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
+    results = process_map(simulate_multi_job, jobs, workers,
+                          on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
+                          if progress else None)
+    for gm, res in zip(records, results, strict=True):
         metrics = multi_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
         plots: list[str] = []
         if want_plots:
@@ -191,8 +209,6 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
             "warnings": [NO_LIMITS_MULTI],
         })
         objs.append(obj)
-        if progress:
-            progress.advance(gm.name)
     if progress:
         progress.__exit__()
     if args.json:
