@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -173,7 +174,9 @@ def test_margins_no_gains_can_meet_are_named_in_one_line(tmp_path, paper_config,
     assert rc == 2 and captured.out == "" and "Traceback" not in captured.err
     assert lines[-1].startswith("pcatmd design: error: design: no gains meet the margins: ")
     assert "model k -10/-10/-10 %" in lines[-1] and "cannot be met" in lines[-1]
-    assert len(lines) <= 2  # a progress line, then the error
+    # The stage line, the optimisers' progress lines (after 2 s: pcatmd_control.progress), the error.
+    progress = re.compile(r"^pcatmd design: [^:]+: (iteration|evaluation) \d+")
+    assert len([ln for ln in lines if not progress.match(ln)]) <= 2
     assert not (tmp_path / "gains.yaml").exists()
 
 

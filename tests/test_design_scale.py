@@ -91,6 +91,8 @@ def test_no_command_path_uses_the_kronecker_lyapunov_solver(repo_root):
     offenders = []
     for pkg in ("pcatmd_control", "pcatmd_sim"):
         for path in (repo_root / pkg / pkg).rglob("*.py"):
+            if path.parent.name == "bench":  # the benchmarks' baselines, not a command's path
+                continue
             if pattern.search(path.read_text(encoding="utf-8")):
                 offenders.append(str(path.relative_to(repo_root)))
     assert offenders == []

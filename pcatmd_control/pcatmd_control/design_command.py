@@ -38,7 +38,7 @@ from .robustness import (
     stability_fractions,
 )
 from .specimen import default_config_path, gains_parameter_file_text, load_specimen
-from .stability import MAX_PCT, StabilityMap, stability_map, stable_ranges
+from .stability import MAX_PCT, StabilityMap, plot_resolution, stability_map, stable_ranges
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -218,9 +218,11 @@ def _run(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     _progress(f"J = {design.cost_J:.8g} after {design.iterations} iterations ({t_design:.1f} s); "
               "stable ranges, robustness check and stability map ...")
-    ranges = {"designed_gains": stable_ranges(model, gains)}
+    n_states = model.A.shape[0]
+    n_curve = plot_resolution(n_states, 241, 61)
+    ranges = {"designed_gains": stable_ranges(model, gains, n_curve)}
     if paper_ok:
-        ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS)
+        ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS, n_curve)
     stack = design.check_set if design.check_set is not None else check_models(specimen)
     robustness = _robustness_section(specimen, design, stack, paper_ok)
     nominal = design.nominal or design
@@ -229,7 +231,8 @@ def _run(args: argparse.Namespace) -> int:
     # Wide enough to show the Ga and ga boundaries past every point and the robustness segments.
     Ga_top = 1.4 * max(rs.Ga_scale * gains.Ga, nominal.gains.Ga, PAPER_GAINS.Ga)
     ga_top = 2.0 * max(rs.ga_scale * gains.ga, nominal.gains.ga, PAPER_GAINS.ga)
-    smap = stability_map(model, Ga_top, ga_top)
+    smap = stability_map(model, Ga_top, ga_top, plot_resolution(n_states, 81, 21, 2),
+                         plot_resolution(n_states, 61, 16, 2))
     t_sweep = time.perf_counter() - t
 
     t = time.perf_counter()

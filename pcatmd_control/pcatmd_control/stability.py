@@ -92,11 +92,13 @@ def stable_range(
     max_pct: float = MAX_PCT,
     n_grid: int = 201,
     plot_max_pct: float | None = None,
+    n_curve: int = 241,
 ) -> StableRange:
     """Sweep ``which`` ("Ga" or "ga") from 0 to ``max_pct`` % of ``gains``, other gain fixed.
 
     The range's ends are the exact crossing scales (module docstring), the search limit
-    ``max_pct``; ``n_grid`` is used only by the bisection fallback.
+    ``max_pct``; ``n_grid`` is used only by the bisection fallback; ``n_curve`` points of the
+    spectral-radius curve (plot data).
     """
     pattern = _pattern(which)
 
@@ -123,7 +125,7 @@ def stable_range(
         pmax = plot_max_pct or min(max_pct, 1.25 * hi)
     else:
         pmax = plot_max_pct or (max_pct if np.isnan(hi) else min(max_pct, 500.0))
-    pct = np.linspace(0.0, pmax, 241)
+    pct = np.linspace(0.0, pmax, n_curve)
     rho = np.array([_rho_or_inf(model, at(p)) for p in pct])
     return StableRange(which, lo, hi, pct, rho, method)
 
@@ -169,9 +171,23 @@ def _bisection_range(model: CompleteModel, at: Callable[[float], PhaseGains], ma
     return lo, hi
 
 
-def stable_ranges(model: CompleteModel, gains: PhaseGains) -> dict[str, StableRange]:
+def stable_ranges(model: CompleteModel, gains: PhaseGains, n_curve: int = 241) -> dict[str, StableRange]:
     """Both sweeps (Figs. 13 and 14) at ``gains``."""
-    return {"Ga": stable_range(model, gains, "Ga"), "ga": stable_range(model, gains, "ga")}
+    return {w: stable_range(model, gains, w, n_curve=n_curve) for w in ("Ga", "ga")}
+
+
+#: States up to which the plot data (curves, map) are drawn at full resolution; a larger model
+#: gets fewer points so that their cost (one eigenvalue problem, O(n³), per point) stays that of
+#: a model of this size.
+FULL_RESOLUTION_STATES = 32
+
+
+def plot_resolution(n_states: int, points: int, least: int, dims: int = 1) -> int:
+    """Points per axis of a ``dims``-dimensional plot grid for a model of ``n_states`` states:
+    ``points`` up to :data:`FULL_RESOLUTION_STATES`, beyond it the whole grid shrinks as
+    ``(32/n)³`` (each axis as ``(32/n)^(3/dims)``), never under ``least`` per axis."""
+    scale = min(1.0, (FULL_RESOLUTION_STATES / max(n_states, 1)) ** (3.0 / dims))
+    return max(least, round(points * scale))
 
 
 @dataclass(frozen=True)
