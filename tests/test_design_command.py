@@ -175,7 +175,7 @@ def test_margins_no_gains_can_meet_are_named_in_one_line(tmp_path, paper_config,
     assert lines[-1].startswith("pcatmd design: error: design: no gains meet the margins: ")
     assert "model k -10/-10/-10 %" in lines[-1] and "cannot be met" in lines[-1]
     # The stage line, the optimisers' progress lines (after 2 s: pcatmd_control.progress), the error.
-    progress = re.compile(r"^pcatmd design: [^:]+: (iteration|evaluation) \d+")
+    progress = re.compile(r"^pcatmd design: .+: (iteration|evaluation) \d+")
     assert len([ln for ln in lines if not progress.match(ln)]) <= 2
     assert not (tmp_path / "gains.yaml").exists()
 

@@ -319,6 +319,7 @@ class OutputFeedbackProblem:
                                   "and limit > 0")
         self.n_evaluations = 0
         self._loops: dict[bytes, SchurLoop] = {}
+        self._eigs: dict[bytes, np.ndarray] = {}
 
     #: Closed loops whose Schur factorisation is kept: the line search, SLSQP's objective, its
     #: constraints and their Jacobian each ask at the same G, and a step rejected by the margin
@@ -326,8 +327,8 @@ class OutputFeedbackProblem:
     LOOP_CACHE_SIZE = 4
 
     def schur_loop(self, G: np.ndarray) -> SchurLoop:
-        """The :class:`SchurLoop` of ``A + BGV``: one factorisation per G, shared by the margin
-        (its eigenvalues), J and its gradient (Eqs. A9-A11) and the RMS limits."""
+        """The :class:`SchurLoop` of ``A + BGV``: one factorisation per G, shared by J and its
+        gradient (Eqs. A9-A11), the RMS limits and (once made) the margin's eigenvalues."""
         G = np.ascontiguousarray(np.asarray(G, dtype=float).reshape(self.gain_shape))
         key = G.tobytes()
         loop = self._loops.pop(key, None)
@@ -338,9 +339,27 @@ class OutputFeedbackProblem:
         self._loops[key] = loop
         return loop
 
+    def forget_loops(self) -> None:
+        """Drop the kept factorisations and eigenvalues (a benchmark timing a fresh G)."""
+        self._loops.clear()
+        self._eigs.clear()
+
     def eigenvalues(self, G: np.ndarray) -> np.ndarray:
-        """The eigenvalues of ``A + BGV`` (from :meth:`schur_loop`)."""
-        return self.schur_loop(G).eigenvalues
+        """The eigenvalues of ``A + BGV``: from its :meth:`schur_loop` when that is already made,
+        else by ``eigvals`` alone (about a third of a Schur factorisation: a finite-difference
+        probe of the margin never needs the Lyapunov solutions), kept for the same G."""
+        G = np.ascontiguousarray(np.asarray(G, dtype=float).reshape(self.gain_shape))
+        key = G.tobytes()
+        loop = self._loops.get(key)
+        if loop is not None:
+            return loop.eigenvalues
+        eigs = self._eigs.pop(key, None)
+        if eigs is None:
+            eigs = np.linalg.eigvals(self.closed_loop(G))
+            while len(self._eigs) >= self.LOOP_CACHE_SIZE:
+                self._eigs.pop(next(iter(self._eigs)))
+        self._eigs[key] = eigs
+        return eigs
 
     @property
     def gain_shape(self) -> tuple[int, int]:

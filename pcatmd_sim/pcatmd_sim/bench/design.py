@@ -75,7 +75,7 @@ def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[s
         Acl = problem.closed_loop(G)
 
         def evaluate(problem: Any = problem, G: np.ndarray = G) -> None:
-            problem._loops.clear()  # a new closed loop every time, as in a line search
+            problem.forget_loops()  # a new closed loop every time, as in a line search
             problem.evaluate(G)
 
         ev = stats.repeat(stats.timed(evaluate), repeats)
