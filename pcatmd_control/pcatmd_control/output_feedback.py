@@ -81,6 +81,7 @@ class SchurLoop:
         self.T, self.U = rsf2csf(*schur(Ab, output="real"))
         self.eigenvalues = np.diag(self.T).copy()
         self.n = Acl.shape[0]
+        self._last: tuple[bytes, np.ndarray] | None = None
 
     def _to_schur(self, C: np.ndarray) -> np.ndarray:
         return self.U.conj().T @ C @ self.U
@@ -121,13 +122,20 @@ class SchurLoop:
 
     def solve(self, C: np.ndarray) -> np.ndarray:
         """X with ``Acl X Aclᵀ - X + C = 0`` (the form of Eq. A10); C symmetric n×n or a stack
-        k×n×n."""
+        k×n×n. The last n×n solution is kept: J's L and the RMS limits' L are one solve."""
         C = np.asarray(C, dtype=float)
+        if C.ndim == 2:
+            key = np.ascontiguousarray(C).tobytes()
+            if self._last is not None and self._last[0] == key:
+                return self._last[1].copy()
         stack = C if C.ndim == 3 else C[None]
         Cb = stack / self.d[:, None] / self.d[None, :]
         Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=False))
         X = self.d[:, None] * Xb * self.d[None, :]
-        return X if C.ndim == 3 else X[0]
+        if C.ndim == 3:
+            return X
+        self._last = (key, X[0])
+        return X[0].copy()
 
     def solve_adjoint(self, C: np.ndarray) -> np.ndarray:
         """X with ``Aclᵀ X Acl - X + C = 0`` (the form of Eq. A9); C symmetric n×n or a stack
