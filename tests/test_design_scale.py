@@ -171,3 +171,18 @@ def test_ctrl_c_stops_a_long_design_with_one_line_and_exit_130(repo_root, tmp_pa
     assert err_lines[-1] == "pcatmd design: interrupted"
     assert sum("interrupted" in ln for ln in err_lines) == 1
     assert not any("Traceback" in ln for ln in err_lines)
+
+
+def test_every_evaluation_of_j_reports_under_the_enclosing_stage(repo_root):
+    """Searches that call evaluate() directly (the decentralised N-ATMD design) report too."""
+    import io
+
+    from pcatmd_control.progress import reporting, stage
+
+    problem, G = _problem_and_G(repo_root / "config" / "paper_specimen.yaml", PAPER_GAINS)
+    out = io.StringIO()
+    with reporting("pcatmd design", out, first_after_s=0.0, every_s=0.0), stage("decentralised search"):
+        ev = problem.evaluate(G)
+    (line,) = out.getvalue().splitlines()
+    assert line.startswith(f"pcatmd design: decentralised search: evaluation {problem.n_evaluations}, J = ")
+    assert float(line.split("J = ")[1].split()[0]) == pytest.approx(ev.J, rel=1e-7)

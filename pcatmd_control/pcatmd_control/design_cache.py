@@ -213,11 +213,15 @@ def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None =
     from .complete_model import PhaseGains
 
     def compute() -> tuple[PhaseGains, ...]:
-        if design is not None:
-            return tuple(design())
-        from .gain_design import design_phase_gains
+        from .progress import reporting_unless_active, stage
 
-        return tuple(design_phase_gains(specimen).all_gains)
+        # A design run by simulate / experiment says where it is, as `pcatmd design` does.
+        with reporting_unless_active("pcatmd: designing the gains"), stage("robust design"):
+            if design is not None:
+                return tuple(design())
+            from .gain_design import design_phase_gains
+
+            return tuple(design_phase_gains(specimen).all_gains)
 
     def decode(v: Any) -> tuple[PhaseGains, ...]:
         n = specimen.system.n_atmds

@@ -30,6 +30,7 @@ from .lqr import matched_lqr
 from .multi_specimen import MultiSpecimen
 from .output_dir import check_output_dir, prepare_output_dir
 from .output_feedback import Margin
+from .progress import stage
 from .robustness import (
     check_models,
     draw_models,
@@ -209,7 +210,8 @@ def _run(args: argparse.Namespace) -> int:
     kind = "nominal (unconstrained)" if args.nominal else "robust"
     _progress(f"designing {kind} gains from the {args.start} start ...")
     t = time.perf_counter()
-    design = design_phase_gains(specimen, start, margin, robust=not args.nominal)
+    with stage(f"{kind} design"):
+        design = design_phase_gains(specimen, start, margin, robust=not args.nominal)
     t_design = time.perf_counter() - t
     gains = design.gains
     paper_ok = design.paper_gains_stable

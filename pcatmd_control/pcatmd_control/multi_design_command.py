@@ -45,6 +45,7 @@ from .frequency_response import (
 from .multi_specimen import MultiSpecimen, atmd_gains_parameter_file_text
 from .output_dir import prepare_output_dir
 from .progress import report as report_progress
+from .progress import stage as progress_stage
 from .stability import stability_map_of_atmd, stable_ranges_of_atmd
 
 
@@ -154,7 +155,8 @@ def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int
     kind = "nominal" if args.nominal else "robust"
     print(f"pcatmd design: {specimen.n_atmds} ATMDs, all gains at once (decentralised, {kind}) ...",
           file=sys.stderr, flush=True)
-    design = design_decentralised_gains(specimen, margin, robust=not args.nominal)
+    with progress_stage(f"decentralised search ({kind}, {specimen.n_atmds} ATMDs)"):
+        design = design_decentralised_gains(specimen, margin, robust=not args.nominal)
     print(f"pcatmd design: J = {design.cost_J:.8g} ({design.elapsed_s:.1f} s); centralised LQR matched to "
           "the PCA-ATMDs' H2 norm ...", file=sys.stderr, flush=True)
     t = time.perf_counter()

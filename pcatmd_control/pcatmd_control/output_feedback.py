@@ -415,6 +415,7 @@ class OutputFeedbackProblem:
                 f"residual {res:.1e}): too close to the stability boundary"
             )
         J = float(np.trace(H @ self.Z0))
+        report(None, self.n_evaluations, J, "evaluation")
         BH = self.B.T @ H
         VLVt = self.V @ L @ self.V.T
         grad = 2.0 * ((self.R + BH @ self.B) @ G @ VLVt + BH @ self.A @ L @ self.V.T)

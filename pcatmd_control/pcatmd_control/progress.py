@@ -61,7 +61,33 @@ def reporting(title: str, stream: TextIO | None = None, first_after_s: float = F
         _ACTIVE.remove(p)
 
 
-def report(stage: str, count: int, J: float | None = None, unit: str = "iteration") -> None:
-    """One step of ``stage`` (``count`` so far, ``J`` the cost so far); printed when due."""
+_STAGES: list[str] = []
+
+
+@contextlib.contextmanager
+def stage(text: str) -> Iterator[None]:
+    """Inside the block, steps reported without a stage of their own (each evaluation of J,
+    :meth:`pcatmd_control.output_feedback.OutputFeedbackProblem.evaluate`) are shown as ``text``."""
+    _STAGES.append(text)
+    try:
+        yield
+    finally:
+        _STAGES.pop()
+
+
+@contextlib.contextmanager
+def reporting_unless_active(title: str) -> Iterator[None]:
+    """:func:`reporting` to stderr, unless a command has opened one already (a design run by
+    ``simulate`` or ``experiment`` then reports as ``title``)."""
     if _ACTIVE:
-        _ACTIVE[-1].update(stage, count, J, unit)
+        yield
+        return
+    with reporting(title):
+        yield
+
+
+def report(stage: str | None, count: int, J: float | None = None, unit: str = "iteration") -> None:
+    """One step of ``stage`` (None: the innermost :func:`stage`, else "design"; ``count`` so
+    far, ``J`` the cost so far); printed when due."""
+    if _ACTIVE:
+        _ACTIVE[-1].update(stage or (_STAGES[-1] if _STAGES else "design"), count, J, unit)
