@@ -66,8 +66,9 @@ class SchurLoop:
     coefficients as the exact solution, so unlike scipy's "bilinear" method it keeps its accuracy
     when a pole nears λ = -1 (which happens on the paper's model at large Ga), and unlike an
     eigen-decomposition it needs no well-conditioned eigenvectors (a tall building's loop is
-    close to defective). The Kronecker ("direct") solve, O(n⁶) time and O(n⁴) memory, is used
-    nowhere.
+    close to defective). Where the eigenvectors are well conditioned (cond < 1e8) the
+    eigenvector-basis formula is used first, residual-checked (more accurate there; the same
+    O(n³)). The Kronecker ("direct") solve, O(n⁶) time and O(n⁴) memory, is used nowhere.
 
     Attributes:
         eigenvalues: the eigenvalues of ``Acl`` (the diagonal of T).
@@ -77,11 +78,53 @@ class SchurLoop:
         Acl = np.asarray(Acl, dtype=float)
         Ab, (d, _perm) = matrix_balance(Acl, permute=False, separate=True)
         self.d = d
-        # Real Schur then its complex form: the same T as a complex Schur, at about half its cost.
-        self.T, self.U = rsf2csf(*schur(Ab, output="real"))
-        self.eigenvalues = np.diag(self.T).copy()
+        self.Ab = Ab
         self.n = Acl.shape[0]
         self._last: tuple[bytes, np.ndarray] | None = None
+        self._schur: tuple[np.ndarray, np.ndarray] | None = None
+        # Well-conditioned eigenvectors (the paper's and the 10-storey loops): the diagonal formula
+        # ``(WᵀQW)_ij / (1 - λiλj)`` in the eigenvector basis, residual-checked, is exact to a few
+        # ulps where the Schur recursion accumulates rounding over its columns (J's finite
+        # differences at the robust design need J to about 1e-13). Otherwise, or when a residual
+        # is poor, the Schur recursion.
+        lam, W = np.linalg.eig(Ab)
+        self._eig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        if np.all(np.isfinite(lam)) and np.linalg.cond(W) < 1e8:
+            self._eig = (W, np.linalg.inv(W), 1.0 - np.outer(lam, lam))
+        self.eigenvalues = lam if self._eig is not None else np.diag(self._schur_form()[0]).copy()
+
+    def _schur_form(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T, U) of ``Ab = U T Uᴴ``, made on first use. Real Schur then its complex form: the
+        same T as a complex Schur, at about half its cost."""
+        if self._schur is None:
+            self._schur = rsf2csf(*schur(self.Ab, output="real"))
+        return self._schur
+
+    @property
+    def T(self) -> np.ndarray:
+        return self._schur_form()[0]
+
+    @property
+    def U(self) -> np.ndarray:
+        return self._schur_form()[1]
+
+    def _eig_solve(self, Cb: np.ndarray, adjoint: bool) -> np.ndarray | None:
+        """The eigenvector-basis solution of the balanced stack Cb, or None (no good basis, or a
+        residual above 1e-9 of its right-hand side)."""
+        if self._eig is None:
+            return None
+        W, Winv, den = self._eig
+        Ab = self.Ab
+        if adjoint:
+            Xb = np.real(Winv.T @ ((W.T @ Cb @ W) / den) @ Winv)
+            res = Ab.T @ Xb @ Ab - Xb + Cb
+        else:
+            Xb = np.real(W @ ((Winv @ Cb @ Winv.T) / den) @ W.T)
+            res = Ab @ Xb @ Ab.T - Xb + Cb
+        ok = np.linalg.norm(res, axis=(1, 2)) <= 1e-9 * np.maximum(np.linalg.norm(Cb, axis=(1, 2)), 1e-300)
+        if not np.all(ok):
+            return None
+        return 0.5 * (Xb + np.swapaxes(Xb, -1, -2))
 
     def _to_schur(self, C: np.ndarray) -> np.ndarray:
         return self.U.conj().T @ C @ self.U
@@ -130,7 +173,9 @@ class SchurLoop:
                 return self._last[1].copy()
         stack = C if C.ndim == 3 else C[None]
         Cb = stack / self.d[:, None] / self.d[None, :]
-        Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=False))
+        Xb = self._eig_solve(Cb, adjoint=False)
+        if Xb is None:
+            Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=False))
         X = self.d[:, None] * Xb * self.d[None, :]
         if C.ndim == 3:
             return X
@@ -143,7 +188,9 @@ class SchurLoop:
         C = np.asarray(C, dtype=float)
         stack = C if C.ndim == 3 else C[None]
         Cb = self.d[:, None] * stack * self.d[None, :]
-        Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=True))
+        Xb = self._eig_solve(Cb, adjoint=True)
+        if Xb is None:
+            Xb = self._from_schur(self._stein(self._to_schur(Cb), adjoint=True))
         X = Xb / self.d[:, None] / self.d[None, :]
         return X if C.ndim == 3 else X[0]
 

@@ -68,7 +68,7 @@ def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[s
              f"{repeats} repeats")
     print_fn(f"  {'states':>6} {'storeys':>7} {'evaluation':>12} {'bilinear':>12} {'ratio':>7}")
     for target in targets:
-        storeys = max(1, round((target - probe) / 2) + 1)
+        storeys = max(2, math.ceil((target - probe) / 2) + 1)  # the first frame of >= target states
         spec = _frame(storeys)
         problem = design_problem(spec)
         G = spec.complete_model().phase_gain_matrix(NEUTRAL_GAINS)
