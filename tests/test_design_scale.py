@@ -186,3 +186,32 @@ def test_every_evaluation_of_j_reports_under_the_enclosing_stage(repo_root):
     (line,) = out.getvalue().splitlines()
     assert line.startswith(f"pcatmd design: decentralised search: evaluation {problem.n_evaluations}, J = ")
     assert float(line.split("J = ")[1].split()[0]) == pytest.approx(ev.J, rel=1e-7)
+
+
+def test_schur_recursion_solves_a_defective_loop_the_eigenvectors_cannot():
+    # A Jordan block (eigenvectors parallel, cond(W) ~ inf) as in a tall building's near-defective
+    # loop: the eigenvector formula is refused and the Schur recursion gives the exact solution.
+    rng = np.random.default_rng(2)
+    n = 12
+    J = 0.9 * np.eye(n) + 0.1 * np.eye(n, k=1)
+    Qr = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    A = Qr @ J @ Qr.T
+    C = np.eye(n)
+    loop = SchurLoop(A)
+    assert loop._eig is None
+    for X, Xd in ((loop.solve(C), solve_discrete_lyapunov(A, C, method="direct")),
+                  (loop.solve_adjoint(C), solve_discrete_lyapunov(A.T, C, method="direct"))):
+        assert np.linalg.norm(X - Xd) < 1e-9 * np.linalg.norm(Xd)
+
+
+def test_schur_recursion_and_eigenvector_formula_agree_on_the_tall_loop(repo_root):
+    specimen = load_specimen(repo_root / "config" / "uniform_30storey.yaml")
+    model = specimen.complete_model()
+    Acl = model.closed_loop(NEUTRAL_GAINS)
+    Q = model.E @ model.E.T
+    forced = SchurLoop(Acl)
+    forced._eig = None  # the Schur recursion whatever the eigenvectors
+    X = forced.solve(Q)
+    assert np.linalg.norm(Acl @ X @ Acl.T - X + Q) < 1e-10 * max(np.linalg.norm(Q), np.linalg.norm(X))
+    Y = SchurLoop(Acl).solve(Q)
+    assert np.linalg.norm(X - Y) < 1e-9 * np.linalg.norm(Y)
