@@ -106,6 +106,9 @@ def test_design_benchmark_json_has_the_scaling_table_designs_and_campaign(capfd,
     assert [r["states"] for r in rows] == sorted(r["states"] for r in rows) and rows[0]["states"] >= 16
     assert math.isfinite(part["scaling"]["exponent"]) and math.isfinite(part["scaling"]["baseline_exponent"])
     assert part["plot"] and (tmp_path / "design_scaling.png").stat().st_size > 0
-    paths = _check_comparisons(part, len(rows) + 2)
+    paths = _check_comparisons(part, 2)  # the design and the campaign (the rows are a list)
     assert any("designs.nominal_30_storey" in p for p in paths)
+    for row in rows:
+        _check_comparisons({"row": row, "machine_before": part["machine_before"],
+                            "machine_after": part["machine_after"]}, 1)
     assert part["campaign"]["workers"] >= 2
