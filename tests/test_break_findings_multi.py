@@ -306,9 +306,10 @@ def test_a_misspelt_atmd_name_in_the_list_names_both_spellings(tmp_path):
         "one of the two is misspelt)")
 
 
-def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, capsys):
+def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, capsys, tmp_path):
     """`simulate --config` with 10 ATMDs (one per floor) sat more than 5 minutes in the
     decentralised design without a line; now the command says what it is doing first."""
+    monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))  # designs, not reads it back
     from pcatmd_control.errors import PcatmdError
     from pcatmd_control.multi_specimen import load_multi_specimen
     from pcatmd_sim.cli.simulate_multi import resolve_multi_gains
