@@ -113,3 +113,19 @@ def test_delay_benchmark_json_has_rl2_ratios_against_the_design_without_the_dela
     assert dm["robust default"]["samples"] >= 2 > dm["no delay margin (baseline)"]["samples"]
     for key in ("machine_before", "machine_after"):
         assert len(part[key]["loadavg_1_5_15"]) == 3
+
+
+def test_design_benchmark_json_has_the_scaling_table_designs_and_campaign(capfd, tmp_path) -> None:
+    assert main(["benchmark", "design", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capfd.readouterr().out)
+    part = out["design"]
+    rows = part["scaling"]["rows"]
+    assert [r["states"] for r in rows] == sorted(r["states"] for r in rows) and rows[0]["states"] >= 16
+    assert math.isfinite(part["scaling"]["exponent"]) and math.isfinite(part["scaling"]["baseline_exponent"])
+    assert part["plot"] and (tmp_path / "design_scaling.png").stat().st_size > 0
+    paths = _check_comparisons(part, 2)  # the design and the campaign (the rows are a list)
+    assert any("designs.nominal_30_storey" in p for p in paths)
+    for row in rows:
+        _check_comparisons({"row": row, "machine_before": part["machine_before"],
+                            "machine_after": part["machine_after"]}, 1)
+    assert part["campaign"]["workers"] >= 2

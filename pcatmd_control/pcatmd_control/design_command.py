@@ -31,6 +31,7 @@ from .lqr import matched_lqr
 from .multi_specimen import MultiSpecimen
 from .output_dir import check_output_dir, prepare_output_dir
 from .output_feedback import Margin
+from .progress import stage
 from .robustness import (
     check_models,
     draw_models,
@@ -39,7 +40,7 @@ from .robustness import (
     stability_fractions,
 )
 from .specimen import default_config_path, gains_parameter_file_text, is_paper_specimen, load_specimen
-from .stability import MAX_PCT, StabilityMap, stability_map, stable_ranges
+from .stability import MAX_PCT, StabilityMap, plot_resolution, stability_map, stable_ranges
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -166,6 +167,17 @@ def margin_from_args(args: argparse.Namespace, specimen: Any) -> tuple[Margin, f
 
 
 def run(args: argparse.Namespace) -> int:
+    """The ``design`` command: on one BLAS thread (matrices of tens to a few hundred states,
+    :mod:`pcatmd_control.blas`), with progress lines of the optimisers on stderr
+    (:mod:`pcatmd_control.progress`)."""
+    from .blas import one_blas_thread
+    from .progress import reporting
+
+    with one_blas_thread(), reporting("pcatmd design"):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     if args.check_robustness < 0 or args.check_robustness > 1_000_000:
         raise ConfigError("--check-robustness: expected a number of models in 0..1000000, "
@@ -200,16 +212,21 @@ def run(args: argparse.Namespace) -> int:
     kind = "nominal (unconstrained)" if args.nominal else "robust"
     _progress(f"designing {kind} gains from the {args.start} start ...")
     t = time.perf_counter()
-    design = design_phase_gains(specimen, start, margin, robust=not args.nominal)
+    with stage(f"{kind} design"):
+        design = design_phase_gains(specimen, start, margin, robust=not args.nominal)
     t_design = time.perf_counter() - t
     gains = design.gains
     paper_ok = design.paper_gains_stable
 
     model = specimen.complete_model()
     t = time.perf_counter()
-    ranges = {"designed_gains": stable_ranges(model, gains)}
+    _progress(f"J = {design.cost_J:.8g} after {design.iterations} iterations ({t_design:.1f} s); "
+              "stable ranges, robustness check and stability map ...")
+    n_states = model.A.shape[0]
+    n_curve = plot_resolution(n_states, 241, 61)
+    ranges = {"designed_gains": stable_ranges(model, gains, n_curve)}
     if paper_ok:
-        ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS)
+        ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS, n_curve)
     stack = design.check_set if design.check_set is not None else check_models(specimen)
     robustness = _robustness_section(specimen, design, stack, paper_ok)
     nominal = design.nominal or design
@@ -222,7 +239,8 @@ def run(args: argparse.Namespace) -> int:
     # Wide enough to show the Ga and ga boundaries past every point and the robustness segments.
     Ga_top = 1.4 * max(rs.Ga_scale * gains.Ga, nominal.gains.Ga, PAPER_GAINS.Ga)
     ga_top = 2.0 * max(rs.ga_scale * gains.ga, nominal.gains.ga, PAPER_GAINS.ga)
-    smap = stability_map(model, Ga_top, ga_top)
+    smap = stability_map(model, Ga_top, ga_top, plot_resolution(n_states, 81, 21, 2),
+                         plot_resolution(n_states, 61, 16, 2))
     t_sweep = time.perf_counter() - t
 
     t = time.perf_counter()
