@@ -38,6 +38,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .input_files import read_text
+
 FORMAT = "pcatmd design cache v1"
 SUBDIR = "design-v1"
 OFF_WORDS = ("off", "0", "no", "false")
@@ -164,7 +166,7 @@ def cached(kind: str, key_parts: tuple[Any, ...], compute: Callable[[], T],
     path = directory / f"{kind}-{key[:32]}.json"
     if path.exists():
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
+            doc = json.loads(read_text(path, "design cache file"))  # a ConfigError is a ValueError
             if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("key") != key:
                 raise ValueError("not this entry (format or key differ)")
             return decode(doc["value"]), path

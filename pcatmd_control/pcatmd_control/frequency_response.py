@@ -19,10 +19,12 @@ Cases:
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 from scipy.optimize import minimize_scalar
 
 from .complete_model import PhaseGains
@@ -128,10 +130,21 @@ def frf(case: LoopCase, f_hz: np.ndarray, output: str = "acc") -> np.ndarray:
 
 
 def h2_norm(case: LoopCase, output: str = "acc") -> float:
-    """Discrete H2 norm ground acceleration -> ``output`` (module docstring)."""
+    """Discrete H2 norm ground acceleration -> ``output`` (module docstring); ``inf`` for a loop
+    with a pole on or outside the unit circle (an undamped building: the norm is unbounded, and
+    the Lyapunov solve would return a finite number from a singular system)."""
     C = case.C_disp if output == "disp" else case.C_acc
-    P = solve_discrete_lyapunov(case.A, case.E @ case.E.T, method="direct")
-    return float(np.sqrt(max(C @ P @ C, 0.0)))
+    if float(np.max(np.abs(np.linalg.eigvals(case.A)))) >= 1.0 - 1e-12:
+        return math.inf
+    with warnings.catch_warnings():
+        # Ill-conditioned near the unit circle: scipy's warning (with its file path) is no message
+        # for a user; a result that is not a finite, non-negative variance means unbounded.
+        warnings.simplefilter("ignore", LinAlgWarning)
+        P = solve_discrete_lyapunov(case.A, case.E @ case.E.T, method="direct")
+    var = float(C @ P @ C)
+    if not math.isfinite(var) or var < -1e-12 * max(1.0, abs(var)):
+        return math.inf
+    return float(np.sqrt(max(var, 0.0)))
 
 
 def peak(case: LoopCase, output: str = "acc", f_lo: float = 0.1, f_hi: float = 20.0) -> tuple[float, float]:

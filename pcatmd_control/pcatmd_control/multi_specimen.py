@@ -23,8 +23,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .atmd_config import PREFIX as ATMDS_PREFIX
 from .atmd_config import AtmdEntry, atmd_entries_from_parameters
 from .building import BuildingWithAtmds
@@ -32,7 +30,14 @@ from .complete_model import CompleteModel, PhaseGains
 from .errors import ConfigError
 from .iir_filter import IirFilter
 from .key_hints import closest, did_you_mean
-from .specimen import PREFIX, Specimen, read_parameter_file, specimen_from_parameters
+from .specimen import (
+    PREFIX,
+    Specimen,
+    check_number,
+    check_sampling,
+    read_parameter_file,
+    specimen_from_parameters,
+)
 
 #: Stand-ins for the one-ATMD keys while the one-ATMD loader reads the shared sections; always
 #: valid, and replaced by the list's ATMDs before anything is built.
@@ -139,6 +144,8 @@ def multi_specimen_from_parameters(params: Mapping[str, Any]) -> MultiSpecimen:
     building = base.system.building
     entries = atmd_entries_from_parameters(params, building, base.dt)
     system = BuildingWithAtmds(building, tuple(e.atmd for e in entries))
+    check_sampling(system, base.dt, f"{PREFIX}.building", [f"{ATMDS_PREFIX}.{e.name}" for e in entries],
+                   f"{PREFIX}.sample_time_s")
     return MultiSpecimen(
         name=base.name, system=system, dt=base.dt, filter=entries[0].filter, design=base.design,
         gains=None, entries=entries, atmd_gains=_list_gains(params, [e.name for e in entries]),
@@ -196,10 +203,10 @@ def _list_gains(params: Mapping[str, Any], names: Sequence[str],
             key = f"gains.{n}.{g}"
             if key not in params:
                 raise ConfigError(f"{at}{key}: missing key")
-            v = params[key]
-            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-                raise ConfigError(f"{at}{key}: expected a number, got {v!r}")
-            vals.append(float(v))
+            try:  # as the one-ATMD gains: finite and >= 0 (Eq. 12; (0, 0) is the passive TMD)
+                vals.append(check_number(key, params[key], unit="N·s/m" if g == "Ga" else "s", lo=0.0))
+            except ConfigError as err:
+                raise ConfigError(f"{at}{err}") from None
         out.append(PhaseGains(Ga=vals[0], ga=vals[1]))
     known = {f"gains.{n}.{g}" for n in names for g in ("Ga", "ga")}
     extra = sorted(k for k in params if str(k).startswith("gains.") and k not in known)
@@ -237,8 +244,11 @@ def with_gains(specimen: MultiSpecimen, gains: Sequence[PhaseGains]) -> MultiSpe
 
 def load_atmd_gains(path: str | Path, names: Sequence[str]) -> tuple[PhaseGains, ...]:
     """Gains per ATMD from a parameter file with ``gains: {<name>: {Ga, ga}, ...}``. A file with one
-    ``gains: {Ga, ga}`` pair is accepted for a single ATMD."""
-    params = read_parameter_file(path)
+    ``gains: {Ga, ga}`` pair is accepted for a single ATMD; the ``/**: ros__parameters:`` wrapper
+    may be left out."""
+    params = read_parameter_file(path, "gains file", bare=True)
+    if set(params) == {"Ga", "ga"}:  # just the pair, no gains: key around it
+        params = {"gains.Ga": params["Ga"], "gains.ga": params["ga"]}
     if len(names) == 1 and "gains.Ga" in params and "gains.ga" in params:
         params = {f"gains.{names[0]}.{g}": params[f"gains.{g}"] for g in ("Ga", "ga")}
     out = _list_gains(params, names, str(path))

@@ -27,8 +27,7 @@ from __future__ import annotations
 
 import math
 import os
-import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ from .building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
 from .complete_model import CompleteModel, PhaseGains
 from .errors import ConfigError, PcatmdError
 from .iir_filter import IirFilter
+from .input_files import load_yaml, read_text, yaml_error_line
 from .key_hints import did_you_mean
 from .response_limits import SECTION as LIMITS_SECTION  # issue 11: design.response_limits
 from .response_limits import ResponseLimits, response_limits_from_parameters
@@ -142,59 +142,37 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def read_text_file(path: str | Path, what: str = "config file") -> str:
-    """The UTF-8 text of ``path``; a directory, a missing, unreadable or binary file is one
+    """The UTF-8 text of ``path`` (:func:`pcatmd_control.input_files.read_text`: a regular file,
+    size-capped); a directory, special, missing, unreadable, oversized or binary file is one
     :class:`ConfigError` line naming the file."""
-    p = Path(path)
-    if p.is_dir():
-        raise ConfigError(f"{p}: is a directory, expected a {what} (a ROS 2 parameter .yaml file)")
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such {what}") from None
-    except PermissionError:
-        raise ConfigError(f"{p}: cannot read the {what} (permission denied)") from None
-    except OSError as err:
-        raise ConfigError(f"{p}: cannot read the {what} ({err.strerror or err})") from None
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: not a text file (byte {err.start} is not UTF-8); expected a {what} "
-                          "(a ROS 2 parameter .yaml file)") from None
-
-
-class _RosParamLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, reading plain scalars as ROS 2's parameter parser does where the two
-    differ on numbers: YAML 1.1 (PyYAML) takes ``3e-4``, ``1e5`` and ``1.5e4`` (no dot, or no
-    exponent sign) for strings, rcl_yaml_param_parser (``strtod``) for doubles. A config the
-    nodes accept is then not refused by the commands as "a string" (a quoted "3e-4" stays one)."""
-
-
-_RosParamLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."))
+    return read_text(path, what, hint="a ROS 2 parameter .yaml file")
 
 
 def parse_yaml(text: str) -> Any:
-    """``text`` as YAML, numbers read as ROS 2 reads them (:class:`_RosParamLoader`)."""
-    return yaml.load(text, Loader=_RosParamLoader)
+    """``text`` as YAML, numbers read as ROS 2 reads them, a duplicated key refused
+    (:func:`pcatmd_control.input_files.load_yaml`)."""
+    return load_yaml(text)
 
 
-def read_parameter_file(path: str | Path, what: str = "config file") -> dict[str, Any]:
-    """Flat ROS parameters from a params file (the ``/**`` entry, else the first node entry)."""
+def read_parameter_file(path: str | Path, what: str = "config file", bare: bool = False) -> dict[str, Any]:
+    """Flat ROS parameters from a params file (the ``/**`` entry, else the first node entry).
+
+    ``bare``: a file without the ``<node>: ros__parameters:`` wrapper (``gains: {Ga, ga}`` as
+    written by hand) is read as the parameters themselves -- for gains files, which the commands
+    read, not the nodes."""
     p = Path(path)
     text = read_text_file(p, what)
     try:
         doc = parse_yaml(text)
-    except yaml.YAMLError as err:
-        first = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise ConfigError(f"{p}: not valid YAML ({first})") from None
-    except (ValueError, TypeError, RecursionError, OverflowError) as err:
-        # PyYAML's constructors raise these for a few malformed scalars (dates, huge nesting).
-        raise ConfigError(f"{p}: not valid YAML ({type(err).__name__}: {err})".splitlines()[0]) from None
+    except (yaml.YAMLError, ValueError, TypeError, RecursionError, OverflowError) as err:
+        # PyYAML's constructors raise the non-YAMLError ones for a few malformed scalars (dates,
+        # huge nesting).
+        raise ConfigError(f"{p}: not valid YAML ({yaml_error_line(err)})") from None
     if not isinstance(doc, Mapping) or not doc:
         raise ConfigError(f"{p}: expected a ROS 2 parameter file '<node>: ros__parameters: ...'")
     entry = doc.get("/**", next(iter(doc.values())))
+    if bare and not (isinstance(entry, Mapping) and "ros__parameters" in entry):
+        return flatten(doc)
     if not isinstance(entry, Mapping) or "ros__parameters" not in entry:
         raise ConfigError(f"{p}: missing key 'ros__parameters' under the node entry")
     params = entry["ros__parameters"]
@@ -293,6 +271,13 @@ class ParameterReader:
             if not is_number(item):
                 raise ConfigError(f"{full}: expected a list of numbers, got {_type_word(item)} "
                                   f"{show(item)} in {show(items)}")
+        whole = [v for v in items if isinstance(v, int | np.integer)]
+        if whole and len(whole) < len(items):
+            # rcl_yaml_param_parser types an array by its items and refuses a mix ("Sequence
+            # should be of same type"): the nodes could not start with this file.
+            raise ConfigError(f"{full}: mixes whole numbers and decimals in {show(items)}; a ROS 2 "
+                              f"parameter array holds one type: write {show(whole[0])}.0 for "
+                              f"{show(whole[0])}")
         out = tuple(float(v) for v in items)
         allowed = None if count is None else sorted(set(count))
         if allowed is not None and len(out) not in allowed:
@@ -530,26 +515,50 @@ def parse_gains(params: Mapping[str, Any], where: str = "") -> PhaseGains | None
     return PhaseGains(Ga=Ga, ga=ga)
 
 
-def _check_sampling(r: ParameterReader, system: BuildingWithAtmds, dt: float) -> None:
-    """Every mode of building + ATMD must lie below the Nyquist frequency 1/(2Δt): a model whose
-    dynamics the sampling cannot represent is a typo (a stiffness 1e6 too large, a mass in g)."""
+def check_sampling(system: BuildingWithAtmds, dt: float, building_key: str, atmd_keys: Sequence[str],
+                   dt_key: str) -> None:
+    """Every mode of building + ATMDs must lie below the Nyquist frequency 1/(2Δt): a model whose
+    dynamics the sampling cannot represent is a typo (a stiffness 1e6 too large, a mass in g).
+
+    The message names the key whose mode it is: the building's storey stiffness when the bare
+    building already has a mode above Nyquist, else the ATMD whose degree of freedom carries most
+    of the highest mode (``atmd_keys[i]`` is the key prefix of ATMD i, e.g. ``specimen.atmd``)."""
     # numpy's Cholesky-reduced eigh, not scipy.linalg.eigh: every node loads its specimen at start,
     # and importing scipy.linalg would cost it ~0.2 s and ~15 MB (issue 12; linalg.py).
     from .linalg import eigh_generalized
 
+    nyquist = 0.5 / dt
     try:
         M, _, K = system.matrices()
-        w2, _ = eigh_generalized(K, M)
+        w2, modes = eigh_generalized(K, M)
     except (np.linalg.LinAlgError, ValueError) as err:
-        raise ConfigError(f"{r.full('building')}: the mass and stiffness matrices give no modes "
+        raise ConfigError(f"{building_key}: the mass and stiffness matrices give no modes "
                           f"({err})") from None
-    f_max = float(np.sqrt(max(float(np.max(w2)), 0.0)) / (2 * math.pi))
-    nyquist = 0.5 / dt
-    if not (math.isfinite(f_max) and f_max < nyquist):
-        raise ConfigError(
-            f"{r.full('building.storey_stiffness_n_per_m')}: with these masses the highest natural "
-            f"frequency is {f_max:.4g} Hz, above the Nyquist frequency {nyquist:.4g} Hz of "
-            f"{r.full('sample_time_s')} = {show(dt)} (check the stiffness and mass units)")
+    top = int(np.argmax(w2))
+    f_max = float(np.sqrt(max(float(w2[top]), 0.0)) / (2 * math.pi))
+    if math.isfinite(f_max) and f_max < nyquist:
+        return
+    b = system.building
+    try:
+        wb, _ = eigh_generalized(b.stiffness_matrix(), b.mass_matrix())
+        f_bare = float(np.sqrt(max(float(np.max(wb)), 0.0)) / (2 * math.pi))
+    except (np.linalg.LinAlgError, ValueError):
+        f_bare = math.inf
+    tail = (f"above the Nyquist frequency {nyquist:.4g} Hz of {dt_key} = {show(dt)} "
+            "(check the stiffness and mass units)")
+    if not (math.isfinite(f_bare) and f_bare < nyquist):
+        raise ConfigError(f"{building_key}.storey_stiffness_n_per_m: with these masses the building's "
+                          f"highest natural frequency is {f_bare:.4g} Hz, {tail}")
+    # The ATMD DOFs come first (BuildingWithAtmds.matrices): the one moving most in the top mode.
+    na = system.n_atmds
+    shape = np.abs(np.asarray(modes)[:na, top]) if na else np.zeros(0)
+    i = int(np.argmax(shape)) if na else 0
+    a = system.atmds[i]
+    f_alone = math.sqrt(a.stiffness / a.slider_mass) / (2 * math.pi) if a.slider_mass > 0 else math.inf
+    raise ConfigError(
+        f"{atmd_keys[i]}.stiffness_n_per_m: the ATMD's mode (kd = {show(a.stiffness)} N/m on "
+        f"md = {show(a.slider_mass)} kg, about {f_alone:.4g} Hz on a fixed floor) puts the highest "
+        f"natural frequency of building + ATMD at {f_max:.4g} Hz, {tail}")
 
 
 def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
@@ -568,7 +577,7 @@ def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
     atmd = _parse_atmd(r, building.n_floors)
     limits = _parse_limits(r)
     system = BuildingWithAtmds(building, (atmd,))
-    _check_sampling(r, system, dt)
+    check_sampling(system, dt, r.full("building"), [r.full("atmd")], r.full("sample_time_s"))
     filt = _parse_filter(r, building, dt)
     design = _parse_design(r)
     gains = parse_gains(params)
@@ -615,8 +624,11 @@ def default_config_path() -> Path:
 
 def load_gains(path: str | Path) -> PhaseGains:
     """Gains from a parameter file with ``gains: {Ga: ..., ga: ...}`` (what ``pcatmd design``
-    writes, and what ``config/paper_specimen.yaml`` carries)."""
-    params = read_parameter_file(path, "gains file")
+    writes, and what ``config/paper_specimen.yaml`` carries), or a file holding just that
+    ``gains:`` block, without the ``/**: ros__parameters:`` wrapper."""
+    params = read_parameter_file(path, "gains file", bare=True)
+    if set(params) == {"Ga", "ga"}:  # just the pair, no gains: key around it
+        params = {"gains.Ga": params["Ga"], "gains.ga": params["ga"]}
     gains = parse_gains(params, str(path))
     if gains is None:
         raise ConfigError(f"{path}: gains.Ga: missing key (a gains file holds gains: {{Ga: ..., ga: ...}})")

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 from pcatmd_control.errors import PcatmdError
+from pcatmd_control.input_files import BINARY_CAP_BYTES, check_regular_file, read_capped_bytes, read_yaml
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 
@@ -110,6 +111,11 @@ def load_bag(path: str | Path) -> Bag:
     if not path.is_dir():
         raise BagError(f"{path}: not a bag directory")
     mcaps, dbs = sorted(path.glob("*.mcap")), sorted(path.glob("*.db3"))
+    for storage_file in (*mcaps, *dbs):  # a FIFO or device here would block or fill memory
+        try:
+            check_regular_file(storage_file, "bag storage file", BINARY_CAP_BYTES)
+        except PcatmdError as err:
+            raise BagError(str(err)) from None
     if (path / "metadata.yaml").is_file():
         expected = _expected_counts(path)
         try:
@@ -150,9 +156,7 @@ def _why(err: Exception) -> str:
 def _expected_counts(path: Path) -> dict[str, int] | None:
     """Messages per topic as metadata.yaml records them (None if it cannot be read)."""
     try:
-        import yaml
-
-        info = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        info = read_yaml(path / "metadata.yaml", "bag metadata file")
         topics = info["rosbag2_bagfile_information"]["topics_with_message_count"]
         return {t["topic_metadata"]["name"]: int(t["message_count"]) for t in topics}
     except Exception:  # a damaged metadata.yaml is reported by the reader itself
@@ -193,6 +197,12 @@ def _check_counts(bag: Bag, mcaps: list[Path], dbs: list[Path]) -> None:
 def _load_finished(path: Path) -> Bag:
     # rosbags reading damaged bytes can raise nearly anything (OverflowError from a garbage length,
     # IndexError, UnicodeDecodeError, ...): every one of them means the same, an unreadable bag.
+    # metadata.yaml is read first by the shared reader (regular file, size cap, a key given twice
+    # refused), which rosbags' own YAML reading does not check.
+    try:
+        read_yaml(path / "metadata.yaml", "bag metadata file")
+    except PcatmdError as err:
+        raise BagError(f"{path}: unreadable bag ({_why(err)})") from None
     try:
         reader = Reader(path)
         reader.open()
@@ -243,7 +253,10 @@ def _recover_mcap(path: Path, file: Path) -> Bag:
 
 
 def _scan_mcap(path: Path, file: Path) -> Bag:
-    data = memoryview(file.read_bytes())
+    try:
+        data = memoryview(read_capped_bytes(file, "bag storage file", BINARY_CAP_BYTES))
+    except PcatmdError as err:
+        raise BagError(str(err)) from None
     if len(data) < 8 or bytes(data[:8]) != MCAP_MAGIC:
         raise BagError(f"{path}: {file.name} is not an mcap file (bad magic)" if len(data) else
                        f"{path}: bag is empty ({file.name} has no data)")

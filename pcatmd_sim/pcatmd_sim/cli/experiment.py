@@ -190,8 +190,10 @@ def run(args: argparse.Namespace) -> int:
     if te is not None:
         extra["velocity_tracking_error_max_m_per_s"] = te
     bags = [r["bag"] for r in results.values() if r["bag"]]
-    if not bags:
-        return _report_without_bags(args, specimen, gm, results, extra)
+    if not bags or list(results) == ["uncontrolled"]:
+        # Uncontrolled alone: `analyze` pairs each controlled run with it and finds none, so the
+        # table is the plant's measured histories (peaks, no reduction ratios), with the bag named.
+        return _report_without_bags(args, specimen, gm, results, extra, bags)
     # The table a user keeps is the one computed from the bags alone (what `pcatmd analyze`
     # prints for a real table's bags too), followed by the bag and plot paths; --json is the
     # same analysis as JSON, so the two never disagree.
@@ -413,8 +415,10 @@ def fallback_lines(meta: dict[str, Any]) -> list[str]:
     return out
 
 
-def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, results: dict, extra: dict) -> int:
-    """No recorder in this build: the plant's measured histories are all there is."""
+def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, results: dict, extra: dict,
+                         bags: list[str] | None = None) -> int:
+    """The plant's measured histories: all there is without a recorder in this build, and the
+    table of an uncontrolled-only experiment (``bags`` its bag: no controlled run to pair with)."""
     from pcatmd_sim.plant.metrics import reference_floor
     from pcatmd_sim.plant.table5 import assess, format_table, record_json
 
@@ -427,7 +431,11 @@ def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, resul
         print(json.dumps([record_json(gm, metrics, extra, assessment)], indent=2, default=_json_default))
         return 0
     print(format_table([(gm, metrics)], [assessment], source="plant_node's measured histories"))
-    print("bags: none (pcatmd_sim.nodes.bag_recorder_node not in this build)")
+    if bags:
+        print(f"bags: {', '.join(bags)} (uncontrolled only: no controlled run to reduce, so no RL; "
+              "`pcatmd analyze` compares it with a controlled run of the same experiment)")
+    else:
+        print("bags: none (pcatmd_sim.nodes.bag_recorder_node not in this build)")
     return 0
 
 

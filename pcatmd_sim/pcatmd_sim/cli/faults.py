@@ -29,14 +29,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pcatmd_sim.experiment.faults import check_one_atmd_config, format_table, run_fault_table
+    from pcatmd_control.errors import PcatmdError
 
-    check_one_atmd_config(args.config)  # before the temporary directory is made
+    from pcatmd_sim.experiment.faults import (
+        MULTI_CONFIG,
+        ROWS,
+        check_one_atmd_config,
+        format_table,
+        run_fault_table,
+    )
+
+    # Every option is checked before the temporary directory is made (a refused call leaves none).
+    check_one_atmd_config(args.config)
+    only = [k.strip() for k in args.only.split(",") if k.strip()] if args.only is not None else None
+    if only is not None:
+        bad = sorted(set(only) - set(ROWS))
+        if bad or not only:
+            raise PcatmdError(f"--only: unknown fault {', '.join(bad) or repr(args.only)} "
+                              f"(a comma-separated subset of {', '.join(ROWS)})")
+    if args.config and only is not None and set(only) == {"atmd_controller_sigkill"}:
+        raise PcatmdError(f"--config: the atmd_controller_sigkill row always runs the bundled several-ATMD "
+                          f"config config/{MULTI_CONFIG}; --config applies to the other rows only")
+    if args.config and (only is None or "atmd_controller_sigkill" in only):
+        print(f"pcatmd faults: note: the atmd_controller_sigkill row runs config/{MULTI_CONFIG}, not "
+              f"{args.config}", file=sys.stderr)
+    made = not args.out
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="pcatmd_faults_"))
-    only = [k.strip() for k in args.only.split(",") if k.strip()] if args.only else None
     t0 = time.monotonic()
-    rows = run_fault_table(out, config=args.config, mode=args.launch, only=only,
-                           log=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    try:
+        rows = run_fault_table(out, config=args.config, mode=args.launch, only=only,
+                               log=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    except BaseException:
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
     if args.json:
         print(json.dumps([r.as_json() for r in rows], indent=2))
     else:

@@ -71,6 +71,14 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    """The parser of subcommand ``name`` (the top parser if there is none)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and name in action.choices:
+            return action.choices[name]
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     prepare_environment()
@@ -81,7 +89,11 @@ def main(argv: list[str] | None = None) -> int:
         # raises the count again for a large building.
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # An option the subcommand does not know is its error, pointing at its own --help (the top
+        # parser would say "see pcatmd --help", which lists no subcommand's options).
+        subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
     func = getattr(args, "func", None)
     if func is None:
         parser.error(f"'{args.command}' is not available in this build")

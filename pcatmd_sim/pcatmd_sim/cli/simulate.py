@@ -52,6 +52,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plots = p.add_mutually_exclusive_group()
     plots.add_argument("--plots", action="store_true", help="write PNG plots (off unless asked or --out)")
     plots.add_argument("--no-plots", action="store_true", help="no PNG plots, even with --out")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="simulate only the first S seconds of each record (s, > 0; 0 = the whole record, "
+                        "the default); a shorter run is flagged as not comparable with Table 5, as in "
+                        "`pcatmd experiment --duration`")
     p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
     p.add_argument("--per-floor", action="store_true",
                    help="every floor and every ATMD in the output (always so for a config with several "
@@ -93,6 +97,9 @@ def check_run_options(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_run_options(args)
+    if not (math.isfinite(args.duration) and args.duration >= 0):
+        raise PcatmdError(f"--duration: must be a number of seconds >= 0 (0 = the whole record), "
+                          f"got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     if isinstance(specimen, MultiSpecimen) or args.per_floor:
@@ -122,10 +129,29 @@ def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     return [(c.key, c.pga_gal) for c in PAPER_CASES]
 
 
+def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:
+    """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
+    first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
+    plays it."""
+    from dataclasses import replace
+
+    out = []
+    for name, pga in record_names(args):
+        gm = load_input(specimen, name, pga)
+        record_s = gm.accel.size * specimen.dt
+        if args.duration:
+            played = min(gm.accel.size, max(2, round(args.duration / specimen.dt)))
+            gm = replace(gm, accel=gm.accel[:played])
+        out.append((gm, record_s))
+    return out
+
+
 def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     names = record_names(args)
     # Every input is checked (records found, PGAs valid, gains file read) before any long work.
-    records = [load_input(specimen, name, pga) for name, pga in names]
+    loaded = load_records(args, specimen)
+    records = [gm for gm, _ in loaded]
+    record_s = {id(gm): s for gm, s in loaded}
     gains, gains_src = resolve_gains(specimen, args.gains, config)
     check_stable(specimen, gains)
     K, lqr_src = resolve_lqr(specimen, gains, (str(config.resolve()), config.stat().st_mtime, gains))
@@ -149,8 +175,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     for gm in records:
         name = gm.name
         res, metrics = simulate_record(specimen, gm, gains, K, seed, args.noise_std, args.force_limit)
-        duration = gm.accel.size * specimen.dt
-        assessment = assess(metrics, specimen.limits, duration, duration, floor)
+        assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor)
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses

@@ -34,7 +34,6 @@ from pcatmd_sim.plant.multi_offline import (
     multi_noise,
     simulate_multi_all,
 )
-from pcatmd_sim.plant.run_inputs import load_input
 from pcatmd_sim.plant.table5 import FORCE_DOC
 
 
@@ -107,12 +106,17 @@ def run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> int
 
 def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     from pcatmd_sim.cli.options import check_output_dir
-    from pcatmd_sim.cli.simulate import record_names
+    from pcatmd_sim.cli.simulate import load_records
 
     if args.out or getattr(args, "plots", False):  # before any work, as the one-ATMD command
         check_output_dir(args.out or Path("out") / "simulate")
     ms = as_multi(specimen)
-    records = [load_input(ms, name, pga) for name, pga in record_names(args)]
+    loaded = load_records(args, ms)
+    records = [gm for gm, _ in loaded]
+    for gm, record_s in loaded:
+        if gm.accel.size * ms.dt < record_s:
+            print(f"pcatmd simulate: warning: {gm.name}: played {gm.accel.size * ms.dt:.3f} s of "
+                  f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
     gains, gains_src = resolve_multi_gains(ms, args.gains)
     check_multi_stable(ms, gains)
     K, lqr_src = resolve_centralised_lqr(

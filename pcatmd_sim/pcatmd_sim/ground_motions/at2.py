@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pcatmd_control.errors import PcatmdError
+from pcatmd_control.input_files import read_text
 
 from .records import G, RecordError
 
@@ -92,10 +94,10 @@ def read_at2(path: str | Path) -> At2Record:
     """
     path = Path(path)
     name = path.name
-    try:
-        text = path.read_text(encoding="latin-1")
-    except OSError as err:
-        raise RecordError(f"{path}: cannot read AT2 file ({err.strerror or err})") from None
+    try:  # the shared reader: a regular file only, size-capped (a FIFO would block, /dev/zero fill memory)
+        text = read_text(path, "AT2 file", encoding="latin-1")
+    except PcatmdError as err:
+        raise RecordError(str(err)) from None
     lines = text.splitlines()
     if len(lines) < 4:
         raise RecordError(f"{name}: not a PEER AT2 file (fewer than 4 header lines)")

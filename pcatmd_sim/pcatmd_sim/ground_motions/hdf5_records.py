@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pcatmd_control.errors import PcatmdError
+from pcatmd_control.input_files import check_regular_file
 
 from .records import G, RecordError
 
@@ -120,6 +122,10 @@ def read_fema(set_name: str, record_id: int, component: str, path: Path | None =
     if component not in ("a", "b"):
         raise RecordError(f"component must be 'a' or 'b', got {component!r}")
     h5py = _h5py()
+    try:
+        check_regular_file(path, "HDF5 record file")
+    except PcatmdError as err:
+        raise RecordError(str(err)) from None
     try:
         h5 = h5py.File(path, "r")
     except OSError as err:

@@ -55,6 +55,8 @@ _FLOAT_PARAMS = {"duration", "S0", "wg", "zg", "wf", "zf", "A", "fp", "gamma", "
                  "amplitude", "taper"}
 _INT_PARAMS = {"seed"}
 _STR_PARAMS = {"envelope", "site", "method"}
+#: A seed is what numpy's SeedSequence takes and a ROS int64 parameter carries: 0 .. 2**63 - 1.
+MAX_SEED = 2**63 - 1
 
 
 def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
@@ -68,11 +70,15 @@ def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
                 params[key] = int(value)
             except ValueError:
                 raise RecordError(f"{spec}: parameter {key}={value!r} is not an integer") from None
+            if not 0 <= params[key] <= MAX_SEED:
+                raise RecordError(f"{spec}: parameter {key}={value} must be a whole number in 0..{MAX_SEED}")
         elif key in _FLOAT_PARAMS:
             try:
                 params[key] = float(value)
             except ValueError:
                 raise RecordError(f"{spec}: parameter {key}={value!r} is not a number") from None
+            if not math.isfinite(params[key]):  # nan/inf would give a record of NaN, or none
+                raise RecordError(f"{spec}: parameter {key}={value!r} must be a finite number")
         elif key in _STR_PARAMS:
             params[key] = value
         else:
@@ -175,6 +181,11 @@ def synthetic_record(
     """
     dt = _positive("dt", dt)
     duration = _positive("duration", duration)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise RecordError(f"synthetic {kind}: seed must be a whole number in 0..{MAX_SEED}, got {seed!r}")
+    for key, value in params.items():
+        if key in _FLOAT_PARAMS and not (isinstance(value, int | float) and math.isfinite(value)):
+            raise RecordError(f"synthetic {kind}: {key} must be a finite number, got {value!r}")
     if duration / dt > MAX_SAMPLES:
         raise RecordError(f"synthetic {kind}: duration {duration:g} s at dt {dt:g} s is {duration / dt:.3g} "
                           f"samples; at most {MAX_SAMPLES:.0e} (an hour at 200 Hz is 7.2e5)")
@@ -205,6 +216,9 @@ def synthetic_record(
                               "Neuenhofer 1992")
     elif kind == "pulse":
         A = float(params.get("A", 0.3))
+        if A == 0:
+            raise RecordError("synthetic pulse: A must not be 0 m/s (a pulse of zero velocity is no "
+                              "ground motion)")
         fp = _positive("fp", params.get("fp", 1.0))
         gamma = float(params.get("gamma", 2.0))
         if not gamma > 1:
@@ -226,7 +240,10 @@ def synthetic_record(
         if method not in ("logarithmic", "linear"):
             raise RecordError(f"synthetic sine_sweep: method must be logarithmic or linear, got {method!r}")
         accel = amp * signal.chirp(t, f0=f0, t1=t[-1], f1=f1, method=method, phi=-90)
-        m = min(round(float(params.get("taper", 0.5)) / dt), n // 2)
+        taper = float(params.get("taper", 0.5))
+        if taper < 0:
+            raise RecordError(f"synthetic sine_sweep: taper must be >= 0 s, got {taper}")
+        m = min(round(taper / dt), n // 2)
         if m > 0:
             ramp = 0.5 * (1 - np.cos(np.pi * np.arange(m) / m))
             accel[:m] *= ramp

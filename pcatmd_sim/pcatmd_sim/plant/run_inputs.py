@@ -30,8 +30,8 @@ def load_input(specimen: Specimen, name: str, pga_gal: float | None) -> Any:
 #: ``--gains`` of simulate and experiment (docs/simulate.md "Which gains run").
 GAINS_HELP = ("gains that run: 'designed' (default: designed for the --config specimen), 'paper' "
               "(Ga 420.7233 N·s/m, ga 0.9026 s), 'config' (the --config file's gains: block, what "
-              "hand-started nodes run) or FILE, a parameter file with gains: {Ga, ga} (what `pcatmd "
-              "design` writes)")
+              "hand-started nodes run) or FILE: a YAML file holding gains: {Ga: N·s/m, ga: s}, bare or "
+              "as a ROS 2 parameter file /**: ros__parameters: gains: ... (what `pcatmd design` writes)")
 
 GAINS_KEYWORDS = ("designed", "paper", "config")
 
