@@ -396,6 +396,13 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
         f"  cost of robustness: J {rb['cost_of_robustness_pct']:+.4f} % against the nominal optimum",
         f"  decided by: {rb['decided_by']}",
     ]
+    w = rb["worst_case_spectral_radius"]
+    if w and w["value"] >= 1.0 - 1e-6:
+        # "met with room" is about the radius asked for; a worst model on the unit circle has none.
+        lines.append(f"  warning: the check set's worst spectral radius is {w['value']:.7f}, on the unit "
+                     "circle: that model is at best marginally stable, with no stability margin (the "
+                     "spectral-radius limit allows it: keep --max-spectral-radius / "
+                     "design.max_spectral_radius below 1)")
     for name, c in zip(("designed", "nominal opt.", "paper gains"), cols, strict=True):
         if c["worst_case_spectral_radius"]:
             lines.append(f"  worst model ({name}): {c['worst_case_spectral_radius']['model']}")
@@ -484,18 +491,26 @@ def _report_text(r: dict[str, Any], table: dict[str, dict[str, float]], b: np.nd
         f"{r['atmd_phase_first_mode_deg']:.1f} deg "
         f"(paper gains: {'unstable' if paper_phase is None else f'{paper_phase:.1f} deg'})",
         "",
-        "ground acceleration -> roof   H2 disp (s²)  H2 abs acc   peak |disp| (Hz)      peak |abs acc| (Hz)",
+        # Per m/s² of ground acceleration: displacement in s² (m per m/s²), acceleration as a ratio.
+        "ground acceleration -> roof   H2 disp (s²)  H2 abs acc   "
+        "peak |disp| s² (at Hz)  peak |abs acc| (at Hz)",
     ]
+    lq = r["lqr"]
+    matched = abs(lq["h2_roof_abs_acc"] - lq["matched_to"]) <= 1e-3 * abs(lq["matched_to"])
     labels = dict(CASE_LABELS, pca=f"PCA-ATMD ({r['design']})", pca_paper_gains="PCA-ATMD (paper gains)")
+    if not matched:
+        labels["lqr"] = "LQR ATMD (not H2-matched)"
     for k, v in table.items():
         lines.append(
             f"  {labels.get(k, k):28s} {v['h2_disp']:.5f}      {v['h2_acc']:.4f}      "
             f"{v['peak_disp']:.4f} ({v['peak_disp_hz']:.3f})    {v['peak_acc']:.3f} ({v['peak_acc_hz']:.3f})"
         )
-    lines += [
-        f"  LQR weight scale q = {r['lqr']['q_scale']:.5g} (H2 of roof abs. acceleration matched to the "
-        "designed PCA-ATMD's)",
-    ]
+    lines.append(
+        f"  LQR weight scale q = {lq['q_scale']:.5g} (H2 of roof abs. acceleration matched to the "
+        "designed PCA-ATMD's)" if matched else
+        f"  warning: LQR weight scale q = {lq['q_scale']:.5g}, the end of its range 1e-6..1e8: the LQR "
+        f"is not H2-matched (H2 of roof abs. acceleration {lq['h2_roof_abs_acc']:.4f} against the "
+        f"PCA-ATMD's {lq['matched_to']:.4f})")
     if "monte_carlo" in r:
         lines += _monte_carlo_lines(r["monte_carlo"])
     lines += [

@@ -90,3 +90,25 @@ def specimen_with_designed_filter(specimen: Specimen,
     for its bare frame's modes (each ATMD gets the same design: one target mode)."""
     design = design_filter_for_building(specimen.system.building, specimen.dt, spec)
     return dataclasses.replace(specimen, filter=design.filter), design
+
+
+def filter_mismatch_note(specimen: Specimen) -> str:
+    """Why the specimen's filter may be the cause of a failed design, or "": the filter (Eqs. 6-7)
+    must pass the mode the ATMD is tuned to (the first), and a given ``filter.sos`` is a filter for
+    one sample time -- at another ``sample_time_s`` the same coefficients pass other frequencies
+    (the paper's filter, written for 200 Hz, peaks at 0.38 Hz at 50 Hz). A first mode more than
+    6 dB below the filter's peak gain is named."""
+    import numpy as np
+
+    f1 = float(specimen.system.building.natural_frequencies_hz()[0])
+    nyq = 0.5 / specimen.dt
+    grid = np.geomspace(min(f1, nyq) / 100, 0.999 * nyq, 2000)
+    mag = np.abs(specimen.filter.frequency_response(np.r_[f1, grid], specimen.dt))
+    peak = float(np.max(mag[1:]))
+    if not (peak > 0 and mag[0] < 0.5 * peak):
+        return ""
+    f_peak = float(grid[int(np.argmax(mag[1:]))])
+    return (f"; the filter passes {f_peak:.3g} Hz most and the first mode ({f1:.4g} Hz) at "
+            f"{100 * mag[0] / peak:.2g} % of that at sample_time_s = {specimen.dt:g} s: a filter.sos "
+            "written for another sample time? Leave specimen.filter out to have one designed for this "
+            "building and sample time (docs/filter_design.md)")

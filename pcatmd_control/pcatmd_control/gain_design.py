@@ -233,7 +233,7 @@ def design_phase_gains(
         rho_nom = model.spectral_radius(model.A + model.B @ lim.G @ model.output_matrix())
         active_nom, iters_nom, t_nom = bool(lim.active), iters_nom + lim.iterations, t_nom + lim.elapsed_s
         states_nom = tuple(lim.constraints)
-    _refuse_bound_solution(G_nom, low, reason_nom)
+    _refuse_bound_solution(G_nom, low, reason_nom, specimen)
     J_paper = float("nan")
     if paper_ok:
         try:
@@ -258,7 +258,7 @@ def design_phase_gains(
                         start_is_optimal=bool(problem.output_limits))
     if not rob.feasible:
         raise DesignError(f"design: {rob.reason}")
-    _refuse_bound_solution(rob.G, low, rob.reason)
+    _refuse_bound_solution(rob.G, low, rob.reason, specimen)
     gains = model.gains_from_matrix(rob.G)
     rho = model.spectral_radius(model.A + model.B @ rob.G @ model.output_matrix())
     return PhaseDesign(
@@ -271,13 +271,18 @@ def design_phase_gains(
     )
 
 
-def _refuse_bound_solution(G: np.ndarray, low: np.ndarray, reason: str) -> None:
+def _refuse_bound_solution(G: np.ndarray, low: np.ndarray, reason: str, specimen: Specimen) -> None:
     free = np.isfinite(low)
     if np.any(G[free] <= 1e-3 * np.max(np.abs(G[free]))) or reason.startswith("bound decided"):
+        from .filter_config import filter_mismatch_note
+
+        # A filter that does not pass the tuned mode is the likelier cause than the damping: name it.
+        note = filter_mismatch_note(specimen)
         raise DesignError(
             "design: J is lowest with a gain at zero on this building (the search ran into Ga > 0, "
             "ga > 0): active control does not lower J here, so there are no positive gains to report "
-            "(check the building's damping ratios and the ATMD's tuning)"
+            + ("(check the building's damping ratios and the ATMD's tuning)" if not note else
+               f"({note.removeprefix('; ')})")
         )
 
 

@@ -554,11 +554,12 @@ def check_sampling(system: BuildingWithAtmds, dt: float, building_key: str, atmd
     shape = np.abs(np.asarray(modes)[:na, top]) if na else np.zeros(0)
     i = int(np.argmax(shape)) if na else 0
     a = system.atmds[i]
-    f_alone = math.sqrt(a.stiffness / a.slider_mass) / (2 * math.pi) if a.slider_mass > 0 else math.inf
+    # On a fixed floor the slider's relative motion carries md + mi (Eq. 2).
+    f_alone = math.sqrt(a.stiffness / (a.slider_mass + a.inertial_mass)) / (2 * math.pi)
     raise ConfigError(
         f"{atmd_keys[i]}.stiffness_n_per_m: the ATMD's mode (kd = {show(a.stiffness)} N/m on "
-        f"md = {show(a.slider_mass)} kg, about {f_alone:.4g} Hz on a fixed floor) puts the highest "
-        f"natural frequency of building + ATMD at {f_max:.4g} Hz, {tail}")
+        f"md + mi = {show(a.slider_mass + a.inertial_mass)} kg, {f_alone:.4g} Hz on a fixed floor) puts "
+        f"the highest natural frequency of building + ATMD at {f_max:.4g} Hz, {tail}")
 
 
 def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
