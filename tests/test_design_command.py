@@ -231,3 +231,16 @@ def test_design_filter_with_a_list_form_config_is_one_line(tmp_path, repo_root, 
     err = capsys.readouterr().err
     assert "--design-filter: a config that lists its ATMDs designs each ATMD's filter" in err
     assert "Traceback" not in err
+
+
+def test_the_h2_norm_of_an_undamped_loop_is_inf_and_no_scipy_warning_leaks(paper_config, tmp_path):
+    import warnings
+
+    from pcatmd_control.frequency_response import h2_norm, uncontrolled_case
+
+    undamped = tmp_path / "undamped.yaml"
+    undamped.write_text(paper_config.read_text().replace("[0.003, 0.003, 0.003]", "[0.0, 0.0, 0.0]", 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a LinAlgWarning would be printed with scipy's file path
+        assert h2_norm(uncontrolled_case(load_specimen(undamped)), "disp") == math.inf
+        assert math.isfinite(h2_norm(uncontrolled_case(load_specimen(paper_config)), "disp"))

@@ -189,3 +189,17 @@ def test_the_markdown_table_prints_every_cell_and_says_what_was_not_detected():
     assert lines[2] == "| NaN sample | 0.5 ms | filter_node | rejected | 0 | yes |"
     assert lines[3] == "| filter SIGKILL | 0.25 s | plant | passive | 1974 | yes |"
     assert lines[4] == "| second set | not detected | nothing | NOT refused | ? | no (x) |"
+
+
+def test_a_refused_faults_call_leaves_no_directory_and_says_what_config_applies_to(tmp_path, monkeypatch):
+    import tempfile
+
+    from conftest import run_pcatmd
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    rc, _, err = run_pcatmd("faults", "--only", "no_such_fault")
+    assert rc == 2 and "--only: unknown fault no_such_fault" in err
+    rc, _, err = run_pcatmd("faults", "--only", "atmd_controller_sigkill", "--config",
+                            str(REPO / "config" / "paper_specimen.yaml"))
+    assert rc == 2 and "--config: the atmd_controller_sigkill row always runs" in err
+    assert list(tmp_path.iterdir()) == []  # no empty pcatmd_faults_* left behind

@@ -74,3 +74,15 @@ def test_specimen_with_designed_filter_replaces_only_the_filter(specimen):
     assert s.filter is d.filter and s.system is specimen.system and s.dt == specimen.dt
     assert s.gains == specimen.gains and s.design == specimen.design
     assert d.ok and d.mode_phase_deg[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_filter_for_another_sample_time_is_named_when_the_design_fails(paper_config, tmp_path):
+    from pcatmd_control.filter_config import filter_mismatch_note
+
+    assert filter_mismatch_note(load_specimen(paper_config)) == ""  # the paper's filter peaks at mode 1
+    # The same coefficients at 50 Hz pass 0.38 Hz most: the first mode (1.43 Hz) gets 6.6 % of that.
+    slow = tmp_path / "slow.yaml"
+    slow.write_text(paper_config.read_text().replace("sample_time_s: 0.005", "sample_time_s: 0.02", 1))
+    note = filter_mismatch_note(load_specimen(slow))
+    assert "the filter passes 0.381 Hz most and the first mode (1.429 Hz) at 6.6 % of that" in note
+    assert "sample_time_s = 0.02 s" in note and "Leave specimen.filter out" in note

@@ -105,7 +105,7 @@ def test_non_positive_or_missing_dt_is_refused(tmp_path, line4):
 
 
 def test_missing_file_and_bad_units_are_one_line(tmp_path):
-    with pytest.raises(PcatmdError, match="cannot read"):
+    with pytest.raises(PcatmdError, match="absent.AT2: no such AT2 file"):
         read_at2(tmp_path / "absent.AT2")
     path = tmp_path / "units.AT2"
     path.write_text(HEADER.replace("UNITS OF G", "UNITS OF FURLONGS") + "NPTS= 2, DT= .01\n1 2\n")
@@ -431,3 +431,22 @@ def test_ground_motion_refuses_nan_and_bad_dt():
             GroundMotion("x", np.zeros(3), dt)
     with pytest.raises(PcatmdError, match="pga"):
         load_record("el_centro", pga_gal=-65)
+
+
+def test_synthetic_seed_and_parameters_at_their_edges_are_one_line():
+    from pcatmd_sim.ground_motions.synthetic import MAX_SEED, parse_synthetic_spec
+
+    # numpy's SeedSequence would raise "expected non-negative integer" from deep inside.
+    for spec, word in [("synthetic:kanai_tajimi?seed=-1", "seed=-1"),
+                       (f"synthetic:kanai_tajimi?seed={MAX_SEED + 1}", "seed="),
+                       ("synthetic:pulse?A=nan", "A='nan'"), ("synthetic:pulse?t0=inf", "t0='inf'"),
+                       ("synthetic:sine_sweep?taper=nan", "taper='nan'")]:
+        with pytest.raises(PcatmdError, match="must be") as info:
+            kind, params = parse_synthetic_spec(spec)
+            synthetic_record(kind, **params)
+        assert word in str(info.value), (spec, str(info.value))
+    with pytest.raises(PcatmdError, match="taper must be >= 0"):
+        synthetic_record("sine_sweep", duration=2.0, taper=-1.0)
+    with pytest.raises(PcatmdError, match="A must not be 0"):
+        synthetic_record("pulse", duration=2.0, A=0.0)
+    assert synthetic_record("kanai_tajimi", duration=2.0, seed=MAX_SEED).accel.size == 401

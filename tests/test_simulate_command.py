@@ -98,3 +98,21 @@ def test_bad_input_is_one_line_exit_2(capsys, args, needle) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) >= 1 and needle in err[-1] and "Traceback" not in "\n".join(err)
     assert err[-1].startswith("pcatmd simulate: error:")
+
+
+def test_duration_simulates_the_first_seconds_and_says_so(capsys) -> None:
+    out = _json_run(capsys, "--record", "el_centro", "--gains", "paper", "--no-noise", "--duration", "3")
+    rec = out[0]
+    assert rec["played_duration_s"] == pytest.approx(3.0, abs=0.006)
+    assert rec["record_duration_s"] > 50
+    assert any("not comparable with the paper's Table 5" in w for w in rec["warnings"])
+    assert main(["simulate", "--duration", "-1"]) == 2
+    assert "--duration: must be a number of seconds >= 0" in capsys.readouterr().err
+
+
+def test_an_unknown_option_points_at_the_subcommands_help(capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "--bogus", "1"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "pcatmd simulate: error: unrecognized arguments: --bogus 1 (see pcatmd simulate --help)"

@@ -120,3 +120,41 @@ def test_a_misspelt_gains_key_is_named_not_ignored(paper_config: Path, tmp_path:
     cfg.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=named):
         load_specimen(cfg)
+
+
+def _paper_text_with(paper_config: Path, tmp_path: Path, old: str, new: str, name: str) -> Path:
+    text = paper_config.read_text()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_nyquist_check_names_the_key_whose_mode_is_too_high(paper_config, tmp_path):
+    # The ATMD's own mode above Nyquist is the ATMD's stiffness, not the building's.
+    stiff_atmd = _paper_text_with(paper_config, tmp_path, "stiffness_n_per_m: 413.865",
+                                  "stiffness_n_per_m: 1.0e7", "atmd.yaml")
+    with pytest.raises(ConfigError) as info:
+        load_specimen(stiff_atmd)
+    msg = str(info.value)
+    assert msg.startswith(f"{stiff_atmd}: specimen.atmd.stiffness_n_per_m: the ATMD's mode"), msg
+    assert "above the Nyquist frequency 100 Hz" in msg and "storey_stiffness" not in msg
+    stiff_frame = _paper_text_with(paper_config, tmp_path, "[24231.9, 7013.6, 7455.8]",
+                                   "[24231.9e6, 7013.6, 7455.8]", "frame.yaml")
+    want = r"specimen\.building\.storey_stiffness_n_per_m: .*building's highest"
+    with pytest.raises(ConfigError, match=want):
+        load_specimen(stiff_frame)
+
+
+def test_an_array_mixing_whole_numbers_and_decimals_is_refused(paper_config, tmp_path):
+    # rcl_yaml_param_parser refuses it ("Sequence should be of same type"): experiment's nodes
+    # could not start with the file, so the commands refuse it too, with the fix.
+    masses = "[16.97, 12.95, 33.93]"
+    mixed = _paper_text_with(paper_config, tmp_path, masses, "[17, 12.95, 34]", "mixed.yaml")
+    with pytest.raises(ConfigError) as info:
+        load_specimen(mixed)
+    assert str(info.value) == (f"{mixed}: specimen.building.floor_masses_kg: mixes whole numbers and "
+                               "decimals in [17, 12.95, 34]; a ROS 2 parameter array holds one type: "
+                               "write 17.0 for 17")
+    floats = _paper_text_with(paper_config, tmp_path, masses, "[17.0, 12.95, 34.0]", "f.yaml")
+    assert load_specimen(floats).system.building.floor_masses[0] == 17.0
