@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 
-from pcatmd_sim.cli.options import check_output_dir
+from pcatmd_sim.cli.options import check_output_dir, shown_path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -85,10 +85,16 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
                 print(f"  warning ({ev.record}): {w}", file=stream)
             if ev.experiment_id:
                 print(f"  experiment ({ev.record}): {ev.experiment_id}", file=stream)
-            bags = ", ".join(f"{c}={r.path}" for c, r in ev.runs.items())
+            ran = [(c, r.metadata.get("gains"), r.metadata.get("gains_source")) for c, r in ev.runs.items()]
+            ran = [(c, g, s) for c, g, s in ran if isinstance(g, dict) and "Ga" in g and "ga" in g]
+            if ran:
+                print(f"  gains ({ev.record}): " + "; ".join(
+                    f"{c} Ga = {g['Ga']:.4f} N·s/m, ga = {g['ga']:.4f} s" + (f" ({s})" if s else "")
+                    for c, g, s in ran), file=stream)
+            bags = ", ".join(f"{c}={shown_path(r.path)}" for c, r in ev.runs.items())
             print(f"  bags ({ev.record}): {bags}", file=stream)
         for name, ps in plots.items():
-            print(f"  plots ({name}): " + ", ".join(ps), file=stream)
+            print(f"  plots ({name}): " + ", ".join(shown_path(p) for p in ps), file=stream)
     return evaluations, problems
 
 

@@ -64,11 +64,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.repeats < 3:
-        raise PcatmdError(f"--repeats: at least 3 (every figure is min / median / max), got {args.repeats}")
+    if not 3 <= args.repeats <= 1000:  # a huge count is a run that never ends
+        raise PcatmdError(f"--repeats: 3..1000 (every figure is min / median / max), got {args.repeats}")
     rs = args.realtime_seconds
-    if rs is not None and not (math.isfinite(rs) and rs >= 0.5):
-        raise PcatmdError(f"--realtime-seconds: must be >= 0.5 s, got {rs}")
+    if rs is not None and not (math.isfinite(rs) and 0.5 <= rs <= 3600):
+        raise PcatmdError(f"--realtime-seconds: must be in 0.5..3600 s, got {rs}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -32,7 +32,7 @@ import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import default_config_path, load_specimen
 
-from pcatmd_sim.cli.options import check_namespace, check_output_dir
+from pcatmd_sim.cli.options import check_namespace, check_output_dir, shell_quote, shown_path
 from pcatmd_sim.experiment.single_run import CASES, LAUNCH_MODES, run_one
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metrics
 
@@ -128,8 +128,11 @@ def run(args: argparse.Namespace) -> int:
     from pcatmd_sim.cli.simulate import check_run_options
 
     check_run_options(args)
-    if not (math.isfinite(args.duration) and args.duration >= 0):
-        raise PcatmdError(f"--duration: must be >= 0 s, got {args.duration}")
+    from pcatmd_sim.cli.simulate import MAX_DURATION_S
+
+    if not (math.isfinite(args.duration) and 0 <= args.duration <= MAX_DURATION_S):
+        raise PcatmdError(f"--duration: must be a number of seconds in 0..{MAX_DURATION_S:g} (0 = the whole "
+                          f"record), got {args.duration}")
     cases = _cases(args.cases)
     args.namespace = check_namespace(args.namespace)  # absolute
     kill = _kill_option(getattr(args, "kill_controller", None), args)
@@ -212,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
-    print(f"analysis of the bags (pcatmd analyze {out}):")
+    print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
     report(bags, out=out / "plots")
     return 0
 
@@ -348,7 +351,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
         return 0
-    print(f"analysis of the bags (pcatmd analyze {out}):")
+    print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:
         print(line)

@@ -49,6 +49,9 @@ class OneLineParser(argparse.ArgumentParser):
     """argparse, but a bad option is one line (``pcatmd simulate: error: ...``), exit code 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        if message.endswith("expected one argument"):
+            # argparse takes a value such as -inf or -1e3 for an option: say how to pass one.
+            message += " (a value starting with '-' is given as --option=-value)"
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -79,6 +82,22 @@ def subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentPa
     return parser
 
 
+def refuse_empty_values(parser: argparse.ArgumentParser, argv: list[str]) -> None:
+    """An empty string given for any option or path is refused, naming it: the commands read
+    ``args.x or default``, so ``--config ''`` would silently run the default config, and
+    ``--out ''`` (``Path('')`` is ``.``) write to the working directory. Leaving the option out
+    gives its default."""
+    for i, tok in enumerate(argv):
+        if tok.startswith("--") and tok.endswith("=") and len(tok) > 3:
+            name = tok[:-1]
+        elif tok.strip() == "":
+            prev = argv[i - 1] if i else ""
+            name = prev if prev.startswith("--") and "=" not in prev else "a path or value"
+        else:
+            continue
+        parser.error(f"{name}: must not be empty (leave the option out for its default)")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     prepare_environment()
@@ -94,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         # An option the subcommand does not know is its error, pointing at its own --help (the top
         # parser would say "see pcatmd --help", which lists no subcommand's options).
         subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
+    refuse_empty_values(subparser(parser, args.command), argv)
     func = getattr(args, "func", None)
     if func is None:
         parser.error(f"'{args.command}' is not available in this build")

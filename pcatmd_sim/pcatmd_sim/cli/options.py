@@ -8,7 +8,26 @@ import re
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.output_dir import check_output_dir
 
-__all__ = ["check_namespace", "check_noise_seed", "check_output_dir"]
+__all__ = ["check_namespace", "check_noise_seed", "check_output_dir", "shell_quote", "shown_path"]
+
+
+def shown_path(path: object) -> str:
+    """A path as the commands print it: relative to the working directory when it lies inside it
+    (as the user typed it, and the same for bags and plots), else absolute."""
+    from pathlib import Path
+
+    p = Path(str(path))
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve())) if p.is_absolute() else str(p)
+    except ValueError:
+        return str(p)
+
+
+def shell_quote(*words: object) -> str:
+    """A command line a user can paste: each word shell-quoted where it needs it."""
+    import shlex
+
+    return " ".join(shlex.quote(str(w)) for w in words)
 
 #: ROS 2 int64 parameters carry the seed to plant_node; numpy takes any non-negative integer.
 MAX_NOISE_SEED = 2**63 - 1

@@ -63,6 +63,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: Largest --pga-gal (1e12 gal): far beyond any record, and small enough that every response
+#: stays a finite float (1e308 overflowed to inf in the states).
+MAX_PGA_GAL = 1e12
+#: Largest --duration (s): 1e6 s is 11 days of record; a larger number means "all of it" anyway.
+MAX_DURATION_S = 1e6
+
+
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """The options `simulate` and `experiment` share (record, PGA, gains, noise, force limit)."""
     p.add_argument("--record", default="el_centro",
@@ -84,8 +91,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 # --- command ------------------------------------------------------------------------------
 def check_run_options(args: argparse.Namespace) -> None:
     """The options `simulate` and `experiment` share: one line naming the bad one."""
-    if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and args.pga_gal > 0):
-        raise PcatmdError(f"--pga-gal: must be a positive number of gal, got {args.pga_gal}")
+    if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and 0 < args.pga_gal <= MAX_PGA_GAL):
+        raise PcatmdError(f"--pga-gal: must be a positive number of gal up to {MAX_PGA_GAL:g}, "
+                          f"got {args.pga_gal}")
     if not (math.isfinite(args.noise_std) and 0 <= args.noise_std <= MAX_NOISE_STD):
         # The plant node's range too: `experiment` used to start the graph and fail in the node.
         raise PcatmdError(f"--noise-std: must be in [0, {MAX_NOISE_STD:g}] m/s², got {args.noise_std}")
@@ -97,9 +105,9 @@ def check_run_options(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_run_options(args)
-    if not (math.isfinite(args.duration) and args.duration >= 0):
-        raise PcatmdError(f"--duration: must be a number of seconds >= 0 (0 = the whole record), "
-                          f"got {args.duration}")
+    if not (math.isfinite(args.duration) and 0 <= args.duration <= MAX_DURATION_S):
+        raise PcatmdError(f"--duration: must be a number of seconds in 0..{MAX_DURATION_S:g} (0 = the whole "
+                          f"record), got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     if isinstance(specimen, MultiSpecimen) or args.per_floor:

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.experiment import processes
 from pcatmd_sim.experiment.errors import LaunchError, NamespaceInUseError
 from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
@@ -512,8 +513,9 @@ class GraphRun:
             drained = wait_for_exit(rec, RECORDER_DRAIN_S, stop) is not None
             rc = rec.poll()
             if check_recorder and rc is not None and not recorder_closed_its_bag(rc, self.bag):
+                repair = shell_quote("pcatmd", "bag", "repair", self.bag)
                 raise LaunchError(f"bag_recorder_node: {_exit_text(rc)} during the run: {self.bag} is not "
-                                  f"finished (pcatmd analyze reads it; pcatmd bag repair {self.bag} "
+                                  f"finished (pcatmd analyze reads it; {repair} "
                                   f"closes it; node logs kept in {self.run_dir})")
         codes = self.launcher.stop_all()
         out = load_result(self.result_file)

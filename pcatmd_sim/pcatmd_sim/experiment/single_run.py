@@ -16,6 +16,7 @@ from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import Specimen, default_config_path, load_specimen
 
+from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.plant.offline import Response
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
@@ -384,8 +385,9 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
                 rc = rec_proc.poll()
                 drained = rc is not None
                 if rc is not None and not recorder_closed_its_bag(rc, bag):
+                    repair = shell_quote("pcatmd", "bag", "repair", bag)
                     raise LaunchError(f"bag_recorder_node: stopped during the run: {bag} is not finished "
-                                      f"(pcatmd bag repair {bag}; node log kept in {rd})")
+                                      f"({repair}; node log kept in {rd})")
             launcher.stop_all()
             out = load_result(result_file)
             if "controller_killed" in health:

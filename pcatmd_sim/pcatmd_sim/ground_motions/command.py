@@ -132,10 +132,13 @@ def _plot(args) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     if args.plot:
-        if not (np.isfinite(args.dt) and args.dt > 0):
-            raise RecordError(f"--dt must be a positive number of seconds, got {args.dt}")
+        if not (np.isfinite(args.dt) and 1e-5 <= args.dt <= 1.0):
+            # the range of a config's sample_time_s: a record resampled to it
+            raise RecordError(f"--dt: must be a number of seconds in [1e-05, 1], got {args.dt}")
         if not (0 <= args.damping < 1):
-            raise RecordError(f"--damping must be in [0, 1), got {args.damping}")
+            raise RecordError(f"--damping: must be in [0, 1), got {args.damping}")
+        if args.pga_gal is not None and not (np.isfinite(args.pga_gal) and 0 < args.pga_gal <= 1e12):
+            raise RecordError(f"--pga-gal: must be a positive number of gal up to 1e+12, got {args.pga_gal}")
         from pcatmd_control.output_dir import check_output_dir
 
         check_output_dir(args.out)  # before the record is loaded and plotted

@@ -76,7 +76,10 @@ def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None =
     """A line saying the config's ``gains:`` block did not run, when it holds other gains."""
     if specimen.gains is None or spec == "config":
         return None
-    return (f"(the gains: block of {config or 'the config'} -- Ga = {specimen.gains.Ga}, "
+    from pcatmd_sim.cli.options import shown_path
+
+    where = shown_path(config) if config else "the config"
+    return (f"(the gains: block of {where} -- Ga = {specimen.gains.Ga}, "
             f"ga = {specimen.gains.ga} -- is what hand-started nodes run; not used here: "
             "--gains config runs it)")
 
