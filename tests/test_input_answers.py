@@ -395,3 +395,123 @@ def test_run_metadata_records_what_ran(servo_experiment):
     assert not [k for k in pca["specimen"]["parameters"] if not k.startswith("specimen.")]
     assert mds["uncontrolled"]["gains"] is None and mds["passive"]["gains"] is None
     assert mds["uncontrolled"]["actuator"] == "force"  # a locked slider runs no servo loop
+
+
+# --- docs/inputs.md is checked, so it cannot go stale ---------------------------------------------
+DOC = REPO / "docs" / "inputs.md"
+
+
+def test_docs_inputs_names_only_tests_that_exist():
+    import re
+
+    named = set(re.findall(r"`(test_[a-z0-9_]+)`", DOC.read_text(encoding="utf-8")))
+    defined = {m for f in (REPO / "tests").rglob("test_*.py")
+               for m in re.findall(r"^def (test_[a-z0-9_]+)", f.read_text(encoding="utf-8"), re.M)}
+    assert named and not named - defined, sorted(named - defined)
+
+
+def _doc_examples() -> list[str]:
+    text = DOC.read_text(encoding="utf-8")
+    block = text.split("```\n", 2)[1]
+    return [ln for ln in block.splitlines() if ln.strip()]
+
+
+def test_docs_inputs_example_messages_are_what_the_loader_prints(tmp_path, monkeypatch):
+    from pcatmd_control.errors import ConfigError
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "config").mkdir()
+    text = PAPER.read_text()
+
+    def tree(edit):
+        t = yaml.safe_load(text)
+        edit(t["/**"]["ros__parameters"]["specimen"])
+        return yaml.safe_dump(t)
+
+    def setter(section, key, value):
+        return lambda s: s[section].__setitem__(key, value)
+
+    files = {
+        "atmd.floor": tree(setter("atmd", "floor", "roof")),
+        "2 values": tree(setter("building", "floor_masses_kg", [16.97, 12.95])),
+        "every value must be > 0 kg": tree(setter("building", "floor_masses_kg", [-16.97, 12.95, 33.93])),
+        "1e+300": tree(setter("building", "storey_stiffness_n_per_m", [1e300, 7013.6, 7455.8])),
+        "boolean": tree(setter("atmd", "slider_mass_kg", True)),
+        "[0, 1)": tree(setter("building", "damping_ratios", [1.5, 1.5, 1.5])),
+        "unknown key": tree(setter("building", "damping_ratio", [0.01])),
+        "ATMD's mode": text.replace("stiffness_n_per_m: 413.865", "stiffness_n_per_m: 1e7", 1),
+        "mixes whole numbers": text.replace("[16.97, 12.95, 33.93]", "[17, 12.95, 34]", 1),
+        "given twice": text.replace("        floor: 3\n", "        floor: 3\n        floor: 1\n", 1),
+    }
+    lines = _doc_examples()
+    assert len(lines) == len(files) + 2, lines
+    for line in lines:
+        if line.startswith("config: is a directory"):
+            path = "config"
+        elif line.startswith("/dev/zero"):
+            path = "/dev/zero"
+        else:
+            (word,) = [w for w in files if w in line]
+            path = "config/x.yaml"
+            Path(path).write_text(files[word])
+        with pytest.raises(ConfigError) as info:
+            load_specimen(path)
+        assert str(info.value) == line
+
+
+#: Where each command's work starts: the edge-value test stops there (an accepted value).
+_WORK = {
+    "design": ["pcatmd_control.design_command.design_phase_gains"],
+    "records": ["pcatmd_sim.ground_motions.spectrum.response_spectrum"],
+    "simulate": ["pcatmd_sim.cli.simulate.resolve_gains"],
+    "experiment": ["pcatmd_sim.plant.run_inputs.resolve_gains", "pcatmd_sim.cli.experiment.run_one"],
+    "benchmark": ["pcatmd_sim.bench.stats.machine_state"],
+    "faults": ["pcatmd_sim.experiment.faults.run_fault_table"],
+}
+
+
+class _WorkStartedError(Exception):
+    pass
+
+
+def _edge_rows() -> list[tuple[str, str, str, str]]:
+    text = DOC.read_text(encoding="utf-8")
+    body = text.split("<!-- edge-table: begin -->", 1)[1].split("<!-- edge-table: end -->", 1)[0]
+    rows = []
+    for ln in body.strip().splitlines()[2:]:
+        cells = [c.strip() for c in ln.strip().strip("|").split(" | ")]
+        rows.append(tuple(cells))
+    return rows
+
+
+def test_the_edge_value_table_is_what_the_commands_answer(tmp_path, monkeypatch):
+    from unittest import mock
+
+    rows = _edge_rows()
+    assert len(rows) >= 25
+    for command, option, value, answer in rows:
+        value = "" if value == "(empty)" else value
+        base = {"records": ["--plot", "el_centro", "--out", str(tmp_path / "rec")],
+                "design": ["--no-plots", "--out", str(tmp_path / "des")],
+                "benchmark": ["ros" if option == "--realtime-seconds" else "offline"]}.get(command, [])
+        if option in base:
+            i = base.index(option)
+            del base[i:i + 2]
+        given = ([value] if option == "(path)" else
+                 [f"{option}={value}"] if value.startswith("-") else [option, value])
+        argv = [command, *base, *given]
+
+        def stop(*_a, **_k):
+            raise _WorkStartedError
+
+        with contextlib.ExitStack() as stack:
+            for target in _WORK.get(command, []):
+                stack.enter_context(mock.patch(target, stop))
+            try:
+                rc, _, err = _run(*argv)
+            except _WorkStartedError:
+                assert answer.startswith("accepted"), (argv, answer)
+                continue
+        assert answer.startswith("refused: `"), (argv, rc, err)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == 2 and lines == [f"pcatmd {command}: error: {answer[len('refused: `'):-1]}"], (argv, err)

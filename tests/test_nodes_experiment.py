@@ -133,3 +133,27 @@ def test_ctrl_c_stops_every_node_process(tmp_path):
     assert rc == 130, err[-1500:]
     assert "interrupted" in err and "Traceback" not in err
     assert not [k for k in kids if Path(f"/proc/{k}").exists()], "orphaned node processes"
+
+
+def test_the_readme_shows_what_the_first_command_prints(tmp_path):
+    """The README's block is the first command's real output (stderr, then stdout), only the wall
+    times, loop rates, experiment id and date-time replaced. After a change of the default gains
+    or of the output: `.venv/bin/python scripts/readme_first_output.py` rewrites the block."""
+    import importlib.util
+
+    script = REPO / "scripts" / "readme_first_output.py"
+    spec = importlib.util.spec_from_file_location("readme_first_output", script)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    shown = tool.readme_block((REPO / "README.md").read_text(encoding="utf-8"))
+    printed = tool.run_first_command(tmp_path)
+    assert printed == shown, "README's first-command block is stale: run scripts/readme_first_output.py"
+
+
+def test_an_uncontrolled_only_experiment_reports_its_peaks_and_bag(tmp_path):
+    """--cases uncontrolled records its bag and prints its peaks; no pairing error after the run."""
+    p = _pcatmd("experiment", "--cases", "uncontrolled", "--duration", "1", "--gains", "paper",
+                "--launch", "composed", "--out", str(tmp_path / "u"))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "has no controlled partner" not in p.stdout + p.stderr
+    assert f"bags: {tmp_path / 'u' / 'uncontrolled'}" in p.stdout and "uncontrolled only" in p.stdout

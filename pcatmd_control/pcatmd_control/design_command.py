@@ -160,6 +160,12 @@ def margin_from_args(args: argparse.Namespace, specimen: Any) -> tuple[Margin, f
     try:
         return Margin(rho_max, zeta_min, specimen.dt), rho_max, zeta_min
     except ConfigError as err:
+        # Name the option when the bad value came from it (else the config's design key).
+        msg = str(err)
+        for opt, key in (("--max-spectral-radius", "max_spectral_radius"),
+                         ("--min-damping-ratio", "min_damping_ratio")):
+            if getattr(args, key) is not None and msg.startswith(f"{key}: "):
+                raise ConfigError(f"{opt}: {msg.removeprefix(key + ': ')}") from None
         raise ConfigError(f"stability margin: {err}") from None
 
 

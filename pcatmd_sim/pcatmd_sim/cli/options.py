@@ -14,13 +14,14 @@ __all__ = ["check_namespace", "check_noise_seed", "check_output_dir", "shell_quo
 def shown_path(path: object) -> str:
     """A path as the commands print it: relative to the working directory when it lies inside it
     (as the user typed it, and the same for bags and plots), else absolute."""
-    from pathlib import Path
+    import os
 
-    p = Path(str(path))
-    try:
-        return str(p.resolve().relative_to(Path.cwd().resolve())) if p.is_absolute() else str(p)
-    except ValueError:
-        return str(p)
+    text = str(path)
+    if not os.path.isabs(text):
+        return text
+    here = os.getcwd()
+    full = os.path.normpath(text)  # symlinks kept: the path as reached, not as stored
+    return os.path.relpath(full, here) if full.startswith(here.rstrip(os.sep) + os.sep) else text
 
 
 def shell_quote(*words: object) -> str:
