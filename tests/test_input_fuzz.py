@@ -121,14 +121,19 @@ RELATED = {
     "specimen.building.floor_masses_kg": {"specimen.building.storey_stiffness_n_per_m",
                                           "specimen.building.damping_ratios",
                                           "specimen.building.damping_modes",
-                                          "specimen.atmd.floor", "specimen.building"},
+                                          "specimen.atmd.floor", "specimen.building",
+                                          "specimen.atmd.stiffness_n_per_m"},
     "specimen.building.storey_stiffness_n_per_m": {"specimen.building.floor_masses_kg", "specimen.building",
-                                                   "specimen.building.damping_ratios"},
+                                                   "specimen.building.damping_ratios",
+                                                   "specimen.atmd.stiffness_n_per_m"},
     "specimen.building.damping_kind": {"specimen.building.damping_ratios", "specimen.building.damping_modes"},
     "specimen.building.damping_ratios": {"specimen.building.damping_modes", "specimen.building"},
-    "specimen.sample_time_s": {"specimen.building.storey_stiffness_n_per_m"},
-    "specimen.atmd.slider_mass_kg": {"specimen.building.storey_stiffness_n_per_m"},
-    "specimen.atmd.inertial_mass_kg": {"specimen.building.storey_stiffness_n_per_m"},
+    "specimen.sample_time_s": {"specimen.building.storey_stiffness_n_per_m",
+                               "specimen.atmd.stiffness_n_per_m"},
+    "specimen.atmd.slider_mass_kg": {"specimen.building.storey_stiffness_n_per_m",
+                                     "specimen.atmd.stiffness_n_per_m"},
+    "specimen.atmd.inertial_mass_kg": {"specimen.building.storey_stiffness_n_per_m",
+                                       "specimen.atmd.stiffness_n_per_m"},
     "specimen.atmd.stiffness_n_per_m": {"specimen.building.storey_stiffness_n_per_m"},
     "specimen.filter.sos": {"specimen.filter"},
 }
@@ -280,10 +285,15 @@ def files(tmp_path_factory):
     strg = root / "strg.yaml"
     strg.write_text("/**:\n  ros__parameters:\n    gains:\n      Ga: big\n      ga: 0.8\n")
     bool_cfg = _write_config(root / "bool.yaml", dict(BASE, **{"specimen.atmd.slider_mass_kg": True}))
+    fifo = root / "fifo.yaml"
+    os.mkfifo(fifo)
+    dup = root / "dup.yaml"
+    dup.write_text("gains: {Ga: 500.0, ga: 0.8}\ngains: {Ga: 5.0, ga: 0.8}\n")
     bag = root / "bags" / "uncontrolled"
     bag.mkdir(parents=True)
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
-    return {"root": str(root), "bad": str(bad), "file": str(root / "a_file"), "good": str(good),
+    return {"fifo": str(fifo), "dup": str(dup), "root": str(root), "bad": str(bad),
+            "file": str(root / "a_file"), "good": str(good),
             "neg": str(neg), "strg": str(strg), "bool_cfg": str(bool_cfg), "bags": str(root_dir / "bags")}
 
 
@@ -312,11 +322,12 @@ def run_options(draw, files, out_choices, valid):
     argv += draw(_opt("--noise-std", _float_text(), ["0.05", "0", "0.1"], valid))
     argv += draw(_opt("--force-limit", _float_text(), ["20", "1e6", "inf"], valid))
     argv += draw(_opt("--gains", st.sampled_from(["", "/no/such", files["bad"], files["neg"], files["strg"],
-                                                  files["root"]]),
+                                                  files["root"], files["fifo"], files["dup"]]),
                       ["paper", "designed", "config", files["good"]], valid))
     argv += draw(_opt("--config", st.sampled_from([files["bad"], files["bool_cfg"], "/no/such",
-                                                   files["root"]]), [str(PAPER)], valid))
-    argv += draw(_opt("--out", st.sampled_from(out_choices[1:]), out_choices[:1], valid))
+                                                   files["root"], "", files["fifo"], "/dev/zero"]),
+                      [str(PAPER)], valid))
+    argv += draw(_opt("--out", st.sampled_from([*out_choices[1:], ""]), out_choices[:1], valid))
     return argv
 
 
@@ -508,3 +519,104 @@ def test_records_plot_options_work_or_name_the_option(files, tmp_path_factory, d
         _one_error_line("records", err, argv)
     else:
         _count("records (plotted)")
+
+
+# --- special files, duplicate keys ----------------------------------------------------------
+@contextlib.contextmanager
+def _no_hang(seconds: int = 120):
+    """A read that blocks (a FIFO without writer) fails the test instead of hanging the suite."""
+    import signal
+
+    def expired(*_a):
+        raise AssertionError(f"still running after {seconds} s: a read blocked")
+
+    old = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+@pytest.fixture(scope="module")
+def special(tmp_path_factory, bag_pair):
+    """Not regular files, and bags holding them in place of metadata.yaml or the storage file."""
+    import socket
+
+    root = tmp_path_factory.mktemp("special")
+    os.mkfifo(root / "fifo")
+    sock = socket.socket(socket.AF_UNIX)
+    sock.bind(str(root / "sock"))
+    (root / "zero").symlink_to("/dev/zero")
+    (root / "dir").mkdir()
+    with (root / "sparse").open("wb") as f:
+        f.truncate(64 * 1024 * 1024)
+    paths = {k: str(root / k) for k in ("fifo", "sock", "zero", "dir", "sparse")} | {"/dev/null": "/dev/null"}
+    for name, victim in (("fifo_meta", "metadata.yaml"), ("fifo_mcap", "uncontrolled.mcap")):
+        bag = root / name / "uncontrolled"
+        shutil.copytree(bag_pair / "uncontrolled", bag)
+        (bag / victim).unlink()
+        os.mkfifo(bag / victim)
+        shutil.copytree(bag_pair / "pca_atmd", root / name / "pca_atmd")
+        paths[name] = str(root / name)
+    yield paths
+    sock.close()
+
+
+@settings(max_examples=40 * SCALE)
+@given(kind=st.sampled_from(["fifo", "sock", "zero", "dir", "sparse", "/dev/null"]),
+       how=st.sampled_from(["simulate --config", "simulate --gains", "design --config", "records at2",
+                            "experiment --config"]))
+def test_a_special_file_as_any_input_is_one_line_never_a_blocked_read(special, tmp_path_factory, kind, how):
+    _count("special file")
+    path = special[kind]
+    out = str(tmp_path_factory.mktemp("sp"))
+    argv = {"simulate --config": ["simulate", "--config", path, "--no-plots"],
+            "simulate --gains": ["simulate", "--gains", path, "--no-plots"],
+            "design --config": ["design", "--config", path, "--no-plots", "--out", out],
+            "records at2": ["records", "--plot", f"at2:{path}", "--out", out],
+            "experiment --config": ["experiment", "--config", path, "--out", out + "/x"]}[how]
+    with _no_hang():
+        rc, _, err = _run(argv)
+    assert rc == 2, (argv, err)
+    line = _one_error_line(argv[0], err, argv)
+    assert path in line, line
+
+
+@settings(max_examples=6 * SCALE)
+@given(which=st.sampled_from(["fifo_meta", "fifo_mcap"]), fmt=st.sampled_from([[], ["--json"]]))
+def test_a_bag_holding_a_fifo_is_named_never_a_blocked_read(special, which, fmt):
+    _count("special bag")
+    argv = ["analyze", special[which], *fmt]
+    with _no_hang():
+        rc, _, err = _run(argv)
+    assert "Traceback" not in err and rc in (0, 1, 2), (rc, err)
+    assert "FIFO" in err or rc == 0, err
+
+
+@settings(max_examples=60 * SCALE)
+@given(line=st.integers(0, 10_000), value=st.sampled_from(["", " 1", " 0.5", " [1.0, 2.0]", " x"]))
+def test_a_key_given_twice_in_a_config_is_refused_naming_it(tmp_path_factory, line, value):
+    """Any mapping key of the paper's config, given a second time right after itself (a header
+    line like `building:` too): refused naming that key and both lines, never merged."""
+    _count("duplicate key")
+    import re
+
+    lines = PAPER.read_text().splitlines()
+    # Key lines, except one opening a flow list continued on later lines (`sos: [...,`): a line
+    # inserted after it would sit inside the list.
+    keyed = [i for i, ln in enumerate(lines) if re.match(r"^\s*[A-Za-z_/*][\w/*]*:(\s|$)", ln)
+             and ln.split("#")[0].count("[") == ln.split("#")[0].count("]")]
+    i = keyed[line % len(keyed)]
+    indent, key = re.match(r"^(\s*)([^:]+):", lines[i]).groups()
+    nxt = next((ln for ln in lines[i + 1:] if ln.strip() and not ln.strip().startswith("#")), "")
+    if len(nxt) - len(nxt.lstrip()) > len(indent):
+        value = ""  # a header: its block follows, under the second copy
+    dup = [*lines[: i + 1], f"{indent}{key}:{value}", *lines[i + 1:]]
+    path = tmp_path_factory.mktemp("dup") / "c.yaml"
+    path.write_text("\n".join(dup) + "\n")
+    with pytest.raises(PcatmdError) as info:
+        load_specimen(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: not valid YAML (key {key!r} given twice in one mapping (lines "), msg
