@@ -107,7 +107,7 @@ def test_duration_simulates_the_first_seconds_and_says_so(capsys) -> None:
     assert rec["record_duration_s"] > 50
     assert any("not comparable with the paper's Table 5" in w for w in rec["warnings"])
     assert main(["simulate", "--duration", "-1"]) == 2
-    assert "--duration: must be a number of seconds >= 0" in capsys.readouterr().err
+    assert "--duration: must be a number of seconds in 0..1e+06" in capsys.readouterr().err
 
 
 def test_an_unknown_option_points_at_the_subcommands_help(capsys) -> None:
@@ -116,3 +116,28 @@ def test_an_unknown_option_points_at_the_subcommands_help(capsys) -> None:
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err == "pcatmd simulate: error: unrecognized arguments: --bogus 1 (see pcatmd simulate --help)"
+
+
+def test_per_floor_on_the_one_atmd_specimen_checks_its_limits(capsys, tmp_path) -> None:
+    """--per-floor on a config with specimen.atmd.limits checks them (it said "the list form takes
+    no limits"), and forces in kN keep their digits (30 N is 0.03 kN, not 0.03)."""
+    from pathlib import Path
+
+    paper = Path(__file__).resolve().parents[1] / "config" / "paper_specimen.yaml"
+    tiny = tmp_path / "tiny.yaml"
+    tiny.write_text(paper.read_text().replace("stroke_m: 0.2185", "stroke_m: 1.0e-9", 1))
+    assert main(["simulate", "--per-floor", "--config", str(tiny), "--gains", "paper", "--no-noise",
+                 "--duration", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "list form" not in out
+    assert "pca_atmd (floor3): peak stroke" in out and "exceeds the specimen's limit 1e-07 cm" in out
+    row = next(ln for ln in out.splitlines() if ln.startswith("el_centro    pca_atmd     floor3:"))
+    assert " / 0.00 /" not in row and "/ 0.0" in row
+
+
+def test_the_case_table_says_roof_and_defines_j1_j2_j4(capsys) -> None:
+    assert main(["simulate", "--gains", "paper", "--no-noise", "--duration", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "peak and rms of the roof absolute acceleration" in out
+    assert "J1 = peak inter-storey drift / uncontrolled peak drift; J2 = " in out
+    assert "J4 = peak commanded" in out

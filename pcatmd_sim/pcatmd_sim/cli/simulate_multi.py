@@ -25,7 +25,14 @@ from pcatmd_control.errors import PcatmdError, UnstableError
 from pcatmd_control.multi_specimen import MultiSpecimen, as_multi, load_atmd_gains
 from pcatmd_control.specimen import Specimen
 
-from pcatmd_sim.plant.metrics import CRITERIA_DOC, NO_LIMITS_MULTI, building_weight, reference_floor
+from pcatmd_sim.plant.metrics import (
+    CRITERIA_DOC,
+    NO_LIMITS,
+    NO_LIMITS_MULTI,
+    building_weight,
+    limits_missing,
+    reference_floor,
+)
 from pcatmd_sim.plant.multi_metrics import format_multi_table, multi_record_metrics
 from pcatmd_sim.plant.multi_offline import (
     CASES,
@@ -163,8 +170,8 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
                                   "atmds[].peak_motor_force_N": "peak force ATMD i's motor delivers "
                                   "(u_i plus its virtual spring and damper)"},
             "plots": plots,
-            "warnings": [NO_LIMITS_MULTI],
         })
+        obj["limit_violations"], obj["warnings"] = multi_limit_check(ms, obj)
         objs.append(obj)
         if progress:
             progress.advance(gm.name)
@@ -175,11 +182,36 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
     else:
         print(f"{ms.name}: {ms.n_atmds} ATMD(s) on floor(s) {', '.join(str(f) for f in ms.floors)}")
         print(format_multi_table(objs, CASES))
-        print(f"  warning: {NO_LIMITS_MULTI}")
+        for obj in objs:
+            for w in obj["warnings"]:
+                print(f"  warning ({obj['record']}): {w}")
         if all_plots:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
     return 0
+
+
+def multi_limit_check(ms: MultiSpecimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """(violations, warning lines) of every ATMD's peak stroke (m) and motor force (N) against the
+    specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
+    limits = getattr(ms, "limits", None)
+    if limits_missing(limits):
+        return [], [NO_LIMITS_MULTI if ms.n_atmds > 1 or limits is None else NO_LIMITS]
+    out: list[dict[str, Any]] = []
+    lines: list[str] = []
+    for case in ("passive", "pca_atmd", "lqr"):
+        for a in (obj.get(case) or {}).get("atmds", []):
+            checks = (("stroke", a["peak_stroke_m"], limits.stroke_m, "m", 100, "cm", "stroke_m"),
+                      ("motor_force", a["peak_motor_force_N"], limits.motor_force_n, "N", 1, "N",
+                       "motor_force_n"))
+            for quantity, value, limit, unit, scale, shown, key in checks:
+                if value is not None and limit is not None and value > limit:
+                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
+                                "limit": float(limit), "unit": unit})
+                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
+                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
+                                 f"{limit * scale:.4g} {shown} (specimen.atmd.limits.{key})")
+    return out, lines
 
 
 def _plot_record(args: argparse.Namespace, ms: MultiSpecimen, gm: Any, res: dict[str, Any],

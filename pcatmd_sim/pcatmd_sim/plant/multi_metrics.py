@@ -183,7 +183,7 @@ def format_multi_table(records: Sequence[Mapping[str, Any]], cases: Sequence[str
                 f"{r['record']:<13}{case:<13}{c['peak_abs_accel']:>8.3f} {_f(c['RL1_pct'], '>6.1f')} "
                 f"{_f(c['RL2_pct'], '>6.1f')} | {_f(w['RL1_pct'], '>9.1f')} {_f(w['RL1_floor'], '>4d')} "
                 f"{_f(w['RL2_pct'], '>9.1f')} {_f(w['RL2_floor'], '>4d')} | "
-                f"{c['peak_stroke_m'] * 100:>7.2f} {c['peak_command_force_N'] / 1e3:>9.2f} "
+                f"{c['peak_stroke_m'] * 100:>7.2f} {c['peak_command_force_N'] / 1e3:>9.4g} "
                 f"{c['peak_drift_m'] * 1000:>6.2f}")
     avg = averages(records, cases)
     if len(records) > 1:
@@ -194,15 +194,16 @@ def format_multi_table(records: Sequence[Mapping[str, Any]], cases: Sequence[str
         for case, a in avg.items():
             lines.append(f"{case:<13}{a['RL1_pct']:>6.1f} {a['RL2_pct']:>6.1f} | "
                          f"{a['worst_floor_RL1_pct']:>9.1f} {a['worst_floor_RL2_pct']:>9.1f} | "
-                         f"{a['max_peak_stroke_m'] * 100:>10.2f} {a['max_peak_force_N'] / 1e3:>10.2f}")
+                         f"{a['max_peak_stroke_m'] * 100:>10.2f} {a['max_peak_force_N'] / 1e3:>10.4g}")
     lines += ["", "per ATMD (peak stroke cm / peak u cmd kN / RMS u cmd kN / peak motor force kN)"]
     for r in records:
         for case in ("passive", "pca_atmd", "lqr"):
             c = r.get(case)
             if not c:
                 continue
-            parts = [f"{a['name']}: {a['peak_stroke_m'] * 100:.2f} / {a['peak_force_N'] / 1e3:.2f} / "
-                     f"{a['rms_force_N'] / 1e3:.2f} / {a['peak_motor_force_N'] / 1e3:.2f}"
+            # kN to 4 significant digits: the paper specimen's 30 N is 0.0302, not 0.03
+            parts = [f"{a['name']}: {a['peak_stroke_m'] * 100:.2f} / {a['peak_force_N'] / 1e3:.4g} / "
+                     f"{a['rms_force_N'] / 1e3:.4g} / {a['peak_motor_force_N'] / 1e3:.4g}"
                      for a in c["atmds"]]
             lines.append(f"{r['record']:<13}{case:<13}" + "; ".join(parts))
     return "\n".join(lines)

@@ -19,6 +19,7 @@ from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.specimen import Specimen
 
 from pcatmd_sim.plant.metrics import (
+    CRITERIA_DOC,
     NO_LIMITS,
     CaseMetrics,
     building_weight,
@@ -216,8 +217,8 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]],
         notes.append(f"  RL not computed for {', '.join(missing_rl)} (essentially no uncontrolled response; "
                      "see the warnings)")
     lines.append("")
-    lines.append("Every case that ran (ours; RL against the same uncontrolled run); u cmd = commanded force, "
-                 "motor = force the motor delivers")
+    lines.append("Every case that ran (ours; RL against the same uncontrolled run): peak and rms of the roof "
+                 "absolute acceleration; u cmd = commanded force, motor = force the motor delivers")
     lines.append(
         f"{'record':<13}{'case':<13}{'peak':>7} {'rms':>7} {'RL1':>6} {'RL2':>6} {'stroke':>7}  "
         f"{'u cmd':>7} {'motor':>7}  {'drift':>7} {'J1':>5} {'J2':>5} {'J4':>6}"
@@ -241,6 +242,8 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]],
                 f"{_fmt(c.criteria['J1'], '>5.2f')} {_fmt(c.criteria['J2'], '>5.2f')} "
                 f"{_fmt(c.criteria['J4'], '>6.3f')}"
             )
+    lines.append(f"  J1 = {CRITERIA_DOC['J1']}; J2 = {CRITERIA_DOC['J2']}; J4 = {CRITERIA_DOC['J4']}; "
+                 "drift = peak inter-storey drift")
     warn_lines = []
     for (gm, _), a in zip(rows, assessments, strict=True):
         if a is not None:
