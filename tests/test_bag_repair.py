@@ -160,3 +160,49 @@ def test_repair_refuses_a_bag_that_was_closed_cleanly(bags):
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "nothing to repair" in lines[0] and "Traceback" not in p.stderr
     assert np.all([f.suffix != DAMAGED_SUFFIX for f in (bags / "uncontrolled").iterdir()])
+
+
+def _closed_bag_of_many_chunks(path: Path, monkeypatch) -> Path:
+    """A finished uncontrolled bag whose every message is its own chunk (so half a file is half
+    the messages, as in a long real run)."""
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_sim.bags import synth
+    from pcatmd_sim.ground_motions import load_record
+    from pcatmd_sim.plant.offline import simulate
+
+    from pcatmd_msgs_json import run_metadata
+
+    class EveryWrite(synth.BagWriter):
+        def __init__(self, p, storage_id="mcap", flush_interval_s=1.0):
+            super().__init__(p, storage_id, 0.0)
+
+    monkeypatch.setattr(synth, "BagWriter", EveryWrite)
+    spec = load_specimen(default_config_path())
+    xg = load_record("el_centro", pga_gal=65, dt=spec.dt).accel[:200]
+    md = run_metadata(run_id="trunc", specimen_name="paper", specimen_parameters={}, record_key="el_centro",
+                      substitute_for=None, provenance=None, pga_gal=65.0, case="uncontrolled", gains=None,
+                      filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=spec.dt)
+    synth.write_response_bag(path, simulate(spec, xg, "uncontrolled", PAPER_GAINS), md, storage_id="mcap")
+    (f,) = path.glob("*.mcap")
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) // 2])
+    return path
+
+
+def test_a_truncated_storage_file_under_an_intact_metadata_yaml_is_repaired_and_named(tmp_path, monkeypatch):
+    """The recorder closed the bag (metadata.yaml reads), then its .mcap lost its second half: not
+    "closed cleanly; nothing to repair", and analyze names the storage file, not metadata.yaml."""
+    from pcatmd_sim.bags.analysis import load_run
+
+    bag = _closed_bag_of_many_chunks(tmp_path / "uncontrolled", monkeypatch)
+    loaded = load_bag(bag)
+    assert not loaded.complete and loaded.expected_counts and loaded.message_count > 0
+    warnings = load_run(bag).warnings
+    assert any(w.startswith("the storage file is damaged") for w in warnings), warnings
+    assert not any("metadata.yaml does not read" in w for w in warnings), warnings
+    p = _pcatmd("bag", "repair", str(bag))
+    assert p.returncode == 0, p.stderr
+    assert (bag / ("metadata.yaml" + DAMAGED_SUFFIX)).is_file()
+    repaired = load_bag(bag)
+    assert repaired.complete and repaired.message_count == loaded.message_count

@@ -261,7 +261,11 @@ def load_run(path: str | Path) -> RunData:
             warnings.append(f"run was aborted: {e.get('reason')}")
         if e.get("event") == "message_loss":
             warnings.append(f"recorder reported lost messages: {e.get('details', {}).get('lost')}")
-    if not bag.complete and (Path(path) / "metadata.yaml").is_file():
+    if not bag.complete and bag.expected_counts:
+        # metadata.yaml reads (it counts the messages), so the storage file is what is damaged.
+        warnings.append(f"the storage file is damaged ({bag.problem}); it holds data up to t={t[-1]:.3f} s "
+                        f"of the {sum(bag.expected_counts.values())} messages metadata.yaml counts")
+    elif not bag.complete and (Path(path) / "metadata.yaml").is_file():
         # The recorder closed it (it wrote metadata.yaml last), but that file does not read now:
         # not "not closed cleanly" -- what is damaged is the metadata, and the data come from the
         # storage file alone (its message counts cannot be checked against metadata.yaml).
@@ -767,6 +771,13 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
         md_played = min((r.metadata.get("played_duration_s") or math.inf) for r in by_case.values())
         played = min(played, md_played) if math.isfinite(md_played) else played
         assessment = assess(metrics, _limits(unc_md), played, record_s, floor)
+        if any(not r.complete or r.damage for r in by_case.values()) and math.isfinite(md_played) \
+                and played < md_played - 1e-9:
+            # A damaged bag is not a short run: the run played md_played s, the bag lost the rest.
+            assessment.warnings = [w if not w.startswith("played ") else
+                                   f"the bags hold {played:.3f} s of the {md_played:.3f} s the run played "
+                                   "(a damaged storage file, see above): peaks and RL cover only that part"
+                                   for w in assessment.warnings]
         sub = unc_md["record"].get("substitute_for")
         evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics, warnings, assessment))
     return evaluations, problems

@@ -64,12 +64,17 @@ def repair_bag(path: str | Path, out: str | Path | None = None) -> RepairResult:
     path = Path(path)
     if not path.is_dir():
         raise BagError(f"{path}: not a bag directory")
-    if (path / "metadata.yaml").is_file():
-        raise BagError(f"{path}: has metadata.yaml (closed cleanly); nothing to repair")
     files = _storage_files(path)
     if not files:
         raise BagError(f"{path}: no .mcap or .db3 storage file to repair")
     bag = load_bag(path)
+    meta = path / "metadata.yaml"
+    if meta.is_file():
+        # Closed by its recorder; repaired only if what it holds does not read whole (a truncated
+        # or overwritten storage file under an intact metadata.yaml).
+        if bag.complete and not bag.damage:
+            raise BagError(f"{path}: closed cleanly and reads whole; nothing to repair")
+        files = [*files, meta]  # replaced by the new bag's (kept as metadata.yaml.damaged)
     if bag.message_count == 0:
         raise BagError(f"{path}: no complete message to recover"
                        + (f" ({bag.problem})" if bag.problem else ""))
