@@ -105,3 +105,14 @@ def test_rl2_of_runs_of_different_lengths_names_the_sample_counts_not_array_shap
         rl2(np.ones(2204), np.ones(1555))
     msg = str(err.value)
     assert "2204 samples" in msg and "uncontrolled 1555" in msg and "(" + "2204," not in msg
+
+
+def test_an_atmd_heavier_than_a_quarter_of_the_building_is_warned(paper_config, tmp_path):
+    from pcatmd_control.specimen import load_specimen
+    from pcatmd_sim.plant.metrics import mass_ratio_warning
+
+    assert mass_ratio_warning(load_specimen(paper_config).system) is None  # 5.13 kg on 63.85 kg
+    heavy = tmp_path / "heavy.yaml"
+    heavy.write_text(paper_config.read_text().replace("slider_mass_kg: 1.40 ", "slider_mass_kg: 1000.0 ", 1))
+    line = mass_ratio_warning(load_specimen(heavy).system)
+    assert line.startswith("the ATMDs' moving mass md + mi = 1004 kg is 1572 % of the building's 63.85 kg")

@@ -26,7 +26,7 @@ from pcatmd_control.multi_specimen import MultiSpecimen
 from pcatmd_control.specimen import Specimen, default_config_path, load_specimen
 
 from pcatmd_sim.cli.options import check_noise_seed, check_output_dir
-from pcatmd_sim.plant.metrics import CRITERIA_DOC, reference_floor
+from pcatmd_sim.plant.metrics import CRITERIA_DOC, mass_ratio_warning, reference_floor
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -183,7 +183,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     for gm in records:
         name = gm.name
         res, metrics = simulate_record(specimen, gm, gains, K, seed, args.noise_std, args.force_limit)
-        assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor)
+        oversized = mass_ratio_warning(specimen.system)
+        assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor,
+                            [oversized] if oversized else None)
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses

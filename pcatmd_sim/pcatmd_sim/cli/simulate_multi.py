@@ -31,6 +31,7 @@ from pcatmd_sim.plant.metrics import (
     NO_LIMITS_MULTI,
     building_weight,
     limits_missing,
+    mass_ratio_warning,
     reference_floor,
 )
 from pcatmd_sim.plant.multi_metrics import format_multi_table, multi_record_metrics
@@ -172,6 +173,9 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
             "plots": plots,
         })
         obj["limit_violations"], obj["warnings"] = multi_limit_check(ms, obj)
+        oversized = mass_ratio_warning(ms.system)
+        if oversized:
+            obj["warnings"].append(oversized)
         objs.append(obj)
         if progress:
             progress.advance(gm.name)

@@ -285,6 +285,23 @@ NO_LIMITS_MULTI = ("the list form (specimen.atmds) takes no stroke or motor forc
                    "and forces are not checked against what the ATMDs can bear")
 
 
+#: Largest ATMD moving mass (md + mi, all ATMDs) as a fraction of the building's mass said without
+#: a word: tuned mass dampers are a few percent (the paper's 5.13 kg on 63.85 kg is 8 %).
+MAX_MASS_RATIO = 0.25
+
+
+def mass_ratio_warning(system: Any) -> str | None:
+    """A line when the ATMDs' moving mass (md + mi, kg) exceeds :data:`MAX_MASS_RATIO` of the
+    building's (kg): the "damper" is then a second structure, and its RL describe that."""
+    building = float(sum(system.building.floor_masses))
+    moving = float(sum(a.slider_mass + a.inertial_mass for a in system.atmds))
+    if not building > 0 or moving <= MAX_MASS_RATIO * building:
+        return None
+    return (f"the ATMDs' moving mass md + mi = {moving:.4g} kg is {100 * moving / building:.0f} % of the "
+            f"building's {building:.4g} kg (a tuned mass damper is a few percent): the device is "
+            "oversized for this building and detuned, so its RL describe another structure")
+
+
 def limits_missing(limits: Any) -> bool:
     """No limit at all (None, or neither stroke_m nor motor_force_n given)."""
     return limits is None or (getattr(limits, "stroke_m", None) is None
