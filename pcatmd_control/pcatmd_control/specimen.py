@@ -129,13 +129,23 @@ class Specimen:
         return self.system.atmds[0]
 
 
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{'a': {'b': 1}}`` -> ``{'a.b': 1}`` (ROS parameter names)."""
+#: Most parameters a file may flatten to: YAML aliases of aliases (``b: {p: *a, q: *a}`` nested)
+#: expand exponentially in a few hundred bytes; a real parameter file has a few hundred.
+MAX_PARAMETERS = 100_000
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "", _budget: list[int] | None = None) -> dict[str, Any]:
+    """``{'a': {'b': 1}}`` -> ``{'a.b': 1}`` (ROS parameter names); more than
+    :data:`MAX_PARAMETERS` keys visited (an alias bomb) is a :class:`ConfigError`."""
+    budget = [MAX_PARAMETERS] if _budget is None else _budget
     out: dict[str, Any] = {}
     for key, value in tree.items():
+        budget[0] -= 1
+        if budget[0] < 0:
+            raise ConfigError(f"more than {MAX_PARAMETERS} parameters (YAML aliases expanding?)")
         name = f"{prefix}.{key}" if prefix else str(key)
         if isinstance(value, Mapping):
-            out.update(flatten(value, name))
+            out.update(flatten(value, name, budget))
         else:
             out[name] = value
     return out
@@ -152,6 +162,13 @@ def parse_yaml(text: str) -> Any:
     """``text`` as YAML, numbers read as ROS 2 reads them, a duplicated key refused
     (:func:`pcatmd_control.input_files.load_yaml`)."""
     return load_yaml(text)
+
+
+def _flatten_file(tree: Mapping[str, Any], p: Path) -> dict[str, Any]:
+    try:
+        return flatten(tree)
+    except ConfigError as err:
+        raise ConfigError(f"{p}: {err}") from None
 
 
 def read_parameter_file(path: str | Path, what: str = "config file", bare: bool = False) -> dict[str, Any]:
@@ -172,13 +189,13 @@ def read_parameter_file(path: str | Path, what: str = "config file", bare: bool 
         raise ConfigError(f"{p}: expected a ROS 2 parameter file '<node>: ros__parameters: ...'")
     entry = doc.get("/**", next(iter(doc.values())))
     if bare and not (isinstance(entry, Mapping) and "ros__parameters" in entry):
-        return flatten(doc)
+        return _flatten_file(doc, p)
     if not isinstance(entry, Mapping) or "ros__parameters" not in entry:
         raise ConfigError(f"{p}: missing key 'ros__parameters' under the node entry")
     params = entry["ros__parameters"]
     if not isinstance(params, Mapping):
         raise ConfigError(f"{p}: 'ros__parameters' must be a mapping")
-    return flatten(params)
+    return _flatten_file(params, p)
 
 
 # --- values ---------------------------------------------------------------------------------------

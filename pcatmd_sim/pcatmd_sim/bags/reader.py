@@ -116,7 +116,14 @@ def load_bag(path: str | Path) -> Bag:
             check_regular_file(storage_file, "bag storage file", BINARY_CAP_BYTES)
         except PcatmdError as err:
             raise BagError(str(err)) from None
-    if (path / "metadata.yaml").is_file():
+    meta = path / "metadata.yaml"
+    if (meta.exists() or meta.is_symlink()) and not meta.is_file():
+        # a FIFO or device there (or a dangling link) is not "no metadata.yaml": say what it is
+        try:
+            check_regular_file(meta, "bag metadata file")
+        except PcatmdError as err:
+            raise BagError(str(err)) from None
+    if meta.is_file():
         expected = _expected_counts(path)
         try:
             bag = _load_finished(path)

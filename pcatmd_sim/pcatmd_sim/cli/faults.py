@@ -53,6 +53,10 @@ def run(args: argparse.Namespace) -> int:
     if args.config and (only is None or "atmd_controller_sigkill" in only):
         print(f"pcatmd faults: note: the atmd_controller_sigkill row runs config/{MULTI_CONFIG}, not "
               f"{args.config}", file=sys.stderr)
+    if args.out:
+        from pcatmd_control.output_dir import check_output_dir
+
+        check_output_dir(args.out)
     made = not args.out
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="pcatmd_faults_"))
     t0 = time.monotonic()

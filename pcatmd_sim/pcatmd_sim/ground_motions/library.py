@@ -208,6 +208,8 @@ def load_raw(name: str) -> GroundMotion:
     """A real record as stored (original dt, m/s², no processing). ``name`` is a direct record
     name (see ``SOURCES``), ``fema:<set>:<id>:<a|b>`` or ``at2:<path>``."""
     if name.startswith("at2:"):
+        if not name[4:].strip():
+            raise RecordError("at2:: give the path of a PEER .AT2 file after 'at2:' (at2:<path>)")
         path = Path(name[4:])
         return _load_at2(path.stem, path, {"source": "user file", "licence": "unknown (user file)"})
     if name.startswith("fema:"):

@@ -137,6 +137,10 @@ def resample_poly(x: np.ndarray, up: int, down: int, h: np.ndarray) -> np.ndarra
     return y
 
 
+#: Most samples a resampled record may have (as many as the longest synthetic record).
+MAX_RESAMPLED = 1e6
+
+
 def resample(record: GroundMotion, dt: float = 0.005) -> GroundMotion:
     """The record resampled to ``dt`` (s), band-limited.
 
@@ -151,6 +155,12 @@ def resample(record: GroundMotion, dt: float = 0.005) -> GroundMotion:
         raise RecordError(f"resample: dt must be a positive number of seconds, got {dt!r}")
     if abs(record.dt - dt) <= 1e-12 * dt:
         return dataclasses.replace(record, dt=dt)
+    n_out = record.accel.size * record.dt / dt
+    if n_out > MAX_RESAMPLED:
+        # an hour at 200 Hz is 7.2e5 samples: more is a dt in the wrong unit, and would take minutes
+        raise RecordError(f"{record.name}: resampling {record.accel.size * record.dt:g} s from dt = "
+                          f"{record.dt:g} s to dt = {dt:g} s gives {n_out:.3g} samples; at most "
+                          f"{MAX_RESAMPLED:.0e}")
     up, down = _ratio(record.dt, dt)
     h = antialias_fir(up, down)
     accel = resample_poly(record.accel, up, down, h)

@@ -65,6 +65,8 @@ def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
     kind, _, query = body.partition("?")
     params: dict = {}
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=False):
+        if key in params:  # the last one would win silently, as a duplicated YAML key would
+            raise RecordError(f"{spec}: parameter {key!r} given twice; give each parameter once")
         if key in _INT_PARAMS:
             try:
                 params[key] = int(value)
@@ -90,6 +92,21 @@ def _positive(name: str, value: float) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise RecordError(f"synthetic: {name} must be a positive number, got {value!r}")
     return float(value)
+
+
+def _below_nyquist(kind: str, name: str, w: float, dt: float) -> float:
+    """A filter frequency ``w`` (rad/s) below the Nyquist frequency π/dt (the bilinear map is only
+    defined there; a huge one overflowed)."""
+    if not w < math.pi / dt:
+        raise RecordError(f"synthetic {kind}: {name} = {w:g} rad/s must be below the Nyquist frequency "
+                          f"{math.pi / dt:g} rad/s of dt = {dt:g} s")
+    return w
+
+
+def _damping(kind: str, name: str, z: float) -> float:
+    if not z <= 10:
+        raise RecordError(f"synthetic {kind}: {name} = {z:g} is a damping ratio: at most 10")
+    return z
 
 
 def kanai_tajimi_psd(omega: np.ndarray, S0: float = 1.0, wg: float = 15.0, zg: float = 0.6) -> np.ndarray:
@@ -120,18 +137,20 @@ def _filtered_noise(kind: str, dt: float, duration: float, seed: int, S0: float,
     if site not in SITES:
         raise RecordError(f"synthetic {kind}: site must be one of {', '.join(SITES)}, got {site!r}")
     d_wg, d_zg, d_wf, d_zf = SITES[site]
-    wg = _positive("wg", d_wg if wg is None else wg)
-    zg = _positive("zg", d_zg if zg is None else zg)
+    wg = _below_nyquist(kind, "wg", _positive("wg", d_wg if wg is None else wg), dt)
+    zg = _damping(kind, "zg", _positive("zg", d_zg if zg is None else zg))
     n = round(duration / dt) + 1
     rng = np.random.default_rng(seed)
     # Discrete white noise whose one-sided PSD is S0 over 0 … π/dt rad/s: variance S0·π/dt
     # (σ² = ∫₀^{ωN} S0 dω, ωN = π/dt).
+    if S0 > 10:  # (m/s²)²·s/rad: the default 1e-3 gives a strong-motion record; 10 is 100 times stronger
+        raise RecordError(f"synthetic {kind}: S0 = {S0:g} (m/s²)²·s/rad must be at most 10 (default 1e-3)")
     w = rng.standard_normal(n) * math.sqrt(S0 * math.pi / dt)
     num, den = [2 * zg * wg, wg**2], [1.0, 2 * zg * wg, wg**2]
     params = {"S0": S0, "wg_rad_s": wg, "zg": zg, "site": site}
     if kind == "clough_penzien":
-        wf = _positive("wf", d_wf if wf is None else wf)
-        zf = _positive("zf", d_zf if zf is None else zf)
+        wf = _below_nyquist(kind, "wf", _positive("wf", d_wf if wf is None else wf), dt)
+        zf = _damping(kind, "zf", _positive("zf", d_zf if zf is None else zf))
         num = np.polymul(num, [1.0, 0.0, 0.0])
         den = np.polymul(den, [1.0, 2 * zf * wf, wf**2])
         params.update({"wf_rad_s": wf, "zf": zf})
@@ -220,6 +239,11 @@ def synthetic_record(
             raise RecordError("synthetic pulse: A must not be 0 m/s (a pulse of zero velocity is no "
                               "ground motion)")
         fp = _positive("fp", params.get("fp", 1.0))
+        if fp >= 0.5 / dt:
+            raise RecordError(f"synthetic pulse: fp = {fp:g} Hz must be below the Nyquist frequency "
+                              f"{0.5 / dt:g} Hz")
+        if abs(A) > 100:
+            raise RecordError(f"synthetic pulse: A = {A:g} m/s must be at most 100 m/s in size (default 0.3)")
         gamma = float(params.get("gamma", 2.0))
         if not gamma > 1:
             raise RecordError(f"synthetic pulse: gamma must be > 1, got {gamma}")
@@ -236,6 +260,9 @@ def synthetic_record(
                 f"synthetic sine_sweep: f1 = {f1} Hz must be below the Nyquist frequency {0.5 / dt} Hz"
             )
         amp = _positive("amplitude", params.get("amplitude", 0.5))
+        if amp > 1000:
+            raise RecordError(f"synthetic sine_sweep: amplitude = {amp:g} m/s² must be at most 1000 "
+                              "(default 0.5)")
         method = params.get("method", "logarithmic")
         if method not in ("logarithmic", "linear"):
             raise RecordError(f"synthetic sine_sweep: method must be logarithmic or linear, got {method!r}")
