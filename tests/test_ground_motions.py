@@ -450,3 +450,28 @@ def test_synthetic_seed_and_parameters_at_their_edges_are_one_line():
     with pytest.raises(PcatmdError, match="A must not be 0"):
         synthetic_record("pulse", duration=2.0, A=0.0)
     assert synthetic_record("kanai_tajimi", duration=2.0, seed=MAX_SEED).accel.size == 401
+
+
+def test_synthetic_requests_that_cannot_mean_anything_are_refused():
+    from pcatmd_sim.ground_motions.synthetic import parse_synthetic_spec
+
+    with pytest.raises(PcatmdError, match="parameter 'seed' given twice"):
+        parse_synthetic_spec("synthetic:kanai_tajimi?seed=1&seed=2")
+    for kind, params, word in [("kanai_tajimi", {"wg": 1e300}, "below the Nyquist frequency"),
+                               ("clough_penzien", {"wf": 1e4}, "below the Nyquist frequency"),
+                               ("kanai_tajimi", {"zg": 50.0}, "at most 10"),
+                               ("kanai_tajimi", {"S0": 1e300}, "at most 10"),
+                               ("pulse", {"fp": 1e9}, "below the Nyquist frequency 100 Hz"),
+                               ("pulse", {"A": 1e9}, "at most 100 m/s"),
+                               ("sine_sweep", {"amplitude": 1e9}, "at most 1000")]:
+        with pytest.raises(PcatmdError, match=word):
+            synthetic_record(kind, duration=2.0, **params)
+
+
+def test_a_resample_beyond_a_million_samples_and_an_empty_at2_path_are_refused():
+    from pcatmd_sim.ground_motions import load_record
+
+    with pytest.raises(PcatmdError, match=r"gives 5\.37e\+06 samples; at most 1e\+06"):
+        load_record("el_centro", dt=1e-5)
+    with pytest.raises(PcatmdError, match="give the path of a PEER .AT2 file"):
+        load_record("at2:")

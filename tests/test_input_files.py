@@ -121,3 +121,26 @@ def test_a_gains_file_may_be_bare_or_a_parameter_file(tmp_path):
     none.write_text("gain: {Ga: 500.0, ga: 0.8}\n")
     with pytest.raises(ConfigError, match=r"gains\.Ga: missing key"):
         load_gains(none)
+
+
+def test_a_yaml_alias_bomb_is_refused_not_expanded(tmp_path):
+    text = "/**:\n  ros__parameters:\n    a: &a {x: 1, y: 1}\n"
+    prev = "a"
+    for i in range(1, 30):  # 2**30 leaves once flattened, from 1 kB of YAML
+        text += f"    b{i}: &b{i} {{p: *{prev}, q: *{prev}}}\n"
+        prev = f"b{i}"
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text(text)
+    with pytest.raises(ConfigError, match=r"bomb\.yaml: more than 100000 parameters"):
+        load_specimen(bomb)
+
+
+def test_a_bag_whose_metadata_yaml_is_a_device_is_named(tmp_path):
+    from pcatmd_sim.bags.reader import BagError, load_bag
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").symlink_to("/dev/zero")
+    (bag / "bag.mcap").write_bytes(b"")
+    with pytest.raises(BagError, match=r"metadata\.yaml: is a device, expected a bag metadata file"):
+        load_bag(bag)
