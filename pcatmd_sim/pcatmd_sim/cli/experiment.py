@@ -114,6 +114,18 @@ def check_out(out: Path, cases: list[str]) -> None:
                               "give a new --out")
 
 
+def launch_label(mode: str) -> str:
+    """``--launch`` as it runs: "installed" starts the nodes through ``ros2 run`` where the ROS 2
+    CLI is on PATH, else the same executables directly (pcatmd_sim.experiment.launcher)."""
+    if mode != "installed":
+        return mode
+    import shutil
+
+    if shutil.which("ros2"):
+        return "installed (ros2 run)"
+    return "installed (lib/<pkg>/ executables; no ros2 CLI)"
+
+
 def _check_config_keys(config: Path, cases: list[str], actuator: str) -> None:
     """The config's non-specimen keys against every node the runs start (experiment.config_keys)."""
     from pcatmd_sim.experiment.config_keys import check_config_for_nodes
@@ -174,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
     print(f"gains: Ga = {gains.Ga:.4f} N·s/m, ga = {gains.ga:.4f} s ({gains_src}); clock {args.clock}, "
-          f"actuator {args.actuator}, launch {args.launch}", file=log)
+          f"actuator {args.actuator}, launch {launch_label(args.launch)}", file=log)
     note = gains_note(specimen, args.gains, config)
     if note:
         print(f"  {note}", file=log)
@@ -323,7 +335,8 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
     shown = "; ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,
                                                                                          strict=True))
     print(f"{ms.n_atmds} ATMDs, one node set each in {args.namespace.rstrip('/')}/atmd_<name>; gains "
-          f"({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, launch {args.launch}",
+          f"({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, "
+          f"launch {launch_label(args.launch)}",
           file=log)
     experiment_id, results = _run_cases(args, cases, gm, list(gains), gains_src, seed, out, config,
                                         {"kill_controller": kill} if kill is not None else None)
