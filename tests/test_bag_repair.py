@@ -199,7 +199,8 @@ def test_a_truncated_storage_file_under_an_intact_metadata_yaml_is_repaired_and_
     loaded = load_bag(bag)
     assert not loaded.complete and loaded.expected_counts and loaded.message_count > 0
     warnings = load_run(bag).warnings
-    assert any(w.startswith("the storage file is damaged") for w in warnings), warnings
+    (store,) = bag.glob("*.mcap")
+    assert any(w.startswith(f"the storage file {store} is damaged") for w in warnings), warnings
     assert not any("metadata.yaml does not read" in w for w in warnings), warnings
     p = _pcatmd("bag", "repair", str(bag))
     assert p.returncode == 0, p.stderr

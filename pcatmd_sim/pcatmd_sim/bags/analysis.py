@@ -263,8 +263,9 @@ def load_run(path: str | Path) -> RunData:
             warnings.append(f"recorder reported lost messages: {e.get('details', {}).get('lost')}")
     if not bag.complete and bag.expected_counts:
         # metadata.yaml reads (it counts the messages), so the storage file is what is damaged.
-        warnings.append(f"the storage file is damaged ({bag.problem}); it holds data up to t={t[-1]:.3f} s "
-                        f"of the {sum(bag.expected_counts.values())} messages metadata.yaml counts")
+        store = next(iter(sorted(Path(path).glob("*.mcap")) + sorted(Path(path).glob("*.db3"))), Path(path))
+        warnings.append(f"the storage file {store} is damaged ({bag.problem}); it holds data up to "
+                        f"t={t[-1]:.3f} s of the {sum(bag.expected_counts.values())} messages metadata.yaml counts")
     elif not bag.complete and (Path(path) / "metadata.yaml").is_file():
         # The recorder closed it (it wrote metadata.yaml last), but that file does not read now:
         # not "not closed cleanly" -- what is damaged is the metadata, and the data come from the
