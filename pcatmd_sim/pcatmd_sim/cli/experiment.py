@@ -32,7 +32,7 @@ import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import default_config_path, load_specimen
 
-from pcatmd_sim.cli.options import check_namespace, check_output_dir
+from pcatmd_sim.cli.options import check_namespace, check_output_dir, shell_quote, shown_path
 from pcatmd_sim.experiment.single_run import CASES, LAUNCH_MODES, run_one
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metrics
 
@@ -126,6 +126,18 @@ def check_out(out: Path, cases: list[str]) -> None:
                               "give a new --out")
 
 
+def launch_label(mode: str) -> str:
+    """``--launch`` as it runs: "installed" starts the nodes through ``ros2 run`` where the ROS 2
+    CLI is on PATH, else the same executables directly (pcatmd_sim.experiment.launcher)."""
+    if mode != "installed":
+        return mode
+    import shutil
+
+    if shutil.which("ros2"):
+        return "installed (ros2 run)"
+    return "installed (lib/<pkg>/ executables; no ros2 CLI)"
+
+
 def _check_config_keys(config: Path, cases: list[str], actuator: str) -> None:
     """The config's non-specimen keys against every node the runs start (experiment.config_keys)."""
     from pcatmd_sim.experiment.config_keys import check_config_for_nodes
@@ -140,8 +152,11 @@ def run(args: argparse.Namespace) -> int:
     from pcatmd_sim.cli.simulate import check_run_options
 
     check_run_options(args)
-    if not (math.isfinite(args.duration) and args.duration >= 0):
-        raise PcatmdError(f"--duration: must be >= 0 s, got {args.duration}")
+    from pcatmd_sim.cli.simulate import MAX_DURATION_S
+
+    if not (math.isfinite(args.duration) and 0 <= args.duration <= MAX_DURATION_S):
+        raise PcatmdError(f"--duration: must be a number of seconds in 0..{MAX_DURATION_S:g} (0 = the whole "
+                          f"record), got {args.duration}")
     cases = _cases(args.cases)
     check_preflight_options(args)
     args.namespace = check_namespace(args.namespace)  # absolute
@@ -220,7 +235,7 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
     print(f"gains: Ga = {gains.Ga:.4f} N·s/m, ga = {gains.ga:.4f} s ({gains_src}); clock {args.clock}, "
-          f"actuator {args.actuator}, launch {args.launch}", file=log)
+          f"actuator {args.actuator}, launch {launch_label(args.launch)}", file=log)
     note = gains_note(specimen, args.gains, config)
     if note:
         print(f"  {note}", file=log)
@@ -240,8 +255,10 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
     if te is not None:
         extra["velocity_tracking_error_max_m_per_s"] = te
     bags = [r["bag"] for r in results.values() if r["bag"]]
-    if not bags:
-        return _report_without_bags(args, specimen, gm, results, extra)
+    if not bags or list(results) == ["uncontrolled"]:
+        # Uncontrolled alone: `analyze` pairs each controlled run with it and finds none, so the
+        # table is the plant's measured histories (peaks, no reduction ratios), with the bag named.
+        return _report_without_bags(args, specimen, gm, results, extra, bags)
     # The table a user keeps is the one computed from the bags alone (what `pcatmd analyze`
     # prints for a real table's bags too), followed by the bag and plot paths; --json is the
     # same analysis as JSON, so the two never disagree.
@@ -260,7 +277,7 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
         return 0
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
-    print(f"analysis of the bags (pcatmd analyze {out}):")
+    print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
     report(bags, out=out / "plots")
     return 0
 
@@ -413,7 +430,8 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
     shown = "; ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,
                                                                                          strict=True))
     print(f"{ms.n_atmds} ATMDs, one node set each in {args.namespace.rstrip('/')}/atmd_<name>; gains "
-          f"({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, launch {args.launch}",
+          f"({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, "
+          f"launch {launch_label(args.launch)}",
           file=log)
     experiment_id, results = _run_cases(args, cases, gm, list(gains), gains_src, seed, out, config,
                                         {"kill_controller": kill} if kill is not None else None)
@@ -441,7 +459,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
         return 0
-    print(f"analysis of the bags (pcatmd analyze {out}):")
+    print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:
         print(line)
@@ -508,8 +526,10 @@ def fallback_lines(meta: dict[str, Any]) -> list[str]:
     return out
 
 
-def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, results: dict, extra: dict) -> int:
-    """No recorder in this build: the plant's measured histories are all there is."""
+def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, results: dict, extra: dict,
+                         bags: list[str] | None = None) -> int:
+    """The plant's measured histories: all there is without a recorder in this build, and the
+    table of an uncontrolled-only experiment (``bags`` its bag: no controlled run to pair with)."""
     from pcatmd_sim.plant.metrics import reference_floor
     from pcatmd_sim.plant.table5 import assess, format_table, record_json
 
@@ -522,7 +542,11 @@ def _report_without_bags(args: argparse.Namespace, specimen: Any, gm: Any, resul
         print(json.dumps([record_json(gm, metrics, extra, assessment)], indent=2, default=_json_default))
         return 0
     print(format_table([(gm, metrics)], [assessment], source="plant_node's measured histories"))
-    print("bags: none (pcatmd_sim.nodes.bag_recorder_node not in this build)")
+    if bags:
+        print(f"bags: {', '.join(bags)} (uncontrolled only: no controlled run to reduce, so no RL; "
+              "`pcatmd analyze` compares it with a controlled run of the same experiment)")
+    else:
+        print("bags: none (pcatmd_sim.nodes.bag_recorder_node not in this build)")
     return 0
 
 

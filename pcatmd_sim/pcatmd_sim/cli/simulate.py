@@ -26,7 +26,7 @@ from pcatmd_control.multi_specimen import MultiSpecimen
 from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import check_noise_seed, check_output_dir
-from pcatmd_sim.plant.metrics import CRITERIA_DOC, reference_floor
+from pcatmd_sim.plant.metrics import CRITERIA_DOC, mass_ratio_warning, reference_floor
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -52,11 +52,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plots = p.add_mutually_exclusive_group()
     plots.add_argument("--plots", action="store_true", help="write PNG plots (off unless asked or --out)")
     plots.add_argument("--no-plots", action="store_true", help="no PNG plots, even with --out")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="simulate only the first S seconds of each record (s, > 0; 0 = the whole record, "
+                        "the default); a shorter run is flagged as not comparable with Table 5, as in "
+                        "`pcatmd experiment --duration`")
     p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
     p.add_argument("--per-floor", action="store_true",
                    help="every floor and every ATMD in the output (always so for a config with several "
                         "ATMDs, specimen.atmds; pcatmd_sim.cli.simulate_multi)")
     p.set_defaults(func=run)
+
+
+#: Largest --pga-gal (1e12 gal): far beyond any record, and small enough that every response
+#: stays a finite float (1e308 overflowed to inf in the states).
+MAX_PGA_GAL = 1e12
+#: Largest --duration (s): 1e6 s is 11 days of record; a larger number means "all of it" anyway.
+MAX_DURATION_S = 1e6
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
@@ -80,8 +91,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 # --- command ------------------------------------------------------------------------------
 def check_run_options(args: argparse.Namespace) -> None:
     """The options `simulate` and `experiment` share: one line naming the bad one."""
-    if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and args.pga_gal > 0):
-        raise PcatmdError(f"--pga-gal: must be a positive number of gal, got {args.pga_gal}")
+    if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and 0 < args.pga_gal <= MAX_PGA_GAL):
+        raise PcatmdError(f"--pga-gal: must be a positive number of gal up to {MAX_PGA_GAL:g}, "
+                          f"got {args.pga_gal}")
     if not (math.isfinite(args.noise_std) and 0 <= args.noise_std <= MAX_NOISE_STD):
         # The plant node's range too: `experiment` used to start the graph and fail in the node.
         raise PcatmdError(f"--noise-std: must be in [0, {MAX_NOISE_STD:g}] m/s², got {args.noise_std}")
@@ -93,6 +105,9 @@ def check_run_options(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_run_options(args)
+    if not (math.isfinite(args.duration) and 0 <= args.duration <= MAX_DURATION_S):
+        raise PcatmdError(f"--duration: must be a number of seconds in 0..{MAX_DURATION_S:g} (0 = the whole "
+                          f"record), got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     if isinstance(specimen, MultiSpecimen) or args.per_floor:
@@ -128,10 +143,29 @@ def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     return simulate_record(*job)
 
 
+def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:
+    """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
+    first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
+    plays it."""
+    from dataclasses import replace
+
+    out = []
+    for name, pga in record_names(args):
+        gm = load_input(specimen, name, pga)
+        record_s = gm.accel.size * specimen.dt
+        if args.duration:
+            played = min(gm.accel.size, max(2, round(args.duration / specimen.dt)))
+            gm = replace(gm, accel=gm.accel[:played])
+        out.append((gm, record_s))
+    return out
+
+
 def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     names = record_names(args)
     # Every input is checked (records found, PGAs valid, gains file read) before any long work.
-    records = [load_input(specimen, name, pga) for name, pga in names]
+    loaded = load_records(args, specimen)
+    records = [gm for gm, _ in loaded]
+    record_s = {id(gm): s for gm, s in loaded}
     gains, gains_src = resolve_gains(specimen, args.gains, config)
     check_stable(specimen, gains)
     K, lqr_src = resolve_lqr(specimen, gains, (str(config.resolve()), config.stat().st_mtime, gains))
@@ -168,8 +202,10 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
                        if progress else None)
     for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
-        duration = gm.accel.size * specimen.dt
-        assessment = assess(metrics, specimen.limits, duration, duration, floor)
+        name = gm.name
+        oversized = mass_ratio_warning(specimen.system)
+        assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor,
+                            [oversized] if oversized else None)
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses

@@ -55,6 +55,8 @@ _FLOAT_PARAMS = {"duration", "S0", "wg", "zg", "wf", "zf", "A", "fp", "gamma", "
                  "amplitude", "taper"}
 _INT_PARAMS = {"seed"}
 _STR_PARAMS = {"envelope", "site", "method"}
+#: A seed is what numpy's SeedSequence takes and a ROS int64 parameter carries: 0 .. 2**63 - 1.
+MAX_SEED = 2**63 - 1
 
 
 def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
@@ -63,16 +65,22 @@ def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
     kind, _, query = body.partition("?")
     params: dict = {}
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=False):
+        if key in params:  # the last one would win silently, as a duplicated YAML key would
+            raise RecordError(f"{spec}: parameter {key!r} given twice; give each parameter once")
         if key in _INT_PARAMS:
             try:
                 params[key] = int(value)
             except ValueError:
                 raise RecordError(f"{spec}: parameter {key}={value!r} is not an integer") from None
+            if not 0 <= params[key] <= MAX_SEED:
+                raise RecordError(f"{spec}: parameter {key}={value} must be a whole number in 0..{MAX_SEED}")
         elif key in _FLOAT_PARAMS:
             try:
                 params[key] = float(value)
             except ValueError:
                 raise RecordError(f"{spec}: parameter {key}={value!r} is not a number") from None
+            if not math.isfinite(params[key]):  # nan/inf would give a record of NaN, or none
+                raise RecordError(f"{spec}: parameter {key}={value!r} must be a finite number")
         elif key in _STR_PARAMS:
             params[key] = value
         else:
@@ -84,6 +92,21 @@ def _positive(name: str, value: float) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise RecordError(f"synthetic: {name} must be a positive number, got {value!r}")
     return float(value)
+
+
+def _below_nyquist(kind: str, name: str, w: float, dt: float) -> float:
+    """A filter frequency ``w`` (rad/s) below the Nyquist frequency π/dt (the bilinear map is only
+    defined there; a huge one overflowed)."""
+    if not w < math.pi / dt:
+        raise RecordError(f"synthetic {kind}: {name} = {w:g} rad/s must be below the Nyquist frequency "
+                          f"{math.pi / dt:g} rad/s of dt = {dt:g} s")
+    return w
+
+
+def _damping(kind: str, name: str, z: float) -> float:
+    if not z <= 10:
+        raise RecordError(f"synthetic {kind}: {name} = {z:g} is a damping ratio: at most 10")
+    return z
 
 
 def kanai_tajimi_psd(omega: np.ndarray, S0: float = 1.0, wg: float = 15.0, zg: float = 0.6) -> np.ndarray:
@@ -114,18 +137,20 @@ def _filtered_noise(kind: str, dt: float, duration: float, seed: int, S0: float,
     if site not in SITES:
         raise RecordError(f"synthetic {kind}: site must be one of {', '.join(SITES)}, got {site!r}")
     d_wg, d_zg, d_wf, d_zf = SITES[site]
-    wg = _positive("wg", d_wg if wg is None else wg)
-    zg = _positive("zg", d_zg if zg is None else zg)
+    wg = _below_nyquist(kind, "wg", _positive("wg", d_wg if wg is None else wg), dt)
+    zg = _damping(kind, "zg", _positive("zg", d_zg if zg is None else zg))
     n = round(duration / dt) + 1
     rng = np.random.default_rng(seed)
     # Discrete white noise whose one-sided PSD is S0 over 0 … π/dt rad/s: variance S0·π/dt
     # (σ² = ∫₀^{ωN} S0 dω, ωN = π/dt).
+    if S0 > 10:  # (m/s²)²·s/rad: the default 1e-3 gives a strong-motion record; 10 is 100 times stronger
+        raise RecordError(f"synthetic {kind}: S0 = {S0:g} (m/s²)²·s/rad must be at most 10 (default 1e-3)")
     w = rng.standard_normal(n) * math.sqrt(S0 * math.pi / dt)
     num, den = [2 * zg * wg, wg**2], [1.0, 2 * zg * wg, wg**2]
     params = {"S0": S0, "wg_rad_s": wg, "zg": zg, "site": site}
     if kind == "clough_penzien":
-        wf = _positive("wf", d_wf if wf is None else wf)
-        zf = _positive("zf", d_zf if zf is None else zf)
+        wf = _below_nyquist(kind, "wf", _positive("wf", d_wf if wf is None else wf), dt)
+        zf = _damping(kind, "zf", _positive("zf", d_zf if zf is None else zf))
         num = np.polymul(num, [1.0, 0.0, 0.0])
         den = np.polymul(den, [1.0, 2 * zf * wf, wf**2])
         params.update({"wf_rad_s": wf, "zf": zf})
@@ -175,6 +200,11 @@ def synthetic_record(
     """
     dt = _positive("dt", dt)
     duration = _positive("duration", duration)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise RecordError(f"synthetic {kind}: seed must be a whole number in 0..{MAX_SEED}, got {seed!r}")
+    for key, value in params.items():
+        if key in _FLOAT_PARAMS and not (isinstance(value, int | float) and math.isfinite(value)):
+            raise RecordError(f"synthetic {kind}: {key} must be a finite number, got {value!r}")
     if duration / dt > MAX_SAMPLES:
         raise RecordError(f"synthetic {kind}: duration {duration:g} s at dt {dt:g} s is {duration / dt:.3g} "
                           f"samples; at most {MAX_SAMPLES:.0e} (an hour at 200 Hz is 7.2e5)")
@@ -205,7 +235,15 @@ def synthetic_record(
                               "Neuenhofer 1992")
     elif kind == "pulse":
         A = float(params.get("A", 0.3))
+        if A == 0:
+            raise RecordError("synthetic pulse: A must not be 0 m/s (a pulse of zero velocity is no "
+                              "ground motion)")
         fp = _positive("fp", params.get("fp", 1.0))
+        if fp >= 0.5 / dt:
+            raise RecordError(f"synthetic pulse: fp = {fp:g} Hz must be below the Nyquist frequency "
+                              f"{0.5 / dt:g} Hz")
+        if abs(A) > 100:
+            raise RecordError(f"synthetic pulse: A = {A:g} m/s must be at most 100 m/s in size (default 0.3)")
         gamma = float(params.get("gamma", 2.0))
         if not gamma > 1:
             raise RecordError(f"synthetic pulse: gamma must be > 1, got {gamma}")
@@ -222,11 +260,17 @@ def synthetic_record(
                 f"synthetic sine_sweep: f1 = {f1} Hz must be below the Nyquist frequency {0.5 / dt} Hz"
             )
         amp = _positive("amplitude", params.get("amplitude", 0.5))
+        if amp > 1000:
+            raise RecordError(f"synthetic sine_sweep: amplitude = {amp:g} m/s² must be at most 1000 "
+                              "(default 0.5)")
         method = params.get("method", "logarithmic")
         if method not in ("logarithmic", "linear"):
             raise RecordError(f"synthetic sine_sweep: method must be logarithmic or linear, got {method!r}")
         accel = amp * signal.chirp(t, f0=f0, t1=t[-1], f1=f1, method=method, phi=-90)
-        m = min(round(float(params.get("taper", 0.5)) / dt), n // 2)
+        taper = float(params.get("taper", 0.5))
+        if taper < 0:
+            raise RecordError(f"synthetic sine_sweep: taper must be >= 0 s, got {taper}")
+        m = min(round(taper / dt), n // 2)
         if m > 0:
             ramp = 0.5 * (1 - np.cos(np.pi * np.arange(m) / m))
             accel[:m] *= ramp
