@@ -103,7 +103,7 @@ def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
     assert r["details"]["played"] == 1000 and r["details"]["uncontrolled"] <= 50, r["action"]
 
 
-@pytest.mark.parametrize("key, code", [("launcher_sigterm", 130), ("launcher_sigkill", -9)])
+@pytest.mark.parametrize("key, code", [("launcher_sigterm", 143), ("launcher_sigkill", -9)])
 def test_a_signalled_launcher_leaves_no_process_and_a_closed_bag(table, key, code):
     r = table[key]
     assert r["details"]["left"] == [] and r["detected_s"] is not None, r["action"]

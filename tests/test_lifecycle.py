@@ -28,8 +28,9 @@ from pcatmd_sim.experiment.single_run import run_one
 try:
     r = run_one(json.loads(sys.argv[1]))
 except KeyboardInterrupt as err:
+    from pcatmd_sim.experiment.stop_signals import exit_code
     print(f"interrupted: {err}", file=sys.stderr, flush=True)
-    sys.exit(130)
+    sys.exit(exit_code(err))
 print(json.dumps({"bag": r["bag"], "samples": r["meta"]["samples"]}), flush=True)
 """
 
@@ -123,7 +124,7 @@ def test_no_process_outlives_its_run_and_the_bag_is_closed(stop, with_ros2, shap
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     err = log.read_text(errors="replace")
-    expected_rc = {"normal_end": 0, "ctrl_c": 130, "sigterm": 130, "sigkill": -signal.SIGKILL}[stop]
+    expected_rc = {"normal_end": 0, "ctrl_c": 130, "sigterm": 143, "sigkill": -signal.SIGKILL}[stop]
     assert proc.returncode == expected_rc, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
     assert_nothing_left(marker)

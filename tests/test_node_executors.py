@@ -120,7 +120,7 @@ def test_imu_cdr_bytes_equal_rclpys_serialisation_and_read_back_exactly():
     float, writing gives the bytes serialize_message gives, for frame ids of every padding."""
     import random
 
-    from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
+    from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu, unknown_orientation_imu
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Imu
 
@@ -128,8 +128,7 @@ def test_imu_cdr_bytes_equal_rclpys_serialisation_and_read_back_exactly():
     for fid in ["", "a", "table", "floor3", "abcdefg", "abcdefgh", "x" * 13]:
         w = ImuWriter(fid)
         for _ in range(20):
-            m = Imu()
-            m.header.frame_id = fid
+            m = unknown_orientation_imu(fid)
             m.header.stamp.sec, m.header.stamp.nanosec = rng.randrange(2**31), rng.randrange(10**9)
             m.linear_acceleration.x = rng.uniform(-1, 1) * 10.0 ** rng.randint(-300, 300)
             raw = serialize_message(m)
@@ -139,5 +138,8 @@ def test_imu_cdr_bytes_equal_rclpys_serialisation_and_read_back_exactly():
             assert out == raw
             back = deserialize_message(out, Imu)
             assert back.linear_acceleration.x == m.linear_acceleration.x and back.header.frame_id == fid
+            # REP-145: orientation and angular velocity are not measured (covariance[0] = -1).
+            assert back.orientation_covariance[0] == -1.0 and back.angular_velocity_covariance[0] == -1.0
+            assert back.linear_acceleration_covariance[0] == 0.0
     with pytest.raises(ValueError):
         read_imu(b"\x00\x00" + raw[2:])  # big-endian CDR is refused (the nodes then deserialise)

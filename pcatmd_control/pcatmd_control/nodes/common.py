@@ -77,9 +77,33 @@ def data_qos(depth: int = PUBLISHER_DEPTH) -> QoSProfile:
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
-def loop_qos(clock: str) -> QoSProfile:
-    """A loop subscription's QoS: lock-step lossless (keep 1000), real time the newest 2."""
-    return data_qos(REALTIME_DEPTH if clock == "realtime" else PUBLISHER_DEPTH)
+#: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto``: reliable in lock-step
+#: (lossless), best effort in real time. A best-effort reader matches reliable *and* best-effort
+#: writers -- an IMU driver on ``qos_profile_sensor_data``, a ``ros2 topic pub`` -- and a real-time
+#: loop keeps only the newest samples anyway; a reliable reader matches reliable writers only.
+#: ``best_available`` is Jazzy's BEST_AVAILABLE: decided once, when the reader is created, from the
+#: writers already on the graph (reliable if all of them are, or if there are none yet).
+SENSOR_QOS_CHOICES = ("auto", "reliable", "best_effort", "best_available")
+
+
+def reader_reliability(clock: str, sensor_qos: str = "auto") -> ReliabilityPolicy:
+    """The reliability of a loop reader for ``clock`` and parameter ``sensor_qos``."""
+    if sensor_qos == "auto":
+        return ReliabilityPolicy.BEST_EFFORT if clock == "realtime" else ReliabilityPolicy.RELIABLE
+    try:
+        return {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT,
+                "best_available": ReliabilityPolicy.BEST_AVAILABLE}[sensor_qos]
+    except KeyError:
+        raise PcatmdError(f"sensor_qos: expected one of {', '.join(SENSOR_QOS_CHOICES)}, "
+                          f"got {sensor_qos!r}") from None
+
+
+def loop_qos(clock: str, sensor_qos: str = "auto") -> QoSProfile:
+    """A loop subscription's QoS: lock-step lossless (keep 1000), real time the newest 2; its
+    reliability from :func:`reader_reliability` (``sensor_qos``)."""
+    qos = data_qos(REALTIME_DEPTH if clock == "realtime" else PUBLISHER_DEPTH)
+    qos.reliability = reader_reliability(clock, sensor_qos)
+    return qos
 
 
 #: History of a loop publisher in lock-step (messages): as deep as the recorder's reader
@@ -216,10 +240,23 @@ class PcatmdNode(Node):
         if unknown:
             raise ParameterError(prm.unknown_message(self.get_fully_qualified_name(), unknown,
                                                    self._parameters))
+        if (self.has_parameter("clock") and self.p("clock") == "realtime"
+                and self.get_parameter("use_sim_time").value):
+            raise ParameterError(f"{self.get_fully_qualified_name()}: use_sim_time: true is refused with "
+                                 "clock:=realtime (the real-time loop stamps with the wall clock; sim time "
+                                 "comes only from a lock-step plant's /clock): drop use_sim_time or run "
+                                 "clock:=lockstep")
+        self.add_pre_set_parameters_callback(self._integers_as_doubles)
         self.health: dict[str, Any] = {}
         self.level = OK
         self.message = "ok"
+        #: Named conditions beside the node's own state (:meth:`set_condition`): key -> (level, text).
+        self.conditions: dict[str, tuple[int, str]] = {}
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_last_wall = -math.inf
+        self._diag_last_level: int | None = None
+        self._diag_pending = False
+        self._input_window = [0, 0]  # [used, dropped] inputs since the last beat's check
         self._min_readers = int(self.p("min_subscribers")) if self.has_parameter("min_subscribers") else 0
         self._readers_ready = self._min_readers <= 0
         self._run_end_at: float | None = None
@@ -227,7 +264,7 @@ class PcatmdNode(Node):
         self._last_input: float | None = None
         self._inputs_stale = False
         self._input_names = ""
-        self.create_steady_timer(1.0, self.publish_diagnostics)
+        self.create_steady_timer(DIAGNOSTICS_MIN_PERIOD_S, self._diagnostics_tick)
 
     if STARTUP_TRACE:
         def create_subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
@@ -256,6 +293,19 @@ class PcatmdNode(Node):
             return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
 
     # --- parameters -----------------------------------------------------------------------
+    def _integers_as_doubles(self, params: list[Any]) -> list[Any]:
+        """``ros2 param set NODE gains.Ga 400`` sends an INTEGER: for a parameter declared double
+        it is taken as the double 400.0 (as ``-p gains.Ga:=400`` is at start), not refused."""
+        from rclpy.parameter import Parameter
+
+        out = []
+        for param in params:
+            if (param.type_ == Parameter.Type.INTEGER and self.has_parameter(param.name)
+                    and self.get_parameter(param.name).type_ == Parameter.Type.DOUBLE):
+                param = Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+            out.append(param)
+        return out
+
     def p(self, name: str) -> Any:
         """A declared parameter's value (arrays as lists)."""
         return prm.value_of(self, name)
@@ -370,6 +420,34 @@ class PcatmdNode(Node):
                 self.health["waiting_for_readers"] = self.health.get("waiting_for_readers", 0) + 1
         return self._readers_ready
 
+    def reader_qos(self) -> QoSProfile:
+        """A loop reader's QoS for this node's ``clock`` and ``sensor_qos`` (:func:`loop_qos`)."""
+        clock = str(self.p("clock")) if self.has_parameter("clock") else "lockstep"
+        sensor_qos = str(self.p("sensor_qos")) if self.has_parameter("sensor_qos") else "auto"
+        return loop_qos(clock, sensor_qos)
+
+    def late_tolerance_ns(self, dt: float) -> int:
+        """Parameter ``late_tolerance_s`` in ns; 0 (or no such parameter) = one sample time ``dt`` (s)."""
+        tol = float(self.p("late_tolerance_s")) if self.has_parameter("late_tolerance_s") else 0.0
+        return round((tol if tol > 0 else dt) * 1e9)
+
+    def time_jumped_back(self, ns: int, last_ns: int) -> None:
+        """An input stamped ``ns`` (ns) came after ``last_ns`` (ns): count it, log it, WARN (the
+        node resets its own state); the WARN clears after :data:`TIME_JUMP_WARN_S` without one."""
+        self.health["time_jumps_back"] = self.health.get("time_jumps_back", 0) + 1
+        self.health["last_time_jump_back_s"] = round((last_ns - ns) * 1e-9, 6)
+        self._last_jump = time.monotonic()
+        self.get_logger().warning(
+            f"input stamps jumped back {(last_ns - ns) * 1e-9:.3f} s (from {last_ns * 1e-9:.3f} s to "
+            f"{ns * 1e-9:.3f} s): state reset, the sample taken as new")
+        self.set_condition("time_jump", WARN, "input stamps jumped back in time: state reset")
+        if not getattr(self, "_jump_timer", None):
+            self._jump_timer = self.create_steady_timer(1.0, self._clear_time_jump)
+
+    def _clear_time_jump(self) -> None:
+        if time.monotonic() - self._last_jump >= TIME_JUMP_WARN_S:
+            self.clear_condition("time_jump")
+
     # --- liveness and the end of a run ------------------------------------------------------
     def watch_inputs(self, topics: Iterable[str], timeout_s: float) -> None:
         """Report STALE on /diagnostics when no input arrived for ``timeout_s`` (steady clock).
@@ -386,24 +464,26 @@ class PcatmdNode(Node):
         first = self._last_input is None
         self._last_input = time.monotonic()
         if self._inputs_stale or first:
+            if self._inputs_stale:
+                self.get_logger().info(f"input resumed on {self._input_names}")
             self._inputs_stale = False
+            self.health.pop("silent_s", None)
             self.set_status(OK, "input resumed" if not first else "ok")
 
     def _check_inputs(self) -> None:
         if self._last_input is None:
             return
         silent = time.monotonic() - self._last_input
-        message = f"stale input: nothing on {self._input_names} for {silent:.2f} s"
         if self._inputs_stale:
-            # Keep the silence current for the 1 Hz beat (not published here: a new figure is no
-            # change of state); a beat 10 s on must not still say "for 0.26 s".
-            if self.level == STALE and self.message.startswith("stale input: "):
-                self.message = message
+            # Keep the silence current for the beat (a new figure is no change of state).
+            self.health["silent_s"] = round(silent, 3)
             return
         if silent > self._stale_timeout:
             self._inputs_stale = True
             self.health["stale_events"] += 1
-            self.set_status(STALE, message)
+            self.health["silent_s"] = round(silent, 3)
+            self.get_logger().warning(f"stale input: nothing on {self._input_names} for {silent:.2f} s")
+            self.set_status(STALE, f"stale input: nothing on {self._input_names}")
 
     def unacknowledged_topics(self) -> list[str]:
         """Topics of this node's publishers whose samples some matched reliable reader has not
@@ -437,24 +517,92 @@ class PcatmdNode(Node):
             self.finished = True
 
     # --- health ---------------------------------------------------------------------------
+    # What /diagnostics says: one status per node, its level the highest of the node's own state
+    # (set_status) and its named conditions (set_condition), its message that level's text, the
+    # figures in values[] (self.health). A change of level goes out at once, anything else with
+    # the beat; never more than one message per DIAGNOSTICS_MIN_PERIOD_S.
+
     def set_status(self, level: Any, message: str) -> None:
-        """Change the node's state; a change is published at once (not only on the 1 Hz beat)."""
-        changed = (level, message) != (self.level, self.message)
+        """The node's own state: ``level`` (OK/WARN/ERROR/STALE) and a text without figures (those
+        belong in ``self.health``, published as values[])."""
         self.level, self.message = level, message
-        if changed:
+        self.publish_diagnostics()
+
+    def set_condition(self, key: str, level: Any, message: str = "") -> None:
+        """A named condition beside the node's own state (``stroke_limit``, ``interlock``, ...):
+        ``level`` with its ``message``; OK clears it. The highest level of all is published."""
+        if _level_of(level) == 0:
+            self.clear_condition(key)
+            return
+        self.conditions[key] = (_level_of(level), message or key)
+        self.publish_diagnostics()
+
+    def clear_condition(self, key: str) -> None:
+        """Drop the condition ``key`` (no-op if it is not set)."""
+        if self.conditions.pop(key, None) is not None:
             self.publish_diagnostics()
 
-    def publish_diagnostics(self) -> None:
+    def status_level(self) -> tuple[int, str]:
+        """(level, message) to publish: the highest level wins; on a tie the node's own state."""
+        level, message = _level_of(self.level), self.message
+        for lv, text in self.conditions.values():
+            if lv > level:
+                level, message = lv, text
+        return level, message
+
+    def count_input(self, used: bool) -> None:
+        """Count one input message as used or dropped (stale, out of order, rejected): a node that
+        drops most of what it receives says so (WARN, ERROR when it used none) at the next beat."""
+        self._input_window[0 if used else 1] += 1
+
+    def _check_input_use(self) -> None:
+        used, dropped = self._input_window
+        self._input_window = [0, 0]
+        if dropped and dropped >= used:
+            self.health["dropped_input_share"] = round(dropped / (used + dropped), 3)
+            level = ERROR if used == 0 else WARN
+            self.set_condition("input_dropped", level, "dropping most of its input (see the *_dropped "
+                                                      "values)" if used else "dropping all of its input")
+        elif used:
+            self.health.pop("dropped_input_share", None)
+            self.clear_condition("input_dropped")
+
+    def publish_diagnostics(self, force: bool = False) -> None:
+        """Publish the status now if its level changed (or ``force``) and the last message is at
+        least :data:`DIAGNOSTICS_MIN_PERIOD_S` old; otherwise at the next tick."""
+        level, _ = self.status_level()
+        if not force and level == self._diag_last_level:
+            return  # same level: the beat carries the new text and values
+        if time.monotonic() - self._diag_last_wall < DIAGNOSTICS_MIN_PERIOD_S:
+            self._diag_pending = True
+            return
+        self._send_diagnostics()
+
+    def _diagnostics_tick(self) -> None:
+        now = time.monotonic()
+        if now - self._diag_last_wall >= DIAGNOSTICS_BEAT_S:
+            self._check_input_use()
+        if self._diag_pending or now - self._diag_last_wall >= DIAGNOSTICS_BEAT_S - 1e-3:
+            self._send_diagnostics()
+
+    def _send_diagnostics(self) -> None:
+        level, message = self.status_level()
         st = DiagnosticStatus()
-        st.level = self.level
+        st.level = bytes([level])
         st.name = f"pcatmd: {self.get_fully_qualified_name()}"
         st.hardware_id = "pcatmd"
-        st.message = self.message
-        st.values = [KeyValue(key=str(k), value=_text(v)) for k, v in self.health.items()]
+        st.message = message
+        values = dict(self.health)
+        for key, (lv, text) in self.conditions.items():
+            values[f"condition.{key}"] = f"{_LEVEL_NAMES.get(lv, lv)}: {text}"
+        st.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.diagnostics_stamp()
         arr.status = [st]
         self._diag_pub.publish(arr)
+        self._diag_last_wall = time.monotonic()
+        self._diag_last_level = level
+        self._diag_pending = False
 
     def diagnostics_stamp(self) -> Time:
         """The node clock: sim time with use_sim_time, else the system clock (or, composed, the
@@ -477,6 +625,38 @@ class PcatmdNode(Node):
             ts.detach_node()
 
 
+class RejectCounter:
+    """Counts inputs a node does not apply, per reason; once a reason passes
+    :attr:`LOG_COUNT` rejections within :attr:`WINDOW_S`, one warning line says why (once per
+    reason: a writer that keeps sending the wrong thing is named, the log is not flooded)."""
+
+    LOG_COUNT = 5
+    WINDOW_S = 1.0
+
+    def __init__(self, logger: Any, what: str = "input") -> None:
+        self.logger = logger
+        self.what = what
+        self.counts: dict[str, int] = {}
+        self.total = 0
+        self._window: dict[str, tuple[float, int]] = {}
+        self.logged: set[str] = set()
+
+    def reject(self, reason: str, why: str) -> None:
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        self.total += 1
+        if reason in self.logged:
+            return
+        now = time.monotonic()
+        start, n = self._window.get(reason, (now, 0))
+        if now - start > self.WINDOW_S:
+            start, n = now, 0
+        n += 1
+        self._window[reason] = (start, n)
+        if n >= self.LOG_COUNT:
+            self.logged.add(reason)
+            self.logger.warning(f"{self.what}s rejected ({reason}, {self.counts[reason]} so far): {why}")
+
+
 def run_end_event(text: str) -> bool:
     """Whether an experiment/events payload announces the end of a run."""
     if "run_finished" not in text and "run_aborted" not in text:
@@ -485,6 +665,20 @@ def run_end_event(text: str) -> bool:
         return json.loads(text).get("event") in ("run_finished", "run_aborted")
     except (ValueError, AttributeError):
         return False
+
+
+#: A time jump back keeps the node's status at WARN this long (s) after the last one.
+TIME_JUMP_WARN_S = 5.0
+#: Longest time (s) between two /diagnostics messages of a node (the beat) ...
+DIAGNOSTICS_BEAT_S = 1.0
+#: ... and the shortest (s): a change of level waits at most this long (at most 2 Hz).
+DIAGNOSTICS_MIN_PERIOD_S = 0.5
+_LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+def _level_of(level: Any) -> int:
+    """A DiagnosticStatus level as an int (rclpy gives the byte field as ``bytes``)."""
+    return level[0] if isinstance(level, bytes | bytearray) else int(level)
 
 
 def _text(v: Any) -> str:

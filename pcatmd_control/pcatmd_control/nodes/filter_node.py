@@ -7,9 +7,13 @@ remaps the input). The filter is :class:`pcatmd_control.iir_filter.IirFilter` bu
 parameter ``specimen.filter.sos``. A NaN/inf sample is rejected and counted: it never enters the
 filter's registers (one bad sample would poison every later output of an IIR filter). A sample
 whose stamp was already filtered (a lock-step retransmission) is answered from the cache, so the
-registers advance exactly once per sample. In real time (``clock:=realtime``) a sample older
-than one period is dropped and counted (``stale_samples_dropped``); with no input for
-``stale_timeout_s`` the node reports STALE on /diagnostics.
+registers advance exactly once per sample. A sample stamped before the last one (a restarted
+source, a looped bag) resets the filter, is counted (``time_jumps_back``), logged and said as WARN.
+In real time (``clock:=realtime``) a sample older than ``late_tolerance_s`` (0: one period) is
+dropped and counted (``stale_samples_dropped``); a node dropping most of its input says WARN (none
+used: ERROR); with no input for ``stale_timeout_s`` the node reports STALE on /diagnostics. The
+input's reliability is ``sensor_qos`` (real time: best effort, so an IMU driver publishing with
+``qos_profile_sensor_data`` is matched).
 """
 
 from __future__ import annotations
@@ -23,12 +27,14 @@ from sensor_msgs.msg import Imu
 
 from pcatmd_control.iir_filter import IirFilter
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, loop_qos, spin_node, writer_qos
+from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node, writer_qos
 from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
+from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
 
 
 class FilterNode(PcatmdNode):
-    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, prm.ATMD)
+    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, prm.ATMD,
+              prm.SENSOR_QOS, prm.LATE_TOLERANCE)
 
     def __init__(self, **kwargs) -> None:
         super().__init__("filter_node", **kwargs)
@@ -36,8 +42,9 @@ class FilterNode(PcatmdNode):
         self.filter = IirFilter(spec.filter.sos)
         floor = spec.atmd.floor
         self.realtime = self.p("clock") == "realtime"
-        self._period_ns = round(spec.dt * 1e9)
-        self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0, "stale_samples_dropped": 0}
+        self._late_ns = self.late_tolerance_ns(spec.dt)
+        self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0, "stale_samples_dropped": 0,
+                       "time_jumps_back": 0}
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._writer = ImuWriter()
@@ -45,7 +52,7 @@ class FilterNode(PcatmdNode):
         self.pub = self.create_publisher(Imu, f"{topic_in}/filtered", writer_qos(self.p("clock")))
         # raw=True: the CDR bytes are read and written directly (imu_cdr: rclpy's Imu <-> Python
         # conversion was the largest per-sample cost of this node).
-        self.sub = self.create_subscription(Imu, topic_in, self._on_raw, loop_qos(self.p("clock")), raw=True)
+        self.sub = self.create_subscription(Imu, topic_in, self._on_raw, self.reader_qos(), raw=True)
         self.watch_inputs([topic_in], self.p("stale_timeout_s"))
         self.exit_on_run_end()
 
@@ -62,20 +69,31 @@ class FilterNode(PcatmdNode):
 
     def _on_sample(self, sec: int, nsec: int, frame: bytes, x: float) -> None:
         ns = sec * 1_000_000_000 + nsec
-        if ns <= self._last_ns:
-            if ns == self._last_ns and self._last_out is not None:
+        now = self.get_clock().now().nanoseconds if self.realtime else None
+        kind = classify_stamp(ns, self._last_ns, now, self._late_ns)
+        if kind == REPEAT:
+            if self._last_out is not None:
                 self.health["retransmissions"] += 1
                 self.pub.publish(self._last_out)
             return
-        if self.realtime and self.get_clock().now().nanoseconds - ns > self._period_ns:
+        if kind == BACK:
+            self.time_jumped_back(ns, self._last_ns)
+            self.filter.reset()
+            self._last_ns, self._last_out = -1, None
+            kind = classify_stamp(ns, -1, now, self._late_ns)
+        if kind == LATE:
             self.health["stale_samples_dropped"] += 1  # answering it would miss its deadline anyway
+            self.count_input(False)
             return
         if not self.readers_ready(self.pub):
             return  # the plant re-sends this sample (handshake); registers untouched
         if not math.isfinite(x):
             self.health["rejected_samples"] += 1
-            self.set_status(WARN, f"rejected non-finite sample at t={ns * 1e-9:.3f} s")
+            self.health["last_rejected_t_s"] = ns * 1e-9
+            self.count_input(False)
+            self.set_status(WARN, "rejected non-finite samples")
             return
+        self.count_input(True)
         self._writer.set_frame_id(frame)
         out = self._writer.bytes(sec, nsec, self.filter.step(x))  # same header as the sample
         self._last_ns, self._last_out = ns, out

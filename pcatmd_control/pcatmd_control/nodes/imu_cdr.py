@@ -48,8 +48,21 @@ def frame_id_of(raw: bytes | bytearray) -> bytes:
     return bytes(raw[16:16 + n - 1]) if n else b""
 
 
+def unknown_orientation_imu(frame_id: str = ""):
+    """The Imu every pcatmd node publishes before its stamp and ``linear_acceleration.x`` are set:
+    orientation and angular velocity are not measured, which REP-145 says with element 0 of their
+    covariance = -1 (a consumer must ignore them); everything else 0."""
+    from sensor_msgs.msg import Imu
+
+    m = Imu()
+    m.header.frame_id = frame_id
+    m.orientation_covariance[0] = -1.0
+    m.angular_velocity_covariance[0] = -1.0
+    return m
+
+
 class ImuWriter:
-    """Builds the CDR bytes of an Imu that is all zeros except ``header`` and
+    """Builds the CDR bytes of an Imu that is :func:`unknown_orientation_imu` except ``header`` and
     ``linear_acceleration.x`` (what every pcatmd node publishes on an Imu topic)."""
 
     def __init__(self, frame_id: str = "") -> None:
@@ -62,10 +75,8 @@ class ImuWriter:
         if frame_id + b"\x00" == self._frame and self._buf:
             return
         from rclpy.serialization import serialize_message
-        from sensor_msgs.msg import Imu
 
-        m = Imu()
-        m.header.frame_id = frame_id.decode("utf-8", errors="replace")
+        m = unknown_orientation_imu(frame_id.decode("utf-8", errors="replace"))
         self._buf = bytearray(serialize_message(m))
         self._frame = frame_id + b"\x00"
         self._x_at = _accel_x_offset(self._buf)

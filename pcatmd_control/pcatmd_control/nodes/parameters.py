@@ -53,6 +53,9 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     #: Read once at start; only parameters a node re-reads while running (the gains) are settable.
     read_only: bool = True
+    #: A number that must be > 0 (a range cannot say "0 excluded": the descriptor says it in
+    #: additional_constraints and carries no range).
+    positive: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -62,6 +65,9 @@ class ParamSpec:
         d = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.choices:
             d.additional_constraints = "one of: " + ", ".join(self.choices)
+        if self.positive:
+            d.additional_constraints = "> 0" + ("" if self.high is None else f", <= {self.high:g}")
+            return d
         if self.low is not None or self.high is not None:
             lo = -math.inf if self.low is None else self.low
             hi = math.inf if self.high is None else self.high
@@ -78,6 +84,8 @@ class ParamSpec:
         if self.kind in ("int", "double"):
             if math.isnan(v):
                 raise ParameterError(f"{self.name}: must be a number, got nan")
+            if self.positive and not v > 0:
+                raise ParameterError(f"{self.name}: must be > 0, got {v:g} ({self.description})")
             if (self.low is not None and v < self.low) or (self.high is not None and v > self.high):
                 lo = "-inf" if self.low is None else f"{self.low:g}"
                 hi = "inf" if self.high is None else f"{self.high:g}"
@@ -201,6 +209,18 @@ STALE_TIMEOUT = ParamSpec("stale_timeout_s", 0.25, "double",
                           "input liveness (s): with no input for this long the node reports STALE on "
                           "/diagnostics; an input pair still incomplete after it is reported too",
                           low=0.01, high=60.0)
+
+SENSOR_QOS = ParamSpec("sensor_qos", "auto", "str",
+                       "reliability of the loop's readers. auto: reliable in lock-step (lossless), best "
+                       "effort in real time (matches best-effort writers such as an IMU driver on "
+                       "qos_profile_sensor_data, and reliable ones); reliable; best_effort; best_available "
+                       "(Jazzy: chosen once at start from the writers already there)",
+                       choices=("auto", "reliable", "best_effort", "best_available"))
+LATE_TOLERANCE = ParamSpec("late_tolerance_s", 0.0, "double",
+                           "real time: a sample stamped more than this (s) before the node clock is "
+                           "dropped and counted (stale_samples_dropped); 0 = one sample time "
+                           "(specimen.sample_time_s). A sensor whose driver stamps late needs more",
+                           low=0.0, high=60.0)
 
 #: The specimen tree: ``name -> (kind, description with unit, low, high)``. Mirrors what
 #: :func:`pcatmd_control.specimen.specimen_from_parameters` reads (tests/test_node_parameters.py

@@ -44,19 +44,19 @@ from pcatmd_control.nodes.common import (
     STALE,
     WARN,
     PcatmdNode,
-    loop_qos,
     spin_node,
 )
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
 from pcatmd_control.phase_control import PhaseControlLaw
+from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
 from pcatmd_msgs_json import applied_gains
 
 MAX_PENDING = 200
 
 FORCE_LIMIT = prm.ParamSpec("force_limit_n", math.inf, "double",
-                          "largest |u| the controller commands (N); .inf = no limit. Retunable",
-                          low=0.0, read_only=False)
+                          "largest |u| the controller commands (N), > 0; .inf = no limit. Retunable",
+                          positive=True, read_only=False)
 
 
 def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
@@ -70,7 +70,8 @@ def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
 
 
 class PhaseControllerNode(PcatmdNode):
-    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, FORCE_LIMIT, prm.ATMD)
+    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, FORCE_LIMIT, prm.ATMD,
+              prm.SENSOR_QOS, prm.LATE_TOLERANCE)
     GAINS_RETUNABLE = True
 
     def __init__(self, **kwargs) -> None:
@@ -81,6 +82,7 @@ class PhaseControllerNode(PcatmdNode):
         clock = self.p("clock")
         self.realtime = clock == "realtime"
         self._period_ns = round(self.spec.dt * 1e9)
+        self._late_ns = self.late_tolerance_ns(self.spec.dt)
         self.stale_timeout = float(self.p("stale_timeout_s"))
         # Subscriptions first: they match with the plant and the filter (DDS discovery, in the
         # background) while the model below is built.
@@ -89,8 +91,8 @@ class PhaseControllerNode(PcatmdNode):
         self.pub = self.create_command_publisher(JointState, "atmd/force_command", clock)
         # raw=True: only the stamps and two floats are read, from the CDR bytes (imu_cdr,
         # joint_state_cdr: faster than rclpy's conversion to Python messages).
-        self.create_subscription(Imu, topic_acc, self._on_accel, loop_qos(clock), raw=True)
-        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, loop_qos(clock), raw=True)
+        self.create_subscription(Imu, topic_acc, self._on_accel, self.reader_qos(), raw=True)
+        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, self.reader_qos(), raw=True)
         self.model = self.spec.complete_model()
         Ga, ga = float(self.p("gains.Ga")), float(self.p("gains.ga"))
         limit = float(self.p("force_limit_n"))
@@ -103,6 +105,7 @@ class PhaseControllerNode(PcatmdNode):
         self._log_gains_origin(Ga, ga)
         self.health = {"commands": 0, "saturated": 0, "retransmissions": 0, "rejected_samples": 0,
                        "stale_events": 0, "stale_samples_dropped": 0, "refused_parameter_sets": 0,
+                       "time_jumps_back": 0,
                        "Ga": Ga, "ga": ga, "force_limit_n": limit}
         self._acc: dict[int, float] = {}
         self._vel: dict[int, float] = {}
@@ -111,6 +114,7 @@ class PhaseControllerNode(PcatmdNode):
         self._out = JointStateWriter([f"atmd{floor}"], 0, 0, 1)
         self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self._pair_stale = False
+        self._saturated_at = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.watch_inputs([topic_acc, "atmd/joint_states"], self.stale_timeout)
         self.create_steady_timer(max(0.01, self.stale_timeout / 5.0), self._check_pairs)
@@ -162,7 +166,7 @@ class PhaseControllerNode(PcatmdNode):
         self.law = law
         self.health.update(Ga=Ga, ga=ga, force_limit_n=limit)
         self.get_logger().info(f"gains set: Ga={Ga:g}, ga={ga:g}, force_limit_n={limit:g}")
-        self.publish_diagnostics()
+        self.publish_diagnostics(force=True)
         return result
 
     def _refuse(self, reason: str) -> SetParametersResult:
@@ -193,18 +197,30 @@ class PhaseControllerNode(PcatmdNode):
         self._on_input(sec * 1_000_000_000 + nsec, vel[0], self._vel)
 
     def _on_input(self, ns: int, value: float, store: dict[int, float]) -> None:
-        if ns <= self._last_ns:
-            if ns == self._last_ns and self._last_out is not None and store is self._vel:
+        now = self.get_clock().now().nanoseconds if self.realtime else None
+        kind = classify_stamp(ns, self._last_ns, now, self._late_ns)
+        if kind == REPEAT:
+            if self._last_out is not None and store is self._vel:
                 self.health["retransmissions"] += 1
                 self.pub.publish(self._last_out)
             return
-        if self.realtime and self.get_clock().now().nanoseconds - ns > self._period_ns:
+        if kind == BACK:
+            self.time_jumped_back(ns, self._last_ns)
+            self._acc.clear()
+            self._vel.clear()
+            self._last_ns, self._last_out, self._pending_since = -1, None, None
+            kind = classify_stamp(ns, -1, now, self._late_ns)
+        if kind == LATE:
             self.health["stale_samples_dropped"] += 1
+            self.count_input(False)
             return
         if not math.isfinite(value):
             self.health["rejected_samples"] += 1
-            self.set_status(WARN, f"rejected non-finite input at t={ns * 1e-9:.3f} s")
+            self.health["last_rejected_t_s"] = ns * 1e-9
+            self.count_input(False)
+            self.set_status(WARN, "rejected non-finite input")
             return
+        self.count_input(True)
         store[ns] = value
         if ns in self._acc and ns in self._vel:
             if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the pair
@@ -232,9 +248,17 @@ class PhaseControllerNode(PcatmdNode):
         self.health["commands"] += 1
         if saturated:
             self.health["saturated"] += 1
-            self.set_status(WARN, f"force saturated at {self.law.force_limit:g} N")
-        elif self.level != OK and self.health["commands"] % 200 == 0 and not self.inputs_stale:
-            self.set_status(OK, "ok")
+            if "force_limit" not in self.conditions:
+                self.get_logger().warning(f"force limit: |u| = {abs(u):.4g} N clipped to force_limit_n "
+                                          f"{self.law.force_limit:g} N at t={ns * 1e-9:.3f} s")
+            self._saturated_at = self.health["commands"]
+            self.set_condition("force_limit", WARN, "force saturated at force_limit_n")
+        elif self.health["commands"] % 200 == 0:
+            if "force_limit" in self.conditions and self.health["commands"] - self._saturated_at >= 200:
+                self.get_logger().info("force limit: commands back inside force_limit_n")
+                self.clear_condition("force_limit")
+            if self.level != OK and not self.inputs_stale and not self._pair_stale:
+                self.set_status(OK, "ok")
 
     def _announce_gains(self, ns: int) -> None:
         """Publish the gains the command of sample ``ns`` (stamp, ns) is the first to use."""
@@ -253,7 +277,8 @@ class PhaseControllerNode(PcatmdNode):
             self._pair_stale = True
             self.health["stale_events"] += 1
             missing = "atmd/joint_states" if self._acc else "filtered acceleration"
-            self.set_status(ERROR, f"stale input: no {missing} to pair with within {self.stale_timeout:g} s")
+            self.get_logger().error(f"stale input: no {missing} to pair with within {self.stale_timeout:g} s")
+            self.set_status(ERROR, f"stale input: no {missing} to pair with")
         elif not stale and self._pair_stale:
             self._pair_stale = False
             if self.level in (ERROR, STALE):

@@ -20,34 +20,38 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, loop_qos, spin_node
+from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
+from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
 from pcatmd_control.velocity_predictor import VelocityPredictor
 
 MAX_PENDING = 200
 
 
 class VelocityPredictorNode(PcatmdNode):
-    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, prm.ATMD)
+    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, prm.ATMD,
+              prm.SENSOR_QOS, prm.LATE_TOLERANCE)
 
     def __init__(self, **kwargs) -> None:
         super().__init__("velocity_predictor_node", **kwargs)
         spec = self.specimen()
         self.dt = spec.dt
         self._period_ns = round(spec.dt * 1e9)
+        self._late_ns = self.late_tolerance_ns(spec.dt)
         floor = spec.atmd.floor
         clock = self.p("clock")
         self.realtime = clock == "realtime"
         topic_acc = f"floor{floor}/acceleration"
         # Offers the liveliness the plant watches in lock-step (servo mode: it takes its commands here).
         self.pub = self.create_command_publisher(JointState, "atmd/velocity_reference", clock)
-        self.create_subscription(Imu, topic_acc, self._on_accel, loop_qos(clock), raw=True)
-        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, loop_qos(clock), raw=True)
-        self.create_subscription(JointState, "atmd/force_command", self._on_force, loop_qos(clock), raw=True)
+        qos = self.reader_qos()
+        self.create_subscription(Imu, topic_acc, self._on_accel, qos, raw=True)
+        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, qos, raw=True)
+        self.create_subscription(JointState, "atmd/force_command", self._on_force, qos, raw=True)
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0, "rejected_samples": 0, "retransmissions": 0,
-                       "stale_samples_dropped": 0}
+                       "stale_samples_dropped": 0, "time_jumps_back": 0}
         self._acc: dict[int, float] = {}
         self._joint: dict[int, tuple[float, float]] = {}
         self._force: dict[int, float] = {}
@@ -93,19 +97,32 @@ class VelocityPredictorNode(PcatmdNode):
         self._store(ns, eff[0], self._force)
 
     def _store(self, ns: int, value, store: dict) -> None:
-        if ns <= self._last_ns:
-            if ns == self._last_ns and store is self._force and self._last_out is not None:
+        now = self.get_clock().now().nanoseconds if self.realtime else None
+        kind = classify_stamp(ns, self._last_ns, now, self._late_ns)
+        if kind == REPEAT:
+            if store is self._force and self._last_out is not None:
                 self.health["retransmissions"] += 1
                 self.pub.publish(self._last_out)
             return
-        if self.realtime and self.get_clock().now().nanoseconds - ns > self._period_ns:
+        if kind == BACK:
+            self.time_jumped_back(ns, self._last_ns)
+            for pending in (self._acc, self._joint, self._force):
+                pending.clear()
+            self.predictor.reset()
+            self._last_ns, self._last_out = -1, None
+            kind = classify_stamp(ns, -1, now, self._late_ns)
+        if kind == LATE:
             self.health["stale_samples_dropped"] += 1
+            self.count_input(False)
             return
         values = value if isinstance(value, tuple) else (value,)
         if not all(math.isfinite(v) for v in values):
             self.health["rejected_samples"] += 1
-            self.set_status(WARN, f"rejected non-finite input at t={ns * 1e-9:.3f} s")
+            self.health["last_rejected_t_s"] = ns * 1e-9
+            self.count_input(False)
+            self.set_status(WARN, "rejected non-finite input")
             return
+        self.count_input(True)
         store[ns] = value
         if ns in self._acc and ns in self._joint and ns in self._force:
             if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the set
@@ -121,6 +138,9 @@ class VelocityPredictorNode(PcatmdNode):
         if self._last_ns >= 0 and ns - self._last_ns > 1.5 * self._period_ns:
             self.predictor.reset()  # a gap: the old prediction is not this sample's velocity
             self.health["restarts"] += 1
+            self.get_logger().info(
+                f"predictor restart: {(ns - self._last_ns) * 1e-9:.3f} s since the last answered sample "
+                "(skipped samples): restarts from the measured velocity", throttle_duration_sec=1.0)
         v_ref = self.predictor.step(stroke, u, a, measured_velocity=v_meas)
         out = self._out.bytes(ns // 1_000_000_000, ns % 1_000_000_000, velocity=(v_ref,))
         self.pub.publish(out)

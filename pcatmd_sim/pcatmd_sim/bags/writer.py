@@ -15,6 +15,7 @@ Crash behaviour (what ``flush()`` guarantees):
 from __future__ import annotations
 
 import os
+import re
 import time
 from pathlib import Path
 
@@ -26,6 +27,8 @@ STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 
 #: custom_data key under which the run metadata JSON is stored in metadata.yaml.
 METADATA_KEY = "pcatmd.run_metadata"
+#: metadata.yaml ``ros_distro``: the messages are Jazzy's (definitions and hashes from its typestore).
+ROS_DISTRO = "jazzy"
 
 _TYPESTORE = None
 
@@ -156,6 +159,7 @@ class BagWriter:
             return
         self._open = False
         self._writer.close()
+        set_ros_distro(self.path / "metadata.yaml")
 
     def abort(self) -> None:
         """Stop without writing the index or metadata.yaml (what a crash leaves, minus the loss)."""
@@ -163,3 +167,32 @@ class BagWriter:
             self._open = False
             self.flush()
             self._writer.abort()
+
+
+def set_ros_distro(metadata_yaml: Path, distro: str = ROS_DISTRO) -> None:
+    """Write ``ros_distro: <distro>`` into a closed bag's metadata.yaml (rosbags puts its own name
+    there; ``ros2 bag info`` and rosbag2's reader take the field as the recording distro)."""
+    if not metadata_yaml.is_file():
+        return
+    text = metadata_yaml.read_text("utf8")
+    fixed = re.sub(r"^(\s*ros_distro:).*$", rf"\1 {distro}", text, count=1, flags=re.M)
+    if fixed != text:
+        tmp = metadata_yaml.with_suffix(".yaml.tmp")
+        tmp.write_text(fixed, "utf8")
+        tmp.replace(metadata_yaml)
+
+
+def bag_qos(history: int, depth: int, reliability: int, durability: int, deadline_ns: int, lifespan_ns: int,
+            liveliness: int, lease_ns: int, avoid_ros_namespace_conventions: bool = False):
+    """One offered QoS profile for metadata.yaml (rosbag2 Jazzy's format, metadata version 9),
+    from the rmw enum values (those of rclpy's policies) and durations in ns (rmw's "infinite",
+    2^63 - 1 ns, becomes sec 9223372036, nsec 854775807 as rosbag2 writes it)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def t(ns: int) -> QosTime:
+        ns = max(0, min(int(ns), 2**63 - 1))
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    return Qos(QosHistory(history), int(depth), QosReliability(reliability), QosDurability(durability),
+               t(deadline_ns), t(lifespan_ns), QosLiveliness(liveliness), t(lease_ns),
+               bool(avoid_ros_namespace_conventions))

@@ -95,8 +95,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pcatmd {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as err:  # Ctrl-C, or the launcher's SIGTERM/SIGHUP (stop_signals)
+        from pcatmd_sim.experiment.stop_signals import exit_code
+
         print(f"pcatmd {args.command}: interrupted" + (f" ({err})" if str(err) else ""), file=sys.stderr)
-        return 130
+        return exit_code(err)
 
 
 def _one_line(err: Exception) -> str:

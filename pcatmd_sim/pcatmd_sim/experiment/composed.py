@@ -210,7 +210,11 @@ def main(argv: list[str] | None = None) -> int:
         plant = {"case": args.case, "actuator": args.actuator, "clock": args.clock,
                  "record_file": args.record_file, "result_file": args.result_file}
         health = run_composed(args.params_file, plant, namespace=args.namespace, executor=args.executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt as err:
+        from pcatmd_sim.experiment.stop_signals import exit_code
+
+        return exit_code(err)
+    except ExternalShutdownException:
         return 130
     except PcatmdError as err:
         print(f"error: {err}", file=sys.stderr)

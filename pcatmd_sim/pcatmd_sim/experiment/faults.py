@@ -1013,8 +1013,10 @@ def _child(spec_json: str) -> int:
     try:
         run_one(spec)
     except KeyboardInterrupt as err:
+        from pcatmd_sim.experiment.stop_signals import exit_code
+
         print(f"interrupted: {err}", file=sys.stderr, flush=True)
-        return 130
+        return exit_code(err)
     return 0
 
 

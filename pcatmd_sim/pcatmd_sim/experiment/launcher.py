@@ -328,7 +328,7 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int,
             # are the subscribers that are there anyway (the plant's command input, the controller).
             force = actuator == "force"
             counts.update({f"{pre}atmd/force_command": rec + (1 if force else pred),
-                           f"{pre}atmd/velocity_reference": rec + (0 if force else 1),
+                           f"{pre}atmd/velocity_reference": 0 if force else rec + 1,
                            f"{pre}floor{j}/acceleration/filtered": rec + int(ctrl)})
     if rec:
         # The recorder closes its bag on the plant's run_finished (exit_on_run_end): its events
@@ -442,7 +442,7 @@ class GraphRun:
                 spec = NodeSpec(pkg, exe, {**params, **common}, sub)
                 self.specs[spec.key] = spec
         if self.recorder:
-            params = recorder_params(bag, storage_id, floor, channels)  # type: ignore[arg-type]
+            params = recorder_params(bag, storage_id, floor, channels, actuator)  # type: ignore[arg-type]
             params["exit_on_run_end"] = True
             self.specs["bag_recorder_node"] = NodeSpec("pcatmd_sim", "bag_recorder_node",
                                                        {**params, **common})
@@ -555,7 +555,7 @@ def run_graph(**kwargs: Any) -> dict[str, Any]:
             return out
         except Interrupted as err:
             run.launcher.stop_all()
-            raise Interrupted(f"{err}; node logs kept in {run.run_dir}") from None
+            raise Interrupted(f"{err}; node logs kept in {run.run_dir}", err.signum) from None
         finally:
             run.close(ok)
 
@@ -598,17 +598,19 @@ def recorder_closed_its_bag(exit_code: int | None, bag: str | Path | None) -> bo
 
 
 def recorder_params(bag: str | Path, storage_id: str, floor: int,
-                    channels: list[tuple[str, int]] | None = None) -> dict[str, Any]:
-    """The recorder's run parameters: its bag, and every topic of the contract (relative names,
-    resolved in its namespace; with several ATMDs each ATMD's topics under its prefix
-    ``atmd_<name>/``). The run metadata reaches it from the plant (``experiment/run_metadata``,
-    transient-local)."""
+                    channels: list[tuple[str, int]] | None = None, actuator: str = "force") -> dict[str, Any]:
+    """The recorder's run parameters: its bag, and every topic of the contract the run publishes
+    (relative names, resolved in its namespace; with several ATMDs each ATMD's topics under its
+    prefix ``atmd_<name>/``; ``atmd/velocity_reference`` only in servo-velocity mode, where the
+    predictor publishes it: a force-mode run has no writer for it). The run metadata reaches it
+    from the plant (``experiment/run_metadata``, transient-local)."""
     Path(bag).parent.mkdir(parents=True, exist_ok=True)
+    recorded = [t for t in RECORDED_TOPICS if actuator != "force" or t != "atmd/velocity_reference"]
     if channels is None:
-        topics = [t.format(j=floor) for t in RECORDED_TOPICS]
+        topics = [t.format(j=floor) for t in recorded]
     else:
-        topics = [t for t in RECORDED_TOPICS if t not in ATMD_TOPICS]
-        topics += [pre + t.format(j=j) for pre, j in channels for t in ATMD_TOPICS]
+        topics = [t for t in recorded if t not in ATMD_TOPICS]
+        topics += [pre + t.format(j=j) for pre, j in channels for t in ATMD_TOPICS if t in recorded]
     return {"output": str(bag), "storage_id": storage_id, "topics": [*topics, "/diagnostics"]}
 
 

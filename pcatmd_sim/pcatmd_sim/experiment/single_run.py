@@ -275,7 +275,7 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int) ->
             ok = True
         except Interrupted as err:
             run.launcher.stop_all()
-            raise Interrupted(f"{err}; node logs kept in {run.run_dir}") from None
+            raise Interrupted(f"{err}; node logs kept in {run.run_dir}", err.signum) from None
         finally:
             probe.close()
             run.close(ok)
@@ -365,7 +365,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
             if recorder:
                 # several ATMDs: their topics are under atmd_<name>/ (channels)
                 rec_proc = launcher.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
-                    **recorder_params(bag, "mcap", common["floor"], channels),
+                    **recorder_params(bag, "mcap", common["floor"], channels, common["actuator"]),
                     "exit_on_run_end": True, "use_sim_time": common["clock"] == "lockstep"}))
             try:
                 # With a recorder each relay waits for it on its output (the handshake then waits).
@@ -396,7 +396,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
             ok = True
         except Interrupted as err:
             launcher.stop_all()
-            raise Interrupted(f"{err}; run files kept in {rd}") from None
+            raise Interrupted(f"{err}; run files kept in {rd}", err.signum) from None
         finally:
             launcher.stop_all()
             if ok:

@@ -16,7 +16,18 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class Interrupted(KeyboardInterrupt):
-    """The launcher was asked to stop (Ctrl-C, SIGTERM, SIGHUP); the run's processes are stopped."""
+    """The launcher was asked to stop (Ctrl-C, SIGTERM, SIGHUP); the run's processes are stopped.
+    ``signum`` is the signal (SIGINT when not known)."""
+
+    def __init__(self, message: str = "", signum: int | None = None) -> None:
+        super().__init__(message)
+        self.signum = int(signum) if signum is not None else int(signal.SIGINT)
+
+
+def exit_code(err: BaseException) -> int:
+    """The shell's exit code of a process ended by ``err``'s signal: 128 + signal number (Ctrl-C
+    130, SIGTERM 143, SIGHUP 129); a plain KeyboardInterrupt is Ctrl-C."""
+    return 128 + int(getattr(err, "signum", signal.SIGINT))
 
 
 class StopSignals:
@@ -53,4 +64,4 @@ class StopSignals:
     def check(self, what: str = "run") -> None:
         """Raise :class:`Interrupted` if a stop was requested."""
         if self.signum is not None:
-            raise Interrupted(f"{what} interrupted by {self.name}")
+            raise Interrupted(f"{what} interrupted by {self.name}", self.signum)

@@ -70,7 +70,7 @@ from pcatmd_control.nodes.common import (
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
-from pcatmd_sim.bags.writer import METADATA_KEY, STORAGES, BagWriter
+from pcatmd_sim.bags.writer import METADATA_KEY, STORAGES, BagWriter, bag_qos
 
 #: topic (relative to the namespace) -> type, from docs/topics.md.
 CONTRACT_TOPICS: dict[str, str] = {
@@ -148,6 +148,36 @@ def default_topics(namespace: str) -> dict[str, str]:
     out = {f"{ns}/{rel}": typ for rel, typ in CONTRACT_TOPICS.items()}
     out["/diagnostics"] = GLOBAL_TOPICS["/diagnostics"]
     return out
+
+
+def contract_offered_qos(rel: str, clock: str) -> QoSProfile | None:
+    """What pcatmd's writer of topic ``rel`` (relative to the run's namespace; ``/diagnostics``,
+    ``/clock`` absolute) offers in ``clock`` mode; None for a topic that is not in the contract."""
+    from pcatmd_control.nodes.common import EVENTS_QOS, command_qos, writer_qos
+
+    base = re.sub(r"^atmd_[A-Za-z][A-Za-z0-9_]*/", "", rel)
+    if base == RUN_METADATA_TOPIC:
+        return METADATA_QOS
+    if base == APPLIED_GAINS_TOPIC:
+        return APPLIED_GAINS_QOS
+    if base == EVENTS_TOPIC:
+        return EVENTS_QOS
+    if rel == "/diagnostics":
+        return QoSProfile(depth=10)
+    if rel == "/clock":
+        return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
+    if base in ("atmd/force_command", "atmd/velocity_reference"):
+        return command_qos(clock)
+    if contract_type(rel) is not None:
+        return writer_qos(clock)
+    return None
+
+
+def rclpy_bag_qos(q: QoSProfile):
+    """An rclpy QoS profile as the bag's offered-QoS entry (:func:`pcatmd_sim.bags.writer.bag_qos`)."""
+    return bag_qos(int(q.history), int(q.depth), int(q.reliability), int(q.durability),
+                   q.deadline.nanoseconds, q.lifespan.nanoseconds, int(q.liveliness),
+                   q.liveliness_lease_duration.nanoseconds, bool(q.avoid_ros_namespace_conventions))
 
 
 def msg_class(msgtype: str) -> type:
@@ -244,9 +274,25 @@ class BagRecorderNode(PcatmdNode):
             reliability = ReliabilityPolicy.BEST_EFFORT
         return QoSProfile(reliability=reliability, history=HistoryPolicy.KEEP_LAST, depth=self.depth)
 
+    def _offered_qos(self, name: str) -> list:
+        """The QoS the publishers of ``name`` offer, for the bag's metadata (a replay offers them
+        again: transient-local metadata, the command writers' liveliness): those on the graph,
+        else what pcatmd's own writer of a contract topic offers (:func:`contract_offered_qos`)."""
+        try:
+            profiles = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+        except Exception:  # graph query failures: fall back to the contract
+            profiles = []
+        if not profiles:
+            ns = self.get_namespace().rstrip("/")
+            rel = name[len(ns) + 1:] if name.startswith(ns + "/") else name
+            lockstep = bool(self.get_parameter("use_sim_time").value)
+            known = contract_offered_qos(rel, "lockstep" if lockstep else "realtime")
+            profiles = [known] if known is not None else []
+        return [rclpy_bag_qos(q) for q in profiles]
+
     def _subscribe(self, name: str, msgtype: str) -> None:
         cls = msg_class(msgtype)
-        self.bag.add_topic(name, msgtype)
+        self.bag.add_topic(name, msgtype, self._offered_qos(name))
         self.received.setdefault(name, 0)
         self.written.setdefault(name, 0)
         self.write_errors.setdefault(name, 0)
@@ -426,7 +472,7 @@ class BagRecorderNode(PcatmdNode):
         if missing:
             line += (f"; SHORT: {self.samples_topic} holds {self.played_samples - missing} of the "
                      f"{self.played_samples} samples the plant played ({missing} missing)")
-        print(line, file=sys.stderr, flush=True)
+        (self.get_logger().warning if lost or missing else self.get_logger().info)(line)
 
     def destroy_node(self) -> None:
         try:

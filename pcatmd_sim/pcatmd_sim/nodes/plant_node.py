@@ -62,6 +62,7 @@ import struct
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -77,7 +78,7 @@ from pcatmd_control.nodes.common import (
     RUN_METADATA_TOPIC,
     WARN,
     PcatmdNode,
-    loop_qos,
+    RejectCounter,
     sample_ns,
     spin_node,
     with_liveliness,
@@ -85,6 +86,7 @@ from pcatmd_control.nodes.common import (
 )
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
+from pcatmd_control.stamps import within
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -138,10 +140,17 @@ PARAMS = (
     S("stall_timeout_s", 10.0, "double", "lock-step: the longest wait (s) for a sample's command while its "
       "writer is alive; then the passive TMD (a live controller that no longer answers: its filter died)",
       low=1e-3, high=86400.0),
-    S("command_liveliness_s", COMMAND_LIVELINESS_S, "double", "liveliness lease (s) the command input asks "
-      "of its writers (pcatmd's offer 1 s; a writer offering none or a longer one is not matched); 0 = ask "
-      "none: any writer matches, and in lock-step a dead one is noticed when its participant's lease "
-      "ends (10 s) or after stall_timeout_s", low=0.0, high=3600.0),
+    S("command_liveliness_s", COMMAND_LIVELINESS_S, "double", "liveliness lease (s) the plant's leased "
+      "command reader asks (pcatmd's writers offer 1 s): their liveliness tells a dead writer from a "
+      "late one. Writers offering no lease or a longer one (ros2 topic pub, ros2_control, a replayed "
+      "bag) are taken by a second reader that asks none, while no leased writer is matched; for them "
+      "the command timeout decides. 0 = no leased reader (every writer: the command timeout decides)",
+      low=0.0, high=3600.0),
+    S("command_stamp_tolerance_s", 0.05, "double", "real time: a command whose stamp is not one of the "
+      "plant's samples (a third-party writer stamping with its own clock) is applied to the current "
+      "sample when its stamp is within this (s) of that sample's; 0 = only the plant's own stamps",
+      low=0.0, high=60.0),
+    prm.SENSOR_QOS,
     S("fallback_wait_s", 0.0, "double", "lock-step: while passive, wait at most this long per sample (s); "
       "0 = one sample time", low=0.0, high=60.0),
     S("handshake_period_s", 0.1, "double", "re-send sample 0 this often (s) until the loop answers",
@@ -172,6 +181,8 @@ PARAMS = (
 
 #: Lock-step: how often (s) a late command's wait looks again at its writer's liveliness.
 LATE_POLL_S = 0.01
+#: How often (s) the plant looks for a command writer its leased reader does not match.
+OPEN_READER_POLL_S = 0.5
 #: A command stamp this many samples old is forgotten (its latency can no longer be measured).
 KEEP_SENT = 400
 
@@ -248,6 +259,7 @@ class PlantNode(PcatmdNode):
                           int(self.p("servo_substeps")))
         self.plant = ShakingTablePlant(spec, xg, self.case, self.actuator, noise, friction,
                                        bool(self.p("quantize")), servo)
+        self.stamp_tolerance_ns = round(float(self.p("command_stamp_tolerance_s")) * 1e9)
         self.command_timeout = float(self.p("command_timeout_s"))
         self.stall_timeout = float(self.p("stall_timeout_s"))
         self.liveliness = float(self.p("command_liveliness_s"))
@@ -329,14 +341,31 @@ class PlantNode(PcatmdNode):
         # for, a gone writer's ATMD goes passive at once): alive / not-alive writers per ATMD.
         self._alive = [0] * m
         self._not_alive = [0] * m
+        # The leased command reader asks the liveliness pcatmd's writers offer: their liveliness
+        # is the lock-step fast path (a dead writer is seen within its lease, a late one is waited
+        # for). It matches no writer offering a longer lease or none (ros2 topic pub, ros2_control,
+        # a replayed bag), and a reader asking none gets no liveliness events at all -- so once
+        # such a writer is on the graph an open reader asking none is added for it; its messages
+        # count only while no leased writer is matched (it receives those writers' commands too).
+        # A graph of pcatmd writers only keeps one reader per command topic.
+        self._leased_writers = [0] * m  # writers matched on the leased reader, per ATMD
         self.cmd_subs = [
             self.create_subscription(
                 JointState, f"{p}{self.cmd_topic}", lambda raw, i=i: self._on_command(raw, i),
-                with_liveliness(loop_qos(self.clock_mode), self.liveliness), raw=True,
+                with_liveliness(self.reader_qos(), self.liveliness), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     liveliness=lambda info, i=i: self._on_liveliness(info, i),
-                    incompatible_qos=lambda info, i=i: self._on_incompatible(info, i)))
-            for i, p in enumerate(self.prefixes)]
+                    incompatible_qos=lambda info, i=i: self._on_incompatible(info, i, leased=True),
+                    matched=lambda info, i=i: self._on_matched(info, i)))
+            for i, p in enumerate(self.prefixes)] if self.liveliness > 0 else []
+        self.cmd_topics = [self.resolve_topic_name(f"{p}{self.cmd_topic}") for p in self.prefixes]
+        self.open_subs: list[Any] = [None] * m
+        if self.liveliness > 0:
+            self._open_timer = self.create_steady_timer(OPEN_READER_POLL_S, self._look_for_open_writers)
+        else:
+            for i in range(m):
+                self._add_open_reader(i)
+        self.rejects = RejectCounter(self.get_logger(), "command")
         # The loop's messages as CDR bytes (imu_cdr, joint_state_cdr): building Python messages was
         # the plant's largest per-sample cost.
         self._acc_cdrs = [ImuWriter(f"floor{f}") for f in self.floors]
@@ -496,8 +525,9 @@ class PlantNode(PcatmdNode):
             if not self._late_wait:
                 self._late_wait = True
                 self.health["late_command_waits"] += 1
-                self.set_status(WARN, f"waiting for the late command of t={k * self.dt:.3f} s "
-                                      f"({waited:.2f} s so far): its writer is alive")
+                self.get_logger().warning(f"waiting for the late command of t={k * self.dt:.3f} s "
+                                          f"({waited:.2f} s so far): its writer is alive")
+                self.set_status(WARN, "waiting for a late command: its writer is alive")
             self._deadline = now + LATE_POLL_S
             return
         for i in late:  # only these ATMDs go passive: the others keep controlling
@@ -505,32 +535,82 @@ class PlantNode(PcatmdNode):
                 why = (f"no command for t={k * self.dt:.3f} s within stall_timeout_s = "
                        f"{self.stall_timeout:g} s, its writer alive")
             else:
-                why = f"no command for t={k * self.dt:.3f} s and its writer is gone ({self._gone(i)})"
+                why = f"no command for t={k * self.dt:.3f} s and {self._gone(i)}"
             self._enter_fallback(why, i)
         self._advance_lockstep()
 
     def writer_alive(self, i: int = 0) -> bool:
-        """Whether ATMD ``i``'s command writer is still there: matched, and its liveliness not lost
-        (a writer not yet asserted counts as alive; ``command_liveliness_s`` 0: matched is all)."""
-        if self.cmd_subs[i].get_publisher_count() == 0:
+        """Whether ATMD ``i``'s command writer is known to be still there: matched on the leased
+        reader (pcatmd's own writers) and its liveliness not lost (a writer not yet asserted counts
+        as alive). A writer offering no lease (``ros2 topic pub``, ros2_control, a replayed bag)
+        cannot say it is alive: for it the command timeout decides."""
+        if not self.cmd_subs or self.cmd_subs[i].get_publisher_count() == 0:
             return False
         return self._alive[i] > 0 or self._not_alive[i] == 0
 
+    def _on_matched(self, info, i: int) -> None:
+        self._leased_writers[i] = int(info.current_count)
+
+    def _add_open_reader(self, i: int) -> None:
+        """The open reader of ATMD ``i``'s command topic (asks no lease: any writer matches)."""
+        if self.open_subs[i] is not None:
+            return
+        self.open_subs[i] = self.create_subscription(
+            JointState, self.cmd_topics[i], lambda raw, i=i: self._on_open_command(raw, i),
+            self.reader_qos(), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=lambda info, i=i: self._on_incompatible(info, i)))
+        if self.liveliness > 0:
+            self.get_logger().info(
+                f"{self.cmd_topics[i]}: a command writer offering no liveliness lease <= "
+                f"{self.liveliness:g} s is on the graph: its commands are taken too (while no pcatmd "
+                f"writer is matched); for it command_timeout_s = {self.command_timeout:g} s decides")
+
+    def _look_for_open_writers(self) -> None:
+        """Add the open reader of an ATMD whose command topic has a writer the leased reader does
+        not match (no lease, or a longer one); stop looking once every ATMD has one."""
+        for i, topic in enumerate(self.cmd_topics):
+            if self.open_subs[i] is not None:
+                continue
+            try:
+                infos = self.get_publishers_info_by_topic(topic)
+            except Exception:  # a graph query that fails: look again at the next tick
+                continue
+            if any(info.qos_profile.liveliness_lease_duration.nanoseconds > self.liveliness * 1e9
+                   for info in infos):
+                self._add_open_reader(i)
+        if all(sub is not None for sub in self.open_subs):
+            self._open_timer.cancel()
+
+    def _on_open_command(self, raw: bytes, i: int) -> None:
+        """A command on the open reader: taken only while no leased writer is matched (else it is
+        the copy of a leased writer's command, which the leased reader takes)."""
+        if self._leased_writers[i] == 0:
+            self._on_command(raw, i)
+
     def _gone(self, i: int) -> str:
-        if self.cmd_subs[i].get_publisher_count() == 0:
-            return f"no publisher on {self.cmd_subs[i].topic_name}"
-        return f"liveliness lost: nothing from it for {self.liveliness:g} s (command_liveliness_s)"
+        topic = self.cmd_topics[i]
+        if self.count_publishers(topic) == 0:
+            return f"its writer is gone (no publisher on {topic})"
+        if not self.cmd_subs or self.cmd_subs[i].get_publisher_count() == 0:
+            return (f"its writer offers no liveliness lease (command_timeout_s = {self.command_timeout:g} s "
+                    "decides)")
+        return (f"its writer is gone (liveliness lost: nothing from it for its lease, "
+                f"command_liveliness_s = {self.liveliness:g} s)")
 
     def _on_liveliness(self, info, i: int) -> None:
         self._alive[i], self._not_alive[i] = int(info.alive_count), int(info.not_alive_count)
 
-    def _on_incompatible(self, info, i: int) -> None:
+    def _on_incompatible(self, info, i: int, leased: bool = False) -> None:
+        if leased and info.last_policy_kind.name.endswith("LIVELINESS"):
+            self._add_open_reader(i)  # a writer offering no lease: the open reader takes it
+            return
         self.health["incompatible_command_writers"] = self.health.get("incompatible_command_writers", 0) + 1
+        hint = ("a best-effort writer needs the plant's sensor_qos:=best_effort (real time: auto)"
+                if info.last_policy_kind.name.endswith("RELIABILITY") else "see docs/topics.md (QoS)")
         self.get_logger().warning(
-            f"a publisher on {self.cmd_subs[i].topic_name} is not matched: incompatible QoS "
-            f"({info.last_policy_kind.name}); command writers must offer liveliness (any kind) with a lease "
-            f"<= {self.liveliness:g} s (pcatmd_control.nodes.common.command_qos), or run the plant with "
-            "command_liveliness_s:=0")
+            f"a publisher on {self.cmd_topics[i]} is not matched: incompatible QoS "
+            f"({info.last_policy_kind.name}); {hint}")
 
     def _advance_lockstep(self) -> None:
         """Sample k with every ATMD's command, the passive TMD's for an ATMD without one."""
@@ -540,6 +620,7 @@ class PlantNode(PcatmdNode):
         if self._late_wait:
             self._late_wait = False
             if not any(self._fb):
+                self.get_logger().info("the late command came: lock-step goes on")
                 self.set_status(OK, "the late command came: lock-step goes on")
         commands = [c if c is not None else self._passive(i) for i, c in enumerate(self._cmd)]
         self._advance(commands, [c is not None for c in self._cmd])
@@ -549,6 +630,12 @@ class PlantNode(PcatmdNode):
             wait = self.fallback_wait if all(self._fb) else self.command_timeout
             self._deadline = time.monotonic() + wait
 
+    def _reject(self, reason: str, why: str) -> None:
+        """Count a command that is not applied; past a rate, one log line with ``why``."""
+        self.rejects.reject(reason, why)
+        self.health["rejected_commands"] = self.rejects.total
+        self.health["rejected_command_reasons"] = dict(self.rejects.counts)
+
     def _on_command(self, raw: bytes, i: int = 0) -> None:
         try:
             sec, nsec, *fields = read_joint_state(raw)
@@ -557,12 +644,35 @@ class PlantNode(PcatmdNode):
             sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
             fields = [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
         values = fields[self._cmd_index]
-        if not values or not math.isfinite(values[0]) or self._state != "running":
+        topic = self.cmd_topics[i]
+        field = "effort" if self._cmd_index == 2 else "velocity"
+        if self._state != "running":
+            self._reject("not_running", f"commands on {topic} arrive while the plant is not running "
+                                        f"({self._state}): ignored")
+            return
+        if not values:
+            self._reject("no_value", f"commands on {topic} carry no {field} (actuator {self.actuator} "
+                                     f"takes JointState.{field}[0])")
+            return
+        if not math.isfinite(values[0]):
+            self._reject("non_finite", f"commands on {topic} carry a non-finite {field}")
             return
         ns = sec * 1_000_000_000 + nsec
         sent = self._sent.get(ns)
+        if sent is None and not self.lockstep and self._now_ns in self._sent \
+                and within(ns, self._now_ns, self.stamp_tolerance_ns):
+            sent = (self.plant.k, self._sent[self._now_ns][1])  # a third-party writer's own stamp
         if sent is None:  # not a stamp of this run's recent samples
             self.health["late_commands"] += 1
+            if self.lockstep:
+                self._reject("stamp_not_a_sample", f"commands on {topic} are stamped {ns * 1e-9:.3f} s, not "
+                             "with a sample's stamp: in lock-step a command answers the sample whose "
+                             "stamp it carries (the plant's /clock time)")
+            else:
+                self._reject("stamp_outside_tolerance", f"commands on {topic} are stamped "
+                             f"{(ns - self._now_ns) * 1e-9:+.3f} s from the current sample, beyond "
+                             f"command_stamp_tolerance_s = {self.stamp_tolerance_ns * 1e-9:g} s (is the "
+                             "writer's clock the plant's?)")
             return
         k, t_sent = sent
         now = time.monotonic()
@@ -572,13 +682,17 @@ class PlantNode(PcatmdNode):
             if now - t_sent > self.dt:
                 # Older than one period: it would be applied late; the tick counts the miss.
                 self.health["stale_commands_dropped"] += 1
+                self._reject("stale", f"commands on {topic} arrive more than one sample time after "
+                                      "their sample: dropped")
                 return
             self._latest[i], self._latest_wall[i] = (k, float(values[0])), now
             return
         if not self.controlled:
+            self._reject("uncontrolled_case", f"commands on {topic} while the case is {self.case}: ignored")
             return
         if k != self.plant.k:
             self.health["late_commands"] += 1
+            self._reject("late", f"commands on {topic} answer an earlier sample than the current one")
             return
         self._cmd[i] = float(values[0])
         if self._fb[i]:
@@ -711,10 +825,16 @@ class PlantNode(PcatmdNode):
         worst = float(np.max(np.abs(s.true_strokes)))
         if worst > self.stroke_limit:
             self.health["stroke_limit_exceeded"] += 1
-            i = int(np.argmax(np.abs(s.true_strokes)))
-            who = f" ({self.names[i]})" if self.list_form else ""
-            self.set_status(WARN, f"stroke {float(s.true_strokes[i]):.3f} m{who} beyond the limit "
-                                  f"{self.stroke_limit:g} m")
+            self.health["stroke_peak_m"] = max(float(self.health.get("stroke_peak_m", 0.0)), worst)
+            if "stroke_limit" not in self.conditions:
+                i = int(np.argmax(np.abs(s.true_strokes)))
+                who = f" ({self.names[i]})" if self.list_form else ""
+                self.get_logger().warning(
+                    f"stroke limit: {float(s.true_strokes[i]):.3f} m{who} beyond stroke_limit_m "
+                    f"{self.stroke_limit:g} m at t={k * self.dt:.3f} s", throttle_duration_sec=1.0)
+                self.set_condition("stroke_limit", WARN, "stroke beyond stroke_limit_m")
+        elif "stroke_limit" in self.conditions:
+            self.clear_condition("stroke_limit")
         # Topics nobody listens to are skipped (a recorder subscribes and gets them).
         if self.pub_ground.get_subscription_count():
             self.pub_ground.publish(self._ground_cdr.bytes(sec, nsec, s.ground_accel))
@@ -734,11 +854,15 @@ class PlantNode(PcatmdNode):
             self.health["mode"] = "passive_fallback"
             if self.list_form:
                 why = f"{self.names[i]}: {why}"
-            self.set_status(ERROR, f"passive TMD fallback: {why}")
+            self.get_logger().error(f"passive TMD fallback: {why}")
+            who = f" ({self.names[i]})" if self.list_form else ""
+            self.set_status(ERROR, f"passive TMD fallback{who}")
             self._event("fallback_passive", reason=why, atmd=i)
 
     def _leave_fallback(self, i: int = 0) -> None:
         self._fb[i] = False
+        who = f" ({self.names[i]})" if self.list_form else ""
+        self.get_logger().info(f"control resumed{who}: its commands are back at sample {self.plant.k}")
         if any(self._fb):  # another ATMD is still passive: the status stays as it is
             self._event("control_resumed", atmd=i)
             return
@@ -759,9 +883,8 @@ class PlantNode(PcatmdNode):
                                f"{self.health['retransmissions']} handshake re-sends")
         self._event("run_finished", sim_time_s=n * self.dt,
                     details={k: v for k, v in self.health.items() if isinstance(v, int | float | str)})
-        self.set_status(OK if not self.health["fallback_events"] else WARN,
-                        f"finished {n} samples in {wall:.2f} s")
-        self.publish_diagnostics()
+        self.set_status(OK if not self.health["fallback_events"] else WARN, "finished")
+        self.publish_diagnostics(force=True)
         # Linger briefly so reliable subscribers (the recorder) get the last samples.
         self._deadline = time.monotonic() + self.linger if self.exit_when_done else math.inf
 
