@@ -87,7 +87,6 @@ def test_a_hand_started_plant_records_the_record_length_and_what_it_ran(paper_co
 def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_path):
     """A node whose input stopped said "nothing on ... for 0.26 s" on every 1 Hz beat afterwards,
     however long the silence had lasted."""
-    import re
     import time
     import uuid
 
@@ -112,7 +111,7 @@ def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_
         probe.close()
     t, st = next((t, st) for t, st in probe.diag
                  if t > last_input + 2.5 and st.level == DiagnosticStatus.STALE)
-    silent = float(re.search(r"for ([0-9.]+) s$", st.message).group(1))
+    silent = float({kv.key: kv.value for kv in st.values}["silent_s"])  # a value, not in the text
     assert silent >= 2.0, st.message  # the silence so far (beat and check timer lag below 0.5 s)
     assert silent <= t - last_input + 0.05, st.message
 

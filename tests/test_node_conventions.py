@@ -204,11 +204,15 @@ def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_ru
         st = next(st for t, st in probe.diag if t == t_stale)
         print(f"STALE reported {t_stale - last_input:.3f} s after the last input (stale_timeout_s 0.25): "
               f"{st.message}")
-        assert st.message.startswith(f"stale input: nothing on {ns}/floor3/acceleration for ")
+        # The text names the state; the figure (the silence so far) is a value (values[]).
+        assert st.message == f"stale input: nothing on {ns}/floor3/acceleration"
+        assert float({kv.key: kv.value for kv in st.values}["silent_s"]) > 0.25
         probe.pub.publish(probe.imu(probe.now_ns(), 0.1))
         resumed = time.monotonic()
-        probe.spin_until(lambda: any(t > resumed and s.level == DiagnosticStatus.OK for t, s in probe.diag),
-                         30, "OK again after the input resumed", proc)
+        # STALE ends at once (OK, or WARN while the beat still counts most of the input dropped:
+        # under load many of the samples above were late by more than a period).
+        probe.spin_until(lambda: any(t > resumed and s.level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
+                                     for t, s in probe.diag), 30, "not STALE after the input resumed", proc)
         assert int(probe.last_value("stale_events")) >= 1  # (also while the test waited for a beat)
         probe.events.publish(String(data=json.dumps({"event": "run_finished"})))
         assert wait_for_exit(proc, 30) == 0

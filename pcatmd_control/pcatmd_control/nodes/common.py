@@ -255,7 +255,8 @@ class PcatmdNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_last_wall = -math.inf
         self._diag_last_level: int | None = None
-        self._diag_pending = False
+        self._diag_tokens = float(DIAGNOSTICS_BURST)
+        self._diag_refilled = time.monotonic()
         self._input_window = [0, 0]  # [used, dropped] inputs since the last beat's check
         self._min_readers = int(self.p("min_subscribers")) if self.has_parameter("min_subscribers") else 0
         self._readers_ready = self._min_readers <= 0
@@ -519,8 +520,8 @@ class PcatmdNode(Node):
     # --- health ---------------------------------------------------------------------------
     # What /diagnostics says: one status per node, its level the highest of the node's own state
     # (set_status) and its named conditions (set_condition), its message that level's text, the
-    # figures in values[] (self.health). A change of level goes out at once, anything else with
-    # the beat; never more than one message per DIAGNOSTICS_MIN_PERIOD_S.
+    # figures in values[] (self.health). A change of level goes out at once (a burst allowance
+    # bounds a flapping one), anything else with the 1 Hz beat.
 
     def set_status(self, level: Any, message: str) -> None:
         """The node's own state: ``level`` (OK/WARN/ERROR/STALE) and a text without figures (those
@@ -558,31 +559,36 @@ class PcatmdNode(Node):
     def _check_input_use(self) -> None:
         used, dropped = self._input_window
         self._input_window = [0, 0]
-        if dropped and dropped >= used:
+        if used + dropped >= INPUT_JUDGED_MIN and dropped >= used:
             self.health["dropped_input_share"] = round(dropped / (used + dropped), 3)
             level = ERROR if used == 0 else WARN
             self.set_condition("input_dropped", level, "dropping most of its input (see the *_dropped "
                                                       "values)" if used else "dropping all of its input")
-        elif used:
+        else:  # most input used, or too little to judge (no input at all: STALE says it)
             self.health.pop("dropped_input_share", None)
             self.clear_condition("input_dropped")
 
     def publish_diagnostics(self, force: bool = False) -> None:
-        """Publish the status now if its level changed (or ``force``) and the last message is at
-        least :data:`DIAGNOSTICS_MIN_PERIOD_S` old; otherwise at the next tick."""
+        """Publish the status at once if its level changed (or ``force``), while the burst allowance
+        lasts (:data:`DIAGNOSTICS_BURST` messages, one more every :data:`DIAGNOSTICS_REFILL_S`):
+        a level that flaps every sample is then carried by the beat instead of flooding the topic.
+        Same level: nothing now, the beat carries the new text and values."""
         level, _ = self.status_level()
         if not force and level == self._diag_last_level:
-            return  # same level: the beat carries the new text and values
-        if time.monotonic() - self._diag_last_wall < DIAGNOSTICS_MIN_PERIOD_S:
-            self._diag_pending = True
             return
-        self._send_diagnostics()
+        now = time.monotonic()
+        self._diag_tokens = min(DIAGNOSTICS_BURST,
+                                self._diag_tokens + (now - self._diag_refilled) / DIAGNOSTICS_REFILL_S)
+        self._diag_refilled = now
+        if self._diag_tokens >= 1.0:
+            self._diag_tokens -= 1.0
+            self._send_diagnostics()
+        # else: the next beat (at most DIAGNOSTICS_BEAT_S on) carries the new level
 
     def _diagnostics_tick(self) -> None:
         now = time.monotonic()
-        if now - self._diag_last_wall >= DIAGNOSTICS_BEAT_S:
+        if now - self._diag_last_wall >= DIAGNOSTICS_BEAT_S - 1e-3:
             self._check_input_use()
-        if self._diag_pending or now - self._diag_last_wall >= DIAGNOSTICS_BEAT_S - 1e-3:
             self._send_diagnostics()
 
     def _send_diagnostics(self) -> None:
@@ -602,7 +608,6 @@ class PcatmdNode(Node):
         self._diag_pub.publish(arr)
         self._diag_last_wall = time.monotonic()
         self._diag_last_level = level
-        self._diag_pending = False
 
     def diagnostics_stamp(self) -> Time:
         """The node clock: sim time with use_sim_time, else the system clock (or, composed, the
@@ -667,12 +672,18 @@ def run_end_event(text: str) -> bool:
         return False
 
 
+#: Inputs a beat must have seen before a node judges that it drops most of them.
+INPUT_JUDGED_MIN = 10
 #: A time jump back keeps the node's status at WARN this long (s) after the last one.
 TIME_JUMP_WARN_S = 5.0
-#: Longest time (s) between two /diagnostics messages of a node (the beat) ...
+#: /diagnostics of a node: a beat at most this long (s) after its last message ...
 DIAGNOSTICS_BEAT_S = 1.0
-#: ... and the shortest (s): a change of level waits at most this long (at most 2 Hz).
+#: ... checked this often (s) ...
 DIAGNOSTICS_MIN_PERIOD_S = 0.5
+#: ... and a change of level at once, up to this many in a burst, one more allowed every
+#: DIAGNOSTICS_REFILL_S (s): at most 60 beats + 30 changes + the burst (100) a minute.
+DIAGNOSTICS_BURST = 10
+DIAGNOSTICS_REFILL_S = 2.0
 _LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
