@@ -1,0 +1,198 @@
+"""A lab's ROS 2 graph around the nodes: a third-party IMU driver publishing with
+``qos_profile_sensor_data`` (best effort) and ``ros2 topic pub`` feed the filter; ``ros2 topic pub``
+force commands, stamped with the writer's own clock, drive a real-time plant; stamps that jump back
+reset the filter with a WARN; late stamps are taken within ``late_tolerance_s`` and a node that drops
+all its input says ERROR. Every wait counts events against a deadline; nothing is timed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit
+from test_node_conventions import _ns, _Probe
+
+REPO = Path(__file__).resolve().parents[1]
+#: A real-time filter that takes a sample up to 1 s late (a loaded machine delays deliveries).
+REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0}
+
+
+def _values(st) -> dict[str, str]:
+    return {kv.key: kv.value for kv in st.values}
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _ros2(ros2: str, *args: str, log: Path) -> subprocess.Popen:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    return subprocess.Popen([ros2, *args], cwd=REPO, env=env, stdout=log.open("wb"), stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_path):
+    """An IMU driver on ``qos_profile_sensor_data`` (best effort, keep 5): matched, filtered."""
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+
+    ns = _ns()
+    probe = _Probe(ns)
+    driver = probe.node.create_publisher(Imu, f"{ns}/floor3/acceleration", qos_profile_sensor_data)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", REALTIME_TOLERANT))
+        probe.spin_until(lambda: driver.get_subscription_count() > 0 and probe.sub.get_publisher_count() > 0,
+                         60, "the best-effort driver matched with the filter", proc)
+        sent: set[int] = set()
+        end = time.monotonic() + 60
+        while len(probe.out) < 20:
+            assert time.monotonic() < end and proc.poll() is None, f"{len(probe.out)} of 20 filtered in 60 s"
+            stamp = probe.now_ns()
+            sent.add(stamp)
+            driver.publish(probe.imu(stamp, 0.1))
+            probe.spin_for(0.005)
+        from pcatmd_control.nodes.common import stamp_ns
+
+        assert {stamp_ns(m.header.stamp) for m in probe.out} <= sent  # its own samples, answered
+        assert "incompatible QoS" not in la.log_tail("filter_node", 40)
+    finally:
+        la.stop_all()
+        probe.close()
+
+
+def test_ros2_topic_pub_imu_with_sensor_data_qos_feeds_the_filter(ros2_cli, paper_config, tmp_path):
+    ns = _ns()
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    pub = None
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", REALTIME_TOLERANT))
+        pub = _ros2(ros2_cli, "topic", "pub", "-r", "50", "--qos-profile", "sensor_data",
+                    f"{ns}/floor3/acceleration", "sensor_msgs/msg/Imu",
+                    "{header: {stamp: now, frame_id: imu_link}, linear_acceleration: {x: 0.5}}",
+                    log=tmp_path / "pub.log")
+        probe.spin_until(lambda: len(probe.out) >= 10, 90, "10 samples of `ros2 topic pub` filtered", proc)
+        assert {m.header.frame_id for m in probe.out} == {"imu_link"}  # the driver's header, kept
+    finally:
+        if pub is not None:
+            _stop(pub)
+        la.stop_all()
+        probe.close()
+
+
+def test_ros2_topic_pub_force_commands_drive_a_realtime_plant(ros2_cli, paper_config, tmp_path):
+    """``ros2 topic pub -r 50 atmd/force_command`` (default QoS: no liveliness lease, stamps from its
+    own clock): matched, and each command is applied to the sample its stamp is within
+    ``command_stamp_tolerance_s`` of; between two commands the last one is held."""
+    ns = _ns()
+    n = 600  # 3 s at 200 Hz
+    np.save(tmp_path / "rec.npy", 0.5 * np.sin(np.arange(n) * 0.05))
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    pub = None
+    try:
+        pub = _ros2(ros2_cli, "topic", "pub", "-r", "50", f"{ns}/atmd/force_command",
+                    "sensor_msgs/msg/JointState", "{header: {stamp: now}, name: [atmd3], effort: [10.0]}",
+                    log=tmp_path / "pub.log")
+        # command_timeout_s 1 s: what is pinned is that these commands are taken at all (a loaded
+        # machine may delay a 50 Hz writer by more than the default 0.2 s now and then).
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
+            "clock": "realtime", "case": "pca_atmd", "record_file": str(tmp_path / "rec.npy"),
+            "result_file": str(tmp_path / "res.npz"), "command_timeout_s": 1.0, "startup_timeout_s": 60.0}))
+        assert wait_for_exit(plant, 180) == 0, la.log_tail("plant_node", 30)
+    finally:
+        if pub is not None:
+            _stop(pub)
+        la.stop_all()
+    r = load_result(tmp_path / "res.npz")
+    controlled = r["controlled"]
+    assert controlled.sum() > n // 2, (int(controlled.sum()), r["meta"])
+    np.testing.assert_array_equal(r["command"][controlled], 10.0)
+    log = la.log_tail("plant_node", 60)
+    assert "offering no liveliness lease" in log  # the open reader took the writer, and said so
+    assert "incompatible QoS" not in log
+
+
+def test_stamps_that_jump_back_reset_the_filter_and_say_warn(paper_config, specimen, tmp_path):
+    """A source restarted (or a bag looped): stamps 1..30, then 1..10 again. The second series is
+    filtered from fresh registers (equal to a new IirFilter), counted, logged, and the status WARN."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from pcatmd_control.iir_filter import IirFilter
+    from pcatmd_control.nodes.common import sample_ns
+
+    ns = _ns()
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    rng = np.random.default_rng(3)
+    first, second = rng.normal(0, 1, 30), rng.normal(0, 1, 10)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", {}))
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0
+                         and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
+        for series, total in ((first, 30), (second, 40)):
+            for k, x in enumerate(series, start=1):
+                probe.pub.publish(probe.imu(sample_ns(k, specimen.dt), float(x)))
+            probe.spin_until(lambda total=total: len(probe.out) >= total, 60, f"{total} filtered", proc)
+        probe.spin_until(lambda: any(st.level == DiagnosticStatus.WARN and "jumped back" in st.message
+                                     for _, st in probe.diag), 30, "WARN on /diagnostics", proc)
+        probe.spin_until(lambda: probe.last_value("time_jumps_back") == "1", 30, "the jump counted", proc)
+        assert "input stamps jumped back" in la.log_tail("filter_node", 30)  # one rclpy line: /rosout
+    finally:
+        la.stop_all()
+        probe.close()
+    fresh = IirFilter(specimen.filter.sos)
+    expected = [fresh.step(float(x)) for x in second]
+    assert [m.linear_acceleration.x for m in probe.out[30:]] == expected
+
+
+def _late_run(paper_config: Path, tmp_path: Path, tol: float) -> tuple[int, object | None]:
+    """Feed a real-time filter (``late_tolerance_s`` = ``tol``) samples stamped 10 ms before they
+    are sent: until it has filtered 20 (tol > 0) or says ERROR (tol 0). (filtered, ERROR status)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    ns = _ns()
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node",
+                                 {"clock": "realtime", "late_tolerance_s": tol}))
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0
+                         and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
+
+        def error():
+            return next((st for _, st in probe.diag if st.level == DiagnosticStatus.ERROR), None)
+
+        end = time.monotonic() + 60
+        while not (error() if tol == 0 else len(probe.out) >= 20):
+            assert time.monotonic() < end and proc.poll() is None, f"tol {tol}: {len(probe.out)} filtered"
+            probe.pub.publish(probe.imu(probe.now_ns() - 10_000_000, 0.1))
+            probe.spin_for(0.005)
+        return len(probe.out), error()
+    finally:
+        la.stop_all()
+        probe.close()
+
+
+def test_late_samples_are_taken_within_late_tolerance_s_and_dropping_all_is_an_error(paper_config, tmp_path):
+    """Samples stamped 10 ms before they are sent: with the default tolerance (one period, 5 ms)
+    every one is dropped and the filter says ERROR (not OK); with late_tolerance_s 0.5 they are
+    filtered."""
+    filtered, st = _late_run(paper_config, tmp_path / "default", 0.0)
+    assert filtered == 0 and st is not None
+    assert st.message == "dropping all of its input"
+    assert int(_values(st)["stale_samples_dropped"]) >= 10
+    filtered, _ = _late_run(paper_config, tmp_path / "tolerant", 0.5)
+    assert filtered >= 20
