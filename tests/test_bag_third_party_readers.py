@@ -4,6 +4,7 @@ the message definitions stored in the file), and their values equal our fast num
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -93,3 +94,24 @@ def test_foxglove_decoded_values_equal_our_numpy_decoder(recorded_bag: Path) -> 
                 fox = [list(getattr(msgs[i], key)) for i in order]
                 if fox and len(fox[0]) == len(arr["names"]):
                     np.testing.assert_array_equal(arr[key], np.array(fox, dtype=float))
+
+
+def test_a_recorder_bag_replays_as_recorded_jazzy_and_the_offered_qos(recorded_bag: Path) -> None:
+    """metadata.yaml says ``ros_distro: jazzy`` and, per topic, the QoS its writers offered
+    (rosbag2 Jazzy's format), so ``ros2 bag play`` offers them again: the run metadata stays
+    transient-local (a late reader still gets it), the controller's commands keep their lease."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import QosDurability, QosLiveliness, QosReliability
+    from rosbags.typesys import Stores, get_typestore
+
+    text = (recorded_bag / "metadata.yaml").read_text()
+    assert re.search(r"^\s*ros_distro: jazzy$", text, re.M), text[-400:]
+    with AnyReader([recorded_bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    assert all(qos.values()), [t for t, q in qos.items() if not q]  # every topic says what it offered
+    meta = next(q for t, q in qos.items() if t.endswith("/experiment/run_metadata"))
+    assert [p.durability for p in meta] == [QosDurability.TRANSIENT_LOCAL]
+    assert all(p.reliability == QosReliability.RELIABLE for p in meta)
+    cmd = next(q for t, q in qos.items() if t.endswith("/atmd/force_command"))
+    assert {p.liveliness for p in cmd} == {QosLiveliness.MANUAL_BY_TOPIC}
+    assert {(p.liveliness_lease_duration.sec, p.liveliness_lease_duration.nsec) for p in cmd} == {(1, 0)}

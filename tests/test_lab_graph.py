@@ -196,3 +196,40 @@ def test_late_samples_are_taken_within_late_tolerance_s_and_dropping_all_is_an_e
     assert int(_values(st)["stale_samples_dropped"]) >= 10
     filtered, _ = _late_run(paper_config, tmp_path / "tolerant", 0.5)
     assert filtered >= 20
+
+
+def test_a_realtime_run_bag_holds_at_most_150_diagnostics_a_minute_per_node(tmp_path):
+    """A 15 s real-time run with the recorder: per node, the bag's /diagnostics messages scaled to
+    60 s stay <= 150 (a 1 Hz beat plus changes of level; the figures are values, so a new stroke
+    is no new message). Each status names its node, and the plant's values carry its counters."""
+    from collections import Counter
+
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_sim.experiment.single_run import run_one
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    duration = 15.0
+    run_one({"record": "el_centro", "pga_gal": 65.0, "case": "pca_atmd", "gains": PAPER_GAINS,
+             "clock": "realtime", "actuator": "force", "bag_path": str(tmp_path / "bag"),
+             "launch": "modules", "duration_s": duration, "run_dir": str(tmp_path / "logs")})
+    per_node: Counter[str] = Counter()
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    plant_values: dict[str, str] = {}
+    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == "/diagnostics"]
+        for conn, t, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                per_node[st.name] += 1
+                first.setdefault(st.name, t)
+                last[st.name] = t
+                if st.name.endswith("/plant_node"):
+                    plant_values = {kv.key: kv.value for kv in st.values}
+    # Per minute of each node's own span in the bag (the run plus its start and end), at least
+    # the played duration.
+    per_minute = {n: c * 60 / max(duration, (last[n] - first[n]) * 1e-9) for n, c in per_node.items()}
+    print({n: round(r) for n, r in per_minute.items()})
+    assert {n.rsplit("/", 1)[1] for n in per_node} >= {"plant_node", "filter_node", "phase_controller_node"}
+    assert all(r <= 150 for r in per_minute.values()), per_node
+    assert "passive_fallback_samples" in plant_values  # the figures are values[]

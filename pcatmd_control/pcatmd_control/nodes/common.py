@@ -681,8 +681,8 @@ DIAGNOSTICS_BEAT_S = 1.0
 #: ... checked this often (s) ...
 DIAGNOSTICS_MIN_PERIOD_S = 0.5
 #: ... and a change of level at once, up to this many in a burst, one more allowed every
-#: DIAGNOSTICS_REFILL_S (s): at most 60 beats + 30 changes + the burst (100) a minute.
-DIAGNOSTICS_BURST = 10
+#: DIAGNOSTICS_REFILL_S (s): at most 60 beats + 30 changes + the burst (96) a minute.
+DIAGNOSTICS_BURST = 6
 DIAGNOSTICS_REFILL_S = 2.0
 _LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
