@@ -236,6 +236,8 @@ def test_param_describe_shows_units_and_ranges_and_set_refuses_bad_gains(ros2_cl
         assert re.search(r"Parameter name: specimen.atmd.floor\n  Type: integer\n.*\n  Constraints:\n"
                          r"    Read only: true\n    Min value: 1", d), d
         assert "input liveness (s)" in d and "one of: lockstep, realtime" in d
+        # force_limit_n is described as it is checked: > 0 (no range claiming 0 is allowed).
+        assert re.search(r"Parameter name: force_limit_n\n(.*\n)*?    Additional constraints: > 0", d), d
         lst = _ros2("param", "list", node).stdout
         assert "specimen.building.floor_masses_kg" in lst and "namespace" not in lst
         r = _said("param", "set", node, "gains.ga", "3.6")  # ~400 % of the paper's ga: unstable
@@ -249,6 +251,10 @@ def test_param_describe_shows_units_and_ranges_and_set_refuses_bad_gains(ros2_cl
         r = _said("param", "set", node, "gains.Ga", "300.0")
         assert r.strip() == "Set parameter successful"
         assert _ros2("param", "get", node, "gains.Ga").stdout.strip().endswith("300.0")
+        # An integer (what `ros2 param set` sends for "400") is taken for a double parameter.
+        r = _said("param", "set", node, "gains.Ga", "400")
+        assert r.strip() == "Set parameter successful", r
+        assert _ros2("param", "get", node, "gains.Ga").stdout.strip() == "Double value is: 400.0"
     finally:
         g.stop()
     assert not g.members()
