@@ -126,9 +126,11 @@ def test_ros2_topic_pub_force_commands_drive_a_realtime_plant(ros2_cli, paper_co
     assert "incompatible QoS" not in log
 
 
-def test_stamps_that_jump_back_reset_the_filter_and_say_warn(paper_config, specimen, tmp_path):
-    """A source restarted (or a bag looped): stamps 1..30, then 1..10 again. The second series is
-    filtered from fresh registers (equal to a new IirFilter), counted, logged, and the status WARN."""
+def test_stamps_that_jump_back_reset_the_filter_and_say_warn_a_stray_old_one_is_dropped(
+        paper_config, specimen, tmp_path):
+    """Stamps 1..30, one stray old sample (25) and 31: the stray is dropped and counted, nothing
+    reset. Then the source restarts: 1..10 again. That series is filtered from fresh registers
+    (equal to a new IirFilter), the jump counted and logged, and the status WARN."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from pcatmd_control.iir_filter import IirFilter
     from pcatmd_control.nodes.common import sample_ns
@@ -137,25 +139,30 @@ def test_stamps_that_jump_back_reset_the_filter_and_say_warn(paper_config, speci
     probe = _Probe(ns)
     la = Launcher(paper_config, ns, "modules", tmp_path)
     rng = np.random.default_rng(3)
-    first, second = rng.normal(0, 1, 30), rng.normal(0, 1, 10)
+    first, second = rng.normal(0, 1, 31), rng.normal(0, 1, 10)
+    stamps = [*range(1, 31), 25, 31]
+    values = [*first[:30], 9.0, first[30]]
     try:
         proc = la.start(NodeSpec("pcatmd_control", "filter_node", {}))
         probe.spin_until(lambda: probe.pub.get_subscription_count() > 0
                          and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
-        for series, total in ((first, 30), (second, 40)):
-            for k, x in enumerate(series, start=1):
+        for series, total in ((list(zip(stamps, values, strict=True)), 31),
+                              (list(zip(range(1, 11), second, strict=True)), 41)):
+            for k, x in series:
                 probe.pub.publish(probe.imu(sample_ns(k, specimen.dt), float(x)))
             probe.spin_until(lambda total=total: len(probe.out) >= total, 60, f"{total} filtered", proc)
         probe.spin_until(lambda: any(st.level == DiagnosticStatus.WARN and "jumped back" in st.message
                                      for _, st in probe.diag), 30, "WARN on /diagnostics", proc)
-        probe.spin_until(lambda: probe.last_value("time_jumps_back") == "1", 30, "the jump counted", proc)
+        probe.spin_until(lambda: probe.last_value("time_jumps_back") == "1"
+                         and probe.last_value("out_of_order_dropped") == "1", 30, "counted", proc)
         assert "input stamps jumped back" in la.log_tail("filter_node", 30)  # one rclpy line: /rosout
     finally:
         la.stop_all()
         probe.close()
+    before = IirFilter(specimen.filter.sos)
+    assert [m.linear_acceleration.x for m in probe.out[:31]] == [before.step(float(x)) for x in first]
     fresh = IirFilter(specimen.filter.sos)
-    expected = [fresh.step(float(x)) for x in second]
-    assert [m.linear_acceleration.x for m in probe.out[30:]] == expected
+    assert [m.linear_acceleration.x for m in probe.out[31:]] == [fresh.step(float(x)) for x in second]
 
 
 def _late_run(paper_config: Path, tmp_path: Path, tol: float) -> tuple[int, object | None]:

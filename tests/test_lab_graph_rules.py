@@ -37,6 +37,19 @@ def test_a_stamp_is_new_repeat_back_or_late():
     assert not within(106 * MS, 100 * MS, 5 * MS)
 
 
+def test_one_old_sample_is_a_stray_two_in_a_row_are_a_jump_back():
+    from pcatmd_control.stamps import BackStamps
+
+    b = BackStamps()
+    assert b.back(25 * MS, "a") is None  # one old sample: wait for the next
+    assert b.new() == 1 and b.dropped == 1  # a later one came: it was a stray
+    assert b.back(5 * MS, "x") is None
+    assert b.back(3 * MS, "y") is None  # earlier than the one before: "x" was a stray too
+    assert b.dropped == 2
+    assert b.back(4 * MS, "z") == [(3 * MS, "y"), (4 * MS, "z")]  # a series going on: a jump back
+    assert b.pending == [] and b.new() == 0
+
+
 class _Logger:
     def __init__(self) -> None:
         self.lines: list[str] = []

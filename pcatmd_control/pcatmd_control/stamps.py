@@ -7,10 +7,12 @@ Every loop node answers each sample once, in stamp order. The stamp of an input 
 ``repeat``
     the last one answered again (a lock-step re-send of the handshake): answer from the cache.
 ``back``
-    earlier than the last one answered: the source restarted, a bag was replayed with
-    ``--loop``, the clock was set back. The node resets its state (filter registers, pending
-    pairs), says WARN and takes the sample as new -- dropping every sample until the stamps pass
-    the old ones would leave the loop dead for as long as the source had run.
+    earlier than the last one answered. One such sample followed by a later one is a stray (sent
+    late, reordered): dropped and counted. Two in a row (:class:`BackStamps`) mean the source
+    restarted, a bag was replayed with ``--loop``, the clock was set back: the node resets its
+    state (filter registers, pending pairs), says WARN and takes them as new -- dropping every
+    sample until the stamps pass the old ones would leave the loop dead for as long as the source
+    had run.
 ``late``
     (real time only) older than the node clock by more than the tolerance: answering it would
     miss its deadline anyway; dropped and counted.
@@ -38,3 +40,38 @@ def classify_stamp(ns: int, last_ns: int, now_ns: int | None = None, tolerance_n
 def within(ns: int, reference_ns: int, tolerance_ns: int) -> bool:
     """Whether stamp ``ns`` (ns) lies within ``tolerance_ns`` (ns) of ``reference_ns`` (ns)."""
     return abs(ns - reference_ns) <= tolerance_ns
+
+
+class BackStamps:
+    """Tells a stray old sample from a jump back in time.
+
+    One sample stamped before the last answered one, followed by a newer one (a duplicate sent
+    late, a reordered delivery), is dropped and counted: it must not reset anything. A series of
+    :attr:`CONFIRM` inputs behind the last answered stamp, none earlier than the one before it, is
+    a jump back (the source's time restarted): the node resets and takes the series, in order.
+    """
+
+    CONFIRM = 2
+
+    def __init__(self) -> None:
+        self.pending: list[tuple[int, object]] = []
+        self.dropped = 0
+
+    def back(self, ns: int, item: object) -> list[tuple[int, object]] | None:
+        """An input stamped ``ns`` (ns) behind the last answered one, with what the node needs to
+        take it later (``item``): the series to take after a reset once it is a jump, else None."""
+        if self.pending and ns < self.pending[-1][0]:
+            self.dropped += len(self.pending)  # not one series: the earlier ones were strays
+            self.pending = []
+        self.pending.append((ns, item))
+        if len(self.pending) < self.CONFIRM:
+            return None
+        series, self.pending = self.pending, []
+        return series
+
+    def new(self) -> int:
+        """A new (later) input arrived: strays waiting for confirmation are dropped; how many."""
+        n = len(self.pending)
+        self.dropped += n
+        self.pending = []
+        return n

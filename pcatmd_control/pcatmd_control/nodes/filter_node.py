@@ -7,8 +7,10 @@ remaps the input). The filter is :class:`pcatmd_control.iir_filter.IirFilter` bu
 parameter ``specimen.filter.sos``. A NaN/inf sample is rejected and counted: it never enters the
 filter's registers (one bad sample would poison every later output of an IIR filter). A sample
 whose stamp was already filtered (a lock-step retransmission) is answered from the cache, so the
-registers advance exactly once per sample. A sample stamped before the last one (a restarted
-source, a looped bag) resets the filter, is counted (``time_jumps_back``), logged and said as WARN.
+registers advance exactly once per sample. One stray sample stamped before the last one (sent late,
+reordered) is dropped and counted (``out_of_order_dropped``); two in a row going on from there (a
+restarted source, a looped bag: :class:`pcatmd_control.stamps.BackStamps`) reset the filter, are
+counted (``time_jumps_back``), logged and said as WARN, and are filtered.
 In real time (``clock:=realtime``) a sample older than ``late_tolerance_s`` (0: one period) is
 dropped and counted (``stale_samples_dropped``); a node dropping most of its input says WARN (none
 used: ERROR); with no input for ``stale_timeout_s`` the node reports STALE on /diagnostics. The
@@ -29,7 +31,7 @@ from pcatmd_control.iir_filter import IirFilter
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node, writer_qos
 from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
-from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
+from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 
 
 class FilterNode(PcatmdNode):
@@ -44,7 +46,8 @@ class FilterNode(PcatmdNode):
         self.realtime = self.p("clock") == "realtime"
         self._late_ns = self.late_tolerance_ns(spec.dt)
         self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0, "stale_samples_dropped": 0,
-                       "time_jumps_back": 0}
+                       "time_jumps_back": 0, "out_of_order_dropped": 0}
+        self._back = BackStamps()
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._writer = ImuWriter()
@@ -77,10 +80,17 @@ class FilterNode(PcatmdNode):
                 self.pub.publish(self._last_out)
             return
         if kind == BACK:
-            self.time_jumped_back(ns, self._last_ns)
+            series = self._back.back(ns, (sec, nsec, frame, x))
+            if series is None:
+                return  # a stray old sample, or the first of a jump back: the next one tells
+            self.time_jumped_back(series[0][0], self._last_ns)
             self.filter.reset()
             self._last_ns, self._last_out = -1, None
-            kind = classify_stamp(ns, -1, now, self._late_ns)
+            for _, item in series:
+                self._on_sample(*item)
+            return
+        if self._back.pending:
+            self.health["out_of_order_dropped"] += self._back.new()
         if kind == LATE:
             self.health["stale_samples_dropped"] += 1  # answering it would miss its deadline anyway
             self.count_input(False)

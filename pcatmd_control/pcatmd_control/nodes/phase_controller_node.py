@@ -49,7 +49,7 @@ from pcatmd_control.nodes.common import (
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
 from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
+from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_msgs_json import applied_gains
 
 MAX_PENDING = 200
@@ -105,10 +105,11 @@ class PhaseControllerNode(PcatmdNode):
         self._log_gains_origin(Ga, ga)
         self.health = {"commands": 0, "saturated": 0, "retransmissions": 0, "rejected_samples": 0,
                        "stale_events": 0, "stale_samples_dropped": 0, "refused_parameter_sets": 0,
-                       "time_jumps_back": 0,
+                       "time_jumps_back": 0, "out_of_order_dropped": 0,
                        "Ga": Ga, "ga": ga, "force_limit_n": limit}
         self._acc: dict[int, float] = {}
         self._vel: dict[int, float] = {}
+        self._back = BackStamps()
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._out = JointStateWriter([f"atmd{floor}"], 0, 0, 1)
@@ -205,11 +206,18 @@ class PhaseControllerNode(PcatmdNode):
                 self.pub.publish(self._last_out)
             return
         if kind == BACK:
-            self.time_jumped_back(ns, self._last_ns)
+            series = self._back.back(ns, (value, store))
+            if series is None:
+                return  # a stray old input, or the first of a jump back: the next one tells
+            self.time_jumped_back(series[0][0], self._last_ns)
             self._acc.clear()
             self._vel.clear()
             self._last_ns, self._last_out, self._pending_since = -1, None, None
-            kind = classify_stamp(ns, -1, now, self._late_ns)
+            for ns_i, (value_i, store_i) in series:
+                self._on_input(ns_i, value_i, store_i)
+            return
+        if self._back.pending:
+            self.health["out_of_order_dropped"] += self._back.new()
         if kind == LATE:
             self.health["stale_samples_dropped"] += 1
             self.count_input(False)

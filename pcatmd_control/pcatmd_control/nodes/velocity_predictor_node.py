@@ -23,7 +23,7 @@ from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
-from pcatmd_control.stamps import BACK, LATE, REPEAT, classify_stamp
+from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_control.velocity_predictor import VelocityPredictor
 
 MAX_PENDING = 200
@@ -51,7 +51,8 @@ class VelocityPredictorNode(PcatmdNode):
         self.create_subscription(JointState, "atmd/force_command", self._on_force, qos, raw=True)
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0, "rejected_samples": 0, "retransmissions": 0,
-                       "stale_samples_dropped": 0, "time_jumps_back": 0}
+                       "stale_samples_dropped": 0, "time_jumps_back": 0, "out_of_order_dropped": 0}
+        self._back = BackStamps()
         self._acc: dict[int, float] = {}
         self._joint: dict[int, tuple[float, float]] = {}
         self._force: dict[int, float] = {}
@@ -105,12 +106,19 @@ class VelocityPredictorNode(PcatmdNode):
                 self.pub.publish(self._last_out)
             return
         if kind == BACK:
-            self.time_jumped_back(ns, self._last_ns)
+            series = self._back.back(ns, (value, store))
+            if series is None:
+                return  # a stray old input, or the first of a jump back: the next one tells
+            self.time_jumped_back(series[0][0], self._last_ns)
             for pending in (self._acc, self._joint, self._force):
                 pending.clear()
             self.predictor.reset()
             self._last_ns, self._last_out = -1, None
-            kind = classify_stamp(ns, -1, now, self._late_ns)
+            for ns_i, (value_i, store_i) in series:
+                self._store(ns_i, value_i, store_i)
+            return
+        if self._back.pending:
+            self.health["out_of_order_dropped"] += self._back.new()
         if kind == LATE:
             self.health["stale_samples_dropped"] += 1
             self.count_input(False)
