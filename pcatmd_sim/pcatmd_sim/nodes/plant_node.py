@@ -692,7 +692,8 @@ class PlantNode(PcatmdNode):
             return
         if k != self.plant.k:
             self.health["late_commands"] += 1
-            self._reject("late", f"commands on {topic} answer an earlier sample than the current one")
+            if k > 0:  # (the loop's cached answers to the handshake's re-sends of sample 0 are expected)
+                self._reject("late", f"commands on {topic} answer an earlier sample than the current one")
             return
         self._cmd[i] = float(values[0])
         if self._fb[i]:
