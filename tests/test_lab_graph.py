@@ -20,8 +20,9 @@ from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait
 from test_node_conventions import _ns, _Probe
 
 REPO = Path(__file__).resolve().parents[1]
-#: A real-time filter that takes a sample up to 1 s late (a loaded machine delays deliveries).
-REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0}
+#: A real-time filter for a best-effort driver, taking a sample up to 1 s late (a loaded machine
+#: delays deliveries).
+REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0, "sensor_qos": "best_effort"}
 
 
 def _values(st) -> dict[str, str]:
@@ -45,7 +46,9 @@ def _ros2(ros2: str, *args: str, log: Path) -> subprocess.Popen:
 
 
 def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_path):
-    """An IMU driver on ``qos_profile_sensor_data`` (best effort, keep 5): matched, filtered."""
+    """An IMU driver on ``qos_profile_sensor_data`` (best effort, keep 5): with the default
+    (reliable) reader it is not matched and the filter says why in one line; with
+    ``sensor_qos:=best_effort`` it is matched and filtered."""
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu
 
@@ -54,6 +57,11 @@ def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_pa
     driver = probe.node.create_publisher(Imu, f"{ns}/floor3/acceleration", qos_profile_sensor_data)
     la = Launcher(paper_config, ns, "modules", tmp_path)
     try:
+        plain = la.start(NodeSpec("pcatmd_control", "filter_node", {"clock": "realtime"}))
+        probe.spin_until(lambda: "sensor_qos:=best_effort" in la.log_tail("filter_node", 20), 60,
+                         "the reliable filter naming the parameter", plain)
+        assert driver.get_subscription_count() == 0
+        la.stop_all()
         proc = la.start(NodeSpec("pcatmd_control", "filter_node", REALTIME_TOLERANT))
         probe.spin_until(lambda: driver.get_subscription_count() > 0 and probe.sub.get_publisher_count() > 0,
                          60, "the best-effort driver matched with the filter", proc)
@@ -68,7 +76,6 @@ def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_pa
         from pcatmd_control.nodes.common import stamp_ns
 
         assert {stamp_ns(m.header.stamp) for m in probe.out} <= sent  # its own samples, answered
-        assert "incompatible QoS" not in la.log_tail("filter_node", 40)
     finally:
         la.stop_all()
         probe.close()
@@ -240,3 +247,37 @@ def test_a_realtime_run_bag_holds_at_most_150_diagnostics_a_minute_per_node(tmp_
     assert {n.rsplit("/", 1)[1] for n in per_node} >= {"plant_node", "filter_node", "phase_controller_node"}
     assert all(r <= 150 for r in per_minute.values()), per_node
     assert "passive_fallback_samples" in plant_values  # the figures are values[]
+
+
+def test_a_lockstep_plant_tells_a_leaseless_writer_by_the_command_timeout_and_logs_its_rejects(
+        ros2_cli, paper_config, tmp_path):
+    """Lock-step with only ``ros2 topic pub`` on the command topic: its stamps are its own clock,
+    not the plant's samples, so every command is rejected -- counted per reason and logged once;
+    the writer offers no liveliness lease, so the plant does not wait ``stall_timeout_s`` for it:
+    the command timeout puts the ATMD on the passive TMD, and the log says why."""
+    ns = _ns()
+    n = 100
+    np.save(tmp_path / "rec.npy", 0.5 * np.sin(np.arange(n) * 0.05))
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    pub = None
+    try:
+        pub = _ros2(ros2_cli, "topic", "pub", "-r", "50", f"{ns}/atmd/force_command",
+                    "sensor_msgs/msg/JointState", "{header: {stamp: now}, name: [atmd3], effort: [10.0]}",
+                    log=tmp_path / "pub.log")
+        # The plant starts once the writer is on the graph (wait_subscribers: the topic's readers
+        # other than its own are none, so wait for the writer through the rejects instead).
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
+            "clock": "lockstep", "case": "pca_atmd", "record_file": str(tmp_path / "rec.npy"),
+            "result_file": str(tmp_path / "res.npz"), "command_timeout_s": 0.05, "stall_timeout_s": 600.0,
+            "startup_timeout_s": 5.0, "start_delay_s": 3.0}))
+        assert wait_for_exit(plant, 180) == 0, la.log_tail("plant_node", 30)
+    finally:
+        if pub is not None:
+            _stop(pub)
+        la.stop_all()
+    r = load_result(tmp_path / "res.npz")
+    assert not r["controlled"].any()  # never a command of a sample: passive throughout
+    assert r["meta"]["rejected_command_reasons"].get("stamp_not_a_sample", 0) >= 5, r["meta"]
+    log = la.log_tail("plant_node", 80)
+    assert "its writer offers no liveliness lease" in log, log
+    assert log.count("commands rejected (stamp_not_a_sample") == 1, log  # once, with the reason

@@ -77,19 +77,22 @@ def data_qos(depth: int = PUBLISHER_DEPTH) -> QoSProfile:
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
-#: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto``: reliable in lock-step
-#: (lossless), best effort in real time. A best-effort reader matches reliable *and* best-effort
-#: writers -- an IMU driver on ``qos_profile_sensor_data``, a ``ros2 topic pub`` -- and a real-time
-#: loop keeps only the newest samples anyway; a reliable reader matches reliable writers only.
-#: ``best_available`` is Jazzy's BEST_AVAILABLE: decided once, when the reader is created, from the
-#: writers already on the graph (reliable if all of them are, or if there are none yet).
+#: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto`` = ``reliable`` (lock-step
+#: must be lossless; in real time a reliable reader resends what a loaded machine's sockets drop:
+#: real-time fault runs at load 30 fell back to the passive TMD more often with best-effort
+#: readers). ``best_effort`` matches best-effort writers too -- an IMU driver on
+#: ``qos_profile_sensor_data`` -- and reliable ones; a reliable reader matches reliable writers only
+#: (and says so, :meth:`PcatmdNode.create_loop_subscription`). ``best_available`` is Jazzy's
+#: BEST_AVAILABLE: decided once, when the reader is created, from the writers already on the graph
+#: (reliable if all of them are, or if there are none yet).
 SENSOR_QOS_CHOICES = ("auto", "reliable", "best_effort", "best_available")
 
 
 def reader_reliability(clock: str, sensor_qos: str = "auto") -> ReliabilityPolicy:
-    """The reliability of a loop reader for ``clock`` and parameter ``sensor_qos``."""
+    """The reliability of a loop reader for ``clock`` and parameter ``sensor_qos`` (``auto``: the
+    first reader's, reliable)."""
     if sensor_qos == "auto":
-        return ReliabilityPolicy.BEST_EFFORT if clock == "realtime" else ReliabilityPolicy.RELIABLE
+        return ReliabilityPolicy.RELIABLE
     try:
         return {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT,
                 "best_available": ReliabilityPolicy.BEST_AVAILABLE}[sensor_qos]
@@ -426,6 +429,29 @@ class PcatmdNode(Node):
         clock = str(self.p("clock")) if self.has_parameter("clock") else "lockstep"
         sensor_qos = str(self.p("sensor_qos")) if self.has_parameter("sensor_qos") else "auto"
         return loop_qos(clock, sensor_qos)
+
+    def create_loop_subscription(self, msg_type: Any, topic: str, callback: Callable[[bytes], None]) -> Any:
+        """A loop reader (raw CDR bytes to ``callback``) with :meth:`reader_qos`. A writer it
+        cannot match (a best-effort IMU driver for a reliable reader) is one warning line naming
+        the parameter that takes it (``sensor_qos:=best_effort``), once per topic."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        warned: list[bool] = []
+
+        def on_incompatible(info: Any) -> None:
+            self.health["incompatible_writers"] = self.health.get("incompatible_writers", 0) + 1
+            if warned:
+                return
+            warned.append(True)
+            kind = info.last_policy_kind.name
+            hint = (": a best-effort writer (qos_profile_sensor_data) needs -p sensor_qos:=best_effort"
+                    if kind.endswith("RELIABILITY") else "")
+            self.get_logger().warning(f"a publisher on {self.resolve_topic_name(topic)} is not matched: "
+                                      f"incompatible QoS ({kind}){hint}")
+
+        return self.create_subscription(msg_type, topic, callback, self.reader_qos(), raw=True,
+                                        event_callbacks=SubscriptionEventCallbacks(
+                                            incompatible_qos=on_incompatible))
 
     def late_tolerance_ns(self, dt: float) -> int:
         """Parameter ``late_tolerance_s`` in ns; 0 (or no such parameter) = one sample time ``dt`` (s)."""

@@ -55,7 +55,7 @@ class FilterNode(PcatmdNode):
         self.pub = self.create_publisher(Imu, f"{topic_in}/filtered", writer_qos(self.p("clock")))
         # raw=True: the CDR bytes are read and written directly (imu_cdr: rclpy's Imu <-> Python
         # conversion was the largest per-sample cost of this node).
-        self.sub = self.create_subscription(Imu, topic_in, self._on_raw, self.reader_qos(), raw=True)
+        self.sub = self.create_loop_subscription(Imu, topic_in, self._on_raw)
         self.watch_inputs([topic_in], self.p("stale_timeout_s"))
         self.exit_on_run_end()
 

@@ -91,8 +91,8 @@ class PhaseControllerNode(PcatmdNode):
         self.pub = self.create_command_publisher(JointState, "atmd/force_command", clock)
         # raw=True: only the stamps and two floats are read, from the CDR bytes (imu_cdr,
         # joint_state_cdr: faster than rclpy's conversion to Python messages).
-        self.create_subscription(Imu, topic_acc, self._on_accel, self.reader_qos(), raw=True)
-        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, self.reader_qos(), raw=True)
+        self.create_loop_subscription(Imu, topic_acc, self._on_accel)
+        self.create_loop_subscription(JointState, "atmd/joint_states", self._on_joint)
         self.model = self.spec.complete_model()
         Ga, ga = float(self.p("gains.Ga")), float(self.p("gains.ga"))
         limit = float(self.p("force_limit_n"))

@@ -45,10 +45,9 @@ class VelocityPredictorNode(PcatmdNode):
         topic_acc = f"floor{floor}/acceleration"
         # Offers the liveliness the plant watches in lock-step (servo mode: it takes its commands here).
         self.pub = self.create_command_publisher(JointState, "atmd/velocity_reference", clock)
-        qos = self.reader_qos()
-        self.create_subscription(Imu, topic_acc, self._on_accel, qos, raw=True)
-        self.create_subscription(JointState, "atmd/joint_states", self._on_joint, qos, raw=True)
-        self.create_subscription(JointState, "atmd/force_command", self._on_force, qos, raw=True)
+        self.create_loop_subscription(Imu, topic_acc, self._on_accel)
+        self.create_loop_subscription(JointState, "atmd/joint_states", self._on_joint)
+        self.create_loop_subscription(JointState, "atmd/force_command", self._on_force)
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0, "rejected_samples": 0, "retransmissions": 0,
                        "stale_samples_dropped": 0, "time_jumps_back": 0, "out_of_order_dropped": 0}
