@@ -606,7 +606,7 @@ class PlantNode(PcatmdNode):
             self._add_open_reader(i)  # a writer offering no lease: the open reader takes it
             return
         self.health["incompatible_command_writers"] = self.health.get("incompatible_command_writers", 0) + 1
-        hint = ("a best-effort writer needs the plant's sensor_qos:=best_effort (real time: auto)"
+        hint = ("a best-effort writer needs the plant's -p sensor_qos:=best_effort"
                 if info.last_policy_kind.name.endswith("RELIABILITY") else "see docs/topics.md (QoS)")
         self.get_logger().warning(
             f"a publisher on {self.cmd_topics[i]} is not matched: incompatible QoS "
