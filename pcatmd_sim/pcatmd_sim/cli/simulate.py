@@ -36,7 +36,14 @@ from pcatmd_sim.plant.run_inputs import (
     resolve_lqr,
 )
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, MAX_NOISE_STD
-from pcatmd_sim.plant.table5 import assess, format_table, is_paper_specimen, record_json, simulate_record
+from pcatmd_sim.plant.table5 import (
+    assess,
+    format_table,
+    is_paper_specimen,
+    record_failures,
+    record_json,
+    simulate_record,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,8 +80,16 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise-std", type=float, default=DEFAULT_NOISE_STD,
                    help=f"accelerometer noise σ (m/s², 0 .. {MAX_NOISE_STD:g}; "
                         f"default {DEFAULT_NOISE_STD:.4f})")
-    p.add_argument("--force-limit", type=float, default=math.inf,
-                   help="saturation of the PCA-ATMD's commanded force |u| (N, > 0; default none)")
+    p.add_argument("--force-limit", type=float, default=None,
+                   help="clamp of the PCA-ATMD's command so that |u| and the motor's whole force "
+                        "|u + kd·stroke + cd·v_rel| stay within it (N, > 0; default the specimen's "
+                        "specimen.atmd.limits.motor_force_n; inf = no clamp)")
+    p.add_argument("--no-interlock", action="store_true",
+                   help="no stroke interlock, divergence detector or deadline guard (studies; the "
+                        "force clamp stays, see --force-limit)")
+    p.add_argument("--allow-limit-violations", action="store_true",
+                   help="exit 0 even when a limit was exceeded, an interlock fired or the loop went "
+                        "unstable (the failure lines are still printed); default: exit 4")
 
 
 # --- command ------------------------------------------------------------------------------
@@ -85,8 +100,8 @@ def check_run_options(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.noise_std) and 0 <= args.noise_std <= MAX_NOISE_STD):
         # The plant node's range too: `experiment` used to start the graph and fail in the node.
         raise PcatmdError(f"--noise-std: must be in [0, {MAX_NOISE_STD:g}] m/s², got {args.noise_std}")
-    if not args.force_limit > 0:
-        raise PcatmdError(f"--force-limit: must be > 0 N, got {args.force_limit}")
+    if args.force_limit is not None and not args.force_limit > 0:
+        raise PcatmdError(f"--force-limit: must be > 0 N (inf = no clamp), got {args.force_limit}")
     if not args.no_noise:
         check_noise_seed(args.noise_seed)
 
@@ -108,6 +123,23 @@ def run(args: argparse.Namespace) -> int:
     # (issue 12; docs/simulate.md). Large buildings keep every thread.
     with blas_threads_for(loop_states(specimen)):
         return _run(args, config, specimen)
+
+
+def failed_exit(failures: list[str], allow: bool, stream=None) -> int:
+    """Print each failure as one line (stderr) and return the command's exit status:
+    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
+    (``--allow-limit-violations``) or without failures."""
+    from pcatmd_sim.plant.failures import ALLOW_OPTION, RUN_FAILED_EXIT
+
+    stream = stream or sys.stderr
+    for line in dict.fromkeys(failures):
+        print(f"run failed: {line}", file=stream)
+    if not failures:
+        return 0
+    if allow:
+        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
+        return 0
+    return RUN_FAILED_EXIT
 
 
 def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
@@ -139,6 +171,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     print(f"noise: {'off' if seed is None else f'seed {seed}, σ = {args.noise_std:.4f} m/s²'}", file=log)
 
     rows, objs, assessments = [], [], []
+    failures: list[str] = []
     paper = is_paper_specimen(specimen)
     all_plots: list[str] = []
     progress = None
@@ -148,7 +181,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         progress = Progress(len(names), "simulate")
     for gm in records:
         name = gm.name
-        res, metrics = simulate_record(specimen, gm, gains, K, seed, args.noise_std, args.force_limit)
+        res, metrics = simulate_record(specimen, gm, gains, K, seed, args.noise_std, args.force_limit,
+                                       not args.no_interlock)
+        failures += record_failures(gm, res, specimen)
         duration = gm.accel.size * specimen.dt
         assessment = assess(metrics, specimen.limits, duration, duration, floor)
         plots: list[str] = []
@@ -168,6 +203,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0},
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
+            "interlock": res["pca_atmd"].interlock if "pca_atmd" in res else None,
+            "end_stop": res["pca_atmd"].end_stop if "pca_atmd" in res else None,
+            "failures": record_failures(gm, res, specimen),
         }, assessment, paper))
         all_plots += plots
         if progress:
@@ -181,4 +219,4 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         if all_plots:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
-    return 0
+    return failed_exit(failures, args.allow_limit_violations)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -135,9 +136,30 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
+    from pcatmd_control.interlock import InterlockSettings
+
+    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
+
+    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
+    # limits, so only the divergence detector and an explicit --force-limit act.
+    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
+    if args.no_interlock:
+        from dataclasses import replace
+
+        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+                 for x in locks]
+    failures: list[str] = []
     for gm in records:
         noise = multi_noise(gm.accel.size, ms.n_atmds, args.noise_std, seed)
-        res = simulate_multi_all(ms, gm, gains, K, noise, args.force_limit, CASES, loops)
+        res = simulate_multi_all(ms, gm, gains, K, noise, math.inf, CASES, loops, locks,
+                                 getattr(ms.limits, "stroke_m", None))
+        for case, r in res.items():
+            if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
+                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
+                                         interlock_trips(r.interlock or None, ms.names),
+                                         end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
+                                         signals=(r.roof_abs_accel,))
         metrics = multi_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
         plots: list[str] = []
         if want_plots:
@@ -175,7 +197,7 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
         if all_plots:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
-    return 0
+    return failed_exit(failures, args.allow_limit_violations)
 
 
 def _plot_record(args: argparse.Namespace, ms: MultiSpecimen, gm: Any, res: dict[str, Any],

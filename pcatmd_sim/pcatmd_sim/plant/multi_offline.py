@@ -25,17 +25,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.iir_filter import IirFilter
+from pcatmd_control.interlock import Interlock, InterlockSettings
 from pcatmd_control.multi_specimen import as_multi
 from pcatmd_control.phase_control import PhaseControlLaw
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel, bare_frame_model
 
+from pcatmd_sim.plant.end_stop import EndStop
 from pcatmd_sim.plant.offline import CASES, LinearLoop, _ground_array, _lqr_matrix, propagate
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 
@@ -54,6 +56,9 @@ class MultiResponse:
         saturated_samples: per ATMD, samples at which |u_i| hit the force limit.
         applied_force: per ATMD (N), the force the plant applied over [t_k, t_k+1) -- read from
             a run's bag (``atmd/joint_states`` effort); None offline, where it is ``force``.
+        interlock: per ATMD, :meth:`pcatmd_control.interlock.Interlock.status` at the end of the
+            run (with ``trip_k``, the sample it tripped at); () when no interlock ran.
+        end_stop: :meth:`pcatmd_sim.plant.end_stop.EndStop.summary`; None without end stops.
     """
 
     case: str
@@ -73,6 +78,8 @@ class MultiResponse:
     filtered_accel: np.ndarray | None = None
     saturated_samples: tuple[int, ...] = ()
     applied_force: np.ndarray | None = None
+    interlock: tuple[dict, ...] = ()
+    end_stop: dict | None = None
 
 
 def _gains_tuple(gains: Sequence[PhaseGains] | PhaseGains | None, m: int) -> tuple[PhaseGains, ...]:
@@ -229,10 +236,33 @@ def _noise_matrix(noise: np.ndarray | None, n: int, m: int) -> np.ndarray:
     return arr
 
 
+def _interlocks(settings: InterlockSettings | Sequence[InterlockSettings] | None, m: int
+                ) -> tuple[InterlockSettings, ...] | None:
+    if settings is None:
+        return None
+    out = (settings,) * m if isinstance(settings, InterlockSettings) else tuple(settings)
+    if len(out) != m:
+        raise PcatmdError(f"interlock: expected one per ATMD ({m}), got {len(out)}")
+    return out
+
+
+def interlock_acts(resp: MultiResponse, settings: tuple[InterlockSettings, ...] | None,
+                   end_stop_m: float | None) -> bool:
+    """Would an interlock or an end stop act on this linear run (then it is not exact)?"""
+    if end_stop_m is not None and resp.case != "uncontrolled" and np.any(np.abs(resp.stroke) > end_stop_m):
+        return True
+    if settings is None or resp.case != "pca_atmd":
+        return False
+    return any(s.acts_on(resp.force[:, i], resp.stroke[:, i], resp.rel_velocity[:, i],
+                         resp.filtered_accel[:, i]) for i, s in enumerate(settings))
+
+
 def simulate_multi(specimen: Specimen, ground_accel: object, case: str,
                    gains: Sequence[PhaseGains] | None = None, lqr_gain: np.ndarray | None = None,
                    noise: np.ndarray | None = None, force_limit: float = math.inf,
-                   loop: LinearLoop | None = None) -> MultiResponse:
+                   loop: LinearLoop | None = None,
+                   interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+                   end_stop_m: float | None = None) -> MultiResponse:
     """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²).
 
     Args:
@@ -241,6 +271,10 @@ def simulate_multi(specimen: Specimen, ground_accel: object, case: str,
         noise: ``(n, m)`` accelerometer noise (m/s²), e.g. :func:`multi_noise`; pca_atmd only.
         force_limit: |u_i| limit (N) of every PCA-ATMD controller (reached: re-run step by step).
         loop: the case's :func:`multi_closed_loop`, if already built.
+        interlock: each ATMD's interlock (:class:`pcatmd_control.interlock.InterlockSettings`, one
+            for all or one per ATMD), what the phase_controller_node runs; None = none. An
+            interlock that would act re-runs the case step by step.
+        end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
     """
     ms = as_multi(specimen)
     xg = _ground_array(ms, ground_accel)
@@ -254,29 +288,40 @@ def simulate_multi(specimen: Specimen, ground_accel: object, case: str,
     W = np.column_stack([xg, W_noise])
     Y = propagate(loop.A, loop.B, W) @ loop.C.T + W @ loop.D.T
     resp = _multi_response(case, ms.dt, xg, Y, loop.n_floors, ms.floors)
-    if case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit:
-        return simulate_multi_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit)
+    settings = _interlocks(interlock, ms.n_atmds)
+    if (case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit) or interlock_acts(
+            resp, settings, end_stop_m):
+        return simulate_multi_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings,
+                                       end_stop_m)
+    if settings is not None and case == "pca_atmd":
+        resp = replace(resp, interlock=tuple(dict(Interlock(s).status(), trip_k=None) for s in settings))
     return resp
 
 
 def simulate_multi_all(specimen: Specimen, ground_accel: object, gains: Sequence[PhaseGains] | None,
                        lqr_gain: np.ndarray | None, noise: np.ndarray | None = None,
                        force_limit: float = math.inf, cases: tuple[str, ...] = CASES,
-                       loops: dict[str, LinearLoop] | None = None) -> dict[str, MultiResponse]:
+                       loops: dict[str, LinearLoop] | None = None,
+                       interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+                       end_stop_m: float | None = None) -> dict[str, MultiResponse]:
     """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None);
     ``loops`` from :func:`multi_closed_loops` to build them once for many records."""
     ms = as_multi(specimen)
     run = tuple(c for c in cases if not (c == "lqr" and lqr_gain is None))
     loops = loops if loops is not None else multi_closed_loops(ms, gains, lqr_gain, run)
     xg = _ground_array(ms, ground_accel)
-    return {c: simulate_multi(ms, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c)) for c in run}
+    return {c: simulate_multi(ms, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
+                              end_stop_m) for c in run}
 
 
 def simulate_multi_stepwise(specimen: Specimen, ground_accel: object, case: str,
                             gains: Sequence[PhaseGains] | None = None, lqr_gain: np.ndarray | None = None,
-                            noise: np.ndarray | None = None, force_limit: float = math.inf) -> MultiResponse:
-    """The contract of the module docstring literally, one sample per iteration (IirFilter.step and
-    PhaseControlLaw.force per ATMD, what the nodes do); slow, handles the force limit."""
+                            noise: np.ndarray | None = None, force_limit: float = math.inf,
+                            interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+                            end_stop_m: float | None = None) -> MultiResponse:
+    """The contract of the module docstring literally, one sample per iteration (IirFilter.step,
+    PhaseControlLaw.force and, when given, Interlock.command per ATMD: what the nodes do; then the
+    end stops); slow, handles the force limit, the interlocks and the end stops."""
     ms = as_multi(specimen)
     xg = _ground_array(ms, ground_accel)
     n, m = xg.size, ms.n_atmds
@@ -299,6 +344,10 @@ def simulate_multi_stepwise(specimen: Specimen, ground_accel: object, case: str,
     strokes = np.array([sm.stroke_row(i) for i in range(m)])
     disp, vel, acc_z, acc_u = _floor_rows(sm)
     K = _lqr_matrix(lqr_gain, sm.n_states, m) if case == "lqr" else None
+    settings = _interlocks(interlock, m)
+    locks = [Interlock(x) for x in settings] if settings is not None and case == "pca_atmd" else None
+    trip_k: list[int | None] = [None] * m
+    stop = EndStop.for_system(sm.system, end_stop_m)
     if case == "pca_atmd":
         laws = [PhaseControlLaw(g, force_limit) for g in _gains_tuple(gains, m)]
         filts = [IirFilter(f.sos) for f in ms.filters]  # fresh filters, at rest
@@ -322,6 +371,11 @@ def simulate_multi_stepwise(specimen: Specimen, ground_accel: object, case: str,
                 y_f = filts[i].step(a)
                 u[i], sat = laws[i].force(float(v_rel[i]), y_f)
                 saturated[i] += sat
+                if locks is not None:
+                    was = locks[i].tripped
+                    u[i] = locks[i].command(float(u[i]), float(Y[k, r + i]), float(v_rel[i]), y_f, k * ms.dt)
+                    if locks[i].tripped and not was:
+                        trip_k[i] = k
                 Y[k, r + 3 * m + i] = a
                 Y[k, r + 4 * m + i] = y_f
         elif case == "lqr":
@@ -329,6 +383,11 @@ def simulate_multi_stepwise(specimen: Specimen, ground_accel: object, case: str,
             u = -np.array([float(K[i] @ z) for i in range(m)])
         Y[k, r + 2 * m:r + 3 * m] = u
         z = disc.Ad @ z + disc.Bd @ u + disc.Ed[:, 0] * xg[k]
+        if stop is not None:
+            z = stop.apply(z, k + 1)
         u_prev = u
-    return _multi_response(case, ms.dt, xg, Y, N, ms.floors, tuple(saturated))
+    resp = _multi_response(case, ms.dt, xg, Y, N, ms.floors, tuple(saturated))
+    return replace(resp, interlock=() if locks is None else tuple(
+                       dict(lk.status(), trip_k=tk) for lk, tk in zip(locks, trip_k, strict=True)),
+                   end_stop=None if stop is None else stop.summary())
 

@@ -49,12 +49,13 @@ import contextlib
 import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pcatmd_control.blas import blas_controller
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.interlock import Interlock, InterlockSettings
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel, bare_frame_model
 
@@ -92,6 +93,10 @@ class Response:
         motor_force: force the motor delivers to the slider over [t_k, t_k+1) (N), incl. the
             virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
             not known.
+        interlock: the interlock's state at the end (:meth:`pcatmd_control.interlock.Interlock.status`
+            plus ``trip_k``); None when no interlock ran.
+        end_stop: the end stops' impacts (:meth:`pcatmd_sim.plant.end_stop.EndStop.summary`);
+            None without end stops.
     """
 
     case: str
@@ -110,6 +115,8 @@ class Response:
     filtered_accel: np.ndarray | None = None
     saturated_samples: int = 0
     motor_force: np.ndarray | None = None
+    interlock: dict | None = None
+    end_stop: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -438,6 +445,8 @@ def simulate(
     noise: np.ndarray | None = None,
     force_limit: float = math.inf,
     loop: LinearLoop | None = None,
+    interlock: InterlockSettings | None = None,
+    end_stop_m: float | None = None,
 ) -> Response:
     """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²).
 
@@ -449,6 +458,10 @@ def simulate(
         force_limit: |u| limit (N) of the pca_atmd controller. If the linear run never exceeds it
             the linear result is exact; otherwise the case is re-run step by step with clipping.
         loop: the case's :func:`closed_loop`, if the caller built it already.
+        interlock: the ATMD's interlock (what the phase_controller_node runs,
+            :class:`pcatmd_control.interlock.InterlockSettings`); None = none. When it would act
+            (or a slider reach its end stop), the case is re-run step by step.
+        end_stop_m: the slider's end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
     """
     xg = _ground_array(specimen, ground_accel)
     w_noise = _noise_array(noise, xg.size)
@@ -459,9 +472,30 @@ def simulate(
     if loop is None or loop.case != case:
         loop = closed_loop(specimen, case, gains, lqr_gain)
     resp = run_loop(loop, xg, w_noise, specimen.dt)
-    if case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit:
-        return simulate_stepwise(specimen, xg, case, gains, lqr_gain, w_noise, force_limit)
+    from pcatmd_sim.plant.multi_offline import interlock_acts  # it imports this module
+
+    settings = None if interlock is None else (interlock,)
+    if (case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit) or interlock_acts(
+            _as_multi_response(resp), settings, end_stop_m):
+        return simulate_stepwise(specimen, xg, case, gains, lqr_gain, w_noise, force_limit, interlock,
+                                 end_stop_m)
+    if interlock is not None and case == "pca_atmd":
+        resp = replace(resp, interlock=dict(Interlock(interlock).status(), trip_k=None))
     return resp
+
+
+def _as_multi_response(r: Response):
+    """The one-ATMD response in the per-ATMD layout the interlock check reads."""
+    from pcatmd_sim.plant.multi_offline import MultiResponse
+
+    def col(x):
+        return None if x is None else np.asarray(x)[:, None]
+
+    return MultiResponse(case=r.case, dt=r.dt, t=r.t, ground_accel=r.ground_accel, floors=(0,),
+                         roof_abs_accel=r.roof_abs_accel, floor_disp=r.floor_disp, floor_vel=r.floor_vel,
+                         floor_abs_accel=r.floor_abs_accel, drift=r.drift, stroke=col(r.stroke),
+                         rel_velocity=col(r.rel_velocity), force=col(r.force),
+                         measured_accel=col(r.measured_accel), filtered_accel=col(r.filtered_accel))
 
 
 def simulate_all(
@@ -472,6 +506,8 @@ def simulate_all(
     noise: np.ndarray | None = None,
     force_limit: float = math.inf,
     cases: tuple[str, ...] = CASES,
+    interlock: InterlockSettings | None = None,
+    end_stop_m: float | None = None,
 ) -> dict[str, Response]:
     """Every case of ``cases`` under the same record (``lqr`` skipped when ``lqr_gain`` is None).
     The closed loops are built once (one structure model for every case) and kept for the next
@@ -483,7 +519,8 @@ def simulate_all(
     xg = _ground_array(specimen, ground_accel)
     needs_gains = "pca_atmd" in run and gains is None
     loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
-    return {case: simulate(specimen, xg, case, gains, lqr_gain, noise, force_limit, loops.get(case))
+    return {case: simulate(specimen, xg, case, gains, lqr_gain, noise, force_limit, loops.get(case),
+                           interlock, end_stop_m)
             for case in run}
 
 
@@ -496,6 +533,8 @@ def simulate_stepwise(
     lqr_gain: np.ndarray | None = None,
     noise: np.ndarray | None = None,
     force_limit: float = math.inf,
+    interlock: InterlockSettings | None = None,
+    end_stop_m: float | None = None,
 ) -> Response:
     """The sampled-data contract of the module docstring, literally, one sample per iteration:
     :class:`IirFilter.step` on the measured sample, :meth:`PhaseControlLaw.force`, then the ZOH
@@ -517,7 +556,7 @@ def simulate_stepwise(
     if case == "pca_atmd" and gains is None:
         raise PcatmdError("gains: the pca_atmd case needs PhaseGains (Ga, ga)")
     r = simulate_multi_stepwise(as_multi(specimen), xg, case, None if gains is None else (gains,), lqr_gain,
-                                w_noise[:, None], force_limit)
+                                w_noise[:, None], force_limit, interlock, end_stop_m)
     pca = case == "pca_atmd"
     return Response(
         case=case, dt=specimen.dt, t=r.t, ground_accel=xg, roof_abs_accel=r.roof_abs_accel,
@@ -526,4 +565,5 @@ def simulate_stepwise(
         measured_accel=r.measured_accel[:, 0].copy() if pca else None,
         filtered_accel=r.filtered_accel[:, 0].copy() if pca else None,
         saturated_samples=int(r.saturated_samples[0]) if r.saturated_samples else 0,
+        interlock=r.interlock[0] if r.interlock else None, end_stop=r.end_stop,
     )

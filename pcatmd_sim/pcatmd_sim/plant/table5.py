@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.interlock import InterlockSettings
 from pcatmd_control.specimen import Specimen
 
+from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
 from pcatmd_sim.plant.metrics import (
     NO_LIMITS,
     CaseMetrics,
@@ -85,17 +87,50 @@ def simulate_record(
     lqr_gain: np.ndarray,
     noise_seed: int | None,
     noise_std: float,
-    force_limit: float = math.inf,
+    force_limit: float | None = None,
+    interlock: bool = True,
 ) -> tuple[dict, dict[str, CaseMetrics]]:
     """(responses by case, metrics by case) for one loaded record. The offline actuator is an
-    ideal force actuator: the motor force is u plus the virtual spring and damper."""
+    ideal force actuator: the motor force is u plus the virtual spring and damper.
+
+    The PCA-ATMD runs with the interlock the phase_controller_node runs
+    (:func:`interlock_settings`: the motor force clamp at ``force_limit`` N, None = the specimen's
+    ``motor_force_n``, ``inf`` = none; with ``interlock`` the stroke interlock and the divergence
+    detector too), and every slider has its end stop at the specimen's ``stroke_m``."""
     noise = accelerometer_noise(gm.accel.size, noise_std, noise_seed)
-    res = simulate_all(specimen, gm, gains, lqr_gain, noise, force_limit)
+    res = simulate_all(specimen, gm, gains, lqr_gain, noise, interlock=interlock_settings(
+        specimen, force_limit, interlock), end_stop_m=specimen.limits.stroke_m)
     res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else
                          motor_force(r.stroke, r.rel_velocity, r.force, specimen.atmd, "force"))
            for case, r in res.items()}
     floor = reference_floor(noise_std if noise_seed is not None else None)
     return res, record_metrics(res, building_weight(specimen), floor)
+
+
+def interlock_settings(specimen: Specimen, force_limit: float | None = None, trips: bool = True
+                       ) -> InterlockSettings:
+    """The interlock of the specimen's ATMD (what phase_controller_node runs by default): the motor
+    force clamp at ``force_limit`` (N; None = the specimen's ``motor_force_n``, inf = none) and,
+    with ``trips``, the stroke interlock and divergence detector; ``trips`` False keeps the clamp
+    only (``--no-interlock``)."""
+    s = InterlockSettings.for_atmd(specimen.atmd, specimen.limits, force_limit)
+    if trips:
+        return s
+    return replace(s, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+
+
+def record_failures(gm: Any, res: dict, specimen: Specimen) -> list[str]:
+    """:func:`pcatmd_sim.plant.failures.run_failures` of the cases a lab runs (passive, pca_atmd)
+    of one record; the LQR case is a reference design no node runs (its peaks stay in the table,
+    marked when beyond the limits)."""
+    out = []
+    for case, r in res.items():
+        if case not in ("passive", "pca_atmd"):
+            continue
+        out += run_failures(f"{gm.name} {case}", r.t, r.stroke, r.motor_force, specimen.limits,
+                            interlock_trips(r.interlock), end_stop_impacts(r.end_stop, r.dt),
+                            signals=(r.roof_abs_accel,))
+    return out
 
 
 def _num(x: Any) -> float | None:

@@ -1,0 +1,126 @@
+"""Did a run fail? One line per failure, naming what and when (s from the run's first sample).
+
+A run fails when an interlock fired (:mod:`pcatmd_control.interlock`), a slider hit its end stop
+(:mod:`pcatmd_sim.plant.end_stop`), the stroke or the motor's force went beyond the specimen's
+limits (``specimen.atmd.limits``), or the loop went unstable (a non-finite response). ``simulate``,
+``experiment`` and ``analyze`` then exit with :data:`RUN_FAILED_EXIT` (the campaign marks the
+case), unless ``--allow-limit-violations`` (studies) keeps the exit status 0. Pure.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+#: Exit status of a command whose run failed (2 = bad input, 3 = run aborted).
+RUN_FAILED_EXIT = 4
+
+#: The option that keeps the exit status 0 on a failed run.
+ALLOW_OPTION = "--allow-limit-violations"
+
+
+def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return None if idx.size == 0 else float(t[idx[0]])
+
+
+def _at(t: float | None) -> str:
+    return "" if t is None or not math.isfinite(t) else f" at t={t:.3f} s"
+
+
+def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np.ndarray | None,
+                 limits: Any, trips: Iterable[Mapping[str, Any]] = (),
+                 impacts: Iterable[Mapping[str, Any]] = (), names: tuple[str, ...] | None = None,
+                 signals: Iterable[np.ndarray] = ()) -> list[str]:
+    """Failure lines of one run (``label`` is e.g. ``"el_centro pca_atmd"``).
+
+    Args:
+        t: sample times (s from the run's first sample).
+        stroke: (n,) or (n, m) strokes (m); motor: the same shape of motor forces (N), NaN where
+            not known.
+        limits: :class:`pcatmd_control.specimen.SpecimenLimits` or None.
+        trips: ``{"reason": str, "t_s": float | None, "atmd": name | None}`` per interlock trip.
+        impacts: ``{"impacts": int, "t_s": float | None, "speed_m_per_s": float, "atmd": ...}``.
+        signals: further response arrays (m/s², m) that must stay finite.
+    """
+    out: list[str] = []
+    t = np.asarray(t, dtype=float)
+    for tr in trips:
+        who = f" ({tr['atmd']})" if tr.get("atmd") else ""
+        reason = str(tr.get("reason"))
+        at = "" if " t=" in reason else _at(tr.get("t_s"))
+        out.append(f"{label}: interlock tripped{who}{at}: {reason}")
+    for im in impacts:
+        if im.get("impacts"):
+            who = f" ({im['atmd']})" if im.get("atmd") else ""
+            out.append(f"{label}: slider hit its end stop{who}{_at(im.get('t_s'))} "
+                       f"({im['impacts']} impact(s), "
+                       f"up to {float(im.get('speed_m_per_s') or 0.0):.3f} m/s)")
+    for x in (*signals, stroke, motor):
+        if x is None:
+            continue
+        a = np.asarray(x, dtype=float)
+        bad = np.isinf(a) if x is motor else ~np.isfinite(a)
+        if bad.ndim > 1:
+            bad = bad.any(axis=1)
+        if bad.any():
+            when = _at(_first(t, bad)) or " the start"
+            out.append(f"{label}: loop unstable: non-finite response from{when}")
+            return out
+    checks = (("stroke", stroke, getattr(limits, "stroke_m", None), 100.0, "cm", "stroke_m"),
+              ("motor force", motor, getattr(limits, "motor_force_n", None), 1.0, "N", "motor_force_n"))
+    for what, x, limit, scale, unit, key in checks:
+        if x is None or limit is None:
+            continue
+        a = np.abs(np.asarray(x, dtype=float))
+        a2 = a if a.ndim > 1 else a[:, None]
+        # Rounding of the clamp (a motor force exactly at the limit) is not a violation.
+        over = np.nan_to_num(a2, nan=0.0) > float(limit) * (1 + 1e-9)
+        for i in range(a2.shape[1]):
+            if over[:, i].any():
+                who = f" ({names[i]})" if names and a2.shape[1] > 1 else ""
+                peak = float(np.nanmax(a2[:, i]))
+                out.append(f"{label}: {what}{who} {peak * scale:.2f} {unit} beyond the specimen's limit "
+                           f"{float(limit) * scale:.2f} {unit} (specimen.atmd.limits.{key}), first"
+                           f"{_at(_first(t, over[:, i]))}")
+    return out
+
+
+def interlock_trips(status: Mapping[str, Any] | Iterable[Mapping[str, Any]] | None,
+                    names: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+    """Trips from :meth:`Interlock.status` dicts (one, or one per ATMD)."""
+    if status is None:
+        return []
+    items = [status] if isinstance(status, Mapping) else list(status)
+    out = []
+    for i, st in enumerate(items):
+        if st.get("interlock_trips"):
+            t = st.get("interlock_trip_t_s")
+            out.append({"reason": st.get("interlock_reason"),
+                        "t_s": t if isinstance(t, int | float) else None,
+                        "atmd": names[i] if names and len(items) > 1 else None})
+    return out
+
+
+def end_stop_impacts(summary: Mapping[str, Any] | None, dt: float,
+                     names: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+    """Impacts from :meth:`EndStop.summary` (or the plant's result meta, same keys)."""
+    if not summary:
+        return []
+    counts = summary.get("end_stop_impacts") or []
+    counts = counts if isinstance(counts, list | tuple) else [counts]
+    speeds = summary.get("end_stop_max_impact_speed_m_per_s") or [0.0] * len(counts)
+    firsts = summary.get("end_stop_first_impact_k") or [None] * len(counts)
+    speeds = speeds if isinstance(speeds, list | tuple) else [speeds]
+    firsts = firsts if isinstance(firsts, list | tuple) else [firsts]
+    out = []
+    for i, n in enumerate(counts):
+        if n:
+            k = firsts[i] if i < len(firsts) else None
+            out.append({"impacts": int(n), "t_s": None if k is None else k * dt,
+                        "speed_m_per_s": speeds[i] if i < len(speeds) else 0.0,
+                        "atmd": names[i] if names and len(counts) > 1 else None})
+    return out
