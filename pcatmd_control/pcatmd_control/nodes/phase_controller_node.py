@@ -2,9 +2,23 @@
 
 Pairs the filtered floor acceleration y_f[k] (``floor<j>/acceleration/filtered``, Imu) with the
 ATMD's relative velocity v_rel[k] (``atmd/joint_states``, JointState velocity) *of the same
-stamp* and publishes ``u[k] = Ga·(v_rel + ga·y_f)`` (:class:`PhaseControlLaw`, clipped to
-``force_limit_n``) on ``atmd/force_command`` (JointState effort, stamp = sample k). All three are
-relative names, resolved in the node's namespace.
+stamp* and publishes ``u[k] = Ga·(v_rel + ga·y_f)`` (:class:`PhaseControlLaw`) through the
+ATMD's interlock (:class:`pcatmd_control.interlock.Interlock`) on ``atmd/force_command``
+(JointState effort, stamp = sample k). All three are relative names, resolved in the node's
+namespace.
+
+The interlock (docs/nodes.md "Interlocks"), on by default: the command is clamped so that |u| and
+the motor's whole force ``|u + kd·stroke + cd·v_rel|`` stay within ``force_limit_n`` (default the
+specimen's ``motor_force_n``; the stroke is the joint state's position); a stroke at
+``interlock_stroke_fraction`` of the specimen's ``stroke_m``, a command beyond ten times the
+motor force or a filtered acceleration beyond ``interlock_accel_bound_m_s2`` (or a non-finite one)
+latch the passive TMD (u = 0) until re-armed (parameter ``interlock_rearm:=true`` or the
+``atmd/rearm_interlock`` std_srvs/Trigger service); in real time the deadline guard does the same
+when more than ``deadline_guard_fraction`` of the last ``deadline_guard_window`` samples got no
+command in time. A trip is logged once as ERROR, sets /diagnostics to ERROR with the reason (its
+state and counters are key-value entries: ``interlock``, ``interlock_trips``, ``interlock_reason``,
+``clamped_samples``, ...) and is announced as an ``interlock_tripped`` event on
+``experiment/events`` (recorded: ``pcatmd analyze`` fails the run).
 
 The gains that ran are published on ``atmd/applied_gains`` (pcatmd_msgs_json ``applied_gains``,
 transient-local, so a recorder has them whenever it started): one message with the first command
@@ -12,13 +26,13 @@ computed with a gain set, naming the stamp of that sample (``from_stamp_ns``) --
 again after each accepted parameter set that changes them. A bag then says which gains ran when,
 not only the ones the run was started with (``pcatmd analyze`` reports a change mid-run).
 
-Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s) and ``force_limit_n`` (N, > 0, ``inf`` = none)
-are retunable while running; everything else is read-only. The descriptors refuse a wrong type
-and a value outside the range (NaN, a negative gain); the set-parameters callback, which starts
-from success, refuses with the reason in ``SetParametersResult.reason``: non-finite gains,
-``force_limit_n <= 0`` and any gain set for which the paper's closed loop ``A + B·G·V`` of the
-specimen is not Schur-stable. An input pair still incomplete after ``stale_timeout_s`` is
-reported (ERROR "stale input"), and no input at all for that long is STALE.
+Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s), ``force_limit_n`` (N, > 0, ``inf`` = none) and
+``interlock_rearm`` are retunable while running; everything else is read-only. The descriptors
+refuse a wrong type and a value outside the range (NaN, a negative gain); the set-parameters
+callback, which starts from success, refuses with the reason in ``SetParametersResult.reason``:
+non-finite gains, ``force_limit_n <= 0`` and any gain set for which the paper's closed loop ``A +
+B·G·V`` of the specimen is not Schur-stable. An input pair still incomplete after
+``stale_timeout_s`` is reported (ERROR "stale input"), and no input at all for that long is STALE.
 """
 
 from __future__ import annotations
@@ -35,12 +49,25 @@ from std_msgs.msg import String
 
 from pcatmd_control.complete_model import CompleteModel, PhaseGains
 from pcatmd_control.errors import PcatmdError, UnstableError
+from pcatmd_control.interlock import (
+    DEFAULT_ACCEL_BOUND,
+    DEFAULT_GUARD_FRACTION,
+    DEFAULT_GUARD_WINDOW,
+    DEFAULT_TRIP_FRACTION,
+    DeadlineGuard,
+    Interlock,
+    InterlockSettings,
+)
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import (
     APPLIED_GAINS_QOS,
     APPLIED_GAINS_TOPIC,
     ERROR,
+    EVENTS_QOS,
+    EVENTS_TOPIC,
+    METADATA_QOS,
     OK,
+    RUN_METADATA_TOPIC,
     STALE,
     WARN,
     PcatmdNode,
@@ -50,13 +77,31 @@ from pcatmd_control.nodes.common import (
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
 from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_msgs_json import applied_gains
+from pcatmd_msgs_json import applied_gains, event
 
 MAX_PENDING = 200
 
-FORCE_LIMIT = prm.ParamSpec("force_limit_n", math.inf, "double",
-                          "largest |u| the controller commands (N); .inf = no limit. Retunable",
-                          low=0.0, read_only=False)
+FORCE_LIMIT = prm.ParamSpec("force_limit_n", 0.0, "double",
+                          "clamp (N) of |u| and of the motor's whole force |u + kd·stroke + cd·v_rel|; "
+                          "0 = the specimen's specimen.atmd.limits.motor_force_n (none if it gives "
+                          "none), .inf = no clamp. Retunable (> 0)", low=0.0, read_only=False)
+INTERLOCK = prm.ParamSpec("interlock", True, "bool",
+                          "stroke interlock, divergence detector and (real time) deadline guard on: a "
+                          "trip latches the passive TMD (u = 0) until re-armed")
+STROKE_FRACTION = prm.ParamSpec("interlock_stroke_fraction", DEFAULT_TRIP_FRACTION, "double",
+                                "the stroke interlock trips at this fraction of the specimen's stroke_m",
+                                low=1e-3, high=1.0)
+ACCEL_BOUND = prm.ParamSpec("interlock_accel_bound_m_s2", DEFAULT_ACCEL_BOUND, "double",
+                            "divergence: |filtered acceleration| beyond this trips (m/s²)", low=1e-6)
+REARM = prm.ParamSpec("interlock_rearm", False, "bool",
+                      "set true to re-arm a tripped interlock (it reads back false); or call the "
+                      "atmd/rearm_interlock service (std_srvs/Trigger)", read_only=False)
+GUARD_WINDOW = prm.ParamSpec("deadline_guard_window", DEFAULT_GUARD_WINDOW, "int",
+                             "real time: the deadline guard's window (samples)", low=1, high=1_000_000)
+GUARD_FRACTION = prm.ParamSpec("deadline_guard_fraction", DEFAULT_GUARD_FRACTION, "double",
+                               "real time: more than this fraction of the window's samples without a "
+                               "command in time trips the interlock (the loop would run delayed)",
+                               low=0.0, high=1.0)
 
 
 def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
@@ -70,7 +115,8 @@ def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
 
 
 class PhaseControllerNode(PcatmdNode):
-    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, FORCE_LIMIT, prm.ATMD)
+    PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, FORCE_LIMIT, INTERLOCK,
+              STROKE_FRACTION, ACCEL_BOUND, REARM, GUARD_WINDOW, GUARD_FRACTION, prm.ATMD)
     GAINS_RETUNABLE = True
 
     def __init__(self, **kwargs) -> None:
@@ -96,14 +142,28 @@ class PhaseControllerNode(PcatmdNode):
         limit = float(self.p("force_limit_n"))
         gains = PhaseGains(Ga, ga)
         check_gains(self.model, gains)
-        self.law = PhaseControlLaw(gains, limit)
+        # Eq. 12 unclipped: the interlock clamps (|u| and the motor's whole force, one rule for
+        # the node and the offline simulator).
+        self.law = PhaseControlLaw(gains)
+        self.interlock = Interlock(self._interlock_settings(limit))
+        limit = self.interlock.settings.force_limit_n
+        self.guard = DeadlineGuard(int(self.p("deadline_guard_window")),
+                                   float(self.p("deadline_guard_fraction")))
+        self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
+        self._run_id = ""
+        self.create_subscription(String, RUN_METADATA_TOPIC, self._on_metadata, METADATA_QOS)
+        from std_srvs.srv import Trigger
+
+        self.create_service(Trigger, "atmd/rearm_interlock", self._on_rearm)
+        self._pos: dict[int, float] = {}
         self.pub_gains = self.create_publisher(String, APPLIED_GAINS_TOPIC, APPLIED_GAINS_QOS)
         # The first command computed with a gain set announces it (with that sample's stamp).
         self._gains_reason: str | None = "start"
         self._log_gains_origin(Ga, ga)
         self.health = {"commands": 0, "saturated": 0, "retransmissions": 0, "rejected_samples": 0,
                        "stale_events": 0, "stale_samples_dropped": 0, "refused_parameter_sets": 0,
-                       "Ga": Ga, "ga": ga, "force_limit_n": limit}
+                       "Ga": Ga, "ga": ga, "force_limit_n": limit, "deadline_guard_misses": 0}
+        self.health.update(self.interlock.status())
         self._acc: dict[int, float] = {}
         self._vel: dict[int, float] = {}
         self._last_ns = -1
@@ -130,11 +190,76 @@ class PhaseControllerNode(PcatmdNode):
                 "(no gains.Ga/gains.ga, nor a gains block for this ATMD, were given): they were not "
                 "designed for this specimen; pass the gains.yaml `pcatmd design` writes for it")
 
+    def _interlock_settings(self, limit: float) -> InterlockSettings:
+        """This ATMD's interlock: the clamp at ``limit`` N (0 = the specimen's motor_force_n), the
+        stroke interlock at interlock_stroke_fraction·stroke_m and the divergence bounds; with
+        ``interlock`` false only the clamp."""
+        s = InterlockSettings.for_atmd(self.spec.atmd, self.spec.limits, None if limit == 0 else limit,
+                                       float(self.p("interlock_stroke_fraction")),
+                                       accel_bound_m_s2=float(self.p("interlock_accel_bound_m_s2")))
+        if not self.p("interlock"):
+            from dataclasses import replace
+
+            s = replace(s, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+        return s
+
+    def _on_metadata(self, msg: String) -> None:
+        try:
+            import json
+
+            self._run_id = str(json.loads(msg.data).get("run_id") or "")
+        except (ValueError, AttributeError):
+            pass
+
+    def _trip(self, kind: str, reason: str, ns: int) -> None:
+        """Latch the passive TMD, log once as ERROR, say it on /diagnostics and as an event."""
+        if not self.interlock.trip(kind, reason, ns * 1e-9):
+            return
+        self._announce_trip(ns)
+
+    def _announce_trip(self, ns: int) -> None:
+        reason = self.interlock.trip_reason or ""
+        self.get_logger().error(f"interlock tripped, the ATMD is passive (u = 0) until re-armed: {reason}")
+        self.health.update(self.interlock.status())
+        self.set_status(ERROR, f"interlock tripped: {reason}")
+        self.pub_events.publish(String(data=event(
+            "interlock_tripped", self._run_id, reason=reason, source=self.get_fully_qualified_name(),
+            details={"kind": self.interlock.trip_kind, "stamp_ns": int(ns)})))
+        self.publish_diagnostics()
+
+    def _rearm(self) -> bool:
+        if not self.interlock.rearm():
+            return False
+        self.get_logger().warning("interlock re-armed: control resumes")
+        self.guard = DeadlineGuard(self.guard.window, self.guard.max_fraction)
+        self.health.update(self.interlock.status())
+        self.set_status(OK, "interlock re-armed")
+        self.pub_events.publish(String(data=event("interlock_rearmed", self._run_id,
+                                                  source=self.get_fully_qualified_name())))
+        return True
+
+    def _rearm_from_parameter(self) -> None:
+        self.destroy_timer(self._rearm_timer)
+        self._rearm()
+        from rclpy.parameter import Parameter
+
+        self.set_parameters([Parameter("interlock_rearm", Parameter.Type.BOOL, False)])
+
+    def _on_rearm(self, request, response):
+        response.success = self._rearm()
+        response.message = "re-armed" if response.success else "the interlock was not tripped"
+        return response
+
     def _on_set_parameters(self, params) -> SetParametersResult:
         result = SetParametersResult(successful=True)
-        Ga, ga, limit = self.law.gains.Ga, self.law.gains.ga, self.law.force_limit
+        Ga, ga, limit = self.law.gains.Ga, self.law.gains.ga, self.interlock.settings.force_limit_n
         touched = False
         for p in params:
+            if p.name == "interlock_rearm":
+                if p.value is True:
+                    # Re-armed after this callback returns (it reads back false).
+                    self._rearm_timer = self.create_steady_timer(0.001, self._rearm_from_parameter)
+                continue
             if p.name in ("gains.Ga", "gains.ga", "force_limit_n"):
                 try:
                     value = float(p.value)
@@ -151,15 +276,20 @@ class PhaseControllerNode(PcatmdNode):
                     limit = value
         if not touched:
             return result
+        if not limit > 0:
+            return self._refuse(f"force_limit_n: must be > 0 N (.inf = no clamp), got {limit}")
         try:
             gains = PhaseGains(Ga, ga)
-            law = PhaseControlLaw(gains, limit)
+            law = PhaseControlLaw(gains)
             check_gains(self.model, gains)
         except PcatmdError as err:
             return self._refuse(str(err))
-        if (Ga, ga, limit) != (self.law.gains.Ga, self.law.gains.ga, self.law.force_limit):
+        if (Ga, ga, limit) != (self.law.gains.Ga, self.law.gains.ga, self.interlock.settings.force_limit_n):
             self._gains_reason = "parameter_set"
         self.law = law
+        from dataclasses import replace
+
+        self.interlock.settings = replace(self.interlock.settings, force_limit_n=limit)
         self.health.update(Ga=Ga, ga=ga, force_limit_n=limit)
         self.get_logger().info(f"gains set: Ga={Ga:g}, ga={ga:g}, force_limit_n={limit:g}")
         self.publish_diagnostics()
@@ -183,14 +313,21 @@ class PhaseControllerNode(PcatmdNode):
     def _on_joint(self, raw: bytes) -> None:
         self.input_arrived()
         try:
-            sec, nsec, _, vel, _ = read_joint_state(raw)
+            sec, nsec, pos, vel, _ = read_joint_state(raw)
         except (ValueError, struct.error):
             msg = deserialize_message(raw, JointState)
-            sec, nsec, vel = msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.velocity)
+            sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            pos, vel = tuple(msg.position), tuple(msg.velocity)
         if not vel:
             self.health["rejected_samples"] += 1
             return
-        self._on_input(sec * 1_000_000_000 + nsec, vel[0], self._vel)
+        ns = sec * 1_000_000_000 + nsec
+        # The stroke (the interlock's): 0 when a writer sends none (the stroke interlock and the
+        # clamp's spring term then see no stroke).
+        self._pos[ns] = float(pos[0]) if pos else 0.0
+        if len(self._pos) > MAX_PENDING:
+            self._pos.pop(min(self._pos))
+        self._on_input(ns, vel[0], self._vel)
 
     def _on_input(self, ns: int, value: float, store: dict[int, float]) -> None:
         if ns <= self._last_ns:
@@ -221,7 +358,17 @@ class PhaseControllerNode(PcatmdNode):
             for store in (self._acc, self._vel):
                 for old in [s for s in store if s < ns]:
                     del store[old]
-        u, saturated = self.law.force(v_rel, y_f)
+        stroke = self._pos.pop(ns, 0.0)
+        for old in [s for s in self._pos if s < ns]:
+            del self._pos[old]
+        if self.realtime:
+            self._guard(ns)
+        u_law, _ = self.law.force(v_rel, y_f)
+        was = self.interlock.tripped
+        u = self.interlock.command(u_law, stroke, v_rel, y_f, ns * 1e-9)
+        saturated = not self.interlock.tripped and u != u_law
+        if self.interlock.tripped and not was:
+            self._announce_trip(ns)
         if self._gains_reason is not None:
             self._announce_gains(ns)
         # The stamp of the pair (same sec/nanosec as its inputs).
@@ -230,17 +377,40 @@ class PhaseControllerNode(PcatmdNode):
         self._last_ns, self._last_out = ns, out
         self._pending_since = None if not (self._acc or self._vel) else time.monotonic()
         self.health["commands"] += 1
+        if self.health["commands"] % 20 == 0 or saturated:
+            self.health.update(self.interlock.status())
+        if self.interlock.tripped:
+            return  # ERROR stays until re-armed
         if saturated:
             self.health["saturated"] += 1
-            self.set_status(WARN, f"force saturated at {self.law.force_limit:g} N")
+            limit = self.interlock.settings.force_limit_n
+            self.set_status(WARN, f"command clamped: motor force limit {limit:g} N")
         elif self.level != OK and self.health["commands"] % 200 == 0 and not self.inputs_stale:
             self.set_status(OK, "ok")
+
+    def _guard(self, ns: int) -> None:
+        """Real time: every sample since the last answered one that got no command, and this one
+        if its command goes out later than one period after its stamp, counts as a miss."""
+        if not self.p("interlock"):
+            return
+        skipped = 0 if self._last_ns < 0 else max(0, round((ns - self._last_ns) / self._period_ns) - 1)
+        late = self.get_clock().now().nanoseconds - ns > self._period_ns
+        tripped = False
+        for missed in [True] * min(skipped, self.guard.window) + [late]:
+            tripped = self.guard.record(missed) or tripped
+        self.health["deadline_guard_misses"] = self.guard.misses
+        if tripped and not self.interlock.tripped:
+            g = self.guard
+            self._trip("deadline", f"deadline guard: {g.window_misses} of the last {g.window} "
+                                   f"samples had no command in time (more than "
+                                   f"{self.guard.max_fraction:.0%}) at t={ns * 1e-9:.3f} s: the loop would "
+                                   "run with extra delay", ns)
 
     def _announce_gains(self, ns: int) -> None:
         """Publish the gains the command of sample ``ns`` (stamp, ns) is the first to use."""
         g = self.law.gains
         self.pub_gains.publish(String(data=applied_gains(
-            self.get_fully_qualified_name(), g.Ga, g.ga, self.law.force_limit, ns,
+            self.get_fully_qualified_name(), g.Ga, g.ga, self.interlock.settings.force_limit_n, ns,
             self._gains_reason or "start", self.health["commands"])))
         self._gains_reason = None
 

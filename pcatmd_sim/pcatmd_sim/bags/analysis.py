@@ -508,6 +508,9 @@ class Evaluation:
     warnings: list[str]
     assessment: object | None = None  # pcatmd_sim.plant.table5.Assessment
     plots: list[str] = field(default_factory=list)
+    #: One line per failure of a controlled run (pcatmd_sim.plant.failures): an interlock trip,
+    #: an end-stop impact, a limit exceeded, a non-finite response; [] = the runs stayed within.
+    failures: list[str] = field(default_factory=list)
 
     @property
     def experiment_id(self) -> str | None:
@@ -532,7 +535,7 @@ class Evaluation:
         from pcatmd_sim.plant.table5 import record_json
 
         if self.multi:
-            return self._multi_json()
+            return dict(self._multi_json(), failures=list(self.failures))
 
         gm = SimpleNamespace(name=self.record, pga_gal=self.pga_gal, substitute_for=self.substitute_for)
         ctrl = self.runs.get("pca_atmd") or self.runs.get("passive") or self.runs["uncontrolled"]
@@ -553,6 +556,7 @@ class Evaluation:
             "plots": list(self.plots),
         }, self.assessment, self.paper_specimen)  # type: ignore[arg-type]
         obj["warnings"] = list(obj.get("warnings") or []) + list(self.warnings)
+        obj["failures"] = list(self.failures)
         return obj
 
     def _multi_json(self) -> dict:
@@ -750,7 +754,8 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
             from pcatmd_sim.plant.metrics import NO_LIMITS_MULTI
 
             evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics,
-                                          [*warnings, NO_LIMITS_MULTI], None))
+                                          [*warnings, NO_LIMITS_MULTI], None,
+                                          failures=run_data_failures(by_case, None)))
             continue
         try:
             metrics = record_metrics(responses, _weight(unc_md), floor)
@@ -768,8 +773,47 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
         played = min(played, md_played) if math.isfinite(md_played) else played
         assessment = assess(metrics, _limits(unc_md), played, record_s, floor)
         sub = unc_md["record"].get("substitute_for")
-        evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics, warnings, assessment))
+        evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics, warnings, assessment,
+                                      failures=run_data_failures(by_case, _limits(unc_md))))
     return evaluations, problems
+
+
+def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:
+    """:func:`pcatmd_sim.plant.failures.run_failures` of each controlled run read from its bag:
+    the controllers' ``interlock_tripped`` events (their sample stamp turned into the run's time),
+    the plant's end-stop impacts (``run_finished`` details; the first sample at the stop), the
+    stroke and motor force against the specimen's limits, and a non-finite response."""
+    from pcatmd_sim.plant.failures import run_failures
+
+    out: list[str] = []
+    for case, run in by_case.items():
+        if case == "uncontrolled":
+            continue
+        r = run.response
+        label = f"{run.record} {case}"
+        trips = []
+        for e in run.events:
+            if e.get("event") == "interlock_tripped":
+                d = e.get("details") or {}
+                ns = d.get("stamp_ns")
+                t = (int(ns) - run.t0_ns) * 1e-9 if isinstance(ns, int) else None
+                src = str(e.get("source") or "")
+                atmd = src.split("/atmd_")[1].split("/")[0] if "/atmd_" in src else None
+                trips.append({"reason": e.get("reason"), "t_s": t, "atmd": atmd})
+        done = next((e.get("details") or {} for e in run.events if e.get("event") == "run_finished"), {})
+        impacts = []
+        n_imp = done.get("end_stop_impacts") or 0
+        stop = done.get("end_stop_m")
+        if n_imp and isinstance(stop, int | float):
+            a = np.abs(np.asarray(r.stroke, dtype=float))
+            at = a.max(axis=1) if a.ndim > 1 else a
+            idx = np.flatnonzero(at >= float(stop) * (1 - 1e-9))
+            impacts.append({"impacts": int(n_imp), "t_s": float(r.t[idx[0]]) if idx.size else None,
+                            "speed_m_per_s": 0.0})
+        motor = getattr(r, "motor_force", None)
+        out += run_failures(label, r.t, r.stroke, motor, limits, trips, impacts,
+                            signals=(r.roof_abs_accel,))
+    return out
 
 
 def _multi_metrics(responses: dict, md: dict, floor: float) -> dict:

@@ -31,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--pair-by-record", action="store_true",
                    help="pair runs by record and PGA across experiments (default: only runs of one "
                         "experiment, by the experiment id in their run metadata)")
+    p.add_argument("--allow-limit-violations", action="store_true",
+                   help="exit 0 even when a run failed (an interlock fired, a limit was exceeded, the loop "
+                        "went unstable); the failure lines are still printed. Default: exit 4")
     p.set_defaults(func=run)
 
 
@@ -92,7 +95,16 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
     return evaluations, problems
 
 
+def failure_exit(evaluations: list, allow: bool) -> int:
+    """Each failure of the analysed runs as one line on stderr; the exit status (0 when none, or
+    with ``allow``)."""
+    from pcatmd_sim.cli.simulate import failed_exit
+
+    return failed_exit([f for ev in evaluations for f in ev.failures], allow)
+
+
 def run(args: argparse.Namespace) -> int:
     fmt = "json" if args.json else "csv" if args.csv else "text"
-    _, problems = report(args.paths, args.out, fmt, pair_by_record=args.pair_by_record)
-    return 1 if problems else 0
+    evaluations, problems = report(args.paths, args.out, fmt, pair_by_record=args.pair_by_record)
+    failed = failure_exit(evaluations, args.allow_limit_violations)
+    return failed or (1 if problems else 0)

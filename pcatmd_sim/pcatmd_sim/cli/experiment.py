@@ -32,6 +32,7 @@ import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import default_config_path, load_specimen
 
+from pcatmd_sim.cli.analyze import failure_exit
 from pcatmd_sim.cli.options import check_namespace, check_output_dir
 from pcatmd_sim.experiment.single_run import CASES, LAUNCH_MODES, run_one
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metrics
@@ -131,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and args.duration >= 0):
         raise PcatmdError(f"--duration: must be >= 0 s, got {args.duration}")
     cases = _cases(args.cases)
+    if getattr(args, "no_interlock", False):
+        raise PcatmdError("--no-interlock: offline only (pcatmd simulate); a node set takes "
+                          "-p interlock:=false on its phase_controller_node")
     args.namespace = check_namespace(args.namespace)  # absolute
     kill = _kill_option(getattr(args, "kill_controller", None), args)
     # A run never joins another one: refused before anything starts.
@@ -207,12 +211,12 @@ def run(args: argparse.Namespace) -> int:
             obj["plots"] = ev.plots
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
-        return 0
+        return failure_exit(evaluations, args.allow_limit_violations)
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
     print(f"analysis of the bags (pcatmd analyze {out}):")
-    report(bags, out=out / "plots")
-    return 0
+    evaluations, _ = report(bags, out=out / "plots")
+    return failure_exit(evaluations, args.allow_limit_violations)
 
 
 def _run_cases(args: argparse.Namespace, cases: list[str], gm: Any, gains: Any, gains_src: str,
@@ -345,7 +349,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
                                                 every_controller_offline=full)
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
-        return 0
+        return failure_exit(evaluations, args.allow_limit_violations)
     print(f"analysis of the bags (pcatmd analyze {out}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:
@@ -354,7 +358,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
         for line in kill_cost_lines(evaluations[0].metrics["pca_atmd"], full,
                                     results["pca_atmd"]["meta"], ms.dt):
             print(line)
-    return 0
+    return failure_exit(evaluations, args.allow_limit_violations)
 
 
 def _full_run_offline(ms: Any, killed: dict[str, Any], gains: Any, seed: int | None,

@@ -176,9 +176,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
         raise PcatmdError(f"launch: expected one of {', '.join(LAUNCH_MODES)}, got {launch!r}")
     bag = spec.get("bag") or spec.get("bag_path")  # the campaign says bag_path
     md = _metadata_json(dict(spec, case=case), specimen, gm, gains, len(xg), atmd_gains) if bag else ""
+    # None: the controller's default (the specimen's motor_force_n); inf is passed on (no clamp).
     force_limit = spec.get("force_limit_n")
-    if force_limit is not None and not math.isfinite(force_limit):
-        force_limit = None
     common = dict(
         params_file=config, ground_accel=xg, case=case, actuator=actuator,
         clock=spec.get("clock", "lockstep"),

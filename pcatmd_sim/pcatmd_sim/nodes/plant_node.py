@@ -150,8 +150,12 @@ PARAMS = (
       "connected within this long (s)", low=0.1, high=86400.0),
     S("free_run_rate_hz", 2000.0, "double", "lock-step uncontrolled/passive: samples per second of wall "
       "time (Hz)", low=1.0, high=1e7),
-    S("stroke_limit_m", 0.3, "double", "stroke beyond this (m) is reported (WARN, stroke_limit_exceeded)",
-      low=0.0, high=100.0),
+    S("stroke_limit_m", 0.0, "double", "the sliders' end stop (m): a slider reaching it stops there (impact "
+      "counted, ERROR); 0 = the specimen's specimen.atmd.limits.stroke_m (none if it gives none), "
+      ".inf = no end stop", low=0.0),
+    S("motor_force_limit_n", 0.0, "double", "the motors' force limit (N): the applied force is clamped so "
+      "that u + kd·stroke + cd·v_rel stays within it (motor_saturated_samples); 0 = the specimen's "
+      "specimen.atmd.limits.motor_force_n (none if it gives none), .inf = none", low=0.0),
     S("result_file", "", "str", "write the measured time histories here at the end (.npz); '' = none"),
     S("exit_when_done", True, "bool", "exit linger_s after the record is played"),
     S("linger_s", 1.0, "double", "stay this long (s) after the run so reliable readers get the last "
@@ -246,8 +250,9 @@ class PlantNode(PcatmdNode):
                                 float(self.p("friction_viscous_n_s_per_m")))
         servo = ServoLoop(float(self.p("servo_bandwidth_hz")), float(self.p("servo_integral_hz")),
                           int(self.p("servo_substeps")))
+        stop, motor = float(self.p("stroke_limit_m")), float(self.p("motor_force_limit_n"))
         self.plant = ShakingTablePlant(spec, xg, self.case, self.actuator, noise, friction,
-                                       bool(self.p("quantize")), servo)
+                                       bool(self.p("quantize")), servo, stop or None, motor or None)
         self.command_timeout = float(self.p("command_timeout_s"))
         self.stall_timeout = float(self.p("stall_timeout_s"))
         self.liveliness = float(self.p("command_liveliness_s"))
@@ -258,7 +263,8 @@ class PlantNode(PcatmdNode):
         self.handshake_period = float(self.p("handshake_period_s"))
         self.fallback_wait = float(self.p("fallback_wait_s")) or self.dt
         self.free_rate = float(self.p("free_run_rate_hz"))
-        self.stroke_limit = float(self.p("stroke_limit_m"))
+        self.stroke_limit = math.inf if self.plant.end_stop is None else self.plant.end_stop.limit_m[0]
+        self._impacts = [0] * m
         self.result_file = self.p("result_file")
         self.exit_when_done = bool(self.p("exit_when_done"))
         self.linger = float(self.p("linger_s"))
@@ -290,7 +296,9 @@ class PlantNode(PcatmdNode):
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
                        "deadline_misses": 0, "late_commands": 0, "stale_commands_dropped": 0,
                        "retransmissions": 0, "stroke_limit_exceeded": 0, "late_command_waits": 0,
-                       "longest_command_wait_s": 0.0, "mode": "starting"}
+                       "longest_command_wait_s": 0.0, "mode": "starting", "end_stop_impacts": 0,
+                       "motor_saturated_samples": 0, "nonfinite_commands": 0,
+                       "end_stop_m": self.stroke_limit, "motor_force_limit_n": self.plant.motor_force_limit}
         #: Per ATMD: its passive-fallback samples and events (several ATMDs: in the result's meta).
         self.atmd_health = [{"name": nm, "floor": f, "passive_fallback_samples": 0, "fallback_events": 0}
                             for nm, f in zip(self.names, self.floors, strict=True)]
@@ -557,7 +565,17 @@ class PlantNode(PcatmdNode):
             sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
             fields = [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
         values = fields[self._cmd_index]
-        if not values or not math.isfinite(values[0]) or self._state != "running":
+        if not values or self._state != "running":
+            return
+        if not math.isfinite(values[0]):
+            # A writer gone wild: never applied, and the held command is dropped, so the ATMD runs
+            # as the passive TMD until a finite command answers a sample again.
+            self.health["nonfinite_commands"] += 1
+            if self.health["nonfinite_commands"] == 1:
+                self.get_logger().error(f"non-finite command ({values[0]}) on {self.cmd_subs[i].topic_name}: "
+                                        "ignored, the ATMD runs passive until finite commands come")
+            if not self.lockstep:
+                self._latest[i] = None
             return
         ns = sec * 1_000_000_000 + nsec
         sent = self._sent.get(ns)
@@ -708,13 +726,22 @@ class PlantNode(PcatmdNode):
             ok = np.isfinite(r["v_ref"][k - 1])
             r["tracking_error"][k, ok] = r["v_ref"][k - 1, ok] - s.true_rel_velocities[ok]
         self.health["samples"] = k + 1
-        worst = float(np.max(np.abs(s.true_strokes)))
-        if worst > self.stroke_limit:
-            self.health["stroke_limit_exceeded"] += 1
-            i = int(np.argmax(np.abs(s.true_strokes)))
-            who = f" ({self.names[i]})" if self.list_form else ""
-            self.set_status(WARN, f"stroke {float(s.true_strokes[i]):.3f} m{who} beyond the limit "
-                                  f"{self.stroke_limit:g} m")
+        stop = self.plant.end_stop
+        if stop is not None:
+            worst = float(np.max(np.abs(s.true_strokes)))
+            if worst >= self.stroke_limit:
+                self.health["stroke_limit_exceeded"] += 1
+            for i, n_imp in enumerate(stop.impacts):
+                if n_imp != self._impacts[i]:
+                    self._impacts[i] = n_imp
+                    self.health["end_stop_impacts"] = sum(stop.impacts)
+                    who = f" ({self.names[i]})" if self.list_form else ""
+                    msg = (f"slider{who} hit its end stop at {self.stroke_limit:g} m, t={k * self.dt:.3f} s "
+                           f"(impact {stop.max_impact_speed[i]:.3f} m/s at most)")
+                    self.set_status(ERROR, msg)
+                    if n_imp == 1:
+                        self.get_logger().error(msg)
+        self.health["motor_saturated_samples"] = int(self.plant.motor_saturated_samples.sum())
         # Topics nobody listens to are skipped (a recorder subscribes and gets them).
         if self.pub_ground.get_subscription_count():
             self.pub_ground.publish(self._ground_cdr.bytes(sec, nsec, s.ground_accel))
@@ -769,6 +796,7 @@ class PlantNode(PcatmdNode):
         path = Path(self.result_file)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(self.health, case=self.case, actuator=self.actuator, clock=self.clock_mode, dt=self.dt,
+                    **({} if self.plant.end_stop is None else self.plant.end_stop.summary()),
                     floor=self.floor, run_id=self.run_id)
         rec = dict(self.rec)
         if self.list_form:

@@ -56,9 +56,10 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
     for im in impacts:
         if im.get("impacts"):
             who = f" ({im['atmd']})" if im.get("atmd") else ""
+            speed = float(im.get("speed_m_per_s") or 0.0)
+            fast = f", up to {speed:.3f} m/s" if speed else ""
             out.append(f"{label}: slider hit its end stop{who}{_at(im.get('t_s'))} "
-                       f"({im['impacts']} impact(s), "
-                       f"up to {float(im.get('speed_m_per_s') or 0.0):.3f} m/s)")
+                       f"({im['impacts']} impact(s){fast})")
     for x in (*signals, stroke, motor):
         if x is None:
             continue

@@ -24,6 +24,15 @@ Friction (Coulomb + viscous) acts between slider and floor against the relative 
 The Coulomb sign is regularised (``tanh(v/v_eps)``) so the discrete model does not chatter.
 
 Encoder: 131,072 counts/rev on a 40 mm-lead ball screw -> 40e-3/131072 m per count (Sec. 4.1).
+
+Hardware limits (``specimen.atmd.limits``, when given): every slider has its end stop at the
+specimen's ``stroke_m`` (:class:`pcatmd_sim.plant.end_stop.EndStop`, the offline simulator's),
+so a failed run stays finite and readable, and the motor cannot deliver more than
+``motor_force_n``: in force mode the applied u is clamped so that the motor's whole force
+``u + kd·stroke + cd·v_rel`` stays within it (:func:`pcatmd_control.interlock.clamp_motor_force`,
+the controller's clamp: a command the controller clamped passes unchanged), in servo-velocity
+mode the velocity loop's force is. Samples at the motor's limit are counted
+(``motor_saturated_samples``).
 """
 
 from __future__ import annotations
@@ -35,9 +44,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pcatmd_control.building import Atmd, BuildingWithAtmds
 from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.interlock import clamp_motor_force
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel, bare_frame_model
 from pcatmd_control.velocity_predictor import VelocityPredictor
+
+from pcatmd_sim.plant.end_stop import EndStop
 
 CASES = ("uncontrolled", "passive", "pca_atmd")
 ACTUATORS = ("force", "servo_velocity")
@@ -149,6 +161,10 @@ class ShakingTablePlant:
         friction: slider friction (every slider), None = none.
         quantize: encoder quantisation of the stroke and velocity.
         servo: the motor velocity loop (servo_velocity mode; every ATMD has its own).
+        end_stop_m: the sliders' end stops (m); None = the specimen's ``stroke_m`` (none if it
+            gives none); ``inf`` = none.
+        motor_force_limit_n: the motors' force limit (N); None = the specimen's
+            ``motor_force_n`` (none if it gives none); ``inf`` = none.
     """
 
     def __init__(
@@ -161,6 +177,8 @@ class ShakingTablePlant:
         friction: Friction | None = None,
         quantize: bool = False,
         servo: ServoLoop | None = None,
+        end_stop_m: float | None = None,
+        motor_force_limit_n: float | None = None,
     ) -> None:
         if case not in CASES:
             raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
@@ -200,6 +218,16 @@ class ShakingTablePlant:
         self.u_mean = np.zeros(m)  # force averaged over the last step (N): JointState effort
         self.v_ref = np.zeros(m)  # reference tracked over the last step (m/s)
         self._integ = np.zeros(m)
+        limits = specimen.limits
+        if end_stop_m is None:
+            end_stop_m = getattr(limits, "stroke_m", None)
+        if motor_force_limit_n is None:
+            motor_force_limit_n = getattr(limits, "motor_force_n", None)
+        self.motor_force_limit = math.inf if motor_force_limit_n is None else float(motor_force_limit_n)
+        if not self.motor_force_limit > 0:
+            raise PcatmdError(f"motor_force_limit_n: must be > 0 N, got {motor_force_limit_n}")
+        self.end_stop = None if case == "uncontrolled" else EndStop.for_system(specimen.system, end_stop_m)
+        self.motor_saturated_samples = np.zeros(m, dtype=int)
         self._build()
 
     # --- models ---------------------------------------------------------------------------
@@ -322,12 +350,24 @@ class ShakingTablePlant:
             self.z = self._Ad @ self.z + self._Ed * xg
         elif self.actuator == "force":
             u = [0.0] * self.m if self.case == "passive" else cmd
+            F = self.motor_force_limit
+            if F != math.inf:
+                # The stroke and velocity exactly as sample() computes them (what the controller
+                # got): a command it clamped is not changed here.
+                strokes, vels = self._stroke @ self.z, self._rv @ self.z
+                u = list(u)
+                for i, a in enumerate(self.atmds):
+                    u[i], sat = clamp_motor_force(u[i], float(strokes[i]), float(vels[i]), a.stiffness,
+                                                  a.damping, F)
+                    self.motor_saturated_samples[i] += sat
             if self.friction is not None:
                 u = [u[i] + self.friction.force(float(self._rv[i] @ self.z)) for i in range(self.m)]
             bu = self._Bd[:, 0] * u[0]  # column 0 first: with one ATMD the one-ATMD plant's Bd·u
             for i in range(1, self.m):
                 bu = bu + self._Bd[:, i] * u[i]
             self.z = self._Ad @ self.z + bu + self._Ed * xg
+            if self.end_stop is not None:
+                self.z = self.end_stop.apply(self.z, self.k + 1)
             # Replaced, never changed in place: a Sample may hold them.
             self.u_held = self.u_mean = np.array(u)
         else:
@@ -342,6 +382,8 @@ class ShakingTablePlant:
         u_ff = -mass * (v_target - v0) / self.dt
         total = np.zeros(m)
         u = np.zeros(m)
+        F = self.motor_force_limit
+        saturated = np.zeros(m, dtype=bool)
         for j in range(1, n + 1):
             u = np.empty(m)
             for i in range(m):
@@ -349,10 +391,16 @@ class ShakingTablePlant:
                 e = r - float(self._rv[i] @ self.z)
                 self._integ[i] += e * self._h
                 u[i] = u_ff[i] - self._kp[i] * e - self._ki[i] * self._integ[i]
+                if abs(u[i]) > F:  # the motor loop's force is the motor's whole force
+                    u[i] = math.copysign(F, u[i])
+                    saturated[i] = True
                 if self.friction is not None:
                     u[i] += self.friction.force(float(self._rv[i] @ self.z))
             self.z = self._Ad @ self.z + _cols_times(self._Bd, u) + self._Ed * xg
+            if self.end_stop is not None:
+                self.z = self.end_stop.apply(self.z, self.k + 1)
             total += u
+        self.motor_saturated_samples += saturated
         self.u_held = u
         self.u_mean = total / n
         self.v_ref = np.array(v_target, dtype=float)
