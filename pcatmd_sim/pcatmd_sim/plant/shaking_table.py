@@ -351,7 +351,7 @@ class ShakingTablePlant:
         elif self.actuator == "force":
             u = [0.0] * self.m if self.case == "passive" else cmd
             F = self.motor_force_limit
-            if F != math.inf:
+            if math.inf != F:
                 # The stroke and velocity exactly as sample() computes them (what the controller
                 # got): a command it clamped is not changed here.
                 strokes, vels = self._stroke @ self.z, self._rv @ self.z
