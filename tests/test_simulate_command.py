@@ -16,7 +16,9 @@ CASE_FIELDS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_st
 
 
 def _json_run(capsys, *args: str) -> list[dict]:
-    assert main(["simulate", *args, "--json"]) == 0
+    # The figures of every record, a failed run's too (two paper records trip the stroke
+    # interlock with the default gains; tests/test_interlock.py pins the failing exit).
+    assert main(["simulate", *args, "--json", "--allow-limit-violations"]) == 0
     return json.loads(capsys.readouterr().out)
 
 
