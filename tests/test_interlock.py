@@ -111,4 +111,5 @@ def test_simulate_exits_4_naming_the_trip_and_0_with_allow_limit_violations(caps
     lines = [ln for ln in err.splitlines() if ln.startswith("run failed:")]
     assert lines and "el_centro pca_atmd: interlock tripped" in lines[0] and " t=" in lines[0]
     assert main([*args, "--allow-limit-violations"]) == 0
-    assert main(["simulate", "--record", "el_centro", "--pga-gal", "65", "--gains", "paper", "--no-noise"]) == 0
+    nominal = ["simulate", "--record", "el_centro", "--pga-gal", "65", "--gains", "paper", "--no-noise"]
+    assert main(nominal) == 0
