@@ -188,7 +188,9 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
     }
     if gains_src is not None:  # several ATMDs: one pair each, and where they came from
         settings["gains_source"] = gains_src
-    settings = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+    # JSON has no inf: "inf" (no clamp, asked explicitly) is kept as text, run_one reads it back.
+    settings = {k: ("inf" if k == "force_limit_n" and v == math.inf else
+                    None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in settings.items()}
     default_out = Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_campaign"
     out = Path(args.out) if getattr(args, "out", None) else default_out
@@ -200,7 +202,11 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
         print(f"campaign report: {report}, {out / 'report.csv'}, {out / 'report.json'}; "
               f"plots in {out / 'plots'}")
         print(f"bags: {out}/<record>/<case>/")
-    return 0
+    from pcatmd_sim.cli.simulate import failed_exit
+
+    records = json.loads((out / "report.json").read_text(encoding="utf-8"))["records"]
+    return failed_exit([f for r in records for f in r.get("failures") or []],
+                       bool(getattr(args, "allow_limit_violations", False)))
 
 
 def _multi_gains(specimen: Any, spec: str | None) -> tuple[list[dict[str, Any]], str]:
@@ -239,6 +245,11 @@ def write_report(root: str | Path) -> Path:
     warned = [f"  warning ({ev.record}): {w}" for ev in multi for w in ev.warnings]
     if warned:
         text += "\n\nWarnings:\n" + "\n".join(warned)
+    failed = [f"  {f}" for ev in evaluations for f in ev.failures]
+    if failed:
+        # The cases that failed (an interlock fired, a limit exceeded, the loop unstable): their
+        # figures stay in the table, marked here.
+        text += "\n\nFailed runs:\n" + "\n".join(failed)
     if problems:
         text += "\n\nProblems:\n" + "\n".join(f"  {p}" for p in problems)
     (root / "report.txt").write_text(text + "\n", encoding="utf-8")

@@ -68,7 +68,7 @@ def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, 
     quantize = ({"resolution_m": ENCODER_RESOLUTION_M}
                 if spec.get("quantize") and case != "uncontrolled" else None)
     limit = spec.get("force_limit_n")
-    limit = float(limit) if limit is not None and math.isfinite(limit) and case == "pca_atmd" else None
+    limit = float(limit) if limit is not None and math.isfinite(float(limit)) and case == "pca_atmd" else None
     experiment_id = spec.get("experiment_id")
     if experiment_id is None and spec.get("campaign"):
         experiment_id = f"campaign/{spec['campaign']}"  # a resumed campaign keeps its directory name
@@ -176,8 +176,10 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
         raise PcatmdError(f"launch: expected one of {', '.join(LAUNCH_MODES)}, got {launch!r}")
     bag = spec.get("bag") or spec.get("bag_path")  # the campaign says bag_path
     md = _metadata_json(dict(spec, case=case), specimen, gm, gains, len(xg), atmd_gains) if bag else ""
-    # None: the controller's default (the specimen's motor_force_n); inf is passed on (no clamp).
+    # None: the controller's default (the specimen's motor_force_n); inf ("inf" from a campaign's
+    # JSON settings) is passed on (no clamp).
     force_limit = spec.get("force_limit_n")
+    force_limit = None if force_limit is None else float(force_limit)
     common = dict(
         params_file=config, ground_accel=xg, case=case, actuator=actuator,
         clock=spec.get("clock", "lockstep"),

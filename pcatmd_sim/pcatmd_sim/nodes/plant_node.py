@@ -298,7 +298,9 @@ class PlantNode(PcatmdNode):
                        "retransmissions": 0, "stroke_limit_exceeded": 0, "late_command_waits": 0,
                        "longest_command_wait_s": 0.0, "mode": "starting", "end_stop_impacts": 0,
                        "motor_saturated_samples": 0, "nonfinite_commands": 0,
-                       "end_stop_m": self.stroke_limit, "motor_force_limit_n": self.plant.motor_force_limit}
+                       # "none" for no limit: events carry finite numbers only.
+                       "end_stop_m": _limit_text(self.stroke_limit),
+                       "motor_force_limit_n": _limit_text(self.plant.motor_force_limit)}
         #: Per ATMD: its passive-fallback samples and events (several ATMDs: in the result's meta).
         self.atmd_health = [{"name": nm, "floor": f, "passive_fallback_samples": 0, "fallback_events": 0}
                             for nm, f in zip(self.names, self.floors, strict=True)]
@@ -829,6 +831,10 @@ class PlantNode(PcatmdNode):
         for i, pub in enumerate(self.pub_atmd_events):
             if atmd is None or atmd == i:
                 pub.publish(msg)
+
+
+def _limit_text(x: float) -> float | str:
+    return x if math.isfinite(x) else "none"
 
 
 def _parse_wait(items) -> list[tuple[str, int]]:
