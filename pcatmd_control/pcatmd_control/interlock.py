@@ -186,17 +186,16 @@ class Interlock:
 
     def _check(self, u: float, stroke: float, v_rel: float, accel: float, t: float | None) -> None:
         s = self.settings
-        at = "" if t is None else f" at t={t:.3f} s"
         if not (math.isfinite(u) and math.isfinite(stroke) and math.isfinite(v_rel) and math.isfinite(accel)):
-            self.trip("divergence", f"divergence: non-finite value{at} (u={u}, stroke={stroke}, "
+            self.trip("divergence", f"divergence: non-finite value (u={u}, stroke={stroke}, "
                                     f"v_rel={v_rel}, filtered acceleration={accel})", t)
         elif abs(stroke) >= s.stroke_trip_m:
-            self.trip("stroke", f"stroke interlock: |stroke| {abs(stroke) * 100:.2f} cm{at} reached the trip "
+            self.trip("stroke", f"stroke interlock: |stroke| {abs(stroke) * 100:.2f} cm reached the trip "
                                 f"level {s.stroke_trip_m * 100:.2f} cm", t)
         elif abs(u) > s.command_bound_n:
-            self.trip("divergence", f"divergence: command {u:.4g} N{at} beyond {s.command_bound_n:g} N", t)
+            self.trip("divergence", f"divergence: command {u:.4g} N beyond {s.command_bound_n:g} N", t)
         elif abs(accel) > s.accel_bound_m_s2:
-            self.trip("divergence", f"divergence: filtered acceleration {accel:.4g} m/s²{at} beyond "
+            self.trip("divergence", f"divergence: filtered acceleration {accel:.4g} m/s² beyond "
                                     f"{s.accel_bound_m_s2:g} m/s²", t)
 
     def status(self) -> dict[str, Any]:

@@ -156,6 +156,7 @@ class PhaseControllerNode(PcatmdNode):
 
         self.create_service(Trigger, "atmd/rearm_interlock", self._on_rearm)
         self._pos: dict[int, float] = {}
+        self._first_ns: int | None = None
         self.pub_gains = self.create_publisher(String, APPLIED_GAINS_TOPIC, APPLIED_GAINS_QOS)
         # The first command computed with a gain set announces it (with that sample's stamp).
         self._gains_reason: str | None = "start"
@@ -211,15 +212,23 @@ class PhaseControllerNode(PcatmdNode):
         except (ValueError, AttributeError):
             pass
 
+    def _run_t(self, ns: int) -> float:
+        """Time (s) of the sample stamped ``ns`` from the first sample this node answered (lock-step:
+        k·Δt; real time: from the run's first sample, as the analysis counts)."""
+        if self._first_ns is None:
+            self._first_ns = ns
+        return (ns - self._first_ns) * 1e-9
+
     def _trip(self, kind: str, reason: str, ns: int) -> None:
         """Latch the passive TMD, log once as ERROR, say it on /diagnostics and as an event."""
-        if not self.interlock.trip(kind, reason, ns * 1e-9):
+        if not self.interlock.trip(kind, reason, self._run_t(ns)):
             return
         self._announce_trip(ns)
 
     def _announce_trip(self, ns: int) -> None:
         reason = self.interlock.trip_reason or ""
-        self.get_logger().error(f"interlock tripped, the ATMD is passive (u = 0) until re-armed: {reason}")
+        self.get_logger().error(f"interlock tripped at t={self.interlock.trip_t:.3f} s, the ATMD is passive "
+                                f"(u = 0) until re-armed: {reason}")
         self.health.update(self.interlock.status())
         self.set_status(ERROR, f"interlock tripped: {reason}")
         self.pub_events.publish(String(data=event(
@@ -365,7 +374,7 @@ class PhaseControllerNode(PcatmdNode):
             self._guard(ns)
         u_law, _ = self.law.force(v_rel, y_f)
         was = self.interlock.tripped
-        u = self.interlock.command(u_law, stroke, v_rel, y_f, ns * 1e-9)
+        u = self.interlock.command(u_law, stroke, v_rel, y_f, self._run_t(ns))
         saturated = not self.interlock.tripped and u != u_law
         if self.interlock.tripped and not was:
             self._announce_trip(ns)
@@ -403,7 +412,7 @@ class PhaseControllerNode(PcatmdNode):
             g = self.guard
             self._trip("deadline", f"deadline guard: {g.window_misses} of the last {g.window} "
                                    f"samples had no command in time (more than "
-                                   f"{self.guard.max_fraction:.0%}) at t={ns * 1e-9:.3f} s: the loop would "
+                                   f"{self.guard.max_fraction:.0%}): the loop would "
                                    "run with extra delay", ns)
 
     def _announce_gains(self, ns: int) -> None:

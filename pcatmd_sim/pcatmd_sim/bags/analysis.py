@@ -771,11 +771,24 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
         record_s = unc_md["record"].get("duration_s")
         md_played = min((r.metadata.get("played_duration_s") or math.inf) for r in by_case.values())
         played = min(played, md_played) if math.isfinite(md_played) else played
-        assessment = assess(metrics, _limits(unc_md), played, record_s, floor)
+        assessment = assess(metrics, _limits(unc_md), played, record_s, floor,
+                            _clamp_lines(by_case, _limits(unc_md)))
         sub = unc_md["record"].get("substitute_for")
         evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics, warnings, assessment,
                                       failures=run_data_failures(by_case, _limits(unc_md))))
     return evaluations, problems
+
+
+def _clamp_lines(by_case: dict[str, RunData], limits) -> list[str]:
+    """Samples of the PCA-ATMD run at the motor force limit (the controller's clamp, or the plant's
+    motor), counted from the bag's motor force."""
+    run = by_case.get("pca_atmd")
+    F = getattr(limits, "motor_force_n", None)
+    motor = None if run is None else getattr(run.response, "motor_force", None)
+    if F is None or motor is None:
+        return []
+    n = int(np.sum(np.abs(np.nan_to_num(np.asarray(motor, dtype=float))) >= float(F) * (1 - 1e-9)))
+    return [f"pca_atmd: {n} samples at the motor force limit {float(F):g} N (clamped)"] if n else []
 
 
 def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:

@@ -125,6 +125,16 @@ def run(args: argparse.Namespace) -> int:
         return _run(args, config, specimen)
 
 
+def clamp_lines(res: dict) -> list[str]:
+    """The interlock's counts of a record's PCA-ATMD run, for the lines under the table."""
+    lock = getattr(res.get("pca_atmd"), "interlock", None) or {}
+    n = lock.get("clamped_samples") or 0
+    if not n:
+        return []
+    return [f"pca_atmd: {n} samples clamped to keep the motor's whole force within "
+            f"{lock.get('force_limit_n'):g} N (interlock)"]
+
+
 def failed_exit(failures: list[str], allow: bool, stream=None) -> int:
     """Print each failure as one line (stderr) and return the command's exit status:
     :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
@@ -185,7 +195,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
                                        not args.no_interlock)
         failures += record_failures(gm, res, specimen)
         duration = gm.accel.size * specimen.dt
-        assessment = assess(metrics, specimen.limits, duration, duration, floor)
+        assessment = assess(metrics, specimen.limits, duration, duration, floor, clamp_lines(res))
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses

@@ -50,9 +50,7 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
     t = np.asarray(t, dtype=float)
     for tr in trips:
         who = f" ({tr['atmd']})" if tr.get("atmd") else ""
-        reason = str(tr.get("reason"))
-        at = "" if " t=" in reason else _at(tr.get("t_s"))
-        out.append(f"{label}: interlock tripped{who}{at}: {reason}")
+        out.append(f"{label}: interlock tripped{who}{_at(tr.get('t_s'))}: {tr.get('reason')}")
     for im in impacts:
         if im.get("impacts"):
             who = f" ({im['atmd']})" if im.get("atmd") else ""
