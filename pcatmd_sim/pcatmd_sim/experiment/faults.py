@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from pcatmd_sim.experiment import processes
+from pcatmd_sim.experiment.interlock_faults import ROWS as INTERLOCK_ROWS
 from pcatmd_sim.experiment.stop_signals import StopSignals
 
 DT = 0.005
@@ -73,7 +74,8 @@ RESUME_WAIT_S = 5.0
 #: Row keys in table order.
 ROWS = ("controller_sigkill_restart", "controller_sigstop", "filter_sigkill", "plant_sigkill",
         "recorder_sigkill", "launcher_sigterm", "launcher_sigkill", "nan_sample",
-        "duplicate_out_of_order", "second_node_set", "atmd_controller_sigkill")
+        "duplicate_out_of_order", "second_node_set", "atmd_controller_sigkill",
+        *INTERLOCK_ROWS)
 #: The decentralisation row (issue 11): this bundled config's ATMD ``MULTI_VICTIM`` loses its
 #: controller ``MULTI_KILL_S`` into a ``MULTI_SECONDS`` lock-step run (deterministic, so what the
 #: loss cost is the difference with the offline run of every controller, nothing else).
@@ -988,6 +990,10 @@ def run_fault_table(out: str | Path, *, config: str | Path | None = None, mode: 
             rows.append(launcher_kill_run(s, signal.SIGKILL, stop, log))
         if "atmd_controller_sigkill" in want:
             rows.append(atmd_kill_run(s, stop, log))
+        if want & set(INTERLOCK_ROWS):
+            from pcatmd_sim.experiment.interlock_faults import interlock_rows
+
+            rows += interlock_rows(s, want, log)
     return sorted(rows, key=lambda r: ROWS.index(r.key))
 
 

@@ -226,7 +226,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
                            namespace=namespace, ros2=spec.get("ros2"),
                            plant_params={"run_id": spec.get("run_id", "run"),
                                          **({"command_timeout_s": float(spec["command_timeout_s"])}
-                                            if spec.get("command_timeout_s") else {})})
+                                            if spec.get("command_timeout_s") else {}),
+                                         **dict(spec.get("plant_params") or {})})
     if multi:
         resp = multi_result_response(result, case, specimen)
     else:

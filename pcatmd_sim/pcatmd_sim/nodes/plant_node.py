@@ -156,6 +156,9 @@ PARAMS = (
     S("motor_force_limit_n", 0.0, "double", "the motors' force limit (N): the applied force is clamped so "
       "that u + kd·stroke + cd·v_rel stays within it (motor_saturated_samples); 0 = the specimen's "
       "specimen.atmd.limits.motor_force_n (none if it gives none), .inf = none", low=0.0),
+    S("inject_command_delay_samples", 0, "int", "fault injection (pcatmd faults): apply each ATMD's command "
+      "this many samples late (a shift register; the passive TMD's command until it fills)",
+      low=0, high=1000),
     S("result_file", "", "str", "write the measured time histories here at the end (.npz); '' = none"),
     S("exit_when_done", True, "bool", "exit linger_s after the record is played"),
     S("linger_s", 1.0, "double", "stay this long (s) after the run so reliable readers get the last "
@@ -264,6 +267,8 @@ class PlantNode(PcatmdNode):
         self.fallback_wait = float(self.p("fallback_wait_s")) or self.dt
         self.free_rate = float(self.p("free_run_rate_hz"))
         self.stroke_limit = math.inf if self.plant.end_stop is None else self.plant.end_stop.limit_m[0]
+        self._delay = int(self.p("inject_command_delay_samples"))
+        self._delayed: collections.deque = collections.deque()
         self._impacts = [0] * m
         self.result_file = self.p("result_file")
         self.exit_when_done = bool(self.p("exit_when_done"))
@@ -672,6 +677,10 @@ class PlantNode(PcatmdNode):
             if not controlled[i] and self.controlled:
                 self.health["passive_fallback_samples"] += 1
                 self.atmd_health[i]["passive_fallback_samples"] += 1
+        if self._delay and self.controlled:
+            # Injected delay: the command answering sample k acts at sample k + d.
+            self._delayed.append(list(commands))
+            commands = self._delayed.popleft() if len(self._delayed) > self._delay else self._passive_all()
         self.plant.advance(commands)
         self._cmd = [None] * self.m
         if self.plant.done:
