@@ -113,3 +113,10 @@ def test_simulate_exits_4_naming_the_trip_and_0_with_allow_limit_violations(caps
     assert main([*args, "--allow-limit-violations"]) == 0
     nominal = ["simulate", "--record", "el_centro", "--pga-gal", "65", "--gains", "paper", "--no-noise"]
     assert main(nominal) == 0
+
+
+def test_a_command_held_at_the_clamp_trips_the_divergence_detector():
+    lock = Interlock(InterlockSettings.for_atmd(ATMD, LIMITS))
+    out = [lock.command(500.0 * (-1) ** k, 0.0, 0.0, 0.0, k * 0.005) for k in range(60)]
+    assert lock.tripped and lock.trip_kind == "divergence" and "clamped" in lock.trip_reason
+    assert abs(out[49]) == 200.0 and out[-1] == 0.0  # 51 clamped samples of 100 trip it

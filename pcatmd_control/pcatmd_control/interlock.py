@@ -16,7 +16,9 @@ Four guards, per ATMD, on by default:
 * **Divergence detector.** A command (before the clamp) beyond ``command_bound_n`` or a measured
   (filtered) acceleration beyond ``accel_bound_m_s2``, or either not finite: the same safe state.
   The bounds are physical: no healthy run of a 200 N motor asks for ten times its force, and the
-  frame's floors do not reach 5 g.
+  frame's floors do not reach 5 g. An unstable loop that the clamp holds at the motor's limit (a
+  limit cycle, e.g. under command delay) never grows past them, so the command held at the clamp
+  for more than ``SATURATION_FRACTION`` of the last ``SATURATION_WINDOW`` samples trips too.
 * **Deadline guard** (:class:`DeadlineGuard`, real time only): more than ``max_fraction`` of the
   last ``window`` samples without a command in time means the loop runs with extra delay, which
   the gains may not tolerate (a held command is one more sample of delay): the same safe state.
@@ -39,6 +41,9 @@ DEFAULT_TRIP_FRACTION = 0.9
 COMMAND_BOUND_FACTOR = 10.0
 #: Divergence bound on the measured (filtered) floor acceleration (m/s², about 5 g).
 DEFAULT_ACCEL_BOUND = 50.0
+#: Divergence: the clamp acting on more than this fraction of the last SATURATION_WINDOW samples.
+SATURATION_WINDOW = 100
+SATURATION_FRACTION = 0.5
 #: Deadline guard: window (samples) and the largest fraction of it allowed to miss.
 DEFAULT_GUARD_WINDOW = 100
 DEFAULT_GUARD_FRACTION = 0.2
@@ -155,6 +160,8 @@ class Interlock:
     trip_reason: str | None = None
     trip_t: float | None = None
     passive_samples: int = 0
+    _clamps: deque = field(default_factory=deque, repr=False)
+    _n_clamps: int = 0
 
     def trip(self, kind: str, reason: str, t: float | None) -> bool:
         """Latch the safe state (kind in :data:`TRIP_KINDS`); True if it was armed (a new trip)."""
@@ -168,6 +175,8 @@ class Interlock:
         """Leave the safe state; True if it was tripped."""
         was = self.tripped
         self.tripped, self.trip_kind, self.trip_reason, self.trip_t = False, None, None, None
+        self._clamps.clear()
+        self._n_clamps = 0
         return was
 
     def command(self, u: float, stroke: float, v_rel: float, accel: float, t: float | None = None) -> float:
@@ -182,6 +191,17 @@ class Interlock:
             return 0.0
         out, clamped = clamp_motor_force(u, stroke, v_rel, s.stiffness, s.damping, s.force_limit_n)
         self.clamped_samples += clamped
+        if s.command_bound_n != math.inf:  # with the divergence detector on
+            self._clamps.append(clamped)
+            self._n_clamps += clamped
+            if len(self._clamps) > SATURATION_WINDOW:
+                self._n_clamps -= self._clamps.popleft()
+            if self._n_clamps > SATURATION_FRACTION * SATURATION_WINDOW:
+                self.trip("divergence", f"divergence: the command was clamped at the motor force limit "
+                                        f"{s.force_limit_n:g} N in {self._n_clamps} of the last "
+                                        f"{SATURATION_WINDOW} samples (an unstable or overdriven loop)", t)
+                self.passive_samples += 1
+                return 0.0
         return out
 
     def _check(self, u: float, stroke: float, v_rel: float, accel: float, t: float | None) -> None:
