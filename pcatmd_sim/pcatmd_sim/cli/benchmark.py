@@ -27,6 +27,9 @@ PARTS = {
         "node graph vs a bare rclpy chain: lock-step, real time, start-up, memory",
     ),
     "bags": ("pcatmd_sim.bench.bags", "rosbag2 write / read / decode vs rosbags used directly"),
+    "interlock": ("pcatmd_sim.bench.interlock",
+                  "real time at 0, 2, 4 busy loops: deadline misses, interlock trips, peak stroke "
+                  "vs the bare chain"),
 }
 LAUNCH_MODES = ("modules", "installed")
 
@@ -97,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             raise PcatmdError(f"benchmark {name}: not available in this build ({err.name})") from None
         emit(f"== {name}: {title}")
         kwargs: dict[str, object] = {"quick": args.quick, "repeats": args.repeats}
-        if name == "ros":
+        if name in ("ros", "interlock"):
             kwargs.update(mode=args.launch, executor=args.executor, realtime_s=args.realtime_seconds)
         results[name] = module.run_benchmark(print_fn=emit, **kwargs)
     if args.json:
