@@ -14,11 +14,14 @@ import uuid
 from pathlib import Path
 
 import pytest
-from pcatmd_sim.experiment.faults import ROWS
+from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
+from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
 REPO = Path(__file__).resolve().parents[1]
 MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
+#: The interlock rows have their own module (tests/test_interlock_faults.py).
+ROWS = tuple(r for r in ALL_ROWS if r not in INTERLOCK_ROWS)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,8 @@ def table(tmp_path_factory) -> dict[str, dict]:
     src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
     env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
     env[RUN_MARKER_ENV] = MARKER
-    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
+                        "--out", str(out)],
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     rows = {r["key"]: r for r in json.loads(p.stdout)}
