@@ -99,3 +99,25 @@ def test_stroke_at_the_interlock_trips_within_20_samples_and_the_end_stop_holds(
 def test_a_nan_inf_command_flood_is_never_applied(rows):
     d = rows["command_flood_nan"]["details"]
     assert d["nonfinite_commands"] > 0 and d["finite"] and d["within_limits"]
+
+
+def test_the_lockstep_trip_equals_the_offline_simulator(rows):
+    # The same interlock objects in the node and offline: the lock-step run that tripped is the
+    # offline run with the interlock and end stops, sample for sample.
+    import numpy as np
+    from pcatmd_sim.bags.analysis import load_run
+    from pcatmd_sim.ground_motions import load_record
+    from pcatmd_sim.plant.offline import simulate
+    from pcatmd_sim.plant.run_inputs import resolve_gains
+    from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, accelerometer_noise
+    from pcatmd_sim.plant.table5 import interlock_settings
+
+    spec = load_specimen(default_config_path())
+    run = load_run(rows["stroke_interlock"]["details"]["bag_path"])
+    n = len(run.response.t)
+    xg = load_record("el_centro", pga_gal=200.0, dt=spec.dt).accel[:n]
+    gains, _ = resolve_gains(spec, None)
+    off = simulate(spec, xg, "pca_atmd", gains, noise=accelerometer_noise(n, DEFAULT_NOISE_STD, 0),
+                   interlock=interlock_settings(spec), end_stop_m=spec.limits.stroke_m)
+    assert off.interlock["trip_k"] == rows["stroke_interlock"]["details"]["trip_k"]
+    np.testing.assert_allclose(run.response.stroke, off.stroke, rtol=1e-9, atol=1e-12)

@@ -136,6 +136,7 @@ def _run(s: Any, name: str, clock: str, pga: float = 65.0, seconds: float = SECO
                    "duration_s": seconds, "config": s.config, "launch": s.mode, "ros2": s.ros2,
                    "namespace": namespace, "run_id": name, "plant_params": plant_params or {}})
     out = bag_summary(Path(res["bag"]), spec.limits)
+    out["bag_path"] = str(res["bag"])
     out["meta"] = {k: res["meta"].get(k) for k in ("deadline_misses", "passive_fallback_samples",
                                                     "motor_saturated_samples", "end_stop_impacts")}
     return out
