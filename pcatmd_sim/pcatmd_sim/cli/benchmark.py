@@ -40,6 +40,9 @@ PARTS = {
     "design": ("pcatmd_sim.bench.design",
                "gain design against model size (n = 16 ... 150 states, 30-/60-storey, 10 ATMDs) vs one "
                "scipy Lyapunov solve; record-suite campaign on every core vs one"),
+    "interlock": ("pcatmd_sim.bench.interlock",
+                  "real time at 0, 2, 4 busy loops: deadline misses, interlock trips, peak stroke "
+                  "vs the bare chain"),
 }
 LAUNCH_MODES = ("modules", "installed")
 
@@ -112,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             raise PcatmdError(f"benchmark {name}: not available in this build ({err.name})") from None
         emit(f"== {name}: {title}")
         kwargs: dict[str, object] = {"quick": args.quick, "repeats": args.repeats}
-        if name == "ros":
+        if name in ("ros", "interlock"):
             kwargs.update(mode=args.launch, executor=args.executor, realtime_s=args.realtime_seconds)
         if name == "design":
             kwargs.update(out=args.out)

@@ -32,6 +32,7 @@ import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import default_config_path, load_specimen
 
+from pcatmd_sim.cli.analyze import failure_exit
 from pcatmd_sim.cli.options import check_namespace, check_output_dir, shell_quote, shown_path
 from pcatmd_sim.experiment.single_run import CASES, LAUNCH_MODES, run_one
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metrics
@@ -159,6 +160,9 @@ def run(args: argparse.Namespace) -> int:
                           f"record), got {args.duration}")
     cases = _cases(args.cases)
     check_preflight_options(args)
+    if getattr(args, "no_interlock", False):
+        raise PcatmdError("--no-interlock: offline only (pcatmd simulate); a node set takes "
+                          "-p interlock:=false on its phase_controller_node")
     args.namespace = check_namespace(args.namespace)  # absolute
     kill = _kill_option(getattr(args, "kill_controller", None), args)
     _apply_network_options(args)
@@ -274,12 +278,12 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
             obj["plots"] = ev.plots
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
-        return 0
+        return failure_exit(evaluations, args.allow_limit_violations)
     if te is not None:
         print(f"servo velocity tracking error: max {te:.4f} m/s (paper Fig. 15: 0.010 m/s)")
     print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
-    report(bags, out=out / "plots")
-    return 0
+    evaluations, _ = report(bags, out=out / "plots")
+    return failure_exit(evaluations, args.allow_limit_violations)
 
 
 def _run_cases(args: argparse.Namespace, cases: list[str], gm: Any, gains: Any, gains_src: str,
@@ -458,7 +462,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
                                                 every_controller_offline=full)
             objs.append(obj)
         print(json.dumps(objs, indent=2, default=_json_default))
-        return 0
+        return failure_exit(evaluations, args.allow_limit_violations)
     print(f"analysis of the bags ({shell_quote('pcatmd', 'analyze', shown_path(out))}):")
     evaluations, _ = report(bags, out=out / "plots")  # the one-ATMD experiment's plots place
     for line in fallback:
@@ -467,7 +471,7 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
         for line in kill_cost_lines(evaluations[0].metrics["pca_atmd"], full,
                                     results["pca_atmd"]["meta"], ms.dt):
             print(line)
-    return 0
+    return failure_exit(evaluations, args.allow_limit_violations)
 
 
 def _full_run_offline(ms: Any, killed: dict[str, Any], gains: Any, seed: int | None,

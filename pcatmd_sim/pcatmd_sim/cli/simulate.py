@@ -36,7 +36,13 @@ from pcatmd_sim.plant.run_inputs import (
     resolve_lqr,
 )
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, MAX_NOISE_STD
-from pcatmd_sim.plant.table5 import assess, format_table, record_json, simulate_record
+from pcatmd_sim.plant.table5 import (
+    assess,
+    format_table,
+    record_failures,
+    record_json,
+    simulate_record,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -84,8 +90,16 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise-std", type=float, default=DEFAULT_NOISE_STD,
                    help=f"accelerometer noise σ (m/s², 0 .. {MAX_NOISE_STD:g}; "
                         f"default {DEFAULT_NOISE_STD:.4f})")
-    p.add_argument("--force-limit", type=float, default=math.inf,
-                   help="saturation of the PCA-ATMD's commanded force |u| (N, > 0; default none)")
+    p.add_argument("--force-limit", type=float, default=None,
+                   help="clamp of the PCA-ATMD's command so that |u| and the motor's whole force "
+                        "|u + kd·stroke + cd·v_rel| stay within it (N, > 0; default the specimen's "
+                        "specimen.atmd.limits.motor_force_n; inf = no clamp)")
+    p.add_argument("--no-interlock", action="store_true",
+                   help="no stroke interlock, divergence detector or deadline guard (studies; the "
+                        "force clamp stays, see --force-limit)")
+    p.add_argument("--allow-limit-violations", action="store_true",
+                   help="exit 0 even when a limit was exceeded, an interlock fired or the loop went "
+                        "unstable (the failure lines are still printed); default: exit 4")
 
 
 # --- command ------------------------------------------------------------------------------
@@ -97,8 +111,8 @@ def check_run_options(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.noise_std) and 0 <= args.noise_std <= MAX_NOISE_STD):
         # The plant node's range too: `experiment` used to start the graph and fail in the node.
         raise PcatmdError(f"--noise-std: must be in [0, {MAX_NOISE_STD:g}] m/s², got {args.noise_std}")
-    if not args.force_limit > 0:
-        raise PcatmdError(f"--force-limit: must be > 0 N, got {args.force_limit}")
+    if args.force_limit is not None and not args.force_limit > 0:
+        raise PcatmdError(f"--force-limit: must be > 0 N (inf = no clamp), got {args.force_limit}")
     if not args.no_noise:
         check_noise_seed(args.noise_seed)
 
@@ -125,6 +139,33 @@ def run(args: argparse.Namespace) -> int:
         return _run(args, config, specimen)
 
 
+def clamp_lines(res: dict) -> list[str]:
+    """The interlock's counts of a record's PCA-ATMD run, for the lines under the table."""
+    lock = getattr(res.get("pca_atmd"), "interlock", None) or {}
+    n = lock.get("clamped_samples") or 0
+    if not n:
+        return []
+    return [f"pca_atmd: {n} samples clamped to keep the motor's whole force within "
+            f"{lock.get('force_limit_n'):g} N (interlock)"]
+
+
+def failed_exit(failures: list[str], allow: bool, stream=None) -> int:
+    """Print each failure as one line (stderr) and return the command's exit status:
+    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
+    (``--allow-limit-violations``) or without failures."""
+    from pcatmd_sim.plant.failures import ALLOW_OPTION, RUN_FAILED_EXIT
+
+    stream = stream or sys.stderr
+    for line in dict.fromkeys(failures):
+        print(f"run failed: {line}", file=stream)
+    if not failures:
+        return 0
+    if allow:
+        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
+        return 0
+    return RUN_FAILED_EXIT
+
+
 def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     """(record key, PGA in gal or None = Table 4's / unscaled) of ``--record`` and ``--pga-gal``;
     ``--record all`` = the paper's seven cases (``--pga-gal`` then scales all of them)."""
@@ -139,7 +180,8 @@ def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
 
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
-    noise seed, noise std, force limit)`` (a job of :func:`pcatmd_sim.plant.workers.process_map`)."""
+    noise seed, noise std, force limit, interlock on)`` (a job of
+    :func:`pcatmd_sim.plant.workers.process_map`)."""
     return simulate_record(*job)
 
 
@@ -179,6 +221,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     print(f"noise: {'off' if seed is None else f'seed {seed}, σ = {args.noise_std:.4f} m/s²'}", file=log)
 
     rows, objs, assessments = [], [], []
+    failures: list[str] = []
     paper = is_paper_specimen(specimen)
     all_plots: list[str] = []
     progress = None
@@ -192,7 +235,8 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     # A suite of records on a large building is worth every core (one process each, one BLAS
     # thread each); the paper's seven records on its 16-state model are not (a second process
     # costs more than it saves).
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit) for gm in records]
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+            for gm in records]
     work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), 4)
     workers = default_workers(len(jobs), work)
     if workers > 1:
@@ -202,10 +246,10 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
                        if progress else None)
     for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
-        name = gm.name
+        failures += record_failures(gm, res, specimen)
         oversized = mass_ratio_warning(specimen.system)
         assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor,
-                            [oversized] if oversized else None)
+                            clamp_lines(res) + ([oversized] if oversized else []))
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses
@@ -223,6 +267,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0},
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
+            "interlock": res["pca_atmd"].interlock if "pca_atmd" in res else None,
+            "end_stop": res["pca_atmd"].end_stop if "pca_atmd" in res else None,
+            "failures": record_failures(gm, res, specimen),
         }, assessment, paper))
         all_plots += plots
     if progress:
@@ -234,4 +281,4 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         if all_plots:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
-    return 0
+    return failed_exit(failures, args.allow_limit_violations)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -134,10 +135,11 @@ def check_multi_stable(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> Non
 
 def simulate_multi_job(job: tuple) -> dict[str, Any]:
     """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
-    limit, closed loops)`` (a job of :func:`pcatmd_sim.plant.workers.process_map`)."""
-    ms, gm, gains, K, noise_std, seed, force_limit, loops = job
+    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
+    :func:`pcatmd_sim.plant.workers.process_map`)."""
+    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
     noise = multi_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_multi_all(ms, gm, gains, K, noise, force_limit, CASES, loops)
+    return simulate_multi_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
 
 
 def run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -184,10 +186,24 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
+    from pcatmd_control.interlock import InterlockSettings
+
+    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
     from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
+    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
+    # limits, so only the divergence detector and an explicit --force-limit act.
+    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
+    if args.no_interlock:
+        from dataclasses import replace
+
+        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+                 for x in locks]
+    failures: list[str] = []
     # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
-    jobs = [(ms, gm, gains, K, args.noise_std, seed, args.force_limit, loops) for gm in records]
+    stop = getattr(ms.limits, "stroke_m", None)
+    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
     n_states = max(lp.A.shape[0] for lp in loops.values())
     workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
                                                            len(CASES)))
@@ -197,6 +213,12 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
                           on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
                           if progress else None)
     for gm, res in zip(records, results, strict=True):
+        for case, r in res.items():
+            if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
+                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
+                                         interlock_trips(r.interlock or None, ms.names),
+                                         end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
+                                         signals=(r.roof_abs_accel,))
         metrics = multi_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
         plots: list[str] = []
         if want_plots:
@@ -237,7 +259,7 @@ def _run_multi(args: argparse.Namespace, specimen: Specimen, config: Path) -> in
         if all_plots:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
-    return 0
+    return failed_exit(failures, args.allow_limit_violations)
 
 
 def multi_limit_check(ms: MultiSpecimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
