@@ -192,10 +192,10 @@ def test_use_sim_time_on_a_realtime_node_is_one_line_and_exit_2(exe):
     assert "use_sim_time" in line and "clock:=realtime" in line
 
 
-def test_force_limit_n_0_at_start_is_one_line_and_exit_2():
-    r = _run_node("phase_controller_node", "-p", "force_limit_n:=0.0")
+def test_a_negative_force_limit_n_at_start_is_one_line_and_exit_2():
+    r = _run_node("phase_controller_node", "-p", "force_limit_n:=-1.0")
     assert r.returncode == 2, r.stderr[-1500:]
-    assert "Traceback" not in r.stderr and "force_limit_n: must be > 0" in r.stderr
+    assert "Traceback" not in r.stderr and "force_limit_n: -1 is outside [0, inf]" in r.stderr
 
 
 def test_diagnostics_level_is_the_highest_of_state_and_conditions_and_figures_are_values(ros_context):

@@ -175,7 +175,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     # and so are NaN and a non-positive force limit.
     res = _set(g, ns, "phase_controller_node", gains__Ga=math.nan)
     assert not res[0].successful and "gains.Ga" in res[0].reason
-    res = _set(g, ns, "phase_controller_node", force_limit_n=0.0)
+    res = _set(g, ns, "phase_controller_node", force_limit_n=-1.0)
     assert not res[0].successful and "force_limit_n" in res[0].reason
     # The refused sets changed nothing; a force limit is then applied (saturation).
     res = _set(g, ns, "phase_controller_node", force_limit_n=1.0)

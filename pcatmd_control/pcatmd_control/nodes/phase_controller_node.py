@@ -26,11 +26,11 @@ computed with a gain set, naming the stamp of that sample (``from_stamp_ns``) --
 again after each accepted parameter set that changes them. A bag then says which gains ran when,
 not only the ones the run was started with (``pcatmd analyze`` reports a change mid-run).
 
-Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s), ``force_limit_n`` (N, > 0, ``inf`` = none) and
+Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s), ``force_limit_n`` (N, 0 = the specimen's motor_force_n, ``inf`` = none) and
 ``interlock_rearm`` are retunable while running; everything else is read-only. The descriptors
 refuse a wrong type and a value outside the range (NaN, a negative gain); the set-parameters
 callback, which starts from success, refuses with the reason in ``SetParametersResult.reason``:
-non-finite gains, ``force_limit_n <= 0`` and any gain set for which the paper's closed loop ``A +
+non-finite gains, ``force_limit_n < 0`` and any gain set for which the paper's closed loop ``A +
 B·G·V`` of the specimen is not Schur-stable. An input pair still incomplete after
 ``stale_timeout_s`` is reported (ERROR "stale input"), and no input at all for that long is STALE.
 """
@@ -84,7 +84,7 @@ MAX_PENDING = 200
 FORCE_LIMIT = prm.ParamSpec("force_limit_n", 0.0, "double",
                           "clamp (N) of |u| and of the motor's whole force |u + kd·stroke + cd·v_rel|; "
                           "0 = the specimen's specimen.atmd.limits.motor_force_n (none if it gives "
-                          "none), .inf = no clamp. Retunable (> 0)", low=0.0, read_only=False)
+                          "none), .inf = no clamp. Retunable", low=0.0, read_only=False)
 INTERLOCK = prm.ParamSpec("interlock", True, "bool",
                           "stroke interlock, divergence detector and (real time) deadline guard on: a "
                           "trip latches the passive TMD (u = 0) until re-armed")
@@ -290,8 +290,11 @@ class PhaseControllerNode(PcatmdNode):
                     limit = value
         if not touched:
             return result
+        if limit == 0:  # as at start: the specimen's motor_force_n
+            limit = self._interlock_settings(0.0).force_limit_n
         if not limit > 0:
-            return self._refuse(f"force_limit_n: must be > 0 N (.inf = no clamp), got {limit}")
+            return self._refuse(f"force_limit_n: must be >= 0 N (0 = the specimen's motor_force_n, "
+                                f".inf = no clamp), got {limit}")
         try:
             gains = PhaseGains(Ga, ga)
             law = PhaseControlLaw(gains)
