@@ -236,22 +236,59 @@ def test_simulate_command_starts_blas_on_one_thread() -> None:
     assert "OPENBLAS None" in run.stdout
 
 
-#: sha256 (first 16 hex digits) of floor_abs_accel, floor_disp, stroke, rel_velocity and force of
-#: the one-ATMD per-sample loop (simulate_stepwise) on the paper specimen, the first 5 s of El Centro
-#: at 65 gal, noise seed 4 (σ 0.0333 m/s²), PAPER_GAINS and K = linspace(-2, 3) -- computed with
-#: the loop offline.py had of its own before it became multi_offline's with m = 1 (issue 11): the
-#: merge left every one-ATMD number bit for bit as it was. (20 N: the force limit, 206 samples.)
-STEPWISE_SHA256 = {
-    ("uncontrolled", math.inf): "2bc2f9bc8da96418", ("uncontrolled", 20.0): "2bc2f9bc8da96418",
-    ("passive", math.inf): "f8a90956cabdf034", ("passive", 20.0): "f8a90956cabdf034",
-    ("pca_atmd", math.inf): "7b50291d8845cedd", ("pca_atmd", 20.0): "017cc7f5b987846a",
-    ("lqr", math.inf): "c1e8035c5e9277a3", ("lqr", 20.0): "c1e8035c5e9277a3",
+#: Peak and RMS of floor_abs_accel (m/s²), floor_disp (m), stroke (m), rel_velocity (m/s) and
+#: force (N) of the one-ATMD per-sample loop (simulate_stepwise) on the paper specimen, the first
+#: 5 s of El Centro at 65 gal, noise seed 4 (σ 0.0333 m/s²), PAPER_GAINS and K = linspace(-2, 3),
+#: with the count of force-limited samples (20 N: the limit is reached in 206 samples). The values
+#: are the one-ATMD loop's from before it became multi_offline's loop with m = 1. BLAS kernels
+#: (OPENBLAS_CORETYPE, thread count) change the last bits of such a run by about 1e-13 relative,
+#: so they are compared to STEPWISE_RTOL; a change of the loop moves them by far more.
+STEPWISE_PEAK_RMS = {  # (case, limit N): (saturated, peak/RMS pairs in field order)
+    ("uncontrolled", math.inf): (0, (
+        2.792538871450e+00, 7.012409412969e-01, 1.866798495239e-02, 4.945768613121e-03,
+        0.000000000000e+00, 0.000000000000e+00, 0.000000000000e+00, 0.000000000000e+00,
+        0.000000000000e+00, 0.000000000000e+00,
+    )),
+    ("uncontrolled", 20.0): (0, (
+        2.792538871450e+00, 7.012409412969e-01, 1.866798495239e-02, 4.945768613121e-03,
+        0.000000000000e+00, 0.000000000000e+00, 0.000000000000e+00, 0.000000000000e+00,
+        0.000000000000e+00, 0.000000000000e+00,
+    )),
+    ("passive", math.inf): (0, (
+        2.751022445778e+00, 6.836172405324e-01, 1.812380707838e-02, 4.569561272610e-03,
+        9.724369230274e-03, 3.687392589578e-03, 8.061366751942e-02, 3.182197261939e-02,
+        0.000000000000e+00, 0.000000000000e+00,
+    )),
+    ("passive", 20.0): (0, (
+        2.751022445778e+00, 6.836172405324e-01, 1.812380707838e-02, 4.569561272610e-03,
+        9.724369230274e-03, 3.687392589578e-03, 8.061366751942e-02, 3.182197261939e-02,
+        0.000000000000e+00, 0.000000000000e+00,
+    )),
+    ("pca_atmd", math.inf): (0, (
+        2.536437418937e+00, 5.449792120704e-01, 1.487565200343e-02, 3.885286376373e-03,
+        1.157557879435e-01, 3.895152603581e-02, 1.178108887088e+00, 3.449023512049e-01,
+        4.006535468311e+01, 1.174430559049e+01,
+    )),
+    ("pca_atmd", 20.0): (206, (
+        2.527719307243e+00, 5.644836851114e-01, 1.488181534662e-02, 3.905484650101e-03,
+        9.712201056566e-02, 3.782143869951e-02, 9.728808664256e-01, 3.320162547714e-01,
+        2.000000000000e+01, 1.101656240829e+01,
+    )),
+    ("lqr", math.inf): (0, (
+        2.753920550140e+00, 6.850166134136e-01, 1.808543699595e-02, 4.565330874035e-03,
+        1.019072182887e-02, 3.971278693058e-03, 8.793460232621e-02, 3.414416674224e-02,
+        6.959984271666e-01, 2.789486445636e-01,
+    )),
+    ("lqr", 20.0): (0, (
+        2.753920550140e+00, 6.850166134136e-01, 1.808543699595e-02, 4.565330874035e-03,
+        1.019072182887e-02, 3.971278693058e-03, 8.793460232621e-02, 3.414416674224e-02,
+        6.959984271666e-01, 2.789486445636e-01,
+    )),
 }
+STEPWISE_RTOL = 1e-9
 
 
-def test_one_atmd_stepwise_loop_is_the_multi_loop_bit_for_bit_as_before() -> None:
-    import hashlib
-
+def test_one_atmd_stepwise_loop_keeps_its_numbers_and_saturation_count() -> None:
     from pcatmd_control.specimen import default_config_path, load_specimen
     from pcatmd_sim.plant.run_inputs import load_input
 
@@ -259,10 +296,10 @@ def test_one_atmd_stepwise_loop_is_the_multi_loop_bit_for_bit_as_before() -> Non
     xg = load_input(sp, "el_centro", 65.0).accel[:1000]
     noise = accelerometer_noise(xg.size, 0.0333, 4)
     K = np.linspace(-2.0, 3.0, sp.structure_model().n_states)
-    for (case, limit), want in STEPWISE_SHA256.items():
+    for (case, limit), (saturated, want) in STEPWISE_PEAK_RMS.items():
         r = simulate_stepwise(sp, xg, case, PAPER_GAINS, K, noise, limit)
-        h = hashlib.sha256()
-        for name in ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"):
-            h.update(np.ascontiguousarray(getattr(r, name), dtype="<f8").tobytes())
-        assert h.hexdigest()[:16] == want, (case, limit)
-        assert r.saturated_samples == (206 if (case, limit) == ("pca_atmd", 20.0) else 0)
+        got = [v for a in (np.asarray(getattr(r, name)) for name in
+                         ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"))
+               for v in (float(np.max(np.abs(a))), float(np.sqrt(np.mean(a**2))))]
+        np.testing.assert_allclose(got, want, rtol=STEPWISE_RTOL, atol=0, err_msg=f"{case} {limit}")
+        assert r.saturated_samples == saturated, (case, limit)
