@@ -77,7 +77,8 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
         (PAPER_GAINS.Ga, PAPER_GAINS.ga, "start"), (NEW_GA, PAPER_GAINS.ga, "parameter_set")], sets
     first, second = sets
     n = len(rd.response.t)
-    assert 0 <= first["from_k"] <= 5 and 200 <= second["from_k"] < n, (first, second, n)
+    # The set after 200 counted commands: from a sample past them, inside the run.
+    assert 200 <= second["from_k"] < n, (second, n)
     # The change took effect at from_k exactly: recompute each recorded command from the recorded
     # inputs of its stamp (u = Ga·(v_rel + ga·y_f), Eq. 12; no force limit).
     b = load_bag(bag)
@@ -87,6 +88,9 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
     v_at = dict(zip(vel["stamp_ns"].tolist(), vel["velocity"][:, 0], strict=True))
     y_at = dict(zip(yf["stamp_ns"].tolist(), yf["linear_acceleration"][:, 0], strict=True))
     k_of = np.round((cmd["stamp_ns"] - rd.t0_ns) * 1e-9 / rd.dt).astype(int)
+    # The first set is stamped with the first sample the controller answered: the bag's first
+    # command (however many samples a loaded start-up left unanswered before it).
+    assert first["from_k"] == int(k_of.min()), (first, k_of[:5])
     checked = {"before": 0, "after": 0}
     for s, k, u in zip(cmd["stamp_ns"].tolist(), k_of, cmd["effort"][:, 0], strict=True):
         if s not in v_at or s not in y_at:

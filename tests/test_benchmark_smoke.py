@@ -58,10 +58,11 @@ def test_offline_benchmark_json_has_every_baseline(capfd) -> None:
         # The baselines run the same closed loops: their outputs agree with ours.
         assert part["simulation"][key]["max_rel_output_diff"] < 1e-6
     assert {".simulate_record_all", ".simulate_record_all_cold_cache", ".full_vs_dlsim"} <= set(paths)
+    # threadpoolctl is a pinned requirement: the BLAS-thread comparison always runs.
     blas = part["blas_threads"]
-    if blas["available"]:
-        assert set(blas["sizes"]) == {"16", "64"}
-        assert blas["setting_BLAS_ONE_THREAD_MAX_STATES"] > 0
+    assert blas["available"], blas
+    assert set(blas["sizes"]) == {"16", "64"}
+    assert blas["setting_BLAS_ONE_THREAD_MAX_STATES"] > 0
 
 
 def test_bags_benchmark_json_has_every_baseline(capfd) -> None:
@@ -82,7 +83,11 @@ def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None
     for shape in ("process_per_node", "composed"):
         rt = part["realtime"][shape]
         assert {"latency_p50", "latency_p99", "deadline_misses"} <= set(rt)
-        assert rt["deadline_misses"]["figure_total"] >= 0
+        misses = rt["deadline_misses"]
+        # totals are the per-run counts added up, each run at most one miss per sample
+        for side, total in (("figure", "figure_total"), ("baseline", "baseline_total")):
+            assert misses[total] == sum(misses[side]["values"]), (shape, side)
+            assert all(0 <= v <= misses["samples_per_run"] for v in misses[side]["values"]), (shape, side)
     nodes = part["startup"]["nodes"]
     assert set(nodes) == {"plant_node", "filter_node", "phase_controller_node", "velocity_predictor_node",
                           "bag_recorder_node", "plant_node_named_record"}

@@ -13,13 +13,23 @@ Pinned here, at the extreme of that load: the recorder is SIGSTOPped as the run 
 stopped until the plant has played every sample (3 ATMDs, composed, 3000 samples: three times the
 old history). When it runs again the writers resend everything, and the bag holds every sample of
 every loop topic and equals the offline multi simulator. On the old depth this bag held at most
-the last ~1000 samples of each topic."""
+the last ~1000 samples of each topic.
+
+The stop must stay inside the recorder's DDS participant lease: a participant silent for longer
+(10 s in the nodes' Fast DDS profile, fastdds_discovery.xml) is dropped by the others, every writer
+forgets its readers, and what was published meanwhile is never resent to it (docs/lifecycle.md:
+"a recorder frozen past its 10 s lease"). A 3000-sample composed 3-ATMD run takes longer than
+that on a slow or loaded 2-core machine (104 steps/s = 29 s seen): the bag then held 1 of 3000
+samples, the same run with a 120 s lease all 3000 after a 49 s stop. So the run's processes get
+the nodes' profile with a lease longer than this test's deadline: what is pinned is the writers'
+depth, whatever the machine's speed, not the lease."""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import re
 import signal
 import time
 import uuid
@@ -27,15 +37,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import CONFIG as CONFIG_DIR
+from helpers.paths import REPO
+from helpers.wait import wait_until
 from test_recorder_drain import recorder_group, start_driver
 
-REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
+CONFIG = CONFIG_DIR / "sadek_10storey_3atmd.yaml"
 #: Moderate gains every ATMD is stable with (tests/test_multi_nodes.py): every controller pushes.
 GAINS = [(2e5, 5.0)] * 3
 SEED = 5
 N = 3000  # samples: three times the old writer history (1000)
+#: Longest wait (s) for each stage of the run; the lease below outlasts the recorder's whole stop.
+DEADLINE_S = 300.0
+PROFILE = REPO / "pcatmd_control" / "pcatmd_control" / "nodes" / "fastdds_discovery.xml"
 
+
+def _profile_with_lease(tmp_path: Path, lease_s: int) -> Path:
+    """The nodes' Fast DDS profile with the participant lease set to ``lease_s`` (s)."""
+    text, n = re.subn(r"<leaseDuration><sec>\d+</sec></leaseDuration>",
+                      f"<leaseDuration><sec>{lease_s}</sec></leaseDuration>", PROFILE.read_text())
+    assert n == 1, f"{PROFILE}: no single leaseDuration to change"
+    out = tmp_path / "fastdds_long_lease.xml"
+    out.write_text(text)
+    return out
 
 
 def _rel(got: np.ndarray, want: np.ndarray) -> float:
@@ -60,7 +84,7 @@ def test_lockstep_writers_keep_what_a_recorder_may_still_need():
 
 
 @pytest.mark.ros
-def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_path):
+def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_path, monkeypatch):
     from pcatmd_control.complete_model import PhaseGains
     from pcatmd_control.multi_specimen import load_multi_specimen
     from pcatmd_sim.bags.analysis import load_run
@@ -70,6 +94,8 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
+    lease = _profile_with_lease(tmp_path, 3 * int(DEADLINE_S))
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(lease))
     marker = f"lossless-{uuid.uuid4().hex[:10]}"
     bag = tmp_path / "bag"
     spec = {"record": "el_centro", "pga_gal": 65.0, "case": "pca_atmd", "clock": "lockstep",
@@ -79,25 +105,21 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
     proc, log = start_driver(spec, marker, tmp_path)
     group, stopped_for = None, 0.0
     try:
-        end = time.monotonic() + 120
         text = lambda: log.read_text(errors="replace")  # noqa: E731
-        while "graph connected" not in text():  # the plant's handshake (it logs to the driver's stderr)
-            assert proc.poll() is None and time.monotonic() < end, text()[-2000:]
-            time.sleep(0.01)
+        # the plant's handshake (it logs to the driver's stderr)
+        wait_until(lambda: "graph connected" in text(), DEADLINE_S, "graph connected", alive=[proc],
+                   poll_s=0.01)
         group = recorder_group(marker)
         assert group is not None, describe(marked_processes(marker))
         os.killpg(group, signal.SIGSTOP)
         t0 = time.monotonic()
         # Stopped until the plant has played every sample: everything is sent while the recorder
         # does not read (the composed process keeps its writers until the recorder exits).
-        while f"finished {N} samples" not in text():
-            assert proc.poll() is None and time.monotonic() < end, text()[-2000:]
-            time.sleep(0.05)
-        time.sleep(0.5)
+        wait_until(lambda: f"finished {N} samples" in text(), DEADLINE_S, "every sample played", alive=[proc])
         stopped_for = time.monotonic() - t0
         os.killpg(group, signal.SIGCONT)
         group = None
-        out, _ = proc.communicate(timeout=120)
+        out, _ = proc.communicate(timeout=DEADLINE_S)
     finally:
         if group is not None:
             with contextlib.suppress(ProcessLookupError):
@@ -134,7 +156,6 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
         assert got.shape == np.asarray(getattr(ref, key)).shape, key
         assert _rel(got, getattr(ref, key)) <= 1e-9, (key, _rel(got, getattr(ref, key)))
     assert np.all(np.max(np.abs(ref.force), axis=0) > 100.0)  # every ATMD pushes
-    deadline = time.monotonic() + 15
-    while marked_processes(marker) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    with contextlib.suppress(AssertionError):
+        wait_until(lambda: not marked_processes(marker), 15, "the run's processes gone")
     assert not marked_processes(marker), describe(marked_processes(marker))

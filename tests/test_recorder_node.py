@@ -20,6 +20,7 @@ import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.wait import wait_until
 from pcatmd_control.nodes.common import METADATA_QOS
 from pcatmd_sim.bags.analysis import analyze_paths, load_run
 from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, load_bag
@@ -184,29 +185,40 @@ def test_recorded_bag_reads_back_with_counts_types_and_stamps(ros, tmp_path, sig
 def test_a_lockstep_recorder_keeps_a_backlog_deeper_than_1000_samples(ros, tmp_path, depth):
     """Lock-step does not wait for the recorder: a backlog of 1800 samples per topic (the recorder
     stopped, then resumed) must all reach the bag with the default depth (0 = lock-step's 100000);
-    depth 1000 is what the recorder had before, and loses the part beyond it."""
+    depth 1000 is what the recorder had before, and loses the part beyond it. The recorder ends by
+    itself (exit_on_run_end) on the run_finished that says how many samples were played: with
+    every one in the bag, or once none came for its give-up time, saying how many it lacks."""
     n = 1800  # > 1000, < the test publishers' 2000
-    rig = Rig(ros, tmp_path, extra={"use_sim_time": True, "qos_depth": depth})
+    rig = Rig(ros, tmp_path, extra={"use_sim_time": True, "qos_depth": depth, "exit_on_run_end": True})
     os.kill(rig.proc.pid, signal.SIGSTOP)
     try:
         rig.publish(0, n)
         done = String()
-        done.data = event("run_finished", "rec-test", sim_time_s=(n - 1) * DT)
+        done.data = event("run_finished", "rec-test", sim_time_s=(n - 1) * DT, details={"samples": n})
         rig.events.publish(done)
     finally:
         os.kill(rig.proc.pid, signal.SIGCONT)
-    if depth == 0:
-        rig.wait_received(2 * n + 2)
-    else:
-        time.sleep(3.0)
+    wait_until(lambda: rig.proc.poll() is not None, 60, "the recorder closing its bag by itself",
+               tick=lambda: rclpy.spin_once(rig.node, timeout_sec=0.05))
     rc, err = rig.stop(signal.SIGINT)
     assert rc == 0, err
     counts = load_bag(rig.out).topics
     got = len(decode_joint_state(counts[rig.topics[1]])["position"])
     if depth == 0:
         assert got == n
+        assert "the run has ended: closing the bag" in err and "SHORT" not in err, err[-2000:]
     else:
         assert got < n  # the old depth: what this test would catch
+        assert f"the bag lacks {n - got} of the {n} samples" in err, err[-2000:]
+
+
+def _durable_samples(bag: Path, topic: str) -> int:
+    """Samples of ``topic`` readable from the bag on disk while the recorder still writes it (up
+    to its last flush; 0 while the file cannot be read yet)."""
+    try:
+        return len(decode_joint_state(load_bag(bag).topics[topic])["t"])
+    except Exception:  # no chunk flushed yet, or a chunk being written
+        return 0
 
 
 def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
@@ -215,7 +227,7 @@ def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
     rig = Rig(ros, tmp_path, flush_s=0.2, executor="events")
     rig.publish(0, N)
     rig.wait_received(2 * N)
-    time.sleep(0.8)  # > flush_interval_s: the first N samples are durable now
+    wait_until(lambda: _durable_samples(rig.out, rig.topics[1]) >= N, 30, f"the first {N} samples flushed")
     rig.publish(N, N + 100)
     rc, _ = rig.stop(signal.SIGKILL)
     assert rc == -signal.SIGKILL
