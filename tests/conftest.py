@@ -18,6 +18,11 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 50 + 1))
+# pytest-xdist: every worker its own domain (worker gwN: the run's domain + N; a run of n workers
+# takes n domains from the one scripts/test chose), set here, before any test module imports
+# rclpy, so two workers' graphs never meet.
+if (_worker := os.environ.get("PYTEST_XDIST_WORKER", "")).startswith("gw"):
+    os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) + int(_worker[2:]))
 os.environ.setdefault("MPLBACKEND", "Agg")
 # A suite started in the background of a non-interactive shell (`.ci/run &`, a helper script)
 # inherits SIGINT ignored, and so would every process a test starts: a bash script then cannot
@@ -39,6 +44,44 @@ os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
 if "PCATMD_CACHE_DIR" not in os.environ:
     os.environ["PCATMD_CACHE_DIR"] = tempfile.mkdtemp(prefix="pcatmd_test_cache_")
     atexit.register(shutil.rmtree, os.environ["PCATMD_CACHE_DIR"], True)
+
+
+# --- the default run and the full one -------------------------------------------------------------
+# Tests marked `full` (the whole lifecycle matrix, the fault table) and the full hypothesis
+# profile run in CI (CI=true, as .ci/run has it) and with `./scripts/test --full`; the default run
+# keeps one case of each kind and a quarter of the hypothesis examples.
+
+
+def pytest_addoption(parser) -> None:
+    parser.addoption("--full", action="store_true", default=False,
+                     help="run the full matrices (marker `full`) and the full hypothesis profile, as CI does")
+
+
+def full_run(config) -> bool:
+    """Whether this run is the full one (CI=true or --full)."""
+    return bool(config.getoption("--full")) or os.environ.get("CI", "").lower() == "true"
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", "full: part of the full matrices, run by CI (CI=true) and --full")
+    os.environ.setdefault("HYPOTHESIS_PROFILE", "ci" if full_run(config) else "quick")
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    if full_run(config):
+        return
+    keep, left = [], []
+    for item in items:
+        (left if item.get_closest_marker("full") else keep).append(item)
+    if left:
+        config.hook.pytest_deselected(items=left)
+        items[:] = keep
+
+
+def pytest_report_header(config) -> str:
+    kind = "full run" if full_run(config) else "default run (marker full deselected: --full or CI=true)"
+    return (f"pcatmd: ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, {kind}, "
+            f"HYPOTHESIS_PROFILE={os.environ.get('HYPOTHESIS_PROFILE')}")
 
 
 @pytest.fixture(scope="session")

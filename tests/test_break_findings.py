@@ -207,7 +207,6 @@ def test_ctrl_c_in_run_1_of_the_docs_script_does_not_start_run_2(ros2_cli, tmp_p
     The script as written, only run 1 made long enough to be interrupted."""
     import os
     import signal
-    import time
 
     from test_ros2_cli import Group, _until, docs_script
 
@@ -216,8 +215,7 @@ def test_ctrl_c_in_run_1_of_the_docs_script_does_not_start_run_2(ros2_cli, tmp_p
     script = script.replace("-p duration_s:=5.0", "-p duration_s:=40.0", 1)
     g = Group(script, tmp_path / "script.log", OUT=str(tmp_path / "bags"))
     try:
-        g.wait_for("graph connected", 120)
-        time.sleep(0.3)
+        g.wait_for("graph connected", 120)  # run 1 plays 40 s: the Ctrl-C lands in it
         os.killpg(g.proc.pid, signal.SIGINT)
         _until(lambda: not g.members(), 30, "every process of the group gone after one Ctrl-C")
         log = g.text()

@@ -10,10 +10,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from helpers.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 SHM = Path("/dev/shm")
@@ -38,8 +38,9 @@ def _own_shm_ports(pid: int) -> set[str]:
     return out
 
 
-def _listening_ports_of_a_node(profile: str | None, tmp_path: Path) -> set[str]:
-    """The shared-memory ports a filter node listens on (0.5 s after it is built)."""
+def _listening_ports_of_a_node(profile: str | None, tmp_path: Path, expect_some: bool = False) -> set[str]:
+    """The shared-memory ports a filter node listens on once it is built (its participant and
+    transports exist by then); ``expect_some``: waited for until there is one."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO / p) for p in ("pcatmd_msgs_json", "pcatmd_control",
                                                                   "pcatmd_sim")])
@@ -55,12 +56,10 @@ def _listening_ports_of_a_node(profile: str | None, tmp_path: Path) -> set[str]:
                                  "-r", "__ns:=/pcatmd_profile_test"], env=env, stdout=out,
                                 stderr=subprocess.STDOUT)
     try:
-        end = time.monotonic() + 60
-        while "startup-trace node built" not in log.read_text(errors="replace"):
-            assert proc.poll() is None, log.read_text(errors="replace")[-2000:]
-            assert time.monotonic() < end, "the node did not start within 60 s"
-            time.sleep(0.05)
-        time.sleep(0.5)
+        built = lambda: "startup-trace node built" in log.read_text(errors="replace")  # noqa: E731
+        wait_until(built, 60, "the node built", alive=[proc])
+        if expect_some:
+            return wait_until(lambda: _own_shm_ports(proc.pid), 30, "a shared-memory port", alive=[proc])
         return _own_shm_ports(proc.pid)
     finally:
         proc.terminate()
@@ -77,4 +76,4 @@ def test_without_the_udp_locator_the_same_node_opens_one(tmp_path):
     start, end = xml.index("<defaultUnicastLocatorList>"), xml.index("</defaultUnicastLocatorList>")
     shm_profile = tmp_path / "shm.xml"
     shm_profile.write_text(xml[:start] + xml[end + len("</defaultUnicastLocatorList>"):])
-    assert _listening_ports_of_a_node(str(shm_profile), tmp_path), "a node on shared memory opens a port"
+    assert _listening_ports_of_a_node(str(shm_profile), tmp_path, expect_some=True)

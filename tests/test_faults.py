@@ -23,6 +23,8 @@ MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory) -> dict[str, dict]:
+    """The fault table's rows by key. The tests that read it are marked ``full`` (CI, --full):
+    the table takes minutes of real-time runs."""
     out = tmp_path_factory.mktemp("faults") / "runs"
     env = dict(os.environ)
     src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
@@ -36,6 +38,7 @@ def table(tmp_path_factory) -> dict[str, dict]:
     return rows
 
 
+@pytest.mark.full
 def test_the_fault_table_leaves_no_process_behind(table):
     left = marked_processes(MARKER)
     assert not left, describe(left)
@@ -46,6 +49,7 @@ def _bag_ok(row: dict) -> None:
     assert row["details"]["bag"]["metadata_yaml"] and row["details"]["bag"]["third_party"] is True
 
 
+@pytest.mark.full
 def test_controller_sigkill_falls_back_to_passive_and_a_restart_takes_over(table):
     r = table["controller_sigkill_restart"]
     assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
@@ -59,6 +63,7 @@ def test_controller_sigkill_falls_back_to_passive_and_a_restart_takes_over(table
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
     r = table["controller_sigstop"]
     assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
@@ -67,6 +72,7 @@ def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_filter_sigkill_leaves_the_plant_passive_for_the_rest_of_the_run(table):
     r = table["filter_sigkill"]
     assert r["detected_s"] is not None
@@ -78,6 +84,7 @@ def test_filter_sigkill_leaves_the_plant_passive_for_the_rest_of_the_run(table):
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_plant_sigkill_stops_every_node_and_closes_the_bag(table):
     r = table["plant_sigkill"]
     assert r["detected_s"] is not None
@@ -87,6 +94,7 @@ def test_plant_sigkill_stops_every_node_and_closes_the_bag(table):
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
     r = table["recorder_sigkill"]
     facts = r["details"]["bag"]
@@ -103,6 +111,7 @@ def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
     assert r["details"]["played"] == 1000 and r["details"]["uncontrolled"] <= 50, r["action"]
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("key, code", [("launcher_sigterm", 130), ("launcher_sigkill", -9)])
 def test_a_signalled_launcher_leaves_no_process_and_a_closed_bag(table, key, code):
     r = table[key]
@@ -111,6 +120,7 @@ def test_a_signalled_launcher_leaves_no_process_and_a_closed_bag(table, key, cod
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_a_nan_sample_is_rejected_by_the_filter_and_control_goes_on(table):
     r = table["nan_sample"]
     assert r["detected_s"] is not None and "filter_node" in r["detected_by"]
@@ -126,6 +136,7 @@ def test_a_nan_sample_is_rejected_by_the_filter_and_control_goes_on(table):
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_duplicated_and_old_samples_advance_the_filter_once(table):
     r = table["duplicate_out_of_order"]
     d = r["details"]
@@ -141,6 +152,7 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     _bag_ok(r)
 
 
+@pytest.mark.full
 def test_a_second_node_set_on_the_namespace_is_refused(table):
     r = table["second_node_set"]
     d = r["details"]
@@ -151,6 +163,7 @@ def test_a_second_node_set_on_the_namespace_is_refused(table):
     assert r["samples_lost"] <= 100
 
 
+@pytest.mark.full
 def test_one_atmds_controller_sigkill_leaves_the_others_controlling(table):
     """Decentralisation (issue 11): on the 3-ATMD building one ATMD loses its controller; the plant
     says so for that ATMD alone, runs it passive to the end, the other two never miss a command,

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import run_pcatmd as _run
+from helpers.wait import wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import load_specimen
 
@@ -141,7 +142,8 @@ def test_installed_entry_point_runs_an_experiment_without_the_wrapper(tmp_path):
             for pid in _node_pids(ns):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, sig)
-            time.sleep(1.0)
+            with contextlib.suppress(AssertionError):
+                wait_until(lambda: not _node_pids(ns), 10, "the run's node processes gone")
     assert p.returncode == 0, p.stderr[-2000:]
     assert "Traceback" not in p.stderr and "AMENT_PREFIX_PATH" not in p.stderr
     assert "ours (from experiment bags)" in p.stdout

@@ -33,12 +33,22 @@ from hypothesis import strategies as st
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import flatten, load_specimen
 
-settings.register_profile("ci", derandomize=True, deadline=None, database=None, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+# Profiles: "ci" (the full example counts, derandomised: CI and `./scripts/test --full`), "quick"
+# (the same, a quarter of the examples: the default run, tests/conftest.py picks it) and "explore"
+# (ten times the examples, random: by hand). HYPOTHESIS_PROFILE chooses.
+for _name in ("ci", "quick"):
+    settings.register_profile(_name, derandomize=True, deadline=None, database=None, print_blob=True,
+                              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 settings.register_profile("explore", deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                           HealthCheck.function_scoped_fixture])
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-SCALE = 10 if os.environ.get("HYPOTHESIS_PROFILE") == "explore" else 1
+PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")
+settings.load_profile(PROFILE)
+SCALE = {"explore": 10.0, "quick": 0.25}.get(PROFILE, 1.0)
+
+
+def examples(n: int) -> int:
+    """``n`` examples of the full profile, scaled to the one loaded (at least 4)."""
+    return max(4, round(n * SCALE))
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "config" / "paper_specimen.yaml"
@@ -172,7 +182,7 @@ def _report_counts():
 
 
 # --- the config loader ------------------------------------------------------------------
-@settings(max_examples=400 * SCALE)
+@settings(max_examples=examples(400))
 @given(case=configs())
 def test_any_config_loads_or_names_the_key(tmp_path_factory, case):
     _count("config")
@@ -193,7 +203,7 @@ def test_any_config_loads_or_names_the_key(tmp_path_factory, case):
     _count("config (loaded)")
 
 
-@settings(max_examples=60 * SCALE)
+@settings(max_examples=examples(60))
 @given(data=st.one_of(st.binary(max_size=200), st.text(max_size=200).map(str.encode),
                       st.sampled_from([b"", b"\xff\xfe", b"{", b"- 1\n- 2", b"/**: 3",
                                        b"a: !!python/object x",
@@ -320,7 +330,7 @@ def run_options(draw, files, out_choices, valid):
     return argv
 
 
-@settings(max_examples=70 * SCALE)
+@settings(max_examples=examples(70))
 @given(data=st.data())
 def test_simulate_options_work_or_name_the_option(files, tmp_path_factory, data):
     _count("simulate")
@@ -337,7 +347,7 @@ def test_simulate_options_work_or_name_the_option(files, tmp_path_factory, data)
     _count("simulate (ran)")
 
 
-@settings(max_examples=120 * SCALE)
+@settings(max_examples=examples(120))
 @given(data=st.data())
 def test_experiment_options_are_checked_before_the_graph(files, tmp_path_factory, monkeypatch, data):
     _count("experiment")
@@ -401,7 +411,7 @@ def bag_pair(tmp_path_factory):
     return root
 
 
-@settings(max_examples=70 * SCALE)
+@settings(max_examples=examples(70))
 @given(mode=st.sampled_from(["overwrite", "truncate", "zero", "metadata"]),
        where=st.floats(0.0, 1.0), size=st.integers(1, 8192),
        which=st.sampled_from(["uncontrolled", "pca_atmd"]),
@@ -439,7 +449,7 @@ def test_analyze_damaged_bags_name_the_file_never_a_traceback(bag_pair, tmp_path
         assert "damaged" not in err or str(victim) in err
 
 
-@settings(max_examples=60 * SCALE)
+@settings(max_examples=examples(60))
 @given(paths=st.lists(st.sampled_from(["pair", "missing", "file", "empty", "random", "unc_only"]), min_size=1,
                       max_size=3),
        out=st.sampled_from([None, "tmp", "/proc/x", "file"]),
@@ -464,7 +474,7 @@ def test_analyze_options_work_or_name_the_option(bag_pair, files, tmp_path_facto
         _check_results(_strict_json(stdout))
 
 
-@settings(max_examples=8 * SCALE)
+@settings(max_examples=examples(8))
 @given(data=st.data())
 def test_design_options_work_or_name_the_option(files, tmp_path_factory, data):
     _count("design")
@@ -488,7 +498,7 @@ def test_design_options_work_or_name_the_option(files, tmp_path_factory, data):
     assert obj["gains"]["Ga"] >= 0 and obj["gains"]["ga"] >= 0 and obj["spectral_radius"] < 1
 
 
-@settings(max_examples=8 * SCALE)
+@settings(max_examples=examples(8))
 @given(data=st.data())
 def test_records_plot_options_work_or_name_the_option(files, tmp_path_factory, data):
     _count("records")

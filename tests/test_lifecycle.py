@@ -7,16 +7,18 @@ case, and opens in rosbags' AnyReader."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
 import pytest
+from helpers.bags import durable_messages
+from helpers.wait import wait_until
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,18 +54,10 @@ def run_env(tmp_path: Path, marker: str, with_ros2: bool) -> dict[str, str]:
     return env
 
 
-def wait_until(predicate, timeout_s: float, period_s: float = 0.1) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(period_s)
-    return bool(predicate())
-
-
 def assert_nothing_left(marker: str, timeout_s: float = 15.0) -> None:
     """Every process of the run gone (within a deadline: a node takes ~0.3 s to shut down)."""
-    wait_until(lambda: not marked_processes(marker), timeout_s)
+    with contextlib.suppress(AssertionError):
+        wait_until(lambda: not marked_processes(marker), timeout_s, "the run's processes gone")
     left = marked_processes(marker)
     assert not left, f"processes of the run left behind: {describe(left)}"
 
@@ -85,11 +79,17 @@ def running(tmp_path: Path, driver_log: Path) -> bool:
 
 
 STOPS = ("normal_end", "ctrl_c", "sigterm", "sigkill")
+#: The default run's case of each stop kind; between them every shape and both PATHs come twice.
+#: The other twelve of the 4 x 2 x 2 matrix are marked `full` (CI, --full).
+DEFAULT_CASES = {("normal_end", True, "per_process"), ("ctrl_c", False, "composed"),
+                 ("sigterm", True, "composed"), ("sigkill", False, "per_process")}
+MATRIX = [pytest.param(stop, with_ros2, shape,
+                       id=f"{stop}-{'ros2_on_path' if with_ros2 else 'no_ros2'}-{shape}",
+                       marks=() if (stop, with_ros2, shape) in DEFAULT_CASES else pytest.mark.full)
+          for stop in STOPS for with_ros2 in (True, False) for shape in ("per_process", "composed")]
 
 
-@pytest.mark.parametrize("shape", ["per_process", "composed"])
-@pytest.mark.parametrize("with_ros2", [True, False], ids=["ros2_on_path", "no_ros2"])
-@pytest.mark.parametrize("stop", STOPS)
+@pytest.mark.parametrize(("stop", "with_ros2", "shape"), MATRIX)
 def test_no_process_outlives_its_run_and_the_bag_is_closed(stop, with_ros2, shape, tmp_path, request):
     if with_ros2:
         request.getfixturevalue("ros2_cli")  # skips when the ROS 2 command line is not installed
@@ -106,13 +106,12 @@ def test_no_process_outlives_its_run_and_the_bag_is_closed(stop, with_ros2, shap
                                 start_new_session=True)
     try:
         if not normal:
-            assert wait_until(lambda: running(tmp_path, log) or proc.poll() is not None, 90), \
-                "the run did not start"
-            assert proc.poll() is None, log.read_text()[-2000:]
+            wait_until(lambda: running(tmp_path, log), 90, "the run started", alive=[proc])
             if with_ros2 and shape == "per_process":
                 cmdlines = [Path(f"/proc/{p}/cmdline").read_bytes() for p in marked_processes(marker)]
                 assert sum(b"\0run\0" in c for c in cmdlines) == 4, "expected 4 `ros2 run` wrappers"
-            time.sleep(1.0)  # a second of run: the recorder has flushed samples
+            # the stop lands mid-run, once the recorder has flushed samples to disk
+            wait_until(lambda: durable_messages(bag) > 0, 60, "samples flushed to the bag", alive=[proc])
             if stop == "ctrl_c":
                 os.killpg(proc.pid, signal.SIGINT)
             else:
@@ -167,7 +166,7 @@ time.sleep(600)
     proc = subprocess.Popen([sys.executable, "-c", parent, str(tmp_path / "node.log")],
                             env=run_env(tmp_path, marker, with_ros2=False), stdout=subprocess.PIPE, text=True)
     node_pid = int(proc.stdout.readline())
-    assert wait_until(lambda: _has_socket(node_pid), 60), "the node did not start"
+    wait_until(lambda: _has_socket(node_pid), 60, "the node started", alive=[proc])
     proc.kill()
     proc.wait()
     assert_nothing_left(marker)

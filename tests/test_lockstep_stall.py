@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 import uuid
 from pathlib import Path
 
 import numpy as np
+from helpers.wait import stall
 
 REPO = Path(__file__).resolve().parents[1]
 for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
@@ -37,7 +37,7 @@ FILTER_STOP_S = 1.5
 def _stop_for(pid: int, seconds: float) -> None:
     processes.signal_group(pid, signal.SIGSTOP)
     try:
-        time.sleep(seconds)
+        stall(seconds, "the node's stall")
     finally:
         processes.signal_group(pid, signal.SIGCONT)
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.wait import wait_until
 from pcatmd_sim.experiment import graph_check
 from pcatmd_sim.experiment.launcher import Launcher, NamespaceInUseError, NodeSpec, run_graph
 
@@ -25,9 +26,7 @@ def running_filter(paper_config, tmp_path):
     la = Launcher(paper_config, ns, "modules", tmp_path / "busy")
     la.start(NodeSpec("pcatmd_control", "filter_node"))
     watch = graph_check.watch()
-    end = time.monotonic() + 60
-    while time.monotonic() < end and not watch.users(ns):
-        time.sleep(0.1)
+    wait_until(lambda: watch.users(ns), 60, "the filter on the graph")
     assert watch.users(ns) == [f"{ns}/filter_node"]
     yield la
     la.stop_all()
@@ -88,17 +87,11 @@ def test_a_hidden_node_does_not_make_a_namespace_busy():
     hidden = rclpy.create_node("_hidden_daemon", namespace=ns, context=ctx)
     try:
         watch = graph_check.watch()
-        end = time.monotonic() + 30
-        seen = False
-        while time.monotonic() < end and not seen:
-            seen = ("_hidden_daemon", ns) in watch.node.get_node_names_and_namespaces()
-            time.sleep(0.1)
-        assert seen, "the hidden node never showed on the graph"
+        wait_until(lambda: ("_hidden_daemon", ns) in watch.node.get_node_names_and_namespaces(), 30,
+                   "the hidden node on the graph")
         assert watch.users(ns) == []
         visible = rclpy.create_node("filter_node", namespace=ns, context=ctx)
-        end = time.monotonic() + 30
-        while time.monotonic() < end and not watch.users(ns):
-            time.sleep(0.1)
+        wait_until(lambda: watch.users(ns), 30, "the visible node on the graph")
         assert watch.users(ns) == [f"{ns}/filter_node"]
         visible.destroy_node()
     finally:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
@@ -232,11 +233,8 @@ def test_a_recorder_started_after_the_plant_still_stores_the_run_metadata(paper_
         plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
             "case": "uncontrolled", "record_file": str(tmp_path / "rec.npy"), "use_sim_time": True,
             "campaign": "late_joiner", "wait_subscribers": ["structure/response:1"]}))
-        end = time.monotonic() + 60
-        while "ready" not in la.log_tail("plant_node", 20):  # its metadata is out before it says ready
-            assert time.monotonic() < end and plant.poll() is None, la.log_tail("plant_node", 20)
-            time.sleep(0.1)
-        time.sleep(0.5)
+        # its metadata is out before it says ready: the recorder joins late
+        wait_until(lambda: "ready" in la.log_tail("plant_node", 20), 60, "the plant ready", alive=[plant])
         rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
             "output": str(tmp_path / "bag"), "use_sim_time": True, "exit_on_run_end": True}))
         assert wait_for_exit(plant, 120) == 0, la.log_tail("plant_node", 20)

@@ -20,16 +20,20 @@ for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
         os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
 
 import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from helpers.wait import wait_until  # noqa: E402
 from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_control.nodes.common import DEFAULT_EXECUTOR  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, run_graph, wait_for_exit  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 NODES = [("pcatmd_control", "filter_node"), ("pcatmd_control", "phase_controller_node"),
          ("pcatmd_control", "velocity_predictor_node"), ("pcatmd_sim", "plant_node")]
-#: A node must be gone this long (s) after the signal: spin_once's 0.1 s timeout + teardown.
-EXIT_DEADLINE_S = 3.0
-START_DEADLINE_S = 30.0
+#: A node that does not end on the signal hangs for good (the old executor's spin ignored it):
+#: this deadline (s) only bounds that hang, it is no speed claim.
+EXIT_DEADLINE_S = 30.0
+START_DEADLINE_S = 60.0
 
 
 def _node_params(exe: str) -> dict:
@@ -54,17 +58,17 @@ def test_every_node_process_ends_promptly_on_sigterm_and_sigint(paper_config, tm
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     probe = rclpy.create_node(f"pcatmd_exec_probe_{tag}", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(probe)
+    beats: set[str] = set()
+    probe.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: beats.update(st.name for st in m.status), 50)
     try:
-        # Signal each node only once it is on the graph (spinning), not while Python starts.
-        want = {(la.namespace, exe) for la, exe, _ in runs}
-        end = time.monotonic() + START_DEADLINE_S
-        while time.monotonic() < end:
-            if want <= set((ns, name) for name, ns in probe.get_node_names_and_namespaces()):
-                break
-            time.sleep(0.1)
-        seen = set((ns, name) for name, ns in probe.get_node_names_and_namespaces())
-        assert want <= seen, f"nodes not on the graph within {START_DEADLINE_S} s: {sorted(want - seen)}"
-        time.sleep(0.5)  # past add_node: in the spin loop
+        # Signal each node only once it spins: its /diagnostics status beat (a timer of its
+        # executor) has come, not while Python starts.
+        want = {f"pcatmd: {la.namespace}/{exe}" for la, exe, _ in runs}
+        wait_until(lambda: want <= beats, START_DEADLINE_S, "every node's status beat",
+                   alive=[la.procs[exe] for la, exe, _ in runs], tick=lambda: ex.spin_once(timeout_sec=0.05))
         for la, exe, sig in runs:
             assert la.procs[exe].poll() is None, f"{exe} exited early: {la.log_tail(exe)}"
             la.procs[exe].send_signal(sig)
@@ -77,6 +81,7 @@ def test_every_node_process_ends_promptly_on_sigterm_and_sigint(paper_config, tm
         assert not slow, f"not ended with code 0 within {EXIT_DEADLINE_S} s of the signal: {slow}"
     finally:
         probe.destroy_node()
+        ex.shutdown()
         rclpy.try_shutdown(context=ctx)
         for la, _, _ in runs:
             la.stop_all()

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.procs import descendants
+from helpers.wait import wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_sim.experiment import launcher as launcher_mod
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
@@ -91,38 +93,23 @@ def test_launcher_runs_the_installed_executable_without_ros2(paper_config, tmp_p
     np.testing.assert_equal(launcher_mod.wait_list("uncontrolled", "force", False, 3), [])
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(d.name))
-    return out
-
-
 def test_ctrl_c_stops_every_node_process(tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) mid-run: the command
     returns 130 within its deadlines and leaves no node process behind."""
     import signal
-    import time
 
+    (tmp_path / "tmp").mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
                              "--gains", "paper", "--no-noise", "--duration", "40", "--launch", "modules",
                              "--cases", "pca_atmd", "--out", str(tmp_path / "bags")],
-                            cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            cwd=REPO, env=dict(_env(), TMPDIR=str(tmp_path / "tmp")), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
     try:
-        end = time.monotonic() + 60
-        kids: list[int] = []
-        while time.monotonic() < end and len(kids) < 3 and proc.poll() is None:
-            time.sleep(0.2)
-            kids = _children(proc.pid)
-        assert len(kids) >= 3, f"node processes did not start: {kids}"
-        time.sleep(3.0)
+        # Mid-run: the plant has started playing (its log, in the run's scratch directory).
+        plant_logs = lambda: (tmp_path / "tmp").glob("pcatmd_run_*/plant_node.log")  # noqa: E731
+        started = lambda: any("graph connected" in p.read_text(errors="replace") for p in plant_logs())  # noqa: E731
+        kids = wait_until(lambda: started() and len(k := descendants(proc.pid)) >= 3 and k, 90,
+                          "the run started with its node processes", alive=[proc])
         os.killpg(proc.pid, signal.SIGINT)
         rc = proc.wait(timeout=40)
     finally:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.wait import stall, wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import default_config_path, load_specimen
 from pcatmd_sim.bags.synth import write_response_bag
@@ -188,16 +189,15 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
     proc, log = start_driver(spec, marker, tmp_path)
     group = None
     try:
-        end = time.monotonic() + 120
-        started = lambda: any("graph connected" in p.read_text(errors="replace")  # noqa: E731
-                              for p in (log, tmp_path / "run" / "plant_node.log") if p.is_file())
-        while not started():
-            assert proc.poll() is None and time.monotonic() < end, log.read_text()[-2000:]
-            time.sleep(0.02)
+        logged = lambda text: any(text in p.read_text(errors="replace")  # noqa: E731
+                                  for p in (log, tmp_path / "run" / "plant_node.log") if p.is_file())
+        wait_until(lambda: logged("graph connected"), 120, "the run started", alive=[proc], poll_s=0.02)
         group = recorder_group(marker)
         assert group is not None, describe(marked_processes(marker))
         os.killpg(group, signal.SIGSTOP)
-        time.sleep(2.0 + 1.0 + 3.0)  # the run, the plant's linger, 3 s more
+        wait_until(lambda: logged("finished 400 samples"), 120, "the plant's end", alive=[proc])
+        stall(3.0, "past the run's end: the old code destroyed the writers 1 s after it, stopped the "
+              "recorder 1 s later")
         with contextlib.suppress(ProcessLookupError):  # a launcher may have stopped it meanwhile
             os.killpg(group, signal.SIGCONT)
         group = None
@@ -231,9 +231,8 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
     rec_log = (tmp_path / "run" / "bag_recorder_node.log").read_text(errors="replace")
     assert "the run has ended: closing the bag (exit_on_run_end)" in rec_log, rec_log[-2000:]
     assert re.search(r"closed: \d+ messages received, \d+ written .*; no loss\n", rec_log), rec_log[-2000:]
-    deadline = time.monotonic() + 15
-    while marked_processes(marker) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    with contextlib.suppress(AssertionError):
+        wait_until(lambda: not marked_processes(marker), 15, "the run's processes gone")
     assert not marked_processes(marker), describe(marked_processes(marker))
 
 
@@ -266,10 +265,8 @@ def test_a_recorder_whose_samples_never_come_says_how_many_the_bag_lacks(paper_c
         rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
             "output": str(tmp_path / "bag"), "exit_on_run_end": True,
             "topics": ["structure/response", "experiment/events"]}))
-        end = time.monotonic() + 60
-        while truth.get_subscription_count() < 1 or events.get_subscription_count() < 1:
-            assert time.monotonic() < end and rec.poll() is None, la.log_tail("bag_recorder_node")
-            ex.spin_once(timeout_sec=0.05)
+        wait_until(lambda: truth.get_subscription_count() >= 1 and events.get_subscription_count() >= 1, 60,
+                   "the recorder subscribed", alive=[rec], tick=lambda: ex.spin_once(timeout_sec=0.05))
         for k in range(5):
             msg = JointState(name=["floor1"], position=[0.0], velocity=[0.0], effort=[0.0])
             msg.header.stamp.nanosec = k * 5_000_000

@@ -20,6 +20,7 @@ import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers.bags import durable_messages
 from helpers.wait import wait_until
 from pcatmd_control.nodes.common import METADATA_QOS
 from pcatmd_sim.bags.analysis import analyze_paths, load_run
@@ -212,22 +213,13 @@ def test_a_lockstep_recorder_keeps_a_backlog_deeper_than_1000_samples(ros, tmp_p
         assert f"the bag lacks {n - got} of the {n} samples" in err, err[-2000:]
 
 
-def _durable_samples(bag: Path, topic: str) -> int:
-    """Samples of ``topic`` readable from the bag on disk while the recorder still writes it (up
-    to its last flush; 0 while the file cannot be read yet)."""
-    try:
-        return len(decode_joint_state(load_bag(bag).topics[topic])["t"])
-    except Exception:  # no chunk flushed yet, or a chunk being written
-        return 0
-
-
 def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
     from pcatmd_sim.bags.synth import write_response_bag
 
     rig = Rig(ros, tmp_path, flush_s=0.2, executor="events")
     rig.publish(0, N)
     rig.wait_received(2 * N)
-    wait_until(lambda: _durable_samples(rig.out, rig.topics[1]) >= N, 30, f"the first {N} samples flushed")
+    wait_until(lambda: durable_messages(rig.out, rig.topics[1]) >= N, 30, f"the first {N} samples flushed")
     rig.publish(N, N + 100)
     rc, _ = rig.stop(signal.SIGKILL)
     assert rc == -signal.SIGKILL

@@ -7,10 +7,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from conftest import ros2_daemons, stop_ros2_daemons
+from helpers.wait import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "pcatmd_control" / "pcatmd_control" / "nodes" / "fastdds_discovery.xml"
@@ -26,9 +26,7 @@ def test_ros2_node_list_starts_a_daemon_of_this_domain_on_the_nodes_profile(ros2
     assert r.returncode == 0, r.stderr
     # `ros2 node list` spawns the daemon detached and does not wait for it: under load (10 on two
     # cores) its interpreter and rclpy take seconds to come up (not seen within 10 s once).
-    end = time.monotonic() + 30
-    while not ros2_daemons() and time.monotonic() < end:
-        time.sleep(0.1)
+    wait_until(ros2_daemons, 30, "the ros2 daemon of this domain")
     pids = ros2_daemons()
     assert len(pids) == 1, pids
     env = _environ(pids[0])

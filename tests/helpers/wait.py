@@ -33,3 +33,11 @@ def wait_until(cond: Callable[[], T], timeout_s: float, what: str, *, alive: Ite
             tick()
         else:
             time.sleep(poll_s)
+
+
+def stall(seconds: float, why: str) -> None:
+    """Keep a fault in place for ``seconds`` (s): the length of a stall a test imposes (a node
+    SIGSTOPped past a deadline it must outlast), stated with ``why``. Not a way to wait for
+    anything: what follows must not depend on work done meanwhile."""
+    assert why, "say what the stall stands for"
+    time.sleep(seconds)
