@@ -21,8 +21,11 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 50 + 1))
 # pytest-xdist: every worker its own domain (worker gwN: the run's domain + N; a run of n workers
 # takes n domains from the one scripts/test chose), set here, before any test module imports
 # rclpy, so two workers' graphs never meet.
-if (_worker := os.environ.get("PYTEST_XDIST_WORKER", "")).startswith("gw"):
+# Once per worker: a pytest a test starts inherits the worker's environment, domain included.
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+if _worker.startswith("gw") and os.environ.get("PCATMD_WORKER_DOMAIN_OF") != _worker:
     os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) + int(_worker[2:]))
+    os.environ["PCATMD_WORKER_DOMAIN_OF"] = _worker
 os.environ.setdefault("MPLBACKEND", "Agg")
 # A suite started in the background of a non-interactive shell (`.ci/run &`, a helper script)
 # inherits SIGINT ignored, and so would every process a test starts: a bash script then cannot
@@ -67,7 +70,19 @@ def pytest_configure(config) -> None:
     os.environ.setdefault("HYPOTHESIS_PROFILE", "ci" if full_run(config) else "quick")
 
 
+#: Test files (under tests/ros) of long end-to-end runs: marker `slow` on each of their tests.
+SLOW_FILES = {"test_lifecycle.py", "test_faults.py", "test_lockstep_lossless.py", "test_recorder_drain.py",
+              "test_multi_nodes.py", "test_ros2_cli.py"}
+
+
 def pytest_collection_modifyitems(config, items) -> None:
+    # The folder says what a test needs: tests/ros/ a live ROS graph (marker `ros`).
+    for item in items:
+        path = Path(str(item.fspath))
+        if path.parent.name == "ros" and path.parent.parent.name == "tests":
+            item.add_marker(pytest.mark.ros)
+            if path.name in SLOW_FILES:
+                item.add_marker(pytest.mark.slow)
     if full_run(config):
         return
     keep, left = [], []

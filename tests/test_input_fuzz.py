@@ -36,9 +36,10 @@ from pcatmd_control.specimen import flatten, load_specimen
 # Profiles: "ci" (the full example counts, derandomised: CI and `./scripts/test --full`), "quick"
 # (the same, a quarter of the examples: the default run, tests/conftest.py picks it) and "explore"
 # (ten times the examples, random: by hand). HYPOTHESIS_PROFILE chooses.
+_SLOW_OK = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
 for _name in ("ci", "quick"):
     settings.register_profile(_name, derandomize=True, deadline=None, database=None, print_blob=True,
-                              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+                              suppress_health_check=_SLOW_OK)
 settings.register_profile("explore", deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                           HealthCheck.function_scoped_fixture])
 PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")

@@ -41,6 +41,12 @@ def test_halved_signal_is_50_percent_and_rl2_is_the_rms_ratio() -> None:
     assert rl1(2 * SIG, SIG) == pytest.approx(-100.0)
 
 
+def test_rl1_takes_the_peak_of_either_sign() -> None:
+    # Eq. 19's max|.|: a controlled response whose largest excursion is negative is measured by it.
+    assert rl1(-0.5 * SIG, SIG) == pytest.approx(50.0, abs=1e-12)
+    assert rl1(0.5 * SIG, -SIG) == pytest.approx(50.0, abs=1e-12)
+
+
 def test_zero_uncontrolled_or_nan_is_refused() -> None:
     with pytest.raises(PcatmdError, match="uncontrolled"):
         rl1(SIG, np.zeros_like(SIG))
