@@ -1,6 +1,6 @@
 # Sadek et al. (1997) 10-storey shear building with one PCA-ATMD on the roof, tuned to mode 1.
 # Building: pcatmd_control/pcatmd_control/data/buildings/sadek_1997_10storey/ (numbers + provenance);
-# tests/test_bundled_building.py holds this file equal to them. ATMD: 2 % of the building's mass as
+# tests/unit/test_bundled_building.py holds this file equal to them. ATMD: 2 % of the building's mass as
 # moving mass md + mi, split like the paper's device (Table 2: 1.40 : 3.73), tuned like Table 2
 # (frequency ratio 1.0, damping ratio 0.2 on md + mi) to mode 1 (pcatmd_control.placement).
 # Filter: designed for mode 1 by pcatmd_control.filter_design (defaults); delete `filter:` to have

@@ -4,7 +4,7 @@
 # Placement (pcatmd_control.placement, strategy "first_mode"): all tuned to mode 1 (80 % of the
 # effective mass) on the 2 floors of largest mode-1 amplitude; each tuned like Table 2 (frequency
 # ratio 1.0, damping ratio 0.2 on its md + mi); filters designed by pcatmd_control.filter_design.
-# tests/test_tall_building_configs.py holds this file equal to what those functions give.
+# tests/unit/test_tall_building_configs.py holds this file equal to what those functions give.
 # Read by pcatmd_control.multi_specimen (design, simulate, experiment: one node set per ATMD, each
 # node given atmd:=<name>); it takes no stroke/force limits (specimen.atmd.limits is one-ATMD only).
 /**:

@@ -4,7 +4,7 @@ Why not scipy.linalg: every node process builds the structure model at start (th
 simulate it, the controller to check its gains, the predictor for Eq. 17), and importing
 ``scipy.linalg`` costs about 0.3 s and 15-20 MB per process (``python -X importtime``) -- more
 than rclpy itself. The matrices here are small (tens of states), where these routines are as
-accurate as scipy's (tests/test_linalg.py compares them to 1e-13).
+accurate as scipy's (tests/unit/test_linalg.py compares them to 1e-13).
 
 - :func:`expm`: scaling and squaring with diagonal Padé approximants of degree 3, 5, 7, 9 or 13
   chosen by the 1-norm, N. J. Higham, "The scaling and squaring method for the matrix

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from pcatmd_sim.bags.reader import load_bag
@@ -19,7 +20,6 @@ from pcatmd_sim.bags.repair import DAMAGED_SUFFIX, REPAIRED_KEY
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-REPO = Path(__file__).resolve().parents[1]
 N, KILL_AT = 400, 300
 
 #: A writer process that is SIGKILLed after KILL_AT of N samples (durable up to its last flush),

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
+from helpers.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 TALL1 = REPO / "config" / "sadek_10storey.yaml"
 TALL2 = REPO / "config" / "sadek_10storey_2atmd.yaml"
 TALL3 = REPO / "config" / "sadek_10storey_3atmd.yaml"

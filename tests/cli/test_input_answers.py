@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 import yaml
 from conftest import run_pcatmd as _run
+from helpers.paths import REPO
 from helpers.wait import wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import load_specimen
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "config" / "paper_specimen.yaml"
 
 
@@ -347,7 +347,7 @@ def test_experiment_help_documents_every_option():
 def servo_experiment(tmp_path_factory):
     """One short servo-velocity experiment with friction and quantisation, all three cases,
     composed (the recorder that lost the end of a run under load there now takes every sample:
-    tests/test_recorder_drain.py)."""
+    tests/ros/test_recorder_drain.py)."""
     out = tmp_path_factory.mktemp("servo") / "bags"
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--duration", "2",

@@ -7,7 +7,7 @@ The examples are derandomised (the same ones in every CI run, so a failure repro
 bounded to keep the whole module well under a minute on the 2-core CI machine (808 calls of
 the eight tests; 26 s of CPU, 30-90 s of wall time on the shared, busy 2-core machine);
 ``HYPOTHESIS_PROFILE=explore`` draws ten times as many, at random. ``pytest
---hypothesis-show-statistics tests/test_input_fuzz.py`` prints how many ran.
+--hypothesis-show-statistics tests/cli/test_input_fuzz.py`` prints how many ran.
 
 ``experiment``: its options are checked and its inputs loaded exactly as in a real run; the one
 thing replaced is ``run_one`` (the ROS graph), with a stand-in that records that the run was let
@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers.paths import REPO
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pcatmd_control.errors import PcatmdError
@@ -51,7 +52,6 @@ def examples(n: int) -> int:
     """``n`` examples of the full profile, scaled to the one loaded (at least 4)."""
     return max(4, round(n * SCALE))
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "config" / "paper_specimen.yaml"
 BASE = flatten(yaml.safe_load(PAPER.read_text())["/**"]["ros__parameters"])
 

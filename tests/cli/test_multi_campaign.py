@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
 N = 400  # 2 s: both records' uncontrolled roof exceeds the noise band (RL is computed)
 NOISE_STD = 0.01  # seeded noise on, its 3σ band (0.03 m/s²) below both roofs' peaks

@@ -3,16 +3,14 @@ every test here failed on the code before its fix."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
+from helpers.paths import REPO
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.specimen import gains_parameter_file_text, load_gains, load_specimen
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "config" / "paper_specimen.yaml"
 
 
@@ -208,7 +206,8 @@ def test_ctrl_c_in_run_1_of_the_docs_script_does_not_start_run_2(ros2_cli, tmp_p
     import os
     import signal
 
-    from test_ros2_cli import Group, _until, docs_script
+    from helpers.shell import Group, docs_script
+    from helpers.wait import wait_until
 
     script = docs_script()
     assert script.count("-p duration_s:=5.0") == 2
@@ -217,7 +216,7 @@ def test_ctrl_c_in_run_1_of_the_docs_script_does_not_start_run_2(ros2_cli, tmp_p
     try:
         g.wait_for("graph connected", 120)  # run 1 plays 40 s: the Ctrl-C lands in it
         os.killpg(g.proc.pid, signal.SIGINT)
-        _until(lambda: not g.members(), 30, "every process of the group gone after one Ctrl-C")
+        wait_until(lambda: not g.members(), 30, "every process of the group gone after one Ctrl-C")
         log = g.text()
         rc = g.proc.wait(timeout=10)
     finally:
@@ -318,7 +317,7 @@ def test_the_docs_script_run_twice_stops_at_once_naming_out(ros2_cli, tmp_path):
     import subprocess
     import time
 
-    from test_ros2_cli import Group, docs_script
+    from helpers.shell import Group, docs_script
 
     out = tmp_path / "bags"
     (out / "uncontrolled").mkdir(parents=True)

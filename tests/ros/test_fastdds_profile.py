@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.paths import REPO
 from helpers.wait import wait_until
 
-REPO = Path(__file__).resolve().parents[1]
 SHM = Path("/dev/shm")
 pytestmark = pytest.mark.skipif(not SHM.is_dir() or not Path("/proc/self/fd").is_dir(),
                                 reason="Linux only: /dev/shm (Fast DDS SHM ports) and /proc")

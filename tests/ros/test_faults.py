@@ -11,13 +11,12 @@ import re
 import subprocess
 import sys
 import uuid
-from pathlib import Path
 
 import pytest
+from helpers.paths import REPO
 from pcatmd_sim.experiment.faults import ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
-REPO = Path(__file__).resolve().parents[1]
 MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
 
 

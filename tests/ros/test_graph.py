@@ -3,19 +3,14 @@ controller equals the offline simulator; the controller can die and come back; n
 
 from __future__ import annotations
 
-import os
 import time
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import sources_first_on_pythonpath
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_sim.experiment.composed import run_composed  # noqa: E402

@@ -18,10 +18,9 @@ from pathlib import Path
 
 import pytest
 from helpers.bags import durable_messages
+from helpers.paths import REPO
 from helpers.wait import wait_until
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
-
-REPO = Path(__file__).resolve().parents[1]
 
 #: The launcher under test: one PCA-ATMD case through run_one (what `pcatmd experiment` calls).
 DRIVER = r"""

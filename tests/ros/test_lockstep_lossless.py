@@ -39,11 +39,11 @@ import numpy as np
 import pytest
 from helpers.paths import CONFIG as CONFIG_DIR
 from helpers.paths import REPO
+from helpers.runs import recorder_group, start_driver
 from helpers.wait import wait_until
-from test_recorder_drain import recorder_group, start_driver
 
 CONFIG = CONFIG_DIR / "sadek_10storey_3atmd.yaml"
-#: Moderate gains every ATMD is stable with (tests/test_multi_nodes.py): every controller pushes.
+#: Moderate gains every ATMD is stable with (tests/ros/test_multi_nodes.py): every controller pushes.
 GAINS = [(2e5, 5.0)] * 3
 SEED = 5
 N = 3000  # samples: three times the old writer history (1000)

@@ -1,24 +1,20 @@
 """Lock-step is deterministic whatever the wall clock does: a controller (or filter) that stalls
 (SIGSTOP, for longer than ``command_timeout_s``) is waited for, and the run still equals the
 offline simulator with no passive sample; only a controller that is gone (its command writer's
-liveliness lost) puts its ATMD on the passive TMD (tests/test_graph.py's kill test,
-tests/test_multi_nodes.py's kill-one-controller). Every wait is on an event with a deadline."""
+liveliness lost) puts its ATMD on the passive TMD (tests/ros/test_graph.py's kill test,
+tests/ros/test_multi_nodes.py's kill-one-controller). Every wait is on an event with a deadline."""
 
 from __future__ import annotations
 
 import os
 import signal
 import uuid
-from pathlib import Path
 
 import numpy as np
+from helpers.paths import sources_first_on_pythonpath
 from helpers.wait import stall
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_control.nodes.common import COMMAND_LIVELINESS_S  # noqa: E402

@@ -17,12 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO, sources_first_on_pythonpath
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 from pcatmd_control.complete_model import PhaseGains  # noqa: E402
 from pcatmd_control.multi_specimen import load_multi_specimen  # noqa: E402
@@ -100,7 +97,7 @@ def test_three_node_sets_per_process_equal_the_offline_multi_simulator(per_proce
 
 def test_three_node_sets_composed_equal_the_offline_multi_simulator(gm, offline, tmp_path):
     """Every node set in one process, each node in its set's namespace: the same numbers. (No bag
-    here: a composed bag's completeness under a stalled recorder is tests/test_lockstep_lossless.py's.)"""
+    here: a composed bag's completeness under a stalled recorder is tests/ros/test_lockstep_lossless.py's.)"""
     from pcatmd_sim.experiment.single_run import run_one
 
     run = run_one({"ground_motion": gm, "case": "pca_atmd", "gains": GAINS, "config": str(CONFIG),

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from helpers.wait import wait_until
 from pcatmd_sim.experiment import graph_check
 from pcatmd_sim.experiment.launcher import Launcher, NamespaceInUseError, NodeSpec, run_graph
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture

@@ -15,22 +15,17 @@ Every wait has a deadline; nothing asserts a speed (the measured delays are prin
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.wait import wait_until
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 from pcatmd_control.nodes import parameters as prm  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, child_env, wait_for_exit  # noqa: E402

@@ -1,23 +1,18 @@
 """Node processes on the chosen executor (parameter ``executor``, default ``events``): every node
 ends promptly on SIGTERM and on SIGINT (no hang), a bad executor name is a one-line error, and a
 process-per-node lock-step run on the other executor (``single``) equals the offline simulator as
-the default one does (tests/test_graph.py). Every wait has a deadline."""
+the default one does (tests/ros/test_graph.py). Every wait has a deadline."""
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 import uuid
-from pathlib import Path
 
 import pytest
+from helpers.paths import sources_first_on_pythonpath
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402

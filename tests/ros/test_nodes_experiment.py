@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from helpers.procs import descendants
 from helpers.wait import wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_sim.experiment import launcher as launcher_mod
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
 from pcatmd_sim.plant.offline import simulate
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _env() -> dict[str, str]:

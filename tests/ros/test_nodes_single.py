@@ -5,19 +5,14 @@ parameter services. Every wait has a deadline."""
 from __future__ import annotations
 
 import math
-import os
 import time
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import sources_first_on_pythonpath
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+sources_first_on_pythonpath()
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402

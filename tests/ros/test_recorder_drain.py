@@ -19,8 +19,6 @@ import json
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 import uuid
 from dataclasses import replace
@@ -28,17 +26,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.runs import recorder_group, start_driver
 from helpers.wait import stall, wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import default_config_path, load_specimen
 from pcatmd_sim.bags.synth import write_response_bag
-from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
+from pcatmd_sim.experiment.processes import describe, marked_processes
 from pcatmd_sim.ground_motions.library import load_record
 from pcatmd_sim.plant.offline import simulate_all
 
 from pcatmd_msgs_json import run_metadata
 
-REPO = Path(__file__).resolve().parents[1]
 SPECIMEN = load_specimen(default_config_path())
 N = 600  # samples (3 s of El Centro)
 
@@ -135,40 +133,6 @@ def test_the_launcher_says_in_one_line_how_many_samples_a_finished_bag_lacks(off
 
 
 # --- the real node set: a recorder stalled past the end of the run --------------------------------
-
-#: One case through run_one (what `pcatmd experiment` calls), in a process of its own.
-DRIVER = r"""
-import json, sys
-from pcatmd_sim.experiment.single_run import run_one
-r = run_one(json.loads(sys.argv[1]))
-print(json.dumps({"bag": r["bag"], "samples": r["meta"]["samples"],
-                  "bag_missing_samples": r.get("bag_missing_samples")}), flush=True)
-"""
-
-
-def start_driver(spec: dict, marker: str, tmp_path: Path) -> tuple[subprocess.Popen, Path]:
-    """:data:`DRIVER` on ``spec`` in a session of its own, its processes marked with ``marker``,
-    this checkout's sources first on the path; stdout (the JSON line) piped, stderr to the log."""
-    env = dict(os.environ, **{RUN_MARKER_ENV: marker, "TMPDIR": str(tmp_path)})
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
-    log = tmp_path / "driver.log"
-    with log.open("wb") as fh:
-        proc = subprocess.Popen([sys.executable, "-c", DRIVER, json.dumps(spec)], cwd=REPO, env=env,
-                                stdout=subprocess.PIPE, stderr=fh, start_new_session=True)
-    return proc, log
-
-
-def recorder_group(marker: str) -> int | None:
-    """Process group of the run's bag_recorder_node (with ``ros2 run``, wrapper and node share it)."""
-    for pid in marked_processes(marker):
-        try:
-            if b"bag_recorder_node" in Path(f"/proc/{pid}/cmdline").read_bytes():
-                return os.getpgid(pid)
-        except OSError:
-            continue
-    return None
-
 
 @pytest.mark.ros
 @pytest.mark.parametrize("shape", ["composed", "per_process"])

@@ -21,6 +21,7 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from helpers.bags import durable_messages
+from helpers.paths import REPO
 from helpers.wait import wait_until
 from pcatmd_control.nodes.common import METADATA_QOS
 from pcatmd_sim.bags.analysis import analyze_paths, load_run
@@ -33,7 +34,6 @@ from std_msgs.msg import String
 
 from pcatmd_msgs_json import decode, encode, event, run_metadata
 
-REPO = Path(__file__).resolve().parents[1]
 SRC = os.pathsep.join(str(REPO / p) for p in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"))
 DT = 0.005
 N = 300

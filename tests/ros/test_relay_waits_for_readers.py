@@ -4,16 +4,12 @@ still gets sample 0 (the plant's handshake re-sends it until the loop answers)."
 
 from __future__ import annotations
 
-import os
 import time
 import uuid
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-for sub in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"):
-    p = str(REPO / sub)
-    if p not in os.environ.get("PYTHONPATH", "").split(os.pathsep):
-        os.environ["PYTHONPATH"] = os.pathsep.join([p, *filter(None, [os.environ.get("PYTHONPATH")])])
+from helpers.paths import sources_first_on_pythonpath
+
+sources_first_on_pythonpath()
 
 import rclpy  # noqa: E402
 from pcatmd_control.iir_filter import IirFilter  # noqa: E402

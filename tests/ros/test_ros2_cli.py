@@ -8,7 +8,6 @@ Skipped where ros2cli is not installed (fixture ``ros2_cli``)."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
@@ -19,54 +18,12 @@ import uuid
 from pathlib import Path
 
 import pytest
-from helpers.procs import group_members
+from helpers.paths import REPO
+from helpers.shell import Group, docs_script, shell_env
 from helpers.wait import wait_until
 from pcatmd_sim.experiment.probe import TopicCounter
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _env(**extra: str) -> dict[str, str]:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    env.update(extra)
-    return env
-
-
-class Group:
-    """A bash script in its own session (one process group, as a terminal runs it)."""
-
-    def __init__(self, script: str, log: Path, **env: str) -> None:
-        self.log = log
-        self._out = open(log, "wb")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(["bash", "-c", script], cwd=REPO, env=_env(**env), stdout=self._out,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     start_new_session=True)
-
-    def members(self) -> list[int]:
-        """PIDs of every live process in the group (the script, ros2 run wrappers, nodes)."""
-        return group_members(self.proc.pid)
-
-    def text(self) -> str:
-        self._out.flush()
-        return self.log.read_text(errors="replace")
-
-    def wait_for(self, pattern: str, timeout: float) -> None:
-        wait_until(lambda: re.search(pattern, self.text()), timeout, f"{pattern!r} logged", alive=[self.proc])
-
-    def stop(self) -> None:
-        """SIGINT, then SIGTERM, then SIGKILL to the whole group, each with a deadline."""
-        for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            if not self.members():
-                break
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                break
-            with contextlib.suppress(AssertionError):
-                wait_until(lambda: not self.members(), wait, f"the group gone after signal {sig}")
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.proc.wait(timeout=5)
-        self._out.close()
+_env = shell_env
 
 
 def _daemon_running() -> bool:
@@ -103,14 +60,6 @@ def _said(*args: str) -> str:
 
 def _until(fn, timeout: float, what: str):
     return wait_until(fn, timeout, what, poll_s=0.2)
-
-
-def docs_script() -> str:
-    """The code block after the ``pcatmd:manual-run`` marker in docs/nodes.md."""
-    text = (REPO / "docs" / "nodes.md").read_text()
-    m = re.search(r"<!-- pcatmd:manual-run[^>]*-->\s*```bash\n(.*?)```", text, re.S)
-    assert m, "docs/nodes.md: no ```bash block after the pcatmd:manual-run marker"
-    return m.group(1)
 
 
 def test_docs_script_runs_as_written(ros2_cli, specimen, tmp_path):

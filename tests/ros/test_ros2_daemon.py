@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 from conftest import ros2_daemons, stop_ros2_daemons
+from helpers.paths import REPO
 from helpers.wait import wait_until
 
-REPO = Path(__file__).resolve().parents[1]
 PROFILE = REPO / "pcatmd_control" / "pcatmd_control" / "nodes" / "fastdds_discovery.xml"
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import SOURCE_DIRS
 from pcatmd_control.errors import PcatmdError
 from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, decode_strings, deserialize_all, load_bag
 from pcatmd_sim.bags.writer import BagWriter
@@ -26,8 +27,7 @@ Vector3 = TS.types["geometry_msgs/msg/Vector3"]
 Quaternion = TS.types["geometry_msgs/msg/Quaternion"]
 String = TS.types["std_msgs/msg/String"]
 DT = 0.005
-SRC = os.pathsep.join(str(Path(__file__).resolve().parents[1] / p)
-                      for p in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim"))
+SRC = os.pathsep.join(str(d) for d in SOURCE_DIRS)
 
 
 def _header(k: int, frame: str = "floor3") -> object:

@@ -5,7 +5,7 @@ a Time, a Quaternion, two Vector3 and three 9-element covariance arrays per mess
 than the filter and the control law together (about 36 µs per received Imu, 20 µs per publish,
 measured with cProfile in the composed graph). The nodes only use the stamp and one float, so
 they subscribe with ``raw=True`` and publish bytes; the bytes are exactly what
-``rclpy.serialization.serialize_message`` produces (tests/test_node_executors.py checks it).
+``rclpy.serialization.serialize_message`` produces (tests/ros/test_node_executors.py checks it).
 
 Layout (XCDR1, little endian, alignment counted from the end of the 4-byte encapsulation
 header): ``stamp.sec`` int32, ``stamp.nanosec`` uint32, ``frame_id`` (uint32 length incl. the NUL

@@ -7,7 +7,7 @@ converting a JointState (a Header, a Time, four Python lists) is a large part of
 topics (``atmd/joint_states``, ``atmd/force_command``, ``atmd/velocity_reference``,
 ``structure/response``) and ``/clock`` are therefore published as bytes and the nodes that read
 them subscribe with ``raw=True`` (as they already do for Imu, :mod:`imu_cdr`). The bytes
-deserialise to exactly the values written (tests/test_cdr.py), padding bytes are zero.
+deserialise to exactly the values written (tests/unit/test_cdr.py), padding bytes are zero.
 
 Layout (XCDR1, little endian; alignment counted from the end of the 4-byte encapsulation
 header): ``stamp.sec`` int32, ``stamp.nanosec`` uint32, ``frame_id`` (uint32 length incl. the NUL

@@ -7,7 +7,7 @@ One real-time run of the PCA-ATMD node set as the fault table starts it (one pro
 * ``--restarts N`` times: SIGKILL the controller's group, wait ``--gap`` s, start a new controller
   (the same spec) and wait for the plant's ``control_resumed`` event. The figure is the time from
   the new controller's spawn to that event's arrival at a probe node in this process (what
-  ``tests/test_graph.py`` and the fault table measure), with a timeline from the node's own
+  ``tests/ros/test_graph.py`` and the fault table measure), with a timeline from the node's own
   start-up trace (``PCATMD_STARTUP_TRACE=1``: imports done, ``rclpy.init``, node built, first match
   and first message of each subscription, wall clock).
 * then ``--recorder-kills M`` times: SIGKILL the recorder, count the samples the plant played

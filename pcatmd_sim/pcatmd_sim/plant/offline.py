@@ -503,7 +503,7 @@ def simulate_stepwise(
 
     The loop is :func:`pcatmd_sim.plant.multi_offline.simulate_multi_stepwise`'s with m = 1 (one
     loop for one and for several ATMDs); its one-ATMD numbers are bit for bit those of the loop
-    this module had of its own (tests/test_offline.py pins them)."""
+    this module had of its own (tests/unit/test_offline.py pins them)."""
     from pcatmd_control.multi_specimen import as_multi
 
     from pcatmd_sim.plant.multi_offline import simulate_multi_stepwise  # it imports this module
