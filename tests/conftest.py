@@ -116,6 +116,22 @@ def specimen(paper_config: Path):
     return load_specimen(paper_config)
 
 
+@pytest.fixture(scope="session")
+def three_atmd_specimen(repo_root: Path):
+    """The bundled 10-storey building with 3 ATMDs (config/sadek_10storey_3atmd.yaml)."""
+    from pcatmd_control.specimen import load_specimen
+
+    return load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
+
+
+@pytest.fixture(scope="session")
+def three_atmd_design(three_atmd_specimen):
+    """Its decentralised gain design (what ``simulate``/``design`` compute for it), once a session."""
+    from pcatmd_control.decentralised_design import design_decentralised_gains
+
+    return design_decentralised_gains(three_atmd_specimen)
+
+
 #: The skip reason of every test that needs the real ROS 2 command line (ros2cli); `.ci/run`
 #: installs it from shared/vendor, a bare checkout may not have it.
 NO_ROS2_CLI = ("the ROS 2 command line is not installed (`../shared/vendor/install-ros2cli .venv` "

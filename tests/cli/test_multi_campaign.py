@@ -83,18 +83,17 @@ def campaign(two_records, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def offline(two_records):
+def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
     record (simulate_multi: gains resolved as there, noise seed + i per ATMD, multi_metrics)."""
     from pcatmd_control.multi_specimen import load_multi_specimen
-    from pcatmd_sim.cli.simulate_multi import resolve_multi_gains
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.multi_metrics import multi_record_metrics
     from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi_all
     from pcatmd_sim.plant.run_inputs import load_input
 
     ms = load_multi_specimen(CONFIG)
-    gains, _ = resolve_multi_gains(ms, None)
+    gains = three_atmd_design.gains  # what resolve_multi_gains(ms, None) designs (test_multi_atmd)
     objs = []
     for c in two_records:
         gm = load_input(ms, c.key, c.pga_gal)

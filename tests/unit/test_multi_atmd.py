@@ -42,13 +42,13 @@ GAINS3 = (PhaseGains(1.0e5, 3.0), PhaseGains(2.0e5, 4.0), PhaseGains(1.5e5, 5.0)
 
 
 @pytest.fixture(scope="module")
-def three(repo_root) -> MultiSpecimen:
-    return load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")  # type: ignore[return-value]
+def three(three_atmd_specimen) -> MultiSpecimen:
+    return three_atmd_specimen
 
 
 @pytest.fixture(scope="module")
-def three_design(three):
-    return design_decentralised_gains(three)
+def three_design(three_atmd_design):
+    return three_atmd_design
 
 
 def _record(n: int = 3000, seed: int = 1) -> np.ndarray:
