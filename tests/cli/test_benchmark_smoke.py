@@ -14,8 +14,8 @@ import pytest
 from pcatmd_sim.cli import main
 
 
-def _run(capfd, part: str) -> dict:
-    assert main(["benchmark", part, "--quick", "--json"]) == 0
+def _run(capfd, part: str, *extra: str) -> dict:
+    assert main(["benchmark", part, "--quick", "--json", *extra]) == 0
     out = json.loads(capfd.readouterr().out)
     assert set(out) >= {"about", "machine", part}
     assert len(out["machine"]["loadavg_1_5_15"]) == 3
@@ -74,7 +74,9 @@ def test_bags_benchmark_json_has_every_baseline(capfd) -> None:
 @pytest.mark.ros
 @pytest.mark.slow
 def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None:
-    part = _run(capfd, "ros")
+    # The smallest run that takes every code path: --quick, real-time runs of the shortest length
+    # the command accepts.
+    part = _run(capfd, "ros", "--realtime-seconds", "0.5")
     _check_comparisons(part, at_least=20)
     for shape in ("process_per_node", "process_per_node_no_recorder", "composed", "composed_no_recorder"):
         assert part["lockstep"][shape]["throughput"]["figure"]["n"] >= 3
