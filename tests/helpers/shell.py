@@ -65,3 +65,20 @@ def docs_script() -> str:
     m = re.search(r"<!-- pcatmd:manual-run[^>]*-->\s*```bash\n(.*?)```", text, re.S)
     assert m, "docs/nodes.md: no ```bash block after the pcatmd:manual-run marker"
     return m.group(1)
+
+
+#: What ros2cli prints when its own fixed 5 s wait for a node's parameter services ran out (a
+#: loaded machine): nothing was done, so the same command is safe to repeat.
+SERVICE_TIMEOUT = "Wait for service timed out"
+
+
+def ros2_param(ros2: str, *args: str, attempts: int = 6, alive=None,
+               timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+    """``ros2 param ARGS``, repeated (at most ``attempts`` times, while ``alive()`` holds) as long
+    as ros2cli gave up its own 5 s wait for the node's parameter services."""
+    for _ in range(attempts):
+        r = subprocess.run([ros2, "param", *args], cwd=REPO, env=shell_env(), capture_output=True, text=True,
+                           timeout=timeout_s)
+        if SERVICE_TIMEOUT not in r.stdout + r.stderr or (alive is not None and not alive()):
+            return r
+    return r

@@ -5,13 +5,12 @@ when the gains changed mid-run. Real nodes, a real bag, a real ``ros2 param set`
 
 from __future__ import annotations
 
-import os
-import subprocess
 import uuid
 
 import numpy as np
 import pytest
 from helpers.paths import sources_first_on_pythonpath
+from helpers.shell import ros2_param
 
 sources_first_on_pythonpath()
 
@@ -32,8 +31,8 @@ def test_applied_gains_payload_round_trips_and_refuses_a_bad_one():
 
 def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2_cli, paper_config,
                                                                           specimen, tmp_path):
-    """Real time (the run lasts 10 s of wall time, so the CLI's second of start-up lands inside
-    it): after 200 commands `ros2 param set .../phase_controller_node gains.Ga 300.0`. The bag's
+    """Real time (the run lasts 20 s of wall time, so the CLI's start-up lands inside it): after
+    200 commands `ros2 param set .../phase_controller_node gains.Ga 300.0`. The bag's
     applied gains are the paper's from the first sample and 300 from the sample the controller
     first answered with them -- every recorded command before that sample is the paper law's,
     every one from it on the new law's (recomputed from the recorded inputs of its stamp) -- and
@@ -45,7 +44,8 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
     from pcatmd_sim.experiment.probe import TopicCounter
     from pcatmd_sim.ground_motions import load_record
 
-    record = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:2000]
+    # 20 s of wall time: room for the CLI's start-up and a repeat of its 5 s service wait under load.
+    record = np.resize(load_record("el_centro", pga_gal=65, dt=specimen.dt).accel, 4000)
     ns = f"/pcatmd_gains_{uuid.uuid4().hex[:8]}"
     bag = tmp_path / "bags" / "pca_atmd"
     run = GraphRun(params_file=paper_config, ground_accel=record, case="pca_atmd", clock="realtime",
@@ -57,8 +57,8 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
         run.start()
         assert probe.wait_for(200, 60, lambda: run.plant is not None and run.plant.poll() is None), \
             f"200 commands (logs in {run.run_dir})"
-        r = subprocess.run([ros2_cli, "param", "set", f"{ns}/phase_controller_node", "gains.Ga", str(NEW_GA)],
-                           env=os.environ, capture_output=True, text=True, timeout=60)
+        r = ros2_param(ros2_cli, "set", f"{ns}/phase_controller_node", "gains.Ga", str(NEW_GA),
+                       alive=lambda: run.plant is not None and run.plant.poll() is None)
         assert r.returncode == 0 and "Set parameter successful" in r.stdout, r.stdout + r.stderr
         assert run.plant is not None and run.plant.poll() is None, "the run ended before the set took effect"
         run.wait()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from helpers.paths import REPO
-from helpers.shell import Group, docs_script, shell_env
+from helpers.shell import Group, docs_script, ros2_param, shell_env
 from helpers.wait import wait_until
 from pcatmd_sim.experiment.probe import TopicCounter
 
@@ -53,8 +54,9 @@ def _ros2(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
 
 
 def _said(*args: str) -> str:
-    """What a ros2 command printed (a refused `param set` says so on stderr)."""
-    r = _ros2(*args)
+    """What a ros2 command printed (a refused `param set` says so on stderr); a `param` command
+    is repeated while ros2cli's own 5 s wait for the node's services runs out (helpers.shell)."""
+    r = ros2_param(shutil.which("ros2") or "ros2", *args[1:]) if args[0] == "param" else _ros2(*args)
     return r.stdout + r.stderr
 
 
