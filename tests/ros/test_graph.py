@@ -100,8 +100,9 @@ def test_realtime_mode_records_latency_and_counts_every_late_answer_as_a_miss(pa
     # sample 0 is the handshake's, answered before the ticks start).
     late = int(np.sum(lat[1:] > 0.005))
     assert late <= meta["deadline_misses"] <= n
-    # Paced by the wall clock: never faster than real time (n - 1 periods after sample 0).
-    assert meta["wall_time_s"] >= (n - 1) * 0.005 * 0.99
+    # Paced by the wall clock: n - 1 periods after sample 0, never much faster (a timer that
+    # fired late may fire its next period sooner).
+    assert meta["wall_time_s"] >= 0.9 * (n - 1) * 0.005
 
 
 class _Watch:
