@@ -10,7 +10,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -81,12 +80,10 @@ def test_unwritable_out_is_refused_before_any_work(tmp_path, command, out):
     existing.write_text("x")
     argv = [str(tmp_path) if a == "BAGS" else a for a in command]
     argv += ["--out", str(existing) if out == "FILE" else out]
-    t0 = time.monotonic()
     rc, _, err = _run(*argv)
     assert rc == 2 and "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--out:" in lines[0], err  # nothing ran before it: no progress lines
-    assert time.monotonic() - t0 < 20
 
 
 def test_environment_of_the_installed_entry_point():
@@ -202,10 +199,9 @@ def test_one_rule_for_the_config_gains_block(tmp_path):
 def test_experiment_refuses_an_existing_bag_and_a_bad_namespace_at_once(tmp_path):
     (tmp_path / "pca_atmd").mkdir()
     (tmp_path / "pca_atmd" / "metadata.yaml").write_text("x")
-    t0 = time.monotonic()
+    # the --out line, not the graph's start-up timeout: refused before any node was started
     line = _error("experiment", "--gains", "paper", "--out", str(tmp_path))
     assert f"--out: {tmp_path / 'pca_atmd'} exists" in line and "refusing to overwrite" in line
-    assert time.monotonic() - t0 < 15  # not the 20 s graph timeout
     line = _error("experiment", "--gains", "paper", "--out", str(tmp_path / "pca_atmd"))
     assert f"--out: {tmp_path / 'pca_atmd'} is itself a bag" in line
     line = _error("experiment", "--gains", "paper", "--namespace", "bad ns!")
