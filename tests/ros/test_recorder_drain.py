@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.ros import probe_node
 from helpers.runs import recorder_group, start_driver
 from helpers.wait import stall, wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
@@ -205,44 +206,37 @@ def test_a_recorder_whose_samples_never_come_says_how_many_the_bag_lacks(paper_c
     """The plant says it played 8 samples; only 5 ever reach the recorder. It waits while samples
     keep coming, then (none for GIVE_UP_S) closes the bag by itself and names the shortfall:
     in its log, in its last line and in the bag's recorder_stopped event."""
-    import rclpy
     from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
     from pcatmd_sim.bags.reader import decode_strings, load_bag
     from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
     from pcatmd_sim.nodes.bag_recorder_node import GIVE_UP_S
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from pcatmd_msgs_json import event
 
     ns = f"/drain_{uuid.uuid4().hex[:8]}"
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node(f"fake_plant_{uuid.uuid4().hex[:6]}", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    truth = node.create_publisher(JointState, f"{ns}/structure/response", data_qos())
-    events = node.create_publisher(String, f"{ns}/experiment/events", EVENTS_QOS)
-    la = Launcher(paper_config, ns, "modules", tmp_path / "run")
-    try:
-        rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
-            "output": str(tmp_path / "bag"), "exit_on_run_end": True,
-            "topics": ["structure/response", "experiment/events"]}))
-        wait_until(lambda: truth.get_subscription_count() >= 1 and events.get_subscription_count() >= 1, 60,
-                   "the recorder subscribed", alive=[rec], tick=lambda: ex.spin_once(timeout_sec=0.05))
-        for k in range(5):
-            msg = JointState(name=["floor1"], position=[0.0], velocity=[0.0], effort=[0.0])
-            msg.header.stamp.nanosec = k * 5_000_000
-            truth.publish(msg)
-        events.publish(String(data=event("run_finished", "r1", details={"samples": 8})))
-        t_end = time.monotonic()
-        code = wait_for_exit(rec, 60)
-        waited = time.monotonic() - t_end
-    finally:
-        la.stop_all()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    with probe_node("fake_plant") as (node, ex):
+        truth = node.create_publisher(JointState, f"{ns}/structure/response", data_qos())
+        events = node.create_publisher(String, f"{ns}/experiment/events", EVENTS_QOS)
+        la = Launcher(paper_config, ns, "modules", tmp_path / "run")
+        try:
+            rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
+                "output": str(tmp_path / "bag"), "exit_on_run_end": True,
+                "topics": ["structure/response", "experiment/events"]}))
+            subscribed = lambda: truth.get_subscription_count() >= 1 and events.get_subscription_count() >= 1  # noqa: E731
+            wait_until(subscribed, 60, "the recorder subscribed", alive=[rec],
+                       tick=lambda: ex.spin_once(timeout_sec=0.05))
+            for k in range(5):
+                msg = JointState(name=["floor1"], position=[0.0], velocity=[0.0], effort=[0.0])
+                msg.header.stamp.nanosec = k * 5_000_000
+                truth.publish(msg)
+            events.publish(String(data=event("run_finished", "r1", details={"samples": 8})))
+            t_end = time.monotonic()
+            code = wait_for_exit(rec, 60)
+            waited = time.monotonic() - t_end
+        finally:
+            la.stop_all()
     log = la.log_tail("bag_recorder_node", 30)
     assert code == 0, log
     assert waited >= GIVE_UP_S - 0.5, (waited, log)  # it waited for the missing ones first
