@@ -59,6 +59,11 @@ def graph(paper_config, tmp_path_factory):
             assert all(c is not None for c in codes.values()), codes
 
 
+#: Longest wait (s) for a counted answer: it only bounds a hang (a loaded 2-core machine took more
+#: than 3 s for one answer), no speed claim.
+DEADLINE_S = 30.0
+
+
 def spin_until(g, cond, timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -107,7 +112,7 @@ def test_filter_node_output_equals_the_iir_filter_and_rejects_nan(graph, specime
         pub.publish(imu(k, bad.get(k, x[k])))
         spin_until(g, lambda k=k: len(got) >= k + 1 - sum(1 for b in bad if b <= k), 2.0)
     pub.publish(imu(59, 123.0))  # a repeated stamp: answered from the cache, registers untouched
-    assert spin_until(g, lambda: len(got) >= 59, 5.0)
+    assert spin_until(g, lambda: len(got) >= 59, DEADLINE_S)
     good = [k for k in range(60) if k not in bad]
     expected = IirFilter(specimen.filter.sos).filter(x[good])
     out = {stamp_ns(m.header.stamp): m.linear_acceleration.x for m in got}
@@ -124,7 +129,8 @@ def test_filter_node_output_equals_the_iir_filter_and_rejects_nan(graph, specime
                         return True
         return False
 
-    assert spin_until(g, rejected, 3.0), "filter_node did not report the 2 rejected samples on /diagnostics"
+    assert spin_until(g, rejected, DEADLINE_S), \
+        "filter_node did not report the 2 rejected samples on /diagnostics"
 
 
 def _set(g, ns, node_name, **values):
@@ -135,7 +141,7 @@ def _set(g, ns, node_name, **values):
         value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
         req.parameters.append(ParamMsg(name=name.replace("__", "."), value=value))
     fut = cli.call_async(req)
-    assert spin_until(g, fut.done, 10.0), "set_parameters did not answer"
+    assert spin_until(g, fut.done, DEADLINE_S), "set_parameters did not answer"
     g["node"].destroy_client(cli)
     return fut.result().results
 
@@ -151,7 +157,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     for k in range(10):
         pj.publish(joint(k, 0.0, vr[k]))  # joint first, accel second: pairing by stamp, not by order
         pa.publish(imu(k, yf[k]))
-        assert spin_until(g, lambda k=k: len(got) >= k + 1, 3.0)
+        assert spin_until(g, lambda k=k: len(got) >= k + 1, DEADLINE_S)
     for k in range(10):
         assert stamp_ns(got[k].header.stamp) == sample_ns(k, DT)
         assert got[k].effort[0] == pytest.approx(law.force(vr[k], yf[k])[0], rel=1e-12)
@@ -162,7 +168,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     new = PhaseControlLaw(PhaseGains(300.0, 0.8))
     pj.publish(joint(10, 0.0, vr[10]))
     pa.publish(imu(10, yf[10]))
-    assert spin_until(g, lambda: len(got) >= 11, 3.0)
+    assert spin_until(g, lambda: len(got) >= 11, DEADLINE_S)
     assert got[10].effort[0] == pytest.approx(new.force(vr[10], yf[10])[0], rel=1e-12)
     # ...an unstable one (ga far beyond the ~150 % margin of Fig. 14) is refused with the reason,
     res = _set(g, ns, "phase_controller_node", gains__ga=0.9026 * 4)
@@ -177,7 +183,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     assert res[0].successful
     pj.publish(joint(11, 0.0, 1.0))
     pa.publish(imu(11, 0.0))
-    assert spin_until(g, lambda: len(got) >= 12, 3.0)
+    assert spin_until(g, lambda: len(got) >= 12, DEADLINE_S)
     assert got[11].effort[0] == pytest.approx(1.0)
     diags = []
     g["node"].create_subscription(DiagnosticArray, "/diagnostics", diags.append, 50)
@@ -187,7 +193,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     def stale():
         return any("stale input" in st.message for a in diags for st in a.status if ns in st.name)
 
-    assert spin_until(g, stale, 5.0)
+    assert spin_until(g, stale, DEADLINE_S)
 
 
 def test_velocity_predictor_node_equals_the_pure_predictor(graph, specimen):
@@ -211,7 +217,7 @@ def test_velocity_predictor_node_equals_the_pure_predictor(graph, specimen):
         pf.publish(f)
         pj.publish(joint(k, s, v))
         pa.publish(imu(k, a))
-        assert spin_until(g, lambda i=i: len(got) >= i + 1, 3.0)
+        assert spin_until(g, lambda i=i: len(got) >= i + 1, DEADLINE_S)
     assert [stamp_ns(m.header.stamp) for m in got] == [sample_ns(k, DT) for k in ks]
     np.testing.assert_allclose([m.velocity[0] for m in got], expected, rtol=1e-12, atol=1e-15)
 

@@ -28,6 +28,7 @@ Quaternion = TS.types["geometry_msgs/msg/Quaternion"]
 String = TS.types["std_msgs/msg/String"]
 DT = 0.005
 SRC = os.pathsep.join(str(d) for d in SOURCE_DIRS)
+TESTS = Path(__file__).resolve().parents[1]  # tests/: the child imports this module, which imports helpers
 
 
 def _header(k: int, frame: str = "floor3") -> object:
@@ -112,7 +113,7 @@ def test_bag_of_a_killed_writer_is_readable_up_to_its_last_flush(tmp_path, stora
     path = tmp_path / "bag"
     code = f"""
 import os, signal, sys
-sys.path[:0] = {SRC!r}.split(os.pathsep) + [{str(Path(__file__).parent)!r}]
+sys.path[:0] = {SRC!r}.split(os.pathsep) + [{str(Path(__file__).parent)!r}, {str(TESTS)!r}]
 from test_bag_io import imu_bytes
 from pcatmd_sim.bags.writer import BagWriter
 bag = BagWriter({str(path)!r}, {storage!r}, flush_interval_s=3600).open()
