@@ -18,6 +18,14 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 50 + 1))
+# pytest-xdist: every worker its own domain (worker gwN: the run's domain + N; a run of n workers
+# takes n domains from the one scripts/test chose), set here, before any test module imports
+# rclpy, so two workers' graphs never meet.
+# Once per worker: a pytest a test starts inherits the worker's environment, domain included.
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+if _worker.startswith("gw") and os.environ.get("PCATMD_WORKER_DOMAIN_OF") != _worker:
+    os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) + int(_worker[2:]))
+    os.environ["PCATMD_WORKER_DOMAIN_OF"] = _worker
 os.environ.setdefault("MPLBACKEND", "Agg")
 # A suite started in the background of a non-interactive shell (`.ci/run &`, a helper script)
 # inherits SIGINT ignored, and so would every process a test starts: a bash script then cannot
@@ -41,6 +49,56 @@ if "PCATMD_CACHE_DIR" not in os.environ:
     atexit.register(shutil.rmtree, os.environ["PCATMD_CACHE_DIR"], True)
 
 
+# --- the default run and the full one -------------------------------------------------------------
+# Tests marked `full` (the whole lifecycle matrix, the fault table) and the full hypothesis
+# profile run in CI (CI=true, as .ci/run has it) and with `./scripts/test --full`; the default run
+# keeps one case of each kind and a quarter of the hypothesis examples.
+
+
+def pytest_addoption(parser) -> None:
+    parser.addoption("--full", action="store_true", default=False,
+                     help="run the full matrices (marker `full`) and the full hypothesis profile, as CI does")
+
+
+def full_run(config) -> bool:
+    """Whether this run is the full one (CI=true or --full)."""
+    return bool(config.getoption("--full")) or os.environ.get("CI", "").lower() == "true"
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", "full: part of the full matrices, run by CI (CI=true) and --full")
+    os.environ.setdefault("HYPOTHESIS_PROFILE", "ci" if full_run(config) else "quick")
+
+
+#: Test files (under tests/ros) of long end-to-end runs: marker `slow` on each of their tests.
+SLOW_FILES = {"test_lifecycle.py", "test_faults.py", "test_lockstep_lossless.py", "test_recorder_drain.py",
+              "test_multi_nodes.py", "test_ros2_cli.py"}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    # The folder says what a test needs: tests/ros/ a live ROS graph (marker `ros`).
+    for item in items:
+        path = Path(str(item.fspath))
+        if path.parent.name == "ros" and path.parent.parent.name == "tests":
+            item.add_marker(pytest.mark.ros)
+            if path.name in SLOW_FILES:
+                item.add_marker(pytest.mark.slow)
+    if full_run(config):
+        return
+    keep, left = [], []
+    for item in items:
+        (left if item.get_closest_marker("full") else keep).append(item)
+    if left:
+        config.hook.pytest_deselected(items=left)
+        items[:] = keep
+
+
+def pytest_report_header(config) -> str:
+    kind = "full run" if full_run(config) else "default run (marker full deselected: --full or CI=true)"
+    return (f"pcatmd: ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, {kind}, "
+            f"HYPOTHESIS_PROFILE={os.environ.get('HYPOTHESIS_PROFILE')}")
+
+
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
@@ -56,6 +114,22 @@ def specimen(paper_config: Path):
     from pcatmd_control.specimen import load_specimen
 
     return load_specimen(paper_config)
+
+
+@pytest.fixture(scope="session")
+def three_atmd_specimen(repo_root: Path):
+    """The bundled 10-storey building with 3 ATMDs (config/sadek_10storey_3atmd.yaml)."""
+    from pcatmd_control.specimen import load_specimen
+
+    return load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
+
+
+@pytest.fixture(scope="session")
+def three_atmd_design(three_atmd_specimen):
+    """Its decentralised gain design (what ``simulate``/``design`` compute for it), once a session."""
+    from pcatmd_control.decentralised_design import design_decentralised_gains
+
+    return design_decentralised_gains(three_atmd_specimen)
 
 
 #: The skip reason of every test that needs the real ROS 2 command line (ros2cli); `.ci/run`

@@ -1,0 +1,221 @@
+"""The fault table (issue 8, point 10): `pcatmd faults --json` runs once for this module (about
+90 s: five short real-time runs, one process per node, recorder on) and each row is pinned by a
+test of what the system did. Time-to-detect figures are measured, not asserted (they move with
+the load of this machine); what is asserted is what must hold whatever the load."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import uuid
+
+import pytest
+from helpers.paths import REPO
+from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
+from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
+from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
+
+MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
+#: The interlock rows have their own module (tests/test_interlock_faults.py).
+ROWS = tuple(r for r in ALL_ROWS if r not in INTERLOCK_ROWS)
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory) -> dict[str, dict]:
+    """The fault table's rows by key. The tests that read it are marked ``full`` (CI, --full):
+    the table takes minutes of real-time runs."""
+    out = tmp_path_factory.mktemp("faults") / "runs"
+    env = dict(os.environ)
+    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
+    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    env[RUN_MARKER_ENV] = MARKER
+    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
+                        "--out", str(out)],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = {r["key"]: r for r in json.loads(p.stdout)}
+    assert list(rows) == list(ROWS)
+    return rows
+
+
+@pytest.mark.full
+def test_the_fault_table_leaves_no_process_behind(table):
+    left = marked_processes(MARKER)
+    assert not left, describe(left)
+
+
+def _bag_ok(row: dict) -> None:
+    assert row["bag"].startswith("yes"), row["bag"]
+    assert row["details"]["bag"]["metadata_yaml"] and row["details"]["bag"]["third_party"] is True
+
+
+@pytest.mark.full
+def test_controller_sigkill_falls_back_to_passive_and_a_restart_takes_over(table):
+    r = table["controller_sigkill_restart"]
+    assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
+    assert r["details"]["restart_to_control_s"] is not None, r["action"]  # control came back
+    # ... timed from the controller's node process too (not the `ros2 run` wrapper), which starts
+    # after the command and is the one that takes control.
+    own = r["details"]["node_start_to_control_s"]
+    assert own is not None and 0 < own <= r["details"]["restart_to_control_s"], r["details"]
+    assert f"{own:.2f} s after its node process started" in r["action"]
+    assert r["samples_lost"] > 0 and r["details"]["plant"]["fallback_events"] >= 3
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
+    r = table["controller_sigstop"]
+    assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
+    assert r["details"]["resumed_after_sigcont_s"] is not None, r["action"]
+    assert r["samples_lost"] >= 2.0 / 0.005 * 0.8  # passive for (about) the 2 s it was stopped
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_filter_sigkill_leaves_the_plant_passive_for_the_rest_of_the_run(table):
+    r = table["filter_sigkill"]
+    assert r["detected_s"] is not None
+    assert r["details"]["window_samples"][1] is None and r["samples_lost"] > 0
+    # ... for the rest of the run: the time it says covers the samples it lost, within the run.
+    rest = re.search(r"rest of the run \(([-0-9.e+]+) s\)", r["action"])
+    assert rest and 0 < float(rest.group(1)) < 36.0, r["action"]
+    assert r["samples_lost"] * 0.005 <= float(rest.group(1)) + 0.05
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_plant_sigkill_stops_every_node_and_closes_the_bag(table):
+    r = table["plant_sigkill"]
+    assert r["detected_s"] is not None
+    assert "killed by SIGKILL" in r["action"] and "bag closed" in r["action"]
+    assert all(c is not None for c in r["details"]["exit_codes"].values())
+    assert r["samples_lost"] <= 10  # what reached the recorder before the plant died is in the bag
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
+    r = table["recorder_sigkill"]
+    facts = r["details"]["bag"]
+    assert r["detected_s"] is not None and "recorder" in r["detected_by"]
+    assert not facts["metadata_yaml"] and facts["third_party"] != True  # noqa: E712 - a reason string
+    assert facts["analyze"] == "ok" and facts["samples_in_bag"] > 0
+    assert facts["third_party_after_repair"] is True and "AnyReader, mcap" in r["bag"]
+    assert r["details"]["played_at_kill"] - facts["samples_in_bag"] <= 1.2 / 0.005  # flush every 1 s
+    # The run itself goes on to its end under control: the writers' samples to the dead recorder
+    # are UDP datagrams the kernel drops (fastdds_discovery.xml, item 3; over shared memory they
+    # went into its zombie port, which once cost the loop ~2 s, 392 samples). A loaded machine
+    # may still fall back for a few samples anywhere in the run (seen: 2 samples, 2.9 s after
+    # the kill), not because of it.
+    assert r["details"]["played"] == 1000 and r["details"]["uncontrolled"] <= 50, r["action"]
+
+
+@pytest.mark.full
+@pytest.mark.parametrize("key, code", [("launcher_sigterm", 143), ("launcher_sigkill", -9)])
+def test_a_signalled_launcher_leaves_no_process_and_a_closed_bag(table, key, code):
+    r = table[key]
+    assert r["details"]["left"] == [] and r["detected_s"] is not None, r["action"]
+    assert r["details"]["processes"] >= 4 and r["details"]["launcher_exit"] == code
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_a_nan_sample_is_rejected_by_the_filter_and_control_goes_on(table):
+    r = table["nan_sample"]
+    assert r["detected_s"] is not None and "filter_node" in r["detected_by"]
+    assert "rejected_samples 1" in r["action"] and "(0 non-finite)" in r["action"]
+    # The NaN never entered the registers (it would make every later output NaN) nor got an output.
+    check = r["details"]["filter_vs_offline"]
+    assert check["max_abs_diff"] <= 1e-12 and check["outputs_without_input"] == 0
+    # Real-time stamps: the NaN was stamped after the real sample it followed, and named the next one.
+    assert r["details"]["stamp_ns"] > r["details"]["after_stamp_ns"] and r["details"]["k"] > 200
+    # A NaN inside the loop would end control for the rest of the run (non-finite commands are
+    # refused by the plant): hundreds of samples. A loaded machine may lose a few on its own.
+    assert r["samples_lost"] <= 10
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_duplicated_and_old_samples_advance_the_filter_once(table):
+    r = table["duplicate_out_of_order"]
+    d = r["details"]
+    # The duplicate is answered from the cache (2 equal answers) or, if the next sample was in
+    # first, dropped like any old sample; the sample 5 steps back is not filtered again.
+    assert d["filtered_at_k"] in (1, 2) and d["duplicate_answers_equal"]
+    assert d["filtered_at_k_minus_5"] == 1
+    # Every filter output equals the offline filter run once over the samples in stamp order.
+    check = d["filter_vs_offline"]
+    assert check["compared"] > 2000 and check["outputs_without_input"] == 0
+    assert check["max_abs_diff"] <= 1e-12
+    assert d["commands_at_k"] >= 1 and r["samples_lost"] <= 10
+    _bag_ok(r)
+
+
+@pytest.mark.full
+def test_a_second_node_set_on_the_namespace_is_refused(table):
+    r = table["second_node_set"]
+    d = r["details"]
+    assert d["exit_code"] == 2 and not d["bag_created"]
+    assert "is in use by" in r["action"] and "stop them or pass --namespace" in r["action"]
+    # Refused before it started a node: the running set keeps control (starting a second Python
+    # launcher on a loaded 2-core machine costs the odd sample; seen: 30).
+    assert r["samples_lost"] <= 100
+
+
+@pytest.mark.full
+def test_one_atmds_controller_sigkill_leaves_the_others_controlling(table):
+    """Decentralisation (issue 11): on the 3-ATMD building one ATMD loses its controller; the plant
+    says so for that ATMD alone, runs it passive to the end, the other two never miss a command,
+    and the row says what it cost against every controller (offline, same record)."""
+    from pcatmd_sim.experiment.faults import MULTI_VICTIM
+
+    r = table["atmd_controller_sigkill"]
+    d = r["details"]
+    assert r["detected_by"] == f"plant_node fallback_passive event ({MULTI_VICTIM} only)"
+    assert r["detected_s"] is not None and r["detected_s"] < 5.0  # its command timeout (1 s) + load
+    by = {a["name"]: a for a in d["atmds"]}
+    assert by[MULTI_VICTIM]["fallback_events"] == 1
+    assert r["samples_lost"] == by[MULTI_VICTIM]["passive_fallback_samples"]
+    # Passive from the kill to the end. The probe counts the victim's commands as they reach it:
+    # the SIGKILL can come after the probe got command k but before the plant did (one writer, two
+    # readers), so the plant may lose that one too; never more (no command k+1 before sample k+1).
+    killed_after = d["controller_killed"]["after_samples"]
+    assert 0 < r["samples_lost"] <= d["samples"] - killed_after + 1
+    assert all(a["passive_fallback_samples"] == 0 and a["fallback_events"] == 0
+               for n, a in by.items() if n != MULTI_VICTIM)
+    lost, full = d["killed"]["rms_force_kN"], d["every_controller_offline"]["rms_force_kN"]
+    assert lost[MULTI_VICTIM] < full[MULTI_VICTIM]
+    assert "the others kept controlling" in r["action"] and "roof RL1" in r["action"]
+    _bag_ok(r)
+
+
+def test_the_markdown_table_prints_every_cell_and_says_what_was_not_detected():
+    from pcatmd_sim.experiment.faults import FaultRow, format_table
+
+    rows = [FaultRow("nan_sample", "NaN sample", 0.00047, "filter_node", "rejected", 0, "yes"),
+            FaultRow("filter_sigkill", "filter SIGKILL", 0.25, "plant", "passive", 1974, "yes"),
+            FaultRow("second_node_set", "second set", None, "nothing", "NOT refused", None, "no (x)")]
+    lines = format_table(rows).splitlines()
+    assert lines[0] == ("| fault | time to detect | detected by | what the system did | samples lost "
+                        "| bag readable |")
+    assert lines[2] == "| NaN sample | 0.5 ms | filter_node | rejected | 0 | yes |"
+    assert lines[3] == "| filter SIGKILL | 0.25 s | plant | passive | 1974 | yes |"
+    assert lines[4] == "| second set | not detected | nothing | NOT refused | ? | no (x) |"
+
+
+def test_a_refused_faults_call_leaves_no_directory_and_says_what_config_applies_to(tmp_path, monkeypatch):
+    import tempfile
+
+    from conftest import run_pcatmd
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    rc, _, err = run_pcatmd("faults", "--only", "no_such_fault")
+    assert rc == 2 and "--only: unknown fault no_such_fault" in err
+    rc, _, err = run_pcatmd("faults", "--only", "atmd_controller_sigkill", "--config",
+                            str(REPO / "config" / "paper_specimen.yaml"))
+    assert rc == 2 and "--config: the atmd_controller_sigkill row always runs" in err
+    assert list(tmp_path.iterdir()) == []  # no empty pcatmd_faults_* left behind
