@@ -1,7 +1,7 @@
 """The README's "What the first command prints" block: what `./pcatmd experiment --record el_centro
 --pga-gal 65` prints (stderr, then stdout), with only what changes from run to run replaced:
 wall times and loop rates by `…`, the experiment id and the bag directory's date-time by
-placeholders. tests/test_nodes_experiment.py runs the command and compares.
+placeholders. tests/ros/test_nodes_experiment.py runs the command and compares.
 
 Regenerate the block after a change of the default gains or of what the command prints:
 

@@ -17,7 +17,7 @@ CASE_FIELDS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_st
 
 def _json_run(capsys, *args: str) -> list[dict]:
     # The figures of every record, a failed run's too (two paper records trip the stroke
-    # interlock with the default gains; tests/test_interlock.py pins the failing exit).
+    # interlock with the default gains; tests/unit/test_interlock.py pins the failing exit).
     assert main(["simulate", *args, "--json", "--allow-limit-violations"]) == 0
     return json.loads(capsys.readouterr().out)
 
@@ -125,7 +125,7 @@ def test_per_floor_on_the_one_atmd_specimen_checks_its_limits(capsys, tmp_path) 
     no limits"), and forces in kN keep their digits (30 N is 0.03 kN, not 0.03)."""
     from pathlib import Path
 
-    paper = Path(__file__).resolve().parents[1] / "config" / "paper_specimen.yaml"
+    paper = Path(__file__).resolve().parents[2] / "config" / "paper_specimen.yaml"
     tiny = tmp_path / "tiny.yaml"
     tiny.write_text(paper.read_text().replace("stroke_m: 0.2185", "stroke_m: 1.0e-9", 1))
     assert main(["simulate", "--per-floor", "--config", str(tiny), "--gains", "paper", "--no-noise",

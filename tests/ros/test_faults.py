@@ -19,7 +19,7 @@ from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
 MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
-#: The interlock rows have their own module (tests/test_interlock_faults.py).
+#: The interlock rows have their own module (tests/ros/test_interlock_faults.py).
 ROWS = tuple(r for r in ALL_ROWS if r not in INTERLOCK_ROWS)
 
 

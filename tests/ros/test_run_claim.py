@@ -24,7 +24,7 @@ import pytest
 from pcatmd_sim.experiment import run_claim
 from pcatmd_sim.experiment.errors import ClockInUseError, NamespaceInUseError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit
 from test_node_conventions import _ns, _Probe
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: A real-time filter for a best-effort driver, taking a sample up to 1 s late (a loaded machine
 #: delays deliveries).
 REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0, "sensor_qos": "best_effort"}

@@ -12,7 +12,7 @@ import pytest
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.network import apply_network, profile_file
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_loopback_is_the_default_whatever_the_shell_says():

@@ -19,7 +19,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from pcatmd_control.stamps import BACK, LATE, NEW, REPEAT, classify_stamp, within
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MS = 1_000_000
 
 

@@ -23,7 +23,7 @@ from pcatmd_control.specimen import default_config_path, load_specimen
 from pcatmd_sim.experiment.interlock_faults import ROWS, bag_summary, busy_loops
 from pcatmd_sim.plant.failures import RUN_FAILED_EXIT
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 LIMITS = load_specimen(default_config_path()).limits
 
 
