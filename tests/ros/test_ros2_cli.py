@@ -171,7 +171,8 @@ def test_param_describe_shows_units_and_ranges_and_set_refuses_bad_gains(ros2_cl
                          r"    Read only: true\n    Min value: 1", d), d
         assert "input liveness (s)" in d and "one of: lockstep, realtime" in d
         # force_limit_n is described as it is checked: 0 (the specimen's motor_force_n) .. inf.
-        assert re.search(r"Parameter name: force_limit_n\n(.*\n)*?    Min value: 0.0\n    Max value: inf", d), d
+        assert re.search(r"Parameter name: force_limit_n\n(.*\n)*?    Min value: 0.0\n    Max value: inf",
+                         d), d
         lst = _ros2("param", "list", node).stdout
         assert "specimen.building.floor_masses_kg" in lst and "namespace" not in lst
         r = _said("param", "set", node, "gains.ga", "3.6")  # ~400 % of the paper's ga: unstable

@@ -26,7 +26,8 @@ computed with a gain set, naming the stamp of that sample (``from_stamp_ns``) --
 again after each accepted parameter set that changes them. A bag then says which gains ran when,
 not only the ones the run was started with (``pcatmd analyze`` reports a change mid-run).
 
-Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s), ``force_limit_n`` (N, 0 = the specimen's motor_force_n, ``inf`` = none) and
+Parameters ``gains.Ga`` (N·s/m), ``gains.ga`` (s), ``force_limit_n`` (N, 0 = the specimen's
+motor_force_n, ``inf`` = none) and
 ``interlock_rearm`` are retunable while running; everything else is read-only. The descriptors
 refuse a wrong type and a value outside the range (NaN, a negative gain); the set-parameters
 callback, which starts from success, refuses with the reason in ``SetParametersResult.reason``:
