@@ -236,7 +236,7 @@ def test_a_specimen_without_limits_says_its_strokes_are_not_checked():
     rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise", "--json")
     assert rc == 0 and NO_LIMITS in json.loads(out)[0]["warnings"]
     rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise")
-    assert rc == 0 and f"warning: {NO_LIMITS_MULTI}" in out
+    assert rc == 0 and NO_LIMITS_MULTI in out
     rc, out, _ = _run("simulate", "--record", "el_centro", "--no-noise", "--json")
     assert NO_LIMITS not in json.loads(out)[0]["warnings"]
 

@@ -55,7 +55,7 @@ def test_design_from_paper_start_agrees_and_margin_override(tmp_path, paper_conf
                 "--max-spectral-radius", "1.5"])
     assert rc3 == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("pcatmd design: error:") and "max_spectral_radius" in err[-1]
+    assert err[-1].startswith("pcatmd design: error:") and "max-spectral-radius" in err[-1]
 
 
 def _json_run(capsys, *argv: str) -> dict:

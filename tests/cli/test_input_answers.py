@@ -213,7 +213,7 @@ def test_experiment_refuses_an_existing_bag_and_a_bad_namespace_at_once(tmp_path
 
 def test_huge_pga_flags_stroke_and_motor_force_beyond_the_specimen(capsys):
     rc, out, _ = _run("simulate", "--gains", "paper", "--pga-gal", "1e9", "--no-plots")
-    assert rc == 0
+    assert rc == 4  # a run beyond the specimen's limits is a failed run
     assert "warning (el_centro): pca_atmd: peak stroke" in out
     assert "exceeds the specimen's stroke limit 21.85 cm" in out
     assert "exceeds the specimen's motor force limit 200.0 N" in out and "!" in out

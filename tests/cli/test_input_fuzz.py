@@ -575,7 +575,7 @@ def special(tmp_path_factory, bag_pair):
     sock.close()
 
 
-@settings(max_examples=40 * SCALE)
+@settings(max_examples=examples(40))
 @given(kind=st.sampled_from(["fifo", "sock", "zero", "dir", "sparse", "/dev/null"]),
        how=st.sampled_from(["simulate --config", "simulate --gains", "design --config", "records at2",
                             "experiment --config"]))
@@ -595,7 +595,7 @@ def test_a_special_file_as_any_input_is_one_line_never_a_blocked_read(special, t
     assert path in line, line
 
 
-@settings(max_examples=6 * SCALE)
+@settings(max_examples=examples(6))
 @given(which=st.sampled_from(["fifo_meta", "fifo_mcap"]), fmt=st.sampled_from([[], ["--json"]]))
 def test_a_bag_holding_a_fifo_is_named_never_a_blocked_read(special, which, fmt):
     _count("special bag")
@@ -606,7 +606,7 @@ def test_a_bag_holding_a_fifo_is_named_never_a_blocked_read(special, which, fmt)
     assert "FIFO" in err or rc == 0, err
 
 
-@settings(max_examples=60 * SCALE)
+@settings(max_examples=examples(60))
 @given(line=st.integers(0, 10_000), value=st.sampled_from(["", " 1", " 0.5", " [1.0, 2.0]", " x"]))
 def test_a_key_given_twice_in_a_config_is_refused_naming_it(tmp_path_factory, line, value):
     """Any mapping key of the paper's config, given a second time right after itself (a header

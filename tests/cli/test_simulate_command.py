@@ -80,7 +80,8 @@ def test_record_all_runs_seven_cases_marks_substitutes_and_averages(capsys) -> N
     assert out[0]["substitute_for"] is None
     assert all(r["substitute_for"] for r in out[1:])
     assert np.mean([r["pca_atmd"]["RL2_pct"] for r in out]) > 50
-    assert main(["simulate", "--record", "all", "--gains", "paper", "--no-plots", "--no-noise"]) == 0
+    assert main(["simulate", "--record", "all", "--gains", "paper", "--no-plots", "--no-noise",
+                 "--allow-limit-violations"]) == 0
     captured = capsys.readouterr()
     assert "average" in captured.out and "kobe*" in captured.out and "substitute for" in captured.out
     assert "7/7" in captured.err  # the progress bar
@@ -129,7 +130,7 @@ def test_per_floor_on_the_one_atmd_specimen_checks_its_limits(capsys, tmp_path) 
     tiny = tmp_path / "tiny.yaml"
     tiny.write_text(paper.read_text().replace("stroke_m: 0.2185", "stroke_m: 1.0e-9", 1))
     assert main(["simulate", "--per-floor", "--config", str(tiny), "--gains", "paper", "--no-noise",
-                 "--duration", "5"]) == 0
+                 "--duration", "5", "--allow-limit-violations"]) == 0
     out = capsys.readouterr().out
     assert "list form" not in out
     assert "pca_atmd (floor3): peak stroke" in out and "exceeds the specimen's limit 1e-07 cm" in out

@@ -50,7 +50,11 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
     bag = tmp_path / "bags" / "pca_atmd"
     run = GraphRun(params_file=paper_config, ground_accel=record, case="pca_atmd", clock="realtime",
                    gains=(PAPER_GAINS.Ga, PAPER_GAINS.ga), bag=bag, namespace=ns, mode="modules",
-                   run_dir=tmp_path / "run")
+                   run_dir=tmp_path / "run",
+                   # Which gains computed each command is under test: the deadline guard, which
+                   # rightly goes passive on a loaded computer (tests/ros/test_interlock_faults.py),
+                   # would zero commands here.
+                   controller_params={"interlock": False})
     probe = TopicCounter(f"{ns}/atmd/force_command")
     ok = False
     try:

@@ -250,7 +250,7 @@ def test_analyze_csv_gives_the_tables_warnings_on_stderr(specimen, tmp_path, cap
             duration_s=gm.accel.size * specimen.dt, played_duration_s=n * specimen.dt,
             experiment_id="x", specimen_limits=specimen.limits.as_dict())
         write_response_bag(tmp_path / case, res[case], md)
-    assert cli.main(["analyze", str(tmp_path), "--csv"]) == 0
+    assert cli.main(["analyze", str(tmp_path), "--csv"]) == 4  # a run beyond the stroke limit failed
     out, err = capsys.readouterr()
     assert out.startswith("record,pga_gal,") and "warning" not in out
     warnings = [ln for ln in err.splitlines() if ln.startswith("pcatmd analyze: warning (el_centro): ")]

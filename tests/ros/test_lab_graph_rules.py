@@ -159,18 +159,19 @@ def test_an_integer_set_on_a_double_parameter_is_taken_as_a_double(ros_context):
         node.destroy_node()
 
 
-def test_force_limit_n_is_described_as_it_is_checked_greater_than_zero(ros_context):
+def test_force_limit_n_is_described_as_it_is_checked_from_zero_to_inf(ros_context):
     from pcatmd_control.nodes.phase_controller_node import PhaseControllerNode
     from rclpy.parameter import Parameter
 
     node = PhaseControllerNode(context=ros_context)
     try:
         d = node.describe_parameter("force_limit_n")
-        assert list(d.floating_point_range) == []  # no range claiming 0 is allowed
-        assert d.additional_constraints.startswith("> 0")
-        for bad in (0.0, -1.0):
-            (res,) = node.set_parameters([Parameter("force_limit_n", Parameter.Type.DOUBLE, bad)])
-            assert not res.successful and "force_limit_n" in res.reason
+        (rng,) = d.floating_point_range  # 0 = the specimen's motor_force_n, .inf = no clamp
+        assert rng.from_value == 0.0 and rng.to_value == math.inf
+        (res,) = node.set_parameters([Parameter("force_limit_n", Parameter.Type.DOUBLE, -1.0)])
+        assert not res.successful and "force_limit_n" in res.reason
+        (res,) = node.set_parameters([Parameter("force_limit_n", Parameter.Type.DOUBLE, 0.0)])
+        assert res.successful and node.interlock.settings.force_limit_n == 200.0
         (res,) = node.set_parameters([Parameter("force_limit_n", Parameter.Type.DOUBLE, math.inf)])
         assert res.successful
     finally:

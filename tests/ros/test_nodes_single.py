@@ -152,7 +152,7 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     pj = g["node"].create_publisher(JointState, f"{ns}/atmd/joint_states", data_qos())
     got, _ = connect(g, [pa, pj], f"{ns}/atmd/force_command", JointState)
     rng = np.random.default_rng(5)
-    yf, vr = rng.normal(0, 0.5, 20), rng.normal(0, 0.05, 20)
+    yf, vr = rng.normal(0, 0.1, 20), rng.normal(0, 0.01, 20)  # |u| well inside the 200 N clamp
     law = PhaseControlLaw(PAPER_GAINS)
     for k in range(10):
         pj.publish(joint(k, 0.0, vr[k]))  # joint first, accel second: pairing by stamp, not by order

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -58,7 +59,8 @@ def test_delayed_loop_is_the_plant_holding_the_command_d_samples(specimen, d):
     plant holds the latest command it has), the filter and Eq. 12 as the nodes run them."""
     rng = np.random.default_rng(5)
     xg = np.convolve(rng.normal(0.0, 1.0, 400), np.hanning(20), mode="same")
-    plant = ShakingTablePlant(specimen, xg)
+    # The linear plant the model describes: no end stop, no motor limit.
+    plant = ShakingTablePlant(specimen, xg, end_stop_m=math.inf, motor_force_limit_n=math.inf)
     filt = copy.deepcopy(specimen.filter)
     filt.reset()
     law = PhaseControlLaw(PAPER_GAINS)

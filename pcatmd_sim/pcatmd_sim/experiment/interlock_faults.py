@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import subprocess
 import sys
 from collections.abc import Callable, Iterator
@@ -36,15 +37,17 @@ SECONDS = 3.0
 @contextlib.contextmanager
 def busy_loops(n: int, seconds: float = 120.0) -> Iterator[list[subprocess.Popen]]:
     """``n`` busy loops (one Python process each, ended by ``timeout`` after ``seconds`` at most),
-    stopped by their pids when the block ends."""
-    procs = [subprocess.Popen(["timeout", str(int(seconds)), sys.executable, "-c", "while True: pass"])
+    stopped when the block ends: each in a process group of its own, killed whole (killing only
+    ``timeout`` would leave its child spinning)."""
+    procs = [subprocess.Popen(["timeout", str(int(seconds)), sys.executable, "-c", "while True: pass"],
+                              start_new_session=True)
              for _ in range(n)]
     try:
         yield procs
     finally:
         for p in procs:
-            with contextlib.suppress(ProcessLookupError):
-                p.kill()
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
         for p in procs:
             p.wait(timeout=10)
 

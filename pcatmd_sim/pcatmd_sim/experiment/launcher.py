@@ -408,7 +408,8 @@ class GraphRun:
                  command_timeout_s: float | None = None, floor: int = 3,
                  plant_params: dict[str, Any] | None = None, timeout_s: float | None = None,
                  executor: str | None = None, ros2: str | bool | None = None,
-                 atmds: list[tuple[str, int]] | None = None) -> None:
+                 atmds: list[tuple[str, int]] | None = None,
+                 controller_params: dict[str, Any] | None = None) -> None:
         from pcatmd_control.nodes.common import use_fast_discovery
 
         from pcatmd_sim.experiment.run_claim import claim_run
@@ -475,6 +476,7 @@ class GraphRun:
                 ctrl["gains.Ga"], ctrl["gains.ga"] = float(pair[0]), float(pair[1])
             if force_limit_n is not None:
                 ctrl["force_limit_n"] = float(force_limit_n)
+            ctrl.update(controller_params or {})  # e.g. interlock: false, for a study
             for pkg, exe in graph_nodes(case, actuator, False):
                 params: dict[str, Any] = dict(ctrl) if exe in ("phase_controller_node",) else {}
                 if pair is not None:
