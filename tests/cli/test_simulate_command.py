@@ -130,12 +130,12 @@ def test_per_floor_on_the_one_atmd_specimen_checks_its_limits(capsys, tmp_path) 
     tiny = tmp_path / "tiny.yaml"
     tiny.write_text(paper.read_text().replace("stroke_m: 0.2185", "stroke_m: 1.0e-9", 1))
     assert main(["simulate", "--per-floor", "--config", str(tiny), "--gains", "paper", "--no-noise",
-                 "--duration", "5", "--allow-limit-violations"]) == 0
+                 "--duration", "5", "--allow-limit-violations", "--no-interlock"]) == 0
     out = capsys.readouterr().out
     assert "list form" not in out
     assert "pca_atmd (floor3): peak stroke" in out and "exceeds the specimen's limit 1e-07 cm" in out
     row = next(ln for ln in out.splitlines() if ln.startswith("el_centro    pca_atmd     floor3:"))
-    assert " / 0.00 /" not in row and "/ 0.0" in row
+    assert "/ 0.2 /" in row  # the 200 N clamp in kN with its digits (not 0.20 or 0.00)
 
 
 def test_the_case_table_says_roof_and_defines_j1_j2_j4(capsys) -> None:

@@ -5,6 +5,7 @@ when the gains changed mid-run. Real nodes, a real bag, a real ``ros2 param set`
 
 from __future__ import annotations
 
+import math
 import uuid
 
 import numpy as np
@@ -53,8 +54,8 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
                    run_dir=tmp_path / "run",
                    # Which gains computed each command is under test: the deadline guard, which
                    # rightly goes passive on a loaded computer (tests/ros/test_interlock_faults.py),
-                   # would zero commands here.
-                   controller_params={"interlock": False})
+                   # would zero commands here, and the 200 N clamp would bend them.
+                   controller_params={"interlock": False, "force_limit_n": math.inf})
     probe = TopicCounter(f"{ns}/atmd/force_command")
     ok = False
     try:

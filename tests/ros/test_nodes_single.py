@@ -181,8 +181,8 @@ def test_phase_controller_pairs_by_stamp_and_retunes_through_parameter_service(g
     # The refused sets changed nothing; a force limit is then applied (saturation).
     res = _set(g, ns, "phase_controller_node", force_limit_n=1.0)
     assert res[0].successful
-    pj.publish(joint(11, 0.0, 1.0))
-    pa.publish(imu(11, 0.0))
+    pj.publish(joint(11, 0.0, 0.0))  # at rest: the whole motor force is u (no spring, no damper term)
+    pa.publish(imu(11, 1.0))
     assert spin_until(g, lambda: len(got) >= 12, DEADLINE_S)
     assert got[11].effort[0] == pytest.approx(1.0)
     diags = []
