@@ -350,11 +350,14 @@ def test_simulate_options_work_or_name_the_option(files, tmp_path_factory, data)
     valid = data.draw(st.booleans(), label="valid")
     argv = ["simulate", *data.draw(run_options(files, outs, valid)), "--no-plots", "--json"]
     rc, out, err = _run(argv)
-    assert rc in (0, 2), (argv, rc, err)
-    assert rc == 0 or not valid, (argv, err)
+    # 4: the run ran and crossed a limit (interlock, end stop): a failed run, said in a line.
+    assert rc in (0, 2, 4), (argv, rc, err)
+    assert rc != 2 or not valid, (argv, err)
     if rc == 2:
         _one_error_line("simulate", err, argv)
         return
+    if rc == 4:  # the figures are printed all the same
+        assert "run failed: " in err and "Traceback" not in err, (argv, err)
     _check_results(_strict_json(out))
     _count("simulate (ran)")
 

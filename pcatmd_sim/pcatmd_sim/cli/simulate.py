@@ -178,6 +178,18 @@ def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     return [(c.key, c.pga_gal) for c in PAPER_CASES]
 
 
+def finite_or_null(value: object) -> object:
+    """``value`` with every non-finite float (an unset bound: ``inf``) as None, so the JSON output
+    stays JSON (``Infinity`` is not)."""
+    if isinstance(value, dict):
+        return {k: finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_null(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
     noise seed, noise std, force limit, interlock on)`` (a job of
@@ -267,8 +279,8 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0},
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
-            "interlock": res["pca_atmd"].interlock if "pca_atmd" in res else None,
-            "end_stop": res["pca_atmd"].end_stop if "pca_atmd" in res else None,
+            "interlock": finite_or_null(res["pca_atmd"].interlock) if "pca_atmd" in res else None,
+            "end_stop": finite_or_null(res["pca_atmd"].end_stop) if "pca_atmd" in res else None,
             "failures": record_failures(gm, res, specimen),
         }, assessment, paper))
         all_plots += plots
