@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 
-from pcatmd_sim.cli.options import check_output_dir, shown_path
+from pcatmd_sim.cli.options import add_allow_limit_violations, check_output_dir, shown_path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,9 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--pair-by-record", action="store_true",
                    help="pair runs by record and PGA across experiments (default: only runs of one "
                         "experiment, by the experiment id in their run metadata)")
-    p.add_argument("--allow-limit-violations", action="store_true",
-                   help="exit 0 even when a run failed (an interlock fired, a limit was exceeded, the loop "
-                        "went unstable); the failure lines are still printed. Default: exit 4")
+    add_allow_limit_violations(p)
     p.set_defaults(func=run)
 
 

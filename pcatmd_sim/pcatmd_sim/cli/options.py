@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import re
 
 from pcatmd_control.errors import PcatmdError
@@ -78,3 +79,10 @@ def check_namespace(ns: str, option: str = "--namespace") -> str:
         raise PcatmdError(f"{option}: {len(full)} characters; keep a namespace under 200 "
                           "(ROS 2 topic names are limited to 255 in all)")
     return full
+
+
+def add_allow_limit_violations(parser: argparse.ArgumentParser) -> None:
+    """``--allow-limit-violations``, one meaning for every command that judges a run."""
+    parser.add_argument("--allow-limit-violations", action="store_true",
+                        help="exit 0 even when a run failed (an interlock fired, a limit was exceeded, "
+                             "the loop went unstable); the failure lines are still printed. Default: exit 4")

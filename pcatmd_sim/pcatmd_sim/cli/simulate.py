@@ -25,7 +25,7 @@ from pcatmd_control.errors import PcatmdError
 from pcatmd_control.multi_specimen import MultiSpecimen
 from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
-from pcatmd_sim.cli.options import check_noise_seed, check_output_dir
+from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, mass_ratio_warning, reference_floor
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
@@ -97,9 +97,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-interlock", action="store_true",
                    help="no stroke interlock, divergence detector or deadline guard (studies; the "
                         "force clamp stays, see --force-limit)")
-    p.add_argument("--allow-limit-violations", action="store_true",
-                   help="exit 0 even when a limit was exceeded, an interlock fired or the loop went "
-                        "unstable (the failure lines are still printed); default: exit 4")
+    add_allow_limit_violations(p)
 
 
 # --- command ------------------------------------------------------------------------------
