@@ -65,6 +65,10 @@ NAN_LEAD_NS = round(10 * DT * 1e9)
 #: ``attempts`` says how many it took (each waits NAN_WAIT_S for the filter's WARN).
 NAN_ATTEMPTS = 4
 NAN_WAIT_S = 1.5
+#: The duplicate is tried on up to DUP_ATTEMPTS samples (each waits DUP_WAIT_S for the filter's
+#: retransmissions counter on its 1 Hz /diagnostics); the row reports the last one tried.
+DUP_ATTEMPTS = 4
+DUP_WAIT_S = 2.5
 #: How long the loop run waits for a restarted controller to take control (s): about 1 s on a
 #: 2-core machine at load 4 (`ros2 run`, Python start-up, imports), more under heavier load.
 RESTART_WAIT_S = 10.0
@@ -460,9 +464,15 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
              "attempts": len(tries), "stamps_tried_ns": [x["ns"] for x in tries]})
         obs.spin_for(0.5, stop)
 
-        # A duplicate of sample k and an old sample (k - 5) re-published right after k.
+        # A duplicate of sample k and an old sample (k - 5) re-published right after k. The filter
+        # answers the duplicate from its cache (retransmissions + 1) when it took sample k; on a
+        # loaded machine sample k itself may reach it late and be dropped (stale_samples_dropped),
+        # and its duplicate with it: nothing about duplicates is then shown, so another sample is
+        # tried (``attempts``).
         dup: dict[str, Any] = {}
-        retrans0 = int(obs.diag_value("filter_node", "retransmissions") or 0)
+
+        def retrans() -> int:
+            return int(obs.diag_value("filter_node", "retransmissions") or 0)
 
         def dup_hook(ns: int, raw: bytes) -> bool:
             # On a real sample k (the newest) with five real ones before it: k again, then k-5.
@@ -474,23 +484,29 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
             dup.update(t=time.monotonic(), ns=ns, old_ns=old_ns)
             return True
 
-        obs.hooks.append(dup_hook)
-        if not obs.spin_until(lambda: "t" in dup, 5, stop):
-            raise RuntimeError(f"loop run: no floor sample to duplicate (logs in {run.run_dir})")
-        marks["duplicate_out_of_order"] = dup["ns"]
-
-        def retrans() -> int:
-            return int(obs.diag_value("filter_node", "retransmissions") or 0)
-
-        seen = obs.spin_until(lambda: retrans() > retrans0, 2.5, stop)
-        t_seen = next((w for w, n, _l, _m, v in obs.diags if w >= dup["t"] and n.endswith("/filter_node")
-                       and int(v.get("retransmissions", 0) or 0) > retrans0), None) if seen else None
+        t_seen = None
+        dup_tries: list[int] = []
+        for _ in range(DUP_ATTEMPTS):
+            retrans0 = retrans()
+            dup.clear()
+            obs.hooks.append(dup_hook)
+            if not obs.spin_until(lambda: "t" in dup, 5, stop):
+                raise RuntimeError(f"loop run: no floor sample to duplicate (logs in {run.run_dir})")
+            marks.setdefault("duplicate_out_of_order", dup["ns"])  # the window starts at the first try
+            dup_tries.append(dup["ns"])
+            if obs.spin_until(lambda r0=retrans0: retrans() > r0, DUP_WAIT_S, stop):
+                t_seen = next((w for w, n, _l, _m, v in obs.diags
+                               if w >= dup["t"] and n.endswith("/filter_node")
+                               and int(v.get("retransmissions", 0) or 0) > retrans0), None)
+                break
+            obs.spin_for(0.2, stop)
         rows["duplicate_out_of_order"] = FaultRow(
             "duplicate_out_of_order", "duplicated and out-of-order samples (sample k again, then k-5)",
             None if t_seen is None else t_seen - dup["t"],
             "filter_node retransmissions counter (1 Hz /diagnostics); the old sample: not reported"
             if t_seen else "nothing reported", "", None, "",
-            {"stamp_ns": dup["ns"], "old_stamp_ns": dup["old_ns"]})
+            {"stamp_ns": dup["ns"], "old_stamp_ns": dup["old_ns"], "attempts": len(dup_tries),
+             "stamps_tried_ns": dup_tries})
 
         # A second node set on the same namespace: `pcatmd experiment --namespace <ns>`, started after
         # the sensor faults (starting a Python launcher loads this machine: the windows stay apart).
@@ -628,8 +644,11 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
     d_det["old_k"] = sample_index(stamps, d_det["old_stamp_ns"])
     per_stamp = _messages_per_stamp(bag, d_det["stamp_ns"], d_det["old_stamp_ns"])
     rows["duplicate_out_of_order"].details.update(per_stamp)
-    answered = ("answered the duplicate from its cache" if per_stamp["filtered_at_k"] == 2
-                else "dropped the duplicate (the next sample was already in)")
+    answered = {2: "answered the duplicate from its cache",
+                1: "dropped the duplicate (the next sample was already in)"}.get(
+        per_stamp["filtered_at_k"], "never took sample k (it came late) nor its duplicate")
+    if d_det["attempts"] > 1:
+        answered += f" (sample {d_det['attempts']} tried; the earlier ones reached it late)"
     rows["duplicate_out_of_order"].action = (
         f"filter {answered} ({per_stamp['filtered_at_k']} filtered messages for stamp k) and dropped "
         f"the old one ({per_stamp['filtered_at_k_minus_5']} for k-5); filter output = offline filter "
