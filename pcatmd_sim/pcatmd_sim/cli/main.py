@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "benchmark": "pcatmd_sim.cli.benchmark",
     "bag": "pcatmd_sim.cli.bag",
     "faults": "pcatmd_sim.cli.faults",
+    "baselines": "pcatmd_sim.cli.baselines",
 }
 
 HELP = {
@@ -42,6 +43,7 @@ HELP = {
     "benchmark": "measure lock-step throughput, real-time latency and bag I/O",
     "bag": "bag tools: repair a bag a killed recorder left without index and metadata.yaml",
     "faults": "inject faults into short real-time runs and print what the system did",
+    "baselines": "passive baselines tuned as well as the method (same device, optimal; slider mass only)",
 }
 
 

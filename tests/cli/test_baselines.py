@@ -1,0 +1,55 @@
+"""``pcatmd baselines``: the passive baselines tuned as well as the method, beside the configured one."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import run_pcatmd
+from helpers.paths import REPO
+
+
+@pytest.fixture(scope="module")
+def rows() -> list[dict]:
+    rc, out, err = run_pcatmd("baselines", "--record", "el_centro", "--json")
+    assert rc == 0, err
+    return {r["variant"]: r for r in json.loads(out)}
+
+
+def test_the_h2_optimum_is_the_lowest_cost_of_the_same_device(rows: dict) -> None:
+    assert set(rows) == {"configured", "warburton", "h2_optimal", "md_only"}
+    assert rows["h2_optimal"]["h2_cost"] < min(rows["configured"]["h2_cost"], rows["warburton"]["h2_cost"])
+
+
+def test_the_slider_only_tmd_drops_the_rotating_inertia_and_keeps_the_slider(rows: dict) -> None:
+    same, md = rows["h2_optimal"]["devices"][0], rows["md_only"]["devices"][0]
+    assert md["inertial_mass_kg"] == 0.0 and same["inertial_mass_kg"] > 0.0
+    assert md["slider_mass_kg"] == same["slider_mass_kg"]
+
+
+def test_the_optimally_tuned_device_reduces_the_roof_more_than_the_configured_tuning(rows: dict) -> None:
+    # Table 2's ζ = 0.2 is over-damped for the absorbing mass: the H2 optimum is lightly damped.
+    rl2 = {k: r["records"]["el_centro"]["roof_rl2_pct"] for k, r in rows.items()}
+    assert rl2["h2_optimal"] > rl2["configured"]
+    zeta = {k: r["devices"][0]["damping_ratio"] for k, r in rows.items()}
+    assert zeta["h2_optimal"] < zeta["configured"]
+
+
+def test_the_table_names_every_baseline_and_the_records() -> None:
+    rc, out, _ = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey_2atmd.yaml"),
+                            "--record", "kobe")
+    assert rc == 0
+    assert "slider mass md only, H2-optimal" in out and "same device, configured tuning" in out
+    assert sum(line.startswith("| ") for line in out.splitlines()) == 5  # header + 4 baselines
+    assert "1 record(s): kobe" in out
+
+
+@pytest.mark.parametrize("argv, names", [
+    (("--record", "nope"), "unknown record 'nope'"),
+    (("--record", "all", "--pga-gal", "100"), "--pga-gal"),
+    (("--record", "kobe", "--pga-gal", "-1"), "--pga-gal"),
+    (("--config", "/nonexistent.yaml"), "nonexistent.yaml"),
+])
+def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> None:
+    rc, _out, err = run_pcatmd("baselines", *argv)
+    assert rc == 2 and names in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
