@@ -13,7 +13,7 @@ from helpers.paths import REPO
 def rows() -> list[dict]:
     rc, out, err = run_pcatmd("baselines", "--record", "el_centro", "--json")
     assert rc == 0, err
-    return {r["variant"]: r for r in json.loads(out)}
+    return {r["variant"]: r for r in json.loads(out)["rows"]}
 
 
 def test_the_h2_optimum_is_the_lowest_cost_of_the_same_device(rows: dict) -> None:
@@ -53,3 +53,25 @@ def test_the_table_names_every_baseline_and_the_records() -> None:
 def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> None:
     rc, _out, err = run_pcatmd("baselines", *argv)
     assert rc == 2 and names in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_suite_run_covers_every_component_and_says_whether_differences_beat_the_scatter() -> None:
+    rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
+                              "--suite", "farfield", "--sa-g", "0.3", "--json")
+    assert rc == 0, err
+    got = json.loads(out)
+    assert all(len(r["records"]) == 44 for r in got["rows"])  # FEMA P695 far-field: 22 records × 2
+    pairs = {(p["better"], p["than"]): p for p in got["paired"]}
+    p = pairs[("h2_optimal", "configured")]
+    assert p["records"] == 44 and 0.0 <= p["wilcoxon_p"] <= 1.0
+    per = got["rows"][0]["records"]
+    assert p["records_better"] == sum(
+        got["rows"][2]["records"][n]["roof_rl2_pct"] > per[n]["roof_rl2_pct"] for n in per)
+
+
+@pytest.mark.parametrize("argv", [("--suite", "farfield"), ("--sa-g", "0.3"),
+                                  ("--suite", "farfield", "--sa-g", "0"),
+                                  ("--suite", "farfield", "--sa-g", "nan")])
+def test_a_suite_needs_a_stated_positive_design_level(argv: tuple[str, ...]) -> None:
+    rc, _out, err = run_pcatmd("baselines", *argv)
+    assert rc == 2 and ("--sa-g" in err) and len(err.strip().splitlines()) == 1

@@ -21,6 +21,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="a bundled record, or 'all': the seven records at the paper's scalings (default)")
     p.add_argument("--pga-gal", type=float, default=None,
                    help="scale the record to this PGA (gal; default: the paper's scaling); one record only")
+    p.add_argument("--suite", default=None, choices=("farfield", "nearfield_pulse", "nearfield_no_pulse"),
+                   help="instead of --record: every component of a FEMA P695 set, each scaled to --sa-g")
+    p.add_argument("--sa-g", type=float, default=None,
+                   help="with --suite: the design level, 5%%-damped Sa at the building's first period (g)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
     p.set_defaults(func=run)
 
@@ -33,7 +37,12 @@ def run(args: argparse.Namespace) -> int:
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
     from pcatmd_sim.plant.multi_offline import simulate_multi
-    from pcatmd_sim.plant.passive_baselines import format_table, passive_baselines
+    from pcatmd_sim.plant.passive_baselines import (
+        format_pairs,
+        format_table,
+        paired_differences,
+        passive_baselines,
+    )
     from pcatmd_sim.plant.run_inputs import load_input
 
     if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and 0 < args.pga_gal <= MAX_PGA_GAL):
@@ -42,19 +51,36 @@ def run(args: argparse.Namespace) -> int:
     if args.record == "all" and args.pga_gal is not None:
         raise PcatmdError("--pga-gal: scales one record; with --record all each record has the "
                           "paper's scaling")
+    if (args.suite is None) != (args.sa_g is None):
+        raise PcatmdError("--suite and --sa-g go together: a suite is run at a stated design level "
+                          "(e.g. --suite farfield --sa-g 0.3)")
+    if args.sa_g is not None and not (math.isfinite(args.sa_g) and 0 < args.sa_g <= 10):
+        raise PcatmdError(f"--sa-g: must be a number of g in (0, 10], got {args.sa_g}")
     specimen = as_multi(load_specimen(Path(args.config or default_config_path())))
-    names = [c.key for c in PAPER_CASES] if args.record == "all" else [args.record]
-    records = [(n, load_input(specimen, n, args.pga_gal)) for n in names]
+    if args.suite is not None:
+        from pcatmd_sim.ground_motions.suite import design_level_suite
+
+        t1 = 1.0 / float(specimen.system.with_atmds_locked().natural_frequencies_hz()[0])
+        print(f"pcatmd baselines: {args.suite} suite, each component scaled to Sa({t1:.3f} s) = "
+              f"{args.sa_g:g} g ...", file=sys.stderr, flush=True)
+        records = [(gm.name, gm) for gm in design_level_suite(t1, args.sa_g, specimen.dt, args.suite)]
+        names = [n for n, _ in records]
+    else:
+        names = [c.key for c in PAPER_CASES] if args.record == "all" else [args.record]
+        records = [(n, load_input(specimen, n, args.pga_gal)) for n in names]
 
     def progress(line: str) -> None:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
     progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
     rows = passive_baselines(specimen, records, simulate_multi, progress)
+    pairs = paired_differences(rows)
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
     else:
+        shown = ", ".join(names) if len(names) <= 10 else f"{', '.join(names[:3])}, ... ({args.suite})"
         print(format_table(rows))
-        print(f"\n{len(records)} record(s): {', '.join(names)}. RL = 1 - controlled/uncontrolled (sliders "
+        print(f"\n{len(records)} record(s): {shown}. RL = 1 - controlled/uncontrolled (sliders "
               "locked) of the absolute acceleration; device force = spring + dashpot (kd·s + cd·ṡ).")
+        print(format_pairs(pairs))
     return 0

@@ -111,6 +111,23 @@ def set_path(set_name: str) -> Path:
     return fema_dir() / f"{set_name}.hdf5"
 
 
+def record_ids(set_name: str, path: Path | None = None) -> list[int]:
+    """The record IDs of a FEMA P695 set, as its ``records/table`` lists them (each has the two
+    horizontal components ``a`` and ``b``)."""
+    path = Path(path) if path is not None else set_path(set_name)
+    h5py = _h5py()
+    try:
+        check_regular_file(path, "HDF5 record file")
+    except PcatmdError as err:
+        raise RecordError(str(err)) from None
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as err:
+        raise RecordError(f"{path.name}: cannot read HDF5 file ({err})") from None
+    with h5:
+        return sorted(int(r["index"]) for r in _table_rows(h5, "records", path))
+
+
 def read_fema(set_name: str, record_id: int, component: str, path: Path | None = None) -> Hdf5Record:
     """Read and validate one component.
 

@@ -120,6 +120,44 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
     return rows
 
 
+#: The pairs :func:`paired_differences` compares: (better candidate, reference).
+PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"))
+
+
+def paired_differences(rows: Sequence[dict[str, Any]], key: str = "roof_rl2_pct") -> list[dict[str, Any]]:
+    """For each pair of :data:`PAIRS`, the per-record differences of ``key`` (points): their mean,
+    the records where the first is better, and the two-sided Wilcoxon signed-rank p-value (a paired
+    test over the records: is the difference larger than the record-to-record scatter?). No
+    p-value with fewer than 6 records (the test cannot reach 5 % below that)."""
+    from scipy.stats import wilcoxon
+
+    by = {r["variant"]: r for r in rows}
+    out = []
+    for a, b in PAIRS:
+        names = list(by[a]["records"])
+        d = np.array([by[a]["records"][n][key] - by[b]["records"][n][key] for n in names])
+        p = float(wilcoxon(d).pvalue) if d.size >= 6 and np.any(d != 0) else None
+        out.append({"better": a, "than": b, "key": key, "records": int(d.size),
+                    "mean_difference": float(np.mean(d)), "records_better": int(np.sum(d > 0)),
+                    "wilcoxon_p": p})
+    return out
+
+
+def format_pairs(pairs: Sequence[dict[str, Any]]) -> str:
+    """One line per pair: mean difference, how many records, the p-value and what it says."""
+    lines = []
+    for p in pairs:
+        pv = p["wilcoxon_p"]
+        verdict = ("too few records for a paired test" if pv is None else
+                   "larger than the record-to-record scatter" if pv < 0.05 else
+                   "NOT larger than the record-to-record scatter")
+        lines.append(f"{VARIANTS[p['better']]} - {VARIANTS[p['than']]}: {p['key']} "
+                     f"{p['mean_difference']:+.2f} points on average, better on {p['records_better']} of "
+                     f"{p['records']} records" + ("" if pv is None else f", Wilcoxon p = {pv:.2g}")
+                     + f": {verdict}")
+    return "\n".join(lines)
+
+
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as a markdown table: mean (median, std) over the records."""
     head = ("| passive baseline | f/f1, ζ per device | H2 cost (rel.) | roof RL1 % | roof RL2 % mean "

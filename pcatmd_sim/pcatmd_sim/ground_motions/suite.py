@@ -1,0 +1,55 @@
+"""A standard record suite at a stated design level: every horizontal component of a FEMA P695 set
+(FEMA P695, *Quantification of Building Seismic Performance Factors*, 2009, App. A: far-field 22
+records × 2 components), each scaled so that its 5 %-damped pseudo-spectral acceleration at the
+building's first period equals the stated level.
+
+Scaling every record to one Sa(T1) removes the record-to-record scatter of intensity at the period
+that matters most and leaves that of spectral shape, which is what a comparison of controllers
+over a suite should see (FEMA P695 scales the set's median instead; for ratios such as RL1/RL2 of a
+linear structure the two give the same numbers, for strokes and forces this one is the stated level
+on every record).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .hdf5_records import SETS, record_ids
+from .library import load_record
+from .records import G, GroundMotion, RecordError
+from .spectrum import response_spectrum
+
+
+def suite_names(set_name: str = "farfield") -> list[str]:
+    """``fema:<set>:<id>:<a|b>`` of every component of a FEMA P695 set."""
+    if set_name not in SETS:
+        raise RecordError(f"--suite: one of {', '.join(SETS)}, got {set_name!r}")
+    return [f"fema:{set_name}:{i}:{c}" for i in record_ids(set_name) for c in ("a", "b")]
+
+
+def spectral_acceleration(record: GroundMotion, period_s: float, damping: float = 0.05) -> float:
+    """Pseudo-spectral acceleration ``ω²·Sd`` (m/s²) of ``record`` at ``period_s`` (s)."""
+    return float(response_spectrum(record, periods=np.array([period_s]), damping=damping).psa[0])
+
+
+def scale_to_sa(record: GroundMotion, period_s: float, sa_g: float, damping: float = 0.05) -> GroundMotion:
+    """``record`` scaled so that its pseudo-spectral acceleration at ``period_s`` (s) is ``sa_g``
+    (g); the factor and target are in its provenance."""
+    if not (np.isfinite(sa_g) and sa_g > 0):
+        raise RecordError(f"--sa-g: must be a positive number of g, got {sa_g}")
+    sa = spectral_acceleration(record, period_s, damping)
+    if not sa > 0:
+        raise RecordError(f"{record.name}: zero spectral acceleration at {period_s:g} s, cannot scale")
+    factor = sa_g * G / sa
+    prov = dict(record.provenance)
+    prov["scaling"] = {"target_sa_g": float(sa_g), "period_s": float(period_s), "damping": damping,
+                       "factor": float(factor), "sa_before_m_s2": sa}
+    return dataclasses.replace(record, accel=record.accel * factor, provenance=prov)
+
+
+def design_level_suite(period_s: float, sa_g: float, dt: float, set_name: str = "farfield"
+                       ) -> list[GroundMotion]:
+    """Every component of the set at ``dt`` (s), each scaled to Sa(``period_s``) = ``sa_g`` (g)."""
+    return [scale_to_sa(load_record(n, dt=dt), period_s, sa_g) for n in suite_names(set_name)]
