@@ -57,11 +57,8 @@ def test_realtime_run_beside_busy_loops_stays_within_limits_or_trips_and_fails(t
 
 @pytest.fixture(scope="module")
 def rows(tmp_path_factory) -> dict[str, dict]:
-    # The five rows are one `pcatmd faults` run of 15-25 min on a loaded 2-core machine, not yet
-    # seen to finish inside pytest: run on request until it fits CI (docs/lifecycle.md has the
-    # rows measured by hand).
-    if os.environ.get("PCATMD_INTERLOCK_ROWS") != "1":
-        pytest.skip("the interlock fault rows run with PCATMD_INTERLOCK_ROWS=1 (one long faults run)")
+    # The five rows are one `pcatmd faults` run: five 3 s runs of the node set, two of them in
+    # real time (about 45 s on a quiet 2-core machine).
     out = tmp_path_factory.mktemp("interlock_faults") / "runs"
     p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
                         "--out", str(out)], cwd=REPO, env=_env(), capture_output=True, text=True, timeout=900)
@@ -71,11 +68,13 @@ def rows(tmp_path_factory) -> dict[str, dict]:
     return got
 
 
+@pytest.mark.full
 def test_every_interlock_row_keeps_the_bag_within_the_limits(rows):
     for key, r in rows.items():
         assert r["bag"] == "within limits" and r["details"]["finite"], key
 
 
+@pytest.mark.full
 def test_cpu_overload_stays_within_limits_or_trips(rows):
     d = rows["cpu_overload"]["details"]
     assert d["within_limits"]
@@ -83,6 +82,7 @@ def test_cpu_overload_stays_within_limits_or_trips(rows):
         assert d["trip_k"] is not None and d["trip_k"] - d["first_at_level_k"] <= 20
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("key", ["command_delay_1", "command_delay_2"])
 def test_command_delay_either_stays_stable_or_the_interlock_catches_it(rows, key):
     # Whether the default gains tolerate the delay is the design's business (its delay margin);
@@ -95,6 +95,7 @@ def test_command_delay_either_stays_stable_or_the_interlock_catches_it(rows, key
         assert d["trips"] and d["trips"][0]["kind"] in ("divergence", "stroke"), d
 
 
+@pytest.mark.full
 def test_stroke_at_the_interlock_trips_within_20_samples_and_the_end_stop_holds(rows):
     d = rows["stroke_interlock"]["details"]
     assert d["trips"] and d["trips"][0]["kind"] == "stroke"
@@ -102,11 +103,13 @@ def test_stroke_at_the_interlock_trips_within_20_samples_and_the_end_stop_holds(
     assert d["peak_stroke_m"] <= LIMITS.stroke_m * (1 + 1e-9)
 
 
+@pytest.mark.full
 def test_a_nan_inf_command_flood_is_never_applied(rows):
     d = rows["command_flood_nan"]["details"]
     assert d["nonfinite_commands"] > 0 and d["finite"] and d["within_limits"]
 
 
+@pytest.mark.full
 def test_the_lockstep_trip_equals_the_offline_simulator(rows):
     # The same interlock objects in the node and offline: the lock-step run that tripped is the
     # offline run with the interlock and end stops, sample for sample.
