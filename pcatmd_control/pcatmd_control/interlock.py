@@ -227,10 +227,22 @@ class Interlock:
                 "force_limit_n": self.settings.force_limit_n, "stroke_trip_m": self.settings.stroke_trip_m}
 
 
+#: Two answered samples at most this many periods apart show the loop running at the sample rate
+#: (the deadline guard arms).
+ARM_GAP_PERIODS = 1.5
+
+
 @dataclass
 class DeadlineGuard:
     """Misses over a sliding window of samples: :meth:`record` says when more than ``max_fraction``
-    of the last ``window`` samples had no command in time (real time)."""
+    of the last ``window`` samples had no command in time (real time); :meth:`answer` counts them
+    from the stamps (ns) of the samples the controller answers.
+
+    Armed once the loop runs at the sample rate: from the first answered sample at most
+    ``ARM_GAP_PERIODS`` periods after the one before it, or at the latest after ``window``
+    answered samples. Before that the samples are the plant's handshake re-sends of sample 0 (a
+    fresh stamp every ``handshake_period_s``, 0.1 s, until the loop answers): the gaps between
+    them are not skipped samples, the plant has not started its schedule."""
 
     window: int = DEFAULT_GUARD_WINDOW
     max_fraction: float = DEFAULT_GUARD_FRACTION
@@ -238,6 +250,8 @@ class DeadlineGuard:
     _misses: int = field(init=False, default=0)
     samples: int = field(init=False, default=0)
     misses: int = field(init=False, default=0)
+    armed: bool = field(init=False, default=False)
+    _unarmed_answers: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         if int(self.window) < 1:
@@ -256,6 +270,24 @@ class DeadlineGuard:
         if len(self._hist) > self.window:
             self._misses -= self._hist.popleft()
         return self._misses > self.max_fraction * self.window
+
+    def answer(self, stamp_ns: int, last_ns: int, now_ns: int, period_ns: int) -> bool:
+        """The command for the sample stamped ``stamp_ns`` goes out at ``now_ns``; ``last_ns`` is
+        the stamp of the sample answered before it (-1: none). Every sample between the two that
+        got no command, and this one if its command goes out more than one period after its stamp,
+        count as misses (once armed); True when the guard trips. Times in ns, the node's clock."""
+        gap = stamp_ns - last_ns if last_ns >= 0 else None
+        if not self.armed:
+            self._unarmed_answers += 1
+            if (gap is None or gap > ARM_GAP_PERIODS * period_ns) and self._unarmed_answers < self.window:
+                return False
+            self.armed = True
+        skipped = 0 if gap is None else max(0, round(gap / period_ns) - 1)
+        late = now_ns - stamp_ns > period_ns
+        tripped = False
+        for missed in [True] * min(skipped, self.window) + [late]:
+            tripped = self.record(missed) or tripped
+        return tripped
 
     @property
     def window_misses(self) -> int:

@@ -80,6 +80,19 @@ def test_cpu_overload_stays_within_limits_or_trips(rows):
     assert d["within_limits"]
     if d["first_at_level_k"] is not None:
         assert d["trip_k"] is not None and d["trip_k"] - d["first_at_level_k"] <= 20
+    if d["trips"]:
+        # "time to detect" is the trip's time in the run (its stamp), the time the failure line
+        # names -- in real time not trip_k · dt (sample 0 is re-sent until the loop answers).
+        assert rows["cpu_overload"]["detected_s"] == d["trip_t_s"]
+        assert any(f"interlock tripped at t={d['trip_t_s']:.3f} s" in f for f in d["failures"]), d
+
+
+def test_a_bar_in_an_interlock_reason_does_not_split_the_markdown_cell():
+    from pcatmd_sim.experiment.faults import FaultRow, format_table
+
+    row = FaultRow("stroke_interlock", "stroke", 2.46, "interlock", "|stroke| 19.86 cm", 0, "within limits")
+    line = format_table([row]).splitlines()[2]
+    assert line == "| stroke | 2.46 s | interlock | \\|stroke\\| 19.86 cm | 0 | within limits |"
 
 
 @pytest.mark.full

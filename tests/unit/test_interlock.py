@@ -64,6 +64,48 @@ def test_deadline_guard_trips_past_the_fraction_of_its_window():
     assert not any(g2.record(k % 5 == 0) for k in range(1000))
 
 
+PERIOD_NS = 5_000_000
+
+
+def _answer_all(g: DeadlineGuard, stamps: list[int], late_ns: int = 0) -> bool:
+    tripped, last = False, -1
+    for ns in stamps:
+        tripped = g.answer(ns, last, ns + late_ns, PERIOD_NS) or tripped
+        last = ns
+    return tripped
+
+
+def test_deadline_guard_counts_no_miss_for_the_handshake_resends_of_sample_0():
+    # The plant re-sends sample 0 with a fresh stamp every 0.1 s until the loop answers; then
+    # ticks every period. The 19 periods between two re-sends are not skipped samples.
+    g = DeadlineGuard(window=100, max_fraction=0.2)
+    resends = [i * 100_000_000 for i in range(5)]
+    run = [resends[-1] + k * PERIOD_NS for k in range(1, 300)]
+    assert not _answer_all(g, resends + run)
+    assert g.armed and g.misses == 0
+
+
+def test_deadline_guard_once_armed_counts_skipped_and_late_samples():
+    g = DeadlineGuard(window=100, max_fraction=0.2)
+    assert not _answer_all(g, [k * PERIOD_NS for k in range(10)])
+    # 21 samples skipped between two answered ones: more than 20 % of the window.
+    assert g.answer(31 * PERIOD_NS, 9 * PERIOD_NS, 31 * PERIOD_NS, PERIOD_NS)
+    late = DeadlineGuard(window=100, max_fraction=0.2)
+    assert not _answer_all(late, [k * PERIOD_NS for k in range(21)], late_ns=2 * PERIOD_NS)
+    assert late.misses == 20  # armed at the second sample: 20 late ones, at the limit
+    assert late.answer(21 * PERIOD_NS, 20 * PERIOD_NS, 23 * PERIOD_NS, PERIOD_NS)  # the 21st trips
+
+
+def test_deadline_guard_arms_after_a_window_when_the_loop_never_runs_at_the_sample_rate():
+    # Every third sample answered (two skipped each time): never two answers one period apart,
+    # the guard arms at the window's 100th answer and trips within the next 11 answers.
+    g = DeadlineGuard(window=100, max_fraction=0.2)
+    stamps = [3 * k * PERIOD_NS for k in range(120)]
+    tripped_at = next(i for i in range(len(stamps))
+                      if g.answer(stamps[i], stamps[i - 1] if i else -1, stamps[i], PERIOD_NS))
+    assert 99 <= tripped_at <= 110
+
+
 def test_end_stop_keeps_the_plant_finite_and_counts_the_impact():
     sp = load_specimen(default_config_path())
     xg = np.zeros(400)

@@ -435,14 +435,12 @@ class PhaseControllerNode(PcatmdNode):
 
     def _guard(self, ns: int) -> None:
         """Real time: every sample since the last answered one that got no command, and this one
-        if its command goes out later than one period after its stamp, counts as a miss."""
+        if its command goes out later than one period after its stamp, counts as a miss, once the
+        loop runs at the sample rate (:meth:`DeadlineGuard.answer`: the plant's handshake re-sends
+        of sample 0 are not misses)."""
         if not self.p("interlock"):
             return
-        skipped = 0 if self._last_ns < 0 else max(0, round((ns - self._last_ns) / self._period_ns) - 1)
-        late = self.get_clock().now().nanoseconds - ns > self._period_ns
-        tripped = False
-        for missed in [True] * min(skipped, self.guard.window) + [late]:
-            tripped = self.guard.record(missed) or tripped
+        tripped = self.guard.answer(ns, self._last_ns, self.get_clock().now().nanoseconds, self._period_ns)
         self.health["deadline_guard_misses"] = self.guard.misses
         if tripped and not self.interlock.tripped:
             g = self.guard

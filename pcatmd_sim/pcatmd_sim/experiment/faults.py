@@ -1026,7 +1026,9 @@ def format_table(rows: list[FaultRow]) -> str:
         det = ("not detected" if r.detected_s is None
                else f"{r.detected_s * 1e3:.1f} ms" if r.detected_s < 0.1 else f"{r.detected_s:.2f} s")
         lost = "?" if r.samples_lost is None else str(r.samples_lost)
-        lines.append(f"| {r.fault} | {det} | {r.detected_by} | {r.action} | {lost} | {r.bag} |")
+        # A '|' inside a cell (|stroke| in an interlock's reason) would split it: escaped.
+        cells = [str(c).replace("|", "\\|") for c in (r.fault, det, r.detected_by, r.action, lost, r.bag)]
+        lines.append(f"| {' | '.join(cells)} |")
     return "\n".join(lines)
 
 

@@ -100,12 +100,15 @@ def bag_summary(bag: Path, limits: Any, trip_fraction: float = 0.9) -> dict[str,
     level = trip_fraction * float(limits.stroke_m)
     over = np.flatnonzero(stroke >= level)
     trips = [e for e in run.events if e.get("event") == "interlock_tripped"]
-    trip_k = None
+    trip_k = trip_t = None
     if trips:
         ns = (trips[0].get("details") or {}).get("stamp_ns")
         if isinstance(ns, int):
-            t = (ns - run.t0_ns) * 1e-9
-            trip_k = int(np.searchsorted(r.t, t - 1e-9))
+            # In real time a stamp is the plant's clock, not k·dt (sample 0 is re-sent until the
+            # loop answers it): the trip's time is its stamp, its sample the first one stamped
+            # at or after it.
+            trip_t = (ns - run.t0_ns) * 1e-9
+            trip_k = int(np.searchsorted(r.t, trip_t - 1e-9))
     done = next((e.get("details") or {} for e in run.events if e.get("event") == "run_finished"), {})
     return {
         "peak_stroke_m": float(stroke.max()),
@@ -115,7 +118,7 @@ def bag_summary(bag: Path, limits: Any, trip_fraction: float = 0.9) -> dict[str,
                               and (motor is None or motor.max() <= limits.motor_force_n * (1 + 1e-9))
                               and force.max() <= limits.motor_force_n * (1 + 1e-9)),
         "trips": [{"reason": e.get("reason"), "kind": (e.get("details") or {}).get("kind")} for e in trips],
-        "trip_k": trip_k, "first_at_level_k": int(over[0]) if over.size else None,
+        "trip_k": trip_k, "trip_t_s": trip_t, "first_at_level_k": int(over[0]) if over.size else None,
         "failures": run_data_failures({"pca_atmd": run}, limits),
         "deadline_misses": done.get("deadline_misses"), "passive_fallback_samples": done.get(
             "passive_fallback_samples"), "nonfinite_commands": done.get("nonfinite_commands"),
@@ -145,17 +148,17 @@ def _run(s: Any, name: str, clock: str, pga: float = 65.0, seconds: float = SECO
     return out
 
 
-def _row(key: str, fault: str, b: dict[str, Any], dt: float):
+def _row(key: str, fault: str, b: dict[str, Any]):
     from pcatmd_sim.experiment.faults import FaultRow
 
     tripped = bool(b["trips"])
     action = (f"interlock tripped ({b['trips'][0]['kind']}): {b['trips'][0]['reason']}; run fails (exit 4)"
               if tripped else ("run fails (exit 4): " + "; ".join(b["failures"]) if b["failures"]
                                else "stayed within limits (exit 0)"))
-    action += (f"; peak stroke {b['peak_stroke_m'] * 100:.2f} cm, peak |u| {b['peak_command_N']:.1f} N"
+    action += (f"; peak stroke {b['peak_stroke_m'] * 100:.2f} cm, peak u {b['peak_command_N']:.1f} N"
                + ("" if b["peak_motor_force_N"] is None else f", motor {b['peak_motor_force_N']:.1f} N"))
     lost = b.get("passive_fallback_samples")
-    return FaultRow(key=key, fault=fault, detected_s=None if b["trip_k"] is None else b["trip_k"] * dt,
+    return FaultRow(key=key, fault=fault, detected_s=b["trip_t_s"],
                     detected_by="interlock (phase_controller_node)" if tripped else "—",
                     action=action, samples_lost=lost,
                     bag="within limits" if b["within_limits"] else "BEYOND the limits", details=b)
@@ -164,22 +167,21 @@ def _row(key: str, fault: str, b: dict[str, Any], dt: float):
 def interlock_rows(s: Any, want: set[str], log: Callable[[str], None]) -> list:
     """The rows of :data:`ROWS` in ``want``, measured under ``s.out``."""
     rows = []
-    dt = 0.005
     if "cpu_overload" in want:
         n = 2 * (os.cpu_count() or 1)
         log(f"interlock: real-time run beside {n} busy loops")
         with busy_loops(n):
             b = _run(s, "cpu_overload", "realtime")
-        rows.append(_row("cpu_overload", f"CPU overload: {n} busy loops (2x cores), real time", b, dt))
+        rows.append(_row("cpu_overload", f"CPU overload: {n} busy loops (2x cores), real time", b))
     for d in (1, 2):
         if f"command_delay_{d}" in want:
             log(f"interlock: lock-step run with {d} sample(s) of injected command delay")
             b = _run(s, f"command_delay_{d}", "lockstep", plant_params={"inject_command_delay_samples": d})
-            rows.append(_row(f"command_delay_{d}", f"{d} extra sample(s) of command delay (injected)", b, dt))
+            rows.append(_row(f"command_delay_{d}", f"{d} extra sample(s) of command delay (injected)", b))
     if "stroke_interlock" in want:
         log("interlock: lock-step run at 200 gal (the stroke reaches the interlock)")
         b = _run(s, "stroke_interlock", "lockstep", pga=200.0)
-        rows.append(_row("stroke_interlock", "stroke at the interlock (El Centro at 200 gal)", b, dt))
+        rows.append(_row("stroke_interlock", "stroke at the interlock (El Centro at 200 gal)", b))
     if "command_flood_nan" in want:
         import uuid
 
@@ -192,7 +194,7 @@ def interlock_rows(s: Any, want: set[str], log: Callable[[str], None]) -> list:
         finally:
             flood.kill()
             flood.wait(timeout=10)
-        row = _row("command_flood_nan", "command flood of NaN/inf (a third-party writer, 1 kHz)", b, dt)
+        row = _row("command_flood_nan", "command flood of NaN/inf (a third-party writer, 1 kHz)", b)
         row.detected_by = "plant_node (non-finite commands never applied)"
         row.action = (f"{b['nonfinite_commands']} non-finite commands ignored, the ATMD passive for "
                       f"{b['passive_fallback_samples']} samples; " + row.action)
