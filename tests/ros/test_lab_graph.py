@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -20,9 +21,9 @@ from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait
 from test_node_conventions import _ns, _Probe
 
 REPO = Path(__file__).resolve().parents[2]
-#: A real-time filter for a best-effort driver, taking a sample up to 1 s late (a loaded machine
-#: delays deliveries).
-REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0, "sensor_qos": "best_effort"}
+#: A real-time filter taking a sample up to 1 s late (a loaded machine delays deliveries); its
+#: sensor_qos is the default (auto), which takes best-effort and reliable writers alike.
+REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0}
 
 
 def _values(st) -> dict[str, str]:
@@ -45,10 +46,13 @@ def _ros2(ros2: str, *args: str, log: Path) -> subprocess.Popen:
                             stdin=subprocess.DEVNULL, start_new_session=True)
 
 
-def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_path):
-    """An IMU driver on ``qos_profile_sensor_data`` (best effort, keep 5): with the default
-    (reliable) reader it is not matched and the filter says why in one line; with
-    ``sensor_qos:=best_effort`` it is matched and filtered."""
+def test_the_default_filter_takes_a_best_effort_imu_driver_and_a_reliable_writer_together(
+        paper_config, tmp_path):
+    """No ``sensor_qos`` set: an IMU driver on ``qos_profile_sensor_data`` (best effort, keep 5) is
+    matched -- the reader turns best effort and says so in one line -- and a reliable writer on the
+    same topic stays matched: samples of both are filtered. With ``sensor_qos:=reliable`` the
+    driver is not matched and the filter names the parameter that takes it."""
+    from pcatmd_control.nodes.common import stamp_ns
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu
 
@@ -57,25 +61,35 @@ def test_a_best_effort_imu_driver_feeds_the_realtime_filter(paper_config, tmp_pa
     driver = probe.node.create_publisher(Imu, f"{ns}/floor3/acceleration", qos_profile_sensor_data)
     la = Launcher(paper_config, ns, "modules", tmp_path)
     try:
-        plain = la.start(NodeSpec("pcatmd_control", "filter_node", {"clock": "realtime"}))
-        probe.spin_until(lambda: "sensor_qos:=best_effort" in la.log_tail("filter_node", 20), 60,
+        plain = la.start(NodeSpec("pcatmd_control", "filter_node",
+                                  {**REALTIME_TOLERANT, "sensor_qos": "reliable"}))
+        probe.spin_until(lambda: "sensor_qos:=auto or best_effort" in la.log_tail("filter_node", 20), 60,
                          "the reliable filter naming the parameter", plain)
         assert driver.get_subscription_count() == 0
         la.stop_all()
         proc = la.start(NodeSpec("pcatmd_control", "filter_node", REALTIME_TOLERANT))
-        probe.spin_until(lambda: driver.get_subscription_count() > 0 and probe.sub.get_publisher_count() > 0,
-                         60, "the best-effort driver matched with the filter", proc)
-        sent: set[int] = set()
+        probe.spin_until(lambda: driver.get_subscription_count() > 0
+                         and probe.pub.get_subscription_count() > 0 and probe.sub.get_publisher_count() > 0,
+                         60, "the best-effort driver and the reliable writer matched with the filter", proc)
+        sent: dict[str, set[int]] = {"driver": set(), "reliable": set()}
+        got = {"driver": 0, "reliable": 0}
         end = time.monotonic() + 60
-        while len(probe.out) < 20:
-            assert time.monotonic() < end and proc.poll() is None, f"{len(probe.out)} of 20 filtered in 60 s"
+        i = 0
+        while min(got.values()) < 10:
+            assert time.monotonic() < end and proc.poll() is None, f"filtered per writer in 60 s: {got}"
+            who, pub = (("driver", driver), ("reliable", probe.pub))[i % 2]
             stamp = probe.now_ns()
-            sent.add(stamp)
-            driver.publish(probe.imu(stamp, 0.1))
+            sent[who].add(stamp)
+            pub.publish(probe.imu(stamp, 0.1))
             probe.spin_for(0.005)
-        from pcatmd_control.nodes.common import stamp_ns
-
-        assert {stamp_ns(m.header.stamp) for m in probe.out} <= sent  # its own samples, answered
+            i += 1
+            stamps = {stamp_ns(m.header.stamp) for m in probe.out}
+            got = {w: len(stamps & s) for w, s in sent.items()}
+        assert {stamp_ns(m.header.stamp) for m in probe.out} <= sent["driver"] | sent["reliable"]
+        log = la.log_tail("filter_node", 30)
+        log = log[log.rindex("ready "):]  # the default filter's lines (the log file holds both runs)
+        assert log.count("its reader is best effort from now on") == 1, log
+        assert "not matched" not in log, log
     finally:
         la.stop_all()
         probe.close()
@@ -101,17 +115,19 @@ def test_ros2_topic_pub_imu_with_sensor_data_qos_feeds_the_filter(ros2_cli, pape
         probe.close()
 
 
-def test_ros2_topic_pub_force_commands_drive_a_realtime_plant(ros2_cli, paper_config, tmp_path):
-    """``ros2 topic pub -r 50 atmd/force_command`` (default QoS: no liveliness lease, stamps from its
-    own clock): matched, and each command is applied to the sample its stamp is within
-    ``command_stamp_tolerance_s`` of; between two commands the last one is held."""
+@pytest.mark.parametrize("qos_args", [(), ("--qos-profile", "sensor_data")], ids=["reliable", "best_effort"])
+def test_ros2_topic_pub_force_commands_drive_a_realtime_plant(ros2_cli, paper_config, tmp_path, qos_args):
+    """``ros2 topic pub -r 50 atmd/force_command`` (default QoS, or best effort: no liveliness lease,
+    stamps from its own clock), the plant's ``sensor_qos`` not set: matched, and each command is
+    applied to the sample its stamp is within ``command_stamp_tolerance_s`` of; between two
+    commands the last one is held."""
     ns = _ns()
     n = 600  # 3 s at 200 Hz
     np.save(tmp_path / "rec.npy", 0.5 * np.sin(np.arange(n) * 0.05))
     la = Launcher(paper_config, ns, "modules", tmp_path)
     pub = None
     try:
-        pub = _ros2(ros2_cli, "topic", "pub", "-r", "50", f"{ns}/atmd/force_command",
+        pub = _ros2(ros2_cli, "topic", "pub", "-r", "50", *qos_args, f"{ns}/atmd/force_command",
                     "sensor_msgs/msg/JointState", "{header: {stamp: now}, name: [atmd3], effort: [10.0]}",
                     log=tmp_path / "pub.log")
         # command_timeout_s 1 s: what is pinned is that these commands are taken at all (a loaded
@@ -131,6 +147,7 @@ def test_ros2_topic_pub_force_commands_drive_a_realtime_plant(ros2_cli, paper_co
     log = la.log_tail("plant_node", 60)
     assert "offering no liveliness lease" in log  # the open reader took the writer, and said so
     assert "incompatible QoS" not in log
+    assert ("its reader is best effort from now on" in log) == bool(qos_args), log
 
 
 def test_stamps_that_jump_back_reset_the_filter_and_say_warn_a_stray_old_one_is_dropped(

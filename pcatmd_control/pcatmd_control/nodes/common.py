@@ -77,20 +77,21 @@ def data_qos(depth: int = PUBLISHER_DEPTH) -> QoSProfile:
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
-#: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto`` = ``reliable`` (lock-step
-#: must be lossless; in real time a reliable reader resends what a loaded machine's sockets drop:
+#: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto`` starts reliable (lock-step
+#: must be lossless; in real time a reliable reader is resent what a loaded machine's sockets drop:
 #: real-time fault runs at load 30 fell back to the passive TMD more often with best-effort
-#: readers). ``best_effort`` matches best-effort writers too -- an IMU driver on
-#: ``qos_profile_sensor_data`` -- and reliable ones; a reliable reader matches reliable writers only
-#: (and says so, :meth:`PcatmdNode.create_loop_subscription`). ``best_available`` is Jazzy's
-#: BEST_AVAILABLE: decided once, when the reader is created, from the writers already on the graph
-#: (reliable if all of them are, or if there are none yet).
+#: readers) and turns best effort when a best-effort writer appears (:class:`LoopReader`), so it
+#: matches every writer. ``reliable`` stays reliable (matches reliable writers only, and says so);
+#: ``best_effort`` matches best-effort writers -- an IMU driver on ``qos_profile_sensor_data`` --
+#: and reliable ones from the start. ``best_available`` is Jazzy's BEST_AVAILABLE: decided once,
+#: when the reader is created, from the writers already on the graph (reliable if all of them are,
+#: or if there are none yet).
 SENSOR_QOS_CHOICES = ("auto", "reliable", "best_effort", "best_available")
 
 
 def reader_reliability(clock: str, sensor_qos: str = "auto") -> ReliabilityPolicy:
-    """The reliability of a loop reader for ``clock`` and parameter ``sensor_qos`` (``auto``: the
-    first reader's, reliable)."""
+    """The reliability a loop reader for ``clock`` and parameter ``sensor_qos`` is created with
+    (``auto``: reliable, until a best-effort writer appears: :class:`LoopReader`)."""
     if sensor_qos == "auto":
         return ReliabilityPolicy.RELIABLE
     try:
@@ -427,31 +428,26 @@ class PcatmdNode(Node):
     def reader_qos(self) -> QoSProfile:
         """A loop reader's QoS for this node's ``clock`` and ``sensor_qos`` (:func:`loop_qos`)."""
         clock = str(self.p("clock")) if self.has_parameter("clock") else "lockstep"
-        sensor_qos = str(self.p("sensor_qos")) if self.has_parameter("sensor_qos") else "auto"
-        return loop_qos(clock, sensor_qos)
+        return loop_qos(clock, self.sensor_qos())
 
-    def create_loop_subscription(self, msg_type: Any, topic: str, callback: Callable[[bytes], None]) -> Any:
-        """A loop reader (raw CDR bytes to ``callback``) with :meth:`reader_qos`. A writer it
-        cannot match (a best-effort IMU driver for a reliable reader) is one warning line naming
-        the parameter that takes it (``sensor_qos:=best_effort``), once per topic."""
-        from rclpy.event_handler import SubscriptionEventCallbacks
+    def sensor_qos(self) -> str:
+        """Parameter ``sensor_qos`` (``auto`` when the node has none)."""
+        return str(self.p("sensor_qos")) if self.has_parameter("sensor_qos") else "auto"
 
-        warned: list[bool] = []
+    def create_loop_subscription(self, msg_type: Any, topic: str, callback: Callable[[bytes], None],
+                                 qos: QoSProfile | None = None,
+                                 on_incompatible: Callable[[Any], None] | None = None) -> LoopReader:
+        """A loop reader (raw CDR bytes to ``callback``) with ``qos`` (default :meth:`reader_qos`).
 
-        def on_incompatible(info: Any) -> None:
-            self.health["incompatible_writers"] = self.health.get("incompatible_writers", 0) + 1
-            if warned:
-                return
-            warned.append(True)
-            kind = info.last_policy_kind.name
-            hint = (": a best-effort writer (qos_profile_sensor_data) needs -p sensor_qos:=best_effort"
-                    if kind.endswith("RELIABILITY") else "")
-            self.get_logger().warning(f"a publisher on {self.resolve_topic_name(topic)} is not matched: "
-                                      f"incompatible QoS ({kind}){hint}")
-
-        return self.create_subscription(msg_type, topic, callback, self.reader_qos(), raw=True,
-                                        event_callbacks=SubscriptionEventCallbacks(
-                                            incompatible_qos=on_incompatible))
+        With ``sensor_qos:=auto`` it starts reliable (lossless for pcatmd's own reliable writers)
+        and turns best effort the first time a best-effort writer (an IMU driver on
+        ``qos_profile_sensor_data``, ``ros2 topic pub --qos-profile sensor_data``) is on its topic:
+        a best-effort reader matches best-effort and reliable writers alike, so from then on every
+        writer is matched; one log line says so. Any other writer it cannot match is one warning
+        line (``incompatible_writers`` on /diagnostics), once per topic, or goes to
+        ``on_incompatible`` (the plant's command readers)."""
+        return LoopReader(self, msg_type, topic, callback, qos if qos is not None else self.reader_qos(),
+                          self.sensor_qos() == "auto", on_incompatible)
 
     def late_tolerance_ns(self, dt: float) -> int:
         """Parameter ``late_tolerance_s`` in ns; 0 (or no such parameter) = one sample time ``dt`` (s)."""
@@ -654,6 +650,85 @@ class PcatmdNode(Node):
         ts = getattr(self, "_time_source", None)
         if ts is not None:
             ts.detach_node()
+
+
+class LoopReader:
+    """A loop subscription (raw CDR bytes) that follows the writers' reliability (``sensor_qos``).
+
+    ``auto``: reliable while every writer on the topic is reliable -- lock-step must be lossless
+    and a reliable reader gets resent what a loaded machine's sockets drop -- and best effort from
+    the first best-effort writer on: the reliable reader's incompatible-QoS event (RELIABILITY)
+    makes it create a best-effort reader with the same callback and history, then destroy the
+    reliable one. A best-effort reader matches reliable writers too, so every writer is matched
+    from then on; a sample that reaches both readers in the swap is a repeat, which every node
+    answers from its cache. The swap is one-way (a best-effort writer may come back) and one log
+    line. Jazzy's BEST_AVAILABLE cannot do this: rmw_fastrtps decides it once, when the reader is
+    created, from the writers already discovered.
+    """
+
+    def __init__(self, node: PcatmdNode, msg_type: Any, topic: str, callback: Callable[[bytes], None],
+                 qos: QoSProfile, auto: bool,
+                 on_incompatible: Callable[[Any], None] | None = None) -> None:
+        self.node, self.msg_type, self.topic, self.callback = node, msg_type, topic, callback
+        self.qos = qos
+        self.follows_writers = auto and qos.reliability == ReliabilityPolicy.RELIABLE
+        self.on_incompatible = on_incompatible
+        self._warned = False
+        self._swap_timer: Any = None
+        self.sub = self._create(qos)
+
+    @property
+    def reliability(self) -> ReliabilityPolicy:
+        """The reliability the reader asks for now."""
+        return self.qos.reliability
+
+    def get_publisher_count(self) -> int:
+        """Writers matched with the reader now."""
+        return self.sub.get_publisher_count()
+
+    def _create(self, qos: QoSProfile) -> Any:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        return self.node.create_subscription(
+            self.msg_type, self.topic, self.callback, qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible))
+
+    def _on_incompatible(self, info: Any) -> None:
+        kind = info.last_policy_kind.name
+        if self.follows_writers and kind.endswith("RELIABILITY"):
+            # Swap outside the event's own callback (it belongs to the reader being destroyed).
+            if self._swap_timer is None:
+                self._swap_timer = self.node.create_steady_timer(0.001, self._to_best_effort)
+            return
+        if self.on_incompatible is not None:
+            self.on_incompatible(info)
+            return
+        health = self.node.health
+        health["incompatible_writers"] = health.get("incompatible_writers", 0) + 1
+        if self._warned:
+            return
+        self._warned = True
+        hint = (": a best-effort writer (qos_profile_sensor_data) needs -p sensor_qos:=auto or best_effort"
+                if kind.endswith("RELIABILITY") else "")
+        self.node.get_logger().warning(f"a publisher on {self.node.resolve_topic_name(self.topic)} is not "
+                                       f"matched: incompatible QoS ({kind}){hint}")
+
+    def _to_best_effort(self) -> None:
+        if self._swap_timer is not None:
+            self._swap_timer.cancel()
+            self.node.destroy_timer(self._swap_timer)
+        if not self.follows_writers:
+            return
+        self.follows_writers = False
+        qos = QoSProfile(depth=self.qos.depth, history=self.qos.history, durability=self.qos.durability,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, liveliness=self.qos.liveliness,
+                         liveliness_lease_duration=self.qos.liveliness_lease_duration)
+        old, self.sub, self.qos = self.sub, self._create(qos), qos
+        self.node.destroy_subscription(old)
+        self.node.health["best_effort_readers"] = self.node.health.get("best_effort_readers", 0) + 1
+        self.node.get_logger().info(
+            f"{self.node.resolve_topic_name(self.topic)}: a best-effort writer is on the topic: its reader "
+            "is best effort from now on and matches every writer (sensor_qos:=reliable keeps it reliable)")
 
 
 class RejectCounter:

@@ -14,8 +14,9 @@ counted (``time_jumps_back``), logged and said as WARN, and are filtered.
 In real time (``clock:=realtime``) a sample older than ``late_tolerance_s`` (0: one period) is
 dropped and counted (``stale_samples_dropped``); a node dropping most of its input says WARN (none
 used: ERROR); with no input for ``stale_timeout_s`` the node reports STALE on /diagnostics. The
-input's reliability is ``sensor_qos`` (``auto`` = reliable; ``best_effort`` matches an IMU driver
-publishing with ``qos_profile_sensor_data``; a writer the reader cannot match is one warning line).
+input's reliability is ``sensor_qos`` (``auto``: reliable until a best-effort writer such as an IMU
+driver on ``qos_profile_sensor_data`` appears, then best effort, which matches every writer; a writer
+the reader cannot match is one warning line).
 """
 
 from __future__ import annotations

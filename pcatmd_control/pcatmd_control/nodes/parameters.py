@@ -211,10 +211,11 @@ STALE_TIMEOUT = ParamSpec("stale_timeout_s", 0.25, "double",
                           low=0.01, high=60.0)
 
 SENSOR_QOS = ParamSpec("sensor_qos", "auto", "str",
-                       "reliability of the loop's readers. auto = reliable (matches reliable writers "
-                       "only); best_effort: matches best-effort writers too, e.g. an IMU driver on "
-                       "qos_profile_sensor_data; best_available (Jazzy: chosen once at start from the "
-                       "writers already there)",
+                       "reliability of the loop's readers. auto = reliable, turning best effort when a "
+                       "best-effort writer (an IMU driver on qos_profile_sensor_data) appears: matches "
+                       "every writer; reliable: reliable writers only; best_effort: every writer from "
+                       "the start; best_available (Jazzy: chosen once at start from the writers "
+                       "already there)",
                        choices=("auto", "reliable", "best_effort", "best_available"))
 LATE_TOLERANCE = ParamSpec("late_tolerance_s", 0.0, "double",
                            "real time: a sample stamped more than this (s) before the node clock is "

@@ -587,11 +587,9 @@ class PlantNode(PcatmdNode):
         """The open reader of ATMD ``i``'s command topic (asks no lease: any writer matches)."""
         if self.open_subs[i] is not None:
             return
-        self.open_subs[i] = self.create_subscription(
+        self.open_subs[i] = self.create_loop_subscription(
             JointState, self.cmd_topics[i], lambda raw, i=i: self._on_open_command(raw, i),
-            self.reader_qos(), raw=True,
-            event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=lambda info, i=i: self._on_incompatible(info, i)))
+            on_incompatible=lambda info, i=i: self._on_incompatible(info, i))
         if self.liveliness > 0:
             self.get_logger().info(
                 f"{self.cmd_topics[i]}: a command writer offering no liveliness lease <= "
@@ -609,7 +607,7 @@ class PlantNode(PcatmdNode):
             except Exception:  # a graph query that fails: look again at the next tick
                 continue
             if any(info.qos_profile.liveliness_lease_duration.nanoseconds > self.liveliness * 1e9
-                   for info in infos):
+                   or info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for info in infos):
                 self._add_open_reader(i)
         if all(sub is not None for sub in self.open_subs):
             self._open_timer.cancel()
@@ -634,11 +632,12 @@ class PlantNode(PcatmdNode):
         self._alive[i], self._not_alive[i] = int(info.alive_count), int(info.not_alive_count)
 
     def _on_incompatible(self, info, i: int, leased: bool = False) -> None:
-        if leased and info.last_policy_kind.name.endswith("LIVELINESS"):
-            self._add_open_reader(i)  # a writer offering no lease: the open reader takes it
+        if leased:
+            # A writer offering no lease (or best effort): the open reader takes it, or says why not.
+            self._add_open_reader(i)
             return
         self.health["incompatible_command_writers"] = self.health.get("incompatible_command_writers", 0) + 1
-        hint = ("a best-effort writer needs the plant's -p sensor_qos:=best_effort"
+        hint = ("a best-effort writer needs the plant's -p sensor_qos:=auto or best_effort"
                 if info.last_policy_kind.name.endswith("RELIABILITY") else "see docs/topics.md (QoS)")
         self.get_logger().warning(
             f"a publisher on {self.cmd_topics[i]} is not matched: incompatible QoS "
