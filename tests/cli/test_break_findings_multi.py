@@ -143,9 +143,10 @@ def test_gaps_in_a_bag_are_not_called_a_shorter_run(specimen, tmp_path):
     assert any(w.startswith("played 7.500 s of the record's 10.00 s") for w in ev2.assessment.warnings)
 
 
-def _multi_bag(path: Path, missing: dict[str, int], n: int = 200) -> Path:
+def _multi_bag(path: Path, missing: dict[str, int], n: int = 200, command: str = "force_command") -> Path:
     """A pca_atmd bag of a 2-ATMD run (floors 10 and 9, namespaces atmd_<name>) in the layout the
-    plant and recorder give it; ATMD ``name``'s first ``missing[name]`` commands are not in it."""
+    plant and recorder give it (each ATMD's ``command`` topic in its namespace); ATMD ``name``'s
+    first ``missing[name]`` commands are not in it."""
     from pcatmd_sim.bags.synth import joint_state_messages, string_message
     from pcatmd_sim.bags.writer import METADATA_KEY, BagWriter
 
@@ -166,7 +167,7 @@ def _multi_bag(path: Path, missing: dict[str, int], n: int = 200) -> Path:
     topics = {"/pcatmd/structure/response": joint_state_messages(stamps, names, vals, vals, vals)}
     for a in atmds:
         skip = missing.get(a["name"], 0)
-        topics[f"{a['namespace']}/atmd/force_command"] = joint_state_messages(
+        topics[f"{a['namespace']}/{command}"] = joint_state_messages(
             stamps[skip:], [f"atmd{a['floor']}"], None, None, vals[skip:, :1])
     bag.add_topic("/pcatmd/experiment/events", "std_msgs/msg/String")
     for name in topics:
@@ -181,14 +182,25 @@ def _multi_bag(path: Path, missing: dict[str, int], n: int = 200) -> Path:
 
 
 def test_a_missing_command_of_one_atmd_is_warned_once(tmp_path):
-    """`experiment --kill-controller floor10@5` printed "…/atmd_floor10/atmd/force_command: no
+    """`experiment --kill-controller floor10@5` printed "…/atmd_floor10/force_command: no
     command for 9745 of 10744 samples (taken as 0 N)" twice: the one-ATMD reading of the bag found
     the first ATMD's command topic by its suffix and warned too."""
     from pcatmd_sim.bags.analysis import load_run
 
     warnings = load_run(_multi_bag(tmp_path / "p", {"floor10": 30})).warnings
     lines = [w for w in warnings if "no command for" in w]
-    assert lines == ["/pcatmd/atmd_floor10/atmd/force_command: no command for 30 of 200 samples "
+    assert lines == ["/pcatmd/atmd_floor10/force_command: no command for 30 of 200 samples "
+                     "(taken as 0 N)"]
+
+
+def test_a_bag_with_the_one_atmd_names_inside_each_atmd_namespace_is_read(tmp_path):
+    """Bags that name an ATMD's command ``atmd_<name>/atmd/force_command`` (the one-ATMD name in
+    its namespace) are read as well: the missing commands are found on that topic."""
+    from pcatmd_sim.bags.analysis import load_run
+
+    run = load_run(_multi_bag(tmp_path / "p", {"floor9": 20}, command="atmd/force_command"))
+    lines = [w for w in run.warnings if "no command for" in w]
+    assert lines == ["/pcatmd/atmd_floor9/atmd/force_command: no command for 20 of 200 samples "
                      "(taken as 0 N)"]
 
 

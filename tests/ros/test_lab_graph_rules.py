@@ -92,7 +92,7 @@ def test_a_force_mode_run_neither_records_nor_waits_for_velocity_reference(tmp_p
     assert "atmd/velocity_reference" in servo
     multi = recorder_params(tmp_path / "b", "mcap", 10, [("atmd_a/", 10), ("atmd_b/", 9)], "force")["topics"]
     assert not [t for t in multi if t.endswith("velocity_reference")]
-    assert "atmd_a/atmd/force_command" in multi and "atmd_b/atmd/force_command" in multi
+    assert "atmd_a/force_command" in multi and "atmd_b/force_command" in multi
     assert not [w for w in wait_list("pca_atmd", "force", True, 3) if "velocity_reference" in w]
     assert "atmd/velocity_reference:2" in wait_list("pca_atmd", "servo_velocity", True, 3)
 

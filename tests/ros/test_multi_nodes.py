@@ -115,15 +115,14 @@ def test_each_atmd_has_its_topics_in_its_own_namespace_only(per_process):
     ns = next(n for n in names if n.endswith("/structure/response")).removesuffix("/structure/response")
     want = {f"{ns}/{t}" for t in ("ground/acceleration", "structure/response", "experiment/events",
                                   "experiment/run_metadata")}
-    for name, floor in (("floor10", 10), ("floor9", 9), ("floor8", 8)):
-        want |= {f"{ns}/atmd_{name}/{t}" for t in (f"floor{floor}/acceleration",
-                                                   f"floor{floor}/acceleration/filtered",
-                                                   "atmd/joint_states", "atmd/force_command",
-                                                   "atmd/applied_gains")}
-    # servo-velocity only would add atmd/velocity_reference; nothing else, nothing shared
-    assert names - {n for n in names if n.endswith("/atmd/velocity_reference")} == want, sorted(names ^ want)
     for name in ("floor10", "floor9", "floor8"):
-        assert len(bag.topics[f"{ns}/atmd_{name}/atmd/force_command"]) == N
+        # one level per concept: the run, the ATMD, the signal (no floor or "atmd" twice)
+        want |= {f"{ns}/atmd_{name}/{t}" for t in ("acceleration", "acceleration/filtered", "joint_states",
+                                                   "force_command", "applied_gains")}
+    # servo-velocity only would add velocity_reference; nothing else, nothing shared
+    assert names - {n for n in names if n.endswith("/velocity_reference")} == want, sorted(names ^ want)
+    for name in ("floor10", "floor9", "floor8"):
+        assert len(bag.topics[f"{ns}/atmd_{name}/force_command"]) == N
 
 
 def test_analyze_on_the_bags_gives_the_figures_of_simulate(per_process, offline, ms):

@@ -396,6 +396,15 @@ class PcatmdNode(Node):
         # list form's per-ATMD gains.
         return multi_specimen_from_parameters({k: v for k, v in flat.items() if k not in prm.GAINS})
 
+    def atmd_topic(self, key: str, floor: int) -> str:
+        """This node's relative name of its ATMD's topic ``key``
+        (:func:`pcatmd_control.topic_names.atmd_topic`): with a config that lists its ATMDs the
+        node set runs in the ATMD's own namespace, and the names are those inside it."""
+        from pcatmd_control.multi_specimen import is_list_form
+        from pcatmd_control.topic_names import atmd_topic
+
+        return atmd_topic(key, floor, own_namespace=is_list_form(self.flat_parameters()))
+
     # --- timers, readers ------------------------------------------------------------------
     def create_steady_timer(self, period_s: float, callback: Callable[[], None]) -> Any:
         """A timer on the steady clock: it ticks whether or not sim time moves."""

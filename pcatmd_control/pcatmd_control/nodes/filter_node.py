@@ -52,8 +52,8 @@ class FilterNode(PcatmdNode):
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._writer = ImuWriter()
-        topic_in = f"floor{floor}/acceleration"
-        self.pub = self.create_publisher(Imu, f"{topic_in}/filtered", writer_qos(self.p("clock")))
+        topic_in = self.atmd_topic("acceleration", floor)
+        self.pub = self.create_publisher(Imu, self.atmd_topic("filtered", floor), writer_qos(self.p("clock")))
         # raw=True: the CDR bytes are read and written directly (imu_cdr: rclpy's Imu <-> Python
         # conversion was the largest per-sample cost of this node).
         self.sub = self.create_loop_subscription(Imu, topic_in, self._on_raw)

@@ -62,7 +62,6 @@ from pcatmd_control.interlock import (
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import (
     APPLIED_GAINS_QOS,
-    APPLIED_GAINS_TOPIC,
     ERROR,
     EVENTS_QOS,
     EVENTS_TOPIC,
@@ -125,7 +124,8 @@ class PhaseControllerNode(PcatmdNode):
         super().__init__("phase_controller_node", **kwargs)
         self.spec = self.specimen()
         floor = self.spec.atmd.floor
-        topic_acc = f"floor{floor}/acceleration/filtered"
+        topic_acc = self.atmd_topic("filtered", floor)
+        topic_joint = self.atmd_topic("joint_states", floor)
         clock = self.p("clock")
         self.realtime = clock == "realtime"
         self._period_ns = round(self.spec.dt * 1e9)
@@ -135,11 +135,11 @@ class PhaseControllerNode(PcatmdNode):
         # background) while the model below is built.
         # Offers the liveliness the plant watches in lock-step (a stalled controller is waited for,
         # a dead one is not).
-        self.pub = self.create_command_publisher(JointState, "atmd/force_command", clock)
+        self.pub = self.create_command_publisher(JointState, self.atmd_topic("force_command", floor), clock)
         # raw=True: only the stamps and two floats are read, from the CDR bytes (imu_cdr,
         # joint_state_cdr: faster than rclpy's conversion to Python messages).
         self.create_loop_subscription(Imu, topic_acc, self._on_accel)
-        self.create_loop_subscription(JointState, "atmd/joint_states", self._on_joint)
+        self.create_loop_subscription(JointState, topic_joint, self._on_joint)
         self.model = self.spec.complete_model()
         Ga, ga = float(self.p("gains.Ga")), float(self.p("gains.ga"))
         limit = float(self.p("force_limit_n"))
@@ -157,10 +157,11 @@ class PhaseControllerNode(PcatmdNode):
         self.create_subscription(String, RUN_METADATA_TOPIC, self._on_metadata, METADATA_QOS)
         from std_srvs.srv import Trigger
 
-        self.create_service(Trigger, "atmd/rearm_interlock", self._on_rearm)
+        self.create_service(Trigger, self.atmd_topic("rearm_interlock", floor), self._on_rearm)
         self._pos: dict[int, float] = {}
         self._first_ns: int | None = None
-        self.pub_gains = self.create_publisher(String, APPLIED_GAINS_TOPIC, APPLIED_GAINS_QOS)
+        self.pub_gains = self.create_publisher(String, self.atmd_topic("applied_gains", floor),
+                                               APPLIED_GAINS_QOS)
         # The first command computed with a gain set announces it (with that sample's stamp).
         self._gains_reason: str | None = "start"
         self._log_gains_origin(Ga, ga)
@@ -179,7 +180,7 @@ class PhaseControllerNode(PcatmdNode):
         self._pair_stale = False
         self._saturated_at = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.watch_inputs([topic_acc, "atmd/joint_states"], self.stale_timeout)
+        self.watch_inputs([topic_acc, topic_joint], self.stale_timeout)
         self.create_steady_timer(max(0.01, self.stale_timeout / 5.0), self._check_pairs)
         self.exit_on_run_end()
 

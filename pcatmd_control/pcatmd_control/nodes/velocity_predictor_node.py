@@ -42,12 +42,15 @@ class VelocityPredictorNode(PcatmdNode):
         floor = spec.atmd.floor
         clock = self.p("clock")
         self.realtime = clock == "realtime"
-        topic_acc = f"floor{floor}/acceleration"
+        topic_acc = self.atmd_topic("acceleration", floor)
+        topic_joint = self.atmd_topic("joint_states", floor)
+        topic_force = self.atmd_topic("force_command", floor)
         # Offers the liveliness the plant watches in lock-step (servo mode: it takes its commands here).
-        self.pub = self.create_command_publisher(JointState, "atmd/velocity_reference", clock)
+        self.pub = self.create_command_publisher(JointState, self.atmd_topic("velocity_reference", floor),
+                                                 clock)
         self.create_loop_subscription(Imu, topic_acc, self._on_accel)
-        self.create_loop_subscription(JointState, "atmd/joint_states", self._on_joint)
-        self.create_loop_subscription(JointState, "atmd/force_command", self._on_force)
+        self.create_loop_subscription(JointState, topic_joint, self._on_joint)
+        self.create_loop_subscription(JointState, topic_force, self._on_force)
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0, "rejected_samples": 0, "retransmissions": 0,
                        "stale_samples_dropped": 0, "time_jumps_back": 0, "out_of_order_dropped": 0}
@@ -58,7 +61,7 @@ class VelocityPredictorNode(PcatmdNode):
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._out = JointStateWriter([f"atmd{floor}"], 0, 1, 0)
-        self.watch_inputs([topic_acc, "atmd/joint_states", "atmd/force_command"], self.p("stale_timeout_s"))
+        self.watch_inputs([topic_acc, topic_joint, topic_force], self.p("stale_timeout_s"))
         self.exit_on_run_end()
 
     def _on_accel(self, raw: bytes) -> None:

@@ -31,6 +31,7 @@ from types import SimpleNamespace
 import numpy as np
 from pcatmd_control.errors import PcatmdError
 
+from pcatmd_control.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
 from pcatmd_msgs_json import SchemaError, decode
 from pcatmd_sim.bags.reader import (
     Bag,
@@ -94,6 +95,14 @@ class RunData:
 def _find_topic(bag: Bag, suffix: str, msgtype: str) -> str | None:
     names = sorted(n for n, t in bag.topics.items() if n.endswith("/" + suffix) and t.msgtype == msgtype)
     return names[0] if names else None
+
+
+def _find_atmd_topic(bag: Bag, ns: str, key: str, floor: int, msgtype: str) -> str | None:
+    """ATMD topic ``key`` (:mod:`pcatmd_control.topic_names`) of the ATMD in namespace ``ns`` on
+    floor ``floor``; a bag that names it with the one-ATMD name inside that namespace
+    (``atmd_floor8/atmd/force_command``) is read too."""
+    return (_find_topic(bag, run_topic(key, floor, f"{ns}/"), msgtype)
+            or _find_topic(bag, f"{ns}/{atmd_topic(key, floor)}", msgtype))
 
 
 def _align(stamps: np.ndarray, src_stamps: np.ndarray, values: np.ndarray, fill: float = 0.0
@@ -304,7 +313,7 @@ def _applied_gains(bag: Bag, path: Path, t0: int, dt: float, warnings: list[str]
     with ``from_t_s`` (s from the first structure sample, stamp ``t0`` ns) and ``from_k``."""
     out = []
     for name in sorted(n for n, tp in bag.topics.items()
-                       if n.endswith("/atmd/applied_gains") and tp.msgtype == "std_msgs/msg/String"):
+                       if is_applied_gains_topic(n) and tp.msgtype == "std_msgs/msg/String"):
         sets = []
         for text in _decode(decode_strings, bag, name, path, warnings):
             try:
@@ -343,7 +352,7 @@ def gains_lines(applied: list[dict], metadata: dict) -> list[str]:
             lines.append(f"the controller's gains changed during the run ({topic}): {steps}: these figures "
                          "are of those gains in turn, not of one gain set")
             continue
-        ns = topic[: -len("/atmd/applied_gains")].rsplit("/", 1)[-1]
+        ns = atmd_namespace_of(topic)
         given = next((a.get("gains") for a in metadata.get("atmds") or [] if a.get("namespace") == ns),
                      None) if metadata.get("atmds") else metadata.get("gains")
         g = sets[0]
@@ -387,8 +396,9 @@ def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata
     """A run with several ATMDs (run metadata ``atmds``) as a
     :class:`~pcatmd_sim.plant.multi_offline.MultiResponse`: each ATMD's stroke and relative velocity
     from its ``atmd<j>`` joint of ``structure/response``, its command u_i from
-    ``<its namespace>/atmd/force_command``, its accelerometer from ``<its namespace>/floor<j>/...``,
-    and the force the plant applied from ``<its namespace>/atmd/joint_states`` (effort stamped
+    ``<its namespace>/force_command``, its accelerometer from ``<its namespace>/acceleration`` (and
+    ``.../acceleration/filtered``), and the force the plant applied from
+    ``<its namespace>/joint_states`` (:mod:`pcatmd_control.topic_names`; effort stamped
     k+1 = force over [t_k, t_k+1), as the one-ATMD path reads it; NaN where k+1 is not there)."""
     from pcatmd_sim.plant.multi_offline import MultiResponse
 
@@ -411,22 +421,21 @@ def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata
             rel_vel[:, i] = np.where(np.isfinite(v_i), v_i, 0.0)
         elif metadata["case"] != "uncontrolled":
             warnings.append(f"structure/response: no joint atmd{j} ({a['name']}): its stroke is taken as 0")
-        fc = _find_topic(bag, f"{ns}/atmd/force_command", "sensor_msgs/msg/JointState")
+        fc = _find_atmd_topic(bag, ns, "force_command", j, "sensor_msgs/msg/JointState")
         if fc and len(bag.topics[fc]):
             f = _decode(decode_joint_state, bag, fc, path, warnings)
             force[:, i], miss = _align(stamps, f["stamp_ns"], np.nan_to_num(f["effort"][:, 0]))
             if miss and metadata["case"] == "pca_atmd":
                 warnings.append(f"{fc}: no command for {miss} of {n} samples (taken as 0 N)")
-        aj = _find_topic(bag, f"{ns}/atmd/joint_states", "sensor_msgs/msg/JointState")
+        aj = _find_atmd_topic(bag, ns, "joint_states", j, "sensor_msgs/msg/JointState")
         if aj and len(bag.topics[aj]) and metadata["case"] != "uncontrolled":
             d = _decode(decode_joint_state, bag, aj, path, warnings)
             eff, _ = _align(stamps, d["stamp_ns"], d["effort"][:, 0], math.nan)
             applied[follows, i] = eff[follows + 1]
         elif metadata["case"] == "uncontrolled":
             applied[:, i] = 0.0  # the slider is locked: no force acts
-        for suffix, out in ((f"{ns}/floor{j}/acceleration", measured),
-                            (f"{ns}/floor{j}/acceleration/filtered", filtered)):
-            name = _find_topic(bag, suffix, "sensor_msgs/msg/Imu")
+        for key, out in (("acceleration", measured), ("filtered", filtered)):
+            name = _find_atmd_topic(bag, ns, key, j, "sensor_msgs/msg/Imu")
             if name and len(bag.topics[name]):
                 d = _decode(decode_imu, bag, name, path, warnings)
                 out[:, i], _ = _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0], math.nan)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pcatmd_control.topic_names import run_topic
 
 from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.experiment import processes
@@ -352,17 +353,17 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int,
     pred = int(ctrl and actuator == "servo_velocity")
     counts = {"ground/acceleration": rec, "structure/response": rec}
     for pre, j in channels or [("", floor)]:
-        counts.update({f"{pre}floor{j}/acceleration": rec + (1 + pred if ctrl else 0),
-                       f"{pre}atmd/joint_states": rec + (1 + pred if ctrl else 0)})
+        counts.update({run_topic("acceleration", j, pre): rec + (1 + pred if ctrl else 0),
+                       run_topic("joint_states", j, pre): rec + (1 + pred if ctrl else 0)})
         if rec:
             # The recorder also takes what the controller nodes publish: wait until its readers
             # are on the graph too (with the fast lock-step the first commands follow sample 0
             # within a millisecond, so a reader discovered late would miss them). The base counts
             # are the subscribers that are there anyway (the plant's command input, the controller).
             force = actuator == "force"
-            counts.update({f"{pre}atmd/force_command": rec + (1 if force else pred),
-                           f"{pre}atmd/velocity_reference": 0 if force else rec + 1,
-                           f"{pre}floor{j}/acceleration/filtered": rec + int(ctrl)})
+            counts.update({run_topic("force_command", j, pre): rec + (1 if force else pred),
+                           run_topic("velocity_reference", j, pre): 0 if force else rec + 1,
+                           run_topic("filtered", j, pre): rec + int(ctrl)})
     if rec:
         # The recorder closes its bag on the plant's run_finished (exit_on_run_end): its events
         # reader must be matched before the run, or the end of the run is never seen. With one
@@ -382,14 +383,13 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int,
 #: Nodes between the plant's samples and its command; each has one output topic.
 RELAY_NODES = ("filter_node", "phase_controller_node", "velocity_predictor_node")
 
-#: What the recorder records (relative names, resolved in its namespace), plus /diagnostics.
-RECORDED_TOPICS = ("ground/acceleration", "floor{j}/acceleration", "floor{j}/acceleration/filtered",
-                   "atmd/joint_states", "atmd/force_command", "atmd/velocity_reference",
-                   "structure/response", "experiment/events", "experiment/run_metadata",
-                   "atmd/applied_gains")
-#: The topics of RECORDED_TOPICS that are one ATMD's (in its namespace when there are several).
-ATMD_TOPICS = ("floor{j}/acceleration", "floor{j}/acceleration/filtered", "atmd/joint_states",
-               "atmd/force_command", "atmd/velocity_reference", "atmd/applied_gains")
+#: What the recorder records (relative names, resolved in its namespace), plus /diagnostics: the
+#: run's topics, and every ATMD's (:data:`ATMD_TOPICS`, named by
+#: :func:`pcatmd_control.topic_names.run_topic`).
+RUN_TOPICS = ("ground/acceleration", "structure/response", "experiment/events", "experiment/run_metadata")
+#: The keys of one ATMD's recorded topics (:data:`pcatmd_control.topic_names.KEYS`).
+ATMD_TOPICS = ("acceleration", "filtered", "joint_states", "force_command", "velocity_reference",
+               "applied_gains")
 
 
 class GraphRun:
@@ -660,12 +660,8 @@ def recorder_params(bag: str | Path, storage_id: str, floor: int,
     predictor publishes it: a force-mode run has no writer for it). The run metadata reaches it
     from the plant (``experiment/run_metadata``, transient-local)."""
     Path(bag).parent.mkdir(parents=True, exist_ok=True)
-    recorded = [t for t in RECORDED_TOPICS if actuator != "force" or t != "atmd/velocity_reference"]
-    if channels is None:
-        topics = [t.format(j=floor) for t in recorded]
-    else:
-        topics = [t for t in recorded if t not in ATMD_TOPICS]
-        topics += [pre + t.format(j=j) for pre, j in channels for t in ATMD_TOPICS if t in recorded]
+    keys = [k for k in ATMD_TOPICS if actuator != "force" or k != "velocity_reference"]
+    topics = [*RUN_TOPICS, *(run_topic(k, j, pre) for pre, j in channels or [("", floor)] for k in keys)]
     return {"output": str(bag), "storage_id": storage_id, "topics": [*topics, "/diagnostics"]}
 
 

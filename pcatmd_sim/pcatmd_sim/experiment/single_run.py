@@ -256,7 +256,9 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int,
     from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
 
     run = GraphRun(**kwargs)
-    topic = f"atmd_{name}/atmd/force_command"
+    from pcatmd_control.topic_names import atmd_namespace, run_topic
+
+    topic = run_topic("force_command", 0, f"{atmd_namespace(name)}/")
     wait = run.specs["plant_node"].params["wait_subscribers"]
     # The plant waits for the probe too: it then counts the victim's commands from sample 0.
     wait[:] = [f"{t}:{int(c) + 1}" if t == topic else f"{t}:{c}" for t, _, c in

@@ -67,6 +67,7 @@ from pcatmd_control.nodes.common import (
     run_end_event,
     spin_node,
 )
+from pcatmd_control.topic_names import atmd_topic, is_applied_gains_topic, own_topic_key
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
@@ -130,16 +131,24 @@ REALTIME_RECORDER_DEPTH = 1000
 LOCKSTEP_DEPTH = 100_000
 
 
+def _one_atmd_name(rel: str) -> str:
+    """A relative topic name as the one-ATMD contract names it: an ATMD's topic inside its
+    namespace ``atmd_<name>/`` (several ATMDs: ``atmd_floor8/force_command``) as the one-ATMD
+    name (``atmd/force_command``, :mod:`pcatmd_control.topic_names`), any floor's
+    ``floor<j>/...`` as ``floor3/...``; other names as they are."""
+    own = re.match(r"^atmd_[A-Za-z][A-Za-z0-9_]*/(.+)$", rel)
+    if own:
+        key = own_topic_key(own.group(1))
+        return atmd_topic(key, 3) if key else own.group(1)
+    return re.sub(r"^floor\d+/", "floor3/", rel)
+
+
 def contract_type(rel: str | None) -> str | None:
-    """The contract type of a relative topic name: any floor's ``floor<j>/...`` is typed as
-    ``floor3/...``, and an ATMD's topics under its namespace ``atmd_<name>/`` (several ATMDs) as
-    the one-ATMD names; None when the name is not in the contract."""
+    """The contract type of a relative topic name (:func:`_one_atmd_name`); None when the name is
+    not in the contract."""
     if rel is None:
         return None
-    if rel in CONTRACT_TOPICS:
-        return CONTRACT_TOPICS[rel]
-    plain = re.sub(r"^floor\d+/", "floor3/", re.sub(r"^atmd_[A-Za-z][A-Za-z0-9_]*/", "", rel))
-    return CONTRACT_TOPICS.get(plain) if plain != rel or rel.startswith("floor") else None
+    return CONTRACT_TOPICS.get(_one_atmd_name(rel))
 
 
 def default_topics(namespace: str) -> dict[str, str]:
@@ -155,7 +164,7 @@ def contract_offered_qos(rel: str, clock: str) -> QoSProfile | None:
     ``/clock`` absolute) offers in ``clock`` mode; None for a topic that is not in the contract."""
     from pcatmd_control.nodes.common import EVENTS_QOS, command_qos, writer_qos
 
-    base = re.sub(r"^atmd_[A-Za-z][A-Za-z0-9_]*/", "", rel)
+    base = _one_atmd_name(rel)
     if base == RUN_METADATA_TOPIC:
         return METADATA_QOS
     if base == APPLIED_GAINS_TOPIC:
@@ -263,7 +272,7 @@ class BagRecorderNode(PcatmdNode):
         may have started)."""
         if name == self.metadata_topic:
             return METADATA_QOS
-        if name.endswith("/" + APPLIED_GAINS_TOPIC):  # every gain set since the controller started
+        if is_applied_gains_topic(name):  # every gain set since the controller started
             return APPLIED_GAINS_QOS
         reliability = ReliabilityPolicy.RELIABLE
         try:

@@ -87,6 +87,7 @@ from pcatmd_control.nodes.common import (
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
 from pcatmd_control.stamps import within
+from pcatmd_control.topic_names import run_topic
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -227,8 +228,11 @@ def load_ground_accel(record_file: str, record: str, pga_gal: float, dt: float):
 
 def atmd_namespace(name: str) -> str:
     """The topic namespace of a list-form ATMD ``name``, relative to the run's: ``atmd_<name>``
-    (``/pcatmd/atmd_floor8/...``). Its node set runs there; one-ATMD configs have none."""
-    return f"atmd_{name}"
+    (``/pcatmd/atmd_floor8/...``, :mod:`pcatmd_control.topic_names`). Its node set runs there;
+    one-ATMD configs have none."""
+    from pcatmd_control.topic_names import atmd_namespace as ns
+
+    return ns(name)
 
 
 class PlantNode(PcatmdNode):
@@ -336,10 +340,10 @@ class PlantNode(PcatmdNode):
         # as deep as the recorder's reader, common.LOCKSTEP_PUBLISHER_DEPTH).
         qos = writer_qos(self.clock_mode)
         self.pub_ground = self.create_publisher(Imu, "ground/acceleration", qos)
-        self.pub_accs = [self.create_publisher(Imu, f"{p}floor{f}/acceleration", qos)
+        self.pub_accs = [self.create_publisher(Imu, run_topic("acceleration", f, p), qos)
                          for p, f in zip(self.prefixes, self.floors, strict=True)]
-        self.pub_joints = [self.create_publisher(JointState, f"{p}atmd/joint_states", qos)
-                           for p in self.prefixes]
+        self.pub_joints = [self.create_publisher(JointState, run_topic("joint_states", f, p), qos)
+                           for p, f in zip(self.prefixes, self.floors, strict=True)]
         self.pub_acc, self.pub_joint = self.pub_accs[0], self.pub_joints[0]
         self.pub_truth = self.create_publisher(JointState, "structure/response", qos)
         self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
@@ -357,11 +361,11 @@ class PlantNode(PcatmdNode):
         self._own = {"ground/acceleration": self.pub_ground, "structure/response": self.pub_truth,
                      EVENTS_TOPIC: self.pub_events}
         for i, p in enumerate(self.prefixes):
-            self._own[f"{p}floor{self.floors[i]}/acceleration"] = self.pub_accs[i]
-            self._own[f"{p}atmd/joint_states"] = self.pub_joints[i]
+            self._own[run_topic("acceleration", self.floors[i], p)] = self.pub_accs[i]
+            self._own[run_topic("joint_states", self.floors[i], p)] = self.pub_joints[i]
             if self.list_form:
                 self._own[f"{p}{EVENTS_TOPIC}"] = self.pub_atmd_events[i]
-        self.cmd_topic = "atmd/force_command" if self.actuator == "force" else "atmd/velocity_reference"
+        cmd_key = "force_command" if self.actuator == "force" else "velocity_reference"
         self._cmd_index = 2 if self.actuator == "force" else 1  # effort | velocity of the JointState
         # Each command writer's liveliness (lock-step: a late command of a live writer is waited
         # for, a gone writer's ATMD goes passive at once): alive / not-alive writers per ATMD.
@@ -377,14 +381,15 @@ class PlantNode(PcatmdNode):
         self._leased_writers = [0] * m  # writers matched on the leased reader, per ATMD
         self.cmd_subs = [
             self.create_subscription(
-                JointState, f"{p}{self.cmd_topic}", lambda raw, i=i: self._on_command(raw, i),
+                JointState, run_topic(cmd_key, self.floors[i], p), lambda raw, i=i: self._on_command(raw, i),
                 with_liveliness(self.reader_qos(), self.liveliness), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     liveliness=lambda info, i=i: self._on_liveliness(info, i),
                     incompatible_qos=lambda info, i=i: self._on_incompatible(info, i, leased=True),
                     matched=lambda info, i=i: self._on_matched(info, i)))
             for i, p in enumerate(self.prefixes)] if self.liveliness > 0 else []
-        self.cmd_topics = [self.resolve_topic_name(f"{p}{self.cmd_topic}") for p in self.prefixes]
+        self.cmd_topics = [self.resolve_topic_name(run_topic(cmd_key, f, p))
+                           for p, f in zip(self.prefixes, self.floors, strict=True)]
         self.open_subs: list[Any] = [None] * m
         if self.liveliness > 0:
             self._open_timer = self.create_steady_timer(OPEN_READER_POLL_S, self._look_for_open_writers)
