@@ -115,6 +115,51 @@ def test_a_claim_is_reentrant_in_one_process_and_held_until_the_last_release(loc
     assert not run_claim._HELD
 
 
+def test_a_claim_removes_its_lock_files_when_it_ends(lock_dir):
+    """One lock file per namespace used would pile up: each is removed when its claim ends, in
+    this process and in a holder process that lets go."""
+    for _ in range(3):
+        run_claim.claim_run(f"/pcatmd_claim_{uuid.uuid4().hex[:6]}", "lockstep").release()
+    assert list(lock_dir.iterdir()) == []
+    ns = f"/pcatmd_claim_{uuid.uuid4().hex[:6]}"
+    other = _holder(ns, "lockstep")
+    assert len(list(lock_dir.iterdir())) == 2  # its namespace and the domain's /clock
+    _release(other)
+    assert list(lock_dir.iterdir()) == []
+    run_claim.claim_run(ns, "lockstep").release()  # free again
+
+
+def test_a_claimant_that_opened_a_lock_file_its_holder_then_removed_does_not_take_it(lock_dir):
+    """Unlink while another is about to lock: a claimant that opened the file before the holder
+    removed it gets the flock of a removed file, which claims nothing (:func:`_is_current`), and
+    the next claim takes the file at the path; two claims never both hold."""
+    import fcntl
+
+    ns = f"/pcatmd_claim_{uuid.uuid4().hex[:6]}"
+    first = run_claim.claim_run(ns, "realtime")
+    path = next(lock_dir.iterdir())
+    early = os.open(path, os.O_RDWR)  # opened while the first claim holds it
+    try:
+        first.release()  # removes the file, then lets go of its lock
+        fcntl.flock(early, fcntl.LOCK_EX | fcntl.LOCK_NB)  # the removed file's lock is free...
+        assert not run_claim._is_current(early, path)  # ...but it is no claim
+        second = run_claim.claim_run(ns, "realtime")  # the file at the path is a new one
+        assert run_claim._is_current(run_claim._HELD[path][0], path)
+        held = _holder_probe(ns)
+        assert held.returncode != 0 and "is in use by another run" in held.stderr
+        second.release()
+    finally:
+        os.close(early)
+    assert list(lock_dir.iterdir()) == []
+
+
+def _holder_probe(ns: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", HOLDER, ns, "realtime"], env=dict(
+        os.environ, PYTHONPATH=os.pathsep.join(str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control",
+                                                                       "pcatmd_sim"))),
+        input="", capture_output=True, text=True, timeout=60)
+
+
 # --- two experiments started together ---------------------------------------------------------
 
 def _experiment(ns: str, out: Path, env: dict[str, str]) -> subprocess.Popen:
@@ -178,3 +223,81 @@ def test_two_lockstep_experiments_in_other_namespaces_share_no_clock(tmp_path):
     ns_a, ns_b = (f"/pcatmd_race_{uuid.uuid4().hex[:6]}" for _ in range(2))
     res = _two_together(tmp_path, ns_a, ns_b, tmp_path / "a", tmp_path / "b")
     _one_ran_one_refused(res, "/clock of ROS_DOMAIN_ID")
+
+
+# --- plants started by hand ----------------------------------------------------------------------
+
+def _plant_params(tmp_path: Path, name: str, wait: bool) -> dict:
+    """A lock-step plant of 200 samples: ``wait`` keeps it before sample 0 (a reader nobody
+    starts), else it plays the uncontrolled case through and exits 0."""
+    import numpy as np
+
+    np.save(tmp_path / "rec.npy", 0.2 * np.sin(np.arange(200) * 0.05))
+    params = {"clock": "lockstep", "case": "pca_atmd" if wait else "uncontrolled",
+              "record_file": str(tmp_path / "rec.npy"), "result_file": str(tmp_path / f"{name}.npz"),
+              "startup_timeout_s": 300.0}
+    return {**params, "wait_subscribers": ["nobody/listens:1"]} if wait else params
+
+
+def test_a_second_hand_started_lockstep_plant_in_the_domain_is_refused_in_one_line(
+        ros2_cli, paper_config, tmp_path, lock_dir):
+    """Two `ros2 run pcatmd_sim plant_node` in one domain, other namespaces, lock-step: the second
+    is refused in one line naming the first and exits 2 before it publishes a sample; once the
+    first is gone a plant runs again, and no lock file is left."""
+    from helpers.wait import wait_until
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
+
+    def launcher(sub: str) -> Launcher:
+        ns = f"/pcatmd_clk_{uuid.uuid4().hex[:6]}"
+        return Launcher(paper_config, ns, "installed", tmp_path / sub, ros2_cli)
+
+    first, second = launcher("a"), launcher("b")
+    try:
+        one = first.start(NodeSpec("pcatmd_sim", "plant_node", _plant_params(tmp_path, "a", wait=True)))
+        # "ready": built, so it holds the domain's /clock
+        wait_until(lambda: "ready" in first.log_tail("plant_node", 20), 120, "the first plant ready",
+                   alive=[one])
+        two = second.start(NodeSpec("pcatmd_sim", "plant_node", _plant_params(tmp_path, "b", wait=False)))
+        assert wait_for_exit(two, 120) == 2, second.log_tail("plant_node", 20)
+        lines = [ln for ln in second.log_tail("plant_node", 40).splitlines() if ln.strip()]
+        refusal = [ln for ln in lines if "/clock of ROS_DOMAIN_ID" in ln]
+        assert len(refusal) == 1 and refusal[0].startswith("error: "), lines
+        assert "another lock-step plant (pid " in refusal[0] and "plant_node" in refusal[0], refusal
+        assert "-p clock:=realtime" in refusal[0]
+        assert not any("Traceback" in ln for ln in lines), lines
+        assert not (tmp_path / "b.npz").exists()
+        first.stop_all()
+        again = second.start(NodeSpec("pcatmd_sim", "plant_node", _plant_params(tmp_path, "c", wait=False)))
+        assert wait_for_exit(again, 180) == 0, second.log_tail("plant_node", 20)
+    finally:
+        first.stop_all()
+        second.stop_all()
+    assert list(lock_dir.iterdir()) == []
+
+
+def test_a_lockstep_plant_that_sees_another_clock_publisher_on_the_graph_exits_2(paper_config, tmp_path,
+                                                                                   lock_dir):
+    """A ``/clock`` publisher this host's claim files cannot see (a plant on another host of a
+    ``--network subnet`` graph; here a probe's publisher): the plant, waiting for its graph, says
+    so in one error line and exits 2 instead of starting."""
+    import rclpy
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node(f"other_host_{uuid.uuid4().hex[:6]}", context=ctx)
+    node.create_publisher(Clock, "/clock", QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                                                      reliability=ReliabilityPolicy.BEST_EFFORT))
+    la = Launcher(paper_config, f"/pcatmd_clk_{uuid.uuid4().hex[:6]}", "modules", tmp_path / "a")
+    try:
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", _plant_params(tmp_path, "a", wait=True)))
+        assert wait_for_exit(plant, 180) == 2, la.log_tail("plant_node", 20)
+        log = la.log_tail("plant_node", 40)
+        assert log.count("/clock of ROS_DOMAIN_ID") == 1 and "other_host_" in log, log
+    finally:
+        la.stop_all()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert list(lock_dir.iterdir()) == []

@@ -22,8 +22,8 @@ class NamespaceInUseError(LaunchError):
 class ClockInUseError(LaunchError):
     """A lock-step run would be a second ``/clock`` publisher in its ROS domain."""
 
-    def __init__(self, domain: int, holder: str) -> None:
+    def __init__(self, domain: int, holder: str, realtime: str = "--clock realtime") -> None:
         self.domain = domain
         self.holder = holder
         super().__init__(f"/clock of ROS_DOMAIN_ID {domain} is already published by {holder}: a second "
-                         "lock-step run would share it; use another ROS_DOMAIN_ID or --clock realtime")
+                         f"lock-step run would share it; use another ROS_DOMAIN_ID or {realtime}")

@@ -142,6 +142,28 @@ def _live_pids16() -> set[int]:
     return out
 
 
+def other_clock_publishers(node: Any) -> list[str]:
+    """Nodes other than ``node`` that publish ``/clock``, as ``node`` (a lock-step plant, which
+    publishes it too) sees the graph. An endpoint of this host (Fast DDS GUID bytes 2-3, the host,
+    equal to ``node``'s own) whose process no longer runs (bytes 4-5, the PID's low 16 bits) is a
+    stale entry of a killed plant and left out; one of another host always counts."""
+    infos = node.get_publishers_info_by_topic("/clock")
+    me = _fqn(node.get_name(), node.get_namespace())
+    own = [bytes(i.endpoint_gid) for i in infos if _fqn(i.node_name, i.node_namespace) == me]
+    host = own[0][2:4] if own and own[0][:2] == _EPROSIMA else None
+    live = _live_pids16() if os.path.isdir("/proc") else None
+    found: set[str] = set()
+    for info in infos:
+        name, gid = _fqn(info.node_name, info.node_namespace), bytes(info.endpoint_gid)
+        if name == me:
+            continue
+        if live is not None and host is not None and gid[:2] == _EPROSIMA and len(gid) >= 6 \
+                and gid[2:4] == host and int.from_bytes(gid[4:6], "little") not in live:
+            continue
+        found.add(name)
+    return sorted(found)
+
+
 _WATCH: GraphWatch | None = None
 
 

@@ -354,7 +354,14 @@ class PlantNode(PcatmdNode):
         # /clock as rclcpp's ClockQoS: keep the newest, best effort (the subscribers' TimeSource asks
         # for that); lock-step only -- in real time the node clocks are the system clock.
         self.pub_clock = None
+        self._clock_claim: Any = None
         if self.lockstep:
+            # One /clock per domain: a second plant started by hand on this host is refused here,
+            # in one line, before it publishes (run_claim: a flock, race-free); one on another
+            # host is seen on the graph while waiting for it (_second_clock).
+            from pcatmd_sim.experiment.run_claim import claim_clock
+
+            self._clock_claim = claim_clock()
             self.pub_clock = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                                             reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -499,9 +506,43 @@ class PlantNode(PcatmdNode):
                 return False
         return True
 
+    def destroy_node(self) -> None:
+        """Destroy the node and give up its claim on the domain's ``/clock`` (a composed run
+        builds plants one after another in one process)."""
+        claim, self._clock_claim = getattr(self, "_clock_claim", None), None
+        if claim is not None:
+            claim.release()
+        super().destroy_node()
+
+    def _second_clock(self) -> bool:
+        """Lock-step, before sample 0: another live ``/clock`` publisher on the graph (a plant of
+        another host) is one error line and exit 2."""
+        if self.pub_clock is None or self.count_publishers("/clock") <= 1:
+            return False
+        # A stale entry can stay on the graph for a lease (10 s): look it up at most 4 times a second.
+        now = time.monotonic()
+        if now < getattr(self, "_clock_look_at", 0.0):
+            return False
+        self._clock_look_at = now + 0.25
+        from pcatmd_sim.experiment.graph_check import other_clock_publishers
+        from pcatmd_sim.experiment.run_claim import domain_id
+
+        others = other_clock_publishers(self)
+        if not others:
+            return False
+        self.get_logger().error(
+            f"/clock of ROS_DOMAIN_ID {domain_id()} is already published by {', '.join(others)}: a second "
+            "lock-step run would share it; use another ROS_DOMAIN_ID or -p clock:=realtime")
+        self.exit_code = 2
+        self._state = "done"
+        self._deadline = time.monotonic()
+        return True
+
     def _tick(self) -> None:
         now = time.monotonic()
         if self._state == "waiting_graph":
+            if self._second_clock():
+                return
             if self._ready_at is None and self._graph_ready():
                 self._ready_at = now
             if self._ready_at is not None and now - self._ready_at >= self.start_delay:
