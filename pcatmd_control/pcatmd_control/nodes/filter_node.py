@@ -14,8 +14,9 @@ counted (``time_jumps_back``), logged and said as WARN, and are filtered.
 In real time (``clock:=realtime``) a sample older than ``late_tolerance_s`` (0: one period) is
 dropped and counted (``stale_samples_dropped``); a node dropping most of its input says WARN (none
 used: ERROR); with no input for ``stale_timeout_s`` the node reports STALE on /diagnostics. The
-input's reliability is ``sensor_qos`` (``auto`` = reliable; ``best_effort`` matches an IMU driver
-publishing with ``qos_profile_sensor_data``; a writer the reader cannot match is one warning line).
+input's reliability is ``sensor_qos`` (``auto``: reliable until a best-effort writer such as an IMU
+driver on ``qos_profile_sensor_data`` appears, then best effort, which matches every writer; a writer
+the reader cannot match is one warning line).
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ class FilterNode(PcatmdNode):
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._writer = ImuWriter()
-        topic_in = f"floor{floor}/acceleration"
-        self.pub = self.create_publisher(Imu, f"{topic_in}/filtered", writer_qos(self.p("clock")))
+        topic_in = self.atmd_topic("acceleration", floor)
+        self.pub = self.create_publisher(Imu, self.atmd_topic("filtered", floor), writer_qos(self.p("clock")))
         # raw=True: the CDR bytes are read and written directly (imu_cdr: rclpy's Imu <-> Python
         # conversion was the largest per-sample cost of this node).
         self.sub = self.create_loop_subscription(Imu, topic_in, self._on_raw)

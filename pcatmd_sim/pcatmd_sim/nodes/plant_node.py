@@ -87,6 +87,7 @@ from pcatmd_control.nodes.common import (
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
 from pcatmd_control.stamps import within
+from pcatmd_control.topic_names import run_topic
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -227,8 +228,11 @@ def load_ground_accel(record_file: str, record: str, pga_gal: float, dt: float):
 
 def atmd_namespace(name: str) -> str:
     """The topic namespace of a list-form ATMD ``name``, relative to the run's: ``atmd_<name>``
-    (``/pcatmd/atmd_floor8/...``). Its node set runs there; one-ATMD configs have none."""
-    return f"atmd_{name}"
+    (``/pcatmd/atmd_floor8/...``, :mod:`pcatmd_control.topic_names`). Its node set runs there;
+    one-ATMD configs have none."""
+    from pcatmd_control.topic_names import atmd_namespace as ns
+
+    return ns(name)
 
 
 class PlantNode(PcatmdNode):
@@ -336,10 +340,10 @@ class PlantNode(PcatmdNode):
         # as deep as the recorder's reader, common.LOCKSTEP_PUBLISHER_DEPTH).
         qos = writer_qos(self.clock_mode)
         self.pub_ground = self.create_publisher(Imu, "ground/acceleration", qos)
-        self.pub_accs = [self.create_publisher(Imu, f"{p}floor{f}/acceleration", qos)
+        self.pub_accs = [self.create_publisher(Imu, run_topic("acceleration", f, p), qos)
                          for p, f in zip(self.prefixes, self.floors, strict=True)]
-        self.pub_joints = [self.create_publisher(JointState, f"{p}atmd/joint_states", qos)
-                           for p in self.prefixes]
+        self.pub_joints = [self.create_publisher(JointState, run_topic("joint_states", f, p), qos)
+                           for p, f in zip(self.prefixes, self.floors, strict=True)]
         self.pub_acc, self.pub_joint = self.pub_accs[0], self.pub_joints[0]
         self.pub_truth = self.create_publisher(JointState, "structure/response", qos)
         self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
@@ -350,18 +354,25 @@ class PlantNode(PcatmdNode):
         # /clock as rclcpp's ClockQoS: keep the newest, best effort (the subscribers' TimeSource asks
         # for that); lock-step only -- in real time the node clocks are the system clock.
         self.pub_clock = None
+        self._clock_claim: Any = None
         if self.lockstep:
+            # One /clock per domain: a second plant started by hand on this host is refused here,
+            # in one line, before it publishes (run_claim: a flock, race-free); one on another
+            # host is seen on the graph while waiting for it (_second_clock).
+            from pcatmd_sim.experiment.run_claim import claim_clock
+
+            self._clock_claim = claim_clock()
             self.pub_clock = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                                             reliability=ReliabilityPolicy.BEST_EFFORT))
         self._own = {"ground/acceleration": self.pub_ground, "structure/response": self.pub_truth,
                      EVENTS_TOPIC: self.pub_events}
         for i, p in enumerate(self.prefixes):
-            self._own[f"{p}floor{self.floors[i]}/acceleration"] = self.pub_accs[i]
-            self._own[f"{p}atmd/joint_states"] = self.pub_joints[i]
+            self._own[run_topic("acceleration", self.floors[i], p)] = self.pub_accs[i]
+            self._own[run_topic("joint_states", self.floors[i], p)] = self.pub_joints[i]
             if self.list_form:
                 self._own[f"{p}{EVENTS_TOPIC}"] = self.pub_atmd_events[i]
-        self.cmd_topic = "atmd/force_command" if self.actuator == "force" else "atmd/velocity_reference"
+        cmd_key = "force_command" if self.actuator == "force" else "velocity_reference"
         self._cmd_index = 2 if self.actuator == "force" else 1  # effort | velocity of the JointState
         # Each command writer's liveliness (lock-step: a late command of a live writer is waited
         # for, a gone writer's ATMD goes passive at once): alive / not-alive writers per ATMD.
@@ -377,14 +388,15 @@ class PlantNode(PcatmdNode):
         self._leased_writers = [0] * m  # writers matched on the leased reader, per ATMD
         self.cmd_subs = [
             self.create_subscription(
-                JointState, f"{p}{self.cmd_topic}", lambda raw, i=i: self._on_command(raw, i),
+                JointState, run_topic(cmd_key, self.floors[i], p), lambda raw, i=i: self._on_command(raw, i),
                 with_liveliness(self.reader_qos(), self.liveliness), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     liveliness=lambda info, i=i: self._on_liveliness(info, i),
                     incompatible_qos=lambda info, i=i: self._on_incompatible(info, i, leased=True),
                     matched=lambda info, i=i: self._on_matched(info, i)))
             for i, p in enumerate(self.prefixes)] if self.liveliness > 0 else []
-        self.cmd_topics = [self.resolve_topic_name(f"{p}{self.cmd_topic}") for p in self.prefixes]
+        self.cmd_topics = [self.resolve_topic_name(run_topic(cmd_key, f, p))
+                           for p, f in zip(self.prefixes, self.floors, strict=True)]
         self.open_subs: list[Any] = [None] * m
         if self.liveliness > 0:
             self._open_timer = self.create_steady_timer(OPEN_READER_POLL_S, self._look_for_open_writers)
@@ -494,9 +506,43 @@ class PlantNode(PcatmdNode):
                 return False
         return True
 
+    def destroy_node(self) -> None:
+        """Destroy the node and give up its claim on the domain's ``/clock`` (a composed run
+        builds plants one after another in one process)."""
+        claim, self._clock_claim = getattr(self, "_clock_claim", None), None
+        if claim is not None:
+            claim.release()
+        super().destroy_node()
+
+    def _second_clock(self) -> bool:
+        """Lock-step, before sample 0: another live ``/clock`` publisher on the graph (a plant of
+        another host) is one error line and exit 2."""
+        if self.pub_clock is None or self.count_publishers("/clock") <= 1:
+            return False
+        # A stale entry can stay on the graph for a lease (10 s): look it up at most 4 times a second.
+        now = time.monotonic()
+        if now < getattr(self, "_clock_look_at", 0.0):
+            return False
+        self._clock_look_at = now + 0.25
+        from pcatmd_sim.experiment.graph_check import other_clock_publishers
+        from pcatmd_sim.experiment.run_claim import domain_id
+
+        others = other_clock_publishers(self)
+        if not others:
+            return False
+        self.get_logger().error(
+            f"/clock of ROS_DOMAIN_ID {domain_id()} is already published by {', '.join(others)}: a second "
+            "lock-step run would share it; use another ROS_DOMAIN_ID or -p clock:=realtime")
+        self.exit_code = 2
+        self._state = "done"
+        self._deadline = time.monotonic()
+        return True
+
     def _tick(self) -> None:
         now = time.monotonic()
         if self._state == "waiting_graph":
+            if self._second_clock():
+                return
             if self._ready_at is None and self._graph_ready():
                 self._ready_at = now
             if self._ready_at is not None and now - self._ready_at >= self.start_delay:
@@ -587,11 +633,9 @@ class PlantNode(PcatmdNode):
         """The open reader of ATMD ``i``'s command topic (asks no lease: any writer matches)."""
         if self.open_subs[i] is not None:
             return
-        self.open_subs[i] = self.create_subscription(
+        self.open_subs[i] = self.create_loop_subscription(
             JointState, self.cmd_topics[i], lambda raw, i=i: self._on_open_command(raw, i),
-            self.reader_qos(), raw=True,
-            event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=lambda info, i=i: self._on_incompatible(info, i)))
+            on_incompatible=lambda info, i=i: self._on_incompatible(info, i))
         if self.liveliness > 0:
             self.get_logger().info(
                 f"{self.cmd_topics[i]}: a command writer offering no liveliness lease <= "
@@ -609,7 +653,7 @@ class PlantNode(PcatmdNode):
             except Exception:  # a graph query that fails: look again at the next tick
                 continue
             if any(info.qos_profile.liveliness_lease_duration.nanoseconds > self.liveliness * 1e9
-                   for info in infos):
+                   or info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for info in infos):
                 self._add_open_reader(i)
         if all(sub is not None for sub in self.open_subs):
             self._open_timer.cancel()
@@ -634,11 +678,12 @@ class PlantNode(PcatmdNode):
         self._alive[i], self._not_alive[i] = int(info.alive_count), int(info.not_alive_count)
 
     def _on_incompatible(self, info, i: int, leased: bool = False) -> None:
-        if leased and info.last_policy_kind.name.endswith("LIVELINESS"):
-            self._add_open_reader(i)  # a writer offering no lease: the open reader takes it
+        if leased:
+            # A writer offering no lease (or best effort): the open reader takes it, or says why not.
+            self._add_open_reader(i)
             return
         self.health["incompatible_command_writers"] = self.health.get("incompatible_command_writers", 0) + 1
-        hint = ("a best-effort writer needs the plant's -p sensor_qos:=best_effort"
+        hint = ("a best-effort writer needs the plant's -p sensor_qos:=auto or best_effort"
                 if info.last_policy_kind.name.endswith("RELIABILITY") else "see docs/topics.md (QoS)")
         self.get_logger().warning(
             f"a publisher on {self.cmd_topics[i]} is not matched: incompatible QoS "
