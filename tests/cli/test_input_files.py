@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 from conftest import run_pcatmd
+from helpers.paths import REPO
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.input_files import TEXT_CAP_BYTES, load_yaml, read_capped_bytes, read_text
 from pcatmd_control.specimen import load_gains, load_specimen
 
-REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "config" / "paper_specimen.yaml"
 
 

@@ -10,19 +10,20 @@ finds them there through the ament index; only nodes are executables under lib/<
 from __future__ import annotations
 
 import ast
+import contextlib
 import os
 import re
 import shutil
 import subprocess
 import sys
-import time
 import uuid
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from helpers.paths import REPO
+from helpers.wait import wait_until
 
-REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
 PACKAGES = ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")
 
@@ -151,9 +152,8 @@ def test_ros2_run_from_root_reaches_a_running_node(install, pkg, exe, tmp_path):
     p = _sourced(install, f"exec ros2 run {pkg} {exe} --ros-args -r __ns:={ns}", stdout=log, stderr=log)
     try:
         watch = graph_check.watch()
-        end = time.monotonic() + 90
-        while time.monotonic() < end and not watch.users(ns) and p.poll() is None:
-            time.sleep(0.1)
+        with contextlib.suppress(AssertionError):  # the line below says what was seen instead
+            wait_until(lambda: watch.users(ns), 90, "the node on the graph", alive=(p,))
         assert watch.users(ns) == [f"{ns}/{exe}"], (tmp_path / "node.log").read_text()[-2000:]
     finally:
         if p.poll() is None:

@@ -9,6 +9,7 @@ import uuid
 import numpy as np
 import pytest
 from helpers.paths import sources_first_on_pythonpath
+from helpers.wait import wait_until
 
 sources_first_on_pythonpath()
 
@@ -100,9 +101,9 @@ def test_realtime_mode_records_latency_and_counts_every_late_answer_as_a_miss(pa
     # sample 0 is the handshake's, answered before the ticks start).
     late = int(np.sum(lat[1:] > 0.005))
     assert late <= meta["deadline_misses"] <= n
-    # Paced by the wall clock: n - 1 periods after sample 0, never much faster (a timer that
-    # fired late may fire its next period sooner).
-    assert meta["wall_time_s"] >= 0.9 * (n - 1) * 0.005
+    # Paced by the plant's Δt timer on the steady clock: at most one sample a tick, so the n - 1
+    # samples after sample 0 took at least n - 1 ticks (the handshake's ticks come on top).
+    assert meta["realtime_ticks"] >= n - 1
 
 
 class _Watch:
@@ -147,12 +148,7 @@ class _Watch:
         return None
 
     def wait(self, cond, timeout: float, what: str, procs=()) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < end, f"{what}: not within {timeout} s"
-            for p in procs:
-                assert p.poll() is None, f"{what}: a node exited early (code {p.returncode})"
-            self.ex.spin_once(timeout_sec=0.02)
+        wait_until(cond, timeout, what, alive=procs, tick=lambda: self.ex.spin_once(timeout_sec=0.02))
 
     def close(self) -> None:
         import rclpy

@@ -65,14 +65,27 @@ def test_a_sigkilled_node_does_not_hold_its_namespace(paper_config, running_filt
     assert graph_check.watch().wait_users(ns) == []
 
 
-def test_a_free_namespace_is_declared_free_only_after_the_discovery_window(tmp_path):
+def test_a_free_namespace_is_declared_free_only_after_the_discovery_window(monkeypatch):
     watch = graph_check.watch()
-    t0 = time.monotonic()
-    assert watch.wait_users(f"/pcatmd_free_{uuid.uuid4().hex[:8]}") == []
+    looked_at: list[float] = []  # the watch's age (s) after each look at the graph
+    users = watch.users
+
+    def counted_users(namespace: str) -> list[str]:
+        found = users(namespace)
+        looked_at.append(watch.age_s)
+        return found
+
+    monkeypatch.setattr(watch, "users", counted_users)
+    free = f"/pcatmd_free_{uuid.uuid4().hex[:8]}"
+    assert watch.wait_users(free) == []
     assert watch.age_s >= graph_check.DISCOVERY_S
-    # Ends with the window, not at some later timeout (a participant lease is ~20 s); the margin
-    # is for a loaded machine, not a speed claim.
-    assert time.monotonic() - t0 <= graph_check.DISCOVERY_S + 5.0
+    # Ends with the window, not at some later timeout (a participant lease is ~20 s): at most one
+    # look once the window is over, whatever the load made the looks before it cost.
+    assert looked_at and sum(age >= graph_check.DISCOVERY_S for age in looked_at) <= 1, looked_at
+    # An old watch answers at once: one look.
+    looked_at.clear()
+    assert watch.wait_users(free) == []
+    assert len(looked_at) == 1
 
 
 def test_a_hidden_node_does_not_make_a_namespace_busy():

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 
-REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
 ATMDS = ("floor10", "floor9", "floor8")
 SEED = 5

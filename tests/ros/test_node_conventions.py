@@ -120,12 +120,8 @@ class _Probe:
                 self.diag.append((time.monotonic(), st))
 
     def spin_until(self, cond, timeout: float, what: str, proc=None) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < end, f"{what}: not within {timeout} s"
-            if proc is not None:
-                assert proc.poll() is None, f"{what}: the node exited (code {proc.returncode})"
-            self.ex.spin_once(timeout_sec=0.01)
+        wait_until(cond, timeout, what, alive=() if proc is None else (proc,),
+                   tick=lambda: self.ex.spin_once(timeout_sec=0.01))
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -175,12 +171,15 @@ def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_ru
                          and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
         # Fresh samples at 200 Hz until 5 are answered (on a loaded machine a delivery late by more
         # than a period is itself dropped: that is the point of the rule).
-        end = time.monotonic() + 60
-        while len(probe.out) < 5:
-            assert time.monotonic() < end and proc.poll() is None, "5 filtered samples: not within 60 s"
-            newest_ns = probe.now_ns()
-            probe.pub.publish(probe.imu(newest_ns, 0.1))
-            probe.spin_for(0.005)
+        sent: list[int] = []
+
+        def send_fresh() -> None:
+            sent.append(probe.now_ns())
+            probe.pub.publish(probe.imu(sent[-1], 0.1))
+            probe.spin_for(0.005)  # the source's 200 Hz period, not a wait
+
+        wait_until(lambda: len(probe.out) >= 5, 60, "5 filtered samples", alive=(proc,), tick=send_fresh)
+        newest_ns = sent[-1]
         quiet = time.monotonic()
         probe.spin_until(lambda: any(t > quiet + 0.1 for t, _ in probe.diag), 30, "a diagnostics beat", proc)
         dropped = int(probe.last_value("stale_samples_dropped"))
@@ -275,11 +274,14 @@ def _run_recorded(paper_config, tmp_path, clock: str) -> tuple[object, str, int]
             "use_sim_time": sim, "clock_period_s": 0.005,
             # the recorder's events reader too: it exits on the plant's run_finished
             "wait_subscribers": ["structure/response:2", "floor3/acceleration:1", "experiment/events:1"]}))
-        end = time.monotonic() + 120
-        while plant.poll() is None:
-            assert time.monotonic() < end, "the plant did not finish within 120 s"
-            clock_pubs = max(clock_pubs, probe.node.count_publishers("/clock"))
+        seen = [clock_pubs]
+
+        def count_clocks() -> None:
+            seen.append(probe.node.count_publishers("/clock"))
             probe.spin_for(0.02)
+
+        wait_until(lambda: plant.poll() is not None, 120, "the plant finished", tick=count_clocks)
+        clock_pubs = max(seen)
         assert plant.returncode == 0, la.log_tail("plant_node", 20)
         assert wait_for_exit(rec, 60) == 0, la.log_tail("bag_recorder_node", 20)
     finally:

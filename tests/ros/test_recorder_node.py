@@ -88,11 +88,9 @@ class Rig:
         self.received = -1
         self.foreign_dropped = -1
         self.diag = node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-        deadline = time.monotonic() + 30
-        while any(p.get_subscription_count() < 1 for p in (self.imu, self.resp, self.events)):
-            assert self.proc.poll() is None, self.proc.communicate()[1]
-            assert time.monotonic() < deadline, "recorder did not subscribe within 30 s"
-            rclpy.spin_once(node, timeout_sec=0.05)
+        wait_until(lambda: all(p.get_subscription_count() >= 1 for p in (self.imu, self.resp, self.events)),
+                   30, "the recorder subscribed", alive=(self.proc,),
+                   tick=lambda: rclpy.spin_once(node, timeout_sec=0.05))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -118,10 +116,8 @@ class Rig:
             self.resp.publish(js)
 
     def wait_received(self, count: int, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while self.received < count:
-            assert time.monotonic() < deadline, f"recorder got {self.received} of {count} in {timeout} s"
-            rclpy.spin_once(self.node, timeout_sec=0.05)
+        wait_until(lambda: self.received >= count, timeout, f"the recorder's count of {count} messages",
+                   tick=lambda: rclpy.spin_once(self.node, timeout_sec=0.05))
 
     def stop(self, sig: int, timeout: float = 30.0) -> tuple[int, str]:
         self.proc.send_signal(sig)

@@ -9,10 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.paths import REPO
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.network import apply_network, profile_file
-
-REPO = Path(__file__).resolve().parents[2]
 
 
 def test_loopback_is_the_default_whatever_the_shell_says():

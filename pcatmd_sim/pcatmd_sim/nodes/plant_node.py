@@ -323,7 +323,8 @@ class PlantNode(PcatmdNode):
                           "controlled", "latency_s", "v_ref", "tracking_error")
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
                        "deadline_misses": 0, "late_commands": 0, "stale_commands_dropped": 0,
-                       "retransmissions": 0, "stroke_limit_exceeded": 0, "late_command_waits": 0,
+                       "retransmissions": 0, "realtime_ticks": 0, "stroke_limit_exceeded": 0,
+                       "late_command_waits": 0,
                        "longest_command_wait_s": 0.0, "mode": "starting", "end_stop_impacts": 0,
                        "motor_saturated_samples": 0, "nonfinite_commands": 0,
                        # "none" for no limit: events carry finite numbers only.
@@ -518,6 +519,9 @@ class PlantNode(PcatmdNode):
         if self.lockstep:
             self._lockstep_tick(now)
         else:
+            # Every tick of the dt-period steady timer while running, counted: real time takes at
+            # most one sample per tick, so a run of n samples needs at least n - 1 of them.
+            self.health["realtime_ticks"] += 1
             self._realtime_tick(now)
 
     def _start(self, now: float) -> None:
