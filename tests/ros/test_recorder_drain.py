@@ -117,15 +117,16 @@ def test_a_full_bag_gets_no_shortfall_line(offline_runs, tmp_path):
 
 
 def test_the_launcher_says_in_one_line_how_many_samples_a_finished_bag_lacks(offline_runs, tmp_path):
-    from pcatmd_sim.experiment.launcher import RECORDER_DRAIN_S, report_bag_shortfall
+    from pcatmd_sim.experiment.launcher import report_bag_shortfall
+    from pcatmd_sim.experiment.recorder_drain import RECORDER_IDLE_S
 
     bag = write_response_bag(tmp_path / "pca", _head(offline_runs["pca_atmd"], 359),
                              _md("pca_atmd", "p", 400), namespace="/lab")
     err = io.StringIO()
     assert report_bag_shortfall(bag, "/lab", {"samples": 400}, drained=False, stream=err) == 41
     assert err.getvalue() == (f"pcatmd: warning: bag {bag} holds 359 of the 400 samples the plant played "
-                              f"(41 missing: the recorder had not closed it {RECORDER_DRAIN_S:g} s after "
-                              "the run's end and was stopped)\n")
+                              f"(41 missing: the recorder had written nothing for {RECORDER_IDLE_S:g} s "
+                              "after the run's end and was stopped)\n")
     err = io.StringIO()
     assert report_bag_shortfall(bag, "/lab", {"samples": 359}, stream=err) == 0 and err.getvalue() == ""
     # an unfinished bag (no metadata.yaml): unknown here; the launcher's own error names it
@@ -196,6 +197,10 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
     rec_log = (tmp_path / "run" / "bag_recorder_node.log").read_text(errors="replace")
     assert "the run has ended: closing the bag (exit_on_run_end)" in rec_log, rec_log[-2000:]
     assert re.search(r"closed: \d+ messages received, \d+ written .*; no loss\n", rec_log), rec_log[-2000:]
+    # the drain budget followed its progress: the run gave the recorder its progress file
+    from pcatmd_sim.experiment.recorder_drain import PROGRESS_FILE, read_progress
+
+    assert (read_progress(tmp_path / "run" / PROGRESS_FILE) or 0) > 0
     with contextlib.suppress(AssertionError):
         wait_until(lambda: not marked_processes(marker), 15, "the run's processes gone")
     assert not marked_processes(marker), describe(marked_processes(marker))

@@ -209,6 +209,27 @@ def test_a_lockstep_recorder_keeps_a_backlog_deeper_than_1000_samples(ros, tmp_p
         assert f"the bag lacks {n - got} of the {n} samples" in err, err[-2000:]
 
 
+def test_the_progress_file_counts_the_run_messages_written_and_not_the_status_beats(ros, tmp_path):
+    """What the launcher's drain budget follows (experiment/recorder_drain.py): the count of run
+    messages in the bag, once a second; the /diagnostics beats it records do not move it."""
+    from pcatmd_sim.experiment.recorder_drain import read_progress
+
+    progress = tmp_path / "recorder.progress"
+    rig = Rig(ros, tmp_path, extra={"topics": [*Rig.RELATIVE, "/diagnostics"],
+                                    "progress_file": str(progress)})
+    rig.publish(0, N)
+    # the run metadata and 2 x N samples
+    wait_until(lambda: read_progress(progress) == 2 * N + 1, 30, f"a progress count of {2 * N + 1}",
+               alive=(rig.proc,), tick=lambda: rclpy.spin_once(ros, timeout_sec=0.05))
+    seen = rig.received
+    # two more of the recorder's own beats, recorded on /diagnostics: the count stays
+    wait_until(lambda: rig.received >= seen + 2, 30, "two more status beats recorded", alive=(rig.proc,),
+               tick=lambda: rclpy.spin_once(ros, timeout_sec=0.05))
+    assert read_progress(progress) == 2 * N + 1
+    rc, err = rig.stop(signal.SIGINT)
+    assert rc == 0, err
+
+
 def test_sigkill_leaves_a_bag_readable_to_its_last_flush(ros, tmp_path):
     from pcatmd_sim.bags.synth import write_response_bag
 

@@ -44,6 +44,12 @@ import yaml
 from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.experiment import processes
 from pcatmd_sim.experiment.errors import LaunchError, NamespaceInUseError
+from pcatmd_sim.experiment.recorder_drain import (
+    PROGRESS_FILE,
+    RECORDER_IDLE_S,
+    DrainProgress,
+    wait_while_progressing,
+)
 from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
 
 __all__ = ["LaunchError", "Launcher", "NamespaceInUseError", "NodeSpec", "load_result", "run_graph"]
@@ -51,11 +57,11 @@ __all__ = ["LaunchError", "Launcher", "NamespaceInUseError", "NodeSpec", "load_r
 MODES = ("installed", "modules")
 RECORDER_MODULE = "pcatmd_sim.nodes.bag_recorder_node"
 #: After the plant has finished, the recorder (``exit_on_run_end``) closes its bag by itself once it
-#: holds every sample the plant played (and the topics are quiet). It gets at most this long (s) --
-#: a loaded machine can take seconds to drain its backlog; a fixed 1 s grace cut 41 of 400
-#: samples -- then it is stopped (SIGINT: the bag is closed with what it has) and the launcher says
-#: how many samples the bag lacks.
-RECORDER_DRAIN_S = 30.0
+#: holds every sample the plant played (and the topics are quiet). It is waited for as long as it
+#: keeps writing (a loaded machine can take many seconds to drain its backlog; a fixed 1 s grace
+#: cut 41 of 400 samples); once it has written nothing for RECORDER_IDLE_S it is stopped (SIGINT:
+#: the bag is closed with what it has) and the launcher says how many samples the bag lacks
+#: (pcatmd_sim.experiment.recorder_drain).
 #: With a recorder the plant waits this long (s) once the graph looks connected: it sees only its
 #: own matches, and the recorder's readers of the controllers' topics may match a moment later
 #: (the fast lock-step's first commands follow sample 0 within a millisecond).
@@ -494,6 +500,7 @@ class GraphRun:
         if self.recorder:
             params = recorder_params(bag, storage_id, floor, channels, actuator)  # type: ignore[arg-type]
             params["exit_on_run_end"] = True
+            params["progress_file"] = str(self.launcher.run_dir / PROGRESS_FILE)
             self.specs["bag_recorder_node"] = NodeSpec("pcatmd_sim", "bag_recorder_node",
                                                        {**params, **common})
         self.specs["plant_node"] = NodeSpec("pcatmd_sim", "plant_node", plant)
@@ -553,13 +560,15 @@ class GraphRun:
         return self.deaths
 
     def finish(self, stop: StopSignals | None = None, check_recorder: bool = True) -> dict[str, Any]:
-        """After the plant: wait for the recorder to take every sample and close its bag (at most
-        :data:`RECORDER_DRAIN_S`), stop every group, load the result; a bag that lacks samples the
-        plant played is said in one line on stderr (and ``bag_missing_samples``)."""
+        """After the plant: wait for the recorder to take every sample and close its bag (as long
+        as it keeps writing: :func:`~pcatmd_sim.experiment.recorder_drain.wait_while_progressing`),
+        stop every group, load the result; a bag that lacks samples the plant played is said in
+        one line on stderr (and ``bag_missing_samples``)."""
         drained = True
         if self.recorder:
             rec = self.launcher.procs["bag_recorder_node"]
-            drained = wait_for_exit(rec, RECORDER_DRAIN_S, stop) is not None
+            progress = DrainProgress(self.launcher.run_dir / PROGRESS_FILE)
+            drained = wait_while_progressing(lambda t: wait_for_exit(rec, t, stop), progress) is not None
             rc = rec.poll()
             if check_recorder and rc is not None and not recorder_closed_its_bag(rc, self.bag):
                 repair = shell_quote("pcatmd", "bag", "repair", self.bag)
@@ -632,15 +641,16 @@ def report_bag_shortfall(bag: str | Path | None, namespace: str, meta: dict[str,
                          drained: bool = True, stream: Any = None) -> int | None:
     """Say in one line on ``stream`` (stderr) when the finished ``bag`` holds fewer
     structure/response samples than the plant played (``meta['samples']``); returns the number
-    missing (0 = none, None = unknown). ``drained`` False: the recorder had not closed its bag by
-    itself within :data:`RECORDER_DRAIN_S` and was stopped (said in the same line)."""
+    missing (0 = none, None = unknown). ``drained`` False: the recorder had written nothing for
+    :data:`~pcatmd_sim.experiment.recorder_drain.RECORDER_IDLE_S` without closing its bag and was
+    stopped (said in the same line)."""
     if bag is None or "samples" not in meta:
         return None
     played = int(meta["samples"])
     missing = bag_missing_samples(bag, namespace, played)
     if missing:
-        why = (f"the recorder had not closed it {RECORDER_DRAIN_S:g} s after the run's end and was stopped"
-               if not drained else "the recorder did not receive them")
+        why = (f"the recorder had written nothing for {RECORDER_IDLE_S:g} s after the run's end and was "
+               "stopped" if not drained else "the recorder did not receive them")
         print(f"pcatmd: warning: bag {bag} holds {played - missing} of the {played} samples the plant "
               f"played ({missing} missing: {why})", file=stream or sys.stderr, flush=True)
     return missing

@@ -304,7 +304,8 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
 
     The recorder ends by itself (``exit_on_run_end``) once it holds every sample the plant played;
     until then this process keeps its nodes -- and their DDS writers, which resend what the recorder
-    has not acknowledged -- alive (at most ``RECORDER_DRAIN_S``). A bag that still lacks samples is
+    has not acknowledged -- alive while the recorder keeps writing
+    (:class:`~pcatmd_sim.experiment.recorder_drain.DrainProgress`). A bag that still lacks samples is
     said in one line (:func:`~pcatmd_sim.experiment.launcher.report_bag_shortfall`).
 
     ``kill``: (ATMD name, n): its controller node stops (leaves the executor) after n commands
@@ -314,7 +315,6 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
 
     from pcatmd_sim.experiment.composed import run_composed
     from pcatmd_sim.experiment.launcher import (
-        RECORDER_DRAIN_S,
         RECORDER_START_DELAY_S,
         Launcher,
         LaunchError,
@@ -326,6 +326,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
         report_bag_shortfall,
         wait_list,
     )
+    from pcatmd_sim.experiment.recorder_drain import PROGRESS_FILE, DrainProgress
     from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
 
     # Before this process's first participant (the graph check's): the composed nodes' writers take
@@ -384,13 +385,16 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
                 # several ATMDs: their topics are under atmd_<name>/ (channels)
                 rec_proc = launcher.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
                     **recorder_params(bag, "mcap", common["floor"], channels, common["actuator"]),
-                    "exit_on_run_end": True, "use_sim_time": common["clock"] == "lockstep"}))
+                    "exit_on_run_end": True, "use_sim_time": common["clock"] == "lockstep",
+                    "progress_file": str(rd / PROGRESS_FILE)}))
+                progress = DrainProgress(rd / PROGRESS_FILE)
             try:
                 # With a recorder each relay waits for it on its output (the handshake then waits).
                 health = run_composed(common["params_file"], plant, ctrl, namespace=ns, stop=stop,
+                                      # the recorder's end, or it has stopped making progress
                                       linger_until=None if rec_proc is None else
-                                      (lambda: rec_proc.poll() is not None),
-                                      linger_s=RECORDER_DRAIN_S, atmds=per_atmd,
+                                      (lambda: rec_proc.poll() is not None or not progress.progressing()),
+                                      linger_s=math.inf, atmds=per_atmd,
                                       relay_params={"min_subscribers": 2} if recorder else None,
                                       kill_controller=kill)
             except Interrupted:

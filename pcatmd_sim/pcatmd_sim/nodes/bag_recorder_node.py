@@ -19,6 +19,9 @@ Parameters (``ros2 param describe`` shows each with its unit and range):
     qos_depth (int): subscription history depth; 0 (default) = 1000 in real time and
         LOCKSTEP_DEPTH with ``use_sim_time:=true`` (lock-step: the loop does not wait for the
         recorder, so a recorder whose callbacks fall behind keeps its backlog instead of losing it).
+    progress_file (str): where to keep, once a second, the count of run messages written
+        (``/diagnostics`` aside); the launcher waits for the recorder while it grows
+        (pcatmd_sim.experiment.recorder_drain). '' (default) = none.
     exit_on_run_end (bool): finish the bag and exit once the plant announced the end of the run
         (``run_finished`` / ``run_aborted``), the bag holds every ``structure/response`` sample
         ``run_finished`` says the plant played (when that topic is recorded), and the topics
@@ -71,6 +74,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
 from pcatmd_sim.bags.writer import METADATA_KEY, STORAGES, BagWriter, bag_qos
+from pcatmd_sim.experiment.recorder_drain import write_progress
 
 #: topic (relative to the namespace) -> type, from docs/topics.md.
 CONTRACT_TOPICS: dict[str, str] = {
@@ -117,6 +121,8 @@ PARAMS = (
     S("qos_depth", 0, "int", "subscription history depth (messages); 0 = 1000 in real time, "
       "100000 with use_sim_time (lock-step)", low=0, high=1_000_000),
     prm.EXIT_ON_RUN_END,
+    S("progress_file", "", "str", "file to keep the count of run messages written in, once a second "
+      "(/diagnostics aside): the launcher waits while it grows; '' = none"),
 )
 
 
@@ -220,6 +226,7 @@ class BagRecorderNode(PcatmdNode):
         self.samples_topic = self.resolve_topic_name(SAMPLES_TOPIC)
         self.run_id = "unknown"
         self.exit_when_run_ends = bool(self.p("exit_on_run_end"))
+        self.progress_file = self.p("progress_file")
         self._run_end_at: float | None = None
         #: samples the plant played (its run_finished event), None = not announced (yet)
         self.played_samples: int | None = None
@@ -423,6 +430,8 @@ class BagRecorderNode(PcatmdNode):
                 if r != self.written[n] + self.dropped[n]}
 
     def _beat(self) -> None:
+        if self.progress_file:
+            write_progress(self.progress_file, sum(w for n, w in self.written.items() if n != "/diagnostics"))
         lost = self.loss()
         self.health.update(
             received=sum(self.received.values()), written=sum(self.written.values()),
