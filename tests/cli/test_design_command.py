@@ -9,6 +9,8 @@ import re
 import numpy as np
 import pytest
 import yaml
+from conftest import run_pcatmd as _run
+from helpers.paths import TALL1
 from pcatmd_control.specimen import load_gains, load_specimen
 from pcatmd_sim.cli import main
 
@@ -262,3 +264,21 @@ def test_the_h2_norm_of_an_undamped_loop_is_inf_and_no_scipy_warning_leaks(paper
         warnings.simplefilter("error")  # a LinAlgWarning would be printed with scipy's file path
         assert h2_norm(uncontrolled_case(load_specimen(undamped)), "disp") == math.inf
         assert math.isfinite(h2_norm(uncontrolled_case(load_specimen(paper_config)), "disp"))
+
+
+def test_the_design_report_keeps_its_columns_apart_and_says_where_a_sweep_stopped(tmp_path):
+    """On config/sadek_10storey.yaml the robustness table read "217401.0, 5.3719217401.0, 5.3719"
+    (two cells run together), and "stable ranges" said "Ga: 0.0 .. inf %" where the sweep had
+    stopped at 2000 % (the exact range above it: 0.0..4996.8)."""
+    rc, out, err = _run("design", "--config", str(TALL1), "--out", str(tmp_path / "d"), "--no-plots")
+    assert rc == 0, err
+    row = next(ln for ln in out.splitlines() if ln.strip().startswith("Ga, ga"))
+    # Three "Ga, ga" cells, each a pair of its own (the designed gains twice, the paper's last);
+    # the gains themselves follow the design, so only the layout is pinned.
+    cells = row.split()[2:]
+    assert len(cells) == 6 and all(c.endswith(",") for c in cells[0::2]), row
+    assert [float(c.rstrip(",")) for c in cells[0::2]] and cells[4:] == ["420.7,", "0.9026"], row
+    ranges = out.split("stable ranges (% of the point, other gain fixed):")[1].splitlines()[1]
+    # A sweep that stops at stability.MAX_PCT says ">2000", never "inf" (the designed gains of
+    # this config no longer reach it, so the form is pinned, not the value).
+    assert re.search(r"Ga: 0\.0 \.\. (\d+\.\d|>2000) %", ranges) and "inf" not in ranges, ranges

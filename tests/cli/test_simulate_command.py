@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from conftest import run_pcatmd as _run
+from helpers.paths import TALL1, TALL2, TALL3
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import gains_parameter_file_text
 from pcatmd_sim.cli import main
@@ -144,3 +146,81 @@ def test_the_case_table_says_roof_and_defines_j1_j2_j4(capsys) -> None:
     assert "peak and rms of the roof absolute acceleration" in out
     assert "J1 = peak inter-storey drift / uncontrolled peak drift; J2 = " in out
     assert "J4 = peak commanded" in out
+
+
+def test_the_multi_table_says_its_force_is_the_command_and_gives_the_motor_force():
+    """The several-ATMD table had a column "force kN" (and "peak force kN" per ATMD): the
+    commanded u, 0.00 for the passive TMDs whose motors carry 5 kN; the one-ATMD table says
+    "u cmd" and "motor". Now "u cmd" and every ATMD's peak motor force."""
+    rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise")
+    assert rc == 0
+    lines = out.splitlines()
+    head = next(ln for ln in lines if ln.startswith("record ") and "roof pk" in ln)
+    assert head.split()[-2:] == ["cmd", "drift"] and "u cmd" in head and " force " not in head
+    assert "per ATMD (peak stroke cm / peak u cmd kN / RMS u cmd kN / peak motor force kN)" in out
+    passive = next(ln for ln in lines if ln.split()[:2] == ["el_centro", "passive"] and "floor10:" in ln)
+    motor = float(passive.split("floor10:")[1].split(";")[0].split("/")[3])
+    assert motor > 1.0  # kN: the passive ATMD's virtual spring and damper
+
+
+def test_the_paper_columns_are_not_shown_beside_another_specimen():
+    """`simulate --config config/sadek_10storey.yaml` printed the 10-storey building's roof figures
+    "| paper Table 5 (experiment)" 3.770 1.262 10.07 66.5 80.1 -- the 3-storey specimen's."""
+    import json
+
+    rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise")
+    assert rc == 0
+    row = next(ln for ln in out.splitlines() if ln.startswith("el_centro "))
+    assert "3.770" not in row and "80.1" not in row and row.rstrip().endswith("—")
+    assert "not this one" in out.splitlines()[0]
+    rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise", "--json")
+    assert json.loads(out)[0]["paper_table5"] is None
+    rc, out, _ = _run("simulate", "--record", "el_centro", "--no-noise", "--json")
+    assert json.loads(out)[0]["paper_table5"]["RL2_pct"] == 80.1
+
+
+def test_a_specimen_without_limits_says_its_strokes_are_not_checked():
+    """The tall configs have no limits: a 73 cm (one ATMD) or 1.7 m (two) stroke and 0.26-0.49 MN
+    passed without a word; the paper specimen's limits (21.85 cm, 200 N) flag its rows."""
+    import json
+
+    from pcatmd_sim.plant.metrics import NO_LIMITS, NO_LIMITS_MULTI
+
+    rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise", "--json")
+    assert rc == 0 and NO_LIMITS in json.loads(out)[0]["warnings"]
+    rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise")
+    assert rc == 0 and NO_LIMITS_MULTI in out
+    rc, out, _ = _run("simulate", "--record", "el_centro", "--no-noise", "--json")
+    assert NO_LIMITS not in json.loads(out)[0]["warnings"]
+
+
+def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, capsys, tmp_path):
+    """`simulate --config` with 10 ATMDs (one per floor) sat more than 5 minutes in the
+    decentralised design without a line; now the command says what it is doing first."""
+    monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))  # designs, not reads it back
+    from pcatmd_control.errors import PcatmdError
+    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_sim.cli.simulate_multi import resolve_multi_gains
+
+    from pcatmd_control import decentralised_design
+
+    def stop(_specimen):
+        raise PcatmdError("stopped by the test")
+
+    monkeypatch.setattr(decentralised_design, "design_decentralised_gains", stop)
+    with pytest.raises(PcatmdError):
+        resolve_multi_gains(load_multi_specimen(TALL3), None)
+    assert "designing the gains of the 3 ATMDs at once" in capsys.readouterr().err
+
+
+def test_huge_pga_flags_stroke_and_motor_force_beyond_the_specimen(capsys):
+    rc, out, _ = _run("simulate", "--gains", "paper", "--pga-gal", "1e9", "--no-plots")
+    assert rc == 4  # a run beyond the specimen's limits is a failed run
+    assert "warning (el_centro): pca_atmd: peak stroke" in out
+    assert "exceeds the specimen's stroke limit 21.85 cm" in out
+    assert "exceeds the specimen's motor force limit 200.0 N" in out and "!" in out
+    rc, out, _ = _run("simulate", "--gains", "paper", "--pga-gal", "1e9", "--no-plots", "--json")
+    v = {(x["case"], x["quantity"]) for x in json.loads(out)[0]["limit_violations"]}
+    assert ("pca_atmd", "stroke") in v and ("pca_atmd", "motor_force") in v
+    rc, out, _ = _run("simulate", "--gains", "paper", "--no-plots", "--json")  # El Centro 65 gal: within
+    assert json.loads(out)[0]["limit_violations"] == []

@@ -20,3 +20,10 @@ def sources_first_on_pythonpath(env: dict[str, str] | None = None) -> dict[str, 
     have = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     env["PYTHONPATH"] = os.pathsep.join([*(str(d) for d in SOURCE_DIRS if str(d) not in have), *have])
     return env
+
+#: The configs tests run most: the paper's 3-storey specimen and the Sadek 10-storey building
+#: with one, two and three ATMDs.
+PAPER = CONFIG / "paper_specimen.yaml"
+TALL1 = CONFIG / "sadek_10storey.yaml"
+TALL2 = CONFIG / "sadek_10storey_2atmd.yaml"
+TALL3 = CONFIG / "sadek_10storey_3atmd.yaml"

@@ -318,3 +318,69 @@ def test_realtime_has_no_clock_and_stamps_are_ros_time(paper_config, tmp_path):
     assert truth["stamp_ns"].size == 300
     assert truth["stamp_ns"][0] >= before and truth["stamp_ns"][-1] <= time.time_ns()  # the system clock
     assert np.all(np.diff(truth["stamp_ns"]) > 0)
+
+
+def test_a_hand_started_plant_records_the_record_length_and_what_it_ran(paper_config, specimen, tmp_path):
+    """docs/nodes.md's ``ros2 run`` script plays 5 s of El Centro; the plant's own metadata said
+    the record was 5 s long (the cut length), so ``pcatmd analyze`` did not warn that the run is
+    not comparable with Table 5, and it left out friction, the encoder and the specimen limits."""
+    import uuid
+
+    import numpy as np
+    from pcatmd_sim.bags.reader import load_bag, run_metadata_text
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
+    from pcatmd_sim.plant.shaking_table import ENCODER_RESOLUTION_M
+
+    from pcatmd_msgs_json import decode
+
+    np.save(tmp_path / "rec.npy", np.sin(np.arange(200) * 0.05))
+    la = Launcher(paper_config, f"/pcatmd_brk_{uuid.uuid4().hex[:8]}", "modules", tmp_path)
+    try:
+        rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
+            "output": str(tmp_path / "bag"), "use_sim_time": True, "exit_on_run_end": True}))
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
+            "case": "passive", "record_file": str(tmp_path / "rec.npy"), "use_sim_time": True,
+            "duration_s": 50 * specimen.dt, "friction": True, "quantize": True,
+            "wait_subscribers": ["structure/response:1"]}))
+        assert wait_for_exit(plant, 120) == 0, la.log_tail("plant_node", 20)
+        assert wait_for_exit(rec, 60) == 0, la.log_tail("bag_recorder_node", 20)
+    finally:
+        la.stop_all()
+    md = decode(run_metadata_text(load_bag(tmp_path / "bag")), "run_metadata")
+    assert md["record"]["duration_s"] == pytest.approx(200 * specimen.dt)
+    assert md["played_duration_s"] == pytest.approx(50 * specimen.dt)
+    assert md["friction"]["coulomb_n"] == pytest.approx(2.0)
+    assert md["quantize"] == {"resolution_m": pytest.approx(ENCODER_RESOLUTION_M)}
+    assert md["specimen_limits"] == specimen.limits.as_dict()
+
+
+def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_path):
+    """A node whose input stopped said "nothing on ... for 0.26 s" on every 1 Hz beat afterwards,
+    however long the silence had lasted."""
+    import time
+    import uuid
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec
+    from test_node_conventions import _Probe
+
+    ns = f"/pcatmd_brk_{uuid.uuid4().hex[:8]}"
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node",
+                                 {"clock": "realtime", "stale_timeout_s": 0.25}))
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0
+                         and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
+        probe.pub.publish(probe.imu(probe.now_ns(), 0.1))
+        last_input = time.monotonic()
+        probe.spin_until(lambda: any(t > last_input + 2.5 and st.level == DiagnosticStatus.STALE
+                                     for t, st in probe.diag), 60, "a STALE beat 2.5 s on", proc)
+    finally:
+        la.stop_all()
+        probe.close()
+    t, st = next((t, st) for t, st in probe.diag
+                 if t > last_input + 2.5 and st.level == DiagnosticStatus.STALE)
+    silent = float({kv.key: kv.value for kv in st.values}["silent_s"])  # a value, not in the text
+    assert silent >= 2.0, st.message  # the silence so far (beat and check timer lag below 0.5 s)
+    assert silent <= t - last_input + 0.05, st.message

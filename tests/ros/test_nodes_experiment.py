@@ -3,14 +3,18 @@ launcher builds node commands."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_pcatmd as _run
 from helpers.paths import REPO
 from helpers.procs import descendants
 from helpers.wait import wait_until
@@ -143,3 +147,132 @@ def test_an_uncontrolled_only_experiment_reports_its_peaks_and_bag(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     assert "has no controlled partner" not in p.stdout + p.stderr
     assert f"bags: {tmp_path / 'u' / 'uncontrolled'}" in p.stdout and "uncontrolled only" in p.stdout
+
+
+def test_environment_of_the_installed_entry_point():
+    from pcatmd_sim.cli.environment import prepare_environment
+
+    env: dict[str, str] = {"PATH": "/usr/bin:/bin", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    prepare_environment(env)
+    assert env["AMENT_PREFIX_PATH"].split(os.pathsep)[0] == sys.prefix
+    assert env["PATH"].split(os.pathsep)[0] == str(Path(sys.executable).parent)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # loopback, whatever the shell says
+    assert 51 <= int(env["ROS_DOMAIN_ID"]) <= 100 and env["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp"
+    # The nodes' Fast DDS profile for this process and its children too (topics over UDP).
+    profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    assert profile.name == "fastdds_discovery.xml" and "<defaultUnicastLocatorList>" in profile.read_text()
+    kept = {"PATH": "/x", "ROS_DOMAIN_ID": "63", "AMENT_PREFIX_PATH": sys.prefix,
+            "FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}
+    prepare_environment(kept)
+    assert kept["ROS_DOMAIN_ID"] == "63" and kept["AMENT_PREFIX_PATH"] == sys.prefix
+    assert kept["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/mine.xml"  # the user's profile is kept
+
+
+def _node_pids(marker: str) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if marker in cmd and "pytest" not in cmd:
+                pids.append(int(d.name))
+    return pids
+
+
+@pytest.mark.ros
+def test_installed_entry_point_runs_an_experiment_without_the_wrapper(tmp_path):
+    """`.venv/bin/pcatmd experiment` with a bare environment (no AMENT_PREFIX_PATH, no venv on
+    PATH, no ROS variables): the entry point sets what it needs and the run completes."""
+    exe = Path(sys.executable).parent / "pcatmd"
+    if not exe.is_file():
+        pytest.skip("pcatmd is not installed in this interpreter's bin/")
+    ns = f"/entry_{uuid.uuid4().hex[:8]}"
+    env = {"HOME": os.environ.get("HOME", "/root"), "PATH": "/usr/bin:/bin",
+           "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "13")}
+    try:
+        p = subprocess.run([str(exe), "experiment", "--duration", "0.3", "--gains", "paper", "--no-noise",
+                            "--launch", "installed", "--namespace", ns, "--out", str(tmp_path / "bags")],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240)
+    finally:
+        # Issue 8 (not this test's subject): node processes started through `ros2 run` may outlive
+        # the command; they carry this run's unique namespace, so only they are stopped here.
+        for sig in (signal.SIGINT, signal.SIGKILL):
+            for pid in _node_pids(ns):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, sig)
+            with contextlib.suppress(AssertionError):
+                wait_until(lambda: not _node_pids(ns), 10, "the run's node processes gone")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr and "AMENT_PREFIX_PATH" not in p.stderr
+    assert "ours (from experiment bags)" in p.stdout
+    assert (tmp_path / "bags" / "uncontrolled").is_dir() and (tmp_path / "bags" / "pca_atmd").is_dir()
+
+
+def test_experiment_help_documents_every_option():
+    rc, out, _ = _run("experiment", "--help")
+    assert rc == 0
+    from pcatmd_sim.cli.main import build_parser
+
+    parser = build_parser(["experiment"])
+    sub = next(a for a in parser._actions if a.dest == "command").choices["experiment"]
+    for action in sub._actions:
+        assert action.help, f"{action.option_strings} has no help text"
+    assert "--clock" in out and "lockstep (default)" in out and "servo-velocity" in out
+
+
+@pytest.fixture(scope="module")
+def servo_experiment(tmp_path_factory):
+    """One short servo-velocity experiment with friction and quantisation, all three cases,
+    composed (the recorder that lost the end of a run under load there now takes every sample:
+    tests/ros/test_recorder_drain.py)."""
+    out = tmp_path_factory.mktemp("servo") / "bags"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--duration", "2",
+                        "--actuator", "servo-velocity", "--friction", "--quantize", "--launch", "composed",
+                        "--cases", "uncontrolled,passive,pca_atmd", "--namespace",
+                        f"/servo_{uuid.uuid4().hex[:6]}", "--out", str(out), "--json"],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return out, json.loads(p.stdout)[0], p.stderr
+
+
+@pytest.mark.ros
+def test_experiment_json_and_analyze_agree_on_both_forces(servo_experiment):
+    out, obj, _ = servo_experiment
+    _, text, _ = _run("analyze", str(out), "--json")
+    again = json.loads(text)[0]
+    for case in ("uncontrolled", "passive", "pca_atmd"):
+        for key in ("peak_command_force_N", "peak_motor_force_N", "peak_stroke_m", "RL1_pct", "RL2_pct"):
+            assert obj[case][key] == again[case][key], (case, key)
+    assert obj["passive"]["peak_command_force_N"] == 0.0 < obj["passive"]["peak_motor_force_N"]
+    assert obj["pca_atmd"]["peak_motor_force_N"] != obj["pca_atmd"]["peak_command_force_N"]
+    for key in ("criteria_definitions", "lqr_design", "plots", "force_definitions", "warnings",
+                "limit_violations", "experiment_id"):
+        assert key in obj, key
+    assert obj["lqr_design"] is None and obj["plots"] and all(Path(p).is_file() for p in obj["plots"])
+    # every sample reached the bag (a bag short of what the plant played would say so too)
+    assert any("played 2.000 s of the record's 53.72 s" in w for w in obj["warnings"]), obj["warnings"]
+    assert not [w for w in obj["warnings"] if "the bag holds" in w], obj["warnings"]
+
+
+@pytest.mark.ros
+def test_run_metadata_records_what_ran(servo_experiment):
+    from pcatmd_sim.bags.reader import load_bag, run_metadata_text
+
+    out, obj, _ = servo_experiment
+    mds = {c: json.loads(run_metadata_text(load_bag(out / c)))
+           for c in ("uncontrolled", "passive", "pca_atmd")}
+    assert len({m["experiment_id"] for m in mds.values()}) == 1
+    pca = mds["pca_atmd"]
+    assert pca["version"] == 2 and pca["played_duration_s"] == pytest.approx(2.0)
+    assert pca["record"]["duration_s"] == pytest.approx(53.72)
+    assert pca["friction"] == {"coulomb_n": 2.0, "viscous_n_s_per_m": 5.0, "smoothing_m_per_s": 0.001}
+    assert pca["quantize"]["resolution_m"] == pytest.approx(40e-3 / 131072)
+    assert pca["gains"] == {"Ga": obj["gains"]["Ga"], "ga": obj["gains"]["ga"]}  # what ran ...
+    assert pca["gains_source"].startswith("designed")
+    # ... not the config's gains: block
+    assert not [k for k in pca["specimen"]["parameters"] if not k.startswith("specimen.")]
+    assert mds["uncontrolled"]["gains"] is None and mds["passive"]["gains"] is None
+    assert mds["uncontrolled"]["actuator"] == "force"  # a locked slider runs no servo loop

@@ -10,7 +10,7 @@ import uuid
 
 import numpy as np
 import pytest
-from helpers.paths import sources_first_on_pythonpath
+from helpers.paths import TALL3, sources_first_on_pythonpath
 
 sources_first_on_pythonpath()
 
@@ -229,3 +229,53 @@ def test_nodes_stop_on_sigint_within_the_deadline(graph):
     assert proc.poll() is None
     assert la.stop("filter_node") == 0
 
+
+def _controller(*ros_args: str):
+    """A phase_controller_node built in this process from ``--ros-args ros_args`` (real rclpy),
+    and its context; the caller destroys both."""
+    import rclpy
+    from pcatmd_control.nodes.phase_controller_node import PhaseControllerNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["test", "--ros-args", "-r", f"__ns:=/pcatmd_brk_{uuid.uuid4().hex[:8]}",
+                                  *ros_args])
+    return PhaseControllerNode(context=ctx), ctx
+
+
+def test_a_hand_started_controller_runs_its_atmds_block_of_the_designed_gains(tmp_path):
+    """``pcatmd design`` on a list-form config writes ``gains: {<name>: {Ga, ga}}`` "(a
+    --params-file)"; a controller started with it and ``atmd:=floor9`` ran Ga = 420.7233,
+    ga = 0.9026 -- the paper specimen's gains from config/paper_specimen.yaml -- without a word."""
+    import rclpy
+
+    gains = tmp_path / "gains.yaml"
+    gains.write_text("/**:\n  ros__parameters:\n    gains:\n"
+                     "      floor10: {Ga: 1.5e+05, ga: 2.0}\n"
+                     "      floor9: {Ga: 2.5e+05, ga: 3.5}\n"
+                     "      floor8: {Ga: 3.5e+05, ga: 4.5}\n")
+    node, ctx = _controller("--params-file", str(TALL3), "--params-file", str(gains), "-p", "atmd:=floor9")
+    try:
+        assert (node.law.gains.Ga, node.law.gains.ga) == (2.5e5, 3.5)
+        assert node.get_parameter("gains.Ga").value == 2.5e5
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    # Given gains.Ga / gains.ga (what the launcher passes) still win over the block.
+    node, ctx = _controller("--params-file", str(TALL3), "--params-file", str(gains), "-p", "atmd:=floor8",
+                            "-p", "gains.Ga:=1000.0")
+    try:
+        assert (node.law.gains.Ga, node.law.gains.ga) == (1000.0, 4.5)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_gains_origin_names_a_specimen_without_gains():
+    """The controller's start-up log says where its gains came from; '' (then a warning) when they
+    are the repo's paper-specimen default under another specimen's parameters."""
+    from pcatmd_control.nodes.common import PcatmdNode
+
+    assert PcatmdNode.gains_origin({"specimen.name": "x"}) == ""
+    assert PcatmdNode.gains_origin({"gains.Ga": 1.0, "gains.ga": 2.0}) == "given (gains.Ga, gains.ga)"
+    own = {"atmd": "floor9", "gains.floor9.Ga": 1.0, "gains.floor9.ga": 2.0}
+    assert PcatmdNode.gains_origin(own) == "the config's gains.floor9 block"

@@ -247,3 +247,57 @@ def test_ctrl_c_to_the_process_group_closes_every_node_and_the_bag(ros2_cli, tmp
 
     b = load_bag(bag)
     assert b.complete and len(b.topics[f"{ns}/structure/response"]) >= 100
+
+
+def test_ctrl_c_in_run_1_of_the_docs_script_does_not_start_run_2(ros2_cli, tmp_path):
+    """The nodes catch SIGINT and exit normally, so bash took the plant's exit as handled and went
+    on: Ctrl-C during run 1 stopped run 1 and then started run 2's four nodes (and the analysis).
+    The script as written, only run 1 made long enough to be interrupted."""
+    import os
+    import signal
+
+    from helpers.shell import Group, docs_script
+    from helpers.wait import wait_until
+
+    script = docs_script()
+    assert script.count("-p duration_s:=5.0") == 2
+    script = script.replace("-p duration_s:=5.0", "-p duration_s:=40.0", 1)
+    g = Group(script, tmp_path / "script.log", OUT=str(tmp_path / "bags"))
+    try:
+        g.wait_for("graph connected", 120)  # run 1 plays 40 s: the Ctrl-C lands in it
+        os.killpg(g.proc.pid, signal.SIGINT)
+        wait_until(lambda: not g.members(), 30, "every process of the group gone after one Ctrl-C")
+        log = g.text()
+        rc = g.proc.wait(timeout=10)
+    finally:
+        g.stop()
+    assert "filter_node]: ready" not in log, log[-2000:]  # run 2 never started
+    assert "RL1" not in log  # nor the analysis
+    assert rc == 130, log[-2000:]
+    assert (tmp_path / "bags" / "uncontrolled" / "metadata.yaml").is_file()  # run 1's bag closed
+
+
+def test_the_docs_script_run_twice_stops_at_once_naming_out(ros2_cli, tmp_path):
+    """Run a second time, the script's recorders refused the existing bags at once while each
+    plant waited startup_timeout_s (20 s) for them and then failed: 40 s and two errors."""
+    import subprocess
+    import time
+
+    from helpers.shell import Group, docs_script
+
+    out = tmp_path / "bags"
+    (out / "uncontrolled").mkdir(parents=True)
+    (out / "uncontrolled" / "metadata.yaml").write_text("x")
+    g = Group(docs_script(), tmp_path / "script.log", OUT=str(out))
+    t0 = time.monotonic()
+    try:
+        try:
+            rc = g.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            rc = None
+        log = g.text()
+    finally:
+        g.stop()
+    assert rc == 2, log[-2000:]
+    assert log.strip() == f"OUT={out} exists (bags of an earlier run?): pick another OUT", log[-2000:]
+    print(f"refused after {time.monotonic() - t0:.2f} s")

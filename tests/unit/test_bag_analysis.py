@@ -4,10 +4,15 @@
 from __future__ import annotations
 
 import json
+import os
+import uuid
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_pcatmd as _run
+from helpers.paths import PAPER
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import default_config_path, load_specimen
 from pcatmd_sim.bags.synth import string_message, write_response_bag
@@ -153,3 +158,294 @@ def test_real_time_samples_sharing_a_sample_index_are_compared_once():
     assert any("pca_atmd: 2 samples share a sample index" in n for n in notes)
     same, quiet = _common({"uncontrolled": run([0, 1, 2]), "pca_atmd": run([0, 1, 2])})
     assert same["pca_atmd"].tolist() == [0, 1, 2] and quiet == []
+
+
+def test_a_bag_with_an_empty_response_topic_is_not_called_foreign(tmp_path):
+    """Ctrl-C of docs/nodes.md's script before run 2's first sample left a bag with the topic
+    but no message; analyze said "not a pcatmd experiment bag (no */structure/response messages;
+    topics: ..., /pcatmd/structure/response)" -- the topic it said was missing, in the list."""
+    from pcatmd_sim.bags.analysis import BagError, load_run
+    from pcatmd_sim.bags.synth import string_message
+    from pcatmd_sim.bags.writer import BagWriter
+
+    bag = tmp_path / "pca_atmd"
+    with BagWriter(bag) as w:
+        w.add_topic("/pcatmd/structure/response", "sensor_msgs/msg/JointState")
+        w.add_topic("/pcatmd/experiment/events", "std_msgs/msg/String")
+        w.write("/pcatmd/experiment/events", 1, string_message('{"event": "recorder_started"}'))
+    with pytest.raises(BagError) as err:
+        load_run(bag)
+    msg = str(err.value)
+    assert "not a pcatmd experiment bag" not in msg
+    assert msg == (f"{bag}: /pcatmd/structure/response holds no sample: the run recorded nothing to "
+                   "analyse (stopped before the plant's first sample?)")
+
+
+def test_analyze_csv_gives_the_tables_warnings_on_stderr(specimen, tmp_path, capsys):
+    """`analyze --csv` printed the numbers of a 10 s run of a 53.7 s record with a stroke beyond
+    the specimen's 21.85 cm and said nothing (the text table warns about both)."""
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_sim.bags.synth import write_response_bag
+    from pcatmd_sim.ground_motions.library import load_record
+    from pcatmd_sim.plant.offline import simulate_all
+
+    from pcatmd_msgs_json import run_metadata
+    from pcatmd_sim import cli
+
+    gm = load_record("el_centro", 300.0, specimen.dt)
+    n = 2000
+    res = simulate_all(specimen, gm.accel[:n], PAPER_GAINS, None, None, cases=("uncontrolled", "pca_atmd"))
+    for case in ("uncontrolled", "pca_atmd"):
+        md = run_metadata(
+            run_id=case, specimen_name=specimen.name, specimen_parameters={}, record_key="el_centro",
+            substitute_for=None, provenance=None, pga_gal=300.0, case=case,
+            gains=None if case == "uncontrolled" else {"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga},
+            filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=specimen.dt,
+            duration_s=gm.accel.size * specimen.dt, played_duration_s=n * specimen.dt,
+            experiment_id="x", specimen_limits=specimen.limits.as_dict())
+        write_response_bag(tmp_path / case, res[case], md)
+    assert cli.main(["analyze", str(tmp_path), "--csv"]) == 4  # a run beyond the stroke limit failed
+    out, err = capsys.readouterr()
+    assert out.startswith("record,pga_gal,") and "warning" not in out
+    warnings = [ln for ln in err.splitlines() if ln.startswith("pcatmd analyze: warning (el_centro): ")]
+    assert any("played 10.000 s of the record's 53.72 s" in w for w in warnings), (out, err)
+    assert any("exceeds the specimen's stroke limit 21.85 cm" in w for w in warnings), err
+
+
+@pytest.mark.parametrize("content", [b"", b"\xff\xfe", b"garbage: [", b"- 1\n"])
+def test_a_damaged_metadata_yaml_is_named_not_called_an_unclosed_bag(specimen, tmp_path, content):
+    """An empty, binary or broken metadata.yaml beside a complete storage file was reported as
+    "bag was not closed cleanly; data after t=... may be missing" -- the bag had been closed."""
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_sim.bags.analysis import load_run
+    from pcatmd_sim.bags.synth import write_response_bag
+    from pcatmd_sim.plant.offline import simulate
+
+    from pcatmd_msgs_json import run_metadata
+
+    res = simulate(specimen, np.sin(np.arange(400) * 0.05), "uncontrolled", PAPER_GAINS)
+    md = run_metadata(run_id="u", specimen_name=specimen.name, specimen_parameters={}, record_key="r",
+                      substitute_for=None, provenance=None, pga_gal=10.0, case="uncontrolled", gains=None,
+                      filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=specimen.dt)
+    bag = write_response_bag(tmp_path / "unc", res, md)
+    (bag / "metadata.yaml").write_bytes(content)
+    run = load_run(bag)
+    assert len(run.response.roof_abs_accel) == 400
+    assert not any("not closed cleanly" in w for w in run.warnings), run.warnings
+    assert any(w.startswith("the bag's metadata.yaml does not read (") for w in run.warnings), run.warnings
+
+
+def test_passive_fallback_and_deadline_misses_are_warned(specimen, tmp_path):
+    """`pcatmd faults`' loop run: the plant ran 4976 of its 7200 samples as the passive TMD (the
+    controller or filter killed) and the analysis of its bag gave the PCA-ATMD row without a word."""
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_sim.bags.analysis import load_run
+    from pcatmd_sim.bags.synth import write_response_bag
+    from pcatmd_sim.plant.offline import simulate
+
+    from pcatmd_msgs_json import run_metadata
+
+    res = simulate(specimen, np.sin(np.arange(400) * 0.05), "pca_atmd", PAPER_GAINS)
+    md = run_metadata(run_id="p", specimen_name=specimen.name, specimen_parameters={}, record_key="r",
+                      substitute_for=None, provenance=None, pga_gal=10.0, case="pca_atmd",
+                      gains={"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga}, filter_sos=None,
+                      clock="realtime", actuator="force", noise=None, dt_s=specimen.dt)
+    bag = write_response_bag(tmp_path / "p", res, md, run_finished_details={
+        "samples": 400, "passive_fallback_samples": 250, "fallback_events": 2, "deadline_misses": 7})
+    warnings = load_run(bag).warnings
+    assert ("the plant ran 250 of 400 samples as the passive TMD (no command within command_timeout_s; "
+            "2 fallback events): these figures include them") in warnings
+    assert "7 real-time deadline misses (the previous command was held for those samples)" in warnings
+    clean = write_response_bag(tmp_path / "q", res, dict(md, run_id="q"), run_finished_details={
+        "samples": 400, "passive_fallback_samples": 0, "fallback_events": 0, "deadline_misses": 0})
+    assert not any("passive TMD" in w or "deadline" in w for w in load_run(clean).warnings)
+
+
+def _pair(specimen, tmp_path, n: int = 2000):
+    """An uncontrolled + pca_atmd pair of bags of the first ``n`` samples of El Centro (the whole
+    record as far as the metadata say), loaded."""
+    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_sim.bags.analysis import load_run
+    from pcatmd_sim.bags.synth import write_response_bag
+    from pcatmd_sim.ground_motions.library import load_record
+    from pcatmd_sim.plant.offline import simulate_all
+
+    from pcatmd_msgs_json import run_metadata
+
+    gm = load_record("el_centro", 65.0, specimen.dt)
+    res = simulate_all(specimen, gm.accel[:n], PAPER_GAINS, None, None, cases=("uncontrolled", "pca_atmd"))
+    runs = []
+    for case in ("uncontrolled", "pca_atmd"):
+        md = run_metadata(
+            run_id=case, specimen_name=specimen.name, specimen_parameters={}, record_key="el_centro",
+            substitute_for=None, provenance=None, pga_gal=65.0, case=case,
+            gains=None if case == "uncontrolled" else {"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga},
+            filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=specimen.dt,
+            duration_s=n * specimen.dt, played_duration_s=n * specimen.dt, experiment_id="x",
+            specimen_limits=specimen.limits.as_dict())
+        runs.append(load_run(write_response_bag(tmp_path / case, res[case], md)))
+    return runs
+
+
+def test_gaps_in_a_bag_are_not_called_a_shorter_run(specimen, tmp_path):
+    """The README's first command on a loaded machine: the recorder missed 148 samples in the
+    middle of the pca_atmd run, and the table also said "played 52.980 s of the record's 53.72 s:
+    peaks and RL cover only that part" of a run that played every sample."""
+    import dataclasses
+
+    from pcatmd_sim.bags.analysis import _select, evaluate
+
+    unc, full = _pair(specimen, tmp_path)
+    keep = np.r_[0:1000, 1148:2000]  # 148 samples lost in the middle
+    pca = dataclasses.replace(full, k=full.k[keep], response=_select(full.response, keep))
+    (ev,), problems = evaluate([unc, pca])
+    assert not problems
+    assert ev.assessment.played_s == pytest.approx(2000 * specimen.dt)
+    assert not any(w.startswith("played ") for w in ev.assessment.warnings), ev.assessment.warnings
+    assert any("compared over the 1852 of 2000 samples" in w for w in ev.warnings), ev.warnings
+    # A bag whose end is missing still covers only that part.
+    head = np.arange(1500)
+    cut = dataclasses.replace(full, k=full.k[head], response=_select(full.response, head))
+    (ev2,), _ = evaluate([unc, cut])
+    assert any(w.startswith("played 7.500 s of the record's 10.00 s") for w in ev2.assessment.warnings)
+
+
+def _multi_bag(path: Path, missing: dict[str, int], n: int = 200) -> Path:
+    """A pca_atmd bag of a 2-ATMD run (floors 10 and 9, namespaces atmd_<name>) in the layout the
+    plant and recorder give it; ATMD ``name``'s first ``missing[name]`` commands are not in it."""
+    from pcatmd_sim.bags.synth import joint_state_messages, string_message
+    from pcatmd_sim.bags.writer import METADATA_KEY, BagWriter
+
+    from pcatmd_msgs_json import encode, run_metadata
+
+    atmds = [{"name": f"floor{j}", "floor": j, "namespace": f"/pcatmd/atmd_floor{j}", "gains": None,
+              "filter": None} for j in (10, 9)]
+    md = run_metadata(run_id="p", specimen_name="tall", specimen_parameters={}, record_key="r",
+                      substitute_for=None, provenance=None, pga_gal=10.0, case="pca_atmd", gains=None,
+                      filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=0.005,
+                      atmds=atmds)
+    stamps = np.arange(n, dtype=np.int64) * 5_000_000
+    names = [f"floor{i}" for i in range(1, 11)] + ["atmd10", "atmd9"]
+    rng = np.random.default_rng(0)
+    vals = rng.normal(size=(n, 12))
+    bag = BagWriter(path).open()
+    bag.set_custom_data(METADATA_KEY, encode(md))
+    topics = {"/pcatmd/structure/response": joint_state_messages(stamps, names, vals, vals, vals)}
+    for a in atmds:
+        skip = missing.get(a["name"], 0)
+        topics[f"{a['namespace']}/atmd/force_command"] = joint_state_messages(
+            stamps[skip:], [f"atmd{a['floor']}"], None, None, vals[skip:, :1])
+    bag.add_topic("/pcatmd/experiment/events", "std_msgs/msg/String")
+    for name in topics:
+        bag.add_topic(name, "sensor_msgs/msg/JointState")
+    bag.write("/pcatmd/experiment/events", 1, string_message(encode(md)))
+    for name, msgs in topics.items():
+        offset = n - len(msgs)
+        for i, m in enumerate(msgs):
+            bag.write(name, 10 + int(stamps[offset + i]), m)
+    bag.close()
+    return path
+
+
+def test_a_missing_command_of_one_atmd_is_warned_once(tmp_path):
+    """`experiment --kill-controller floor10@5` printed "…/atmd_floor10/atmd/force_command: no
+    command for 9745 of 10744 samples (taken as 0 N)" twice: the one-ATMD reading of the bag found
+    the first ATMD's command topic by its suffix and warned too."""
+    from pcatmd_sim.bags.analysis import load_run
+
+    warnings = load_run(_multi_bag(tmp_path / "p", {"floor10": 30})).warnings
+    lines = [w for w in warnings if "no command for" in w]
+    assert lines == ["/pcatmd/atmd_floor10/atmd/force_command: no command for 30 of 200 samples "
+                     "(taken as 0 N)"]
+
+
+def _bag(root: Path, case: str, res, experiment_id, n=None, record="el_centro"):
+    from pcatmd_sim.bags.synth import write_response_bag
+
+    from pcatmd_msgs_json import run_metadata
+
+    specimen = load_specimen(PAPER)
+    md = run_metadata(run_id=f"{case}-{uuid.uuid4().hex[:6]}", specimen_name=specimen.name,
+                      specimen_parameters={}, record_key=record, substitute_for=None, provenance={},
+                      pga_gal=65.0, case=case, gains=None, filter_sos=None, clock="lockstep",
+                      actuator="force", noise=None, dt_s=specimen.dt, experiment_id=experiment_id)
+    r = res[case]
+    if n is not None:
+        r = replace(r, **{k: v[:n] for k, v in vars(r).items() if isinstance(v, np.ndarray)})
+    return write_response_bag(root / case, r, md)
+
+
+def test_analyze_pairs_by_experiment_id_and_refuses_ambiguity(specimen, tmp_path):
+    from pcatmd_sim.bags.analysis import analyze_paths
+
+    res, _ = _metrics(specimen, ("uncontrolled", "pca_atmd"))
+    _bag(tmp_path / "A", "uncontrolled", res, "exp-A", n=2)  # a 2-sample run of another experiment
+    _bag(tmp_path / "B", "pca_atmd", res, "exp-B")
+    evaluations, problems = analyze_paths([tmp_path / "A", tmp_path / "B"])
+    assert evaluations == [] and len(problems) == 2  # neither run has a partner of its experiment
+    pca = next(p for p in problems if p.startswith(str(tmp_path / "B" / "pca_atmd")))
+    assert "experiment exp-B has no uncontrolled partner" in pca
+    assert "another experiment is there" in pca and "--pair-by-record" in pca
+    assert any("experiment exp-A has no controlled partner" in p for p in problems)
+    evaluations, problems = analyze_paths([tmp_path / "A", tmp_path / "B"], pair_by_record=True)
+    assert problems == [] and any("paired across experiments" in w for w in evaluations[0].warnings)
+    _bag(tmp_path / "B2", "uncontrolled", res, "exp-B")
+    _bag(tmp_path / "B3", "uncontrolled", res, "exp-B")
+    evaluations, problems = analyze_paths([tmp_path / "B", tmp_path / "B2", tmp_path / "B3"])
+    assert evaluations == [] and "ambiguous: 2 uncontrolled runs of el_centro at 65 gal of experiment exp-B" \
+        in problems[0]
+    evaluations, problems = analyze_paths([tmp_path / "B", tmp_path / "B2"])
+    assert problems == [] and evaluations[0].experiment_id == "exp-B"
+
+
+def test_damaged_bags_name_the_file_and_from_when(specimen, tmp_path):
+    from pcatmd_sim.bags.analysis import analyze_paths
+
+    res, _ = _metrics(specimen, ("uncontrolled", "pca_atmd"), n=4000)
+    unc = _bag(tmp_path, "uncontrolled", res, "e")
+    pca = _bag(tmp_path, "pca_atmd", res, "e")
+    mcap = pca / "pca_atmd.mcap"
+    data = bytearray(mcap.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 4096] = np.random.default_rng(1).integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    mcap.write_bytes(bytes(data))
+    evaluations, problems = analyze_paths([tmp_path])
+    assert problems == []
+    text = " ".join(evaluations[0].warnings)
+    assert f"{mcap} is damaged" in text and "metadata.yaml counts are unreadable" in text
+    assert "samples from t = " in text and " are missing" in text
+    assert "compared over the" in text  # on the samples both runs hold, not shifted
+    umcap = unc / "uncontrolled.mcap"
+    os.truncate(umcap, 100_000)
+    rc, _, err = _run("analyze", str(tmp_path))
+    line = next(ln for ln in err.splitlines() if "uncontrolled" in ln and "damaged" in ln)
+    assert str(umcap) in line and "not a pcatmd experiment bag" not in err
+    # ... and the run left without its partner points at the unreadable bag, not at a missing one
+    error = next(ln for ln in err.splitlines() if ": error:" in ln)
+    assert "no uncontrolled partner" in error and f"it may be the unreadable {unc} (see above)" in error
+    assert rc == 2
+
+
+def _metrics(specimen, cases, n=800):
+    from pcatmd_sim.ground_motions import load_record
+    from pcatmd_sim.plant.metrics import building_weight, record_metrics
+    from pcatmd_sim.plant.offline import simulate_all
+
+    xg = load_record("el_centro", 65.0, specimen.dt).accel[:n]
+    res = simulate_all(specimen, xg, PAPER_GAINS, None, None, cases=cases)
+    return res, record_metrics(res, building_weight(specimen))
+
+
+def test_a_passive_only_pair_has_no_pca_row(specimen):
+    from types import SimpleNamespace
+
+    from pcatmd_sim.plant.table5 import format_table, record_json
+
+    _, m = _metrics(specimen, ("uncontrolled", "passive"))
+    gm = SimpleNamespace(name="el_centro", pga_gal=65.0, substitute_for=None)
+    text = format_table([(gm, m)])
+    main_row = next(ln for ln in text.splitlines() if ln.startswith("el_centro      65.0"))
+    assert main_row.split("|")[1].split()[1:] == ["—", "—", "—", "—"]
+    assert not [ln for ln in text.splitlines() if ln.startswith("el_centro    pca_atmd")]
+    assert "no pca_atmd run" in text
+    assert record_json(gm, m, {})["pca_atmd"] is None

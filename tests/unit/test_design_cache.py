@@ -227,3 +227,44 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
     assert {p.name.split("-")[0] for p in cache.glob("*.json")} == {"decentralised_gains", "centralised_lqr"}
     a, b = json.loads(cold.out), json.loads(warm.out)
     assert a[0]["pca_atmd"] == b[0]["pca_atmd"]
+
+
+def _cached_entry(tmp_path, monkeypatch, specimen):
+    import json
+
+    from pcatmd_sim.plant.run_inputs import resolve_gains
+
+    monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))
+    designed, _ = resolve_gains(specimen, "designed")
+    (entry,) = (tmp_path / "cache").rglob("phase_gains-*.json")
+    return designed, entry, json.loads(entry.read_text())
+
+
+def test_a_cache_entry_with_unstable_gains_is_designed_afresh(tmp_path, monkeypatch, specimen, capsys):
+    """A cache file holding gains that make the loop unstable (another code's, hand-edited) stopped
+    every later `simulate` with "gains ... make the sampled-data loop unstable" -- blaming the
+    gains, not the cache -- and was never replaced."""
+    import json
+
+    from pcatmd_sim.plant.run_inputs import resolve_gains
+
+    designed, entry, doc = _cached_entry(tmp_path, monkeypatch, specimen)
+    doc["value"] = [{"Ga": 1e6, "ga": 50.0}]
+    entry.write_text(json.dumps(doc))
+    capsys.readouterr()
+    gains, source = resolve_gains(specimen, "designed")
+    assert gains == designed and "read from the design cache" not in source
+    err = capsys.readouterr().err
+    assert f"ignoring the unreadable design cache file {entry}" in err and "unstable" in err
+    assert json.loads(entry.read_text())["value"] == [{"Ga": designed.Ga, "ga": designed.ga}]
+    assert "read from the design cache" in resolve_gains(specimen, "designed")[1]
+
+
+def test_a_cache_file_of_nested_brackets_is_not_a_traceback(tmp_path, monkeypatch, specimen, capsys):
+    from pcatmd_sim.plant.run_inputs import resolve_gains
+
+    designed, entry, _ = _cached_entry(tmp_path, monkeypatch, specimen)
+    entry.write_text("[" * 100_000)
+    capsys.readouterr()
+    assert resolve_gains(specimen, "designed")[0] == designed  # RecursionError escaped before
+    assert "ignoring the unreadable design cache file" in capsys.readouterr().err

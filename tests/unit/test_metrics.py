@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+from conftest import run_pcatmd as _run
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.errors import PcatmdError
 from pcatmd_sim.plant.metrics import (
@@ -122,3 +125,13 @@ def test_an_atmd_heavier_than_a_quarter_of_the_building_is_warned(paper_config, 
     heavy.write_text(paper_config.read_text().replace("slider_mass_kg: 1.40 ", "slider_mass_kg: 1000.0 ", 1))
     line = mass_ratio_warning(load_specimen(heavy).system)
     assert line.startswith("the ATMDs' moving mass md + mi = 1004 kg is 1572 % of the building's 63.85 kg")
+
+
+def test_no_reduction_ratio_against_an_essentially_zero_reference():
+    rc, out, _ = _run("simulate", "--gains", "paper", "--pga-gal", "0.0001", "--no-plots", "--json")
+    obj = json.loads(out)[0]
+    assert rc == 0 and obj["pca_atmd"]["RL1_pct"] is None and obj["pca_atmd"]["RL2_pct"] is None
+    assert any("RL1/RL2 not computed" in w for w in obj["warnings"])
+    rc, out, _ = _run("simulate", "--gains", "paper", "--pga-gal", "0.0001", "--no-plots")
+    row = next(ln for ln in out.splitlines() if ln.startswith("el_centro  "))
+    assert "—" in row and "-17" not in row

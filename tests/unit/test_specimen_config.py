@@ -10,8 +10,10 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers.paths import PAPER
+from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError, UnstableError
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.specimen import gains_parameter_file_text, load_gains, load_specimen
 from pcatmd_sim.cli import main
 
 
@@ -158,3 +160,32 @@ def test_an_array_mixing_whole_numbers_and_decimals_is_refused(paper_config, tmp
                                "write 17.0 for 17")
     floats = _paper_text_with(paper_config, tmp_path, masses, "[17.0, 12.95, 34.0]", "f.yaml")
     assert load_specimen(floats).system.building.floor_masses[0] == 17.0
+
+
+def test_exponent_without_a_dot_is_a_number_as_for_the_nodes(tmp_path):
+    """rcl's parameter parser (strtod) reads ``3e-4`` and ``4e2`` as doubles, so the nodes run a
+    config that has them; PyYAML's YAML 1.1 rules made them strings and the commands refused the
+    same file ("expected a number, got a string '3e-4'")."""
+    text = PAPER.read_text().replace("control_weight_R: 1.5e-4", "control_weight_R: 3e-4")
+    text = text.replace("Ga: 420.7233", "Ga: 4e2")
+    path = tmp_path / "exp.yaml"
+    path.write_text(text)
+    spec = load_specimen(path)
+    assert spec.design.control_weight_R == pytest.approx(3e-4)
+    assert load_gains(path) == PhaseGains(Ga=400.0, ga=0.9026)
+
+
+def test_a_quoted_exponent_is_still_a_string(tmp_path):
+    path = tmp_path / "quoted.yaml"
+    path.write_text(PAPER.read_text().replace("Ga: 420.7233", 'Ga: "4e2"'))
+    with pytest.raises(ConfigError, match="gains.Ga: expected a number, got a string '4e2'"):
+        load_gains(path)
+
+
+def test_a_gains_file_with_tiny_or_huge_gains_reads_back(tmp_path):
+    """``gains_parameter_file_text`` writes ``repr(float)``, which is ``5e-05`` / ``1e+16``: those
+    did not read back as numbers."""
+    for gains in (PhaseGains(Ga=1e16, ga=5e-05), PhaseGains(Ga=2.5e-7, ga=3e+20)):
+        path = tmp_path / "gains.yaml"
+        path.write_text(gains_parameter_file_text(gains, "test"))
+        assert load_gains(path) == gains
