@@ -362,7 +362,6 @@ def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_
 
     from diagnostic_msgs.msg import DiagnosticStatus
     from pcatmd_sim.experiment.launcher import Launcher, NodeSpec
-    from test_node_conventions import _Probe
 
     ns = f"/pcatmd_brk_{uuid.uuid4().hex[:8]}"
     probe = _Probe(ns)
