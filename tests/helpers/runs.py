@@ -3,10 +3,13 @@ own, its processes marked so a test finds them wherever they were re-parented to
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from helpers.paths import REPO, sources_first_on_pythonpath
@@ -45,3 +48,39 @@ def recorder_group(marker: str) -> int | None:
         except OSError:
             continue
     return None
+
+
+@contextlib.contextmanager
+def killed_on_exit(proc: subprocess.Popen) -> Iterator[subprocess.Popen]:
+    """``proc`` (a driver of :func:`start_driver`), SIGKILLed with its session if it still runs
+    when the block ends (a failed wait), so a test leaves no run behind."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+@contextlib.contextmanager
+def recorder_stopped(marker: str) -> Iterator[int]:
+    """The run's recorder group (:func:`recorder_group`) SIGSTOPped for the block and continued
+    after it, whatever happened inside (a launcher may have stopped it meanwhile)."""
+    from pcatmd_sim.experiment.processes import describe, marked_processes
+
+    group = recorder_group(marker)
+    assert group is not None, describe(marked_processes(marker))
+    os.killpg(group, signal.SIGSTOP)
+    try:
+        yield group
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(group, signal.SIGCONT)
+
+
+def driver_result(proc: subprocess.Popen, log: Path, timeout_s: float) -> tuple[dict, str]:
+    """The driver's JSON line once it has ended (code 0 asserted) and its stderr log."""
+    out, _ = proc.communicate(timeout=timeout_s)
+    err = log.read_text(errors="replace")
+    assert proc.returncode == 0, err[-3000:]
+    return json.loads(out), err

@@ -27,10 +27,7 @@ depth, whatever the machine's speed, not the lease."""
 from __future__ import annotations
 
 import contextlib
-import json
-import os
 import re
-import signal
 import time
 import uuid
 from pathlib import Path
@@ -39,7 +36,7 @@ import numpy as np
 import pytest
 from helpers.paths import CONFIG as CONFIG_DIR
 from helpers.paths import REPO
-from helpers.runs import recorder_group, start_driver
+from helpers.runs import driver_result, killed_on_exit, recorder_stopped, start_driver
 from helpers.wait import wait_until
 
 CONFIG = CONFIG_DIR / "sadek_10storey_3atmd.yaml"
@@ -103,33 +100,19 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
             "duration_s": N * 0.005, "bag": str(bag), "launch": "composed",
             "run_dir": str(tmp_path / "run")}
     proc, log = start_driver(spec, marker, tmp_path)
-    group, stopped_for = None, 0.0
-    try:
-        text = lambda: log.read_text(errors="replace")  # noqa: E731
+    text = lambda: log.read_text(errors="replace")  # noqa: E731
+    with killed_on_exit(proc):
         # the plant's handshake (it logs to the driver's stderr)
         wait_until(lambda: "graph connected" in text(), DEADLINE_S, "graph connected", alive=[proc],
                    poll_s=0.01)
-        group = recorder_group(marker)
-        assert group is not None, describe(marked_processes(marker))
-        os.killpg(group, signal.SIGSTOP)
-        t0 = time.monotonic()
-        # Stopped until the plant has played every sample: everything is sent while the recorder
-        # does not read (the composed process keeps its writers until the recorder exits).
-        wait_until(lambda: f"finished {N} samples" in text(), DEADLINE_S, "every sample played", alive=[proc])
-        stopped_for = time.monotonic() - t0
-        os.killpg(group, signal.SIGCONT)
-        group = None
-        out, _ = proc.communicate(timeout=DEADLINE_S)
-    finally:
-        if group is not None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(group, signal.SIGCONT)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    err = log.read_text(errors="replace")
-    assert proc.returncode == 0, err[-3000:]
-    res = json.loads(out)
+        with recorder_stopped(marker):
+            t0 = time.monotonic()
+            # Stopped until the plant has played every sample: everything is sent while the
+            # recorder does not read (the composed process keeps its writers until it exits).
+            wait_until(lambda: f"finished {N} samples" in text(), DEADLINE_S, "every sample played",
+                       alive=[proc])
+            stopped_for = time.monotonic() - t0
+        res, err = driver_result(proc, log, DEADLINE_S)
     print(f"recorder stopped {stopped_for:.2f} s; bag_missing_samples {res['bag_missing_samples']}")
     assert res["samples"] == N
 

@@ -16,9 +16,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 import re
-import signal
 import time
 import uuid
 from dataclasses import replace
@@ -27,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.ros import probe_node
-from helpers.runs import recorder_group, start_driver
+from helpers.runs import driver_result, killed_on_exit, recorder_stopped, start_driver
 from helpers.wait import stall, wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.specimen import default_config_path, load_specimen
@@ -153,31 +151,15 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
             "duration_s": 2.0, "bag": str(bag), "launch": "composed" if shape == "composed" else "installed",
             "run_dir": str(tmp_path / "run")}  # given: kept after the run (the node logs)
     proc, log = start_driver(spec, marker, tmp_path)
-    group = None
-    try:
+    with killed_on_exit(proc):
         logged = lambda text: any(text in p.read_text(errors="replace")  # noqa: E731
                                   for p in (log, tmp_path / "run" / "plant_node.log") if p.is_file())
         wait_until(lambda: logged("graph connected"), 120, "the run started", alive=[proc], poll_s=0.02)
-        group = recorder_group(marker)
-        assert group is not None, describe(marked_processes(marker))
-        os.killpg(group, signal.SIGSTOP)
-        wait_until(lambda: logged("finished 400 samples"), 120, "the plant's end", alive=[proc])
-        stall(3.0, "past the run's end: the old code destroyed the writers 1 s after it, stopped the "
-              "recorder 1 s later")
-        with contextlib.suppress(ProcessLookupError):  # a launcher may have stopped it meanwhile
-            os.killpg(group, signal.SIGCONT)
-        group = None
-        out, _ = proc.communicate(timeout=120)
-    finally:
-        if group is not None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(group, signal.SIGCONT)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    err = log.read_text(errors="replace")
-    assert proc.returncode == 0, err[-3000:]
-    res = json.loads(out)
+        with recorder_stopped(marker):
+            wait_until(lambda: logged("finished 400 samples"), 120, "the plant's end", alive=[proc])
+            stall(3.0, "past the run's end: the old code destroyed the writers 1 s after it, stopped the "
+                  "recorder 1 s later")
+        res, err = driver_result(proc, log, 120)
     assert res["samples"] == 400
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.reader import load_bag
