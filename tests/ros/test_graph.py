@@ -3,12 +3,14 @@ controller equals the offline simulator; the controller can die and come back; n
 
 from __future__ import annotations
 
+import contextlib
 import time
 import uuid
 
 import numpy as np
 import pytest
 from helpers.paths import sources_first_on_pythonpath
+from helpers.ros import probe_node
 from helpers.wait import wait_until
 
 sources_first_on_pythonpath()
@@ -110,17 +112,12 @@ class _Watch:
     """A probe node on the run's namespace: the plant's events and the controller's commands."""
 
     def __init__(self, ns: str) -> None:
-        import rclpy
         from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(f"watch_{uuid.uuid4().hex[:6]}", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
+        self._stack = contextlib.ExitStack()
+        self.node, self.ex = self._stack.enter_context(probe_node("watch"))
         self.events: list[tuple[float, str]] = []
         self.commands = 0
         self.node.create_subscription(String, f"{ns}/experiment/events",
@@ -151,10 +148,7 @@ class _Watch:
         wait_until(cond, timeout, what, alive=procs, tick=lambda: self.ex.spin_once(timeout_sec=0.02))
 
     def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
+        self._stack.close()
 
 
 def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_config, specimen, tmp_path):

@@ -16,10 +16,15 @@ import numpy as np
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+from helpers.ros import FilterProbe as _Probe
+from helpers.ros import fresh_namespace
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit
-from test_node_conventions import _ns, _Probe
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+def _ns() -> str:
+    return fresh_namespace("pcatmd_conv")
 #: A real-time filter for a best-effort driver, taking a sample up to 1 s late (a loaded machine
 #: delays deliveries).
 REALTIME_TOLERANT = {"clock": "realtime", "late_tolerance_s": 1.0, "sensor_qos": "best_effort"}

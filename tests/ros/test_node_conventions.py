@@ -23,6 +23,8 @@ import uuid
 import numpy as np
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
+from helpers.ros import FilterProbe as _Probe
+from helpers.ros import fresh_namespace
 from helpers.wait import wait_until
 
 sources_first_on_pythonpath()
@@ -32,7 +34,7 @@ from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, child_env, wait_f
 
 
 def _ns() -> str:
-    return f"/pcatmd_conv_{uuid.uuid4().hex[:8]}"
+    return fresh_namespace("pcatmd_conv")
 
 
 def _start_node(module: str, *ros_args: str) -> subprocess.CompletedProcess:
@@ -87,71 +89,6 @@ def test_declared_specimen_tree_is_the_configs_and_builds_the_same_specimen(spec
                                   specimen.system.building.mass_matrix())
     d = specs["specimen.atmd.slider_mass_kg"].descriptor()
     assert "(kg)" in d.description and d.floating_point_range[0].from_value == 0.0 and d.read_only
-
-
-# --- a probe on the graph ----------------------------------------------------------------------
-
-class _Probe:
-    def __init__(self, ns: str) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import Imu
-        from std_msgs.msg import String
-
-        self.ns = ns
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(f"probe_{uuid.uuid4().hex[:6]}", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.diag: list[tuple[float, object]] = []  # (monotonic arrival, DiagnosticStatus)
-        self.out: list[object] = []
-        self.pub = self.node.create_publisher(Imu, f"{ns}/floor3/acceleration", data_qos())
-        self.events = self.node.create_publisher(String, f"{ns}/experiment/events", EVENTS_QOS)
-        self.sub = self.node.create_subscription(Imu, f"{ns}/floor3/acceleration/filtered", self.out.append,
-                                                 data_qos())
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-
-    def _on_diag(self, msg) -> None:
-        for st in msg.status:
-            if self.ns + "/" in st.name:
-                self.diag.append((time.monotonic(), st))
-
-    def spin_until(self, cond, timeout: float, what: str, proc=None) -> None:
-        wait_until(cond, timeout, what, alive=() if proc is None else (proc,),
-                   tick=lambda: self.ex.spin_once(timeout_sec=0.01))
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
-
-    def imu(self, stamp_ns: int, x: float):
-        from pcatmd_control.nodes.common import ns_stamp
-        from sensor_msgs.msg import Imu
-
-        m = Imu()
-        m.header.stamp = ns_stamp(stamp_ns)
-        m.linear_acceleration.x = x
-        return m
-
-    def now_ns(self) -> int:
-        return self.node.get_clock().now().nanoseconds
-
-    def last_value(self, key: str) -> str | None:
-        for _, st in reversed(self.diag):
-            for kv in st.values:
-                if kv.key == key:
-                    return kv.value
-        return None
-
-    def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
 
 
 def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_run_end(paper_config, tmp_path):
@@ -324,7 +261,6 @@ def test_a_hand_started_plant_records_the_record_length_and_what_it_ran(paper_co
     """docs/nodes.md's ``ros2 run`` script plays 5 s of El Centro; the plant's own metadata said
     the record was 5 s long (the cut length), so ``pcatmd analyze`` did not warn that the run is
     not comparable with Table 5, and it left out friction, the encoder and the specimen limits."""
-    import uuid
 
     import numpy as np
     from pcatmd_sim.bags.reader import load_bag, run_metadata_text
@@ -358,7 +294,6 @@ def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_
     """A node whose input stopped said "nothing on ... for 0.26 s" on every 1 Hz beat afterwards,
     however long the silence had lasted."""
     import time
-    import uuid
 
     from diagnostic_msgs.msg import DiagnosticStatus
     from pcatmd_sim.experiment.launcher import Launcher, NodeSpec

@@ -11,10 +11,10 @@ import uuid
 import numpy as np
 import pytest
 from helpers.paths import TALL3, sources_first_on_pythonpath
+from helpers.ros import probe_node
 
 sources_first_on_pythonpath()
 
-import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains  # noqa: E402
 from pcatmd_control.iir_filter import IirFilter  # noqa: E402
@@ -41,19 +41,11 @@ def graph(paper_config, tmp_path_factory):
         la = Launcher(paper_config, ns, "modules", tmp_path_factory.mktemp(key))
         la.start(NodeSpec("pcatmd_control", exe, {"stale_timeout_s": 0.3} if key == "ctrl" else {}))
         launchers[key] = la
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node(f"pcatmd_test_{tag}", context=ctx)
-    from rclpy.executors import SingleThreadedExecutor
-
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
     try:
-        yield {"node": node, "ex": ex, "ns": {k: la.namespace for k, la in launchers.items()},
-               "launchers": launchers}
+        with probe_node(f"pcatmd_test_{tag}") as (node, ex):
+            yield {"node": node, "ex": ex, "ns": {k: la.namespace for k, la in launchers.items()},
+                   "launchers": launchers}
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
         for la in launchers.values():
             codes = la.stop_all()
             assert all(c is not None for c in codes.values()), codes
