@@ -13,6 +13,7 @@ import pytest
 import yaml
 from conftest import run_pcatmd as _run
 from helpers.paths import PAPER, REPO, TALL2, TALL3
+from helpers.runs import RunStarted, stop_at_run_one
 from pcatmd_control.specimen import load_specimen
 
 
@@ -20,13 +21,9 @@ from pcatmd_control.specimen import load_specimen
 def test_noise_std_beyond_the_plant_nodes_range_is_refused_before_any_node(command, monkeypatch):
     """`experiment --noise-std 1e300` passed the option check, started the graph and ended in the
     plant node's own refusal ("noise_std: 1e+300 is outside [0, 100]") with the ros2run noise."""
-    import pcatmd_sim.cli.experiment as exp
     from pcatmd_sim.nodes.plant_node import PARAMS
 
-    def no_graph(spec):
-        raise AssertionError(f"a node was started: {spec}")
-
-    monkeypatch.setattr(exp, "run_one", no_graph)
+    stop_at_run_one(monkeypatch)  # a run that started would raise RunStarted: the test fails
     high = next(s for s in PARAMS if s.name == "noise_std").high
     extra = "--no-plots" if command == "simulate" else "--no-friction"
     rc, _, err = _run(command, "--record", "el_centro", "--noise-std", "1e300", extra)
@@ -37,15 +34,7 @@ def test_noise_std_beyond_the_plant_nodes_range_is_refused_before_any_node(comma
 def test_a_config_key_a_node_would_refuse_stops_experiment_before_the_graph(tmp_path, monkeypatch):
     """The config goes to every node as --params-file; a typo such as ``stale_timout_s`` next to
     ``gains:`` let `experiment` start the graph and end in the plant's refusal."""
-    import pcatmd_sim.cli.experiment as exp
-
-    class StartedError(Exception):
-        pass
-
-    def stand_in(spec):
-        raise StartedError
-
-    monkeypatch.setattr(exp, "run_one", stand_in)
+    stop_at_run_one(monkeypatch)
     typo = tmp_path / "typo.yaml"
     typo.write_text(PAPER.read_text().replace("    gains:", "    stale_timout_s: 0.3\n    gains:", 1))
     rc, _, err = _run("experiment", "--record", "el_centro", "--config", str(typo),
@@ -57,7 +46,7 @@ def test_a_config_key_a_node_would_refuse_stops_experiment_before_the_graph(tmp_
     ok = tmp_path / "ok.yaml"  # keys every node declares pass
     ok.write_text(PAPER.read_text().replace("    gains:", "    executor: single\n    use_sim_time: true\n"
                                             "    gains:", 1))
-    with pytest.raises(StartedError):
+    with pytest.raises(RunStarted):
         _run("experiment", "--record", "el_centro", "--config", str(ok), "--out", str(tmp_path / "o2"))
 
 

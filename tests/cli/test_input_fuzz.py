@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 import yaml
 from helpers.paths import REPO
+from helpers.runs import RunStarted, stop_at_run_one
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pcatmd_control.errors import PcatmdError
@@ -224,10 +225,6 @@ def test_any_file_content_is_a_config_error_naming_the_file(tmp_path_factory, da
 
 
 # --- commands ---------------------------------------------------------------------------
-class _AcceptedError(Exception):
-    """Raised in place of the ROS graph: every check let the experiment through."""
-
-
 def _run(argv: list[str]) -> tuple[int, str, str]:
     from pcatmd_sim.cli import main
 
@@ -366,12 +363,7 @@ def test_simulate_options_work_or_name_the_option(files, tmp_path_factory, data)
 @given(data=st.data())
 def test_experiment_options_are_checked_before_the_graph(files, tmp_path_factory, monkeypatch, data):
     _count("experiment")
-    import pcatmd_sim.cli.experiment as exp
-
-    def stand_in(spec):
-        raise _AcceptedError(spec)
-
-    monkeypatch.setattr(exp, "run_one", stand_in)
+    stop_at_run_one(monkeypatch)
     outs = [str(tmp_path_factory.mktemp("exp") / "new"), "/proc/x", files["file"], files["bags"],
             str(Path(files["bags"]) / "uncontrolled")]
     valid = data.draw(st.booleans(), label="valid")
@@ -389,7 +381,7 @@ def test_experiment_options_are_checked_before_the_graph(files, tmp_path_factory
                            valid))
     try:
         rc, _out, err = _run(argv)
-    except _AcceptedError as acc:
+    except RunStarted as acc:
         spec = acc.args[0]
         g = spec["gains"]
         assert _finite_nonneg(g.Ga) and _finite_nonneg(g.ga)

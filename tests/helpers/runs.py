@@ -84,3 +84,24 @@ def driver_result(proc: subprocess.Popen, log: Path, timeout_s: float) -> tuple[
     err = log.read_text(errors="replace")
     assert proc.returncode == 0, err[-3000:]
     return json.loads(out), err
+
+
+class RunStarted(Exception):  # noqa: N818 - an event, not an error: the run would start here
+    """``run_one`` was reached: the command passed every check it makes before the node graph;
+    ``args[0]`` is the spec it would have run."""
+
+
+def stop_at_run_one(monkeypatch) -> list[dict]:
+    """Replace ``pcatmd_sim.cli.experiment.run_one`` (what starts the node graph): each call
+    appends its spec to the list returned and raises :class:`RunStarted`, so a test sees what
+    would have run without starting any node."""
+    import pcatmd_sim.cli.experiment as exp
+
+    seen: list[dict] = []
+
+    def stand_in(spec: dict) -> None:
+        seen.append(spec)
+        raise RunStarted(spec)
+
+    monkeypatch.setattr(exp, "run_one", stand_in)
+    return seen

@@ -11,6 +11,7 @@ import uuid
 
 import numpy as np
 import pytest
+from helpers.runs import RunStarted, stop_at_run_one
 from pcatmd_sim.experiment.preflight import (
     DEFAULT_FRACTION,
     PREFLIGHT_SAMPLES,
@@ -124,23 +125,13 @@ def test_preflight_fraction_out_of_range_is_one_line_exit_2(capsys, bad):
 
 
 def test_lockstep_and_no_preflight_start_no_preflight(monkeypatch, capsys, tmp_path):
-    import pcatmd_sim.cli.experiment as exp
     from pcatmd_sim.cli import main
 
-    seen: list[dict] = []
-
-    class StopError(Exception):
-        pass
-
-    def stand_in(spec):
-        seen.append(spec)
-        raise StopError
-
-    monkeypatch.setattr(exp, "run_one", stand_in)
+    seen = stop_at_run_one(monkeypatch)
     for extra in (["--clock", "lockstep"], ["--clock", "realtime", "--no-preflight"],
                   ["--clock", "realtime"]):
         seen.clear()
-        with pytest.raises(StopError):
+        with pytest.raises(RunStarted):
             main(["experiment", "--record", "el_centro", "--duration", "1", "--out",
                   str(tmp_path / uuid.uuid4().hex), "--namespace", f"/pf_{uuid.uuid4().hex[:8]}", *extra])
         first = seen[0]
@@ -209,7 +200,6 @@ def test_hop_breakdown_cuts_each_step_into_its_hops_in_order():
 
 
 def test_a_passed_preflight_goes_into_every_runs_spec_and_the_run_metadata(monkeypatch, tmp_path):
-    import pcatmd_sim.cli.experiment as exp
     import pcatmd_sim.experiment.preflight as pf_mod
     from pcatmd_sim.cli import main
 
@@ -217,17 +207,8 @@ def test_a_passed_preflight_goes_into_every_runs_spec_and_the_run_metadata(monke
 
     passed = decide(0.0005, 0.0012, DT, samples=280, launch="installed", processes=3)
     monkeypatch.setattr(pf_mod, "measure", lambda *a, **k: passed)
-    seen: list[dict] = []
-
-    class StopError(Exception):
-        pass
-
-    def stand_in(spec):
-        seen.append(spec)
-        raise StopError
-
-    monkeypatch.setattr(exp, "run_one", stand_in)
-    with pytest.raises(StopError):
+    seen = stop_at_run_one(monkeypatch)
+    with pytest.raises(RunStarted):
         main(["experiment", "--record", "el_centro", "--clock", "realtime", "--duration", "1", "--out",
               str(tmp_path / "new"), "--namespace", f"/pf_{uuid.uuid4().hex[:8]}"])
     assert seen[0]["case"] == "uncontrolled" and seen[0]["preflight"] == passed.as_dict()
