@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from pcatmd_sim.bags.reader import load_bag
@@ -55,8 +55,7 @@ os.kill(os.getpid(), signal.SIGKILL)
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     return env
 
 

@@ -13,7 +13,7 @@ import sys
 import uuid
 
 import pytest
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
 from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
@@ -29,8 +29,7 @@ def table(tmp_path_factory) -> dict[str, dict]:
     the table takes minutes of real-time runs."""
     out = tmp_path_factory.mktemp("faults") / "runs"
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     env[RUN_MARKER_ENV] = MARKER
     p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
                         "--out", str(out)],

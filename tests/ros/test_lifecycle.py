@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 from helpers.bags import durable_messages
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.wait import wait_until
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
@@ -44,8 +44,7 @@ def path_without_ros2() -> str:
 
 def run_env(tmp_path: Path, marker: str, with_ros2: bool) -> dict[str, str]:
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     env[RUN_MARKER_ENV] = marker
     env["TMPDIR"] = str(tmp_path / "tmp")  # the launcher's scratch directories land here
     (tmp_path / "tmp").mkdir(exist_ok=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.wait import wait_until
 from pcatmd_sim.experiment import graph_check
 from pcatmd_sim.experiment.launcher import Launcher, NamespaceInUseError, NodeSpec, run_graph
@@ -43,8 +43,7 @@ def test_a_run_in_a_namespace_in_use_is_refused_naming_the_nodes(paper_config, r
 
 def test_pcatmd_experiment_refuses_the_namespace_in_one_line(running_filter):
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     ns = running_filter.namespace
     p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
                         "--duration", "0.5", "--launch", "modules", "--namespace", ns, "--out",

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 
 CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
 ATMDS = ("floor10", "floor9", "floor8")
@@ -148,8 +148,7 @@ def _run_in_plant_host(hosts: Hosts, tmp: Path, network: str, n: int, cut: list[
                        timeout: float = 420) -> subprocess.CompletedProcess:
     (tmp / "driver.py").write_text(DRIVER)
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     env["PCATMD_NETWORK"] = network
     env["PCATMD_LAUNCH_PREFIX"] = hosts.prefix()
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)  # each process takes its network's profile

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.procs import descendants
 from helpers.wait import wait_until
 from pcatmd_control.complete_model import PAPER_GAINS
@@ -26,8 +26,7 @@ from pcatmd_sim.plant.offline import simulate
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     return env
 

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers.paths import REPO
+from helpers.paths import REPO, sources_first_on_pythonpath
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.network import apply_network, profile_file
 
@@ -53,8 +53,7 @@ def test_a_bad_network_is_one_line_naming_the_variable():
                                  ["-m", "pcatmd_control.nodes.filter_node"]], ids=["cli", "node"])
 def test_a_bad_network_stops_the_cli_and_a_node_in_one_line(cmd):
     env = dict(os.environ, PCATMD_NETWORK="wan")
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     p = subprocess.run([sys.executable, *cmd], env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
@@ -64,8 +63,7 @@ def test_a_bad_network_stops_the_cli_and_a_node_in_one_line(cmd):
 
 def test_a_malformed_launch_prefix_is_one_line_before_anything_starts(tmp_path):
     env = dict(os.environ)
-    src = [str(REPO / s) for s in ("pcatmd_msgs_json", "pcatmd_control", "pcatmd_sim")]
-    env["PYTHONPATH"] = os.pathsep.join([*src, *filter(None, [env.get("PYTHONPATH")])])
+    sources_first_on_pythonpath(env)
     p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
                         "--duration", "0.5", "--launch-prefix", "atmd_floor9", "--out", str(tmp_path / "b")],
                        env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
