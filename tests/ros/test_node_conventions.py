@@ -23,6 +23,8 @@ import uuid
 import numpy as np
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
+from helpers.ros import FilterProbe as _Probe
+from helpers.ros import fresh_namespace
 from helpers.wait import wait_until
 
 sources_first_on_pythonpath()
@@ -32,7 +34,7 @@ from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, child_env, wait_f
 
 
 def _ns() -> str:
-    return f"/pcatmd_conv_{uuid.uuid4().hex[:8]}"
+    return fresh_namespace("pcatmd_conv")
 
 
 def _start_node(module: str, *ros_args: str) -> subprocess.CompletedProcess:
@@ -89,75 +91,6 @@ def test_declared_specimen_tree_is_the_configs_and_builds_the_same_specimen(spec
     assert "(kg)" in d.description and d.floating_point_range[0].from_value == 0.0 and d.read_only
 
 
-# --- a probe on the graph ----------------------------------------------------------------------
-
-class _Probe:
-    def __init__(self, ns: str) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import Imu
-        from std_msgs.msg import String
-
-        self.ns = ns
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(f"probe_{uuid.uuid4().hex[:6]}", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.diag: list[tuple[float, object]] = []  # (monotonic arrival, DiagnosticStatus)
-        self.out: list[object] = []
-        self.pub = self.node.create_publisher(Imu, f"{ns}/floor3/acceleration", data_qos())
-        self.events = self.node.create_publisher(String, f"{ns}/experiment/events", EVENTS_QOS)
-        self.sub = self.node.create_subscription(Imu, f"{ns}/floor3/acceleration/filtered", self.out.append,
-                                                 data_qos())
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-
-    def _on_diag(self, msg) -> None:
-        for st in msg.status:
-            if self.ns + "/" in st.name:
-                self.diag.append((time.monotonic(), st))
-
-    def spin_until(self, cond, timeout: float, what: str, proc=None) -> None:
-        end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < end, f"{what}: not within {timeout} s"
-            if proc is not None:
-                assert proc.poll() is None, f"{what}: the node exited (code {proc.returncode})"
-            self.ex.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
-
-    def imu(self, stamp_ns: int, x: float):
-        from pcatmd_control.nodes.common import ns_stamp
-        from sensor_msgs.msg import Imu
-
-        m = Imu()
-        m.header.stamp = ns_stamp(stamp_ns)
-        m.linear_acceleration.x = x
-        return m
-
-    def now_ns(self) -> int:
-        return self.node.get_clock().now().nanoseconds
-
-    def last_value(self, key: str) -> str | None:
-        for _, st in reversed(self.diag):
-            for kv in st.values:
-                if kv.key == key:
-                    return kv.value
-        return None
-
-    def close(self) -> None:
-        import rclpy
-
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-
 def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_run_end(paper_config, tmp_path):
     """Real time (system clock stamps): fresh samples are answered, one older than a period is
     dropped and counted; no input for stale_timeout_s -> STALE on /diagnostics, input again -> OK;
@@ -175,12 +108,15 @@ def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_ru
                          and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
         # Fresh samples at 200 Hz until 5 are answered (on a loaded machine a delivery late by more
         # than a period is itself dropped: that is the point of the rule).
-        end = time.monotonic() + 60
-        while len(probe.out) < 5:
-            assert time.monotonic() < end and proc.poll() is None, "5 filtered samples: not within 60 s"
-            newest_ns = probe.now_ns()
-            probe.pub.publish(probe.imu(newest_ns, 0.1))
-            probe.spin_for(0.005)
+        sent: list[int] = []
+
+        def send_fresh() -> None:
+            sent.append(probe.now_ns())
+            probe.pub.publish(probe.imu(sent[-1], 0.1))
+            probe.spin_for(0.005)  # the source's 200 Hz period, not a wait
+
+        wait_until(lambda: len(probe.out) >= 5, 60, "5 filtered samples", alive=(proc,), tick=send_fresh)
+        newest_ns = sent[-1]
         quiet = time.monotonic()
         probe.spin_until(lambda: any(t > quiet + 0.1 for t, _ in probe.diag), 30, "a diagnostics beat", proc)
         dropped = int(probe.last_value("stale_samples_dropped"))
@@ -275,11 +211,14 @@ def _run_recorded(paper_config, tmp_path, clock: str) -> tuple[object, str, int]
             "use_sim_time": sim, "clock_period_s": 0.005,
             # the recorder's events reader too: it exits on the plant's run_finished
             "wait_subscribers": ["structure/response:2", "floor3/acceleration:1", "experiment/events:1"]}))
-        end = time.monotonic() + 120
-        while plant.poll() is None:
-            assert time.monotonic() < end, "the plant did not finish within 120 s"
-            clock_pubs = max(clock_pubs, probe.node.count_publishers("/clock"))
+        seen = [clock_pubs]
+
+        def count_clocks() -> None:
+            seen.append(probe.node.count_publishers("/clock"))
             probe.spin_for(0.02)
+
+        wait_until(lambda: plant.poll() is not None, 120, "the plant finished", tick=count_clocks)
+        clock_pubs = max(seen)
         assert plant.returncode == 0, la.log_tail("plant_node", 20)
         assert wait_for_exit(rec, 60) == 0, la.log_tail("bag_recorder_node", 20)
     finally:
@@ -316,3 +255,66 @@ def test_realtime_has_no_clock_and_stamps_are_ros_time(paper_config, tmp_path):
     assert truth["stamp_ns"].size == 300
     assert truth["stamp_ns"][0] >= before and truth["stamp_ns"][-1] <= time.time_ns()  # the system clock
     assert np.all(np.diff(truth["stamp_ns"]) > 0)
+
+
+def test_a_hand_started_plant_records_the_record_length_and_what_it_ran(paper_config, specimen, tmp_path):
+    """docs/nodes.md's ``ros2 run`` script plays 5 s of El Centro; the plant's own metadata said
+    the record was 5 s long (the cut length), so ``pcatmd analyze`` did not warn that the run is
+    not comparable with Table 5, and it left out friction, the encoder and the specimen limits."""
+
+    import numpy as np
+    from pcatmd_sim.bags.reader import load_bag, run_metadata_text
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
+    from pcatmd_sim.plant.shaking_table import ENCODER_RESOLUTION_M
+
+    from pcatmd_msgs_json import decode
+
+    np.save(tmp_path / "rec.npy", np.sin(np.arange(200) * 0.05))
+    la = Launcher(paper_config, f"/pcatmd_brk_{uuid.uuid4().hex[:8]}", "modules", tmp_path)
+    try:
+        rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
+            "output": str(tmp_path / "bag"), "use_sim_time": True, "exit_on_run_end": True}))
+        plant = la.start(NodeSpec("pcatmd_sim", "plant_node", {
+            "case": "passive", "record_file": str(tmp_path / "rec.npy"), "use_sim_time": True,
+            "duration_s": 50 * specimen.dt, "friction": True, "quantize": True,
+            "wait_subscribers": ["structure/response:1"]}))
+        assert wait_for_exit(plant, 120) == 0, la.log_tail("plant_node", 20)
+        assert wait_for_exit(rec, 60) == 0, la.log_tail("bag_recorder_node", 20)
+    finally:
+        la.stop_all()
+    md = decode(run_metadata_text(load_bag(tmp_path / "bag")), "run_metadata")
+    assert md["record"]["duration_s"] == pytest.approx(200 * specimen.dt)
+    assert md["played_duration_s"] == pytest.approx(50 * specimen.dt)
+    assert md["friction"]["coulomb_n"] == pytest.approx(2.0)
+    assert md["quantize"] == {"resolution_m": pytest.approx(ENCODER_RESOLUTION_M)}
+    assert md["specimen_limits"] == specimen.limits.as_dict()
+
+
+def test_stale_status_keeps_the_silence_current_on_every_beat(paper_config, tmp_path):
+    """A node whose input stopped said "nothing on ... for 0.26 s" on every 1 Hz beat afterwards,
+    however long the silence had lasted."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from pcatmd_sim.experiment.launcher import Launcher, NodeSpec
+
+    ns = f"/pcatmd_brk_{uuid.uuid4().hex[:8]}"
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node",
+                                 {"clock": "realtime", "stale_timeout_s": 0.25}))
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0
+                         and probe.sub.get_publisher_count() > 0, 60, "filter matched", proc)
+        probe.pub.publish(probe.imu(probe.now_ns(), 0.1))
+        last_input = time.monotonic()
+        probe.spin_until(lambda: any(t > last_input + 2.5 and st.level == DiagnosticStatus.STALE
+                                     for t, st in probe.diag), 60, "a STALE beat 2.5 s on", proc)
+    finally:
+        la.stop_all()
+        probe.close()
+    t, st = next((t, st) for t, st in probe.diag
+                 if t > last_input + 2.5 and st.level == DiagnosticStatus.STALE)
+    silent = float({kv.key: kv.value for kv in st.values}["silent_s"])  # a value, not in the text
+    assert silent >= 2.0, st.message  # the silence so far (beat and check timer lag below 0.5 s)
+    assert silent <= t - last_input + 0.05, st.message
