@@ -44,7 +44,8 @@ def _project(seconds: float, tmp: Path, i: int, mode: str) -> dict[str, Any]:
     b = bag_summary(bag, spec.limits)
     shutil.rmtree(bag, ignore_errors=True)
     return {"deadline_misses": int(res["meta"].get("deadline_misses", 0)), "trips": len(b["trips"]),
-            "trip_kinds": [t["kind"] for t in b["trips"]], "peak_stroke_m": b["peak_stroke_m"],
+            "trip_kinds": [t["kind"] for t in b["trips"]], "trip_t_s": b["trip_t_s"],
+            "peak_stroke_m": b["peak_stroke_m"],
             "within_limits": b["within_limits"]}
 
 
@@ -79,14 +80,16 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
                                                         f"  {busy} busy loops: deadline misses per run",
                                                         "bare chain"),
                 "interlock_trips": {"project": [x["trips"] for x in p_runs], "unloaded": ref["trips"],
-                                    "kinds": [x["trip_kinds"] for x in p_runs]},
+                                    "kinds": [x["trip_kinds"] for x in p_runs],
+                                    "first_trip_t_s": [x["trip_t_s"] for x in p_runs]},
                 "peak_stroke": stats.compare([x["peak_stroke_m"] for x in p_runs], ref["peak"], "m", False,
                                              f"  {busy} busy loops: peak stroke", "0 busy loops"),
                 "within_limits": [x["within_limits"] for x in p_runs],
             }
             print_fn(stats.line(entry["deadline_misses"]))
+            at = ", ".join("-" if t is None else f"{t:.2f} s" for t in (x["trip_t_s"] for x in p_runs))
             print_fn(f"  {busy} busy loops: interlock trips per run {entry['interlock_trips']['project']} "
-                     f"(kinds {entry['interlock_trips']['kinds']}; unloaded {ref['trips']})")
+                     f"(kinds {entry['interlock_trips']['kinds']}, first at {at}; unloaded {ref['trips']})")
             print_fn(stats.line(entry["peak_stroke"]))
             print_fn(f"  {busy} busy loops: bag within the specimen's limits: {entry['within_limits']}")
             out["busy_loops"][str(busy)] = entry
