@@ -313,6 +313,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
     from pcatmd_control.nodes.common import use_fast_discovery
 
     from pcatmd_sim.experiment.composed import run_composed
+    from pcatmd_sim.experiment.console import node_console_to
     from pcatmd_sim.experiment.launcher import (
         RECORDER_DRAIN_S,
         RECORDER_START_DELAY_S,
@@ -387,16 +388,18 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
                     "exit_on_run_end": True, "use_sim_time": common["clock"] == "lockstep"}))
             try:
                 # With a recorder each relay waits for it on its output (the handshake then waits).
-                health = run_composed(common["params_file"], plant, ctrl, namespace=ns, stop=stop,
-                                      linger_until=None if rec_proc is None else
-                                      (lambda: rec_proc.poll() is not None),
-                                      linger_s=RECORDER_DRAIN_S, atmds=per_atmd,
-                                      relay_params={"min_subscribers": 2} if recorder else None,
-                                      kill_controller=kill)
+                # The nodes' console lines go to the run's log file, as a node process's do.
+                with node_console_to(rd / "composed.log"):
+                    health = run_composed(common["params_file"], plant, ctrl, namespace=ns, stop=stop,
+                                          linger_until=None if rec_proc is None else
+                                          (lambda: rec_proc.poll() is not None),
+                                          linger_s=RECORDER_DRAIN_S, atmds=per_atmd,
+                                          relay_params={"min_subscribers": 2} if recorder else None,
+                                          kill_controller=kill)
             except Interrupted:
                 raise
             except PcatmdError as err:
-                raise LaunchError(f"{err} (run files kept in {rd})") from None
+                raise LaunchError(f"{err} (run files and the nodes' composed.log kept in {rd})") from None
             drained = True
             if rec_proc is not None:
                 rc = rec_proc.poll()
