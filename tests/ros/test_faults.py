@@ -12,6 +12,7 @@ import subprocess
 import sys
 import uuid
 
+import numpy as np
 import pytest
 from helpers.paths import REPO
 from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
@@ -62,7 +63,7 @@ def test_controller_sigkill_falls_back_to_passive_and_a_restart_takes_over(table
     own = r["details"]["node_start_to_control_s"]
     assert own is not None and 0 < own <= r["details"]["restart_to_control_s"], r["details"]
     assert f"{own:.2f} s after its node process started" in r["action"]
-    assert r["samples_lost"] > 0 and r["details"]["plant"]["fallback_events"] >= 3
+    assert r["uncontrolled_samples"] > 0 and r["details"]["plant"]["fallback_events"] >= 3
     _bag_ok(r)
 
 
@@ -71,7 +72,7 @@ def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
     r = table["controller_sigstop"]
     assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
     assert r["details"]["resumed_after_sigcont_s"] is not None, r["action"]
-    assert r["samples_lost"] >= 2.0 / 0.005 * 0.8  # passive for (about) the 2 s it was stopped
+    assert r["uncontrolled_samples"] >= 2.0 / 0.005 * 0.8  # passive for (about) the 2 s it was stopped
     _bag_ok(r)
 
 
@@ -79,11 +80,11 @@ def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
 def test_filter_sigkill_leaves_the_plant_passive_for_the_rest_of_the_run(table):
     r = table["filter_sigkill"]
     assert r["detected_s"] is not None
-    assert r["details"]["window_samples"][1] is None and r["samples_lost"] > 0
+    assert r["details"]["window_samples"][1] is None and r["uncontrolled_samples"] > 0
     # ... for the rest of the run: the time it says covers the samples it lost, within the run.
     rest = re.search(r"rest of the run \(([-0-9.e+]+) s\)", r["action"])
     assert rest and 0 < float(rest.group(1)) < 36.0, r["action"]
-    assert r["samples_lost"] * 0.005 <= float(rest.group(1)) + 0.05
+    assert r["uncontrolled_samples"] * 0.005 <= float(rest.group(1)) + 0.05
     _bag_ok(r)
 
 
@@ -93,7 +94,8 @@ def test_plant_sigkill_stops_every_node_and_closes_the_bag(table):
     assert r["detected_s"] is not None
     assert "killed by SIGKILL" in r["action"] and "bag closed" in r["action"]
     assert all(c is not None for c in r["details"]["exit_codes"].values())
-    assert r["samples_lost"] <= 10  # what reached the recorder before the plant died is in the bag
+    assert r["missing_from_bag"] <= 10  # what reached the recorder before the plant died is in the bag
+    assert r["uncontrolled_samples"] is None  # the plant died: no history of its commands
     _bag_ok(r)
 
 
@@ -112,6 +114,10 @@ def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
     # may still fall back for a few samples anywhere in the run (seen: 2 samples, 2.9 s after
     # the kill), not because of it.
     assert r["details"]["played"] == 1000 and r["details"]["uncontrolled"] <= 50, r["action"]
+    # The row's two counts, each what its name says: the loop's samples without a command, and
+    # the samples played that the unfinished bag lacks.
+    assert r["uncontrolled_samples"] == r["details"]["uncontrolled"]
+    assert r["missing_from_bag"] == r["details"]["played"] - facts["samples_in_bag"] > 0
 
 
 @pytest.mark.full
@@ -135,7 +141,7 @@ def test_a_nan_sample_is_rejected_by_the_filter_and_control_goes_on(table):
     assert r["details"]["stamp_ns"] > r["details"]["after_stamp_ns"] and r["details"]["k"] > 200
     # A NaN inside the loop would end control for the rest of the run (non-finite commands are
     # refused by the plant): hundreds of samples. A loaded machine may lose a few on its own.
-    assert r["samples_lost"] <= 10
+    assert r["uncontrolled_samples"] <= 10
     _bag_ok(r)
 
 
@@ -151,7 +157,7 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     check = d["filter_vs_offline"]
     assert check["compared"] > 2000 and check["outputs_without_input"] == 0
     assert check["max_abs_diff"] <= 1e-12
-    assert d["commands_at_k"] >= 1 and r["samples_lost"] <= 10
+    assert d["commands_at_k"] >= 1 and r["uncontrolled_samples"] <= 10
     _bag_ok(r)
 
 
@@ -163,7 +169,7 @@ def test_a_second_node_set_on_the_namespace_is_refused(table):
     assert "is in use by" in r["action"] and "stop them or pass --namespace" in r["action"]
     # Refused before it started a node: the running set keeps control (starting a second Python
     # launcher on a loaded 2-core machine costs the odd sample; seen: 30).
-    assert r["samples_lost"] <= 100
+    assert r["uncontrolled_samples"] <= 100
 
 
 @pytest.mark.full
@@ -179,12 +185,12 @@ def test_one_atmds_controller_sigkill_leaves_the_others_controlling(table):
     assert r["detected_s"] is not None and r["detected_s"] < 5.0  # its command timeout (1 s) + load
     by = {a["name"]: a for a in d["atmds"]}
     assert by[MULTI_VICTIM]["fallback_events"] == 1
-    assert r["samples_lost"] == by[MULTI_VICTIM]["passive_fallback_samples"]
+    assert r["uncontrolled_samples"] == by[MULTI_VICTIM]["passive_fallback_samples"]
     # Passive from the kill to the end. The probe counts the victim's commands as they reach it:
     # the SIGKILL can come after the probe got command k but before the plant did (one writer, two
     # readers), so the plant may lose that one too; never more (no command k+1 before sample k+1).
     killed_after = d["controller_killed"]["after_samples"]
-    assert 0 < r["samples_lost"] <= d["samples"] - killed_after + 1
+    assert 0 < r["uncontrolled_samples"] <= d["samples"] - killed_after + 1
     assert all(a["passive_fallback_samples"] == 0 and a["fallback_events"] == 0
                for n, a in by.items() if n != MULTI_VICTIM)
     lost, full = d["killed"]["rms_force_kN"], d["every_controller_offline"]["rms_force_kN"]
@@ -196,15 +202,29 @@ def test_one_atmds_controller_sigkill_leaves_the_others_controlling(table):
 def test_the_markdown_table_prints_every_cell_and_says_what_was_not_detected():
     from pcatmd_sim.experiment.faults import FaultRow, format_table
 
-    rows = [FaultRow("nan_sample", "NaN sample", 0.00047, "filter_node", "rejected", 0, "yes"),
-            FaultRow("filter_sigkill", "filter SIGKILL", 0.25, "plant", "passive", 1974, "yes"),
-            FaultRow("second_node_set", "second set", None, "nothing", "NOT refused", None, "no (x)")]
+    rows = [FaultRow("nan_sample", "NaN sample", 0.00047, "filter_node", "rejected", 0, 2, "yes"),
+            FaultRow("filter_sigkill", "filter SIGKILL", 0.25, "plant", "passive", 1974, 0, "yes"),
+            FaultRow("plant_sigkill", "plant SIGKILL", 0.01, "launcher", "stopped", None, 3, "yes"),
+            FaultRow("second_node_set", "second set", None, "nothing", "NOT refused", None, None, "no (x)")]
     lines = format_table(rows).splitlines()
-    assert lines[0] == ("| fault | time to detect | detected by | what the system did | samples lost "
-                        "| bag readable |")
-    assert lines[2] == "| NaN sample | 0.5 ms | filter_node | rejected | 0 | yes |"
-    assert lines[3] == "| filter SIGKILL | 0.25 s | plant | passive | 1974 | yes |"
-    assert lines[4] == "| second set | not detected | nothing | NOT refused | ? | no (x) |"
+    # Two counts, two columns, each named for what it counts.
+    assert lines[0] == ("| fault | time to detect | detected by | what the system did | samples without a "
+                        "command | samples missing from the bag | bag readable |")
+    assert lines[2] == "| NaN sample | 0.5 ms | filter_node | rejected | 0 | 2 | yes |"
+    assert lines[3] == "| filter SIGKILL | 0.25 s | plant | passive | 1974 | 0 | yes |"
+    assert lines[4] == "| plant SIGKILL | 10.0 ms | launcher | stopped | — | 3 | yes |"
+    assert lines[5] == "| second set | not detected | nothing | NOT refused | — | — | no (x) |"
+    assert "samples lost" not in format_table(rows)
+
+
+def test_missing_from_the_bag_is_counted_per_fault_window():
+    from pcatmd_sim.experiment.faults import missing_in_windows
+
+    seen = [100, 200, 300, 400, 500, 600, 700]  # stamps (ns) the harness saw played
+    bag = np.array([100, 300, 400, 700])  # the bag lacks 200, 500, 600
+    marks = {"b": 400, "a": 150}  # the windows: a = [150, 400), b = [400, end)
+    assert missing_in_windows(seen, bag, marks) == {"a": 1, "b": 2}
+    assert missing_in_windows(seen, np.array(seen), marks) == {"a": 0, "b": 0}
 
 
 def test_a_refused_faults_call_leaves_no_directory_and_says_what_config_applies_to(tmp_path, monkeypatch):

@@ -7,9 +7,13 @@ Every row is measured, none is assumed:
   system noticed -- a ``fallback_passive`` event of the plant, a non-OK ``/diagnostics`` status of
   a node, the launcher seeing a process end, or (launcher faults) every process of the run gone;
 * **what the system did**, from the run's own records (events, plant result, exit codes);
-* **samples lost**: samples the plant ran without a fresh command from the controller (loop
-  faults; from the plant's ``controlled`` history, over the fault's window), or samples played but
-  missing from the bag (recorder, plant and launcher faults);
+* **samples without a command** (``uncontrolled_samples``): samples the plant played without a
+  fresh command from the controller, i.e. as the passive TMD (from the plant's ``controlled``
+  history over the fault's window, or its ``passive_fallback_samples``); ``None`` where the plant
+  left no such history (it was killed, or its launcher was);
+* **samples missing from the bag** (``missing_from_bag``): samples the plant played (seen by the
+  harness on ``structure/response``) whose stamps the bag does not hold; ``None`` where no bag
+  was checked per sample;
 * **bag readable**: metadata.yaml present and the bag opened by rosbags' ``AnyReader`` and by the
   ``mcap`` reader; for an unfinished bag, what ``pcatmd analyze`` reads and what opens after
   ``pcatmd bag repair``.
@@ -98,7 +102,10 @@ class FaultRow:
     detected_s: float | None
     detected_by: str
     action: str
-    samples_lost: int | None
+    #: samples the plant played without a fresh command (the passive TMD); None = not known
+    uncontrolled_samples: int | None
+    #: samples the plant played that the bag does not hold; None = not counted for this row
+    missing_from_bag: int | None
     bag: str
     details: dict[str, Any] = field(default_factory=dict)
 
@@ -301,6 +308,22 @@ def lost_from_bag(obs: Observer, stamps: np.ndarray) -> int:
     return int(np.count_nonzero(~np.isin(np.asarray(obs.stamps, dtype=np.int64), stamps)))
 
 
+def missing_in_windows(seen_ns: Any, bag_ns: np.ndarray, marks: dict[str, int]) -> dict[str, int]:
+    """Per fault of one run: samples the harness saw played (``seen_ns``, stamps in ns) within the
+    fault's window whose stamps the bag (``bag_ns``) does not hold. ``marks``: each fault's first
+    stamp (ns); a window runs from its fault's mark to the next fault's (the last one to the end)."""
+    seen = np.asarray(seen_ns, dtype=np.int64)
+    absent = ~np.isin(seen, np.asarray(bag_ns, dtype=np.int64))
+    order = sorted(marks, key=marks.get)  # type: ignore[arg-type]
+    out = {}
+    for i, key in enumerate(order):
+        inside = seen >= marks[key]
+        if i + 1 < len(order):
+            inside &= seen < marks[order[i + 1]]
+        out[key] = int(np.count_nonzero(inside & absent))
+    return out
+
+
 def third_party_open(bag: Path) -> tuple[bool, str]:
     """(opens, why not): rosbags' AnyReader and the ``mcap`` reader both read every message."""
     from rosbags.highlevel import AnyReader
@@ -459,7 +482,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         rows["nan_sample"] = FaultRow(
             "nan_sample", "NaN acceleration sample (floor3/acceleration)",
             None if det is None else det - sent["t"],
-            "filter_node /diagnostics WARN" if det else "nothing reported", "", None, "",
+            "filter_node /diagnostics WARN" if det else "nothing reported", "", None, None, "",
             {"stamp_ns": sent["ns"], "after_stamp_ns": sent["after_ns"], "filter_status": status,
              "attempts": len(tries), "stamps_tried_ns": [x["ns"] for x in tries]})
         obs.spin_for(0.5, stop)
@@ -504,7 +527,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
             "duplicate_out_of_order", "duplicated and out-of-order samples (sample k again, then k-5)",
             None if t_seen is None else t_seen - dup["t"],
             "filter_node retransmissions counter (1 Hz /diagnostics); the old sample: not reported"
-            if t_seen else "nothing reported", "", None, "",
+            if t_seen else "nothing reported", "", None, None, "",
             {"stamp_ns": dup["ns"], "old_stamp_ns": dup["old_ns"], "attempts": len(dup_tries),
              "stamps_tried_ns": dup_tries})
 
@@ -530,7 +553,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
             t2_end - t2 if second.returncode == 2 else None,
             "the second launcher's graph check (incl. its start-up)" if second.returncode == 2 else "nothing",
             (f"refused, exit {second.returncode}: {lines[0].split('error: ', 1)[-1]}" if lines
-             else f"NOT refused (exit {second.returncode})"), None, "",
+             else f"NOT refused (exit {second.returncode})"), None, None, "",
             {"exit_code": second.returncode, "stderr": err[-500:], "bag_created": out2.exists(),
              "window_stamps_ns": [k2, k2_end]})
         obs.spin_for(0.5, stop)
@@ -549,7 +572,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         rows["controller_sigstop"] = FaultRow(
             "controller_sigstop", "controller SIGSTOP for 2 s, then SIGCONT",
             None if fb is None else fb - t_stop, "plant_node fallback_passive event" if fb else "nothing",
-            "", None, "", {"resumed_after_sigcont_s": None if resumed is None else resumed - t_cont})
+            "", None, None, "", {"resumed_after_sigcont_s": None if resumed is None else resumed - t_cont})
         obs.spin_for(1.0, stop)
 
         # Controller SIGKILL, restarted 0.5 s later.
@@ -574,7 +597,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         rows["controller_sigkill_restart"] = FaultRow(
             "controller_sigkill_restart", "controller SIGKILL, restarted 0.5 s later",
             None if fb is None else fb - t_kill, "plant_node fallback_passive event" if fb else "nothing",
-            "", None, "", {"restart_to_control_s": None if resumed is None else resumed - t_restart,
+            "", None, None, "", {"restart_to_control_s": None if resumed is None else resumed - t_restart,
                            # the node process's own start: after the `ros2 run` wrapper's start-up
                            "node_start_to_control_s": None if resumed is None or not node_started
                            else resumed - max(node_started[0], t_restart)})
@@ -593,7 +616,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
               else "plant_node fallback_passive event" if first is not None else "nothing")
         rows["filter_sigkill"] = FaultRow(
             "filter_sigkill", "filter SIGKILL (not restarted)", None if first is None else first - t_f, by,
-            "", None, "", {"fallback_after_s": None if fb is None else fb - t_f,
+            "", None, None, "", {"fallback_after_s": None if fb is None else fb - t_f,
                            "controller_non_ok_after_s": None if stale is None else stale - t_f})
 
         run.wait(stop)
@@ -615,9 +638,11 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
     order = sorted(ks, key=ks.get)  # type: ignore[arg-type]
     windows = {key: (ks[key], ks[order[i + 1]] if i + 1 < len(order) else None)
                for i, key in enumerate(order)}
+    missing = missing_in_windows(obs.stamps, stamps, marks)
     for key, row in rows.items():
         k0, k1 = windows[key]
-        row.samples_lost = _uncontrolled(controlled, k0, k1)
+        row.uncontrolled_samples = _uncontrolled(controlled, k0, k1)
+        row.missing_from_bag = missing[key]
         row.bag = cell
         row.details.update(window_samples=[k0, k1], bag=facts)
     w = rows["second_node_set"].details.pop("window_stamps_ns")
@@ -777,7 +802,7 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
             row = FaultRow("plant_sigkill", "plant SIGKILL", first - t_kill, by,
                            f"launcher: '{error.split(':')[0]}: killed by SIGKILL', stopped the other "
                            f"{len(codes) - 1} nodes in {t_stopped:.2f} s, bag closed",
-                           lost_from_bag(obs, stamps), cell,
+                           None, lost_from_bag(obs, stamps), cell,
                            {"played": played, "played_at_kill": played_before, "launcher_error": error,
                             "stale_reports_after_s": [t - t_kill for t in stale], "exit_codes": codes,
                             "bag": facts})
@@ -798,7 +823,7 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
                            f"run went on to the end ({unc} samples without control); the bag keeps "
                            f"{in_bag} samples, up to its last flush ({max(0, at_kill - in_bag)} samples "
                            f"before the kill were not yet flushed)",
-                           max(0, played - in_bag), cell,
+                           unc, max(0, played - in_bag), cell,
                            {"played": played, "played_at_kill": at_kill, "uncontrolled": unc,
                             "fallback_events": int(result["meta"].get("fallback_events", 0)), "bag": facts})
         ok = True
@@ -865,7 +890,7 @@ def launcher_kill_run(s: Settings, sig: signal.Signals, stop: StopSignals, log: 
     log(f"{name}: done")
     return FaultRow(name, f"launcher {sig.name}", gone - t_sig if not left else None,
                     "every process of the run gone (run marker)" if not left else "processes left",
-                    action, lost_from_bag(obs, stamps), cell,
+                    action, None, lost_from_bag(obs, stamps), cell,
                     {"processes": n_procs, "left": left, "launcher_exit": proc.returncode,
                      "launcher_stderr": err[-300:], "played": played, "bag": facts})
 
@@ -936,7 +961,9 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
                    f"one ATMD's controller SIGKILL ({MULTI_VICTIM} of {ms.n_atmds}, {MULTI_CONFIG}, "
                    f"lock-step, {MULTI_KILL_S:g} s into a {MULTI_SECONDS:g} s run)",
                    detected, f"plant_node fallback_passive event ({MULTI_VICTIM} only)" if fb else "nothing",
-                   action, passive, cell,
+                   action, passive,
+                   None if facts.get("samples_in_bag") is None
+                   else max(0, int(meta["samples"]) - int(facts["samples_in_bag"])), cell,
                    {"controller_killed": meta["controller_killed"], "samples": int(meta["samples"]),
                     "atmds": atmds, "gains": [{"name": nm, "Ga": g.Ga, "ga": g.ga}
                                               for nm, g in zip(ms.names, gains, strict=True)],
@@ -1016,17 +1043,23 @@ def run_fault_table(out: str | Path, *, config: str | Path | None = None, mode: 
     return sorted(rows, key=lambda r: ROWS.index(r.key))
 
 
+#: The two sample counts' column heads: what each counts (a cell of ``—``: not counted for the row).
+UNCONTROLLED_HEAD = "samples without a command"
+MISSING_HEAD = "samples missing from the bag"
+
+
 def format_table(rows: list[FaultRow]) -> str:
-    """Markdown table: fault | time to detect | detected by | what the system did | samples lost |
-    bag readable."""
-    head = ("| fault | time to detect | detected by | what the system did | samples lost | bag readable |\n"
-            "|---|---|---|---|---|---|")
+    """Markdown table: fault | time to detect | detected by | what the system did | samples
+    without a command | samples missing from the bag | bag readable."""
+    head = (f"| fault | time to detect | detected by | what the system did | {UNCONTROLLED_HEAD} | "
+            f"{MISSING_HEAD} | bag readable |\n|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         det = ("not detected" if r.detected_s is None
                else f"{r.detected_s * 1e3:.1f} ms" if r.detected_s < 0.1 else f"{r.detected_s:.2f} s")
-        lost = "?" if r.samples_lost is None else str(r.samples_lost)
-        lines.append(f"| {r.fault} | {det} | {r.detected_by} | {r.action} | {lost} | {r.bag} |")
+        unc = "—" if r.uncontrolled_samples is None else str(r.uncontrolled_samples)
+        gone = "—" if r.missing_from_bag is None else str(r.missing_from_bag)
+        lines.append(f"| {r.fault} | {det} | {r.detected_by} | {r.action} | {unc} | {gone} | {r.bag} |")
     return "\n".join(lines)
 
 

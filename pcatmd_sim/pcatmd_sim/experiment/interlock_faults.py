@@ -13,8 +13,9 @@ row says is read back from the run's bag (``pcatmd analyze``'s reader):
   and inf beside the controller.
 
 "time to detect" is the time of the interlock's trip from the run's start (the fault is there
-from the start); "samples lost" the samples the plant ran without a fresh command. Every row
-says whether the bag stayed within the specimen's stroke and motor force limits.
+from the start); "samples without a command" the samples the plant ran without a fresh command
+(the bag is checked against the limits, not per sample). Every row says whether the bag stayed
+within the specimen's stroke and motor force limits.
 """
 
 from __future__ import annotations
@@ -157,7 +158,7 @@ def _row(key: str, fault: str, b: dict[str, Any], dt: float):
     lost = b.get("passive_fallback_samples")
     return FaultRow(key=key, fault=fault, detected_s=None if b["trip_k"] is None else b["trip_k"] * dt,
                     detected_by="interlock (phase_controller_node)" if tripped else "—",
-                    action=action, samples_lost=lost,
+                    action=action, uncontrolled_samples=lost, missing_from_bag=None,
                     bag="within limits" if b["within_limits"] else "BEYOND the limits", details=b)
 
 
