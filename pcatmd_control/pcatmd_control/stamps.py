@@ -75,3 +75,13 @@ class BackStamps:
         self.dropped += n
         self.pending = []
         return n
+
+
+def periods_without_a_sample(gap_ns: int, dt_s: float) -> int:
+    """Sample periods Δt = ``dt_s`` (s) with no sample in the gap ``gap_ns`` (ns) between two
+    consecutive sample stamps: ``max(0, round(gap / Δt) - 1)``. A real-time plant stamps each
+    sample with its clock when its Δt tick fires, so a tick that comes late leaves such periods
+    (the sample is played late, not lost); in lock-step (stamps k·Δt) a gap in a bag's stamps is a
+    sample missing from the bag. The plant counts its own gaps with this function and the bag
+    analysis counts the bag's, so the two figures are the same count where nothing was lost."""
+    return max(0, round(gap_ns * 1e-9 / dt_s) - 1)

@@ -30,6 +30,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from pcatmd_control.errors import PcatmdError
+from pcatmd_control.stamps import periods_without_a_sample
 
 from pcatmd_msgs_json import SchemaError, decode
 from pcatmd_sim.bags.reader import (
@@ -158,10 +159,10 @@ def load_run(path: str | Path) -> RunData:
     if n < 2:
         raise BagError(f"{path}: {resp_topic}: only {n} sample(s); nothing to evaluate")
     dt = float(metadata.get("dt_s") or np.median(np.diff(stamps)) * 1e-9)
-    steps = np.round(np.diff(stamps) * 1e-9 / dt).astype(np.int64)
-    missing = int(np.sum(steps - 1))
-    if missing > 0:
-        warnings.append(f"{resp_topic}: {missing} samples missing (gaps in the k·Δt stamps)")
+    gaps = [periods_without_a_sample(int(g), dt) for g in np.diff(stamps)]
+    realtime = metadata.get("clock") == "realtime"
+    if not realtime and sum(gaps) > 0:
+        warnings.append(f"{resp_topic}: {sum(gaps)} samples missing (gaps in the k·Δt stamps)")
     t0 = int(stamps[0])
     t = (stamps - t0) * 1e-9
     k_index = np.round((stamps - t0) * 1e-9 / dt).astype(np.int64)
@@ -239,6 +240,10 @@ def load_run(path: str | Path) -> RunData:
                     warnings.append(f"{name}: a message is not a pcatmd payload (ignored)")
     kinds = {e.get("event") for e in events}
     short = _shortfall(events, metadata, n, k_index, dt, resp_topic)
+    if realtime:
+        line = _skipped_periods(gaps, events, resp_topic, bool(short))
+        if line:
+            warnings.append(line)
     if short:
         warnings.append(short)
     # What the plant counted over the run (run_finished details): samples it ran as the passive
@@ -366,6 +371,26 @@ def played_samples(events: list[dict], metadata: dict) -> tuple[int | None, str]
     if isinstance(played_s, int | float) and isinstance(dt, int | float) and dt > 0 and math.isfinite(played_s):
         return round(played_s / dt), "the run was to play"
     return None, ""
+
+
+def _skipped_periods(gaps: list[int], events: list[dict], resp_topic: str, short: bool) -> str | None:
+    """A real-time bag's gaps, named: its samples are stamped by the plant's clock at its Δt tick,
+    so a Δt slot without a sample is a tick that came late (the sample was played late, not lost)
+    or a sample missing from the bag (``short``: the bag holds fewer than were played; that has its
+    own line). Counted from sample 1 on, as the plant counts its ``skipped_periods`` (the gap after
+    sample 0 is the start handshake), whose own count is quoted when the bag has it."""
+    late = sum(gaps[1:])
+    if late <= 0:
+        return None
+    done = next((e.get("details") or {} for e in events if e.get("event") == "run_finished"), {})
+    plant = done.get("skipped_periods")
+    said = "" if plant is None else f"; the plant counted {plant}"
+    rest = ("; the others are samples missing from the bag (below)" if short
+            else "; every sample played is in the bag" if plant is not None else "")
+    n_gaps = sum(g > 0 for g in gaps[1:])
+    return (f"{resp_topic}: {late} skipped periods in the real-time stamps (Δt slots without a sample, "
+            f"in {n_gaps} gap{'s' if n_gaps != 1 else ''}: where the plant's tick came late, it played "
+            f"the sample late, not lost{said}{rest})")
 
 
 def _shortfall(events: list[dict], metadata: dict, n: int, k_index: np.ndarray, dt: float,

@@ -10,7 +10,7 @@ so they are the bytes rclpy would produce for the same message.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -87,21 +87,25 @@ def write_response_bag(path: str | Path, response: Response, metadata: dict, *, 
                        storage_id: str = "mcap", atmd_floor: int | None = None,
                        stop_after: int | None = None, on_sample: Callable[[int], None] | None = None,
                        velocity_reference: np.ndarray | None = None,
-                       run_finished_details: dict | None = None) -> Path:
+                       run_finished_details: dict | None = None, skip: Iterable[int] = (),
+                       stamps_ns: np.ndarray | None = None) -> Path:
     """Write the bag of one run. ``metadata`` is a run_metadata dict (validated here).
 
     ``stop_after`` (samples): write only that many structure samples and return without closing
     (simulates a run killed mid-way; the bag is flushed but has no metadata.yaml).
     ``velocity_reference`` (m/s): v_ref[k+1] stamped k, as the predictor publishes in servo-velocity mode.
     ``run_finished_details``: the ``details`` of the run_finished event (the plant puts its counters
-    there, ``samples`` = how many it played).
+    there, ``samples`` = how many it played). ``skip``: sample indices not written (samples missing
+    from the bag). ``stamps_ns``: the samples' stamps (ns; default k·Δt), e.g. a real-time plant's.
     """
     md_text = encode(metadata)
     run_id = metadata["run_id"]
     n, nf = response.floor_disp.shape
     j = atmd_floor or nf
     dt = response.dt
-    stamps = np.round(np.arange(n) * dt * 1e9).astype(np.int64)
+    stamps = (np.round(np.arange(n) * dt * 1e9).astype(np.int64) if stamps_ns is None
+              else np.asarray(stamps_ns, dtype=np.int64))
+    skipped = set(skip)
     wall0 = time.time_ns()
     recv = wall0 + stamps
     ns = namespace.rstrip("/")
@@ -142,6 +146,8 @@ def write_response_bag(path: str | Path, response: Response, metadata: dict, *, 
     bag.write(events, wall0 - 1, string_message(event("run_started", run_id, sim_time_s=0.0)))
     last = n if stop_after is None else min(stop_after, n)
     for k in range(last):
+        if k in skipped:
+            continue
         for name, (_, msgs) in topics.items():
             bag.write(name, int(recv[k]), msgs[k])
         if on_sample is not None:

@@ -313,9 +313,24 @@ def _run_cases(args: argparse.Namespace, cases: list[str], gm: Any, gains: Any, 
         m = res["meta"]
         print(f"  {case}: {m['samples']} samples in {time.monotonic() - t0:.1f} s "
               f"({m.get('steps_per_s', 0):.0f} steps/s in the loop), passive-fallback samples "
-              f"{m['passive_fallback_samples']}, deadline misses {m['deadline_misses']}", file=sys.stderr)
+              f"{m['passive_fallback_samples']}, {timing_counts(m, args.clock)}", file=sys.stderr)
         results[case] = res
     return experiment_id, results
+
+
+def timing_counts(meta: dict[str, Any], clock: str) -> str:
+    """The run's timing counters, each named for what it counts. Lock-step: the deadline misses
+    (0: the plant waits for every command). Real time also the skipped periods: Δt slots the
+    plant's tick left without a sample because it came late, what ``pcatmd analyze`` finds as gaps
+    in the bag's stamps (a deadline miss is a command not back by the next tick; an uncontrolled
+    run has none, yet its tick can come late). Samples missing from the bag have their own line."""
+    misses = f"deadline misses {meta['deadline_misses']}"
+    if clock != "realtime":
+        return misses
+    what = ("no commands in this case" if meta.get("case", "pca_atmd") != "pca_atmd"
+            else "commands not back by the next tick")
+    return (f"{misses} ({what}), skipped periods {meta.get('skipped_periods', 0)} (Δt slots without a "
+            "sample: the plant's tick came late)")
 
 
 def check_preflight_options(args: argparse.Namespace) -> None:

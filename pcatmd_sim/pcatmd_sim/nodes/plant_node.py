@@ -86,7 +86,7 @@ from pcatmd_control.nodes.common import (
 )
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
-from pcatmd_control.stamps import within
+from pcatmd_control.stamps import periods_without_a_sample, within
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -322,7 +322,8 @@ class PlantNode(PcatmdNode):
         self._per_atmd = ("measured_accel", "stroke", "rel_velocity", "command", "applied_force",
                           "controlled", "latency_s", "v_ref", "tracking_error")
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
-                       "deadline_misses": 0, "late_commands": 0, "stale_commands_dropped": 0,
+                       "deadline_misses": 0, "skipped_periods": 0,
+                       "late_commands": 0, "stale_commands_dropped": 0,
                        "retransmissions": 0, "stroke_limit_exceeded": 0, "late_command_waits": 0,
                        "longest_command_wait_s": 0.0, "mode": "starting", "end_stop_impacts": 0,
                        "motor_saturated_samples": 0, "nonfinite_commands": 0,
@@ -417,6 +418,7 @@ class PlantNode(PcatmdNode):
         self.metadata = self._metadata(gm, xg, seed, std)
         self.pub_metadata.publish(String(data=self.metadata))
         self._now_ns = 0  # stamp of the newest sample (ns)
+        self._last_sample_ns = 0  # stamp of the newest sample played (ns), not a re-send
         self._clock_every = max(1, round(float(self.p("clock_period_s")) / self.dt))
         if self.lockstep:
             # The plant is the sim clock: its own stamps are sim time, so it does not listen to the
@@ -927,6 +929,12 @@ class PlantNode(PcatmdNode):
             self.pub_clock.publish(clock_bytes(sec, nsec))
         if resend:
             return
+        if not self.lockstep and k >= 2:
+            # Real time: Δt slots the tick left without a sample between k-1 and k (it came late);
+            # from sample 1 on: the gap after sample 0 is the start handshake. The bag analysis
+            # counts the same from the bag's stamps (pcatmd_control.stamps).
+            self.health["skipped_periods"] += periods_without_a_sample(ns - self._last_sample_ns, self.dt)
+        self._last_sample_ns = ns
         self._sample_wall = time.monotonic()
         r = self.rec
         r["measured_accel"][k] = s.measured_accels
