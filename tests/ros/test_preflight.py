@@ -266,3 +266,41 @@ def test_analyze_prints_a_real_time_runs_preflight_under_the_table_and_in_json(t
     assert main(["analyze", str(tmp_path / "uncontrolled"), str(tmp_path / "pca_atmd"), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
     assert obj[0]["preflight"]["ok"] is True and obj[0]["preflight"]["p99_s"] == pytest.approx(0.0012)
+
+
+@pytest.mark.ros
+def test_a_real_time_run_that_passes_its_preflight_starts_and_carries_the_verdict(
+        monkeypatch, capfd, tmp_path):
+    """The pass path, whatever this machine's speed: the pre-flight's figures are the stand-in's
+    (a loop well inside the period; the measurement itself is the test above), and what follows
+    is real: the line on stderr, then both real-time runs of the record, each bag's metadata
+    carrying the verdict."""
+    import pcatmd_sim.experiment.preflight as pf_mod
+    from pcatmd_sim.bags.analysis import load_run
+    from pcatmd_sim.cli import main
+
+    asked: list[dict] = []
+
+    def passing(spec, dt_s, n_atmds, fraction=DEFAULT_FRACTION, samples=PREFLIGHT_SAMPLES, run_one=None):
+        asked.append(dict(spec, dt_s=dt_s, n_atmds=n_atmds, fraction=fraction))
+        return decide(0.0004, 0.0009, dt_s, fraction, samples=samples - WARMUP_SAMPLES, launch=spec["launch"],
+                      processes=node_processes(spec["launch"], n_atmds, spec["actuator"], False))
+
+    monkeypatch.setattr(pf_mod, "measure", passing)
+    out = tmp_path / "bags"
+    rc = main(["experiment", "--record", "el_centro", "--pga-gal", "65", "--gains", "paper", "--no-noise",
+               "--duration", "0.5", "--clock", "realtime", "--launch", "composed", "--json",
+               "--allow-limit-violations", "--out", str(out), "--namespace", f"/pfp_{uuid.uuid4().hex[:8]}"])
+    cap = capfd.readouterr()  # fd capture: rclpy's EventsExecutor enables faulthandler on stderr
+    assert rc == 0, cap.err[-2000:]
+    assert len(asked) == 1 and asked[0]["launch"] == "composed" and asked[0]["dt_s"] == DT
+    passed = [ln for ln in cap.err.splitlines() if ln.strip().startswith("pre-flight passed:")]
+    assert len(passed) == 1
+    obj = json.loads(cap.out)[0]
+    assert obj["preflight"]["ok"] is True
+    for case in ("uncontrolled", "pca_atmd"):
+        assert obj["runs"][case]["samples"] == 100  # the real-time run started and played its record
+        assert sum(ln.startswith(f"  {case}: 100 samples in ") for ln in cap.err.splitlines()) == 1
+        md = load_run(out / case).metadata
+        assert md["clock"] == "realtime" and md["preflight"]["ok"] is True
+        assert md["preflight"]["line"] == passed[0].strip()
