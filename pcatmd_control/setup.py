@@ -11,7 +11,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "pcatmd_control"
-NODE_EXECUTABLES = ["filter_node", "phase_controller_node", "velocity_predictor_node"]
+NODE_EXECUTABLES = ["filter_node", "phase_controller_node", "velocity_predictor_node", "atmd_node_set"]
 
 data_files = [
     ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -12,7 +12,7 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 
 EXECUTABLES = {
     "pcatmd_msgs_json": [],
-    "pcatmd_control": ["filter_node", "phase_controller_node", "velocity_predictor_node"],
+    "pcatmd_control": ["filter_node", "phase_controller_node", "velocity_predictor_node", "atmd_node_set"],
     "pcatmd_sim": ["plant_node", "bag_recorder_node"],
 }
 

@@ -779,18 +779,24 @@ class StopOnSignal:
 
 
 def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) -> int:
-    """Jazzy-safe main: ``rclpy.init`` returns None (no context manager); spin (parameter
-    ``executor``: ``events`` | ``single``) until SIGINT/SIGTERM or the node says it is finished;
-    always destroy the node and ``try_shutdown``. A signal ends the loop within ``SPIN_TIMEOUT_S``.
-    Bad input (a params file rcl cannot parse, an unknown or out-of-range parameter) is one line
-    on stderr and exit code 2."""
+    """Jazzy-safe main of one node: :func:`spin_nodes` with one factory."""
+    return spin_nodes([factory], args)
+
+
+def spin_nodes(factories: list[Callable[[], PcatmdNode]], args: list[str] | None = None) -> int:
+    """Jazzy-safe main: ``rclpy.init`` returns None (no context manager); build every node of
+    ``factories`` (in order) and spin them on one executor (the first node's parameter
+    ``executor``: ``events`` | ``single``) until SIGINT/SIGTERM or every node says it is finished;
+    always destroy the nodes and ``try_shutdown``. A signal ends the loop within
+    ``SPIN_TIMEOUT_S``. Bad input (a params file rcl cannot parse, an unknown or out-of-range
+    parameter) is one line on stderr and exit code 2. The exit code is the largest of the nodes'."""
     age0 = process_age_s()
     if age0 is not None:
         startup_trace("process start", time.time() - age0)
     startup_trace("imports done")
     stop = StopOnSignal()
     watch_parent()  # a node goes with its parent (launcher or `ros2 run`): SIGTERM, caught above
-    node = None
+    nodes: list[PcatmdNode] = []
     executor = None
     try:
         use_fast_discovery()
@@ -803,28 +809,32 @@ def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) 
         startup_trace("rclpy.init done")
         if stop.stopped:
             return 0
-        node = factory()
+        for factory in factories:
+            nodes.append(factory())
         startup_trace("node built")
-        kind = str(node.p("executor"))
+        kind = str(nodes[0].p("executor"))
         executor = make_executor(kind)
-        node.health.setdefault("executor", kind)
-        executor.add_node(node)
+        for node in nodes:
+            node.health.setdefault("executor", kind)
+            executor.add_node(node)
         age = process_age_s()
-        node.get_logger().info(f"ready {age:.2f} s after the process started" if age is not None else "ready")
-        # Everything built so far (rclpy, numpy, the node) lives for the whole run: moving it out
+        for node in nodes:
+            node.get_logger().info(f"ready {age:.2f} s after the process started" if age is not None
+                                   else "ready")
+        # Everything built so far (rclpy, numpy, the nodes) lives for the whole run: moving it out
         # of the collector's generations keeps a full collection from pausing the loop for ms.
         gc.collect()
         gc.freeze()
-        while not stop.stopped and rclpy.ok() and not node.finished:
+        while not stop.stopped and rclpy.ok() and not all(node.finished for node in nodes):
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         # Ended by itself: keep the writers (and their histories) until every reader has what was
         # published -- a recorder stalled past the run's end is resent the end of the run from
         # here (docs/lifecycle.md); a signal still ends this at once.
         end = time.monotonic() + ACK_WAIT_S
-        while (node.finished and not stop.stopped and rclpy.ok() and time.monotonic() < end
-               and node.unacknowledged_topics()):
+        while (all(node.finished for node in nodes) and not stop.stopped and rclpy.ok()
+               and time.monotonic() < end and any(node.unacknowledged_topics() for node in nodes)):
             executor.spin_once(timeout_sec=0.02)
-        return int(node.exit_code)
+        return max(int(node.exit_code) for node in nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except PcatmdError as err:
@@ -833,7 +843,7 @@ def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) 
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
         stop.restore()

@@ -10,7 +10,9 @@ PCA-ATMD loop (``docs/topics.md``), so a ratio against it isolates what pcatmd a
     source --Imu  acc-----> relay --Imu filtered--> pair --JointState cmd--> source
     source --JointState joint-------------------->  pair
 
-(plant -> filter_node -> phase_controller_node -> plant). With ``--sink`` the source also
+(plant -> filter_node -> phase_controller_node -> plant). Role ``relay_pair`` hosts the relay
+and the pair in one process (the ``per-atmd`` launch's shape), ``composed`` all three. With
+``--sink`` the source also
 publishes what the plant publishes for a recorder (an Imu ``ground`` and a 4-joint JointState
 ``truth``), and a sink process records all six topics into an mcap bag with rosbags' plain
 ``Writer`` (the experiment's recorder does the same job).
@@ -155,6 +157,7 @@ class Source(Node):
         self.A = 0.99 * np.eye(8)
         self.sent: dict[int, float] = {}
         self.latency = np.full(steps, np.nan)
+        self.sent_wall = np.full(steps, np.nan)  # first publish of each sample (monotonic, s)
         self.answered = -1  # newest sample answered
         self.started = False
         self.t_start = 0.0
@@ -173,6 +176,8 @@ class Source(Node):
         if not resend:
             self.z = self.A @ self.z + 0.01 * math.sin(0.01 * k)
         self.sent[k] = time.monotonic()
+        if not resend:
+            self.sent_wall[k] = self.sent[k]
         a = Imu()
         a.header.stamp.sec, a.header.stamp.nanosec = sec, nsec
         a.header.frame_id = "floor3"
@@ -266,6 +271,9 @@ class Source(Node):
             "deadline_misses": self.misses,
             "handshake_resends": self.resends,
             "connect_s": (self.ready_at or math.nan) - self.t_created,
+            # per sample (s; null = never answered / never sent): the benchmark's quick segments
+            "latency_s": [None if not math.isfinite(v) else float(v) for v in self.latency],
+            "sent_wall_s": [None if not math.isfinite(v) else float(v) for v in self.sent_wall],
         }
 
 
@@ -301,7 +309,7 @@ class Sink(Node):
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("role", choices=("source", "relay", "pair", "sink", "composed"))
+    ap.add_argument("role", choices=("source", "relay", "pair", "relay_pair", "sink", "composed"))
     ap.add_argument("--ns", required=True)
     ap.add_argument("--executor", choices=("events", "single"), default="events")
     ap.add_argument("--steps", type=int, default=6000)
@@ -330,9 +338,9 @@ def main(argv: list[str] | None = None) -> int:
     nodes: list[Node] = []
     source = None
     try:
-        if args.role in ("relay", "composed"):
+        if args.role in ("relay", "relay_pair", "composed"):
             nodes.append(Relay(args.ns, context))
-        if args.role in ("pair", "composed"):
+        if args.role in ("pair", "relay_pair", "composed"):
             nodes.append(Pair(args.ns, context))
         if args.role in ("source", "composed"):
             source = Source(args.ns, context, args.steps, args.clock, args.dt, args.sink)

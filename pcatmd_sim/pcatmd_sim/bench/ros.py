@@ -16,8 +16,9 @@ during the benchmark hits both.
 Figures (ratio = project median / baseline median):
 
 * lock-step throughput (steps/s; 200 steps/s = real time) per shape: process per node and composed,
-  each with and without the recorder;
-* real time at 200 Hz (process per node and composed, recorder on): sample -> command latency
+  each with and without the recorder, and process per ATMD (the filter and controller in one
+  process, ``--launch per-atmd``; the bare relay and pair in one process) with it;
+* real time at 200 Hz (process per node, process per ATMD, composed; recorder on): sample -> command latency
   p50 / p99 and deadline misses (an answer not there at the next tick, or later than one period);
 * start-up of every node process to its first matched subscription, the CPU it used until then,
   and its peak RSS (:mod:`pcatmd_sim.bench.startup`); peak RSS of every node process during the
@@ -33,7 +34,9 @@ bare process-per-node chain without recorder, >= 1.3 x 0.91.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -55,13 +58,18 @@ BARE_SCRIPT = Path(__file__).with_name("bare_chain.py")
 NODE_EXES = ("plant_node", "filter_node", "phase_controller_node", "bag_recorder_node")
 BARE_ROLES = ("source", "relay", "pair", "sink", "composed")
 #: (key, shape, recorder) of the lock-step comparisons; the first is the experiment's shape.
+#: Shapes: ``process`` one process per node; ``atmd`` the filter and controller in one process
+#: (``--launch per-atmd``; bare: relay and pair in one process), the plant its own; ``composed``
+#: every node in one process.
 LOCKSTEP_SHAPES = (
     ("process_per_node", "process", True),
     ("process_per_node_no_recorder", "process", False),
+    ("process_per_atmd", "atmd", True),
     ("composed", "composed", True),
     ("composed_no_recorder", "composed", False),
 )
-REALTIME_SHAPES = (("process_per_node", "process", True), ("composed", "composed", True))
+REALTIME_SHAPES = (("process_per_node", "process", True), ("process_per_atmd", "atmd", True),
+                   ("composed", "composed", True))
 #: Issue 12: the composed graph ran at 0.91 of a bare per-process rclpy chain (no recorder) before
 #: the composed-speed work; the target is 1.3 times that, against this run's bare chain.
 COMPOSED_BEFORE_RATIO = 0.91
@@ -102,8 +110,9 @@ def _sampler(shape: str, ns: str) -> Any:
 
 
 def _project(
-    shape: str, recorder: bool, clock: str, xg: np.ndarray, tmp: Path, mode: str, executor: str
-) -> dict[str, Any]:
+    shape: str, recorder: bool, clock: str, xg: np.ndarray, tmp: Path, mode: str, executor: str,
+    segments: int = 1, dt: float = 0.005,
+) -> list[dict[str, Any]]:
     from pcatmd_sim.experiment.launcher import run_graph
     from pcatmd_sim.experiment.single_run import run_one
 
@@ -111,7 +120,7 @@ def _project(
     run_dir = tmp / ns.strip("/")
     bag = run_dir / "bag" if recorder else None
     with _sampler(shape, ns) as rss:
-        if shape == "process":
+        if shape in ("process", "atmd"):
             r = run_graph(
                 params_file=default_config_path(),
                 ground_accel=xg,
@@ -123,6 +132,7 @@ def _project(
                 mode=mode,
                 run_dir=run_dir,
                 executor=executor,
+                node_sets=shape == "atmd",
             )
         else:
             gm = SimpleNamespace(
@@ -144,13 +154,36 @@ def _project(
     if recorder and (bag is None or not any(bag.glob("*.mcap"))):
         raise BenchError(f"benchmark ros: the recorder wrote no bag in {bag}")
     shutil.rmtree(run_dir, ignore_errors=True)
-    return _figures(
-        float(meta["steps_per_s"]),
-        lat,
-        int(meta.get("deadline_misses", 0)),
-        int(meta.get("retransmissions", 0)),
-        rss.by_label() if rss else {},
-    )
+    resends, peaks = int(meta.get("retransmissions", 0)), rss.by_label() if rss else {}
+    if segments > 1:
+        return split_segments(lat, r["sent_wall_s"], segments, dt, clock, resends, peaks)
+    return [_figures(float(meta["steps_per_s"]), lat, int(meta.get("deadline_misses", 0)), resends, peaks)]
+
+
+def split_segments(latency_s: Any, sent_wall_s: Any, segments: int, dt: float, clock: str,
+                   resends: int = 0, rss: dict[str, int] | None = None) -> list[dict[str, Any]]:
+    """One run's per-sample figures cut into ``segments`` consecutive equal parts, one figure set
+    each (the ``--quick`` repeats: one graph start per shape and side instead of one per repeat;
+    the graph's start-up is in none of them, as in the full runs' figures). ``latency_s``: sample
+    -> command (s, NaN = never answered); ``sent_wall_s``: each sample's first publish
+    (monotonic, s). Lock-step steps/s of a part: its samples over the wall time from its first
+    sample's publish to the next part's (the last part: to its last answer). Real-time deadline
+    misses of a part: samples answered later than one period Δt = ``dt`` (s), or never."""
+    lat = np.asarray(latency_s, dtype=float)
+    if lat.ndim == 2:  # several ATMDs: the step waits for the slowest
+        lat = np.where(np.isnan(lat).any(axis=1), np.nan, lat.max(axis=1, initial=-np.inf))
+    wall = np.asarray(sent_wall_s, dtype=float)
+    n = lat.size
+    edges = np.linspace(0, n, segments + 1).round().astype(int)
+    out = []
+    for i, (a, b) in enumerate(itertools.pairwise(edges)):
+        seg = lat[a:b]
+        end = wall[b] if b < n else wall[b - 1] + lat[b - 1]
+        span = end - wall[a]
+        sps = float((b - a) / span) if math.isfinite(span) and span > 0 else math.nan
+        misses = int(np.count_nonzero(~np.isfinite(seg) | (seg > dt))) if clock == "realtime" else 0
+        out.append(_figures(sps, seg, misses, resends if i == 0 else 0, rss or {}))
+    return out
 
 
 def project_qos_depths(clock: str) -> tuple[int, int]:
@@ -164,7 +197,8 @@ def project_qos_depths(clock: str) -> tuple[int, int]:
     return pub, (loop_qos(clock).depth if loop_qos else pub)
 
 
-def _bare(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executor: str) -> dict[str, Any]:
+def _bare(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executor: str,
+          segments: int = 1, dt: float = 0.005) -> list[dict[str, Any]]:
     ns = f"/pcatmd_bare_{uuid.uuid4().hex[:8]}"
     run_dir = tmp / ns.strip("/")
     run_dir.mkdir(parents=True)
@@ -182,7 +216,7 @@ def _bare(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executo
                 procs.append(
                     spawn([*base, "sink", *common, "--bag", str(run_dir / "bag")], run_dir / "sink.log")
                 )
-            roles = ["relay", "pair"] if shape == "process" else []
+            roles = {"process": ["relay", "pair"], "atmd": ["relay_pair"]}.get(shape, [])
             for role in roles:
                 procs.append(spawn([*base, role, *common], run_dir / f"{role}.log"))
             src_role = "source" if shape == "process" else "composed"
@@ -215,16 +249,19 @@ def _bare(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executo
         raise BenchError(f"benchmark ros: bare chain source exited with {code}: {' | '.join(log)}")
     r = json.loads(result.read_text())
     shutil.rmtree(run_dir, ignore_errors=True)
+    peaks = rss.by_label() if rss else {}
+    if segments > 1:
+        return split_segments(np.array(r["latency_s"], dtype=float), np.array(r["sent_wall_s"], dtype=float),
+                              segments, dt, clock, r["handshake_resends"], peaks)
     lat = np.array([r["latency_p50_s"], r["latency_p99_s"]])
-    out = _figures(r["steps_per_s"], None, r["deadline_misses"], r["handshake_resends"],
-                   rss.by_label() if rss else {})
+    out = _figures(r["steps_per_s"], None, r["deadline_misses"], r["handshake_resends"], peaks)
     out.update(
         latency_p50_s=lat[0],
         latency_p99_s=lat[1],
         latency_max_s=r["latency_max_s"],
         unanswered=r["unanswered_samples"],
     )
-    return out
+    return [out]
 
 
 def _figures(
@@ -277,6 +314,9 @@ def run_benchmark(
         "machine_before": state,
         "repeats": repeats,
         "quick": quick,
+        # --quick: every figure's repeats are consecutive parts of one run per shape and side
+        # (split_segments), so the graphs start once each; without it, one run per repeat.
+        "repeats_are": "consecutive parts of one run" if quick else "separate runs",
         "launch_mode": mode,
         "executor": executor,
         "dt_s": dt,
@@ -292,10 +332,10 @@ def run_benchmark(
     out["section_wall_s"] = took  # where a --quick run's minutes go, on this machine at this load
     try:
         t0 = time.monotonic()
-        _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn)
+        _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn, quick)
         took["lockstep"] = time.monotonic() - t0
         t0 = time.monotonic()
-        _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn)
+        _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn, quick)
         took["realtime_and_preflight"] = time.monotonic() - t0
         from pcatmd_sim.bench.startup import run_startup
 
@@ -321,15 +361,19 @@ def _alternating(
     mode: str,
     executor: str,
     repeats: int,
+    segmented: bool = False,
 ) -> dict[str, dict[str, list[dict]]]:
     """``repeats`` rounds of every shape, project then bare chain each time (load that drifts
-    during the benchmark hits both sides): ``{key: {"project": [...], "bare": [...]}}``."""
-    xg = _record(n, dt)
+    during the benchmark hits both sides): ``{key: {"project": [...], "bare": [...]}}``.
+    ``segmented`` (``--quick``): one run of ``repeats`` × ``n`` samples per shape and side, its
+    figures cut into ``repeats`` consecutive parts (:func:`split_segments`)."""
+    rounds, parts = (1, repeats) if segmented else (repeats, 1)
+    xg = _record(n * parts, dt)
     runs: dict[str, dict[str, list[dict]]] = {k: {"project": [], "bare": []} for k, *_ in shapes}
-    for _ in range(repeats):
+    for _ in range(rounds):
         for key, shape, rec in shapes:
-            runs[key]["project"].append(_project(shape, rec, clock, xg, tmp, mode, executor))
-            runs[key]["bare"].append(_bare(shape, rec, clock, n, tmp, executor))
+            runs[key]["project"] += _project(shape, rec, clock, xg, tmp, mode, executor, parts, dt)
+            runs[key]["bare"] += _bare(shape, rec, clock, n * parts, tmp, executor, parts, dt)
     return runs
 
 
@@ -347,8 +391,9 @@ def _lockstep(
     executor: str,
     repeats: int,
     print_fn: Callable[..., None],
+    segmented: bool = False,
 ) -> None:
-    runs = _alternating(LOCKSTEP_SHAPES, "lockstep", steps, dt, tmp, mode, executor, repeats)
+    runs = _alternating(LOCKSTEP_SHAPES, "lockstep", steps, dt, tmp, mode, executor, repeats, segmented)
     print_fn(f"lock-step, {steps} steps (200 steps/s = real time):")
     section: dict[str, Any] = {}
     for key, shape, rec in LOCKSTEP_SHAPES:
@@ -392,8 +437,9 @@ def _realtime(
     executor: str,
     repeats: int,
     print_fn: Callable[..., None],
+    segmented: bool = False,
 ) -> None:
-    runs = _alternating(REALTIME_SHAPES, "realtime", n, dt, tmp, mode, executor, repeats)
+    runs = _alternating(REALTIME_SHAPES, "realtime", n, dt, tmp, mode, executor, repeats, segmented)
     print_fn(f"real time 200 Hz, {n * dt:.0f} s = {n} samples per run, recorder on:")
     section: dict[str, Any] = {}
     for key, shape, _rec in REALTIME_SHAPES:
@@ -432,7 +478,7 @@ def _preflight_calibration(section: dict[str, Any], dt: float, mode: str,
 
     cal: dict[str, Any] = {}
     for key, shape, _rec in REALTIME_SHAPES:
-        launch = "composed" if shape == "composed" else mode
+        launch = {"composed": "composed", "atmd": "per-atmd"}.get(shape, mode)
         v = measure({"config": str(default_config_path()), "launch": launch, "actuator": "force"}, dt, 1)
         misses = section[key]["deadline_misses"]
         runs, per_run = len(misses["figure"]["values"]), misses["samples_per_run"]

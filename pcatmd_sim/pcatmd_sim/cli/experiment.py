@@ -4,7 +4,7 @@ Table 5's row, measured from the runs.
     pcatmd experiment --record el_centro --pga-gal 65 [--gains FILE|paper] [--noise-seed N | --no-noise]
                       [--clock lockstep|realtime] [--actuator force|servo-velocity]
                       [--cases uncontrolled,pca_atmd[,passive]] [--friction | --no-friction]
-                      [--out DIR] [--launch installed|modules|composed] [--json]
+                      [--out DIR] [--launch installed|modules|composed|per-atmd] [--json]
     pcatmd experiment --record all     # the paper's seven cases (pcatmd_sim.experiment.campaign)
 
 Each case is one plant run: ``uncontrolled`` (slider locked), ``passive`` (u = 0) and
@@ -74,8 +74,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="new directory for the bags, <out>/<case>/ (default "
                         "bags/<YYYYmmdd-HHMMSS>_<record>/; an existing bag there is refused)")
     p.add_argument("--launch", choices=LAUNCH_MODES, default="installed",
-                   help="installed executables (ros2 run if present; default), source modules, or all "
-                        "nodes composed in one process")
+                   help="installed executables (ros2 run if present; default), source modules, all "
+                        "nodes composed in one process, or per-atmd: each ATMD's filter and controller "
+                        "(separate nodes) in one process, the plant its own")
     p.add_argument("--duration", type=float, default=0.0,
                    help="play only the first S seconds (0 = the whole record); a shorter run is flagged "
                         "as not comparable with Table 5")

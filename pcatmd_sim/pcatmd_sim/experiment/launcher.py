@@ -74,6 +74,11 @@ class NodeSpec:
     executable: str
     params: dict[str, Any] = field(default_factory=dict)
     namespace: str = ""
+    #: several nodes in one process (``atmd_node_set``): ``params`` is {node name: its parameters},
+    #: written as one ``/**/<node name>`` section each (every node refuses parameters it does not know)
+    per_node: bool = False
+    #: the executable's own options, before ``--ros-args``
+    args: tuple[str, ...] = ()
 
     @property
     def key(self) -> str:
@@ -203,11 +208,13 @@ class Launcher:
 
     def command(self, spec: NodeSpec) -> list[str]:
         run_params = self.run_dir / f"{spec.key}.params.yaml"
-        params = dict(spec.params)
-        run_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=True))
+        sections = ({f"/**/{node}": {"ros__parameters": dict(p)} for node, p in spec.params.items()}
+                    if spec.per_node else {"/**": {"ros__parameters": dict(spec.params)}})
+        run_params.write_text(yaml.safe_dump(sections, sort_keys=True))
         ns = self.namespace.rstrip("/") + "/" + spec.namespace if spec.namespace else self.namespace
         ros_args = ["--ros-args", "--params-file", str(self.params_file), "--params-file", str(run_params),
                     "-r", f"__ns:={ns}"]
+        ros_args = [*spec.args, *ros_args]
         if self.mode == "modules":
             return [sys.executable, "-m", f"{spec.package}.nodes.{spec.executable}", *ros_args]
         ros2 = self._ros2()
@@ -379,6 +386,9 @@ def wait_list(case: str, actuator: str, recorder: bool, floor: int,
     return [f"{t}:{counts[t]}" for t in order if counts[t] > 0]
 
 
+#: The executable hosting one ATMD's loop nodes in one process (launch shape ``per-atmd``).
+NODE_SET = "atmd_node_set"
+
 #: Nodes between the plant's samples and its command; each has one output topic.
 RELAY_NODES = ("filter_node", "phase_controller_node", "velocity_predictor_node")
 
@@ -409,7 +419,7 @@ class GraphRun:
                  plant_params: dict[str, Any] | None = None, timeout_s: float | None = None,
                  executor: str | None = None, ros2: str | bool | None = None,
                  atmds: list[tuple[str, int]] | None = None,
-                 controller_params: dict[str, Any] | None = None) -> None:
+                 controller_params: dict[str, Any] | None = None, node_sets: bool = False) -> None:
         from pcatmd_control.nodes.common import use_fast_discovery
 
         from pcatmd_sim.experiment.run_claim import claim_run
@@ -477,6 +487,7 @@ class GraphRun:
             if force_limit_n is not None:
                 ctrl["force_limit_n"] = float(force_limit_n)
             ctrl.update(controller_params or {})  # e.g. interlock: false, for a study
+            one_set: dict[str, dict[str, Any]] = {}
             for pkg, exe in graph_nodes(case, actuator, False):
                 params: dict[str, Any] = dict(ctrl) if exe in ("phase_controller_node",) else {}
                 if pair is not None:
@@ -489,7 +500,15 @@ class GraphRun:
                 params["min_subscribers"] = 1 + int(self.recorder)
                 params["clock"] = clock
                 params["exit_on_run_end"] = True  # each ends by itself on the plant's run_finished
+                if node_sets:
+                    one_set[exe] = {**params, **common}
+                    continue
                 spec = NodeSpec(pkg, exe, {**params, **common}, sub)
+                self.specs[spec.key] = spec
+            if one_set:
+                # The ATMD's nodes in one process on one executor (pcatmd_control.nodes.atmd_node_set).
+                spec = NodeSpec("pcatmd_control", NODE_SET, one_set, sub, per_node=True,
+                                args=("--with-predictor",) if "velocity_predictor_node" in one_set else ())
                 self.specs[spec.key] = spec
         if self.recorder:
             params = recorder_params(bag, storage_id, floor, channels, actuator)  # type: ignore[arg-type]
@@ -594,7 +613,8 @@ def run_graph(**kwargs: Any) -> dict[str, Any]:
     ``gains`` (Ga, ga), ``noise_seed``, ``noise_std``, ``friction``, ``quantize``, ``force_limit_n``,
     ``bag``, ``metadata_json``, ``storage_id``, ``namespace``, ``mode``, ``run_dir``,
     ``command_timeout_s``, ``floor``, ``plant_params``, ``timeout_s``, ``executor`` (``events`` |
-    ``single``, None = the nodes' default, given to every node process), ``ros2`` (as for
+    ``single``, None = the nodes' default, given to every node process), ``node_sets`` (each ATMD's
+    nodes in one process, ``atmd_node_set``: the ``per-atmd`` launch), ``ros2`` (as for
     :class:`Launcher`). A ``namespace`` given by the caller is checked first
     (:func:`graph_check.ensure_namespace_free`); None = a fresh one, which nobody uses.
     Ctrl-C, SIGTERM or SIGHUP stop every node group and raise :class:`Interrupted`.

@@ -70,6 +70,8 @@ def node_processes(launch: str, n_atmds: int, actuator: str, recorder: bool) -> 
     all nodes, + the recorder's own."""
     if launch == "composed":
         return 1 + int(recorder)
+    if launch == "per-atmd":
+        return 1 + n_atmds + int(recorder)
     per_atmd = 2 + int(actuator.replace("-", "_") == "servo_velocity")
     return 1 + n_atmds * per_atmd + int(recorder)
 
@@ -110,7 +112,10 @@ def decide(p50_s: float, p99_s: float, dt_s: float, fraction: float = DEFAULT_FR
     if launch == "hand-started":
         fits.append("the nodes composed in one process (as pcatmd experiment --launch composed runs them)")
     elif launch != "composed":
-        fits.append("--launch composed (every node in one process)")
+        fits.append("--launch composed (every node in one process; the shape for real time on a 2-core "
+                    "computer)")
+        if launch != "per-atmd":
+            fits.append("--launch per-atmd (each ATMD's filter and controller in one process)")
     if math.isfinite(p99_s):
         fits.append(f"a sample time of at least {p99_s / fraction * 1e3:.1f} ms (specimen.dt; the "
                     "filter and gains are designed for it)")

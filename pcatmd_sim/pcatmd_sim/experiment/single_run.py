@@ -21,7 +21,10 @@ from pcatmd_sim.plant.offline import Response
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
 CASES = ("uncontrolled", "passive", "pca_atmd")
-LAUNCH_MODES = ("installed", "modules", "composed")
+#: installed executables (one process per node), source modules (the same, ``python -m``), every
+#: node composed in this process, or per ATMD one process for its loop nodes (installed
+#: ``atmd_node_set``; the plant and the recorder their own).
+LAUNCH_MODES = ("installed", "modules", "composed", "per-atmd")
 
 
 def _gains_pair(gains: Any) -> tuple[float, float] | None:
@@ -141,7 +144,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
 
     Returns ``{"case", "response": offline.Response, "bag": path or None, "meta": the plant's
     counters (samples, steps_per_s, passive_fallback_samples, deadline_misses, ...),
-    "tracking_error_max": m/s or None, "latency_s": array}``.
+    "tracking_error_max": m/s or None, "latency_s": array, "sent_wall_s": array (each sample's
+    first publish, monotonic s)}``.
     """
     config = Path(spec.get("config") or default_config_path())
     spec = dict(spec, config=str(config))
@@ -205,6 +209,9 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
                               f"({', '.join(getattr(specimen, 'names', ())) or 'one-ATMD config'})")
         if case != "pca_atmd":
             raise PcatmdError("kill_controller: needs a pca_atmd run (the case where controllers run)")
+        if launch == "per-atmd":
+            raise PcatmdError("kill_controller: not with launch per-atmd (the controller shares its process "
+                              "with its filter; installed, modules or composed kill the controller alone)")
         # Real time: 1 s, so a node stalled by a busy machine is not taken for a dead one (only the
         # kill is). Lock-step needs none: a late command is waited for while its writer is alive
         # (the plant's liveliness watch), and the kill loses that.
@@ -226,7 +233,9 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     else:
         from pcatmd_sim.experiment.launcher import run_graph
 
-        result = run_graph(**common, bag=bag, metadata_json=md, mode=launch, run_dir=spec.get("run_dir"),
+        per_atmd = launch == "per-atmd"
+        result = run_graph(**common, bag=bag, metadata_json=md, mode="installed" if per_atmd else launch,
+                           node_sets=per_atmd, run_dir=spec.get("run_dir"),
                            namespace=namespace, ros2=spec.get("ros2"),
                            plant_params={"run_id": spec.get("run_id", "run"),
                                          **({"command_timeout_s": float(spec["command_timeout_s"])}
@@ -240,7 +249,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     te_max = float(np.nanmax(np.abs(te))) if te is not None and np.any(np.isfinite(te)) else None
     return {"case": case, "response": resp, "bag": result.get("bag"), "meta": result["meta"],
             "bag_missing_samples": result.get("bag_missing_samples"),
-            "tracking_error_max": te_max, "latency_s": result.get("latency_s"), "ground_motion": gm,
+            "tracking_error_max": te_max, "latency_s": result.get("latency_s"),
+            "sent_wall_s": result.get("sent_wall_s"), "ground_motion": gm,
             "killed_at_unix_s": result.get("killed_at_unix_s")}
 
 

@@ -317,6 +317,8 @@ class PlantNode(PcatmdNode):
             "applied_force": np.zeros((n, m)), "controlled": np.zeros((n, m), dtype=bool),
             "latency_s": np.full((n, m), np.nan), "v_ref": np.full((n, m), np.nan),
             "tracking_error": np.full((n, m), np.nan),
+            # monotonic wall time (s) of each sample's first publish (the benchmark's segments)
+            "sent_wall_s": np.full(n, np.nan),
         }
         #: Per-ATMD columns of ``rec`` (squeezed to one column for a one-ATMD config's result).
         self._per_atmd = ("measured_accel", "stroke", "rel_velocity", "command", "applied_force",
@@ -937,6 +939,7 @@ class PlantNode(PcatmdNode):
         self._last_sample_ns = ns
         self._sample_wall = time.monotonic()
         r = self.rec
+        r["sent_wall_s"][k] = self._sample_wall
         r["measured_accel"][k] = s.measured_accels
         r["floor_abs_accel"][k] = s.floor_abs_accel
         r["floor_disp"][k] = s.floor_disp
