@@ -76,15 +76,18 @@ def test_bags_benchmark_json_has_every_baseline(capfd) -> None:
 @pytest.mark.ros
 @pytest.mark.slow
 def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None:
-    # The smallest run that takes every code path: --quick, real-time runs of the shortest length
-    # the command accepts.
+    # The smallest run that takes every code path: --quick (each shape's graph started once per
+    # side, its repeats consecutive parts of that run), real-time runs of the shortest length the
+    # command accepts.
     part = _run(capfd, "ros", "--realtime-seconds", "0.5")
-    _check_comparisons(part, at_least=20)
-    for shape in ("process_per_node", "process_per_node_no_recorder", "composed", "composed_no_recorder"):
+    assert part["quick"] and part["repeats_are"] == "consecutive parts of one run"
+    _check_comparisons(part, at_least=24)
+    for shape in ("process_per_node", "process_per_node_no_recorder", "process_per_atmd", "composed",
+                  "composed_no_recorder"):
         assert part["lockstep"][shape]["throughput"]["figure"]["n"] >= 3
     assert set(part["lockstep"]["process_per_node"]["peak_rss"]) == {
         "plant_node", "filter_node", "phase_controller_node", "bag_recorder_node"}
-    for shape in ("process_per_node", "composed"):
+    for shape in ("process_per_node", "process_per_atmd", "composed"):
         rt = part["realtime"][shape]
         assert {"latency_p50", "latency_p99", "deadline_misses"} <= set(rt)
         misses = rt["deadline_misses"]

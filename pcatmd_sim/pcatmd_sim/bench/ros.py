@@ -440,7 +440,7 @@ def _realtime(
     segmented: bool = False,
 ) -> None:
     runs = _alternating(REALTIME_SHAPES, "realtime", n, dt, tmp, mode, executor, repeats, segmented)
-    print_fn(f"real time 200 Hz, {n * dt:.0f} s = {n} samples per run, recorder on:")
+    print_fn(f"real time 200 Hz, {n * dt:g} s = {n} samples per run, recorder on:")
     section: dict[str, Any] = {}
     for key, shape, _rec in REALTIME_SHAPES:
         p, b = runs[key]["project"], runs[key]["bare"]
