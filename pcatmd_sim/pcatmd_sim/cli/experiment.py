@@ -4,7 +4,7 @@ Table 5's row, measured from the runs.
     pcatmd experiment --record el_centro --pga-gal 65 [--gains FILE|paper] [--noise-seed N | --no-noise]
                       [--clock lockstep|realtime] [--actuator force|servo-velocity]
                       [--cases uncontrolled,pca_atmd[,passive]] [--friction | --no-friction]
-                      [--out DIR] [--launch installed|modules|composed] [--json]
+                      [--out DIR] [--launch installed|modules|composed|per-atmd] [--json]
     pcatmd experiment --record all     # the paper's seven cases (pcatmd_sim.experiment.campaign)
 
 Each case is one plant run: ``uncontrolled`` (slider locked), ``passive`` (u = 0) and
@@ -74,8 +74,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="new directory for the bags, <out>/<case>/ (default "
                         "bags/<YYYYmmdd-HHMMSS>_<record>/; an existing bag there is refused)")
     p.add_argument("--launch", choices=LAUNCH_MODES, default="installed",
-                   help="installed executables (ros2 run if present; default), source modules, or all "
-                        "nodes composed in one process")
+                   help="installed executables (ros2 run if present; default), source modules, all "
+                        "nodes composed in one process, or per-atmd: each ATMD's filter and controller "
+                        "(separate nodes) in one process, the plant its own")
     p.add_argument("--duration", type=float, default=0.0,
                    help="play only the first S seconds (0 = the whole record); a shorter run is flagged "
                         "as not comparable with Table 5")
@@ -313,9 +314,24 @@ def _run_cases(args: argparse.Namespace, cases: list[str], gm: Any, gains: Any, 
         m = res["meta"]
         print(f"  {case}: {m['samples']} samples in {time.monotonic() - t0:.1f} s "
               f"({m.get('steps_per_s', 0):.0f} steps/s in the loop), passive-fallback samples "
-              f"{m['passive_fallback_samples']}, deadline misses {m['deadline_misses']}", file=sys.stderr)
+              f"{m['passive_fallback_samples']}, {timing_counts(m, args.clock)}", file=sys.stderr)
         results[case] = res
     return experiment_id, results
+
+
+def timing_counts(meta: dict[str, Any], clock: str) -> str:
+    """The run's timing counters, each named for what it counts. Lock-step: the deadline misses
+    (0: the plant waits for every command). Real time also the skipped periods: Δt slots the
+    plant's tick left without a sample because it came late, what ``pcatmd analyze`` finds as gaps
+    in the bag's stamps (a deadline miss is a command not back by the next tick; an uncontrolled
+    run has none, yet its tick can come late). Samples missing from the bag have their own line."""
+    misses = f"deadline misses {meta['deadline_misses']}"
+    if clock != "realtime":
+        return misses
+    what = ("no commands in this case" if meta.get("case", "pca_atmd") != "pca_atmd"
+            else "commands not back by the next tick")
+    return (f"{misses} ({what}), skipped periods {meta.get('skipped_periods', 0)} (Δt slots without a "
+            "sample: the plant's tick came late)")
 
 
 def check_preflight_options(args: argparse.Namespace) -> None:

@@ -86,7 +86,7 @@ from pcatmd_control.nodes.common import (
 )
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
-from pcatmd_control.stamps import within
+from pcatmd_control.stamps import periods_without_a_sample, within
 from pcatmd_control.topic_names import run_topic
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -321,12 +321,15 @@ class PlantNode(PcatmdNode):
             "applied_force": np.zeros((n, m)), "controlled": np.zeros((n, m), dtype=bool),
             "latency_s": np.full((n, m), np.nan), "v_ref": np.full((n, m), np.nan),
             "tracking_error": np.full((n, m), np.nan),
+            # monotonic wall time (s) of each sample's first publish (the benchmark's segments)
+            "sent_wall_s": np.full(n, np.nan),
         }
         #: Per-ATMD columns of ``rec`` (squeezed to one column for a one-ATMD config's result).
         self._per_atmd = ("measured_accel", "stroke", "rel_velocity", "command", "applied_force",
                           "controlled", "latency_s", "v_ref", "tracking_error")
         self.health = {"samples": 0, "n_samples": n, "passive_fallback_samples": 0, "fallback_events": 0,
-                       "deadline_misses": 0, "late_commands": 0, "stale_commands_dropped": 0,
+                       "deadline_misses": 0, "skipped_periods": 0,
+                       "late_commands": 0, "stale_commands_dropped": 0,
                        "retransmissions": 0, "realtime_ticks": 0, "stroke_limit_exceeded": 0,
                        "late_command_waits": 0,
                        "longest_command_wait_s": 0.0, "mode": "starting", "end_stop_impacts": 0,
@@ -430,6 +433,7 @@ class PlantNode(PcatmdNode):
         self.metadata = self._metadata(gm, xg, seed, std)
         self.pub_metadata.publish(String(data=self.metadata))
         self._now_ns = 0  # stamp of the newest sample (ns)
+        self._last_sample_ns = 0  # stamp of the newest sample played (ns), not a re-send
         self._clock_every = max(1, round(float(self.p("clock_period_s")) / self.dt))
         if self.lockstep:
             # The plant is the sim clock: its own stamps are sim time, so it does not listen to the
@@ -976,8 +980,15 @@ class PlantNode(PcatmdNode):
             self.pub_clock.publish(clock_bytes(sec, nsec))
         if resend:
             return
+        if not self.lockstep and k >= 2:
+            # Real time: Δt slots the tick left without a sample between k-1 and k (it came late);
+            # from sample 1 on: the gap after sample 0 is the start handshake. The bag analysis
+            # counts the same from the bag's stamps (pcatmd_control.stamps).
+            self.health["skipped_periods"] += periods_without_a_sample(ns - self._last_sample_ns, self.dt)
+        self._last_sample_ns = ns
         self._sample_wall = time.monotonic()
         r = self.rec
+        r["sent_wall_s"][k] = self._sample_wall
         r["measured_accel"][k] = s.measured_accels
         r["floor_abs_accel"][k] = s.floor_abs_accel
         r["floor_disp"][k] = s.floor_disp
