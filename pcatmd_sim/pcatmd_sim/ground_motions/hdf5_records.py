@@ -111,20 +111,24 @@ def set_path(set_name: str) -> Path:
     return fema_dir() / f"{set_name}.hdf5"
 
 
-def record_ids(set_name: str, path: Path | None = None) -> list[int]:
-    """The record IDs of a FEMA P695 set, as its ``records/table`` lists them (each has the two
-    horizontal components ``a`` and ``b``)."""
-    path = Path(path) if path is not None else set_path(set_name)
+def _open(path: Path):
+    """The HDF5 file at ``path``, open for reading (a regular file only); RecordError if not."""
     h5py = _h5py()
     try:
         check_regular_file(path, "HDF5 record file")
     except PcatmdError as err:
         raise RecordError(str(err)) from None
     try:
-        h5 = h5py.File(path, "r")
+        return h5py.File(path, "r")
     except OSError as err:
         raise RecordError(f"{path.name}: cannot read HDF5 file ({err})") from None
-    with h5:
+
+
+def record_ids(set_name: str, path: Path | None = None) -> list[int]:
+    """The record IDs of a FEMA P695 set, as its ``records/table`` lists them (each has the two
+    horizontal components ``a`` and ``b``)."""
+    path = Path(path) if path is not None else set_path(set_name)
+    with _open(path) as h5:
         return sorted(int(r["index"]) for r in _table_rows(h5, "records", path))
 
 
@@ -138,16 +142,7 @@ def read_fema(set_name: str, record_id: int, component: str, path: Path | None =
     path = Path(path) if path is not None else set_path(set_name)
     if component not in ("a", "b"):
         raise RecordError(f"component must be 'a' or 'b', got {component!r}")
-    h5py = _h5py()
-    try:
-        check_regular_file(path, "HDF5 record file")
-    except PcatmdError as err:
-        raise RecordError(str(err)) from None
-    try:
-        h5 = h5py.File(path, "r")
-    except OSError as err:
-        raise RecordError(f"{path.name}: cannot read HDF5 file ({err})") from None
-    with h5:
+    with _open(path) as h5:
         records = _table_rows(h5, "records", path)
         gms = _table_rows(h5, "groundmotions", path)
         meta = next((r for r in records if r["index"] == record_id), None)
