@@ -10,14 +10,22 @@ from helpers.paths import REPO
 
 
 @pytest.fixture(scope="module")
-def rows() -> list[dict]:
+def report() -> dict:
     rc, out, err = run_pcatmd("baselines", "--record", "el_centro", "--json")
     assert rc == 0, err
-    return {r["variant"]: r for r in json.loads(out)["rows"]}
+    return json.loads(out)
+
+
+@pytest.fixture
+def rows(report: dict) -> dict:
+    return {r["variant"]: r for r in report["rows"]}
+
+
+PASSIVE = {"configured", "warburton", "h2_optimal", "md_only"}
 
 
 def test_the_h2_optimum_is_the_lowest_cost_of_the_same_device(rows: dict) -> None:
-    assert set(rows) == {"configured", "warburton", "h2_optimal", "md_only"}
+    assert set(rows) >= PASSIVE
     assert rows["h2_optimal"]["h2_cost"] < min(rows["configured"]["h2_cost"], rows["warburton"]["h2_cost"])
 
 
@@ -31,13 +39,29 @@ def test_the_optimally_tuned_device_reduces_the_roof_more_than_the_configured_tu
     # Table 2's ζ = 0.2 is over-damped for the absorbing mass: the H2 optimum is lightly damped.
     rl2 = {k: r["records"]["el_centro"]["roof_rl2_pct"] for k, r in rows.items()}
     assert rl2["h2_optimal"] > rl2["configured"]
-    zeta = {k: r["devices"][0]["damping_ratio"] for k, r in rows.items()}
+    zeta = {k: rows[k]["devices"][0]["damping_ratio"] for k in PASSIVE}
     assert zeta["h2_optimal"] < zeta["configured"]
+
+
+def test_the_lqr_baselines_need_the_pca_atmds_effort(rows: dict, report: dict) -> None:
+    # Equal effort, not equal H2: the peak motor force (u + kd·s + cd·ṡ) of the one, the RMS of u
+    # of the other, over the same records, within the search's 0.1 %.
+    pca = rows["pca_atmd"]["records"]["el_centro"]
+    peak = rows["lqr_equal_peak"]["records"]["el_centro"]["peak_device_force_n"]
+    assert peak == pytest.approx(pca["peak_device_force_n"], rel=2e-3)
+    assert "q_scale" in rows["lqr_equal_rms"]["setting"] and "lqr_h2_matched" in rows
+    pairs = {(p["better"], p["than"]) for p in report["paired"]}
+    assert ("pca_atmd", "lqr_equal_peak") in pairs
+
+
+def test_passive_only_skips_the_active_rows() -> None:
+    rc, out, _ = run_pcatmd("baselines", "--record", "kobe", "--passive-only", "--json")
+    assert rc == 0 and {r["variant"] for r in json.loads(out)["rows"]} == PASSIVE
 
 
 def test_the_table_names_every_baseline_and_the_records() -> None:
     rc, out, _ = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey_2atmd.yaml"),
-                            "--record", "kobe")
+                            "--record", "kobe", "--passive-only")
     assert rc == 0
     assert "slider mass md only, H2-optimal" in out and "same device, configured tuning" in out
     assert sum(line.startswith("| ") for line in out.splitlines()) == 5  # header + 4 baselines
@@ -57,7 +81,7 @@ def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> N
 
 def test_a_suite_run_covers_every_component_and_says_whether_differences_beat_the_scatter() -> None:
     rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
-                              "--suite", "farfield", "--sa-g", "0.3", "--json")
+                              "--suite", "farfield", "--sa-g", "0.3", "--passive-only", "--json")
     assert rc == 0, err
     got = json.loads(out)
     assert all(len(r["records"]) == 44 for r in got["rows"])  # FEMA P695 far-field: 22 records × 2

@@ -25,6 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="instead of --record: every component of a FEMA P695 set, each scaled to --sa-g")
     p.add_argument("--sa-g", type=float, default=None,
                    help="with --suite: the design level, 5%%-damped Sa at the building's first period (g)")
+    p.add_argument("--passive-only", action="store_true",
+                   help="only the passive baselines (skip the PCA-ATMD and the equal-effort LQRs)")
+    p.add_argument("--gains", default=None,
+                   help="the PCA-ATMD's gains: designed (default), paper, config or FILE (as simulate)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
     p.set_defaults(func=run)
 
@@ -74,6 +78,13 @@ def run(args: argparse.Namespace) -> int:
 
     progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
     rows = passive_baselines(specimen, records, simulate_multi, progress)
+    if not args.passive_only:
+        from pcatmd_sim.cli.simulate_multi import resolve_centralised_lqr, resolve_multi_gains
+        from pcatmd_sim.plant.active_baselines import active_rows
+
+        gains, _src = resolve_multi_gains(specimen, args.gains)
+        matched_K, _ = resolve_centralised_lqr(specimen, gains)
+        rows += active_rows(specimen, gains, records, simulate_multi, matched_K, progress)
     pairs = paired_differences(rows)
     if args.json:
         print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
@@ -81,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
         shown = ", ".join(names) if len(names) <= 10 else f"{', '.join(names[:3])}, ... ({args.suite})"
         print(format_table(rows))
         print(f"\n{len(records)} record(s): {shown}. RL = 1 - controlled/uncontrolled (sliders "
-              "locked) of the absolute acceleration; device force = spring + dashpot (kd·s + cd·ṡ).")
+              "locked) of the absolute acceleration; device force = u + kd·s + cd·ṡ (passive: its spring and "
+              "dashpot; active: what the motor delivers). Linear, noise-free, no clamp: the LQR sees "
+              "every state.")
         print(format_pairs(pairs))
     return 0

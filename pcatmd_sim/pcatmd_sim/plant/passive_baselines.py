@@ -57,11 +57,12 @@ def variants(system: BuildingWithAtmds, weight: float = 1.0) -> list[Variant]:
     return [Variant(k, s, h2_cost(s, Q)) for k, s in out]
 
 
-def _device_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
-    """Each device's spring + dashpot force ``kd·s + cd·ṡ`` (N), (n, m)."""
+def _motor_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
+    """Each device's whole force ``u + kd·s + cd·ṡ`` (N), (n, m): for a passive device (u = 0) its
+    spring and dashpot, for an active one what the motor delivers."""
     kd = np.array([a.stiffness for a in system.atmds])
     cd = np.array([a.damping for a in system.atmds])
-    return resp.stroke * kd + resp.rel_velocity * cd
+    return resp.force + resp.stroke * kd + resp.rel_velocity * cd
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -70,7 +71,8 @@ def _rms(x: np.ndarray) -> np.ndarray:
 
 def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, float]:
     """RL1/RL2 (%) of the roof's absolute acceleration and of the worst floor's (the smallest
-    reduction over floors), peak stroke (m) and peak device force (N) of one record."""
+    reduction over floors), peak stroke (m), peak commanded force u (N) and peak whole device force
+    (N, :func:`_motor_force`) of one record."""
     roof, roof_u = resp.roof_abs_accel, unc.roof_abs_accel
     floors, floors_u = resp.floor_abs_accel, unc.floor_abs_accel
     rl1_f = 100.0 * (1.0 - np.max(np.abs(floors), axis=0) / np.max(np.abs(floors_u), axis=0))
@@ -81,8 +83,20 @@ def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, floa
         "worst_floor_rl1_pct": float(np.min(rl1_f)),
         "worst_floor_rl2_pct": float(np.min(rl2_f)),
         "peak_stroke_m": float(np.max(np.abs(resp.stroke))),
-        "peak_device_force_n": float(np.max(np.abs(_device_force(resp, system)))),
+        "peak_command_n": float(np.max(np.abs(resp.force))),
+        "peak_device_force_n": float(np.max(np.abs(_motor_force(resp, system)))),
     }
+
+
+def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Mean, median and standard deviation over the records of every figure of :func:`record_row`."""
+    keys = next(iter(per.values())).keys()
+    stats = {}
+    for k in keys:
+        vals = np.array([per[n][k] for n in per])
+        stats[k] = {"mean": float(np.mean(vals)), "median": float(np.median(vals)),
+                    "std": float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0}
+    return stats
 
 
 def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarray]],
@@ -103,25 +117,22 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
             progress(f"{VARIANTS[v.key]}: {len(records)} records")
         spec_v = replace(specimen, system=v.system)
         per = {name: record_row(simulate(spec_v, xg, "passive"), unc[name], v.system) for name, xg in records}
-        keys = next(iter(per.values())).keys()
-        stats = {}
-        for k in keys:
-            vals = np.array([per[n][k] for n in per])
-            stats[k] = {"mean": float(np.mean(vals)), "median": float(np.median(vals)),
-                        "std": float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0}
+        devices = [{"floor": a.floor, "slider_mass_kg": a.slider_mass, "inertial_mass_kg": a.inertial_mass,
+                    "frequency_ratio": tuning_of(a).frequency_hz / f1,
+                    "damping_ratio": tuning_of(a).damping_ratio} for a in v.system.atmds]
         rows.append({
             "variant": v.key, "label": VARIANTS[v.key], "h2_cost": v.h2,
-            "devices": [{"floor": a.floor, "slider_mass_kg": a.slider_mass,
-                         "inertial_mass_kg": a.inertial_mass,
-                         "frequency_ratio": tuning_of(a).frequency_hz / f1,
-                         "damping_ratio": tuning_of(a).damping_ratio} for a in v.system.atmds],
-            "records": per, "stats": stats,
+            "setting": "; ".join(f"f/f1 {d['frequency_ratio']:.3f}, ζ {d['damping_ratio']:.3f}"
+                                 for d in devices),
+            "devices": devices, "records": per, "stats": summary(per),
         })
     return rows
 
 
 #: The pairs :func:`paired_differences` compares: (better candidate, reference).
-PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"))
+PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"),
+         ("pca_atmd", "h2_optimal"), ("pca_atmd", "md_only"), ("pca_atmd", "lqr_equal_peak"),
+         ("pca_atmd", "lqr_equal_rms"))
 
 
 def paired_differences(rows: Sequence[dict[str, Any]], key: str = "roof_rl2_pct") -> list[dict[str, Any]]:
@@ -134,6 +145,8 @@ def paired_differences(rows: Sequence[dict[str, Any]], key: str = "roof_rl2_pct"
     by = {r["variant"]: r for r in rows}
     out = []
     for a, b in PAIRS:
+        if a not in by or b not in by:
+            continue
         names = list(by[a]["records"])
         d = np.array([by[a]["records"][n][key] - by[b]["records"][n][key] for n in names])
         p = float(wilcoxon(d).pvalue) if d.size >= 6 and np.any(d != 0) else None
@@ -151,7 +164,7 @@ def format_pairs(pairs: Sequence[dict[str, Any]]) -> str:
         verdict = ("too few records for a paired test" if pv is None else
                    "larger than the record-to-record scatter" if pv < 0.05 else
                    "NOT larger than the record-to-record scatter")
-        lines.append(f"{VARIANTS[p['better']]} - {VARIANTS[p['than']]}: {p['key']} "
+        lines.append(f"{p['better']} - {p['than']}: {p['key']} "
                      f"{p['mean_difference']:+.2f} points on average, better on {p['records_better']} of "
                      f"{p['records']} records" + ("" if pv is None else f", Wilcoxon p = {pv:.2g}")
                      + f": {verdict}")
@@ -159,18 +172,19 @@ def format_pairs(pairs: Sequence[dict[str, Any]]) -> str:
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as a markdown table: mean (median, std) over the records."""
-    head = ("| passive baseline | f/f1, ζ per device | H2 cost (rel.) | roof RL1 % | roof RL2 % mean "
-            "(median, std) | worst-floor RL2 % | peak stroke cm | peak device force N |")
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
-    h0 = rows[0]["h2_cost"]
+    """The rows as a markdown table: mean (median, std) of roof RL2 over the records, means else;
+    the H2 cost relative to the first row's where a row has one."""
+    head = ("| baseline | setting | H2 cost (rel.) | roof RL1 % | roof RL2 % mean (median, std) | "
+            "worst-floor RL2 % | peak stroke cm | peak u N | peak device force N |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
+    h0 = next((r["h2_cost"] for r in rows if "h2_cost" in r), None)
     for r in rows:
         s = r["stats"]
-        tune = "; ".join(f"{d['frequency_ratio']:.3f}, {d['damping_ratio']:.3f}" for d in r["devices"])
         rl2 = s["roof_rl2_pct"]
+        h2 = f"{r['h2_cost'] / h0:.3f}" if "h2_cost" in r and h0 else "—"
         lines.append(
-            f"| {r['label']} | {tune} | {r['h2_cost'] / h0:.3f} | {s['roof_rl1_pct']['mean']:.1f} | "
+            f"| {r['label']} | {r['setting']} | {h2} | {s['roof_rl1_pct']['mean']:.1f} | "
             f"{rl2['mean']:.1f} ({rl2['median']:.1f}, {rl2['std']:.1f}) | "
             f"{s['worst_floor_rl2_pct']['mean']:.1f} | {100 * s['peak_stroke_m']['mean']:.2f} | "
-            f"{s['peak_device_force_n']['mean']:.4g} |")
+            f"{s['peak_command_n']['mean']:.4g} | {s['peak_device_force_n']['mean']:.4g} |")
     return "\n".join(lines)

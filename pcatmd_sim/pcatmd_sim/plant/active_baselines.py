@@ -1,0 +1,109 @@
+"""Active baselines at equal effort: a full-state LQR driving the same actuators, its weight chosen
+so that it needs the same peak motor force (or the same RMS commanded force) as the PCA-ATMD over
+the same records, beside the PCA-ATMD itself. The paper's H2-matched LQR (Sec. 4.6) is kept as a
+labelled extra row: matching the H2 norm makes equal RMS reductions true by construction.
+
+Every row is linear and noise-free (no clamp, no interlock, no accelerometer noise): the LQR sees
+every state exactly, so this is the most favourable case for it and a bound, not a lab result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.errors import PcatmdError
+from pcatmd_control.lqr import lqr_gain
+from pcatmd_control.specimen import Specimen
+
+from pcatmd_sim.plant.passive_baselines import record_row, summary
+
+#: log10 of the LQR weight scale searched for an equal effort.
+LOG_Q_RANGE = (-8.0, 10.0)
+
+
+def peak_motor_force(responses: Sequence[Any], specimen: Specimen) -> float:
+    """Largest |u + kd·s + cd·ṡ| (N) of any ATMD over ``responses``: the motor's whole force."""
+    kd = np.array([a.stiffness for a in specimen.system.atmds])
+    cd = np.array([a.damping for a in specimen.system.atmds])
+    return max(float(np.max(np.abs(r.force + kd * r.stroke + cd * r.rel_velocity))) for r in responses)
+
+
+def rms_command(responses: Sequence[Any]) -> float:
+    """Largest RMS (N) of any ATMD's commanded force u over all samples of ``responses``."""
+    u = np.concatenate([r.force for r in responses], axis=0)
+    return float(np.max(np.sqrt(np.mean(u**2, axis=0))))
+
+
+def equal_effort_lqr(specimen: Specimen, records: Sequence[tuple[str, Any]], simulate: Callable[..., Any],
+                     effort: Callable[[list[Any]], float], target: float, rel_tol: float = 1e-3
+                     ) -> tuple[np.ndarray, float, float]:
+    """``(K, q_scale, effort reached)`` of the LQR whose ``effort`` over ``records`` equals
+    ``target``: a scan of ``log10(q_scale)`` over :data:`LOG_Q_RANGE` for the first crossing, then
+    bisection to ``rel_tol`` of the target. Effort grows with the weight on the structure."""
+    sm = specimen.structure_model()
+
+    def at(log_q: float) -> tuple[np.ndarray, float]:
+        K = lqr_gain(specimen, 10.0**log_q, sm)
+        return K, effort([simulate(specimen, xg, "lqr", lqr_gain=K) for _, xg in records])
+
+    grid = np.linspace(*LOG_Q_RANGE, 19)
+    prev = None
+    for q in grid:
+        try:
+            K, e = at(float(q))
+        except PcatmdError:
+            continue
+        if e >= target:
+            if prev is None:
+                return K, 10.0**q, e
+            lo, hi = prev, float(q)
+            best = (K, float(q), e)
+            while True:
+                mid = 0.5 * (lo + hi)
+                K_m, e_m = at(mid)
+                if e_m >= target:
+                    hi, best = mid, (K_m, mid, e_m)
+                else:
+                    lo = mid
+                if abs(best[2] - target) <= rel_tol * target or hi - lo < 1e-9:
+                    return best[0], 10.0 ** best[1], best[2]
+        prev = float(q)
+    raise PcatmdError(f"lqr: no weight in 1e{LOG_Q_RANGE[0]:g}..1e{LOG_Q_RANGE[1]:g} needs the target effort "
+                      f"{target:.4g} N")
+
+
+def active_rows(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
+                simulate: Callable[..., Any], matched_K: np.ndarray | None = None,
+                progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """The PCA-ATMD at ``gains`` and the LQR at its peak motor force and at its RMS commanded force
+    (and, given ``matched_K``, the H2-matched LQR), each with per-record figures and their stats."""
+    say = progress or (lambda _line: None)
+    unc = {n: simulate(specimen, xg, "uncontrolled") for n, xg in records}
+    pca = {n: simulate(specimen, xg, "pca_atmd", gains=list(gains)) for n, xg in records}
+    rows = [_row("pca_atmd", "PCA-ATMD (designed gains)",
+                 "; ".join(f"Ga {g.Ga:.4g}, ga {g.ga:.4g}" for g in gains), specimen, pca, unc)]
+    peak = peak_motor_force(list(pca.values()), specimen)
+    rms = rms_command(list(pca.values()))
+    for key, label, effort, target in (
+            ("lqr_equal_peak", "LQR full state, equal peak motor force",
+             lambda rs: peak_motor_force(rs, specimen), peak),
+            ("lqr_equal_rms", "LQR full state, equal RMS command", rms_command, rms)):
+        say(f"{label}: searching the LQR weight for {target:.4g} N over {len(records)} record(s)")
+        K, q, reached = equal_effort_lqr(specimen, records, simulate, effort, target)
+        resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
+        rows.append(_row(key, label, f"q_scale {q:.4g} ({reached:.4g} N)", specimen, resp, unc))
+    if matched_K is not None:
+        resp = {n: simulate(specimen, xg, "lqr", lqr_gain=matched_K) for n, xg in records}
+        rows.append(_row("lqr_h2_matched", "LQR full state, H2-matched (paper Sec. 4.6; extra)",
+                         "H2 of roof acc. = PCA-ATMD's", specimen, resp, unc))
+    return rows
+
+
+def _row(key: str, label: str, setting: str, specimen: Specimen, resp: dict[str, Any], unc: dict[str, Any]
+         ) -> dict[str, Any]:
+    per = {n: record_row(resp[n], unc[n], specimen.system) for n in resp}
+    return {"variant": key, "label": label, "setting": setting, "records": per, "stats": summary(per)}
+
