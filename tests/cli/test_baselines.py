@@ -79,6 +79,7 @@ def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> N
     assert rc == 2 and names in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.full
 def test_a_suite_run_covers_every_component_and_says_whether_differences_beat_the_scatter() -> None:
     rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
                               "--suite", "farfield", "--sa-g", "0.3", "--passive-only", "--json")
@@ -99,3 +100,32 @@ def test_a_suite_run_covers_every_component_and_says_whether_differences_beat_th
 def test_a_suite_needs_a_stated_positive_design_level(argv: tuple[str, ...]) -> None:
     rc, _out, err = run_pcatmd("baselines", *argv)
     assert rc == 2 and ("--sa-g" in err) and len(err.strip().splitlines()) == 1
+
+
+def test_tradeoff_writes_every_family_and_its_reference_point_is_the_table_row(tmp_path) -> None:
+    import csv
+
+    rc, out, err = run_pcatmd("baselines", "--record", "el_centro", "--json",
+                              "--tradeoff", str(tmp_path / "t"))
+    assert rc == 0, err
+    rows = {r["variant"]: r for r in json.loads(out)["rows"]}
+    with open(tmp_path / "t" / "tradeoff.csv") as f:
+        pts = list(csv.DictReader(f))
+    fams = {p["family"] for p in pts}
+    assert fams == {"passive TMD (same device)", "PCA-ATMD", "LQR full state"}
+    designed = next(p for p in pts if p["family"] == "PCA-ATMD" and float(p["value"]) == 1.0)
+    assert float(designed["roof_rl2_pct"]) == pytest.approx(
+        rows["pca_atmd"]["records"]["el_centro"]["roof_rl2_pct"], rel=1e-9)
+    # More weight on the structure, more force: the LQR curve is ordered by its effort.
+    lqr = sorted((float(p["value"]), float(p["peak_motor_force_n"]))
+                 for p in pts if p["family"] == "LQR full state")
+    assert [f for _, f in lqr] == sorted(f for _, f in lqr)
+    png = (tmp_path / "t" / "tradeoff.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_tradeoff_with_passive_only_or_into_a_file_is_refused(tmp_path) -> None:
+    (tmp_path / "f").write_text("x")
+    for argv in (("--passive-only", "--tradeoff", str(tmp_path / "d")), ("--tradeoff", str(tmp_path / "f"))):
+        rc, _out, err = run_pcatmd("baselines", "--record", "kobe", *argv)
+        assert rc == 2 and "--tradeoff" in err and len(err.strip().splitlines()) == 1

@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="only the passive baselines (skip the PCA-ATMD and the equal-effort LQRs)")
     p.add_argument("--gains", default=None,
                    help="the PCA-ATMD's gains: designed (default), paper, config or FILE (as simulate)")
+    p.add_argument("--tradeoff", default=None, metavar="DIR",
+                   help="also sweep each family (passive ζ, PCA-ATMD Ga, LQR q) and write tradeoff.csv and "
+                        "tradeoff.png into DIR")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
     p.set_defaults(func=run)
 
@@ -60,6 +63,12 @@ def run(args: argparse.Namespace) -> int:
                           "(e.g. --suite farfield --sa-g 0.3)")
     if args.sa_g is not None and not (math.isfinite(args.sa_g) and 0 < args.sa_g <= 10):
         raise PcatmdError(f"--sa-g: must be a number of g in (0, 10], got {args.sa_g}")
+    if args.tradeoff is not None:
+        if args.passive_only:
+            raise PcatmdError("--tradeoff: sweeps the active families too; drop --passive-only")
+        from pcatmd_control.output_dir import check_output_dir
+
+        check_output_dir(args.tradeoff, "--tradeoff")
     specimen = as_multi(load_specimen(Path(args.config or default_config_path())))
     if args.suite is not None:
         from pcatmd_sim.ground_motions.suite import design_level_suite
@@ -85,6 +94,16 @@ def run(args: argparse.Namespace) -> int:
         gains, _src = resolve_multi_gains(specimen, args.gains)
         matched_K, _ = resolve_centralised_lqr(specimen, gains)
         rows += active_rows(specimen, gains, records, simulate_multi, matched_K, progress)
+        if args.tradeoff is not None:
+            from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
+
+            q_ref = next(r["q_scale"] for r in rows if r["variant"] == "lqr_equal_peak")
+            points = tradeoff_points(specimen, gains, records, simulate_multi, q_ref, progress)
+            out = Path(args.tradeoff)
+            out.mkdir(parents=True, exist_ok=True)
+            for path in (write_csv(points, out / "tradeoff.csv"),
+                         plot(points, out / "tradeoff.png", specimen.name)):
+                progress(f"wrote {path} ({len(points)} points)")
     pairs = paired_differences(rows)
     if args.json:
         print(json.dumps({"rows": rows, "paired": pairs}, indent=1))

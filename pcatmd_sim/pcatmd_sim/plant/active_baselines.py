@@ -94,7 +94,8 @@ def active_rows(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequen
         say(f"{label}: searching the LQR weight for {target:.4g} N over {len(records)} record(s)")
         K, q, reached = equal_effort_lqr(specimen, records, simulate, effort, target)
         resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
-        rows.append(_row(key, label, f"q_scale {q:.4g} ({reached:.4g} N)", specimen, resp, unc))
+        row = _row(key, label, f"q_scale {q:.4g} ({reached:.4g} N)", specimen, resp, unc)
+        rows.append(row | {"q_scale": q})
     if matched_K is not None:
         resp = {n: simulate(specimen, xg, "lqr", lqr_gain=matched_K) for n, xg in records}
         rows.append(_row("lqr_h2_matched", "LQR full state, H2-matched (paper Sec. 4.6; extra)",
