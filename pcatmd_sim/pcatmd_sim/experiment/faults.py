@@ -166,6 +166,13 @@ class Observer:
         self.node.create_subscription(Imu, topic, self._on_sample, qos, raw=True)
         self.node.create_subscription(JointState, f"{namespace}/structure/response", self._on_played, qos,
                                       raw=True)
+        # The controller's commands, by stamp: best effort matches any writer's reliability.
+        self.commanded: set[int] = set()
+        self.node.create_subscription(
+            JointState, f"{namespace}/atmd/force_command", self._on_command,
+            QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                       depth=1000),
+            raw=True)
         self.sensor = self.node.create_publisher(Imu, topic, qos)
 
     def _on_event(self, msg: Any) -> None:
@@ -198,6 +205,10 @@ class Observer:
             ns = _stamp_ns(raw)
             if not self.stamps or ns > self.stamps[-1]:
                 self.stamps.append(ns)
+
+    def _on_command(self, raw: bytes) -> None:
+        with contextlib.suppress(ValueError, struct.error):
+            self.commanded.add(_stamp_ns(raw))
 
     def _on_sample(self, raw: bytes) -> None:
         from pcatmd_control.nodes.imu_cdr import read_imu
@@ -489,9 +500,10 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
 
         # A duplicate of sample k and an old sample (k - 5) re-published right after k. The filter
         # answers the duplicate from its cache (retransmissions + 1) when it took sample k; on a
-        # loaded machine sample k itself may reach it late and be dropped (stale_samples_dropped),
-        # and its duplicate with it: nothing about duplicates is then shown, so another sample is
-        # tried (``attempts``).
+        # loaded machine sample k itself may reach the filter or the controller late and be dropped
+        # there (stale_samples_dropped), and its duplicate with it: nothing about duplicates is then
+        # shown, so another sample is tried (``attempts``) until the filter re-answered and the
+        # controller commanded sample k.
         dup: dict[str, Any] = {}
 
         def retrans() -> int:
@@ -517,7 +529,8 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
                 raise RuntimeError(f"loop run: no floor sample to duplicate (logs in {run.run_dir})")
             marks.setdefault("duplicate_out_of_order", dup["ns"])  # the window starts at the first try
             dup_tries.append(dup["ns"])
-            if obs.spin_until(lambda r0=retrans0: retrans() > r0, DUP_WAIT_S, stop):
+            if obs.spin_until(lambda r0=retrans0, k=dup["ns"]: retrans() > r0 and k in obs.commanded,
+                              DUP_WAIT_S, stop):
                 t_seen = next((w for w, n, _l, _m, v in obs.diags
                                if w >= dup["t"] and n.endswith("/filter_node")
                                and int(v.get("retransmissions", 0) or 0) > retrans0), None)
