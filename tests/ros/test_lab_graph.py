@@ -298,3 +298,36 @@ def test_a_lockstep_plant_tells_a_leaseless_writer_by_the_command_timeout_and_lo
     log = la.log_tail("plant_node", 80)
     assert "its writer offers no liveliness lease" in log, log
     assert log.count("commands rejected (stamp_not_a_sample") == 1, log  # once, with the reason
+
+
+def test_an_atmd_node_set_s_names_follow_its_namespace_and_remap_one_level_each(repo_root, tmp_path):
+    """A filter of the 3-ATMD config (``atmd:=floor8``) in its namespace ``atmd_floor8``, its input
+    remapped with ``-r acceleration:=/imu/floor8``: it reads the driver's topic and publishes
+    ``<run>/atmd_floor8/acceleration/filtered`` (no floor or atmd level repeated)."""
+    from pcatmd_control.nodes.common import data_qos, sample_ns
+    from sensor_msgs.msg import Imu
+
+    class Remapped(Launcher):
+        def command(self, spec):
+            return [*super().command(spec), "-r", "acceleration:=/imu/floor8"]
+
+    ns = _ns()
+    probe = _Probe(ns)
+    out: list = []
+    driver = probe.node.create_publisher(Imu, "/imu/floor8", data_qos())
+    sub = probe.node.create_subscription(Imu, f"{ns}/atmd_floor8/acceleration/filtered", out.append,
+                                         data_qos())
+    la = Remapped(repo_root / "config" / "sadek_10storey_3atmd.yaml", ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", {"atmd": "floor8"},
+                                 namespace="atmd_floor8"))
+        probe.spin_until(lambda: driver.get_subscription_count() > 0 and sub.get_publisher_count() > 0, 60,
+                         "the remapped filter matched on both sides", proc)
+        for k in range(1, 11):
+            driver.publish(probe.imu(sample_ns(k, 0.005), 0.1 * k))
+        probe.spin_until(lambda: len(out) >= 10, 60, "10 samples filtered", proc)
+        names = {n for n, _ in probe.node.get_topic_names_and_types() if n.startswith(f"{ns}/atmd_floor8/")}
+        assert names == {f"{ns}/atmd_floor8/acceleration/filtered"}, names  # its only topic there
+    finally:
+        la.stop_all()
+        probe.close()
