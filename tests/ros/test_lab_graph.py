@@ -331,3 +331,39 @@ def test_an_atmd_node_set_s_names_follow_its_namespace_and_remap_one_level_each(
     finally:
         la.stop_all()
         probe.close()
+
+
+def test_the_recorder_records_a_best_effort_driver_started_after_it(paper_config, tmp_path):
+    """The recorder's reader of ``floor3/acceleration`` is made before any writer (reliable); an
+    IMU driver on ``qos_profile_sensor_data`` started later is matched all the same (the reader
+    turns best effort, one log line) and its samples are in the bag. (A reader's QoS chosen from
+    the writers there when it was made did not match a driver started after it.)"""
+    from pcatmd_sim.bags.reader import decode_imu, load_bag
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+
+    ns = _ns()
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
+            "output": str(tmp_path / "bag"), "topics": ["floor3/acceleration"]}))
+        # the probe's reliable writer on the topic is matched: the recorder's reader is made
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, 60, "the recorder's reader made",
+                         rec)
+        driver = probe.node.create_publisher(Imu, f"{ns}/floor3/acceleration", qos_profile_sensor_data)
+        probe.spin_until(lambda: driver.get_subscription_count() > 0, 60, "the driver matched", rec)
+        sent = set()
+        for _ in range(100):
+            stamp = probe.now_ns()
+            sent.add(stamp)
+            driver.publish(probe.imu(stamp, 0.2))
+            probe.spin_for(0.005)
+        log = la.log_tail("bag_recorder_node", 30)
+    finally:
+        la.stop_all()
+        probe.close()
+    assert "its reader is best effort from now on" in log, log
+    bag = load_bag(tmp_path / "bag")
+    got = decode_imu(bag.topics[f"{ns}/floor3/acceleration"])["stamp_ns"]
+    assert len(got) > 0 and {int(s) for s in got} <= sent, (len(got), len(sent))

@@ -68,7 +68,7 @@ from pcatmd_control.nodes.common import (
     spin_node,
 )
 from pcatmd_control.topic_names import atmd_topic, is_applied_gains_topic, own_topic_key
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
 from pcatmd_sim.bags.writer import METADATA_KEY, STORAGES, BagWriter, bag_qos
@@ -343,7 +343,13 @@ class BagRecorderNode(PcatmdNode):
                 self._run_end_at = time.monotonic()
                 self.played_samples = _played_samples(_string_of(data))
 
-        self._subs[name] = self.create_subscription(cls, name, callback, self._qos(name), raw=True)
+        qos = self._qos(name)
+        if qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE:
+            # Reliable while every writer is; best effort from the first best-effort writer on (a
+            # driver started after the recorder), as the loop's readers (LoopReader).
+            self._subs[name] = self.create_loop_subscription(cls, name, callback, qos=qos)
+        else:
+            self._subs[name] = self.create_subscription(cls, name, callback, qos, raw=True)
         self.types[name] = msgtype
 
     def _own_diagnostics(self, data: bytes) -> bytes | None:
