@@ -135,10 +135,10 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
 
     counts = {name: len(t) for name, t in load_bag(bag).topics.items()}
     loop = {name: c for name, c in counts.items()
-            if name.endswith(("/acceleration", "/acceleration/filtered", "/atmd/joint_states",
-                              "/atmd/force_command", "/structure/response"))}
-    # 2 plant topics + 4 per ATMD (its floor's acceleration, filtered, joint states, command);
-    # atmd/velocity_reference is the servo actuator's only (empty here)
+            if name.endswith(("/acceleration", "/acceleration/filtered", "/joint_states",
+                              "/force_command", "/structure/response"))}
+    # 2 plant topics + 4 per ATMD in its namespace (its floor's acceleration, filtered, joint
+    # states, command); velocity_reference is the servo actuator's only (empty here)
     assert len(loop) == 14, sorted(counts)
     assert all(c == N for c in loop.values()), {k: N - c for k, c in loop.items() if c != N}
     assert res["bag_missing_samples"] == 0, err[-3000:]
