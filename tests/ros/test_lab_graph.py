@@ -305,3 +305,72 @@ def test_a_lockstep_plant_tells_a_leaseless_writer_by_the_command_timeout_and_lo
     log = la.log_tail("plant_node", 80)
     assert "its writer offers no liveliness lease" in log, log
     assert log.count("commands rejected (stamp_not_a_sample") == 1, log  # once, with the reason
+
+
+def test_an_atmd_node_set_s_names_follow_its_namespace_and_remap_one_level_each(repo_root, tmp_path):
+    """A filter of the 3-ATMD config (``atmd:=floor8``) in its namespace ``atmd_floor8``, its input
+    remapped with ``-r acceleration:=/imu/floor8``: it reads the driver's topic and publishes
+    ``<run>/atmd_floor8/acceleration/filtered`` (no floor or atmd level repeated)."""
+    from pcatmd_control.nodes.common import data_qos, sample_ns
+    from sensor_msgs.msg import Imu
+
+    class Remapped(Launcher):
+        def command(self, spec):
+            return [*super().command(spec), "-r", "acceleration:=/imu/floor8"]
+
+    ns = _ns()
+    probe = _Probe(ns)
+    out: list = []
+    driver = probe.node.create_publisher(Imu, "/imu/floor8", data_qos())
+    sub = probe.node.create_subscription(Imu, f"{ns}/atmd_floor8/acceleration/filtered", out.append,
+                                         data_qos())
+    la = Remapped(repo_root / "config" / "sadek_10storey_3atmd.yaml", ns, "modules", tmp_path)
+    try:
+        proc = la.start(NodeSpec("pcatmd_control", "filter_node", {"atmd": "floor8"},
+                                 namespace="atmd_floor8"))
+        probe.spin_until(lambda: driver.get_subscription_count() > 0 and sub.get_publisher_count() > 0, 60,
+                         "the remapped filter matched on both sides", proc)
+        for k in range(1, 11):
+            driver.publish(probe.imu(sample_ns(k, 0.005), 0.1 * k))
+        probe.spin_until(lambda: len(out) >= 10, 60, "10 samples filtered", proc)
+        names = {n for n, _ in probe.node.get_topic_names_and_types() if n.startswith(f"{ns}/atmd_floor8/")}
+        assert names == {f"{ns}/atmd_floor8/acceleration/filtered"}, names  # its only topic there
+    finally:
+        la.stop_all()
+        probe.close()
+
+
+def test_the_recorder_records_a_best_effort_driver_started_after_it(paper_config, tmp_path):
+    """The recorder's reader of ``floor3/acceleration`` is made before any writer (reliable); an
+    IMU driver on ``qos_profile_sensor_data`` started later is matched all the same (the reader
+    turns best effort, one log line) and its samples are in the bag. (A reader's QoS chosen from
+    the writers there when it was made did not match a driver started after it.)"""
+    from pcatmd_sim.bags.reader import decode_imu, load_bag
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+
+    ns = _ns()
+    probe = _Probe(ns)
+    la = Launcher(paper_config, ns, "modules", tmp_path)
+    try:
+        rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
+            "output": str(tmp_path / "bag"), "topics": ["floor3/acceleration"]}))
+        # the probe's reliable writer on the topic is matched: the recorder's reader is made
+        probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, 60, "the recorder's reader made",
+                         rec)
+        driver = probe.node.create_publisher(Imu, f"{ns}/floor3/acceleration", qos_profile_sensor_data)
+        probe.spin_until(lambda: driver.get_subscription_count() > 0, 60, "the driver matched", rec)
+        sent = set()
+        for _ in range(100):
+            stamp = probe.now_ns()
+            sent.add(stamp)
+            driver.publish(probe.imu(stamp, 0.2))
+            probe.spin_for(0.005)
+        log = la.log_tail("bag_recorder_node", 30)
+    finally:
+        la.stop_all()
+        probe.close()
+    assert "its reader is best effort from now on" in log, log
+    bag = load_bag(tmp_path / "bag")
+    got = decode_imu(bag.topics[f"{ns}/floor3/acceleration"])["stamp_ns"]
+    assert len(got) > 0 and {int(s) for s in got} <= sent, (len(got), len(sent))
