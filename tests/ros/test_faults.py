@@ -36,6 +36,7 @@ def table(tmp_path_factory) -> dict[str, dict]:
                         "--out", str(out)],
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
+    (out / "table.json").write_text(p.stdout)  # every row's details, for a failure's reader
     rows = {r["key"]: r for r in json.loads(p.stdout)}
     assert list(rows) == list(ROWS)
     return rows
@@ -150,13 +151,14 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     d = r["details"]
     # The duplicate is answered from the cache (2 equal answers) or, if the next sample was in
     # first, dropped like any old sample; the sample 5 steps back is not filtered again.
-    assert d["filtered_at_k"] in (1, 2) and d["duplicate_answers_equal"]
+    assert d["filtered_at_k"] in (1, 2) and d["duplicate_answers_equal"], r["action"]
     assert d["filtered_at_k_minus_5"] == 1
     # Every filter output equals the offline filter run once over the samples in stamp order.
     check = d["filter_vs_offline"]
     assert check["compared"] > 2000 and check["outputs_without_input"] == 0
     assert check["max_abs_diff"] <= 1e-12
-    assert d["commands_at_k"] >= 1 and r["uncontrolled_samples"] <= 10
+    assert d["commands_at_k"] >= 1, (r["action"], d["attempts"], d["stamps_tried_ns"])
+    assert r["uncontrolled_samples"] <= 10
     _bag_ok(r)
 
 

@@ -90,9 +90,10 @@ def test_cpu_overload_stays_within_limits_or_trips(rows):
 def test_a_bar_in_an_interlock_reason_does_not_split_the_markdown_cell():
     from pcatmd_sim.experiment.faults import FaultRow, format_table
 
-    row = FaultRow("stroke_interlock", "stroke", 2.46, "interlock", "|stroke| 19.86 cm", 0, "within limits")
+    row = FaultRow("stroke_interlock", "stroke", 2.46, "interlock", "|stroke| 19.86 cm", 0, None,
+                   "within limits")
     line = format_table([row]).splitlines()[2]
-    assert line == "| stroke | 2.46 s | interlock | \\|stroke\\| 19.86 cm | 0 | within limits |"
+    assert line == "| stroke | 2.46 s | interlock | \\|stroke\\| 19.86 cm | 0 | — | within limits |"
 
 
 @pytest.mark.full
