@@ -157,9 +157,10 @@ def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_
     run_started / fallback_passive / control_resumed, the controller's commands), never on time."""
     from pcatmd_sim.ground_motions import load_record
 
-    # 60 s of record: while passive the plant plays at most 200 samples/s (fallback_wait_s = Δt),
-    # so the restarted controller has tens of seconds to come back even on a loaded machine.
-    xg = np.resize(load_record("el_centro", pga_gal=65, dt=specimen.dt).accel, 12000)
+    # 20 s of record: while passive the plant plays at most 20 samples/s (fallback_wait_s 0.05 s),
+    # so the restarted controller has more than a minute to come back even on a loaded machine,
+    # and what is left after it runs in lock-step (a longer record only costs time).
+    xg = np.resize(load_record("el_centro", pga_gal=65, dt=specimen.dt).accel, 4000)
     np.save(tmp_path / "rec.npy", xg)
     ns = _ns()
     watch = _Watch(ns)
@@ -171,7 +172,7 @@ def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_
             "record_file": str(tmp_path / "rec.npy"), "result_file": str(tmp_path / "res.npz"),
             # The default command_timeout_s: a node stalled by a busy machine is waited for while
             # its command writer is alive (test_lockstep_stall.py); only the kill loses it.
-            "use_sim_time": True,
+            "use_sim_time": True, "fallback_wait_s": 0.05,
             # ... and this test's probe on the events and the commands, so it misses none of them.
             "wait_subscribers": [*wait_list("pca_atmd", "force", False, 3), "experiment/events:1",
                                  "atmd/force_command:2"]}))
@@ -200,12 +201,12 @@ def test_killed_controller_leaves_the_plant_passive_and_a_restart_resumes(paper_
     c = r["controlled"]
     assert r["meta"]["fallback_events"] >= 1
     # The passive stretches (runs of uncontrolled samples): the kill's is the longest (a restart
-    # takes at least a process start, >= 0.2 s, while the plant plays <= 200 passive samples/s).
+    # takes at least a process start, >= 0.2 s, while the plant plays <= 20 passive samples/s).
     edges = np.flatnonzero(np.diff(np.r_[1, c.astype(np.int8), 1]))
     runs = list(zip(edges[::2], edges[1::2], strict=True))  # [start, stop) of each passive stretch
     start, stop = max(runs, key=lambda run: run[1] - run[0])
     assert start > 100 and c[:start].all()  # controlled before the kill (the 200 commands)
-    assert stop - start >= 20, runs  # passive after it ...
+    assert stop - start >= 4, runs  # passive after it ...
     assert r["command"][~c].max() == 0.0 == r["command"][~c].min()  # ... with u = 0
     assert c[stop:].all() and stop < c.size  # ... and controlled again after the restart, to the end
     assert np.all(np.isfinite(r["floor_abs_accel"]))
