@@ -185,13 +185,20 @@ def stop_ros2_daemons(keep: set[int] = frozenset(), timeout_s: float = 10.0) -> 
     if ros2 is not None:
         with contextlib.suppress(subprocess.TimeoutExpired):
             subprocess.run([ros2, "daemon", "stop"], env=os.environ, capture_output=True, timeout=timeout_s)
+    from helpers.wait import wait_until
+
     t0 = time.monotonic()
-    while time.monotonic() < t0 + timeout_s and (left := [p for p in ros2_daemons() if p in todo]):
-        if time.monotonic() > t0 + 3.0:  # `daemon stop` did not end it: signal it by PID
+
+    def gone() -> bool:
+        left = [p for p in ros2_daemons() if p in todo]
+        if left and time.monotonic() > t0 + 3.0:  # `daemon stop` did not end it: signal it by PID
             for pid in left:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGTERM)
-        time.sleep(0.1)
+        return not left
+
+    with contextlib.suppress(AssertionError):  # a daemon that outlives this is the caller's to report
+        wait_until(gone, timeout_s, "the ros2 daemons stopped", poll_s=0.1)
     return todo
 
 
