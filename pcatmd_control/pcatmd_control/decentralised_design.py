@@ -46,7 +46,7 @@ from .blas import one_blas_thread
 from .command_delay import delayed_spectral_radii
 from .complete_model import CompleteModel, PhaseGains
 from .errors import ConfigError, PcatmdError, UnstableError
-from .gain_design import DesignError, design_problem, robust_scenarios
+from .gain_design import DesignError, PhaseDesign, design_phase_gains, design_problem, robust_scenarios
 from .output_feedback import (
     ConstraintState,
     Margin,
@@ -107,6 +107,11 @@ class DecentralisedDesign:
     nominal_response_rms: tuple[tuple[str, float, float], ...] = ()
     #: the error set's check-set models the robust stage used (None for a nominal design).
     check_set: ModelStack | None = None
+
+    @property
+    def all_gains(self) -> tuple[PhaseGains, ...]:
+        """Every ATMD's gains (as :attr:`pcatmd_control.gain_design.PhaseDesign.all_gains`)."""
+        return self.gains
 
     @property
     def cost_of_robustness_pct(self) -> float:
@@ -254,6 +259,26 @@ def robustness_report(specimen: Specimen, gains: tuple[PhaseGains, ...],
              "within_limit": bool(max(radii) <= lim)}
     held = all(x["stable"] for x in scalings) and check["within_limit"] and delay["within_limit"]
     return {"all_held": held, "gain_scaling": scalings, "check_set": check, "command_delay": delay}
+
+
+def design_gains(specimen: Specimen, start: PhaseGains | None = None, margin: Margin | None = None, *,
+                 robust: bool = True) -> PhaseDesign | DecentralisedDesign:
+    """The gains of Eq. 12 for every ATMD of ``specimen``, minimising J of Sec. 4.5 (Eq. A11)
+    inside ``margin`` (default: the specimen's ``design`` margin) and, with ``robust`` (the
+    default; ``--nominal``: False), subject to the margins of ``design.robustness``. The one design
+    entry point; the strategy is chosen here: one ATMD, direct output feedback on (Ga, ga) from
+    ``start`` (:func:`pcatmd_control.gain_design.design_phase_gains`, the Appendix); several, all
+    2m gains at once with a block-diagonal G (:func:`design_decentralised_gains`, module
+    docstring; ``start`` is its own). Both results carry ``all_gains``, one pair per ATMD
+    (N·s/m, s), and ``cost_J``.
+
+    Raises:
+        DesignError: no gains meet the margins; UnstableError: the passive structure is already
+            outside the margin (several ATMDs); PcatmdError: the search ends outside it.
+    """
+    if specimen.n_atmds == 1:
+        return design_phase_gains(specimen, start, margin, robust=robust)
+    return design_decentralised_gains(specimen, margin, robust=robust)
 
 
 def design_decentralised_gains(specimen: Specimen, margin: Margin | None = None,

@@ -201,17 +201,18 @@ def finite_float(x: Any, what: str) -> float:
 def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None = None,
                    warn: Callable[[str], None] = _stderr,
                    check: Callable[[tuple[Any, ...]], None] | None = None,
-                   kind: str = "phase_gains",
+                   kind: str | None = None,
                    ) -> tuple[tuple[Any, ...], Path | None]:
     """Every ATMD's gains of the default (robust) design of ``specimen``, from the cache or from
-    :func:`pcatmd_control.gain_design.design_phase_gains`; and the cache file they came from.
+    ``design`` (default :func:`pcatmd_control.decentralised_design.design_gains`); and the cache
+    file they came from.
     A design that fails raises as the design does and is not cached. ``check`` (raising
     ValueError) is applied to gains read from the cache: an entry that fails it is ignored with
     the warning and replaced, as any unreadable one (a file that held unstable gains would
     otherwise stop every later run with "unstable gains" and never be redesigned). ``kind``
-    names the design (``"decentralised_gains"``: all ATMDs of a list-form config at once, by
-    :func:`pcatmd_control.decentralised_design.design_decentralised_gains` given as ``design``),
-    so two designs of one specimen never share an entry."""
+    names the design (default: ``"phase_gains"`` for one ATMD, ``"decentralised_gains"`` for
+    several, the two strategies of :func:`pcatmd_control.decentralised_design.design_gains`), so
+    two designs of one specimen never share an entry."""
     from .complete_model import PhaseGains
 
     def compute() -> tuple[PhaseGains, ...]:
@@ -221,9 +222,9 @@ def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None =
         with reporting_unless_active("pcatmd: designing the gains"), stage("robust design"):
             if design is not None:
                 return tuple(design())
-            from .gain_design import design_phase_gains
+            from .decentralised_design import design_gains
 
-            return tuple(design_phase_gains(specimen).all_gains)
+            return tuple(design_gains(specimen).all_gains)
 
     def decode(v: Any) -> tuple[PhaseGains, ...]:
         n = specimen.system.n_atmds
@@ -236,6 +237,8 @@ def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None =
             check(out)
         return out
 
+    if kind is None:
+        kind = "phase_gains" if specimen.system.n_atmds == 1 else "decentralised_gains"
     return cached(kind, (specimen,), compute,
                   lambda gs: [{"Ga": g.Ga, "ga": g.ga} for g in gs], decode, warn)
 

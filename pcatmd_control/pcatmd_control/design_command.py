@@ -28,7 +28,6 @@ from .errors import ConfigError
 from .frequency_response import CASE_LABELS, all_cases, atmd_phase_deg, pca_case, response_table
 from .gain_design import NEUTRAL_GAINS, PhaseDesign, design_phase_gains
 from .lqr import matched_lqr
-from .multi_specimen import MultiSpecimen
 from .output_dir import check_output_dir, prepare_output_dir
 from .output_feedback import Margin
 from .progress import stage
@@ -39,7 +38,12 @@ from .robustness import (
     gains_robustness,
     stability_fractions,
 )
-from .specimen import default_config_path, gains_parameter_file_text, is_paper_specimen, load_specimen
+from .specimen import (
+    default_config_path,
+    gains_parameter_file_text,
+    is_paper_specimen,
+    load_specimen,
+)
 from .stability import MAX_PCT, StabilityMap, plot_resolution, stability_map, stable_ranges
 
 
@@ -197,14 +201,14 @@ def _run(args: argparse.Namespace) -> int:
     check_output_dir(args.out)  # before any work: an unwritable --out is one line, not a late traceback
     filter_design = None
     if getattr(args, "design_filter", False):
-        if isinstance(specimen, MultiSpecimen):
+        if specimen.list_form:
             raise ConfigError("--design-filter: a config that lists its ATMDs designs each ATMD's filter "
                               "itself: leave filter.sos out of an ATMD's block (specimen.atmds.<name>)")
         from .filter_config import specimen_with_designed_filter
 
         _progress("designing the filter for the building's modes ...")
         specimen, filter_design = specimen_with_designed_filter(specimen)
-    if isinstance(specimen, MultiSpecimen):  # several ATMDs: all gains at once, decentralised
+    if specimen.list_form:  # several ATMDs: all gains at once, decentralised
         from .multi_design_command import run_multi_design
 
         return run_multi_design(args, specimen, Path(config))

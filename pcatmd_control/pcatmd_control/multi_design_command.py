@@ -43,14 +43,14 @@ from .frequency_response import (
     pca_case,
     uncontrolled_case,
 )
-from .multi_specimen import MultiSpecimen, atmd_gains_parameter_file_text
 from .output_dir import prepare_output_dir
 from .progress import report as report_progress
 from .progress import stage as progress_stage
+from .specimen import Specimen, atmd_gains_parameter_file_text
 from .stability import stability_map_of_atmd, stable_ranges_of_atmd
 
 
-def run_multi_design(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int:
+def run_multi_design(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """The ``design`` command for several ATMDs (module docstring), on one BLAS thread."""
     with one_blas_thread():
         return _run(args, specimen, config)
@@ -60,7 +60,7 @@ def _gains_list(names: tuple[str, ...], gains: tuple[PhaseGains, ...]) -> list[d
     return [{"name": n, "Ga": g.Ga, "ga": g.ga} for n, g in zip(names, gains, strict=True)]
 
 
-def _limits_section(specimen: MultiSpecimen, design: DecentralisedDesign) -> dict[str, Any] | None:
+def _limits_section(specimen: Specimen, design: DecentralisedDesign) -> dict[str, Any] | None:
     """``response_limits`` of the JSON: the config's limits and, per limit, the RMS under the
     design excitation and the peak it implies (RMS · peak factor), designed and nominal."""
     lim = specimen.design.response_limits
@@ -75,7 +75,7 @@ def _limits_section(specimen: MultiSpecimen, design: DecentralisedDesign) -> dic
             "nominal_optimum": rows(design.nominal_response_rms)}
 
 
-def _atmd_phase_cases(specimen: MultiSpecimen, cases: dict[str, LoopCase], i: int) -> dict[str, LoopCase]:
+def _atmd_phase_cases(specimen: Specimen, cases: dict[str, LoopCase], i: int) -> dict[str, LoopCase]:
     """The cases with ATMD ``i``'s stroke and floor as the phase outputs (Fig. 12 for that ATMD)."""
     sm = specimen.structure_model()
     stroke, floor = sm.stroke_row(i), sm.displacement_row(specimen.system.atmds[i].floor)
@@ -88,7 +88,7 @@ def _atmd_phase_cases(specimen: MultiSpecimen, cases: dict[str, LoopCase], i: in
     return out
 
 
-def _multi_monte_carlo(specimen: MultiSpecimen, gains: dict[str, tuple[PhaseGains, ...]], n: int,
+def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ...]], n: int,
                        seed: int, record: str = "el_centro", pga_gal: float = 65.0) -> dict[str, Any]:
     """``--check-robustness N`` for several ATMDs: N models drawn uniformly from the error set
     (:func:`pcatmd_control.robustness.draw_models`), per gain set the fraction with a Schur-stable
@@ -106,7 +106,7 @@ def _multi_monte_carlo(specimen: MultiSpecimen, gains: dict[str, tuple[PhaseGain
         out[name] = {k: v for k, v in st.items() if k != "spectral_radius"}
     try:
         from pcatmd_sim.plant.metrics import rl1, rl2
-        from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi
+        from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
         from pcatmd_sim.plant.run_inputs import load_input
         from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
     except ModuleNotFoundError as err:
@@ -114,15 +114,15 @@ def _multi_monte_carlo(specimen: MultiSpecimen, gains: dict[str, tuple[PhaseGain
         out["elapsed_s"] = time.perf_counter() - t
         return out
     xg = np.asarray(load_input(specimen, record, pga_gal).accel, dtype=float)
-    noise = multi_noise(xg.size, specimen.n_atmds, DEFAULT_NOISE_STD, 0)
+    noise = atmds_noise(xg.size, specimen.n_atmds, DEFAULT_NOISE_STD, 0)
     per: dict[str, dict[str, list[float]]] = {k: {"RL1": [], "RL2": [], "worst_floor_RL1": []} for k in gains}
     for j, pert in enumerate(stack.perturbations):
         spec = pert.apply(specimen)
-        unc = simulate_multi(spec, xg, "uncontrolled")
+        unc = simulate_atmds(spec, xg, "uncontrolled")
         for name, g in gains.items():
             if not stab[name]["spectral_radius"][j] < 1.0:
                 continue
-            r = simulate_multi(spec, xg, "pca_atmd", g, noise=noise)
+            r = simulate_atmds(spec, xg, "pca_atmd", g, noise=noise)
             per[name]["RL1"].append(rl1(r.roof_abs_accel, unc.roof_abs_accel))
             per[name]["RL2"].append(rl2(r.roof_abs_accel, unc.roof_abs_accel))
             per[name]["worst_floor_RL1"].append(min(rl1(r.floor_abs_accel[:, f], unc.floor_abs_accel[:, f])
@@ -144,7 +144,7 @@ def _ranges_dict(r: Any) -> list[float | None]:
     return [None if not np.isfinite(x) else float(x) for x in r.as_list()]
 
 
-def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int:
+def _run(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     t_start = time.perf_counter()
     from .design_command import margin_from_args
 
@@ -253,7 +253,7 @@ def _run(args: argparse.Namespace, specimen: MultiSpecimen, config: Path) -> int
     return 0
 
 
-def _plots(specimen: MultiSpecimen, design: DecentralisedDesign, cases: dict[str, LoopCase],
+def _plots(specimen: Specimen, design: DecentralisedDesign, cases: dict[str, LoopCase],
            ranges: list[dict[str, Any]], out: Path) -> list[str]:
     """The design plots for several ATMDs: the roof FRFs, and one figure per kind with one panel
     (or line) per ATMD: its phase, its stability sweeps, its stability map (its own (Ga, ga), the

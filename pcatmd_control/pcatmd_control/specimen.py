@@ -35,12 +35,14 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .atmd_config import PREFIX as ATMDS_PREFIX
+from .atmd_config import AtmdEntry, atmd_entries_from_parameters
 from .building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
 from .complete_model import CompleteModel, PhaseGains
 from .errors import ConfigError, PcatmdError
 from .iir_filter import IirFilter
 from .input_files import load_yaml, read_text, yaml_error_line
-from .key_hints import did_you_mean
+from .key_hints import closest, did_you_mean
 from .response_limits import SECTION as LIMITS_SECTION  # issue 11: design.response_limits
 from .response_limits import ResponseLimits, response_limits_from_parameters
 from .robustness_config import RobustnessSpec, robustness_from_parameters  # issue 10: design.robustness
@@ -108,7 +110,22 @@ class SpecimenLimits:
 
 @dataclass(frozen=True)
 class Specimen:
-    """Everything the model needs about one test set-up."""
+    """Everything the model needs about one test set-up: a building with m >= 1 ATMDs, each on its
+    own floor with its own filter (Eqs. 8-10 with m blocks) and its own gains (Eq. 12).
+
+    The config gives the ATMDs in one of two forms, read into this one class: one ``specimen.atmd``
+    + ``specimen.filter`` (an ATMD named ``floor<j>``, tuned to mode 1, its gains ``gains: {Ga,
+    ga}``), or the list ``specimen.atmds`` (:mod:`pcatmd_control.atmd_config`; gains per ATMD name,
+    ``gains: {<name>: {Ga, ga}}``). Every function takes either; ``list_form`` only says which form
+    the file used (the commands print the per-floor table for the list form).
+
+    Attributes:
+        filter: the first ATMD's filter (the one-ATMD form's ``specimen.filter``).
+        gains: the one-ATMD form's ``gains: {Ga, ga}`` block (N·s/m, s), or None.
+        listed: the list form's ATMDs, each with its name, target mode and filter; () for the
+            one-ATMD form (then :attr:`entries` is made from ``system`` and ``filter``).
+        listed_gains: the list form's ``gains.<name>`` pairs, one per ATMD, or None.
+    """
 
     name: str
     system: BuildingWithAtmds
@@ -117,16 +134,97 @@ class Specimen:
     design: DesignWeights
     gains: PhaseGains | None
     limits: SpecimenLimits = field(default_factory=SpecimenLimits)
+    listed: tuple[AtmdEntry, ...] = ()
+    listed_gains: tuple[PhaseGains, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.listed:
+            return
+        # Floors, not every parameter: a perturbed copy (dataclasses.replace with another
+        # system, as the robustness checks make) keeps its entries' names, filters and modes.
+        if tuple(e.atmd.floor for e in self.listed) != tuple(a.floor for a in self.system.atmds):
+            raise ConfigError(f"{ATMDS_PREFIX}: the ATMDs of the system and of the entries stand on "
+                              "different floors")
+        if self.listed_gains is not None and len(self.listed_gains) != len(self.listed):
+            raise ConfigError(f"gains: expected one (Ga, ga) per ATMD ({len(self.listed)}), "
+                              f"got {len(self.listed_gains)}")
+
+    @property
+    def list_form(self) -> bool:
+        """Did the config list its ATMDs (``specimen.atmds``)?"""
+        return bool(self.listed)
+
+    @property
+    def entries(self) -> tuple[AtmdEntry, ...]:
+        """The ATMDs in the model's order, each with its name, target mode and filter."""
+        if self.listed:
+            return self.listed
+        return tuple(AtmdEntry(f"floor{a.floor}", a, 1, self.filter, False) for a in self.system.atmds)
+
+    @property
+    def atmd_gains(self) -> tuple[PhaseGains, ...] | None:
+        """Eq. 12's ``(Ga, ga)`` per ATMD from the config's gains block, or None."""
+        if self.listed:
+            return self.listed_gains
+        return None if self.gains is None else (self.gains,)
+
+    @property
+    def n_atmds(self) -> int:
+        return self.system.n_atmds
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.entries)
+
+    @property
+    def floors(self) -> tuple[int, ...]:
+        return tuple(a.floor for a in self.system.atmds)
+
+    @property
+    def filters(self) -> tuple[IirFilter, ...]:
+        return tuple(e.filter for e in self.entries)
 
     def structure_model(self) -> StructureModel:
         return StructureModel.build(self.system, self.dt)
 
     def complete_model(self) -> CompleteModel:
-        return CompleteModel.build(self.structure_model(), self.filter)
+        """Eqs. 8-10 with each ATMD's own filter on its own floor's acceleration."""
+        return CompleteModel.build(self.structure_model(), self.filters)
 
     @property
     def atmd(self) -> Atmd:
         return self.system.atmds[0]
+
+    def index(self, name: str) -> int:
+        """Position of ATMD ``name`` in the specimen's order (ConfigError naming the ATMDs)."""
+        if name not in self.names:
+            raise ConfigError(f"atmd: {name!r} is not an ATMD of this config "
+                              f"(ATMDs: {', '.join(self.names)})")
+        return self.names.index(name)
+
+    def atmd_view(self, name: str) -> Specimen:
+        """ATMD ``name`` alone on the building, as a one-ATMD specimen: what that ATMD's node set
+        (filter, controller, predictor) knows. Decentralised: its own floor, ATMD, filter and gains
+        (``gains.<name>`` of the config, if any), nothing of the other ATMDs -- so its controller
+        checks its gains on this model (Eq. 12 alone on the building)."""
+        i = self.index(name)
+        if not self.listed:
+            return self
+        system = BuildingWithAtmds(self.system.building, (self.listed[i].atmd,))
+        gains = None if self.listed_gains is None else self.listed_gains[i]
+        return Specimen(name=f"{self.name} [{name}]", system=system, dt=self.dt,
+                        filter=self.listed[i].filter, design=self.design, gains=gains, limits=self.limits)
+
+
+def with_gains(specimen: Specimen, gains: Sequence[PhaseGains]) -> Specimen:
+    """The same specimen carrying ``gains`` (one pair per ATMD) as its config's gains block."""
+    from dataclasses import replace
+
+    if specimen.listed:
+        return replace(specimen, listed_gains=tuple(gains))
+    if len(gains) != 1:
+        raise ConfigError(f"gains: {len(gains)} pairs for 1 ATMD")
+    return replace(specimen, gains=gains[0])
 
 
 #: Most parameters a file may flatten to: YAML aliases of aliases (``b: {p: *a, q: *a}`` nested)
@@ -579,32 +677,118 @@ def check_sampling(system: BuildingWithAtmds, dt: float, building_key: str, atmd
         f"the highest natural frequency of building + ATMD at {f_max:.4g} Hz, {tail}")
 
 
-def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
-    """Build a :class:`Specimen` from flat ROS parameters (names as in ``config/*.yaml``). The list
-    form ``specimen.atmds`` (several ATMDs) gives a :class:`~pcatmd_control.multi_specimen.MultiSpecimen`."""
-    if any(str(k).startswith(f"{PREFIX}.atmds.") for k in params):
-        from .multi_specimen import multi_specimen_from_parameters
+def is_list_form(params: Mapping[str, Any]) -> bool:
+    """Does the config list its ATMDs (any ``specimen.atmds.*`` key)?"""
+    head = ATMDS_PREFIX + "."
+    return any(str(k).startswith(head) for k in params)
 
-        return multi_specimen_from_parameters(params)
-    r = ParameterReader(params)
+
+def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
+    """Build a :class:`Specimen` from flat ROS parameters (names as in ``config/*.yaml``), either
+    form of the ATMDs (one ``specimen.atmd`` + ``specimen.filter``, or the list ``specimen.atmds``).
+
+    Raises:
+        ConfigError: both forms given, a bad key of either (named in full), bad gains.
+    """
+    listed = is_list_form(params)
+    if listed:
+        both = sorted(k for k in params if str(k).startswith((f"{PREFIX}.atmd.", f"{PREFIX}.filter.")))
+        if both:
+            raise ConfigError(f"{both[0]}: the config lists its ATMDs under {ATMDS_PREFIX} (each with "
+                              "its own filter); give either that list or one specimen.atmd + "
+                              "specimen.filter, not both")
+        _refuse_unknown_atmd_keys(params)
+    shared = {k: v for k, v in params.items()
+              if not str(k).startswith((ATMDS_PREFIX + ".", "gains."))} if listed else params
+    r = ParameterReader(shared)
     name = r.raw("name", "unnamed specimen")
     if not isinstance(name, str | int | float) or isinstance(name, bool) or str(name) == "":
         raise ConfigError(f"{r.full('name')}: expected a non-empty string, got {show(name)}")
     dt = r.number("sample_time_s", unit="s", lo=SAMPLE_TIME_RANGE_S[0], hi=SAMPLE_TIME_RANGE_S[1])
     building = _parse_building(r)
-    atmd = _parse_atmd(r, building.n_floors)
-    limits = _parse_limits(r)
-    system = BuildingWithAtmds(building, (atmd,))
-    check_sampling(system, dt, r.full("building"), [r.full("atmd")], r.full("sample_time_s"))
-    filt = _parse_filter(r, building, dt)
+    if not listed:
+        atmd = _parse_atmd(r, building.n_floors)
+        limits = _parse_limits(r)
+        system = BuildingWithAtmds(building, (atmd,))
+        check_sampling(system, dt, r.full("building"), [r.full("atmd")], r.full("sample_time_s"))
+        filt = _parse_filter(r, building, dt)
     design = _parse_design(r)
-    gains = parse_gains(params)
+    gains = None if listed else parse_gains(params)
     unknown = r.unread()
     if unknown:
         key = unknown[0]
         raise ConfigError(f"{key}: unknown key{did_you_mean(key, r.read)}")
-    return Specimen(name=str(name), system=system, dt=dt, filter=filt, design=design, gains=gains,
-                    limits=limits)
+    if not listed:
+        return Specimen(name=str(name), system=system, dt=dt, filter=filt, design=design, gains=gains,
+                        limits=limits)
+    entries = atmd_entries_from_parameters(params, building, dt)
+    system = BuildingWithAtmds(building, tuple(e.atmd for e in entries))
+    check_sampling(system, dt, r.full("building"), [f"{ATMDS_PREFIX}.{e.name}" for e in entries],
+                   r.full("sample_time_s"))
+    return Specimen(name=str(name), system=system, dt=dt, filter=entries[0].filter, design=design,
+                    gains=None, listed=entries, listed_gains=_list_gains(params, [e.name for e in entries]))
+
+
+#: Keys of one ATMD block of the list form (:mod:`pcatmd_control.atmd_config`).
+_ATMD_KEYS = ("floor", "target_mode", "slider_mass_kg", "inertial_mass_kg", "stiffness_n_per_m",
+              "damping_n_s_per_m", "filter.sos")
+
+
+def _refuse_unknown_atmd_keys(params: Mapping[str, Any]) -> None:
+    """A ``specimen.atmds.*`` key that nothing reads is refused (a misspelt optional key would
+    silently fall back to its default), as the one-ATMD keys are."""
+    from .atmd_config import atmd_names
+    from .filter_config import _SPEC_KEYS
+
+    names = atmd_names(params)
+    known = {f"{ATMDS_PREFIX}.names"}
+    for n in names:
+        known |= {f"{ATMDS_PREFIX}.{n}.{k}" for k in _ATMD_KEYS}
+        known |= {f"{ATMDS_PREFIX}.{n}.filter.design.{k}" for k in _SPEC_KEYS}
+    head = ATMDS_PREFIX + "."
+    unknown = sorted(k for k in params if str(k).startswith(head) and k not in known)
+    if unknown:
+        # A whole block under a name the list does not have: the name (or the list) is misspelt,
+        # and the hint names the listed name that has no block (never the typo as the fix).
+        blocks = sorted({str(k)[len(head):].split(".", 1)[0] for k in unknown} - set(names))
+        if blocks:
+            listed = {str(k)[len(head):].split(".", 1)[0] for k in params if str(k).startswith(head)}
+            bare = [n for n in names if n not in listed]  # listed, but no block of its own
+            close = closest(blocks[0], bare, cutoff=0.6)
+            hint = (f"; {head}names lists {close!r}, which has no block: one of the two is misspelt"
+                    if close else "")
+            first = next(k for k in unknown if str(k).startswith(f"{head}{blocks[0]}."))
+            raise ConfigError(f"{first}: unknown key (block {blocks[0]!r} is not in {head}names: "
+                              f"{', '.join(names)}{hint})")
+        raise ConfigError(f"{unknown[0]}: unknown key{did_you_mean(unknown[0], known)}")
+
+
+def _list_gains(params: Mapping[str, Any], names: Sequence[str],
+                where: str = "") -> tuple[PhaseGains, ...] | None:
+    """``gains.<name>.Ga`` / ``.ga`` for every name, or None when the config has no gains."""
+    if not any(str(k).startswith("gains.") for k in params):
+        return None
+    at = f"{where}: " if where else ""
+    if "gains.Ga" in params or "gains.ga" in params:
+        raise ConfigError(f"{at}gains: with {len(names)} ATMDs the gains are given per ATMD "
+                          f"(gains.{names[0]}.Ga, gains.{names[0]}.ga, ...), not as gains.Ga")
+    out = []
+    for n in names:
+        vals = []
+        for g in ("Ga", "ga"):
+            key = f"gains.{n}.{g}"
+            if key not in params:
+                raise ConfigError(f"{at}{key}: missing key")
+            try:  # as the one-ATMD gains: finite and >= 0 (Eq. 12; (0, 0) is the passive TMD)
+                vals.append(check_number(key, params[key], unit="N·s/m" if g == "Ga" else "s", lo=0.0))
+            except ConfigError as err:
+                raise ConfigError(f"{at}{err}") from None
+        out.append(PhaseGains(Ga=vals[0], ga=vals[1]))
+    known = {f"gains.{n}.{g}" for n in names for g in ("Ga", "ga")}
+    extra = sorted(k for k in params if str(k).startswith("gains.") and k not in known)
+    if extra:
+        raise ConfigError(f"{at}{extra[0]}: not an ATMD of this config (ATMDs: {', '.join(names)})")
+    return tuple(out)
 
 
 def filter_when_config_gives_none(params: Mapping[str, Any], building: ShearBuilding, dt: float) -> IirFilter:
@@ -701,3 +885,30 @@ def gains_parameter_file_text(gains: PhaseGains, comment: str = "") -> str:
         f"{head}/**:\n  ros__parameters:\n    gains:\n"
         f"      Ga: {gains.Ga!r}\n      ga: {gains.ga!r}\n"
     )
+
+
+def load_atmd_gains(path: str | Path, names: Sequence[str]) -> tuple[PhaseGains, ...]:
+    """Gains per ATMD from a parameter file with ``gains: {<name>: {Ga, ga}, ...}``. A file with one
+    ``gains: {Ga, ga}`` pair is accepted for a single ATMD; the ``/**: ros__parameters:`` wrapper
+    may be left out."""
+    params = read_parameter_file(path, "gains file", bare=True)
+    if set(params) == {"Ga", "ga"}:  # just the pair, no gains: key around it
+        params = {"gains.Ga": params["Ga"], "gains.ga": params["ga"]}
+    if len(names) == 1 and "gains.Ga" in params and "gains.ga" in params:
+        params = {f"gains.{names[0]}.{g}": params[f"gains.{g}"] for g in ("Ga", "ga")}
+    out = _list_gains(params, names, str(path))
+    if out is None:
+        raise ConfigError(f"{path}: gains.{names[0]}.Ga: missing key (no gains: block)")
+    return out
+
+
+def atmd_gains_parameter_file_text(names: Sequence[str], gains: Sequence[PhaseGains],
+                                   comment: str = "") -> str:
+    """A ROS 2 ``--params-file`` holding one ``(Ga, ga)`` per ATMD name (read back by
+    :func:`load_atmd_gains` and by the list-form loader)."""
+    if len(names) != len(gains):
+        raise ConfigError(f"gains: {len(gains)} pairs for {len(names)} ATMDs")
+    head = "".join(f"# {line}\n" for line in comment.splitlines())
+    body = "".join(f"      {n}:\n        Ga: {g.Ga!r}\n        ga: {g.ga!r}\n"
+                   for n, g in zip(names, gains, strict=True))
+    return f"{head}/**:\n  ros__parameters:\n    gains:\n{body}"

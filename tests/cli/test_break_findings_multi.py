@@ -294,12 +294,12 @@ def test_a_misspelt_atmd_name_in_the_list_names_both_spellings(tmp_path):
     damping_n_s_per_m: unknown key (did you mean specimen.atmds.flor9.damping_n_s_per_m?)": rename
     the block to the typo."""
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "typo.yaml"
     path.write_text(TALL2.read_text().replace('names: ["floor10", "floor9"]', 'names: ["floor10", "flor9"]'))
     with pytest.raises(ConfigError) as err:
-        load_multi_specimen(path)
+        load_specimen(path)
     assert str(err.value).endswith(
         "specimen.atmds.floor9.damping_n_s_per_m: unknown key (block 'floor9' is not in "
         "specimen.atmds.names: floor10, flor9; specimen.atmds.names lists 'flor9', which has no block: "
@@ -311,17 +311,17 @@ def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, cap
     decentralised design without a line; now the command says what it is doing first."""
     monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))  # designs, not reads it back
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.multi_specimen import load_multi_specimen
-    from pcatmd_sim.cli.simulate_multi import resolve_multi_gains
+    from pcatmd_control.specimen import load_specimen
+    from pcatmd_sim.plant.run_inputs import resolve_gains
 
     from pcatmd_control import decentralised_design
 
-    def stop(_specimen):
+    def stop(_specimen, *_args, **_kwargs):
         raise PcatmdError("stopped by the test")
 
     monkeypatch.setattr(decentralised_design, "design_decentralised_gains", stop)
     with pytest.raises(PcatmdError):
-        resolve_multi_gains(load_multi_specimen(TALL3), None)
+        resolve_gains(load_specimen(TALL3), None)
     assert "designing the gains of the 3 ATMDs at once" in capsys.readouterr().err
 
 
@@ -335,10 +335,10 @@ def test_a_bad_atmd_value_names_the_configs_key(tmp_path, key, value, says):
     import re
 
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "bad.yaml"
     path.write_text(re.sub(rf"{key}: [0-9.e+-]+", f"{key}: {value}", TALL2.read_text(), count=1))
     with pytest.raises(ConfigError) as err:
-        load_multi_specimen(path)
+        load_specimen(path)
     assert str(err.value).endswith(says), str(err.value)

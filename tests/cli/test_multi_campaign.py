@@ -85,29 +85,29 @@ def campaign(two_records, tmp_path_factory):
 @pytest.fixture(scope="module")
 def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
-    record (simulate_multi: gains resolved as there, noise seed + i per ATMD, multi_metrics)."""
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    record (simulate_atmds: gains resolved as there, noise seed + i per ATMD, multi_metrics)."""
+    from pcatmd_control.specimen import load_specimen
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
-    from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi_all
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds_all
     from pcatmd_sim.plant.run_inputs import load_input
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
-    ms = load_multi_specimen(CONFIG)
+    ms = load_specimen(CONFIG)
     gains = three_atmd_design.gains  # what resolve_multi_gains(ms, None) designs (test_multi_atmd)
     objs = []
     for c in two_records:
         gm = load_input(ms, c.key, c.pga_gal)
         xg = gm.accel[:N]
-        res = simulate_multi_all(ms, xg, gains, None, multi_noise(N, 3, NOISE_STD, 3), math.inf,
+        res = simulate_atmds_all(ms, xg, gains, None, atmds_noise(N, 3, NOISE_STD, 3), math.inf,
                                  ("uncontrolled", "pca_atmd"))
-        met = multi_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds,
+        met = per_floor_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds,
                                    reference_floor(NOISE_STD))
         objs.append({"record": gm.name, "pga_gal": float(gm.pga_gal), **met})
     return {"objs": objs, "gains": gains, "ms": ms}
 
 
 def test_record_all_on_three_atmds_runs_the_campaign_equal_to_the_offline_simulator(campaign, offline):
-    from pcatmd_sim.plant.multi_metrics import averages
+    from pcatmd_sim.plant.table5 import averages
 
     got = campaign["json"]
     assert [o["record"] for o in got] == ["el_centro", "hwa048"]
@@ -163,7 +163,7 @@ def test_bag_plots_label_commanded_applied_and_motor_force(campaign, offline):
 
     matplotlib.use("Agg")
     from pcatmd_sim.bags.analysis import analyze_paths
-    from pcatmd_sim.plots import multi
+    from pcatmd_sim.plots import simulation as multi
 
     evaluations, problems = analyze_paths([campaign["out"] / "el_centro"])
     assert problems == [] and len(evaluations) == 1

@@ -142,7 +142,7 @@ def test_a_cache_entry_with_unstable_gains_is_designed_afresh(tmp_path, monkeypa
     assert gains == designed and "read from the design cache" not in source
     err = capsys.readouterr().err
     assert f"ignoring the unreadable design cache file {entry}" in err and "unstable" in err
-    assert json.loads(entry.read_text())["value"] == [{"Ga": designed.Ga, "ga": designed.ga}]
+    assert json.loads(entry.read_text())["value"] == [{"Ga": g.Ga, "ga": g.ga} for g in designed]
     assert "read from the design cache" in resolve_gains(specimen, "designed")[1]
 
 

@@ -122,7 +122,7 @@ def test_the_lockstep_trip_equals_the_offline_simulator(rows):
     run = load_run(rows["stroke_interlock"]["details"]["bag_path"])
     n = len(run.response.t)
     xg = load_record("el_centro", pga_gal=200.0, dt=spec.dt).accel[:n]
-    gains, _ = resolve_gains(spec, None)
+    (gains,), _ = resolve_gains(spec, None)
     off = simulate(spec, xg, "pca_atmd", gains, noise=accelerometer_noise(n, DEFAULT_NOISE_STD, 0),
                    interlock=interlock_settings(spec), end_stop_m=spec.limits.stroke_m)
     assert off.interlock["trip_k"] == rows["stroke_interlock"]["details"]["trip_k"]

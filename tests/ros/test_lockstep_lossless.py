@@ -86,11 +86,11 @@ def test_lockstep_writers_keep_what_a_recorder_may_still_need():
 @pytest.mark.ros
 def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_path, monkeypatch):
     from pcatmd_control.complete_model import PhaseGains
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.reader import load_bag
     from pcatmd_sim.experiment.processes import describe, marked_processes
-    from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
@@ -145,10 +145,10 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
     assert "samples the plant played" not in err, err[-3000:]  # no shortfall line
 
     # The bag alone gives the offline simulator's run (seeded noise, the same gains).
-    ms = load_multi_specimen(CONFIG)
+    ms = load_specimen(CONFIG)
     xg = load_input(ms, "el_centro", 65.0).accel[:N]
-    ref = simulate_multi(ms, xg, "pca_atmd", [PhaseGains(*g) for g in GAINS],
-                         noise=multi_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED))
+    ref = simulate_atmds(ms, xg, "pca_atmd", [PhaseGains(*g) for g in GAINS],
+                         noise=atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED))
     run = load_run(bag)
     assert run.complete, run.warnings
     for key in ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"):

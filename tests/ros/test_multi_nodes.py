@@ -22,8 +22,8 @@ from helpers.paths import REPO, sources_first_on_pythonpath
 sources_first_on_pythonpath()
 
 from pcatmd_control.complete_model import PhaseGains  # noqa: E402
-from pcatmd_control.multi_specimen import load_multi_specimen  # noqa: E402
-from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi  # noqa: E402
+from pcatmd_control.specimen import load_specimen  # noqa: E402
+from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds  # noqa: E402
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD  # noqa: E402
 
 CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
@@ -44,7 +44,7 @@ def _rel(got: np.ndarray, want: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def ms():
-    return load_multi_specimen(CONFIG)
+    return load_specimen(CONFIG)
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +57,8 @@ def gm(ms):
 @pytest.fixture(scope="module")
 def offline(ms, gm):
     xg = gm.accel[:N]
-    noise = multi_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
-    return {c: simulate_multi(ms, xg, c, GAINS, noise=noise if c == "pca_atmd" else None)
+    noise = atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
+    return {c: simulate_atmds(ms, xg, c, GAINS, noise=noise if c == "pca_atmd" else None)
             for c in ("uncontrolled", "pca_atmd")}
 
 
@@ -131,13 +131,13 @@ def test_analyze_on_the_bags_gives_the_figures_of_simulate(per_process, offline,
     the roof and the worst floor -- what `simulate --config <multi> --json` prints."""
     from pcatmd_sim.bags.analysis import analyze_paths, format_table
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     bag_dir = Path(per_process["pca_atmd"]["bag"]).parent
     evaluations, problems = analyze_paths([bag_dir])
     assert problems == [] and len(evaluations) == 1
     obj = evaluations[0].as_json()
-    want = multi_record_metrics(offline, building_weight(ms), ms.names, ms.system.atmds,
+    want = per_floor_record_metrics(offline, building_weight(ms), ms.names, ms.system.atmds,
                                 reference_floor(DEFAULT_NOISE_STD))
 
     def close(a, b, path):
@@ -189,7 +189,7 @@ def test_killing_one_controller_drops_only_that_atmd_to_passive(ms, gm, tmp_path
     from pcatmd_sim.cli.experiment import fallback_lines, kill_cost_lines
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.plant.metrics import building_weight
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     n = 800  # 4 s: after the kill floor10/floor8 wait <= Δt per sample for floor9 (200 samples/s)
     xg = gm.accel[:n]
@@ -215,13 +215,13 @@ def test_killing_one_controller_drops_only_that_atmd_to_passive(ms, gm, tmp_path
     lines = fallback_lines(meta)
     assert any(line.strip().startswith(f"floor9 (floor 9): {passive} samples") for line in lines), lines
     # What it cost: the roof's reduction of the full decentralised run against this one.
-    full = simulate_multi(ms, xg, "pca_atmd", GAINS)
-    unc = simulate_multi(ms, xg, "uncontrolled")
+    full = simulate_atmds(ms, xg, "pca_atmd", GAINS)
+    unc = simulate_atmds(ms, xg, "uncontrolled")
     # Until the kill the run is the full one (no noise): the same numbers to 1e-9.
     assert _rel(killed.floor_abs_accel[:first], full.floor_abs_accel[:first]) <= 1e-9
     w = building_weight(ms)
-    got = multi_record_metrics({"uncontrolled": unc, "pca_atmd": killed}, w, ms.names, ms.system.atmds)
-    ref = multi_record_metrics({"uncontrolled": unc, "pca_atmd": full}, w, ms.names, ms.system.atmds)
+    got = per_floor_record_metrics({"uncontrolled": unc, "pca_atmd": killed}, w, ms.names, ms.system.atmds)
+    ref = per_floor_record_metrics({"uncontrolled": unc, "pca_atmd": full}, w, ms.names, ms.system.atmds)
     print(f"roof RL1 {ref['pca_atmd']['RL1_pct']:.1f} % with all three, {got['pca_atmd']['RL1_pct']:.1f} % "
           f"with floor9 passive from t = {first * 0.005:.2f} s")
     assert got["pca_atmd"]["atmds"][i9]["rms_force_N"] < ref["pca_atmd"]["atmds"][i9]["rms_force_N"]
@@ -264,7 +264,7 @@ def test_killing_one_controller_composed_drops_only_that_atmd_to_passive(ms, gm,
     cmd = killed.force
     assert np.all(cmd[150:, i9] == 0.0) and np.abs(cmd[130:150, i9]).max() > 0
     assert np.all(np.abs(cmd[150:, others]).max(axis=0) > 1e3)  # the others still push
-    full = simulate_multi(ms, gm.accel[:n], "pca_atmd", GAINS)
+    full = simulate_atmds(ms, gm.accel[:n], "pca_atmd", GAINS)
     assert _rel(killed.floor_abs_accel[:151], full.floor_abs_accel[:151]) <= 1e-9
     assert _rel(killed.force[:150], full.force[:150]) <= 1e-9
     assert _rel(killed.force[150:, others], full.force[150:, others]) > 1e-6  # floor9's loss shows

@@ -123,10 +123,10 @@ DRIVER = textwrap.dedent('''
     from pcatmd_control.complete_model import PhaseGains
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.plant.run_inputs import load_input
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
     cfg, out, n, seed, cut = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
-    ms = load_multi_specimen(cfg)
+    ms = load_specimen(cfg)
     gm = load_input(ms, "el_centro", 65.0)
     spec = {"ground_motion": gm, "case": "pca_atmd", "gains": [PhaseGains(2e5, 5.0)] * 3, "config": cfg,
             "launch": "modules", "duration_s": n * 0.005, "noise_seed": seed, "bag": out + "/bag",
@@ -164,8 +164,8 @@ def _rel(got, want) -> float:
 
 def test_three_atmd_hosts_in_lockstep_equal_the_offline_simulator(hosts, tmp_path):
     from pcatmd_control.complete_model import PhaseGains
-    from pcatmd_control.multi_specimen import load_multi_specimen
-    from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi
+    from pcatmd_control.specimen import load_specimen
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
@@ -173,10 +173,10 @@ def test_three_atmd_hosts_in_lockstep_equal_the_offline_simulator(hosts, tmp_pat
     assert p.returncode == 0, p.stderr[-3000:]
     meta = json.loads((tmp_path / "meta.json").read_text())["meta"]
     assert meta["passive_fallback_samples"] == 0, meta
-    ms = load_multi_specimen(CONFIG)
+    ms = load_specimen(CONFIG)
     gm = load_input(ms, "el_centro", 65.0)
-    noise = multi_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
-    ref = simulate_multi(ms, gm.accel[:N], "pca_atmd", [PhaseGains(2e5, 5.0)] * 3, noise=noise)
+    noise = atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
+    ref = simulate_atmds(ms, gm.accel[:N], "pca_atmd", [PhaseGains(2e5, 5.0)] * 3, noise=noise)
     got = np.load(tmp_path / "response.npz")
     for key in ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"):
         assert _rel(got[key], getattr(ref, key)) <= 1e-9, key

@@ -23,7 +23,6 @@ from pcatmd_control.decentralised_design import design_decentralised_gains, robu
 from pcatmd_control.design_cache import fingerprint
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.gain_design import design_phase_gains
-from pcatmd_control.multi_specimen import as_multi
 from pcatmd_control.phase_control import PhaseControlLaw
 from pcatmd_control.robustness_config import RobustnessSpec, robustness_from_parameters
 from pcatmd_control.specimen import load_specimen
@@ -133,7 +132,7 @@ def test_without_the_delay_constraint_the_design_is_decided_by_the_gain_margin(s
 def test_decentralised_design_keeps_the_same_delay_margin_as_the_one_atmd_design(specimen, default_design,
                                                                                  repo_root):
     """The N-ATMD path (one ATMD given as a list) takes the delay constraint from the same place."""
-    d = design_decentralised_gains(as_multi(specimen))
+    d = design_decentralised_gains(specimen)
     assert "command delay 2 samples" in d.active
     model = specimen.complete_model()
     assert max(delayed_spectral_radii(model, d.gains, 2)) < 1.0
@@ -141,7 +140,7 @@ def test_decentralised_design_keeps_the_same_delay_margin_as_the_one_atmd_design
     assert d.gains[0].ga == pytest.approx(default_design.gains.ga, rel=1e-4)
     # Its report says the delay margin holds; the gains designed without it do not keep it.
     assert d.robustness["command_delay"]["within_limit"] and d.robustness["all_held"]
-    old = robustness_report(as_multi(specimen), (OLD_ROBUST_DEFAULT,))
+    old = robustness_report(specimen, (OLD_ROBUST_DEFAULT,))
     assert old["command_delay"]["spectral_radius_by_delay"][2] > 1.0
     assert not old["command_delay"]["within_limit"] and not old["all_held"]
     # Two ATMDs' loop matrices: each ATMD's command has its own d registers.

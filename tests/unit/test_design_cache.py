@@ -182,14 +182,14 @@ def test_a_cached_lqr_gain_that_does_not_stabilise_the_structure_is_redesigned(s
 
     monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})
     gains = design_phase_gains(specimen).gains
-    K, _ = run_inputs.resolve_lqr(specimen, gains)
+    K, _ = run_inputs.resolve_lqr(specimen, (gains,))
     (path,) = cache.glob("matched_lqr-*.json")
     doc = json.loads(path.read_text())
     d = specimen.structure_model().discrete
     doc["value"]["K"] = (-1e3 * d.Bd.T / float(np.linalg.norm(d.Bd)) ** 2).tolist()  # positive feedback
     path.write_text(json.dumps(doc))
     capsys.readouterr()
-    again, _ = run_inputs.resolve_lqr(specimen, gains)
+    again, _ = run_inputs.resolve_lqr(specimen, (gains,))
     err = capsys.readouterr().err
     assert "ignoring the unreadable design cache file" in err and "spectral radius" in err
     np.testing.assert_array_equal(again, K)
@@ -201,7 +201,8 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
     one-ATMD design is: the second `simulate` of the same config designs nothing."""
     from types import SimpleNamespace
 
-    from pcatmd_sim.cli import main, simulate_multi
+    from pcatmd_sim.cli import main
+    from pcatmd_sim.plant import run_inputs
 
     from pcatmd_control import decentralised_design
 
@@ -210,15 +211,16 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
     def design(specimen, *args, **kwargs):
         calls.append(specimen.n_atmds)
         # Small stable gains stand in for the design (minutes under load; not what is tested).
-        return SimpleNamespace(gains=(PhaseGains(100.0, 1.0),) * specimen.n_atmds, decided_by="stand-in")
+        gains = (PhaseGains(100.0, 1.0),) * specimen.n_atmds
+        return SimpleNamespace(gains=gains, all_gains=gains, decided_by="stand-in")
 
     monkeypatch.setattr(decentralised_design, "design_decentralised_gains", design)
-    monkeypatch.setattr(simulate_multi, "_LQR_CACHE", {})  # this process's memo of K: not what is tested
+    monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})  # this process's memo of K: not what is tested
     args = ["simulate", "--config", str(repo_root / "config" / "sadek_10storey_3atmd.yaml"),
             "--record", "el_centro", "--json"]
     assert main(args) == 0
     cold = capsys.readouterr()
-    simulate_multi._LQR_CACHE.clear()
+    run_inputs._LQR_CACHE.clear()
     assert main(args) == 0
     warm = capsys.readouterr()
     assert calls == [3]

@@ -17,32 +17,32 @@ from pcatmd_control.decentralised_design import (
 from pcatmd_control.errors import ConfigError, PcatmdError
 from pcatmd_control.gain_design import design_phase_gains
 from pcatmd_control.lqr import matched_lqr
-from pcatmd_control.multi_specimen import (
-    MultiSpecimen,
-    as_multi,
+from pcatmd_control.specimen import (
+    Specimen,
     atmd_gains_parameter_file_text,
     load_atmd_gains,
-    load_multi_specimen,
-    multi_specimen_from_parameters,
+    load_specimen,
+    read_parameter_file,
+    specimen_from_parameters,
 )
-from pcatmd_control.specimen import load_specimen, read_parameter_file
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
-from pcatmd_sim.plant.multi_metrics import multi_record_metrics
-from pcatmd_sim.plant.multi_offline import (
-    multi_closed_loop,
-    multi_noise,
-    simulate_multi,
-    simulate_multi_all,
-    simulate_multi_stepwise,
+from pcatmd_sim.plant.offline import (
+    CASES,
+    atmds_noise,
+    closed_loop,
+    simulate_all,
+    simulate_atmds,
+    simulate_atmds_all,
+    simulate_atmds_stepwise,
 )
-from pcatmd_sim.plant.offline import CASES, simulate_all
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
+from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
 GAINS3 = (PhaseGains(1.0e5, 3.0), PhaseGains(2.0e5, 4.0), PhaseGains(1.5e5, 5.0))
 
 
 @pytest.fixture(scope="module")
-def three(three_atmd_specimen) -> MultiSpecimen:
+def three(three_atmd_specimen) -> Specimen:
     return three_atmd_specimen
 
 
@@ -59,8 +59,8 @@ def _record(n: int = 3000, seed: int = 1) -> np.ndarray:
 
 
 # --- the specimen --------------------------------------------------------------------------
-def test_list_form_loads_as_a_multi_specimen_with_each_filter_on_its_floor(three):
-    assert isinstance(three, MultiSpecimen)
+def test_list_form_loads_with_each_filter_on_its_floor(three):
+    assert three.list_form
     assert three.names == ("floor10", "floor9", "floor8") and three.floors == (10, 9, 8)
     model = three.complete_model()
     assert model.filters == three.filters and model.n_atmds == 3
@@ -72,11 +72,30 @@ def test_list_form_loads_as_a_multi_specimen_with_each_filter_on_its_floor(three
     assert three.system.building.n_floors == 10
 
 
-def test_one_atmd_config_as_multi_keeps_its_atmd_filter_and_gains(specimen):
-    ms = as_multi(specimen)
-    assert ms.n_atmds == 1 and ms.names == ("floor3",)
-    assert ms.filter is specimen.filter and ms.atmd_gains == (PAPER_GAINS,)
-    assert np.array_equal(ms.complete_model().A, specimen.complete_model().A)
+def test_one_atmd_config_is_a_list_of_one_atmd_with_its_filter_and_gains(specimen):
+    assert not specimen.list_form and specimen.n_atmds == 1 and specimen.names == ("floor3",)
+    (entry,) = specimen.entries
+    assert entry.atmd == specimen.atmd and entry.target_mode == 1 and entry.filter is specimen.filter
+    assert specimen.filters == (specimen.filter,) and specimen.atmd_gains == (PAPER_GAINS,)
+    assert specimen.atmd_view("floor3") is specimen
+    # The model of the list of one is the model with the filter given alone (Eqs. 8-10, m = 1).
+    from pcatmd_control.complete_model import CompleteModel
+
+    alone = CompleteModel.build(specimen.structure_model(), specimen.filter)
+    assert np.array_equal(specimen.complete_model().A, alone.A)
+
+
+def test_design_gains_chooses_the_strategy_by_the_number_of_atmds(specimen, three, monkeypatch):
+    from pcatmd_control import decentralised_design
+
+    calls = []
+    monkeypatch.setattr(decentralised_design, "design_phase_gains",
+                        lambda s, *a, **k: calls.append(("one", s.n_atmds)) or "one-ATMD design")
+    monkeypatch.setattr(decentralised_design, "design_decentralised_gains",
+                        lambda s, *a, **k: calls.append(("all at once", s.n_atmds)) or "decentralised")
+    assert decentralised_design.design_gains(specimen) == "one-ATMD design"
+    assert decentralised_design.design_gains(three, robust=False) == "decentralised"
+    assert calls == [("one", 1), ("all at once", 3)]
 
 
 def _params(repo_root) -> dict:
@@ -87,34 +106,34 @@ def test_gains_per_atmd_are_read_and_bad_ones_are_named(repo_root):
     p = _params(repo_root)
     p.update({"gains.floor10.Ga": 1.0e5, "gains.floor10.ga": 2.0,
               "gains.floor9.Ga": 3.0e5, "gains.floor9.ga": 4.0})
-    ms = multi_specimen_from_parameters(p)
+    ms = specimen_from_parameters(p)
     assert ms.atmd_gains == (PhaseGains(1.0e5, 2.0), PhaseGains(3.0e5, 4.0))
     bad = dict(p)
     del bad["gains.floor9.ga"]
     with pytest.raises(ConfigError, match=r"^gains\.floor9\.ga: missing key$"):
-        multi_specimen_from_parameters(bad)
+        specimen_from_parameters(bad)
     bad = dict(p, **{"gains.roof.Ga": 1.0})
     with pytest.raises(ConfigError, match="gains.roof.Ga: not an ATMD of this config"):
-        multi_specimen_from_parameters(bad)
+        specimen_from_parameters(bad)
     bad = dict(_params(repo_root), **{"gains.Ga": 1.0, "gains.ga": 1.0})
     with pytest.raises(ConfigError, match="given per ATMD"):
-        multi_specimen_from_parameters(bad)
+        specimen_from_parameters(bad)
     bad = dict(p, **{"gains.floor9.Ga": True})
     with pytest.raises(ConfigError, match="gains.floor9.Ga: expected a number"):
-        multi_specimen_from_parameters(bad)
+        specimen_from_parameters(bad)
 
 
 def test_both_forms_at_once_are_refused(repo_root):
     p = dict(_params(repo_root), **{"specimen.atmd.floor": 10})
     with pytest.raises(ConfigError,
                        match="specimen.atmd.floor: the config lists its ATMDs under specimen.atmds"):
-        multi_specimen_from_parameters(p)
+        specimen_from_parameters(p)
 
 
 def test_shared_sections_are_validated_by_the_one_atmd_loader(repo_root):
     p = dict(_params(repo_root), **{"specimen.building.floor_masses_kg": [-1.0] * 10})
     with pytest.raises(ConfigError, match="floor_mass"):
-        multi_specimen_from_parameters(p)
+        specimen_from_parameters(p)
 
 
 def test_gains_file_round_trips(tmp_path, three):
@@ -129,9 +148,9 @@ def test_gains_file_round_trips(tmp_path, three):
     assert load_atmd_gains(one, ("floor3",)) == (PAPER_GAINS,)
 
 
-def test_load_multi_specimen_reads_either_form(repo_root):
-    assert load_multi_specimen(repo_root / "config" / "paper_specimen.yaml").names == ("floor3",)
-    assert load_multi_specimen(repo_root / "config" / "sadek_10storey_2atmd.yaml").floors == (10, 9)
+def test_load_specimen_reads_either_form(repo_root):
+    assert load_specimen(repo_root / "config" / "paper_specimen.yaml").names == ("floor3",)
+    assert load_specimen(repo_root / "config" / "sadek_10storey_2atmd.yaml").floors == (10, 9)
 
 
 # --- the simulator -------------------------------------------------------------------------
@@ -140,7 +159,7 @@ def test_one_atmd_runs_equal_the_one_atmd_simulator_bit_for_bit(specimen):
     K = matched_lqr(specimen, PAPER_GAINS).K
     noise = accelerometer_noise(xg.size, 0.05, 3)
     one = simulate_all(specimen, xg, PAPER_GAINS, K, noise)
-    multi = simulate_multi_all(specimen, xg, (PAPER_GAINS,), K, multi_noise(xg.size, 1, 0.05, 3))
+    multi = simulate_atmds_all(specimen, xg, (PAPER_GAINS,), K, atmds_noise(xg.size, 1, 0.05, 3))
     assert set(one) == set(multi) == set(CASES)
     for case in CASES:
         a, b = one[case], multi[case]
@@ -151,7 +170,7 @@ def test_one_atmd_runs_equal_the_one_atmd_simulator_bit_for_bit(specimen):
     assert np.array_equal(one["pca_atmd"].filtered_accel, multi["pca_atmd"].filtered_accel[:, 0])
     # And the metrics at the roof are the one-ATMD metrics.
     w = building_weight(specimen)
-    m1, m2 = record_metrics(one, w), multi_record_metrics(multi, w)
+    m1, m2 = record_metrics(one, w), per_floor_record_metrics(multi, w)
     for case in CASES:
         for key in ("peak_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m", "peak_drift_m"):
             assert getattr(m1[case], key) == m2[case][key]
@@ -163,9 +182,9 @@ def test_one_atmd_runs_equal_the_one_atmd_simulator_bit_for_bit(specimen):
 def test_three_atmds_fast_path_equals_the_sample_by_sample_loop(three, case):
     xg = _record(1200)
     K = np.random.default_rng(0).normal(0, 1e3, (3, three.structure_model().n_states))
-    noise = multi_noise(xg.size, 3, 0.05, 7)
-    fast = simulate_multi(three, xg, case, GAINS3, K, noise)
-    slow = simulate_multi_stepwise(three, xg, case, GAINS3, K, noise)
+    noise = atmds_noise(xg.size, 3, 0.05, 7)
+    fast = simulate_atmds(three, xg, case, GAINS3, K, noise)
+    slow = simulate_atmds_stepwise(three, xg, case, GAINS3, K, noise)
     for name in ("floor_abs_accel", "drift", "stroke", "force", "rel_velocity"):
         a, b = getattr(fast, name), getattr(slow, name)
         assert np.max(np.abs(a - b)) <= 1e-9 * max(np.max(np.abs(b)), 1e-12), name
@@ -177,7 +196,7 @@ def test_three_atmds_fast_path_equals_the_sample_by_sample_loop(three, case):
 
 def test_each_atmd_force_sees_only_its_own_signals(three):
     """Decentralised: u_i depends on its own filter registers and accelerometer noise only."""
-    loop = multi_closed_loop(three, "pca_atmd", GAINS3)
+    loop = closed_loop(three, "pca_atmd", GAINS3)
     ns = three.structure_model().n_states
     orders = [f.state_space().Af.shape[0] for f in three.filters]
     off = np.concatenate([[ns], ns + np.cumsum(orders)])
@@ -199,9 +218,9 @@ def test_each_atmd_force_sees_only_its_own_signals(three):
 
 def test_force_limit_saturates_each_atmd_and_is_counted(three):
     xg = 3.0 * _record(800)
-    free = simulate_multi(three, xg, "pca_atmd", GAINS3)
+    free = simulate_atmds(three, xg, "pca_atmd", GAINS3)
     limit = 0.5 * float(np.min(np.max(np.abs(free.force), axis=0)))
-    sat = simulate_multi(three, xg, "pca_atmd", GAINS3, force_limit=limit)
+    sat = simulate_atmds(three, xg, "pca_atmd", GAINS3, force_limit=limit)
     assert np.max(np.abs(sat.force)) <= limit * (1 + 1e-12)
     assert all(n > 0 for n in sat.saturated_samples) and len(sat.saturated_samples) == 3
 
@@ -209,17 +228,17 @@ def test_force_limit_saturates_each_atmd_and_is_counted(three):
 def test_noise_and_gains_shapes_are_checked(three):
     xg = _record(100)
     with pytest.raises(PcatmdError, match=r"noise: expected shape \(100, 3\)"):
-        simulate_multi(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
+        simulate_atmds(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
     with pytest.raises(PcatmdError, match=r"gains: expected one \(Ga, ga\) per ATMD \(3\), got 1"):
-        simulate_multi(three, xg, "pca_atmd", (PAPER_GAINS,))
+        simulate_atmds(three, xg, "pca_atmd", (PAPER_GAINS,))
     with pytest.raises(PcatmdError, match=r"lqr_gain: expected shape \(3, 26\)"):
-        simulate_multi(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
+        simulate_atmds(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
 
 
 def test_per_floor_and_per_atmd_metrics(three):
     xg = _record(3000)
-    res = simulate_multi_all(three, xg, GAINS3, None, multi_noise(xg.size, 3, 0.0, None))
-    m = multi_record_metrics(res, building_weight(three), three.names, three.system.atmds)
+    res = simulate_atmds_all(three, xg, GAINS3, None, atmds_noise(xg.size, 3, 0.0, None))
+    m = per_floor_record_metrics(res, building_weight(three), three.names, three.system.atmds)
     assert set(m) == {"uncontrolled", "passive", "pca_atmd"}
     pca = m["pca_atmd"]
     assert [f["floor"] for f in pca["floors"]] == list(range(1, 11))
@@ -248,7 +267,7 @@ def test_decentralised_design_of_one_atmd_is_the_one_atmd_design(repo_root, limi
     if not limits:  # without design.response_limits: J decides (the design before the limits)
         s = dataclasses.replace(s, design=dataclasses.replace(s.design, response_limits=None))
     ref = design_phase_gains(s)
-    d = design_decentralised_gains(as_multi(s))
+    d = design_decentralised_gains(s)
     assert d.cost_J == pytest.approx(ref.cost_J, rel=1e-9)
     assert d.gains[0].Ga == pytest.approx(ref.gains.Ga, rel=1e-4)
     assert d.gains[0].ga == pytest.approx(ref.gains.ga, rel=1e-4)
@@ -378,10 +397,10 @@ def test_an_unknown_key_in_an_atmd_block_is_named(repo_root):
     p = dict(_params(repo_root), **{"specimen.atmds.floor9.slider_mass": 1.0})
     want = r"^specimen\.atmds\.floor9\.slider_mass: unknown key \(did you mean .*slider_mass_kg\?\)$"
     with pytest.raises(ConfigError, match=want):
-        multi_specimen_from_parameters(p)
+        specimen_from_parameters(p)
     p = dict(_params(repo_root), **{"specimen.atmds.floor7.floor": 7})
     with pytest.raises(ConfigError, match="specimen.atmds.floor7.floor: unknown key"):
-        multi_specimen_from_parameters(p)
+        specimen_from_parameters(p)
 
 
 def test_the_three_atmd_design_keeps_every_robust_margin_of_issue_10(three, three_design):

@@ -13,7 +13,6 @@ import yaml
 from pcatmd_control.decentralised_design import design_decentralised_gains, robustness_report
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.gain_design import design_phase_gains, design_problem
-from pcatmd_control.multi_specimen import as_multi
 from pcatmd_control.response_limits import ResponseLimits
 from pcatmd_control.robustness_config import RobustnessSpec
 from pcatmd_control.specimen import load_specimen, specimen_from_parameters
@@ -102,12 +101,12 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
     assert p_free.output_rms(G_free)[0] > 0.11  # the limit binds
     rms = design_problem(s).output_rms(d.G)[0]
     assert rms == pytest.approx(0.1, rel=1e-5) and "RMS stroke floor10" in d.margin_reason
-    from pcatmd_sim.plant.multi_offline import simulate_multi
+    from pcatmd_sim.plant.offline import simulate_atmds
 
     rng = np.random.default_rng(5)
     n = int(400 / s.dt)
     xg = rng.standard_normal(n) * lim.excitation_scale(s.dt)
-    r = simulate_multi(as_multi(s), xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
+    r = simulate_atmds(s, xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
     stroke = r.stroke[n // 10:, 0]
     assert float(np.sqrt(np.mean(stroke**2))) == pytest.approx(0.1, rel=0.12)
 

@@ -367,14 +367,14 @@ class PcatmdNode(Node):
     def specimen(self, overrides: dict[str, Any] | None = None) -> Specimen:
         """The specimen of the parameters. With the list form (``specimen.atmds``, several
         ATMDs) it is the one-ATMD view of the ATMD named by the ``atmd`` parameter
-        (:meth:`MultiSpecimen.atmd_view`): a node set serves one ATMD and knows only it."""
+        (:meth:`Specimen.atmd_view`): a node set serves one ATMD and knows only it."""
         flat = self.flat_parameters()
         flat.update(overrides or {})
-        from pcatmd_control.multi_specimen import is_list_form
+        from pcatmd_control.specimen import is_list_form
 
         if not is_list_form(flat):
             return specimen_from_parameters(flat)
-        ms = self.multi_specimen(flat)
+        ms = self.every_atmd_specimen(flat)
         name = str(self.p("atmd")) if self.has_parameter("atmd") else ""
         if not name:
             if ms.n_atmds != 1:
@@ -383,17 +383,17 @@ class PcatmdNode(Node):
             name = ms.names[0]
         return ms.atmd_view(name)
 
-    def multi_specimen(self, flat: dict[str, Any] | None = None) -> Any:
-        """Every ATMD of the parameters as a :class:`~pcatmd_control.multi_specimen.MultiSpecimen`
+    def every_atmd_specimen(self, flat: dict[str, Any] | None = None) -> Any:
+        """Every ATMD of the parameters as a :class:`~pcatmd_control.specimen.Specimen`
         (the one-ATMD form as one ATMD named ``floor<j>``)."""
-        from pcatmd_control.multi_specimen import as_multi, is_list_form, multi_specimen_from_parameters
+        from pcatmd_control.specimen import is_list_form, specimen_from_parameters
 
         flat = dict(self.flat_parameters() if flat is None else flat)
         if not is_list_form(flat):
-            return as_multi(specimen_from_parameters(flat))
+            return specimen_from_parameters(flat)
         # gains.Ga / gains.ga are this node's run parameters (the one pair it runs), not the
         # list form's per-ATMD gains.
-        return multi_specimen_from_parameters({k: v for k, v in flat.items() if k not in prm.GAINS})
+        return specimen_from_parameters({k: v for k, v in flat.items() if k not in prm.GAINS})
 
     # --- timers, readers ------------------------------------------------------------------
     def create_steady_timer(self, period_s: float, callback: Callable[[], None]) -> Any:

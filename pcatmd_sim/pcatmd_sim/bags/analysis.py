@@ -385,12 +385,12 @@ def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata
                     t: np.ndarray, ground: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray,
                     drift: np.ndarray, warnings: list[str], k_index: np.ndarray | None = None):
     """A run with several ATMDs (run metadata ``atmds``) as a
-    :class:`~pcatmd_sim.plant.multi_offline.MultiResponse`: each ATMD's stroke and relative velocity
+    :class:`~pcatmd_sim.plant.offline.AtmdsResponse`: each ATMD's stroke and relative velocity
     from its ``atmd<j>`` joint of ``structure/response``, its command u_i from
     ``<its namespace>/atmd/force_command``, its accelerometer from ``<its namespace>/floor<j>/...``,
     and the force the plant applied from ``<its namespace>/atmd/joint_states`` (effort stamped
     k+1 = force over [t_k, t_k+1), as the one-ATMD path reads it; NaN where k+1 is not there)."""
-    from pcatmd_sim.plant.multi_offline import MultiResponse
+    from pcatmd_sim.plant.offline import AtmdsResponse
 
     n, m = len(stamps), len(metadata["atmds"])
     cols = {nm: i for i, nm in enumerate(js["names"])}
@@ -431,7 +431,7 @@ def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata
                 d = _decode(decode_imu, bag, name, path, warnings)
                 out[:, i], _ = _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0], math.nan)
     pca = metadata["case"] == "pca_atmd"
-    return MultiResponse(
+    return AtmdsResponse(
         case=metadata["case"], dt=float(metadata.get("dt_s") or 0.0) or float(np.median(np.diff(t))), t=t,
         ground_accel=ground, floors=tuple(floors), roof_abs_accel=acc[:, -1].copy(), floor_disp=disp,
         floor_vel=vel, floor_abs_accel=acc, drift=drift, stroke=stroke, rel_velocity=rel_vel, force=force,
@@ -523,7 +523,7 @@ class Evaluation:
 
     @property
     def multi(self) -> bool:
-        """Runs with several ATMDs: ``metrics`` are :mod:`pcatmd_sim.plant.multi_metrics` objects."""
+        """Runs with several ATMDs: ``metrics`` are :mod:`pcatmd_sim.plant.table5` objects."""
         return bool(self.runs["uncontrolled"].metadata.get("atmds"))
 
     @property
@@ -566,7 +566,7 @@ class Evaluation:
         return obj
 
     def _multi_json(self) -> dict:
-        """The object of ``pcatmd simulate --config <several ATMDs> --json`` (simulate_multi) for
+        """The object of ``pcatmd simulate --config <several ATMDs> --json`` (simulate_atmds) for
         this record, from the bags."""
         from pcatmd_sim.plant.metrics import CRITERIA_DOC
 
@@ -611,10 +611,10 @@ def _specimen(md: dict):
     params = md.get("specimen", {}).get("parameters") or {}
     for candidate in (params, {f"specimen.{k}": v for k, v in params.items()}):
         try:
-            from pcatmd_control.multi_specimen import is_list_form, multi_specimen_from_parameters
+            from pcatmd_control.specimen import is_list_form, specimen_from_parameters
 
             if is_list_form(candidate):
-                return multi_specimen_from_parameters(candidate)
+                return specimen_from_parameters(candidate)
             return specimen_from_parameters(candidate)
         except Exception:  # try the next spelling, then the default specimen
             continue
@@ -675,7 +675,7 @@ def _last_k(run: RunData, rows: np.ndarray) -> int:
 
 
 def _select(resp, rows: np.ndarray):
-    """``resp`` (a Response or a MultiResponse) at ``rows`` only."""
+    """``resp`` (a Response or a AtmdsResponse) at ``rows`` only."""
     kw = {}
     for name, value in vars(resp).items():
         kw[name] = value[rows] if isinstance(value, np.ndarray) else value
@@ -749,7 +749,7 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
         noise = (by_case.get("pca_atmd") or by_case["uncontrolled"]).metadata.get("noise") or {}
         floor = reference_floor(noise.get("std") if noise else None)
         if unc_md.get("atmds"):
-            # Several ATMDs: every floor and every ATMD (pcatmd_sim.plant.multi_metrics, the
+            # Several ATMDs: every floor and every ATMD (pcatmd_sim.plant.table5, the
             # figures `pcatmd simulate --config <it>` prints).
             try:
                 metrics = _multi_metrics(responses, unc_md, floor)
@@ -843,17 +843,17 @@ def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:
 
 
 def _multi_metrics(responses: dict, md: dict, floor: float) -> dict:
-    """:func:`pcatmd_sim.plant.multi_metrics.multi_record_metrics` of runs with several ATMDs, with
+    """:func:`pcatmd_sim.plant.table5.per_floor_record_metrics` of runs with several ATMDs, with
     the specimen the run metadata carries (its weight and ATMDs)."""
     from pcatmd_sim.plant.metrics import building_weight
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     specimen = _specimen(md)
     names = [a["name"] for a in md["atmds"]]
     if specimen is None or getattr(specimen, "names", None) != tuple(names):
         raise PcatmdError("the run metadata's specimen parameters do not describe its ATMDs "
                           f"({', '.join(names)})")
-    return multi_record_metrics(responses, building_weight(specimen), names, specimen.system.atmds, floor)
+    return per_floor_record_metrics(responses, building_weight(specimen), names, specimen.system.atmds, floor)
 
 
 def _table4_index(record: str) -> int:
@@ -887,9 +887,9 @@ def format_table(evaluations: list[Evaluation]) -> str:
 
     multi = [ev for ev in evaluations if ev.multi]
     if multi:
-        from pcatmd_sim.plant.multi_metrics import format_multi_table
+        from pcatmd_sim.plant.table5 import format_per_floor_table
 
-        text = format_multi_table([ev.as_json() for ev in multi], ("uncontrolled", "passive", "pca_atmd"))
+        text = format_per_floor_table([ev.as_json() for ev in multi], ("uncontrolled", "passive", "pca_atmd"))
         single = [ev for ev in evaluations if not ev.multi]
         return text if not single else format_table(single) + "\n\n" + text
     rows = []

@@ -172,13 +172,13 @@ def _designs(print_fn: Callable[..., None], quick: bool, root: Path, repeats: in
 
     s10 = load_specimen(root / "config" / "sadek_10storey_10atmd.yaml")
 
-    def multi_loop(design: Any) -> tuple[np.ndarray, np.ndarray]:
+    def atmds_loop(design: Any) -> tuple[np.ndarray, np.ndarray]:
         model = s10.complete_model()
         return model.closed_loop(design.gains), model.E @ model.E.T
 
     out["nominal_10_atmds"] = _design_figure(
         print_fn, "nominal design, 10 ATMDs on the 10-storey building",
-        lambda: design_decentralised_gains(s10, robust=False), multi_loop, 60.0, repeats)
+        lambda: design_decentralised_gains(s10, robust=False), atmds_loop, 60.0, repeats)
     return out
 
 

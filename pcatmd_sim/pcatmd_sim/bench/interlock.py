@@ -34,7 +34,7 @@ def _project(seconds: float, tmp: Path, i: int, mode: str) -> dict[str, Any]:
     from pcatmd_sim.plant.run_inputs import resolve_gains
 
     spec = load_specimen(default_config_path())
-    gains, src = resolve_gains(spec, None)
+    (gains,), src = resolve_gains(spec, None)
     gm = load_record("el_centro", pga_gal=65.0, dt=spec.dt)
     bag = tmp / f"run{i}"
     res = run_one({"ground_motion": gm, "record": gm.name, "case": "pca_atmd", "gains": gains,

@@ -56,7 +56,7 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
         from pcatmd_sim.plots.analysis import plot_evaluation, plot_summary
 
         # Several ATMDs: the per-floor profile and each ATMD's stroke and forces
-        # (pcatmd_sim.plots.multi), one ATMD: the paper's figures.
+        # (pcatmd_sim.plots.simulation.plot_per_floor), one ATMD: the paper's figures.
         for ev in evaluations:
             name = f"{ev.record}_{ev.pga_gal:g}gal"
             plots[name] = [str(p) for p in plot_evaluation(ev, Path(out) / name)]

@@ -203,8 +203,7 @@ def _apply_network_options(args: argparse.Namespace) -> None:
 
 def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
     """:func:`run` once this process holds the namespace (and /clock)."""
-    from pcatmd_control.multi_specimen import is_list_form
-    from pcatmd_control.specimen import read_parameter_file
+    from pcatmd_control.specimen import is_list_form, read_parameter_file
 
     config = Path(args.config or default_config_path())
     if is_list_form(read_parameter_file(config)):
@@ -232,7 +231,7 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
     gm = load_input(specimen, args.record, args.pga_gal)
     out = Path(args.out) if args.out else Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_{gm.name}"
     check_out(out, cases)
-    gains, gains_src = resolve_gains(specimen, args.gains, config)
+    (gains,), gains_src = resolve_gains(specimen, args.gains, config)
     from pcatmd_control.gain_design import check_gains
 
     check_gains(specimen, gains)
@@ -332,14 +331,12 @@ def preflight(args: argparse.Namespace, config: Path, spec: dict[str, Any]) -> d
     with that line (exit 2, before any run). Returns the figures for the run metadata, or None."""
     if getattr(args, "clock", "lockstep") != "realtime" or getattr(args, "no_preflight", False):
         return None
-    from pcatmd_control.multi_specimen import is_list_form, load_multi_specimen
-    from pcatmd_control.specimen import read_parameter_file
+    from pcatmd_control.specimen import load_specimen
 
     from pcatmd_sim.experiment.preflight import DEFAULT_FRACTION, measure
 
-    multi = is_list_form(read_parameter_file(config))
-    specimen = load_multi_specimen(config) if multi else load_specimen(config)
-    n_atmds = specimen.n_atmds if multi else 1
+    specimen = load_specimen(config)
+    n_atmds = specimen.n_atmds
     frac = getattr(args, "preflight_fraction", None) or DEFAULT_FRACTION
     print(f"pre-flight: a {frac:.0%}-of-Δt check of the loop's round trip (lock-step, "
           f"{args.launch} launch; --no-preflight skips it) ...", file=sys.stderr)
@@ -391,12 +388,11 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
     gains as ``simulate --config`` resolves them (``designed``: the decentralised design of all of
     them at once). The table and JSON are ``analyze``'s of the bags: every floor and every ATMD,
     the figures ``simulate --config`` prints, plus each ATMD's passive-fallback samples."""
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
-    from pcatmd_sim.cli.simulate_multi import check_multi_stable, resolve_multi_gains
-    from pcatmd_sim.plant.run_inputs import load_input
+    from pcatmd_sim.plant.run_inputs import check_stable, load_input, resolve_gains
 
-    ms = load_multi_specimen(config)
+    ms = load_specimen(config)
     if args.record == "all":
         # The campaign of the one-ATMD specimen, with a node set per ATMD in every controlled run:
         # one bag per record and case, the report (averages over the records) from the bags alone.
@@ -427,8 +423,8 @@ def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
                               "would never be killed")
     out = Path(args.out) if args.out else Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_{gm.name}"
     check_out(out, cases)
-    gains, gains_src = resolve_multi_gains(ms, args.gains)
-    check_multi_stable(ms, gains)
+    gains, gains_src = resolve_gains(ms, args.gains, config)
+    check_stable(ms, gains)
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
     shown = "; ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,
@@ -479,14 +475,14 @@ def _full_run_offline(ms: Any, killed: dict[str, Any], gains: Any, seed: int | N
     """The pca_atmd case of the offline multi simulator on the samples the killed run played,
     with its noise: every controller running (what the run would have been without the kill)."""
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
-    from pcatmd_sim.plant.multi_offline import multi_noise, simulate_multi_all
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds_all
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     xg = np.asarray(killed["response"].ground_accel, dtype=float)
-    noise = multi_noise(xg.size, ms.n_atmds, args.noise_std, seed)
-    res = simulate_multi_all(ms, xg, gains, None, noise, args.force_limit, ("uncontrolled", "pca_atmd"))
+    noise = atmds_noise(xg.size, ms.n_atmds, args.noise_std, seed)
+    res = simulate_atmds_all(ms, xg, gains, None, noise, args.force_limit, ("uncontrolled", "pca_atmd"))
     floor = reference_floor(args.noise_std if seed is not None else None)
-    return multi_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds, floor)["pca_atmd"]
+    return per_floor_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds, floor)["pca_atmd"]
 
 
 def kill_cost_lines(killed: dict[str, Any], full: dict[str, Any], meta: dict[str, Any],

@@ -20,13 +20,22 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.multi_specimen import MultiSpecimen
 from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
-from pcatmd_sim.plant.metrics import CRITERIA_DOC, mass_ratio_warning, reference_floor
+from pcatmd_sim.plant.metrics import (
+    CRITERIA_DOC,
+    NO_LIMITS,
+    NO_LIMITS_MULTI,
+    building_weight,
+    limits_missing,
+    mass_ratio_warning,
+    reference_floor,
+)
+from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_atmds_all
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -37,8 +46,11 @@ from pcatmd_sim.plant.run_inputs import (
 )
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD, MAX_NOISE_STD
 from pcatmd_sim.plant.table5 import (
+    FORCE_DOC,
     assess,
+    format_per_floor_table,
     format_table,
+    per_floor_record_metrics,
     record_failures,
     record_json,
     simulate_record,
@@ -65,7 +77,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
     p.add_argument("--per-floor", action="store_true",
                    help="every floor and every ATMD in the output (always so for a config with several "
-                        "ATMDs, specimen.atmds; pcatmd_sim.cli.simulate_multi)")
+                        "ATMDs, specimen.atmds)")
     p.set_defaults(func=run)
 
 
@@ -122,10 +134,8 @@ def run(args: argparse.Namespace) -> int:
                           f"record), got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
-    if isinstance(specimen, MultiSpecimen) or args.per_floor:
-        from pcatmd_sim.cli.simulate_multi import run_multi
-
-        return run_multi(args, specimen, config)
+    if specimen.list_form or args.per_floor:
+        return run_per_floor(args, specimen, config)
     if args.out or args.plots:  # checked before any work, even when no plot will use it
         check_output_dir(args.out or Path("out") / "simulate")
     from pcatmd_sim.plant.offline import blas_threads_for, loop_states
@@ -218,9 +228,10 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     loaded = load_records(args, specimen)
     records = [gm for gm, _ in loaded]
     record_s = {id(gm): s for gm, s in loaded}
-    gains, gains_src = resolve_gains(specimen, args.gains, config)
-    check_stable(specimen, gains)
-    K, lqr_src = resolve_lqr(specimen, gains, (str(config.resolve()), config.stat().st_mtime, gains))
+    all_gains, gains_src = resolve_gains(specimen, args.gains, config)
+    check_stable(specimen, all_gains)
+    K, lqr_src = resolve_lqr(specimen, all_gains, (str(config.resolve()), config.stat().st_mtime, all_gains))
+    (gains,) = all_gains
     seed = None if args.no_noise else args.noise_seed
     floor = reference_floor(args.noise_std if seed is not None else None)
     log = sys.stderr
@@ -292,3 +303,169 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             print("\nplots written:")
             print("\n".join(f"  {p}" for p in all_plots))
     return failed_exit(failures, args.allow_limit_violations)
+
+
+def simulate_atmds_job(job: tuple) -> dict[str, Any]:
+    """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
+    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
+    :func:`pcatmd_sim.plant.workers.process_map`)."""
+    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
+    noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
+    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
+
+
+def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
+    """``simulate`` with every floor and every ATMD in the output (a list-form config, or
+    ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
+    :func:`pcatmd_sim.plant.offline.simulate_atmds_all`; on one BLAS thread (tens of states:
+    :mod:`pcatmd_control.blas`)."""
+    from pcatmd_control.blas import one_blas_thread
+
+    with one_blas_thread():
+        return _run_per_floor(args, specimen, config)
+
+
+def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
+    from pcatmd_sim.cli.options import check_output_dir
+
+    if args.out or getattr(args, "plots", False):  # before any work, as the one-ATMD command
+        check_output_dir(args.out or Path("out") / "simulate")
+    ms = specimen
+    loaded = load_records(args, ms)
+    records = [gm for gm, _ in loaded]
+    for gm, record_s in loaded:
+        if gm.accel.size * ms.dt < record_s:
+            print(f"pcatmd simulate: warning: {gm.name}: played {gm.accel.size * ms.dt:.3f} s of "
+                  f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
+    gains, gains_src = resolve_gains(ms, args.gains, config)
+    check_stable(ms, gains)
+    K, lqr_src = resolve_lqr(ms, gains, (str(config.resolve()), config.stat().st_mtime, gains))
+    seed = None if args.no_noise else args.noise_seed
+    log = sys.stderr
+    shown = ", ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,
+                                                                                         strict=True))
+    print(f"gains ({gains_src}): {shown}; LQR: {lqr_src}", file=log)
+    noise_txt = "off" if seed is None else f"seed {seed} (+i for ATMD i), σ = {args.noise_std:.4f} m/s²"
+    print(f"noise: {noise_txt}", file=log)
+    want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
+    floor = reference_floor(args.noise_std if seed is not None else None)
+    loops = closed_loops(ms, gains, K, CASES)
+    weight = building_weight(ms)
+    objs: list[dict[str, Any]] = []
+    all_plots: list[str] = []
+    progress = None
+    if len(records) > 1:
+        from pcatmd_sim.cli.progress import Progress
+
+        progress = Progress(len(records), "simulate")
+    from pcatmd_control.interlock import InterlockSettings
+
+    from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
+    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+
+    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
+    # limits, so only the divergence detector and an explicit --force-limit act.
+    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
+    if args.no_interlock:
+        from dataclasses import replace
+
+        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+                 for x in locks]
+    failures: list[str] = []
+    # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
+    stop = getattr(ms.limits, "stroke_m", None)
+    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
+    n_states = max(lp.A.shape[0] for lp in loops.values())
+    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
+                                                           len(CASES)))
+    if workers > 1:
+        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
+    results = process_map(simulate_atmds_job, jobs, workers,
+                          on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
+                          if progress else None)
+    for gm, res in zip(records, results, strict=True):
+        for case, r in res.items():
+            if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
+                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
+                                         interlock_trips(r.interlock or None, ms.names),
+                                         end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
+                                         signals=(r.roof_abs_accel,))
+        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+        plots: list[str] = []
+        if want_plots:
+            plots = [str(p) for p in _plot_record(args, ms, gm, res, len(records))]
+            all_plots += plots
+        obj: dict[str, Any] = {"record": gm.name, "pga_gal": float(gm.pga_gal),
+                               "substitute_for": gm.substitute_for}
+        obj.update({case: metrics.get(case) for case in CASES})
+        obj.update({
+            "atmd_gains": [{"name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
+                            "Ga": g.Ga, "ga": g.ga} for e, g in zip(ms.entries, gains, strict=True)],
+            "gains_source": gains_src,
+            "lqr_design": lqr_src,
+            "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0,
+                      "per_atmd_seed": "seed + i"},
+            "criteria_definitions": CRITERIA_DOC,
+            "force_definitions": {**FORCE_DOC,
+                                  "atmds[].peak_force_N": "peak |u_i|, ATMD i's commanded force",
+                                  "atmds[].peak_motor_force_N": "peak force ATMD i's motor delivers "
+                                  "(u_i plus its virtual spring and damper)"},
+            "plots": plots,
+        })
+        obj["limit_violations"], obj["warnings"] = atmd_limit_check(ms, obj)
+        oversized = mass_ratio_warning(ms.system)
+        if oversized:
+            obj["warnings"].append(oversized)
+        objs.append(obj)
+    if progress:
+        progress.__exit__()
+    if args.json:
+        print(json.dumps(objs, indent=2))
+    else:
+        print(f"{ms.name}: {ms.n_atmds} ATMD(s) on floor(s) {', '.join(str(f) for f in ms.floors)}")
+        print(format_per_floor_table(objs, CASES))
+        for obj in objs:
+            for w in obj["warnings"]:
+                print(f"  warning ({obj['record']}): {w}")
+        if all_plots:
+            print("\nplots written:")
+            print("\n".join(f"  {p}" for p in all_plots))
+    return failed_exit(failures, args.allow_limit_violations)
+
+
+def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """(violations, warning lines) of every ATMD's peak stroke (m) and motor force (N) against the
+    specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
+    limits = getattr(ms, "limits", None)
+    if limits_missing(limits):
+        return [], [NO_LIMITS_MULTI if ms.n_atmds > 1 or limits is None else NO_LIMITS]
+    out: list[dict[str, Any]] = []
+    lines: list[str] = []
+    for case in ("passive", "pca_atmd", "lqr"):
+        for a in (obj.get(case) or {}).get("atmds", []):
+            checks = (("stroke", a["peak_stroke_m"], limits.stroke_m, "m", 100, "cm", "stroke_m"),
+                      ("motor_force", a["peak_motor_force_N"], limits.motor_force_n, "N", 1, "N",
+                       "motor_force_n"))
+            for quantity, value, limit, unit, scale, shown, key in checks:
+                if value is not None and limit is not None and value > limit:
+                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
+                                "limit": float(limit), "unit": unit})
+                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
+                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
+                                 f"{limit * scale:.4g} {shown} (specimen.atmd.limits.{key})")
+    return out, lines
+
+
+def _plot_record(args: argparse.Namespace, ms: Specimen, gm: Any, res: dict[str, Any],
+                 n_records: int) -> list[Path]:
+    """The per-floor plots (:func:`pcatmd_sim.plots.simulation.plot_per_floor`) of one record,
+    where the Table 5 view puts its plots (``--out DIR``: DIR, or DIR/<record> for several records; default
+    out/simulate/<record>)."""
+    from pcatmd_sim.plots.simulation import plot_per_floor
+
+    out = Path(args.out) / gm.name if args.out and n_records > 1 else Path(
+        args.out or Path("out") / "simulate" / gm.name)
+    title = f"{ms.n_atmds} ATMD(s), {gm.name} at {gm.pga_gal:.1f} gal" + (
+        f" (substitute for {gm.substitute_for})" if gm.substitute_for else "")
+    return plot_per_floor(res, ms.names, out, title, ms.system.atmds, "force", "the simulator")
+

@@ -166,12 +166,11 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
 
     config = str(getattr(args, "config", None) or default_config_path())
     specimen = load_specimen(config)
-    from pcatmd_control.multi_specimen import MultiSpecimen
 
-    if isinstance(specimen, MultiSpecimen):  # a list-form config: one node set per ATMD each run
+    if specimen.list_form:  # a list-form config: one node set per ATMD each run
         gains_json, gains_src = _multi_gains(specimen, getattr(args, "gains", None))
     else:
-        gains, _ = resolve_gains(specimen, getattr(args, "gains", None))
+        (gains,), _ = resolve_gains(specimen, getattr(args, "gains", None))
         gains_json, gains_src = {"Ga": float(gains.Ga), "ga": float(gains.ga)}, None
     pga = getattr(args, "pga_gal", None)
     cases = [(c.key, pga if pga is not None else c.pga_gal) for c in PAPER_CASES]
@@ -213,10 +212,10 @@ def _multi_gains(specimen: Any, spec: str | None) -> tuple[list[dict[str, Any]],
     """A list-form config's gains for every run of the campaign: one ``{name, Ga, ga}`` per ATMD
     (``simulate --config`` resolves them the same way: ``designed`` = all at once, decentralised),
     refused in one line when their sampled-data loop is not stable -- before the first run."""
-    from pcatmd_sim.cli.simulate_multi import check_multi_stable, resolve_multi_gains
+    from pcatmd_sim.plant.run_inputs import check_stable, resolve_gains
 
-    gains, src = resolve_multi_gains(specimen, spec)
-    check_multi_stable(specimen, gains)
+    gains, src = resolve_gains(specimen, spec)
+    check_stable(specimen, gains)
     return [{"name": n, "Ga": float(g.Ga), "ga": float(g.ga)}
             for n, g in zip(specimen.names, gains, strict=True)], src
 
@@ -257,7 +256,7 @@ def write_report(root: str | Path) -> Path:
     report: dict[str, Any] = {"records": objs, "problems": problems,
                               "summary_plot": str(summary) if summary else None}
     if multi:
-        from pcatmd_sim.plant.multi_metrics import averages
+        from pcatmd_sim.plant.table5 import averages
 
         # The figures of the table's "average over N records" block (the roof's and the worst
         # floor's RL1/RL2 means, the largest stroke and force), per case.

@@ -880,21 +880,19 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     equal the offline simulator, tests/ros/test_multi_nodes.py)."""
     import datetime as _dt
 
-    from pcatmd_control.multi_specimen import load_multi_specimen
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.bags.analysis import load_run
-    from pcatmd_sim.cli.simulate_multi import resolve_multi_gains
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.plant.metrics import building_weight
-    from pcatmd_sim.plant.multi_metrics import multi_record_metrics
-    from pcatmd_sim.plant.multi_offline import simulate_multi
-    from pcatmd_sim.plant.run_inputs import load_input
+    from pcatmd_sim.plant.offline import simulate_atmds
+    from pcatmd_sim.plant.run_inputs import load_input, resolve_gains
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     stop.check("fault table")
     config = Path(default_config_path()).parent / MULTI_CONFIG
-    ms = load_multi_specimen(config)
-    gains, _ = resolve_multi_gains(ms, None)  # designed: what `experiment --config` runs
+    ms = load_specimen(config)
+    gains, _ = resolve_gains(ms, None)  # designed: what `experiment --config` runs
     gm = load_input(ms, "el_centro", 65.0)
     n = round(MULTI_SECONDS / ms.dt)
     bag = s.out / "atmd_controller_sigkill" / "pca_atmd"
@@ -916,12 +914,12 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
         at = _dt.datetime.fromisoformat(str(fb["time"]).replace("Z", "+00:00")).timestamp()
         detected = max(0.0, at - float(res["killed_at_unix_s"]))  # event times are to the ms
     xg = gm.accel[:n]
-    unc = simulate_multi(ms, xg, "uncontrolled")
-    full = simulate_multi(ms, xg, "pca_atmd", gains)
+    unc = simulate_atmds(ms, xg, "uncontrolled")
+    full = simulate_atmds(ms, xg, "pca_atmd", gains)
     w = building_weight(ms)
-    got = multi_record_metrics({"uncontrolled": unc, "pca_atmd": res["response"]}, w, ms.names,
+    got = per_floor_record_metrics({"uncontrolled": unc, "pca_atmd": res["response"]}, w, ms.names,
                                ms.system.atmds)["pca_atmd"]
-    ref = multi_record_metrics({"uncontrolled": unc, "pca_atmd": full}, w, ms.names,
+    ref = per_floor_record_metrics({"uncontrolled": unc, "pca_atmd": full}, w, ms.names,
                                ms.system.atmds)["pca_atmd"]
     keep = "; ".join(f"{a['name']} {a['passive_fallback_samples']}" for a in others)
     rms = {a["name"]: a["rms_force_N"] / 1e3 for a in got["atmds"]}
@@ -964,8 +962,7 @@ def check_one_atmd_config(config: str | Path | None) -> str:
     ``atmd:=<name>``, so a list-form config (``specimen.atmds``) waited 90 s for a loop that never
     started and ended in a traceback. Raises PcatmdError (one line)."""
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.multi_specimen import is_list_form
-    from pcatmd_control.specimen import default_config_path, load_specimen, read_parameter_file
+    from pcatmd_control.specimen import default_config_path, is_list_form, load_specimen, read_parameter_file
 
     path = str(config or default_config_path())
     if is_list_form(read_parameter_file(path)):

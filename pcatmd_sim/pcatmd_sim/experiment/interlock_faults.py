@@ -132,7 +132,7 @@ def _run(s: Any, name: str, clock: str, pga: float = 65.0, seconds: float = SECO
     from pcatmd_sim.plant.run_inputs import resolve_gains
 
     spec = load_specimen(s.config)
-    gains, src = resolve_gains(spec, None)  # the default (designed) gains, what `experiment` runs
+    (gains,), src = resolve_gains(spec, None)  # the default (designed) gains, what `experiment` runs
     gm = load_record("el_centro", pga_gal=pga, dt=spec.dt)
     res = run_one({"ground_motion": gm, "record": gm.name, "case": "pca_atmd", "gains": gains,
                    "gains_source": src, "noise_seed": 0, "clock": clock, "bag": str(s.out / name),

@@ -75,9 +75,8 @@ def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, 
         experiment_id = f"campaign/{spec['campaign']}"  # a resumed campaign keeps its directory name
     n_record = len(gm.accel) if hasattr(gm, "accel") else None
     atmds = None
-    from pcatmd_control.multi_specimen import MultiSpecimen
 
-    if isinstance(specimen, MultiSpecimen) and spec.get("multi"):
+    if specimen.list_form and spec.get("multi"):
         # Several ATMDs: each one's gains and filter, and the namespace its node set ran in.
         ctrl = case == "pca_atmd"
         cfg = specimen.atmd_gains
@@ -145,12 +144,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """
     config = Path(spec.get("config") or default_config_path())
     spec = dict(spec, config=str(config))
-    from pcatmd_control.multi_specimen import is_list_form, load_multi_specimen
-    from pcatmd_control.specimen import read_parameter_file
-
-    multi = is_list_form(read_parameter_file(config))
-    spec["multi"] = multi
-    specimen = load_multi_specimen(config) if multi else load_specimen(config)
+    specimen = load_specimen(config)
+    multi = spec["multi"] = specimen.list_form
     case = spec.get("case", "pca_atmd")
     if case not in CASES:
         raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
@@ -472,10 +467,10 @@ def result_response(result: dict[str, Any], case: str, dt: float, specimen: Spec
 
 def multi_result_response(result: dict[str, Any], case: str, specimen: Any) -> Any:
     """The plant's measured time histories of a run with several ATMDs as an offline
-    :class:`~pcatmd_sim.plant.multi_offline.MultiResponse` (so :mod:`pcatmd_sim.plant.multi_metrics`
+    :class:`~pcatmd_sim.plant.offline.AtmdsResponse` (so :mod:`pcatmd_sim.plant.table5`
     applies unchanged). ``force`` is each ATMD's command u_i (0 when none ran; NaN in
     servo-velocity mode, where the plant receives reference velocities instead)."""
-    from pcatmd_sim.plant.multi_offline import MultiResponse
+    from pcatmd_sim.plant.offline import AtmdsResponse
 
     disp = np.asarray(result["floor_disp"])
     n = disp.shape[0]
@@ -489,7 +484,7 @@ def multi_result_response(result: dict[str, Any], case: str, specimen: Any) -> A
     acc = np.asarray(result["floor_abs_accel"])
     per = {k: np.asarray(result[k], dtype=float).reshape(n, m) for k in ("stroke", "rel_velocity",
                                                                          "measured_accel")}
-    return MultiResponse(
+    return AtmdsResponse(
         case=case, dt=specimen.dt, t=np.asarray(result["t"]), ground_accel=np.asarray(result["ground_accel"]),
         floors=tuple(int(f) for f in specimen.floors), roof_abs_accel=acc[:, -1].copy(), floor_disp=disp,
         floor_vel=np.asarray(result["floor_vel"]), floor_abs_accel=acc,

@@ -236,13 +236,13 @@ class PlantNode(PcatmdNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("plant_node", **kwargs)
-        from pcatmd_control.multi_specimen import is_list_form
+        from pcatmd_control.specimen import is_list_form
 
         # A config listing its ATMDs (specimen.atmds) runs one node set per ATMD, each in its own
         # namespace atmd_<name>: the plant publishes each ATMD's topics there and takes each
         # ATMD's command from there. A one-ATMD config keeps the documented names (docs/topics.md).
         self.list_form = is_list_form(self.flat_parameters())
-        ms = self.multi_specimen()
+        ms = self.every_atmd_specimen()
         spec = ms if self.list_form else self.specimen()
         self.spec = spec
         self.dt = spec.dt
@@ -263,7 +263,7 @@ class PlantNode(PcatmdNode):
         self.m = m = ms.n_atmds
         self.names = tuple(ms.names)
         self.floors = tuple(int(f) for f in ms.floors)
-        # ATMD i's accelerometer gets seed + i (pcatmd_sim.plant.multi_offline): ATMD 0 the run's.
+        # ATMD i's accelerometer gets seed + i (pcatmd_sim.plant.offline): ATMD 0 the run's.
         noise = np.column_stack([accelerometer_noise(xg.size, std, None if seed < 0 else seed + i)
                                  for i in range(m)])
         friction = None

@@ -4,13 +4,14 @@ the campaign. Pure (no rclpy)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.specimen import Specimen, load_gains
+from pcatmd_control.specimen import Specimen, load_atmd_gains, load_gains
 
 from pcatmd_sim.plant.offline import closed_loop
 
@@ -37,39 +38,66 @@ GAINS_KEYWORDS = ("designed", "paper", "config")
 
 
 def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | None = None
-                  ) -> tuple[PhaseGains, str]:
-    """(gains, where they came from) for ``--gains`` (:data:`GAINS_HELP`).
+                  ) -> tuple[tuple[PhaseGains, ...], str]:
+    """(one ``(Ga, ga)`` per ATMD in N·s/m and s, where they came from) for ``--gains``
+    (:data:`GAINS_HELP`), for any number of ATMDs.
 
     The one rule: the ``gains:`` block of the config file is what the nodes run when a user starts
     them by hand with that file; the commands run what ``--gains`` names, and use the config's
-    block only for ``--gains config``. The block is validated in every case (the nodes read it)."""
+    block only for ``--gains config``. The block is validated in every case (the nodes read it).
+    ``designed``: :func:`pcatmd_control.decentralised_design.design_gains` (one ATMD: the
+    one-ATMD design; several: all at once, decentralised), read back from the design cache when
+    the specimen and the code are unchanged (the design is most of a run's time)."""
+    m = specimen.n_atmds
     if spec is None or spec == "designed":
-        # The robust design is most of a `simulate` run's time and depends only on the specimen
-        # and the code: read back from the design cache when they are unchanged (issue 12).
         from pcatmd_control.design_cache import designed_gains
 
         def stable(gs: tuple[PhaseGains, ...]) -> None:
             try:
-                check_stable(specimen, gs[0])
+                check_stable(specimen, gs)
             except UnstableError as err:
                 raise ValueError(str(err)) from None
 
-        gains, cached_in = designed_gains(specimen, check=stable)
-        src = "designed for the specimen (pcatmd_control.gain_design)"
-        return gains[0], src if cached_in is None else f"{src}, read from the design cache {cached_in}"
+        decided: list[str] = []
+
+        def design() -> tuple[PhaseGains, ...]:
+            # Imported here: a run that reads the gains from the cache loads no optimiser (scipy).
+            from pcatmd_control.decentralised_design import design_gains
+
+            if m > 1:
+                print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; --gains "
+                      "FILE skips it) ...", file=sys.stderr, flush=True)
+            d = design_gains(specimen)
+            if m > 1:
+                decided.append(d.decided_by)
+            return d.all_gains
+
+        gains, cached_in = designed_gains(specimen, design, check=stable)
+        src = ("designed for the specimen (pcatmd_control.gain_design)" if m == 1
+               else f"designed, decentralised, all {m} at once")
+        if cached_in is not None:
+            return gains, f"{src}, read from the design cache {cached_in}"
+        return gains, f"{src} ({decided[0]})" if decided else src
     if spec == "paper":
-        return PAPER_GAINS, "paper (Sec. 4.5)"
+        if m != 1:
+            raise PcatmdError(f"--gains paper: the paper's gains are for one ATMD, this config has {m} "
+                              "(use designed, config or a gains file)")
+        return (PAPER_GAINS,), "paper (Sec. 4.5)"
+    where = config or "the config file"
     if spec == "config":
-        if specimen.gains is None:
-            raise PcatmdError(f"--gains config: {config or 'the config file'} has no gains: block "
-                              "(gains: {Ga: ..., ga: ...})")
-        return specimen.gains, f"the gains: block of {config or 'the config file'}"
+        if specimen.atmd_gains is None:
+            block = "gains: {Ga: ..., ga: ...}" if not specimen.list_form else "gains: {<name>: {Ga, ga}}"
+            raise PcatmdError(f"--gains config: {where} has no gains: block ({block})")
+        return specimen.atmd_gains, f"the gains: block of {where}"
+    keywords = "designed, paper, config" if m == 1 else "designed, config"
     if spec == "":
-        raise PcatmdError("--gains: must not be empty (designed, paper, config or a gains file)")
+        raise PcatmdError(f"--gains: must not be empty ({keywords} or a gains file)")
     path = Path(spec)
     if not path.exists():
-        raise PcatmdError(f"--gains: no such gains file: {spec} (or use designed, paper, config)")
-    return load_gains(path), f"file {spec}"
+        raise PcatmdError(f"--gains: no such gains file: {spec} (or use {keywords})")
+    if specimen.list_form:
+        return load_atmd_gains(path, specimen.names), f"file {spec}"
+    return (load_gains(path),), f"file {spec}"
 
 
 def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None = None) -> str | None:
@@ -87,30 +115,39 @@ def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None =
 _LQR_CACHE: dict[tuple, tuple[np.ndarray, str]] = {}
 
 
-def resolve_lqr(specimen: Specimen, gains: PhaseGains, key: tuple | None = None) -> tuple[np.ndarray, str]:
-    """K of the LQR baseline (u = -K z_s): ``pcatmd_control.lqr.matched_lqr`` when present,
+def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | None = None
+                ) -> tuple[np.ndarray, str]:
+    """K (m × n_s) of the LQR baseline ``u = -K z_s``: full state, every ATMD driven, H2-matched to
+    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.lqr.matched_lqr`, Sec. 4.6) when present,
     otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in).
 
-    The matched design takes seconds (a bisection on H2 norms), so it is kept per ``key``
-    (config file, its mtime, the gains) for repeated runs in one process."""
+    The matched design takes seconds (a bisection on H2 norms): it is in the design cache, and
+    kept per ``key`` (config file, its mtime, the gains) for repeated runs in one process."""
     if key is not None and key in _LQR_CACHE:
         return _LQR_CACHE[key]
-    out = _resolve_lqr(specimen, gains)
+    out = _resolve_lqr(specimen, tuple(gains))
     if key is not None:
         _LQR_CACHE[key] = out
     return out
 
 
-def _resolve_lqr(specimen: Specimen, gains: PhaseGains) -> tuple[np.ndarray, str]:
+def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.ndarray, str]:
+    from pcatmd_control.blas import one_blas_thread
     from pcatmd_control.design_cache import matched_lqr_gain
+
+    m = specimen.n_atmds
 
     def compute() -> tuple[np.ndarray, float]:
         from pcatmd_control.lqr import matched_lqr
 
-        design = matched_lqr(specimen, gains)
+        if m == 1:
+            design = matched_lqr(specimen, gains[0])
+        else:
+            with one_blas_thread():  # tens of states (pcatmd_control.blas)
+                design = matched_lqr(specimen, gains)
         return np.atleast_2d(design.K), float(design.q_scale)
 
-    shape = (specimen.system.n_atmds, 2 * specimen.system.n_dof)
+    shape = (m, 2 * specimen.system.n_dof)
 
     def stabilises(K: np.ndarray) -> None:
         d = specimen.structure_model().discrete
@@ -119,10 +156,16 @@ def _resolve_lqr(specimen: Specimen, gains: PhaseGains) -> tuple[np.ndarray, str
             raise ValueError(f"K: the structure's loop A - B·K has spectral radius {rho:.6g} >= 1")
 
     try:
-        (K, q_scale), _ = matched_lqr_gain(specimen, gains, shape, compute, check=stabilises)
+        (K, q_scale), cached_in = matched_lqr_gain(specimen, gains if m > 1 else gains[0], shape, compute,
+                                                   check=stabilises,
+                                                   kind="matched_lqr" if m == 1 else "centralised_lqr")
     except ModuleNotFoundError as err:  # the LQR module (or one it needs) is not in this build
         return _plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
-    return K, f"matched_lqr (H2 of roof accel. matched to the PCA-ATMD, q_scale {q_scale:.3g})"
+    if m == 1:
+        return K, f"matched_lqr (H2 of roof accel. matched to the PCA-ATMD, q_scale {q_scale:.3g})"
+    where = "" if cached_in is None else f", read from the design cache {cached_in}"
+    return np.atleast_2d(K), (f"centralised full-state LQR driving all {m} ATMDs (H2 of roof accel. "
+                              f"matched to the PCA-ATMDs, q_scale {q_scale:.3g}{where})")
 
 
 def _plain_lqr(specimen: Specimen) -> np.ndarray:
@@ -138,13 +181,14 @@ def _plain_lqr(specimen: Specimen) -> np.ndarray:
     return np.linalg.solve(R + d.Bd.T @ P @ d.Bd, d.Bd.T @ P @ d.Ad)
 
 
-def check_stable(specimen: Specimen, gains: PhaseGains) -> None:
+def check_stable(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> None:
+    """Refuse gains (one pair per ATMD) whose sampled-data loop (what runs) is not Schur-stable."""
     A = closed_loop(specimen, "pca_atmd", gains).A
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     if not rho < 1.0:
-        raise UnstableError(
-            f"gains: Ga={gains.Ga:g}, ga={gains.ga:g} make the sampled-data loop unstable "
-            f"(spectral radius {rho:.6f} >= 1)"
-        )
-
-
+        if len(gains) == 1:
+            shown = f"Ga={gains[0].Ga:g}, ga={gains[0].ga:g}"
+        else:
+            shown = "(Ga, ga) = " + ", ".join(f"({g.Ga:g}, {g.ga:g})" for g in gains)
+        raise UnstableError(f"gains: {shown} make the sampled-data loop unstable "
+                            f"(spectral radius {rho:.6f} >= 1)")

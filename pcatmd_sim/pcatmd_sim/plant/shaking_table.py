@@ -149,7 +149,7 @@ class ShakingTablePlant:
     """The discrete plant, one sample at a time, with m >= 1 ATMDs.
 
     Args:
-        specimen: the set-up (one ATMD, or a :class:`~pcatmd_control.multi_specimen.MultiSpecimen`
+        specimen: the set-up (one ATMD, or a :class:`~pcatmd_control.specimen.Specimen`
             with several: each ATMD has its own accelerometer on its own floor and takes its own
             command).
         ground_accel: ẍg[k] (m/s²) sampled at ``specimen.dt``.

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pcatmd_sim.plant.multi_metrics import averages
+from pcatmd_sim.plant.table5 import averages
 
 #: The three configs, 1, 2 and 3 ATMDs (repo-relative).
 TALL_CONFIGS = ("config/sadek_10storey.yaml", "config/sadek_10storey_2atmd.yaml",
@@ -42,7 +42,7 @@ def run_config(config: str | Path) -> list[dict[str, Any]]:
 
 
 def comparison_rows(records_by_config: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:
-    """One row per (config, case): the averages of :func:`pcatmd_sim.plant.multi_metrics.averages`
+    """One row per (config, case): the averages of :func:`pcatmd_sim.plant.table5.averages`
     plus the ATMDs' floors and gains."""
     rows = []
     for config, records in records_by_config.items():

@@ -26,11 +26,12 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     - ``hysteresis.png``: force vs stroke loop (Fig. 20a);
     - ``velocity_tracking.png``: reference vs measured slider velocity, servo-velocity runs (Fig. 15).
 
-    Runs with several ATMDs (``ev.multi``): the figures of :mod:`pcatmd_sim.plots.multi` instead
-    (per-floor peak/RMS acceleration profile, per-ATMD stroke and commanded/applied/motor force).
+    Runs with several ATMDs (``ev.multi``): the per-floor figures of
+    :func:`pcatmd_sim.plots.simulation.plot_per_floor` instead (per-floor peak/RMS acceleration
+    profile, per-ATMD stroke and commanded/applied/motor force).
     """
     if ev.multi:
-        return _plot_multi_evaluation(ev, out_dir)
+        return _plot_per_floor_evaluation(ev, out_dir)
     plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -102,12 +103,12 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def _plot_multi_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
-    """:func:`pcatmd_sim.plots.multi.plot_multi` of one record's bags: the runs' whole responses,
+def _plot_per_floor_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
+    """:func:`pcatmd_sim.plots.simulation.plot_per_floor` of one record's bags: the runs' whole responses,
     the applied force from each ATMD's ``atmd/joint_states``, the motor force with the k_d, c_d
     of the specimen the run metadata carries."""
     from pcatmd_sim.bags.analysis import _specimen
-    from pcatmd_sim.plots.multi import plot_multi
+    from pcatmd_sim.plots.simulation import plot_per_floor
 
     sub = f" (substitute for {ev.substitute_for})" if ev.substitute_for else ""
     title = f"{ev.record} at {ev.pga_gal:g} gal{sub} — from bags"
@@ -116,12 +117,12 @@ def _plot_multi_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     names = [a["name"] for a in md["atmds"]]
     specimen = _specimen(md)
     atmds = None if getattr(specimen, "names", None) != tuple(names) else specimen.system.atmds
-    return plot_multi({c: r.response for c, r in ev.runs.items()}, names, out_dir, title, atmds,
+    return plot_per_floor({c: r.response for c, r in ev.runs.items()}, names, out_dir, title, atmds,
                       str(md.get("actuator") or "force"), "the plant (atmd/joint_states)")
 
 
 def _rl(m, key: str) -> float:
-    """RL of a case's metrics (a CaseMetrics, or a multi_metrics dict: the roof's); NaN = none."""
+    """RL of a case's metrics (a CaseMetrics, or a per-floor metrics dict: the roof's); NaN = none."""
     v = m.get(key) if isinstance(m, dict) else getattr(m, key)
     return float("nan") if v is None else float(v)
 
