@@ -17,7 +17,6 @@ from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import Specimen, default_config_path, load_specimen
 
 from pcatmd_sim.cli.options import shell_quote
-from pcatmd_sim.plant.offline import Response
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
 CASES = ("uncontrolled", "passive", "pca_atmd")
@@ -227,10 +226,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
                                          **({"command_timeout_s": float(spec["command_timeout_s"])}
                                             if spec.get("command_timeout_s") else {}),
                                          **dict(spec.get("plant_params") or {})})
-    if multi:
-        resp = multi_result_response(result, case, specimen)
-    else:
-        resp = result_response(result, case, specimen.dt, specimen)
+    resp = result_response(result, case, specimen)
     te = result.get("tracking_error")
     te_max = float(np.nanmax(np.abs(te))) if te is not None and np.any(np.isfinite(te)) else None
     return {"case": case, "response": resp, "bag": result.get("bag"), "meta": result["meta"],
@@ -422,55 +418,21 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
     return out
 
 
-def result_response(result: dict[str, Any], case: str, dt: float, specimen: Specimen | None = None
-                    ) -> Response:
-    """The plant's measured time histories as an offline :class:`Response` (so the metrics and
-    plots of ``pcatmd simulate`` apply unchanged).
+def result_response(result: dict[str, Any], case: str, specimen: Specimen) -> Any:
+    """The plant's measured time histories as an offline response, so the metrics and plots of
+    ``pcatmd simulate`` apply unchanged: :class:`~pcatmd_sim.plant.offline.AtmdsResponse` (one
+    column per ATMD) for a list-form config, its one-ATMD view
+    :class:`~pcatmd_sim.plant.offline.Response` for the one-ATMD form.
 
-    ``force`` is the commanded force u (the controller's, 0 when none ran; NaN = unknown in
-    servo-velocity mode, where the plant receives a reference velocity instead);
+    ``force`` is each ATMD's commanded force u_i (the controller's, 0 when none ran; NaN = unknown
+    in servo-velocity mode, where the plant receives reference velocities instead). One ATMD:
     ``motor_force`` is what the motor delivered (:func:`pcatmd_sim.plant.metrics.motor_force`),
-    from the force the plant applied. The plant reports that force at t_{k+1} (JointState effort =
+    from the force the plant applied; the plant reports that force at t_{k+1} (JointState effort =
     force over the last step), so it is shifted back to k."""
+    from dataclasses import replace
+
     from pcatmd_sim.plant.metrics import motor_force
-
-    disp = np.asarray(result["floor_disp"])
-    n = disp.shape[0]
-    drift = np.diff(np.hstack([np.zeros((n, 1)), disp]), axis=1)
-    if case != "pca_atmd":
-        force = np.zeros(n)
-    elif result["meta"]["actuator"] == "force":
-        force = np.nan_to_num(np.asarray(result["command"], dtype=float))
-    else:
-        # The plant's command is the reference velocity here; u is only on atmd/force_command
-        # (in the bag): unknown to this path, so NaN -- the metrics then report no command force.
-        force = np.full(n, np.nan)
-    stroke = np.asarray(result["stroke"])
-    rel_velocity = np.asarray(result["rel_velocity"])
-    motor = None
-    if "applied_force" in result:
-        applied = np.append(np.asarray(result["applied_force"], dtype=float)[1:], np.nan)
-        if case == "uncontrolled":
-            motor = np.zeros(n)  # the slider is locked: the motor does nothing
-        elif specimen is not None:
-            motor = motor_force(stroke, rel_velocity, applied, specimen.atmd, str(result["meta"]["actuator"]))
-    return Response(
-        case=case, dt=dt, t=np.asarray(result["t"]), ground_accel=np.asarray(result["ground_accel"]),
-        roof_abs_accel=np.asarray(result["floor_abs_accel"])[:, -1], floor_disp=disp,
-        floor_vel=np.asarray(result["floor_vel"]), floor_abs_accel=np.asarray(result["floor_abs_accel"]),
-        drift=drift, stroke=stroke, rel_velocity=rel_velocity,
-        force=np.asarray(force, dtype=float),
-        measured_accel=np.asarray(result["measured_accel"]) if case == "pca_atmd" else None,
-        motor_force=motor,
-    )
-
-
-def multi_result_response(result: dict[str, Any], case: str, specimen: Any) -> Any:
-    """The plant's measured time histories of a run with several ATMDs as an offline
-    :class:`~pcatmd_sim.plant.offline.AtmdsResponse` (so :mod:`pcatmd_sim.plant.table5`
-    applies unchanged). ``force`` is each ATMD's command u_i (0 when none ran; NaN in
-    servo-velocity mode, where the plant receives reference velocities instead)."""
-    from pcatmd_sim.plant.offline import AtmdsResponse
+    from pcatmd_sim.plant.offline import AtmdsResponse, one_atmd_response
 
     disp = np.asarray(result["floor_disp"])
     n = disp.shape[0]
@@ -482,13 +444,23 @@ def multi_result_response(result: dict[str, Any], case: str, specimen: Any) -> A
     else:
         force = np.full((n, m), np.nan)
     acc = np.asarray(result["floor_abs_accel"])
-    per = {k: np.asarray(result[k], dtype=float).reshape(n, m) for k in ("stroke", "rel_velocity",
-                                                                         "measured_accel")}
-    return AtmdsResponse(
+    keys = ("stroke", "rel_velocity") + (("measured_accel",) if case == "pca_atmd" else ())
+    per = {k: np.asarray(result[k], dtype=float).reshape(n, m) for k in keys}
+    resp = AtmdsResponse(
         case=case, dt=specimen.dt, t=np.asarray(result["t"]), ground_accel=np.asarray(result["ground_accel"]),
         floors=tuple(int(f) for f in specimen.floors), roof_abs_accel=acc[:, -1].copy(), floor_disp=disp,
         floor_vel=np.asarray(result["floor_vel"]), floor_abs_accel=acc,
         drift=np.diff(np.hstack([np.zeros((n, 1)), disp]), axis=1),
         stroke=per["stroke"], rel_velocity=per["rel_velocity"], force=force,
-        measured_accel=per["measured_accel"] if case == "pca_atmd" else None,
+        measured_accel=per.get("measured_accel"),
     )
+    if specimen.list_form:
+        return resp
+    one = one_atmd_response(resp)
+    if "applied_force" not in result:
+        return one
+    if case == "uncontrolled":
+        return replace(one, motor_force=np.zeros(n))  # the slider is locked: the motor does nothing
+    applied = np.append(np.asarray(result["applied_force"], dtype=float)[1:], np.nan)
+    return replace(one, motor_force=motor_force(one.stroke, one.rel_velocity, applied, specimen.atmd,
+                                                str(result["meta"]["actuator"])))

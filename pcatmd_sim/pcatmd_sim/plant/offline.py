@@ -625,12 +625,15 @@ def _one_atmd(specimen: Specimen, gains: PhaseGains | None, case: str) -> None:
 def one_atmd_response(r: AtmdsResponse) -> Response:
     """The run of a one-ATMD specimen as :class:`Response` (per-ATMD columns as 1-D arrays)."""
     pca = r.case == "pca_atmd"
+
+    def col(x: np.ndarray | None) -> np.ndarray | None:
+        return None if x is None or not pca else x[:, 0].copy()
+
     return Response(
         case=r.case, dt=r.dt, t=r.t, ground_accel=r.ground_accel, roof_abs_accel=r.roof_abs_accel,
         floor_disp=r.floor_disp, floor_vel=r.floor_vel, floor_abs_accel=r.floor_abs_accel, drift=r.drift,
         stroke=r.stroke[:, 0].copy(), rel_velocity=r.rel_velocity[:, 0].copy(), force=r.force[:, 0].copy(),
-        measured_accel=r.measured_accel[:, 0].copy() if pca else None,
-        filtered_accel=r.filtered_accel[:, 0].copy() if pca else None,
+        measured_accel=col(r.measured_accel), filtered_accel=col(r.filtered_accel),
         saturated_samples=int(r.saturated_samples[0]) if r.saturated_samples else 0,
         interlock=r.interlock[0] if r.interlock else None, end_stop=r.end_stop,
     )
