@@ -93,7 +93,7 @@ def offline(two_records, three_atmd_design):
     from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     ms = load_specimen(CONFIG)
-    gains = three_atmd_design.gains  # what resolve_multi_gains(ms, None) designs (test_multi_atmd)
+    gains = three_atmd_design.gains  # what resolve_gains(ms, None) designs (test_multi_atmd)
     objs = []
     for c in two_records:
         gm = load_input(ms, c.key, c.pga_gal)

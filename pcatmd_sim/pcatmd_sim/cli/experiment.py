@@ -202,20 +202,29 @@ def _apply_network_options(args: argparse.Namespace) -> None:
 
 
 def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
-    """:func:`run` once this process holds the namespace (and /clock)."""
-    from pcatmd_control.specimen import is_list_form, read_parameter_file
+    """:func:`run` once this process holds the namespace (and /clock), for any number of ATMDs: a
+    list-form config (``specimen.atmds``) runs one node set per ATMD (filter, phase controller, +
+    velocity predictor in servo-velocity mode), each in its own namespace
+    ``<namespace>/atmd_<name>``, against one plant simulating the whole building; gains as
+    ``simulate --config`` resolves them. The table and JSON are ``analyze``'s of the bags (the
+    per-floor view for a list-form config, plus each ATMD's passive-fallback samples)."""
+    from pcatmd_sim.plant.run_inputs import check_stable, gains_note, load_input, resolve_gains
 
     config = Path(args.config or default_config_path())
-    if is_list_form(read_parameter_file(config)):
-        return run_multi(args, config, cases, kill)
-    if kill is not None:
+    specimen = load_specimen(config)
+    listed = specimen.list_form
+    if kill is not None and not listed:
         raise PcatmdError(f"--kill-controller: {config} has one ATMD; killing its controller is a fault of "
                           "`pcatmd faults` (the passive fallback); this option is for configs with several")
     if args.record == "all":
+        # The campaign: one bag per record and case (a node set per ATMD in every controlled run),
+        # the report (averages over the records) from the bags alone.
+        if kill is not None:
+            raise PcatmdError("--kill-controller: one record at a time (--record KEY), not --record all")
         if importlib.util.find_spec("pcatmd_sim.experiment.campaign") is None:
             raise PcatmdError("--record all: needs pcatmd_sim.experiment.campaign (not in this build)")
-        load_specimen(Path(args.config or default_config_path()))
-        _check_config_keys(Path(args.config or default_config_path()), cases, args.actuator)
+        if not listed:
+            _check_config_keys(config, cases, args.actuator)
         if args.out:
             check_output_dir(args.out)
         from pcatmd_sim.experiment import campaign
@@ -223,26 +232,57 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
         pf = preflight(args, config, {"launch": args.launch, "actuator": args.actuator,
                                       "force_limit_n": args.force_limit})
         return int(campaign.run_campaign(args, run_one=with_preflight(run_one, pf)))
-    config = Path(args.config or default_config_path())
-    specimen = load_specimen(config)
-    _check_config_keys(config, cases, args.actuator)
-    from pcatmd_sim.plant.run_inputs import gains_note, load_input, resolve_gains
-
+    if not listed:
+        _check_config_keys(config, cases, args.actuator)
+    if kill is not None and kill[0] not in specimen.names:
+        raise PcatmdError(f"--kill-controller: {kill[0]!r} is not an ATMD of {config} "
+                          f"(ATMDs: {', '.join(specimen.names)})")
+    if kill is not None and "pca_atmd" not in cases:
+        raise PcatmdError("--kill-controller: the pca_atmd case is where a controller runs (--cases)")
     gm = load_input(specimen, args.record, args.pga_gal)
+    if kill is not None:
+        # Before any run: a kill time at or past the end was found only after both runs (about 2
+        # min on the tall building), as "answered 10744 samples, not 12000", logs left in /tmp.
+        played = gm.accel.size
+        if args.duration:
+            played = min(played, max(2, round(args.duration / specimen.dt)))
+        if max(1, round(kill[1] / specimen.dt)) >= played:
+            dt = specimen.dt
+            raise PcatmdError(f"--kill-controller: {kill[1]:g} s is not within the {played * dt:.3f} s "
+                              f"the run plays ({gm.name}, {played} samples of {dt:g} s): its controller "
+                              "would never be killed")
     out = Path(args.out) if args.out else Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_{gm.name}"
     check_out(out, cases)
-    (gains,), gains_src = resolve_gains(specimen, args.gains, config)
-    from pcatmd_control.gain_design import check_gains
-
-    check_gains(specimen, gains)
+    gains, gains_src = resolve_gains(specimen, args.gains, config)
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
-    print(f"gains: Ga = {gains.Ga:.4f} N·s/m, ga = {gains.ga:.4f} s ({gains_src}); clock {args.clock}, "
+    if listed:
+        check_stable(specimen, gains)
+        shown = "; ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s"
+                          for n, g in zip(specimen.names, gains, strict=True))
+        print(f"{specimen.n_atmds} ATMDs, one node set each in {args.namespace.rstrip('/')}/atmd_<name>; "
+              f"gains ({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, "
+              f"launch {launch_label(args.launch)}", file=log)
+        experiment_id, results = _run_cases(args, cases, gm, list(gains), gains_src, seed, out, config,
+                                            {"kill_controller": kill} if kill is not None else None)
+        return _report_per_floor(args, specimen, results, experiment_id, out, gains, seed, kill)
+    from pcatmd_control.gain_design import check_gains
+
+    (gains1,) = gains
+    check_gains(specimen, gains1)
+    print(f"gains: Ga = {gains1.Ga:.4f} N·s/m, ga = {gains1.ga:.4f} s ({gains_src}); clock {args.clock}, "
           f"actuator {args.actuator}, launch {launch_label(args.launch)}", file=log)
     note = gains_note(specimen, args.gains, config)
     if note:
         print(f"  {note}", file=log)
-    experiment_id, results = _run_cases(args, cases, gm, gains, gains_src, seed, out, config)
+    experiment_id, results = _run_cases(args, cases, gm, gains1, gains_src, seed, out, config)
+    return _report_table5(args, specimen, gm, results, experiment_id, out, gains1, gains_src, seed)
+
+
+def _report_table5(args: argparse.Namespace, specimen: Any, gm: Any, results: dict[str, dict[str, Any]],
+                   experiment_id: str, out: Path, gains: Any, gains_src: str, seed: int | None) -> int:
+    """The one-ATMD experiment's report: ``analyze``'s Table 5 view of the bags, with the run's
+    gains, noise and settings in the JSON."""
     te = results.get("pca_atmd", {}).get("tracking_error_max")
     extra: dict[str, Any] = {
         "gains": {"Ga": gains.Ga, "ga": gains.ga, "source": gains_src},
@@ -380,61 +420,11 @@ def _kill_option(text: str | None, args: argparse.Namespace) -> tuple[str, float
     return name, after
 
 
-def run_multi(args: argparse.Namespace, config: Path, cases: list[str],
-              kill: tuple[str, float] | None = None) -> int:
-    """``experiment`` on a config that lists several ATMDs (``specimen.atmds``): one node set
-    (filter, phase controller, + velocity predictor in servo-velocity mode) per ATMD, each in its
-    own namespace ``<namespace>/atmd_<name>``, against one plant simulating the whole building;
-    gains as ``simulate --config`` resolves them (``designed``: the decentralised design of all of
-    them at once). The table and JSON are ``analyze``'s of the bags: every floor and every ATMD,
-    the figures ``simulate --config`` prints, plus each ATMD's passive-fallback samples."""
-    from pcatmd_control.specimen import load_specimen
-
-    from pcatmd_sim.plant.run_inputs import check_stable, load_input, resolve_gains
-
-    ms = load_specimen(config)
-    if args.record == "all":
-        # The campaign of the one-ATMD specimen, with a node set per ATMD in every controlled run:
-        # one bag per record and case, the report (averages over the records) from the bags alone.
-        if kill is not None:
-            raise PcatmdError("--kill-controller: one record at a time (--record KEY), not --record all")
-        if args.out:
-            check_output_dir(args.out)
-        from pcatmd_sim.experiment import campaign
-
-        pf = preflight(args, config, {"launch": args.launch, "actuator": args.actuator,
-                                      "force_limit_n": args.force_limit})
-        return int(campaign.run_campaign(args, run_one=with_preflight(run_one, pf)))
-    if kill is not None and kill[0] not in ms.names:
-        raise PcatmdError(f"--kill-controller: {kill[0]!r} is not an ATMD of {config} "
-                          f"(ATMDs: {', '.join(ms.names)})")
-    if kill is not None and "pca_atmd" not in cases:
-        raise PcatmdError("--kill-controller: the pca_atmd case is where a controller runs (--cases)")
-    gm = load_input(ms, args.record, args.pga_gal)
-    if kill is not None:
-        # Before any run: a kill time at or past the end was found only after both runs (about 2
-        # min on the tall building), as "answered 10744 samples, not 12000", logs left in /tmp.
-        played = gm.accel.size
-        if args.duration:
-            played = min(played, max(2, round(args.duration / ms.dt)))
-        if max(1, round(kill[1] / ms.dt)) >= played:
-            raise PcatmdError(f"--kill-controller: {kill[1]:g} s is not within the {played * ms.dt:.3f} s "
-                              f"the run plays ({gm.name}, {played} samples of {ms.dt:g} s): its controller "
-                              "would never be killed")
-    out = Path(args.out) if args.out else Path("bags") / f"{time.strftime('%Y%m%d-%H%M%S')}_{gm.name}"
-    check_out(out, cases)
-    gains, gains_src = resolve_gains(ms, args.gains, config)
-    check_stable(ms, gains)
-    seed = None if args.no_noise else args.noise_seed
-    log = sys.stderr
-    shown = "; ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,
-                                                                                         strict=True))
-    print(f"{ms.n_atmds} ATMDs, one node set each in {args.namespace.rstrip('/')}/atmd_<name>; gains "
-          f"({gains_src}): {shown}; clock {args.clock}, actuator {args.actuator}, "
-          f"launch {launch_label(args.launch)}",
-          file=log)
-    experiment_id, results = _run_cases(args, cases, gm, list(gains), gains_src, seed, out, config,
-                                        {"kill_controller": kill} if kill is not None else None)
+def _report_per_floor(args: argparse.Namespace, ms: Any, results: dict[str, dict[str, Any]],
+                      experiment_id: str, out: Path, gains: Any, seed: int | None,
+                      kill: tuple[str, float] | None) -> int:
+    """The report of a list-form experiment: ``analyze``'s per-floor view of the bags, each ATMD's
+    passive-fallback samples and, with ``--kill-controller``, what the kill cost."""
     bags = [r["bag"] for r in results.values() if r["bag"]]
     if not bags:
         raise PcatmdError("experiment: no bags were recorded (pcatmd_sim.nodes.bag_recorder_node not in "

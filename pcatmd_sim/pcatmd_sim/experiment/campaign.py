@@ -162,16 +162,11 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
     from pcatmd_control.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.run_inputs import resolve_gains
 
     config = str(getattr(args, "config", None) or default_config_path())
     specimen = load_specimen(config)
 
-    if specimen.list_form:  # a list-form config: one node set per ATMD each run
-        gains_json, gains_src = _multi_gains(specimen, getattr(args, "gains", None))
-    else:
-        (gains,), _ = resolve_gains(specimen, getattr(args, "gains", None))
-        gains_json, gains_src = {"Ga": float(gains.Ga), "ga": float(gains.ga)}, None
+    gains_json, gains_src = _campaign_gains(specimen, getattr(args, "gains", None))
     pga = getattr(args, "pga_gal", None)
     cases = [(c.key, pga if pga is not None else c.pga_gal) for c in PAPER_CASES]
     seed = None if getattr(args, "no_noise", False) else getattr(args, "noise_seed", None)
@@ -208,13 +203,18 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
                        bool(getattr(args, "allow_limit_violations", False)))
 
 
-def _multi_gains(specimen: Any, spec: str | None) -> tuple[list[dict[str, Any]], str]:
-    """A list-form config's gains for every run of the campaign: one ``{name, Ga, ga}`` per ATMD
-    (``simulate --config`` resolves them the same way: ``designed`` = all at once, decentralised),
-    refused in one line when their sampled-data loop is not stable -- before the first run."""
+def _campaign_gains(specimen: Any, spec: str | None) -> tuple[Any, str | None]:
+    """The gains of every run of the campaign, resolved as ``simulate --config`` resolves them
+    (``designed``: the one design entry point, all ATMDs at once): a list-form config's one
+    ``{name, Ga, ga}`` per ATMD (one node set per ATMD each run), refused in one line when their
+    sampled-data loop is not stable -- before the first run -- and where they came from; the
+    one-ATMD form's ``{Ga, ga}`` (N·s/m, s; its controller checks them) and None."""
     from pcatmd_sim.plant.run_inputs import check_stable, resolve_gains
 
     gains, src = resolve_gains(specimen, spec)
+    if not specimen.list_form:
+        (g,) = gains
+        return {"Ga": float(g.Ga), "ga": float(g.ga)}, None
     check_stable(specimen, gains)
     return [{"name": n, "Ga": float(g.Ga), "ga": float(g.ga)}
             for n, g in zip(specimen.names, gains, strict=True)], src
