@@ -102,12 +102,12 @@ def test_a_misspelt_atmd_name_in_the_list_names_both_spellings(tmp_path):
     damping_n_s_per_m: unknown key (did you mean specimen.atmds.flor9.damping_n_s_per_m?)": rename
     the block to the typo."""
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "typo.yaml"
     path.write_text(TALL2.read_text().replace('names: ["floor10", "floor9"]', 'names: ["floor10", "flor9"]'))
     with pytest.raises(ConfigError) as err:
-        load_multi_specimen(path)
+        load_specimen(path)
     assert str(err.value).endswith(
         "specimen.atmds.floor9.damping_n_s_per_m: unknown key (block 'floor9' is not in "
         "specimen.atmds.names: floor10, flor9; specimen.atmds.names lists 'flor9', which has no block: "
@@ -124,12 +124,12 @@ def test_a_bad_atmd_value_names_the_configs_key(tmp_path, key, value, says):
     import re
 
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.multi_specimen import load_multi_specimen
+    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "bad.yaml"
     path.write_text(re.sub(rf"{key}: [0-9.e+-]+", f"{key}: {value}", TALL2.read_text(), count=1))
     with pytest.raises(ConfigError) as err:
-        load_multi_specimen(path)
+        load_specimen(path)
     assert str(err.value).endswith(says), str(err.value)
 
 

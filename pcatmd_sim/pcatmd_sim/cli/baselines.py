@@ -38,12 +38,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.multi_specimen import as_multi
     from pcatmd_control.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.multi_offline import simulate_multi
+    from pcatmd_sim.plant.offline import simulate_atmds
     from pcatmd_sim.plant.passive_baselines import (
         format_pairs,
         format_table,
@@ -69,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         from pcatmd_control.output_dir import check_output_dir
 
         check_output_dir(args.tradeoff, "--tradeoff")
-    specimen = as_multi(load_specimen(Path(args.config or default_config_path())))
+    config = Path(args.config or default_config_path())
+    specimen = load_specimen(config)
     if args.suite is not None:
         from pcatmd_sim.ground_motions.suite import design_level_suite
 
@@ -86,19 +86,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
     progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
-    rows = passive_baselines(specimen, records, simulate_multi, progress)
+    rows = passive_baselines(specimen, records, simulate_atmds, progress)
     if not args.passive_only:
-        from pcatmd_sim.cli.simulate_multi import resolve_centralised_lqr, resolve_multi_gains
         from pcatmd_sim.plant.active_baselines import active_rows
+        from pcatmd_sim.plant.run_inputs import resolve_gains, resolve_lqr
 
-        gains, _src = resolve_multi_gains(specimen, args.gains)
-        matched_K, _ = resolve_centralised_lqr(specimen, gains)
-        rows += active_rows(specimen, gains, records, simulate_multi, matched_K, progress)
+        gains, _src = resolve_gains(specimen, args.gains, config)
+        matched_K, _ = resolve_lqr(specimen, gains)
+        rows += active_rows(specimen, gains, records, simulate_atmds, matched_K, progress)
         if args.tradeoff is not None:
             from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
 
             q_ref = next(r["q_scale"] for r in rows if r["variant"] == "lqr_equal_peak")
-            points = tradeoff_points(specimen, gains, records, simulate_multi, q_ref, progress)
+            points = tradeoff_points(specimen, gains, records, simulate_atmds, q_ref, progress)
             out = Path(args.tradeoff)
             out.mkdir(parents=True, exist_ok=True)
             for path in (write_csv(points, out / "tradeoff.csv"),
