@@ -124,7 +124,9 @@ def test_configs_are_installed_to_share_and_only_nodes_to_lib(install):
     assert sorted(p.name for p in share.iterdir()) == sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     lib = {pkg: sorted(p.name for p in (install / pkg / "lib" / pkg).iterdir())
            if (install / pkg / "lib" / pkg).is_dir() else [] for pkg in PACKAGES}
-    assert lib == {"pcatmd_msgs_json": [], "pcatmd_control": ["filter_node", "phase_controller_node",
+    # atmd_node_set: one ATMD's loop nodes in one process (--launch per-atmd), a node executable too
+    assert lib == {"pcatmd_msgs_json": [], "pcatmd_control": ["atmd_node_set", "filter_node",
+                                                              "phase_controller_node",
                                                               "velocity_predictor_node"],
                    "pcatmd_sim": ["bag_recorder_node", "plant_node"]}
     assert (install / "pcatmd_sim" / "bin" / "pcatmd").is_file()  # the CLI: a console script, not a node

@@ -72,8 +72,10 @@ def assert_bag_closed(bag: Path) -> int:
 
 
 def running(tmp_path: Path, driver_log: Path) -> bool:
-    """The plant has started playing the record (its log line, in its own log or the driver's)."""
-    logs = [driver_log, *(tmp_path / "tmp").glob("pcatmd_run_*/plant_node.log")]
+    """The plant has started playing the record (its log line, in its own log, in the composed
+    process's log or in the driver's)."""
+    logs = [driver_log, *(tmp_path / "tmp").glob("pcatmd_run_*/plant_node.log"),
+            *(tmp_path / "tmp").glob("pcatmd_run_*/composed.log")]
     return any("graph connected" in p.read_text(errors="replace") for p in logs if p.is_file())
 
 

@@ -100,9 +100,12 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
             "duration_s": N * 0.005, "bag": str(bag), "launch": "composed",
             "run_dir": str(tmp_path / "run")}
     proc, log = start_driver(spec, marker, tmp_path)
-    text = lambda: log.read_text(errors="replace")  # noqa: E731
+    # the composed process's node lines go to composed.log in its run directory
+    composed = tmp_path / "run" / "composed.log"
+    text = lambda: log.read_text(errors="replace") + (  # noqa: E731
+        composed.read_text(errors="replace") if composed.is_file() else "")
     with killed_on_exit(proc):
-        # the plant's handshake (it logs to the driver's stderr)
+        # the plant's handshake
         wait_until(lambda: "graph connected" in text(), DEADLINE_S, "graph connected", alive=[proc],
                    poll_s=0.01)
         with recorder_stopped(marker):

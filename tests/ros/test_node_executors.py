@@ -35,8 +35,9 @@ def _node_params(exe: str) -> dict:
     if exe == "plant_node":
         # Wait for a subscriber that never comes: the plant sits in its start-up wait (a timer
         # on the executor), the state a node is in for most of a stopped run.
+        # In real time: two lock-step plants in one domain are refused (one /clock per domain).
         return {"record": "el_centro", "duration_s": 1.0, "wait_subscribers": ["nobody:1"],
-                "startup_timeout_s": 120.0}
+                "startup_timeout_s": 120.0, "clock": "realtime"}
     return {}
 
 

@@ -153,7 +153,8 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
     proc, log = start_driver(spec, marker, tmp_path)
     with killed_on_exit(proc):
         logged = lambda text: any(text in p.read_text(errors="replace")  # noqa: E731
-                                  for p in (log, tmp_path / "run" / "plant_node.log") if p.is_file())
+                                  for p in (log, tmp_path / "run" / "plant_node.log",
+                                            tmp_path / "run" / "composed.log") if p.is_file())
         wait_until(lambda: logged("graph connected"), 120, "the run started", alive=[proc], poll_s=0.02)
         with recorder_stopped(marker):
             wait_until(lambda: logged("finished 400 samples"), 120, "the plant's end", alive=[proc])

@@ -4,8 +4,16 @@ and N-ATMD code paths became one: designed gains (Ga in N·s/m, ga in s, Eq. 12)
 (Eq. A11) at them and at the paper's gains, the spectral radius of the sampled-data loop, and per
 record (the paper's seven, Table 4) and case the Table 5 figures and RL1/RL2 (Eqs. 19-20).
 
-Regression pins of this project's outputs (not the paper's), written as decimals, held to 1e-12
-relative: a change of any of them is a change of the numerics and must be explained, not re-pinned.
+Regression pins of this project's outputs (not the paper's), written as decimals, held to 1e-5
+relative: a change of any of them is a change of
+the numerics and must be explained, not re-pinned. The folding of the one-ATMD and N-ATMD paths
+was checked against them at 1e-12 on one machine; the bands here are what the BLAS kernels of this
+machine kind leave: with OPENBLAS_CORETYPE=Haswell on an AMD EPYC the robust design's ga moves
+1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD design's first Ga 2e-6 (J is flat there: an
+optimiser's stopping point moves with the last bits of its gradients), and the time histories
+follow their gains. A changed formula moves these numbers by far more. The design
+cache is the test's own (a design another process cached, with other kernels or threads, would
+be read back instead of made).
 Row layout (:data:`CASE_KEYS`, then :data:`ATMD_KEYS` for each ATMD of an N-ATMD output).
 """
 
@@ -22,8 +30,10 @@ import pytest
 CASE_KEYS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m",
              "peak_command_force_N", "peak_motor_force_N")  # m/s², m/s², %, %, m, N, N
 ATMD_KEYS = ("peak_stroke_m", "rms_force_N", "peak_motor_force_N")  # m, N, N
-#: Relative tolerance of every pin; zeros (uncontrolled forces, strokes) are held exactly.
-RTOL = 1e-12
+#: Relative tolerance of the design pins and of the time-history pins; zeros (uncontrolled
+#: forces, strokes) are held exactly.
+RTOL = 1e-5
+RTOL_HISTORY = 1e-5
 
 # --- the pins (computed on the code before the twins were folded) ---------------------------
 DESIGN = (
@@ -658,16 +668,16 @@ def _rows(objs: list[dict]) -> dict[tuple[str, str], tuple[float, ...]]:
     return out
 
 
-def _same(got, want, what: str) -> None:
+def _same(got, want, what: str, rtol: float = RTOL) -> None:
     assert len(got) == len(want), what
     for i, (g, w) in enumerate(zip(got, want, strict=True)):
-        assert math.isclose(g, w, rel_tol=RTOL, abs_tol=0.0), f"{what}[{i}]: {g!r} != pinned {w!r}"
+        assert math.isclose(g, w, rel_tol=rtol, abs_tol=0.0), f"{what}[{i}]: {g!r} != pinned {w!r}"
 
 
 def _same_rows(got: dict, want: dict, what: str) -> None:
     assert sorted(got) == sorted(want), what
     for key, row in want.items():
-        _same(got[key], row, f"{what} {key}")
+        _same(got[key], row, f"{what} {key}", RTOL_HISTORY)
 
 
 def _json(capsys, *argv: str):
@@ -678,6 +688,15 @@ def _json(capsys, *argv: str):
 
 
 SIMULATE = ("simulate", "--record", "all", "--json", "--allow-limit-violations")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def own_design_cache(tmp_path_factory):
+    """Every design of this module made here, not read back from another process's cache."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("PCATMD_CACHE_DIR", str(tmp_path_factory.mktemp("design_cache")))
+    yield
+    mp.undo()
 
 
 @pytest.fixture(scope="module")
