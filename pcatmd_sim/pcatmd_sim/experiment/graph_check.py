@@ -146,7 +146,9 @@ def other_clock_publishers(node: Any) -> list[str]:
     """Nodes other than ``node`` that publish ``/clock``, as ``node`` (a lock-step plant, which
     publishes it too) sees the graph. An endpoint of this host (Fast DDS GUID bytes 2-3, the host,
     equal to ``node``'s own) whose process no longer runs (bytes 4-5, the PID's low 16 bits) is a
-    stale entry of a killed plant and left out; one of another host always counts."""
+    stale entry of a killed plant and left out; one of another host always counts. An endpoint
+    whose node is not yet discovered (rmw names it ``_NODE_NAME_UNKNOWN_``) waits for a later look,
+    which names the node the refusal is about."""
     infos = node.get_publishers_info_by_topic("/clock")
     me = _fqn(node.get_name(), node.get_namespace())
     own = [bytes(i.endpoint_gid) for i in infos if _fqn(i.node_name, i.node_namespace) == me]
@@ -155,7 +157,7 @@ def other_clock_publishers(node: Any) -> list[str]:
     found: set[str] = set()
     for info in infos:
         name, gid = _fqn(info.node_name, info.node_namespace), bytes(info.endpoint_gid)
-        if name == me:
+        if name == me or info.node_name == "_NODE_NAME_UNKNOWN_":
             continue
         if live is not None and host is not None and gid[:2] == _EPROSIMA and len(gid) >= 6 \
                 and gid[2:4] == host and int.from_bytes(gid[4:6], "little") not in live:
