@@ -18,7 +18,7 @@ from pcatmd_control.errors import PcatmdError
 from pcatmd_control.lqr import lqr_gain
 from pcatmd_control.specimen import Specimen
 
-from pcatmd_sim.plant.passive_baselines import record_row, summary
+from pcatmd_sim.plant.passive_baselines import device_force, record_row, summary
 
 #: log10 of the LQR weight scale searched for an equal effort.
 LOG_Q_RANGE = (-8.0, 10.0)
@@ -26,9 +26,7 @@ LOG_Q_RANGE = (-8.0, 10.0)
 
 def peak_motor_force(responses: Sequence[Any], specimen: Specimen) -> float:
     """Largest |u + kd·s + cd·ṡ| (N) of any ATMD over ``responses``: the motor's whole force."""
-    kd = np.array([a.stiffness for a in specimen.system.atmds])
-    cd = np.array([a.damping for a in specimen.system.atmds])
-    return max(float(np.max(np.abs(r.force + kd * r.stroke + cd * r.rel_velocity))) for r in responses)
+    return max(float(np.max(np.abs(device_force(r, specimen.system)))) for r in responses)
 
 
 def rms_command(responses: Sequence[Any]) -> float:
@@ -76,12 +74,12 @@ def equal_effort_lqr(specimen: Specimen, records: Sequence[tuple[str, Any]], sim
 
 
 def active_rows(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
-                simulate: Callable[..., Any], matched_K: np.ndarray | None = None,
+                simulate: Callable[..., Any], unc: dict[str, Any], matched_K: np.ndarray | None = None,
                 progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """The PCA-ATMD at ``gains`` and the LQR at its peak motor force and at its RMS commanded force
-    (and, given ``matched_K``, the H2-matched LQR), each with per-record figures and their stats."""
+    (and, given ``matched_K``, the H2-matched LQR), each with per-record figures and their stats
+    against ``unc`` (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`)."""
     say = progress or (lambda _line: None)
-    unc = {n: simulate(specimen, xg, "uncontrolled") for n, xg in records}
     pca = {n: simulate(specimen, xg, "pca_atmd", gains=list(gains)) for n, xg in records}
     rows = [_row("pca_atmd", "PCA-ATMD (designed gains)",
                  "; ".join(f"Ga {g.Ga:.4g}, ga {g.ga:.4g}" for g in gains), specimen, pca, unc)]

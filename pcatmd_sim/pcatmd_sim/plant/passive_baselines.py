@@ -57,12 +57,21 @@ def variants(system: BuildingWithAtmds, weight: float = 1.0) -> list[Variant]:
     return [Variant(k, s, h2_cost(s, Q)) for k, s in out]
 
 
-def _motor_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
-    """Each device's whole force ``u + kd·s + cd·ṡ`` (N), (n, m): for a passive device (u = 0) its
-    spring and dashpot, for an active one what the motor delivers."""
-    kd = np.array([a.stiffness for a in system.atmds])
-    cd = np.array([a.damping for a in system.atmds])
-    return resp.force + resp.stroke * kd + resp.rel_velocity * cd
+def device_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
+    """Each device's whole force ``u + kd·s + cd·ṡ`` (N), (n, m), by
+    :func:`pcatmd_sim.plant.metrics.motor_force`: for a passive device (u = 0) its spring and
+    dashpot, for an active one what the motor delivers."""
+    from pcatmd_sim.plant.metrics import motor_force
+
+    return np.column_stack([motor_force(resp.stroke[:, i], resp.rel_velocity[:, i], resp.force[:, i], a)
+                            for i, a in enumerate(system.atmds)])
+
+
+def uncontrolled(specimen: Specimen, records: Sequence[tuple[str, Any]], simulate: Callable[..., Any]
+                 ) -> dict[str, Any]:
+    """The uncontrolled reference (sliders locked) of every record, by name: simulated once for
+    every row and curve of a comparison."""
+    return {name: simulate(specimen, xg, "uncontrolled") for name, xg in records}
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -72,7 +81,7 @@ def _rms(x: np.ndarray) -> np.ndarray:
 def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, float]:
     """RL1/RL2 (%) of the roof's absolute acceleration and of the worst floor's (the smallest
     reduction over floors), peak stroke (m), peak commanded force u (N) and peak whole device force
-    (N, :func:`_motor_force`) of one record."""
+    (N, :func:`device_force`) of one record."""
     roof, roof_u = resp.roof_abs_accel, unc.roof_abs_accel
     floors, floors_u = resp.floor_abs_accel, unc.floor_abs_accel
     rl1_f = 100.0 * (1.0 - np.max(np.abs(floors), axis=0) / np.max(np.abs(floors_u), axis=0))
@@ -84,7 +93,7 @@ def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, floa
         "worst_floor_rl2_pct": float(np.min(rl2_f)),
         "peak_stroke_m": float(np.max(np.abs(resp.stroke))),
         "peak_command_n": float(np.max(np.abs(resp.force))),
-        "peak_device_force_n": float(np.max(np.abs(_motor_force(resp, system)))),
+        "peak_device_force_n": float(np.max(np.abs(device_force(resp, system)))),
     }
 
 
@@ -100,17 +109,15 @@ def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
 
 
 def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarray]],
-                      simulate: Callable[..., Any], progress: Callable[[str], None] | None = None
-                      ) -> list[dict[str, Any]]:
+                      simulate: Callable[..., Any], unc: dict[str, Any],
+                      progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """One row per variant: its devices' tunings, H2 cost, per-record figures and their mean,
     median and standard deviation over ``records`` (``(name, ground acceleration m/s² at the
-    specimen's Δt)``). ``simulate(specimen, xg, case)`` is the offline simulator."""
+    specimen's Δt)``) against ``unc`` (:func:`uncontrolled`). ``simulate(specimen, xg, case)`` is
+    the offline simulator."""
     system = specimen.system
     f1 = float(system.building.natural_frequencies_hz()[0])
     found = variants(system, specimen.design.structure_weight)
-    unc = {}
-    for name, xg in records:
-        unc[name] = simulate(specimen, xg, "uncontrolled")
     rows = []
     for v in found:
         if progress is not None:

@@ -55,11 +55,12 @@ def _point(family: str, parameter: str, value: float, specimen: Specimen, resp: 
 
 
 def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
-                    simulate: Callable[..., Any], lqr_reference_q: float,
+                    simulate: Callable[..., Any], unc: dict[str, Any], lqr_reference_q: float,
                     progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """Every family's points (module docstring); ``lqr_reference_q`` centres the LQR sweep."""
+    """Every family's points (module docstring) against the uncontrolled ``unc``
+    (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`); ``lqr_reference_q`` centres the
+    LQR sweep."""
     say = progress or (lambda _line: None)
-    unc = {n: simulate(specimen, xg, "uncontrolled") for n, xg in records}
     points = []
     opt = optimal_passive(specimen.system, energy_weight(specimen.system, specimen.design.structure_weight))
     say(f"passive: {len(PASSIVE_ZETA_SCALES)} damping ratios")
