@@ -114,13 +114,19 @@ class _GraphAnswers:
     """What rmw answered in the ghost case, which a test cannot bring about on purpose (it comes
     from the order of two discovery messages): a node list that a participant's last graph message
     brought back after the participant was gone, with none of its endpoints left. The real
-    watch's queries are these four calls; the rule under test is graph_check's own."""
+    watch's queries are these six calls; the rule under test is graph_check's own."""
 
     def __init__(self, nodes, endpoints):
         self.nodes, self.endpoints = nodes, endpoints  # endpoints: topic -> [(node, ns, pid)]
 
     def get_node_names_and_namespaces(self):
         return self.nodes
+
+    def get_name(self):
+        return "_pcatmd_graph_watch_test"
+
+    def get_namespace(self):
+        return "/"
 
     def get_topic_names_and_types(self):
         return [(t, ["std_msgs/msg/String"]) for t in self.endpoints]
@@ -147,10 +153,24 @@ def test_a_node_the_graph_names_without_endpoints_is_a_ghost_not_a_user():
     watch.node = _GraphAnswers(
         [("plant_node", "/run1"), ("filter_node", "/run1"), ("phase_controller_node", "/run1")],
         {"/run1/floor3/acceleration": [("filter_node", "/run1", os.getpid()),
-                                       ("phase_controller_node", "/run1", dead)]})
+                                       ("phase_controller_node", "/run1", dead)],
+         # the watch's own endpoint, which tells it this host's part of the GUIDs
+         "/parameter_events": [("_pcatmd_graph_watch_test", "/", os.getpid())]})
     # filter_node: an endpoint of a live process -> a user; the controller: only a dead PID's
     # endpoints (SIGKILLed) -> not; plant_node: named, no endpoint at all (a ghost) -> not.
     assert watch.users("/run1") == ["/run1/filter_node"]
     assert watch.users("/") == ["/run1/filter_node"]
     watch.node.endpoints["/run1/floor3/acceleration"].pop(0)
     assert watch.users("/") == []
+
+
+def test_the_graph_watch_reads_its_host_from_its_own_endpoints(running_filter):
+    """The host part of the watch's GUIDs equals that of a node this host runs, so a node of
+    this host is judged by this host's process table and one of another host is not."""
+    ns = running_filter.namespace
+    watch = graph_check.watch()
+    host = graph_check.own_host(watch.node)
+    assert host is not None and len(host) == 2
+    hosts = {bytes(i.endpoint_gid)[2:4] for t, _ in watch.node.get_topic_names_and_types()
+             for i in watch.node.get_publishers_info_by_topic(t) if i.node_namespace == ns}
+    assert hosts == {host}

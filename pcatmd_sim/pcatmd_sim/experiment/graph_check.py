@@ -12,7 +12,8 @@ A watch that lives long also keeps a participant whose process was SIGKILLed unt
 expires (about 20 s, measured). With Fast DDS an endpoint's GUID carries the low 16 bits of the
 writer's PID (bytes 4-5 of the GUID prefix, checked against ``os.getpid()`` of running nodes):
 nodes whose every endpoint belongs to a PID that no longer runs on this host are not counted,
-nor are nodes the graph names without any endpoint (ghosts of finished processes).
+nor are nodes the graph names without any endpoint (ghosts of finished processes). Endpoints of
+other hosts (GUID bytes 2-3) always count: this host's process table says nothing about them.
 """
 
 from __future__ import annotations
@@ -64,17 +65,12 @@ class GraphWatch:
                  if inside(s) and n != self.name and not n.startswith("_")}
         if not found:
             return []
-        pids = _endpoint_pids(self.node, inside)
-        # A node named in the graph without a single endpoint of its own is a ghost: rmw keeps a
-        # node list that a participant's last graph message brought in after the participant
-        # itself was gone (seen: a plant node of a finished run listed for minutes; ros2/ros2
-        # issues 514, 1413). A live node's endpoints are discovered with it (a young watch
-        # keeps looking: wait_users).
-        found = {n for n in found if n in pids}
-        if found and os.path.isdir("/proc"):
-            live = _live_pids16()
-            found = {n for n in found if pids[n] & live}
-        return sorted(found)
+        # A node named in the graph without a single live endpoint of its own is a ghost: rmw
+        # keeps a node list that a participant's last graph message brought in after the
+        # participant itself was gone (seen: a plant node of a finished run listed for minutes;
+        # ros2/ros2 issues 514, 1413). A live node's endpoints are discovered with it (a young
+        # watch keeps looking: wait_users).
+        return sorted(found & _nodes_with_live_endpoints(self.node, inside))
 
     def wait_users(self, namespace: str, discovery_s: float = DISCOVERY_S) -> list[str]:
         """Users of ``namespace``, looking until the watch is ``discovery_s`` old (at once if it is)."""
@@ -89,17 +85,13 @@ class GraphWatch:
             time.sleep(0.05)
 
     def clock_publishers(self) -> list[str]:
-        """Nodes of live processes that publish ``/clock`` (Fast DDS GUIDs; stale ones left out
-        as in :meth:`users`)."""
-        found: set[str] = set()
+        """Nodes that publish ``/clock``: of this host only while their process runs, of another
+        host always (see :func:`stale_endpoint`)."""
+        host = own_host(self.node)
         live = _live_pids16() if os.path.isdir("/proc") else None
-        for info in self.node.get_publishers_info_by_topic("/clock"):
-            gid = bytes(info.endpoint_gid)
-            if live is not None and gid[:2] == _EPROSIMA and len(gid) >= 6 \
-                    and int.from_bytes(gid[4:6], "little") not in live:
-                continue
-            found.add(_fqn(info.node_name, info.node_namespace))
-        return sorted(found)
+        return sorted({_fqn(info.node_name, info.node_namespace)
+                       for info in self.node.get_publishers_info_by_topic("/clock")
+                       if not stale_endpoint(bytes(info.endpoint_gid), host, live)})
 
     def close(self) -> None:
         try:
@@ -112,18 +104,39 @@ def _fqn(name: str, namespace: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
 
 
-def _endpoint_pids(node: Any, inside: Any) -> dict[str, set[int]]:
-    """Node name -> low 16 bits of the PIDs behind its endpoints (Fast DDS GUIDs only)."""
-    out: dict[str, set[int]] = {}
+def own_host(node: Any) -> bytes | None:
+    """The host part of ``node``'s Fast DDS GUIDs (prefix bytes 2-3), read from one of its own
+    endpoints (every rclpy node publishes ``/parameter_events``); None on another rmw."""
+    me = _fqn(node.get_name(), node.get_namespace())
+    for topic in ("/parameter_events", "/clock", "/rosout"):
+        for info in node.get_publishers_info_by_topic(topic):
+            gid = bytes(info.endpoint_gid)
+            if _fqn(info.node_name, info.node_namespace) == me and gid[:2] == _EPROSIMA:
+                return gid[2:4]
+    return None
+
+
+def stale_endpoint(gid: bytes, host: bytes | None, live: set[int] | None) -> bool:
+    """True for the endpoint of a process of this host that no longer runs: a Fast DDS GUID
+    (vendor bytes 0-1) of this ``host`` (bytes 2-3) whose PID's low 16 bits (bytes 4-5) are not
+    in ``live``. An endpoint of another host, of another DDS vendor, or seen where this host or
+    its processes are unknown (``host`` or ``live`` None) is never stale: only this host's
+    process table can say a process is gone."""
+    if live is None or host is None or len(gid) < 6 or gid[:2] != _EPROSIMA or gid[2:4] != host:
+        return False
+    return int.from_bytes(gid[4:6], "little") not in live
+
+
+def _nodes_with_live_endpoints(node: Any, inside: Any) -> set[str]:
+    """Names of the nodes in the namespaces ``inside`` accepts that have at least one endpoint
+    that is not :func:`stale_endpoint`."""
+    host = own_host(node)
+    live = _live_pids16() if os.path.isdir("/proc") else None
+    out: set[str] = set()
     for topic, _types in node.get_topic_names_and_types():
         for info in (*node.get_publishers_info_by_topic(topic), *node.get_subscriptions_info_by_topic(topic)):
-            if not inside(info.node_namespace):
-                continue
-            gid = bytes(info.endpoint_gid)
-            if gid[:2] != _EPROSIMA or len(gid) < 6:
-                continue
-            out.setdefault(_fqn(info.node_name, info.node_namespace), set()).add(
-                int.from_bytes(gid[4:6], "little"))
+            if inside(info.node_namespace) and not stale_endpoint(bytes(info.endpoint_gid), host, live):
+                out.add(_fqn(info.node_name, info.node_namespace))
     return out
 
 
@@ -144,26 +157,18 @@ def _live_pids16() -> set[int]:
 
 def other_clock_publishers(node: Any) -> list[str]:
     """Nodes other than ``node`` that publish ``/clock``, as ``node`` (a lock-step plant, which
-    publishes it too) sees the graph. An endpoint of this host (Fast DDS GUID bytes 2-3, the host,
-    equal to ``node``'s own) whose process no longer runs (bytes 4-5, the PID's low 16 bits) is a
-    stale entry of a killed plant and left out; one of another host always counts. An endpoint
-    whose node is not yet discovered (rmw names it ``_NODE_NAME_UNKNOWN_``) waits for a later look,
-    which names the node the refusal is about."""
-    infos = node.get_publishers_info_by_topic("/clock")
+    publishes it too) sees the graph. A stale endpoint of this host (:func:`stale_endpoint`: a
+    killed plant's) is left out; one of another host always counts. An endpoint whose node is not
+    yet discovered (rmw names it ``_NODE_NAME_UNKNOWN_``) waits for a later look, which names the
+    node the refusal is about."""
     me = _fqn(node.get_name(), node.get_namespace())
-    own = [bytes(i.endpoint_gid) for i in infos if _fqn(i.node_name, i.node_namespace) == me]
-    host = own[0][2:4] if own and own[0][:2] == _EPROSIMA else None
+    host = own_host(node)
     live = _live_pids16() if os.path.isdir("/proc") else None
-    found: set[str] = set()
-    for info in infos:
-        name, gid = _fqn(info.node_name, info.node_namespace), bytes(info.endpoint_gid)
-        if name == me or info.node_name == "_NODE_NAME_UNKNOWN_":
-            continue
-        if live is not None and host is not None and gid[:2] == _EPROSIMA and len(gid) >= 6 \
-                and gid[2:4] == host and int.from_bytes(gid[4:6], "little") not in live:
-            continue
-        found.add(name)
-    return sorted(found)
+    return sorted({_fqn(info.node_name, info.node_namespace)
+                   for info in node.get_publishers_info_by_topic("/clock")
+                   if _fqn(info.node_name, info.node_namespace) != me
+                   and info.node_name != "_NODE_NAME_UNKNOWN_"
+                   and not stale_endpoint(bytes(info.endpoint_gid), host, live)})
 
 
 _WATCH: GraphWatch | None = None
