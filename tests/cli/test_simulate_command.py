@@ -184,12 +184,12 @@ def test_a_specimen_without_limits_says_its_strokes_are_not_checked():
     passed without a word; the paper specimen's limits (21.85 cm, 200 N) flag its rows."""
     import json
 
-    from pcatmd_sim.plant.metrics import NO_LIMITS, NO_LIMITS_MULTI
+    from pcatmd_sim.plant.metrics import NO_LIMITS, NO_LIMITS_LIST
 
     rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise", "--json")
     assert rc == 0 and NO_LIMITS in json.loads(out)[0]["warnings"]
     rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise")
-    assert rc == 0 and NO_LIMITS_MULTI in out
+    assert rc == 0 and NO_LIMITS_LIST in out
     rc, out, _ = _run("simulate", "--record", "el_centro", "--no-noise", "--json")
     assert NO_LIMITS not in json.loads(out)[0]["warnings"]
 

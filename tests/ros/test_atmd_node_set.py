@@ -68,5 +68,5 @@ def test_per_atmd_graph_runs_the_filter_and_controller_in_one_process_and_equals
     ref = offline.simulate(specimen, xg, "pca_atmd", PAPER_GAINS)
     assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
     for got, want, what in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel, "roof acceleration"),
-                            (r["command"], ref.force, "force")):
+                            (r["command"], ref.force[:, 0], "force")):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)), err_msg=what)

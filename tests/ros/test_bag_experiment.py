@@ -43,8 +43,9 @@ def test_bags_of_a_lockstep_run_equal_the_plant_and_the_offline_simulation(tmp_p
     sims = {c: simulate(specimen, xg, c, PAPER_GAINS, noise=noise) for c in ("uncontrolled", "pca_atmd")}
     # The motor force the bag gives: the force over step k is reported at k+1 (none for the last
     # sample), plus the virtual spring and damper in force mode.
-    sims = {c: replace(r, motor_force=np.zeros(n) if c == "uncontrolled" else motor_force(
-        r.stroke, r.rel_velocity, np.append(r.force[:-1], np.nan), specimen.atmd, "force"))
+    sims = {c: replace(r, motor_force=np.zeros((n, 1)) if c == "uncontrolled" else motor_force(
+        r.stroke[:, 0], r.rel_velocity[:, 0], np.append(r.force[:-1, 0], np.nan), specimen.atmd,
+        "force")[:, None])
         for c, r in sims.items()}
     offline = record_metrics(sims, weight)
     for case in ("uncontrolled", "pca_atmd"):

@@ -54,8 +54,8 @@ def test_lockstep_force_mode_equals_the_offline_simulator(paper_config, specimen
     assert r["meta"]["executor"] == "events"  # the default node executor (test_node_executors.py)
     assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
     _assert_equal(r["floor_abs_accel"][:, -1], ref.roof_abs_accel, "roof absolute acceleration")
-    _assert_equal(r["stroke"], ref.stroke, "stroke")
-    _assert_equal(r["command"], ref.force, "force")
+    _assert_equal(r["stroke"], ref.stroke[:, 0], "stroke")
+    _assert_equal(r["command"], ref.force[:, 0], "force")
     assert all(c == 0 for c in r["exit_codes"].values()), r["exit_codes"]
 
 
@@ -73,8 +73,8 @@ def test_composed_graph_with_noise_equals_the_offline_simulator(paper_config, sp
         ref = offline.simulate(specimen, record, case, PAPER_GAINS, noise=noise)
         _assert_equal(r["floor_abs_accel"], ref.floor_abs_accel, f"{case}: floor accelerations")
         if case == "pca_atmd":
-            _assert_equal(r["measured_accel"], ref.measured_accel, "measured acceleration")
-            _assert_equal(r["command"], ref.force, "force")
+            _assert_equal(r["measured_accel"], ref.measured_accel[:, 0], "measured acceleration")
+            _assert_equal(r["command"], ref.force[:, 0], "force")
 
 
 def test_servo_velocity_mode_tracks_the_reference(paper_config, specimen, record, tmp_path):

@@ -142,5 +142,5 @@ def test_the_lockstep_trip_equals_the_offline_simulator(rows):
     (gains,), _ = resolve_gains(spec, None)
     off = simulate(spec, xg, "pca_atmd", gains, noise=accelerometer_noise(n, DEFAULT_NOISE_STD, 0),
                    interlock=interlock_settings(spec), end_stop_m=spec.limits.stroke_m)
-    assert off.interlock["trip_k"] == rows["stroke_interlock"]["details"]["trip_k"]
+    assert off.interlock[0]["trip_k"] == rows["stroke_interlock"]["details"]["trip_k"]
     np.testing.assert_allclose(run.response.stroke, off.stroke, rtol=1e-9, atol=1e-12)

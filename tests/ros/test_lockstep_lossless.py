@@ -87,7 +87,7 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.reader import load_bag
     from pcatmd_sim.experiment.processes import describe, marked_processes
-    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
+    from pcatmd_sim.plant.offline import atmds_noise, simulate
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
@@ -133,7 +133,7 @@ def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_pat
     # The bag alone gives the offline simulator's run (seeded noise, the same gains).
     ms = load_specimen(CONFIG)
     xg = load_input(ms, "el_centro", 65.0).accel[:N]
-    ref = simulate_atmds(ms, xg, "pca_atmd", [PhaseGains(*g) for g in GAINS],
+    ref = simulate(ms, xg, "pca_atmd", [PhaseGains(*g) for g in GAINS],
                          noise=atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED))
     run = load_run(bag)
     assert run.complete, run.warnings

@@ -77,8 +77,8 @@ def test_a_stalled_controller_and_filter_are_waited_for_and_the_run_equals_offli
     assert meta["late_command_waits"] >= 2
     assert meta["longest_command_wait_s"] >= FILTER_STOP_S - 0.3
     ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
-    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke),
-                      (r["command"], ref.force)):
+    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke[:, 0]),
+                      (r["command"], ref.force[:, 0])):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
 
 

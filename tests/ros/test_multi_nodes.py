@@ -23,7 +23,7 @@ sources_first_on_pythonpath()
 
 from pcatmd_control.complete_model import PhaseGains  # noqa: E402
 from pcatmd_control.specimen import load_specimen  # noqa: E402
-from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds  # noqa: E402
+from pcatmd_sim.plant.offline import atmds_noise, simulate  # noqa: E402
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD  # noqa: E402
 
 CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
@@ -58,7 +58,7 @@ def gm(ms):
 def offline(ms, gm):
     xg = gm.accel[:N]
     noise = atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
-    return {c: simulate_atmds(ms, xg, c, GAINS, noise=noise if c == "pca_atmd" else None)
+    return {c: simulate(ms, xg, c, GAINS, noise=noise if c == "pca_atmd" else None)
             for c in ("uncontrolled", "pca_atmd")}
 
 
@@ -214,8 +214,8 @@ def test_killing_one_controller_drops_only_that_atmd_to_passive(ms, gm, tmp_path
     lines = fallback_lines(meta)
     assert any(line.strip().startswith(f"floor9 (floor 9): {passive} samples") for line in lines), lines
     # What it cost: the roof's reduction of the full decentralised run against this one.
-    full = simulate_atmds(ms, xg, "pca_atmd", GAINS)
-    unc = simulate_atmds(ms, xg, "uncontrolled")
+    full = simulate(ms, xg, "pca_atmd", GAINS)
+    unc = simulate(ms, xg, "uncontrolled")
     # Until the kill the run is the full one (no noise): the same numbers to 1e-9.
     assert _rel(killed.floor_abs_accel[:first], full.floor_abs_accel[:first]) <= 1e-9
     w = building_weight(ms)
@@ -263,7 +263,7 @@ def test_killing_one_controller_composed_drops_only_that_atmd_to_passive(ms, gm,
     cmd = killed.force
     assert np.all(cmd[150:, i9] == 0.0) and np.abs(cmd[130:150, i9]).max() > 0
     assert np.all(np.abs(cmd[150:, others]).max(axis=0) > 1e3)  # the others still push
-    full = simulate_atmds(ms, gm.accel[:n], "pca_atmd", GAINS)
+    full = simulate(ms, gm.accel[:n], "pca_atmd", GAINS)
     assert _rel(killed.floor_abs_accel[:151], full.floor_abs_accel[:151]) <= 1e-9
     assert _rel(killed.force[:150], full.force[:150]) <= 1e-9
     assert _rel(killed.force[150:, others], full.force[150:, others]) > 1e-6  # floor9's loss shows

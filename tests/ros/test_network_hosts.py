@@ -164,7 +164,7 @@ def _rel(got, want) -> float:
 def test_three_atmd_hosts_in_lockstep_equal_the_offline_simulator(hosts, tmp_path):
     from pcatmd_control.complete_model import PhaseGains
     from pcatmd_control.specimen import load_specimen
-    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
+    from pcatmd_sim.plant.offline import atmds_noise, simulate
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
 
@@ -175,7 +175,7 @@ def test_three_atmd_hosts_in_lockstep_equal_the_offline_simulator(hosts, tmp_pat
     ms = load_specimen(CONFIG)
     gm = load_input(ms, "el_centro", 65.0)
     noise = atmds_noise(N, ms.n_atmds, DEFAULT_NOISE_STD, SEED)
-    ref = simulate_atmds(ms, gm.accel[:N], "pca_atmd", [PhaseGains(2e5, 5.0)] * 3, noise=noise)
+    ref = simulate(ms, gm.accel[:N], "pca_atmd", [PhaseGains(2e5, 5.0)] * 3, noise=noise)
     got = np.load(tmp_path / "response.npz")
     for key in ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"):
         assert _rel(got[key], getattr(ref, key)) <= 1e-9, key

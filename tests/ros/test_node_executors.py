@@ -110,8 +110,8 @@ def test_lockstep_on_the_other_executor_equals_the_offline_simulator(paper_confi
     ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
     assert r["meta"]["executor"] == executor
     assert r["meta"]["passive_fallback_samples"] == 0 and r["controlled"].all()
-    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke),
-                      (r["command"], ref.force)):
+    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke[:, 0]),
+                      (r["command"], ref.force[:, 0])):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
     assert all(c == 0 for c in r["exit_codes"].values()), r["exit_codes"]
 

@@ -46,7 +46,7 @@ def runs(tmp_path_factory):
     xg = gm.accel[:N]
     res = simulate_all(SPECIMEN, xg, PAPER_GAINS, None, accelerometer_noise(N, 0.05, 3),
                        cases=("uncontrolled", "passive", "pca_atmd"))
-    vref = np.append(res["pca_atmd"].rel_velocity[1:], 0.0)  # ideal tracking: v[k+1] stamped k
+    vref = np.append(res["pca_atmd"].rel_velocity[1:, 0], 0.0)  # ideal tracking: v[k+1] stamped k
     write_response_bag(root / "campaign" / "unc", res["uncontrolled"], _md("uncontrolled", "u"))
     write_response_bag(root / "campaign" / "pca", res["pca_atmd"], _md("pca_atmd", "p", "servo_velocity"),
                        velocity_reference=vref, storage_id="sqlite3")
@@ -60,10 +60,10 @@ def _with_motor_force(res):
     loop's force is all of it), the passive run force mode (+ kd·stroke + cd·v_rel)."""
     out = {}
     for case, r in res.items():
-        applied = np.append(r.force[:-1], np.nan)
+        applied = np.append(r.force[:-1, 0], np.nan)
         actuator = "servo_velocity" if case == "pca_atmd" else "force"
         motor = np.zeros_like(r.force) if case == "uncontrolled" else motor_force(
-            r.stroke, r.rel_velocity, applied, SPECIMEN.atmd, actuator)
+            r.stroke[:, 0], r.rel_velocity[:, 0], applied, SPECIMEN.atmd, actuator)[:, None]
         out[case] = replace(r, motor_force=motor)
     return out
 

@@ -127,9 +127,10 @@ def test_offline_interlock_is_the_stepwise_loop_and_trips_on_a_large_record():
     lock = interlock_settings(sp)
     fast = simulate(sp, xg, "pca_atmd", PAPER_GAINS, interlock=lock, end_stop_m=0.2185)
     step = simulate_stepwise(sp, xg, "pca_atmd", PAPER_GAINS, interlock=lock, end_stop_m=0.2185)
-    assert fast.interlock["interlock_trips"] == 1 and fast.interlock["trip_k"] is not None
+    (status,) = fast.interlock
+    assert status["interlock_trips"] == 1 and status["trip_k"] is not None
     np.testing.assert_array_equal(fast.stroke, step.stroke)
-    k = fast.interlock["trip_k"]
+    k = status["trip_k"]
     assert np.all(fast.force[k:] == 0.0) and np.max(np.abs(fast.stroke)) <= 0.2185
     w = sp.atmd.stiffness * fast.stroke + sp.atmd.damping * fast.rel_velocity
     assert np.max(np.abs(fast.force + w)[:k]) <= 200.0 + 1e-9
@@ -143,7 +144,7 @@ def test_interlock_that_never_acts_leaves_the_linear_run_as_it_was():
     plain = simulate(sp, xg, "pca_atmd", PAPER_GAINS)
     locked = simulate(sp, xg, "pca_atmd", PAPER_GAINS, interlock=interlock_settings(sp), end_stop_m=0.2185)
     np.testing.assert_array_equal(plain.stroke, locked.stroke)
-    assert locked.interlock["interlock_trips"] == 0
+    assert locked.interlock[0]["interlock_trips"] == 0
 
 
 def test_simulate_exits_4_naming_the_trip_and_0_with_allow_limit_violations(capsys):

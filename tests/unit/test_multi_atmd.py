@@ -30,10 +30,9 @@ from pcatmd_sim.plant.offline import (
     CASES,
     atmds_noise,
     closed_loop,
+    simulate,
     simulate_all,
-    simulate_atmds,
-    simulate_atmds_all,
-    simulate_atmds_stepwise,
+    simulate_stepwise,
 )
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 from pcatmd_sim.plant.table5 import per_floor_record_metrics
@@ -154,21 +153,21 @@ def test_load_specimen_reads_either_form(repo_root):
 
 
 # --- the simulator -------------------------------------------------------------------------
-def test_one_atmd_runs_equal_the_one_atmd_simulator_bit_for_bit(specimen):
+def test_one_gain_pair_and_a_list_of_one_run_the_same_one_atmd_specimen(specimen):
     xg = _record(1500)
     K = matched_lqr(specimen, PAPER_GAINS).K
     noise = accelerometer_noise(xg.size, 0.05, 3)
     one = simulate_all(specimen, xg, PAPER_GAINS, K, noise)
-    multi = simulate_atmds_all(specimen, xg, (PAPER_GAINS,), K, atmds_noise(xg.size, 1, 0.05, 3))
+    multi = simulate_all(specimen, xg, (PAPER_GAINS,), K, atmds_noise(xg.size, 1, 0.05, 3))
     assert set(one) == set(multi) == set(CASES)
     for case in CASES:
         a, b = one[case], multi[case]
-        for name in ("roof_abs_accel", "floor_abs_accel", "drift", "floor_disp"):
+        assert a.stroke.shape == (xg.size, 1)
+        for name in ("roof_abs_accel", "floor_abs_accel", "drift", "floor_disp", "stroke", "force",
+                     "rel_velocity"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (case, name)
-        for name in ("stroke", "force", "rel_velocity"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)[:, 0]), (case, name)
-    assert np.array_equal(one["pca_atmd"].filtered_accel, multi["pca_atmd"].filtered_accel[:, 0])
-    # And the metrics at the roof are the one-ATMD metrics.
+    assert np.array_equal(one["pca_atmd"].filtered_accel, multi["pca_atmd"].filtered_accel)
+    # And the Table 5 figures are the roof of the per-floor view.
     w = building_weight(specimen)
     m1, m2 = record_metrics(one, w), per_floor_record_metrics(multi, w)
     for case in CASES:
@@ -183,8 +182,8 @@ def test_three_atmds_fast_path_equals_the_sample_by_sample_loop(three, case):
     xg = _record(1200)
     K = np.random.default_rng(0).normal(0, 1e3, (3, three.structure_model().n_states))
     noise = atmds_noise(xg.size, 3, 0.05, 7)
-    fast = simulate_atmds(three, xg, case, GAINS3, K, noise)
-    slow = simulate_atmds_stepwise(three, xg, case, GAINS3, K, noise)
+    fast = simulate(three, xg, case, GAINS3, K, noise)
+    slow = simulate_stepwise(three, xg, case, GAINS3, K, noise)
     for name in ("floor_abs_accel", "drift", "stroke", "force", "rel_velocity"):
         a, b = getattr(fast, name), getattr(slow, name)
         assert np.max(np.abs(a - b)) <= 1e-9 * max(np.max(np.abs(b)), 1e-12), name
@@ -218,9 +217,9 @@ def test_each_atmd_force_sees_only_its_own_signals(three):
 
 def test_force_limit_saturates_each_atmd_and_is_counted(three):
     xg = 3.0 * _record(800)
-    free = simulate_atmds(three, xg, "pca_atmd", GAINS3)
+    free = simulate(three, xg, "pca_atmd", GAINS3)
     limit = 0.5 * float(np.min(np.max(np.abs(free.force), axis=0)))
-    sat = simulate_atmds(three, xg, "pca_atmd", GAINS3, force_limit=limit)
+    sat = simulate(three, xg, "pca_atmd", GAINS3, force_limit=limit)
     assert np.max(np.abs(sat.force)) <= limit * (1 + 1e-12)
     assert all(n > 0 for n in sat.saturated_samples) and len(sat.saturated_samples) == 3
 
@@ -228,16 +227,16 @@ def test_force_limit_saturates_each_atmd_and_is_counted(three):
 def test_noise_and_gains_shapes_are_checked(three):
     xg = _record(100)
     with pytest.raises(PcatmdError, match=r"noise: expected shape \(100, 3\)"):
-        simulate_atmds(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
+        simulate(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
     with pytest.raises(PcatmdError, match=r"gains: expected one \(Ga, ga\) per ATMD \(3\), got 1"):
-        simulate_atmds(three, xg, "pca_atmd", (PAPER_GAINS,))
+        simulate(three, xg, "pca_atmd", (PAPER_GAINS,))
     with pytest.raises(PcatmdError, match=r"lqr_gain: expected shape \(3, 26\)"):
-        simulate_atmds(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
+        simulate(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
 
 
 def test_per_floor_and_per_atmd_metrics(three):
     xg = _record(3000)
-    res = simulate_atmds_all(three, xg, GAINS3, None, atmds_noise(xg.size, 3, 0.0, None))
+    res = simulate_all(three, xg, GAINS3, None, atmds_noise(xg.size, 3, 0.0, None))
     m = per_floor_record_metrics(res, building_weight(three), three.names, three.system.atmds)
     assert set(m) == {"uncontrolled", "passive", "pca_atmd"}
     pca = m["pca_atmd"]

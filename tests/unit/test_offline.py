@@ -67,7 +67,7 @@ def test_measured_sample_sees_the_held_force_plus_noise(specimen) -> None:
     xg = _ground(1500)
     noise = accelerometer_noise(xg.size, seed=11)
     r = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, noise=noise)
-    np.testing.assert_allclose(r.measured_accel - noise, r.roof_abs_accel, atol=1e-12)
+    np.testing.assert_allclose(r.measured_accel[:, 0] - noise, r.roof_abs_accel, atol=1e-12)
     # and u[k] follows Eq. 12 from this sample's v_rel and y_f.
     np.testing.assert_allclose(
         r.force, PAPER_GAINS.Ga * (r.rel_velocity + PAPER_GAINS.ga * r.filtered_accel), atol=1e-9
@@ -141,10 +141,10 @@ def test_force_limit_saturates_through_the_stepwise_path(specimen) -> None:
     limit = 0.3 * float(np.max(np.abs(free.force)))
     r = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, force_limit=limit)
     assert np.max(np.abs(r.force)) <= limit
-    assert r.saturated_samples > 0
+    assert r.saturated_samples[0] > 0
     # A limit never reached leaves the linear result untouched.
     loose = simulate(specimen, xg, "pca_atmd", PAPER_GAINS, force_limit=10 * limit / 0.3)
-    assert loose.saturated_samples == 0 and np.array_equal(loose.force, free.force)
+    assert loose.saturated_samples == (0,) and np.array_equal(loose.force, free.force)
 
 
 def test_propagate_equals_plain_recurrence_for_ragged_length() -> None:
@@ -302,4 +302,4 @@ def test_one_atmd_stepwise_loop_keeps_its_numbers_and_saturation_count() -> None
                          ("floor_abs_accel", "floor_disp", "stroke", "rel_velocity", "force"))
                for v in (float(np.max(np.abs(a))), float(np.sqrt(np.mean(a**2))))]
         np.testing.assert_allclose(got, want, rtol=STEPWISE_RTOL, atol=0, err_msg=f"{case} {limit}")
-        assert r.saturated_samples == saturated, (case, limit)
+        assert r.saturated_samples == (saturated,), (case, limit)

@@ -101,12 +101,12 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
     assert p_free.output_rms(G_free)[0] > 0.11  # the limit binds
     rms = design_problem(s).output_rms(d.G)[0]
     assert rms == pytest.approx(0.1, rel=1e-5) and "RMS stroke floor10" in d.margin_reason
-    from pcatmd_sim.plant.offline import simulate_atmds
+    from pcatmd_sim.plant.offline import simulate
 
     rng = np.random.default_rng(5)
     n = int(400 / s.dt)
     xg = rng.standard_normal(n) * lim.excitation_scale(s.dt)
-    r = simulate_atmds(s, xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
+    r = simulate(s, xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
     stroke = r.stroke[n // 10:, 0]
     assert float(np.sqrt(np.mean(stroke**2))) == pytest.approx(0.1, rel=0.12)
 

@@ -38,8 +38,8 @@ def test_force_mode_equals_offline_stepwise(specimen):
     acc, stroke, force = _run_pca(ShakingTablePlant(specimen, xg, "pca_atmd"), specimen)
     ref = offline.simulate_stepwise(specimen, xg, "pca_atmd", PAPER_GAINS)
     np.testing.assert_allclose(acc, ref.roof_abs_accel, rtol=1e-12, atol=1e-12 * np.max(abs(acc)))
-    np.testing.assert_allclose(stroke, ref.stroke, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(force, ref.force, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(stroke, ref.stroke[:, 0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(force, ref.force[:, 0], rtol=1e-12, atol=1e-12)
 
 
 def test_uncontrolled_is_the_locked_frame_of_the_offline_simulator(specimen):

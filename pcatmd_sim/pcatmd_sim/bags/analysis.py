@@ -31,8 +31,8 @@ from types import SimpleNamespace
 import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.stamps import periods_without_a_sample
-
 from pcatmd_control.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
+
 from pcatmd_msgs_json import SchemaError, decode
 from pcatmd_sim.bags.reader import (
     Bag,
@@ -62,7 +62,6 @@ class RunData:
     dt: float
     t0_ns: int
     velocity_reference: tuple[np.ndarray, np.ndarray] | None = None  # (t s, v_ref[k+1] m/s)
-    applied_force: np.ndarray | None = None  # atmd/joint_states effort at the structure stamps (N)
     events: list[dict] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     k: np.ndarray | None = None  # sample index of each row (stamp / Δt from the first stamp)
@@ -100,8 +99,11 @@ def _find_topic(bag: Bag, suffix: str, msgtype: str) -> str | None:
 
 def _find_atmd_topic(bag: Bag, ns: str, key: str, floor: int, msgtype: str) -> str | None:
     """ATMD topic ``key`` (:mod:`pcatmd_control.topic_names`) of the ATMD in namespace ``ns`` on
-    floor ``floor``; a bag that names it with the one-ATMD name inside that namespace
-    (``atmd_floor8/atmd/force_command``) is read too."""
+    floor ``floor`` (``ns`` '': the one ATMD of the run's namespace, one-ATMD names); a bag that
+    names it with the one-ATMD name inside that namespace (``atmd_floor8/atmd/force_command``) is
+    read too."""
+    if not ns:
+        return _find_topic(bag, run_topic(key, floor), msgtype)
     return (_find_topic(bag, run_topic(key, floor, f"{ns}/"), msgtype)
             or _find_topic(bag, f"{ns}/{atmd_topic(key, floor)}", msgtype))
 
@@ -122,40 +124,10 @@ def load_run(path: str | Path) -> RunData:
     """Read one experiment bag; raises :class:`BagError` (one line) when it cannot be analysed."""
     bag = load_bag(path)
     path = bag.path
-    damaged = f"{path}: {bag.damage}" if bag.damage else None
-    if bag.message_count == 0:
-        if not bag.complete:
-            why = f" ({bag.problem})" if bag.problem else ""
-            raise BagError(f"{path}: bag was not closed cleanly and holds no complete message{why}")
-        raise BagError(f"{path}: bag is empty (no messages)")
-    resp_topic = _find_topic(bag, "structure/response", "sensor_msgs/msg/JointState")
-    if resp_topic is None or not len(bag.topics[resp_topic]):
-        if damaged or (bag.problem and not bag.complete and _has_pcatmd_topics(bag)):
-            raise BagError(f"{damaged or f'{path}: {bag.problem}'}; no */structure/response sample is left "
-                           "to analyse")
-        if resp_topic is not None:
-            # The topic is there but empty: the run was stopped (or never started) before the
-            # plant's first sample -- the bag is one of ours, only without data.
-            raise BagError(f"{path}: {resp_topic} holds no sample: the run recorded nothing to analyse "
-                           "(stopped before the plant's first sample?)")
-        found = ", ".join(sorted(bag.topics)) or "none"
-        raise BagError(f"{path}: not a pcatmd experiment bag (no */structure/response topic; "
-                       f"topics: {found})")
-    md_text = run_metadata_text(bag)
-    if md_text is None:
-        raise BagError(f"{path}: no run metadata in the bag (custom_data pcatmd.run_metadata or an event)")
-    try:
-        metadata = decode(md_text, "run_metadata")
-    except SchemaError as err:
-        raise BagError(f"{path}: run metadata: {err}") from None
+    resp_topic = _response_topic(bag)
+    metadata = _run_metadata(bag)
     warnings: list[str] = []
-    js = _decode(decode_joint_state, bag, resp_topic, path, warnings)
-    stamps = js["stamp_ns"]
-    keep = np.concatenate([[True], np.diff(stamps) != 0]) if len(stamps) else np.zeros(0, bool)
-    if not np.all(keep):
-        warnings.append(f"{resp_topic}: {int(np.count_nonzero(~keep))} duplicate samples dropped")
-        stamps = stamps[keep]
-        js = {k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in js.items()}
+    js, stamps = _structure_samples(bag, resp_topic, warnings)
     floors = sorted((int(m.group(1)), i) for i, n in enumerate(js["names"])
                     if (m := re.fullmatch(r"floor(\d+)", n)))
     if not floors:
@@ -175,70 +147,188 @@ def load_run(path: str | Path) -> RunData:
     t0 = int(stamps[0])
     t = (stamps - t0) * 1e-9
     k_index = np.round((stamps - t0) * 1e-9 / dt).astype(np.int64)
-    if bag.damage:
-        # From which time on: the first samples missing from the k·Δt sequence, else the tail.
-        gap = np.flatnonzero(np.diff(k_index) > 1)
-        if gap.size:
-            k0, k1 = int(k_index[gap[0]]) + 1, int(k_index[gap[0] + 1]) - 1
-            since = (f"; {resp_topic} samples from t = {k0 * dt:.3f} s to {k1 * dt:.3f} s are missing "
-                     f"({k1 - k0 + 1} samples" + (f", and {gap.size - 1} more gaps)" if gap.size > 1 else ")"))
-        else:
-            since = f"; {resp_topic} data after t = {k_index[-1] * dt:.3f} s are missing"
-        damaged = f"{path}: {bag.damage}{since}"
-        warnings.append(bag.damage + since)
-    atmd = [(int(m.group(1)), i) for i, nm in enumerate(js["names"]) if (m := re.fullmatch(r"atmd(\d+)", nm))]
-    if atmd:
-        j, col = atmd[0]
-        floor_col = dict(floors).get(j, cols[-1])
-        stroke = js["position"][:, col] - js["position"][:, floor_col]
-        rel_vel = js["velocity"][:, col] - js["velocity"][:, floor_col]
-        stroke = np.where(np.isfinite(stroke), stroke, 0.0)
-        rel_vel = np.where(np.isfinite(rel_vel), rel_vel, 0.0)
+    damaged = _damage_line(bag, resp_topic, k_index, dt, warnings)
+    ground = _aligned(bag, path, "ground/acceleration", stamps, warnings)
+    atmds = _atmds_of(metadata, js["names"], floors)
+    per = _atmd_signals(bag, path, js, stamps, metadata, atmds, dict(floors), k_index, warnings)
+    vref = _velocity_reference(bag, path, atmds, t0, dt, warnings)
+    _short_topic_lines(bag, resp_topic, n, warnings)
+    events = _events(bag, path, warnings)
+    _run_lines(bag, events, metadata, n, k_index, dt, gaps, resp_topic, t, realtime, warnings)
+    applied_gains = _applied_gains(bag, path, t0, dt, warnings)
+    warnings.extend(gains_lines(applied_gains, metadata))
+    response = Response(
+        case=metadata["case"], dt=dt, t=t, ground_accel=ground, floors=tuple(j for j, _ in atmds),
+        roof_abs_accel=acc[:, -1].copy(), floor_disp=disp, floor_vel=vel, floor_abs_accel=acc,
+        drift=np.diff(np.hstack([np.zeros((n, 1)), disp]), axis=1), **per)
+    return RunData(path, bag.complete, metadata, response, dt, t0, vref, events, warnings, k_index, damaged,
+                   applied_gains)
+
+
+def _response_topic(bag: Bag) -> str:
+    """The bag's ``*/structure/response`` topic (the ground truth), refused with one line when
+    the bag holds no sample of it."""
+    path = bag.path
+    damaged = f"{path}: {bag.damage}" if bag.damage else None
+    if bag.message_count == 0:
+        if not bag.complete:
+            why = f" ({bag.problem})" if bag.problem else ""
+            raise BagError(f"{path}: bag was not closed cleanly and holds no complete message{why}")
+        raise BagError(f"{path}: bag is empty (no messages)")
+    resp_topic = _find_topic(bag, "structure/response", "sensor_msgs/msg/JointState")
+    if resp_topic is None or not len(bag.topics[resp_topic]):
+        if damaged or (bag.problem and not bag.complete and _has_pcatmd_topics(bag)):
+            raise BagError(f"{damaged or f'{path}: {bag.problem}'}; no */structure/response sample is left "
+                           "to analyse")
+        if resp_topic is not None:
+            # The topic is there but empty: the run was stopped (or never started) before the
+            # plant's first sample -- the bag is one of ours, only without data.
+            raise BagError(f"{path}: {resp_topic} holds no sample: the run recorded nothing to analyse "
+                           "(stopped before the plant's first sample?)")
+        found = ", ".join(sorted(bag.topics)) or "none"
+        raise BagError(f"{path}: not a pcatmd experiment bag (no */structure/response topic; "
+                       f"topics: {found})")
+    return resp_topic
+
+
+def _run_metadata(bag: Bag) -> dict:
+    """The run metadata (pcatmd_msgs_json ``run_metadata``) of the bag."""
+    md_text = run_metadata_text(bag)
+    if md_text is None:
+        raise BagError(f"{bag.path}: no run metadata in the bag (custom_data pcatmd.run_metadata or an event)")
+    try:
+        return decode(md_text, "run_metadata")
+    except SchemaError as err:
+        raise BagError(f"{bag.path}: run metadata: {err}") from None
+
+
+def _structure_samples(bag: Bag, resp_topic: str, warnings: list[str]) -> tuple[dict, np.ndarray]:
+    """The decoded ``structure/response`` samples and their stamps (ns), duplicates dropped."""
+    js = _decode(decode_joint_state, bag, resp_topic, bag.path, warnings)
+    stamps = js["stamp_ns"]
+    keep = np.concatenate([[True], np.diff(stamps) != 0]) if len(stamps) else np.zeros(0, bool)
+    if not np.all(keep):
+        warnings.append(f"{resp_topic}: {int(np.count_nonzero(~keep))} duplicate samples dropped")
+        stamps = stamps[keep]
+        js = {k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in js.items()}
+    return js, stamps
+
+
+def _damage_line(bag: Bag, resp_topic: str, k_index: np.ndarray, dt: float, warnings: list[str]) -> str | None:
+    """One line naming the damaged file and from which time on its data are missing (the first
+    samples missing from the k·Δt sequence, else the tail); None for an undamaged bag."""
+    if not bag.damage:
+        return None
+    gap = np.flatnonzero(np.diff(k_index) > 1)
+    if gap.size:
+        k0, k1 = int(k_index[gap[0]]) + 1, int(k_index[gap[0] + 1]) - 1
+        since = (f"; {resp_topic} samples from t = {k0 * dt:.3f} s to {k1 * dt:.3f} s are missing "
+                 f"({k1 - k0 + 1} samples" + (f", and {gap.size - 1} more gaps)" if gap.size > 1 else ")"))
     else:
-        stroke = rel_vel = np.zeros(n)
-    force = np.zeros(n)
-    # Several ATMDs: each one's topics are read by _multi_response; here the first of them would
-    # be taken for "the" ATMD's and its warnings said twice.
-    several = bool(metadata.get("atmds"))
-    fc = None if several else _find_topic(bag, "atmd/force_command", "sensor_msgs/msg/JointState")
-    if fc and len(bag.topics[fc]):
-        f = _decode(decode_joint_state, bag, fc, path, warnings)
-        force, miss = _align(stamps, f["stamp_ns"], np.nan_to_num(f["effort"][:, 0]))
-        # Several ATMDs: the suffix found the first ATMD's topic; _multi_response warns per ATMD.
-        if miss and metadata["case"] == "pca_atmd" and not metadata.get("atmds"):
-            warnings.append(f"{fc}: no command for {miss} of {n} samples (taken as 0 N)")
-    applied = None
-    aj = None if several else _find_topic(bag, "atmd/joint_states", "sensor_msgs/msg/JointState")
-    if aj and len(bag.topics[aj]):
-        a = _decode(decode_joint_state, bag, aj, path, warnings)
-        applied, _ = _align(stamps, a["stamp_ns"], a["effort"][:, 0], math.nan)
-    ground = np.zeros(n)
-    ga = _find_topic(bag, "ground/acceleration", "sensor_msgs/msg/Imu")
-    if ga and len(bag.topics[ga]):
-        g = _decode(decode_imu, bag, ga, path, warnings)
-        ground, _ = _align(stamps, g["stamp_ns"], g["linear_acceleration"][:, 0])
-    measured = filtered = None
-    for suffix, which in (("acceleration", "measured"), ("acceleration/filtered", "filtered")):
-        name = next((nm for nm, tp in bag.topics.items() if re.search(r"/floor\d+/" + suffix + "$", nm)
-                     and tp.msgtype == "sensor_msgs/msg/Imu" and len(tp)), None)
-        if name:
-            d = _decode(decode_imu, bag, name, path, warnings)
-            series, _ = _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0], math.nan)
-            if which == "measured":
-                measured = series
-            else:
-                filtered = series
-    vref = None
-    vr = _find_topic(bag, "atmd/velocity_reference", "sensor_msgs/msg/JointState")
-    if vr and len(bag.topics[vr]):
-        v = _decode(decode_joint_state, bag, vr, path, warnings)
-        # v_ref[k+1] is stamped with sample k: it is the velocity wanted one step later.
-        vref = ((v["stamp_ns"] - t0) * 1e-9 + dt, np.nan_to_num(v["velocity"][:, 0]))
+        since = f"; {resp_topic} data after t = {k_index[-1] * dt:.3f} s are missing"
+    warnings.append(bag.damage + since)
+    return f"{bag.path}: {bag.damage}{since}"
+
+
+def _aligned(bag: Bag, path: Path, suffix: str, stamps: np.ndarray, warnings: list[str]) -> np.ndarray:
+    """The x component of the Imu topic ``*/suffix`` at ``stamps`` (0 where missing or absent)."""
+    name = _find_topic(bag, suffix, "sensor_msgs/msg/Imu")
+    if not name or not len(bag.topics[name]):
+        return np.zeros(len(stamps))
+    d = _decode(decode_imu, bag, name, path, warnings)
+    return _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0])[0]
+
+
+def _atmds_of(metadata: dict, joint_names: list[str], floors: list[tuple[int, int]]) -> list[tuple[int, str]]:
+    """``(floor, namespace)`` of every ATMD of the run: the run metadata's ``atmds`` (a config
+    with several ATMDs, each in its own namespace), else the one ATMD of the run's namespace
+    (namespace ''), on the floor of the ``atmd<j>`` joint of ``structure/response`` (the roof
+    when there is none)."""
+    if metadata.get("atmds"):
+        return [(int(a["floor"]), str(a["namespace"]).strip("/")) for a in metadata["atmds"]]
+    joint = next((int(m.group(1)) for nm in joint_names if (m := re.fullmatch(r"atmd(\d+)", nm))), None)
+    return [(joint if joint is not None else floors[-1][0], "")]
+
+
+def _atmd_signals(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata: dict,
+                  atmds: list[tuple[int, str]], floor_cols: dict[int, int], k_index: np.ndarray,
+                  warnings: list[str]) -> dict[str, np.ndarray | None]:
+    """The per-ATMD columns of the run's :class:`~pcatmd_sim.plant.offline.Response`: each
+    ATMD's stroke and relative velocity from its ``atmd<j>`` joint of ``structure/response``, its
+    command u_i from its ``force_command``, its accelerometer from its ``acceleration`` (and
+    ``acceleration/filtered``), the force the plant applied from its ``joint_states`` (effort
+    stamped k+1 = force over [t_k, t_k+1); NaN where k+1 is not there), and from that the force
+    its motor delivered (:func:`pcatmd_sim.plant.metrics.motor_force`; None without the topic:
+    a bag's motor force is what the plant applied, never inferred). Topic names:
+    :mod:`pcatmd_control.topic_names`."""
+    n, m = len(stamps), len(atmds)
+    case = metadata["case"]
+    cols = {nm: i for i, nm in enumerate(js["names"])}
+    stroke, rel_vel, force = np.zeros((n, m)), np.zeros((n, m)), np.zeros((n, m))
+    measured, filtered = np.full((n, m), np.nan), np.full((n, m), np.nan)
+    applied = np.full((n, m), np.nan)
+    found = {"measured": False, "filtered": False, "applied": False}
+    follows = np.flatnonzero(np.diff(np.asarray(k_index)) == 1)
+    names = [a["name"] for a in metadata.get("atmds") or []]
+    for i, (j, ns) in enumerate(atmds):
+        col, fcol = cols.get(f"atmd{j}"), floor_cols.get(j)
+        if col is not None and fcol is not None:
+            s_i = js["position"][:, col] - js["position"][:, fcol]
+            v_i = js["velocity"][:, col] - js["velocity"][:, fcol]
+            stroke[:, i] = np.where(np.isfinite(s_i), s_i, 0.0)
+            rel_vel[:, i] = np.where(np.isfinite(v_i), v_i, 0.0)
+        elif names and case != "uncontrolled":
+            warnings.append(f"structure/response: no joint atmd{j} ({names[i]}): its stroke is taken as 0")
+        fc = _find_atmd_topic(bag, ns, "force_command", j, "sensor_msgs/msg/JointState")
+        if fc and len(bag.topics[fc]):
+            f = _decode(decode_joint_state, bag, fc, path, warnings)
+            force[:, i], miss = _align(stamps, f["stamp_ns"], np.nan_to_num(f["effort"][:, 0]))
+            if miss and case == "pca_atmd":
+                warnings.append(f"{fc}: no command for {miss} of {n} samples (taken as 0 N)")
+        aj = _find_atmd_topic(bag, ns, "joint_states", j, "sensor_msgs/msg/JointState")
+        if case == "uncontrolled":
+            applied[:, i] = 0.0  # the slider is locked: no force acts
+            found["applied"] = True
+        elif aj and len(bag.topics[aj]):
+            d = _decode(decode_joint_state, bag, aj, path, warnings)
+            eff, _ = _align(stamps, d["stamp_ns"], d["effort"][:, 0], math.nan)
+            applied[follows, i] = eff[follows + 1]
+            found["applied"] = True
+        for key, out in (("acceleration", measured), ("filtered", filtered)):
+            name = _find_atmd_topic(bag, ns, key, j, "sensor_msgs/msg/Imu")
+            if name and len(bag.topics[name]):
+                d = _decode(decode_imu, bag, name, path, warnings)
+                out[:, i], _ = _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0], math.nan)
+                found["measured" if key == "acceleration" else "filtered"] = True
+    return {"stroke": stroke, "rel_velocity": rel_vel, "force": force,
+            "measured_accel": measured if found["measured"] else None,
+            "filtered_accel": filtered if found["filtered"] else None,
+            "applied_force": applied if found["applied"] else None,
+            "motor_force": _motor_force(metadata, stroke, rel_vel, applied) if found["applied"] else None}
+
+
+def _velocity_reference(bag: Bag, path: Path, atmds: list[tuple[int, str]], t0: int, dt: float,
+                        warnings: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The first ATMD's servo velocity reference ``(t s, v_ref[k+1] m/s)``; None without one."""
+    j, ns = atmds[0]
+    vr = _find_atmd_topic(bag, ns, "velocity_reference", j, "sensor_msgs/msg/JointState")
+    if not vr or not len(bag.topics[vr]):
+        return None
+    v = _decode(decode_joint_state, bag, vr, path, warnings)
+    # v_ref[k+1] is stamped with sample k: it is the velocity wanted one step later.
+    return (v["stamp_ns"] - t0) * 1e-9 + dt, np.nan_to_num(v["velocity"][:, 0])
+
+
+def _short_topic_lines(bag: Bag, resp_topic: str, n: int, warnings: list[str]) -> None:
+    """A sampled topic (one message per k·Δt) with fewer messages than the ground truth lost some."""
     for name, topic in sorted(bag.topics.items()):
-        # A sampled topic (one message per k·Δt) with fewer messages than the ground truth lost some.
         if name != resp_topic and topic.msgtype in ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState") \
                 and 0 < len(topic) < n and not name.endswith("/velocity_reference"):
             warnings.append(f"{name}: {len(topic)} of {n} samples recorded")
+
+
+def _events(bag: Bag, path: Path, warnings: list[str]) -> list[dict]:
+    """The pcatmd payloads on every ``*/experiment/events`` topic."""
     events = []
     for name, topic in bag.topics.items():
         if topic.msgtype == "std_msgs/msg/String" and name.endswith("/experiment/events"):
@@ -247,6 +337,14 @@ def load_run(path: str | Path) -> RunData:
                     events.append(decode(text))
                 except SchemaError:
                     warnings.append(f"{name}: a message is not a pcatmd payload (ignored)")
+    return events
+
+
+def _run_lines(bag: Bag, events: list[dict], metadata: dict, n: int, k_index: np.ndarray, dt: float,
+               gaps: list[int], resp_topic: str, t: np.ndarray, realtime: bool, warnings: list[str]) -> None:
+    """What the run's events and the bag's state say about its figures, one line each: a short
+    bag, real-time skipped periods, passive fallback and deadline misses, an aborted run, lost
+    messages, and how the bag was closed."""
     kinds = {e.get("event") for e in events}
     short = _shortfall(events, metadata, n, k_index, dt, resp_topic)
     if realtime:
@@ -275,41 +373,33 @@ def load_run(path: str | Path) -> RunData:
             warnings.append(f"run was aborted: {e.get('reason')}")
         if e.get("event") == "message_loss":
             warnings.append(f"recorder reported lost messages: {e.get('details', {}).get('lost')}")
+    warnings.extend(_closing_lines(bag, kinds, t))
+
+
+def _closing_lines(bag: Bag, kinds: set, t: np.ndarray) -> list[str]:
+    """How the bag was closed, when that bears on its data (damaged storage or metadata, not
+    closed, repaired, no end event)."""
+    path = bag.path
     if not bag.complete and bag.expected_counts:
         # metadata.yaml reads (it counts the messages), so the storage file is what is damaged.
         store = next(iter(sorted(Path(path).glob("*.mcap")) + sorted(Path(path).glob("*.db3"))), Path(path))
-        warnings.append(f"the storage file {store} is damaged ({bag.problem}); it holds data up to "
-                        f"t={t[-1]:.3f} s of the {sum(bag.expected_counts.values())} messages metadata.yaml counts")
-    elif not bag.complete and (Path(path) / "metadata.yaml").is_file():
+        return [f"the storage file {store} is damaged ({bag.problem}); it holds data up to "
+                f"t={t[-1]:.3f} s of the {sum(bag.expected_counts.values())} messages metadata.yaml counts"]
+    if not bag.complete and (Path(path) / "metadata.yaml").is_file():
         # The recorder closed it (it wrote metadata.yaml last), but that file does not read now:
         # not "not closed cleanly" -- what is damaged is the metadata, and the data come from the
         # storage file alone (its message counts cannot be checked against metadata.yaml).
-        warnings.append(f"the bag's metadata.yaml does not read ({bag.problem}); the storage file "
-                        f"holds data up to t={t[-1]:.3f} s, not checked against metadata.yaml's counts")
-    elif not bag.complete:
-        warnings.append(f"bag was not closed cleanly; data after t={t[-1]:.3f} s may be missing"
-                        + (f" ({bag.problem})" if bag.problem else ""))
-    elif REPAIRED_KEY in bag.custom_data:  # finished by `pcatmd bag repair`, not by its recorder
-        warnings.append(f"bag repaired after its recorder stopped without closing it; data after "
-                        f"t={t[-1]:.3f} s may be missing")
-    elif "run_finished" not in kinds and "run_aborted" not in kinds and "recorder_stopped" not in kinds:
-        warnings.append("no run_finished event in the bag; the run may have been cut short")
-    drift = np.diff(np.hstack([np.zeros((n, 1)), disp]), axis=1)
-    applied_gains = _applied_gains(bag, path, t0, dt, warnings)
-    warnings.extend(gains_lines(applied_gains, metadata))
-    if metadata.get("atmds"):
-        response = _multi_response(bag, path, js, stamps, metadata, dict(floors), t, ground, disp, vel, acc,
-                                   drift, warnings, k_index)
-        return RunData(path, bag.complete, metadata, response, dt, t0, None, None, events, warnings,
-                       k_index, damaged, applied_gains)
-    motor = _motor_force(metadata, stroke, rel_vel, applied, k_index)
-    response = Response(
-        case=metadata["case"], dt=dt, t=t, ground_accel=ground, roof_abs_accel=acc[:, -1].copy(),
-        floor_disp=disp, floor_vel=vel, floor_abs_accel=acc, drift=drift, stroke=stroke,
-        rel_velocity=rel_vel, force=force, measured_accel=measured, filtered_accel=filtered,
-        motor_force=motor)
-    return RunData(path, bag.complete, metadata, response, dt, t0, vref, applied, events, warnings,
-                   k_index, damaged, applied_gains)
+        return [f"the bag's metadata.yaml does not read ({bag.problem}); the storage file "
+                f"holds data up to t={t[-1]:.3f} s, not checked against metadata.yaml's counts"]
+    if not bag.complete:
+        return [f"bag was not closed cleanly; data after t={t[-1]:.3f} s may be missing"
+                + (f" ({bag.problem})" if bag.problem else "")]
+    if REPAIRED_KEY in bag.custom_data:  # finished by `pcatmd bag repair`, not by its recorder
+        return [f"bag repaired after its recorder stopped without closing it; data after "
+                f"t={t[-1]:.3f} s may be missing"]
+    if "run_finished" not in kinds and "run_aborted" not in kinds and "recorder_stopped" not in kinds:
+        return ["no run_finished event in the bag; the run may have been cut short"]
+    return []
 
 
 def _applied_gains(bag: Bag, path: Path, t0: int, dt: float, warnings: list[str]) -> list[dict]:
@@ -415,64 +505,6 @@ def _shortfall(events: list[dict], metadata: dict, n: int, k_index: np.ndarray, 
     return (f"{resp_topic}: the bag holds {n} of the {played} samples {who} ({played - n} missing{where})")
 
 
-def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata: dict, floor_cols: dict,
-                    t: np.ndarray, ground: np.ndarray, disp: np.ndarray, vel: np.ndarray, acc: np.ndarray,
-                    drift: np.ndarray, warnings: list[str], k_index: np.ndarray | None = None):
-    """A run with several ATMDs (run metadata ``atmds``) as a
-    :class:`~pcatmd_sim.plant.offline.AtmdsResponse`: each ATMD's stroke and relative velocity
-    from its ``atmd<j>`` joint of ``structure/response``, its command u_i from
-    ``<its namespace>/force_command``, its accelerometer from ``<its namespace>/acceleration`` (and
-    ``.../acceleration/filtered``), and the force the plant applied from
-    ``<its namespace>/joint_states`` (:mod:`pcatmd_control.topic_names`; effort stamped
-    k+1 = force over [t_k, t_k+1), as the one-ATMD path reads it; NaN where k+1 is not there)."""
-    from pcatmd_sim.plant.offline import AtmdsResponse
-
-    n, m = len(stamps), len(metadata["atmds"])
-    cols = {nm: i for i, nm in enumerate(js["names"])}
-    stroke, rel_vel, force = np.zeros((n, m)), np.zeros((n, m)), np.zeros((n, m))
-    measured, filtered = np.full((n, m), np.nan), np.full((n, m), np.nan)
-    applied = np.full((n, m), np.nan)
-    k = np.arange(n) if k_index is None else np.asarray(k_index)
-    follows = np.flatnonzero(np.diff(k) == 1)
-    floors = []
-    for i, a in enumerate(metadata["atmds"]):
-        j, ns = int(a["floor"]), str(a["namespace"]).strip("/")
-        floors.append(j)
-        col, fcol = cols.get(f"atmd{j}"), floor_cols.get(j)
-        if col is not None and fcol is not None:
-            s_i = js["position"][:, col] - js["position"][:, fcol]
-            v_i = js["velocity"][:, col] - js["velocity"][:, fcol]
-            stroke[:, i] = np.where(np.isfinite(s_i), s_i, 0.0)
-            rel_vel[:, i] = np.where(np.isfinite(v_i), v_i, 0.0)
-        elif metadata["case"] != "uncontrolled":
-            warnings.append(f"structure/response: no joint atmd{j} ({a['name']}): its stroke is taken as 0")
-        fc = _find_atmd_topic(bag, ns, "force_command", j, "sensor_msgs/msg/JointState")
-        if fc and len(bag.topics[fc]):
-            f = _decode(decode_joint_state, bag, fc, path, warnings)
-            force[:, i], miss = _align(stamps, f["stamp_ns"], np.nan_to_num(f["effort"][:, 0]))
-            if miss and metadata["case"] == "pca_atmd":
-                warnings.append(f"{fc}: no command for {miss} of {n} samples (taken as 0 N)")
-        aj = _find_atmd_topic(bag, ns, "joint_states", j, "sensor_msgs/msg/JointState")
-        if aj and len(bag.topics[aj]) and metadata["case"] != "uncontrolled":
-            d = _decode(decode_joint_state, bag, aj, path, warnings)
-            eff, _ = _align(stamps, d["stamp_ns"], d["effort"][:, 0], math.nan)
-            applied[follows, i] = eff[follows + 1]
-        elif metadata["case"] == "uncontrolled":
-            applied[:, i] = 0.0  # the slider is locked: no force acts
-        for key, out in (("acceleration", measured), ("filtered", filtered)):
-            name = _find_atmd_topic(bag, ns, key, j, "sensor_msgs/msg/Imu")
-            if name and len(bag.topics[name]):
-                d = _decode(decode_imu, bag, name, path, warnings)
-                out[:, i], _ = _align(stamps, d["stamp_ns"], d["linear_acceleration"][:, 0], math.nan)
-    pca = metadata["case"] == "pca_atmd"
-    return AtmdsResponse(
-        case=metadata["case"], dt=float(metadata.get("dt_s") or 0.0) or float(np.median(np.diff(t))), t=t,
-        ground_accel=ground, floors=tuple(floors), roof_abs_accel=acc[:, -1].copy(), floor_disp=disp,
-        floor_vel=vel, floor_abs_accel=acc, drift=drift, stroke=stroke, rel_velocity=rel_vel, force=force,
-        measured_accel=measured if pca else None, filtered_accel=filtered if pca else None,
-        applied_force=applied)
-
-
 def _decode(fn, bag: Bag, name: str, path: Path, warnings: list[str] | None = None):
     """``fn(topic)``. In a damaged bag (``bag.damage``) a message the decoder cannot read is
     dropped, one message at a time, and ``warnings`` says how many (the damage line already says
@@ -514,25 +546,21 @@ def _has_pcatmd_topics(bag: Bag) -> bool:
                for name in bag.topics)
 
 
-def _motor_force(metadata: dict, stroke: np.ndarray, rel_vel: np.ndarray, applied: np.ndarray | None,
-                 k_index: np.ndarray) -> np.ndarray | None:
-    """What the motor delivered at each sample (:func:`pcatmd_sim.plant.metrics.motor_force`).
-
-    ``applied`` is the atmd/joint_states effort, the force over the step *before* each stamp: the
-    force over [t_k, t_k+1) is the effort stamped k+1 (NaN where that sample is not there)."""
+def _motor_force(metadata: dict, stroke: np.ndarray, rel_vel: np.ndarray, applied: np.ndarray
+                 ) -> np.ndarray | None:
+    """What each ATMD's motor delivered at each sample (N, ``(n, m)``,
+    :func:`pcatmd_sim.plant.metrics.motor_force`) from ``applied``, the force the plant applied
+    over [t_k, t_k+1) (NaN where not known); None when the run metadata's specimen is unknown."""
     from pcatmd_sim.plant.metrics import motor_force
 
     if metadata.get("case") == "uncontrolled":
-        return np.zeros(len(stroke))  # the slider is locked
-    if applied is None:
-        return None
-    nxt = np.full(len(applied), np.nan)
-    follows = np.flatnonzero(np.diff(k_index) == 1)
-    nxt[follows] = applied[follows + 1]
+        return np.zeros_like(stroke)  # the sliders are locked
     specimen = _specimen(metadata)
-    if specimen is None:
+    if specimen is None or specimen.n_atmds != stroke.shape[1]:
         return None
-    return motor_force(stroke, rel_vel, nxt, specimen.atmd, str(metadata.get("actuator", "force")))
+    actuator = str(metadata.get("actuator", "force"))
+    return np.column_stack([motor_force(stroke[:, i], rel_vel[:, i], applied[:, i], a, actuator)
+                            for i, a in enumerate(specimen.system.atmds)])
 
 
 @dataclass
@@ -556,8 +584,10 @@ class Evaluation:
         return self.runs["uncontrolled"].experiment_id
 
     @property
-    def multi(self) -> bool:
-        """Runs with several ATMDs: ``metrics`` are :mod:`pcatmd_sim.plant.table5` objects."""
+    def per_floor(self) -> bool:
+        """Runs of a list-form config (run metadata ``atmds``, one namespace per ATMD): shown in the
+        per-floor view (every floor and every ATMD, as ``pcatmd simulate`` shows them), the others
+        in the paper's Table 5 view."""
         return bool(self.runs["uncontrolled"].metadata.get("atmds"))
 
     @property
@@ -573,8 +603,8 @@ class Evaluation:
         from pcatmd_sim.plant.metrics import CRITERIA_DOC
         from pcatmd_sim.plant.table5 import record_json
 
-        if self.multi:
-            return dict(self._multi_json(), failures=list(self.failures))
+        if self.per_floor:
+            return dict(self._per_floor_json(), failures=list(self.failures))
 
         gm = SimpleNamespace(name=self.record, pga_gal=self.pga_gal, substitute_for=self.substitute_for)
         ctrl = self.runs.get("pca_atmd") or self.runs.get("passive") or self.runs["uncontrolled"]
@@ -599,16 +629,17 @@ class Evaluation:
         obj["failures"] = list(self.failures)
         return obj
 
-    def _multi_json(self) -> dict:
-        """The object of ``pcatmd simulate --config <several ATMDs> --json`` (simulate_atmds) for
-        this record, from the bags."""
+    def _per_floor_json(self) -> dict:
+        """The object of ``pcatmd simulate --config <list form> --json`` for this record, from the
+        bags."""
         from pcatmd_sim.plant.metrics import CRITERIA_DOC
 
         ctrl = self.runs.get("pca_atmd") or self.runs.get("passive") or self.runs["uncontrolled"]
         md = ctrl.metadata
         obj: dict = {"record": self.record, "pga_gal": float(self.pga_gal),
                      "substitute_for": self.substitute_for}
-        obj.update({case: self.metrics.get(case) for case in ("uncontrolled", "passive", "pca_atmd", "lqr")})
+        obj.update({case: None if self.metrics.get(case) is None else self.metrics[case].per_floor()
+                    for case in ("uncontrolled", "passive", "pca_atmd", "lqr")})
         obj.update({
             "atmd_gains": [{"name": a["name"], "floor": int(a["floor"]), "namespace": a["namespace"],
                             **(a.get("gains") or {"Ga": None, "ga": None})} for a in md["atmds"]],
@@ -709,7 +740,7 @@ def _last_k(run: RunData, rows: np.ndarray) -> int:
 
 
 def _select(resp, rows: np.ndarray):
-    """``resp`` (a Response or a AtmdsResponse) at ``rows`` only."""
+    """``resp`` (a :class:`~pcatmd_sim.plant.offline.Response`) at ``rows`` only."""
     kw = {}
     for name, value in vars(resp).items():
         kw[name] = value[rows] if isinstance(value, np.ndarray) else value
@@ -782,25 +813,19 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
         unc_md = by_case["uncontrolled"].metadata
         noise = (by_case.get("pca_atmd") or by_case["uncontrolled"]).metadata.get("noise") or {}
         floor = reference_floor(noise.get("std") if noise else None)
+        try:
+            metrics = _metrics(responses, unc_md, floor)
+        except (ValueError, PcatmdError) as err:
+            problems.append(f"{by_case['uncontrolled'].path}: cannot evaluate {record}: {err}")
+            continue
         if unc_md.get("atmds"):
-            # Several ATMDs: every floor and every ATMD (pcatmd_sim.plant.table5, the
-            # figures `pcatmd simulate --config <it>` prints).
-            try:
-                metrics = _multi_metrics(responses, unc_md, floor)
-            except (ValueError, PcatmdError) as err:
-                problems.append(f"{by_case['uncontrolled'].path}: cannot evaluate {record}: {err}")
-                continue
+            # The list form gives no limits (NO_LIMITS_LIST) and has no Table 5 assessment.
             sub = unc_md["record"].get("substitute_for")
-            from pcatmd_sim.plant.metrics import NO_LIMITS_MULTI
+            from pcatmd_sim.plant.metrics import NO_LIMITS_LIST
 
             evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics,
-                                          [*warnings, NO_LIMITS_MULTI], None,
+                                          [*warnings, NO_LIMITS_LIST], None,
                                           failures=run_data_failures(by_case, None)))
-            continue
-        try:
-            metrics = record_metrics(responses, _weight(unc_md), floor)
-        except ValueError as err:
-            problems.append(f"{by_case['uncontrolled'].path}: cannot evaluate {record}: {err}")
             continue
         dt = by_case["uncontrolled"].dt
         # How far into the record the compared samples reach (k of the last one + 1), not how
@@ -876,18 +901,20 @@ def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:
     return out
 
 
-def _multi_metrics(responses: dict, md: dict, floor: float) -> dict:
-    """:func:`pcatmd_sim.plant.table5.per_floor_record_metrics` of runs with several ATMDs, with
-    the specimen the run metadata carries (its weight and ATMDs)."""
-    from pcatmd_sim.plant.metrics import building_weight
-    from pcatmd_sim.plant.table5 import per_floor_record_metrics
+def _metrics(responses: dict, md: dict, floor: float) -> dict:
+    """:func:`pcatmd_sim.plant.metrics.record_metrics` of the runs of one record (any number of
+    ATMDs), with the specimen the run metadata carries (its weight; the ATMDs' names of a
+    list-form config, which must be its ATMDs). The motor force is what the bag says the plant
+    applied (``Response.motor_force``), never inferred."""
+    from pcatmd_sim.plant.metrics import record_metrics
 
-    specimen = _specimen(md)
-    names = [a["name"] for a in md["atmds"]]
-    if specimen is None or getattr(specimen, "names", None) != tuple(names):
-        raise PcatmdError("the run metadata's specimen parameters do not describe its ATMDs "
-                          f"({', '.join(names)})")
-    return per_floor_record_metrics(responses, building_weight(specimen), names, specimen.system.atmds, floor)
+    names = [a["name"] for a in md.get("atmds") or []]
+    if names:
+        specimen = _specimen(md)
+        if specimen is None or getattr(specimen, "names", None) != tuple(names):
+            raise PcatmdError("the run metadata's specimen parameters do not describe its ATMDs "
+                              f"({', '.join(names)})")
+    return record_metrics(responses, _weight(md), floor, names or None)
 
 
 def _table4_index(record: str) -> int:
@@ -919,13 +946,13 @@ def format_table(evaluations: list[Evaluation]) -> str:
     get the table of ``pcatmd simulate --config <it>`` (roof, worst floor, every ATMD)."""
     from pcatmd_sim.plant.table5 import format_table as sim_table
 
-    multi = [ev for ev in evaluations if ev.multi]
-    if multi:
+    per_floor = [ev for ev in evaluations if ev.per_floor]
+    if per_floor:
         from pcatmd_sim.plant.table5 import format_per_floor_table
 
-        text = format_per_floor_table([ev.as_json() for ev in multi], ("uncontrolled", "passive", "pca_atmd"))
-        single = [ev for ev in evaluations if not ev.multi]
-        return text if not single else format_table(single) + "\n\n" + text
+        text = format_per_floor_table([ev.as_json() for ev in per_floor], ("uncontrolled", "passive", "pca_atmd"))
+        table5 = [ev for ev in evaluations if not ev.per_floor]
+        return text if not table5 else format_table(table5) + "\n\n" + text
     rows = []
     for ev in evaluations:
         gm = SimpleNamespace(name=ev.record, pga_gal=ev.pga_gal, substitute_for=ev.substitute_for)
@@ -942,9 +969,7 @@ def format_csv(evaluations: list[Evaluation]) -> str:
     lines = ["record,pga_gal,substitute_for,case," + ",".join(CASE_KEYS) + ",bag"]
     for ev in evaluations:
         for case, m in ev.metrics.items():
-            # Several ATMDs: the case object is a dict with the same roof keys (multi_metrics).
-            get = m.get if isinstance(m, dict) else lambda k, m=m: getattr(m, k)
-            vals = ",".join("" if get(k) is None else f"{float(get(k)):.6g}" for k in CASE_KEYS)
+            vals = ",".join("" if getattr(m, k) is None else f"{float(getattr(m, k)):.6g}" for k in CASE_KEYS)
             lines.append(f"{ev.record},{ev.pga_gal:g},{ev.substitute_for or ''},{case},{vals},"
                          f"{ev.runs[case].path}")
     return "\n".join(lines) + "\n"

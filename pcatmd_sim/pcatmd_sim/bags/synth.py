@@ -110,8 +110,12 @@ def write_response_bag(path: str | Path, response: Response, metadata: dict, *, 
     recv = wall0 + stamps
     ns = namespace.rstrip("/")
     names = [f"floor{i + 1}" for i in range(nf)] + [f"atmd{j}"]
-    atmd_pos = response.floor_disp[:, j - 1] + response.stroke
-    atmd_vel = response.floor_vel[:, j - 1] + response.rel_velocity
+    # The bag of the one ATMD of the run's namespace: the response's first ATMD.
+    stroke, rel_velocity, force = response.stroke[:, 0], response.rel_velocity[:, 0], response.force[:, 0]
+    measured = None if response.measured_accel is None else response.measured_accel[:, 0]
+    filtered = None if response.filtered_accel is None else response.filtered_accel[:, 0]
+    atmd_pos = response.floor_disp[:, j - 1] + stroke
+    atmd_vel = response.floor_vel[:, j - 1] + rel_velocity
     atmd_acc = np.full(n, np.nan)  # the slider's absolute acceleration is not a plant output here
     topics: dict[str, tuple[str, list[bytes]]] = {
         f"{ns}/ground/acceleration": ("sensor_msgs/msg/Imu", imu_messages(stamps, response.ground_accel)),
@@ -121,18 +125,18 @@ def write_response_bag(path: str | Path, response: Response, metadata: dict, *, 
             np.column_stack([response.floor_abs_accel, atmd_acc]))),
         # effort = the force applied over the last step, as plant_node reports it (docs/topics.md)
         f"{ns}/atmd/joint_states": ("sensor_msgs/msg/JointState", joint_state_messages(
-            stamps, [f"atmd{j}"], response.stroke[:, None], response.rel_velocity[:, None],
-            np.append(0.0, np.nan_to_num(response.force)[:-1])[:, None])),
+            stamps, [f"atmd{j}"], stroke[:, None], rel_velocity[:, None],
+            np.append(0.0, np.nan_to_num(force)[:-1])[:, None])),
     }
-    if response.measured_accel is not None:
+    if measured is not None:
         topics[f"{ns}/floor{j}/acceleration"] = ("sensor_msgs/msg/Imu", imu_messages(
-            stamps, response.measured_accel, f"floor{j}"))
-    if response.filtered_accel is not None:
+            stamps, measured, f"floor{j}"))
+    if filtered is not None:
         topics[f"{ns}/floor{j}/acceleration/filtered"] = ("sensor_msgs/msg/Imu", imu_messages(
-            stamps, response.filtered_accel, f"floor{j}"))
+            stamps, filtered, f"floor{j}"))
     if metadata["case"] == "pca_atmd":
         topics[f"{ns}/atmd/force_command"] = ("sensor_msgs/msg/JointState", joint_state_messages(
-            stamps, [f"atmd{j}"], None, None, response.force[:, None]))
+            stamps, [f"atmd{j}"], None, None, force[:, None]))
     if velocity_reference is not None:
         topics[f"{ns}/atmd/velocity_reference"] = ("sensor_msgs/msg/JointState", joint_state_messages(
             stamps, [f"atmd{j}"], None, np.asarray(velocity_reference, float)[:, None], None))

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.offline import simulate_atmds
+    from pcatmd_sim.plant.offline import simulate
     from pcatmd_sim.plant.passive_baselines import (
         format_pairs,
         format_table,
@@ -87,20 +87,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
     progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
-    unc = uncontrolled(specimen, records, simulate_atmds)
-    rows = passive_baselines(specimen, records, simulate_atmds, unc, progress)
+    unc = uncontrolled(specimen, records, simulate)
+    rows = passive_baselines(specimen, records, simulate, unc, progress)
     if not args.passive_only:
         from pcatmd_sim.plant.active_baselines import active_rows
         from pcatmd_sim.plant.run_inputs import resolve_gains, resolve_lqr
 
         gains, _src = resolve_gains(specimen, args.gains, config)
         matched_K, _ = resolve_lqr(specimen, gains)
-        rows += active_rows(specimen, gains, records, simulate_atmds, unc, matched_K, progress)
+        rows += active_rows(specimen, gains, records, simulate, unc, matched_K, progress)
         if args.tradeoff is not None:
             from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
 
             q_ref = next(r["q_scale"] for r in rows if r["variant"] == "lqr_equal_peak")
-            points = tradeoff_points(specimen, gains, records, simulate_atmds, unc, q_ref, progress)
+            points = tradeoff_points(specimen, gains, records, simulate, unc, q_ref, progress)
             out = Path(args.tradeoff)
             out.mkdir(parents=True, exist_ok=True)
             for path in (write_csv(points, out / "tradeoff.csv"),

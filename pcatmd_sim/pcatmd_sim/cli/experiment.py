@@ -481,12 +481,12 @@ def _full_run_offline(ms: Any, killed: dict[str, Any], gains: Any, seed: int | N
     """The pca_atmd case of the offline multi simulator on the samples the killed run played,
     with its noise: every controller running (what the run would have been without the kill)."""
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
-    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds_all
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_all
     from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     xg = np.asarray(killed["response"].ground_accel, dtype=float)
     noise = atmds_noise(xg.size, ms.n_atmds, args.noise_std, seed)
-    res = simulate_atmds_all(ms, xg, gains, None, noise, args.force_limit, ("uncontrolled", "pca_atmd"))
+    res = simulate_all(ms, xg, gains, None, noise, args.force_limit, ("uncontrolled", "pca_atmd"))
     floor = reference_floor(args.noise_std if seed is not None else None)
     return per_floor_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds, floor)["pca_atmd"]
 

@@ -29,13 +29,13 @@ from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed,
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     NO_LIMITS,
-    NO_LIMITS_MULTI,
+    NO_LIMITS_LIST,
     building_weight,
     limits_missing,
     mass_ratio_warning,
     reference_floor,
 )
-from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_atmds_all
+from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_all
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="specimen parameter file (default config/paper_specimen.yaml)")
     p.add_argument("--out", default=None,
                    help="plot directory (implies --plots; default out/simulate/<record>/)")
-    # Plots only when asked: matplotlib made up two thirds of `--record all` (issue 12).
+    # Plots only when asked: matplotlib made up two thirds of `--record all`.
     plots = p.add_mutually_exclusive_group()
     plots.add_argument("--plots", action="store_true", help="write PNG plots (off unless asked or --out)")
     plots.add_argument("--no-plots", action="store_true", help="no PNG plots, even with --out")
@@ -142,14 +142,15 @@ def run(args: argparse.Namespace) -> int:
 
     # Every matrix of this command (gain and LQR design, the closed loops) is small: on one BLAS
     # thread the command takes half the CPU time, the other half being OpenBLAS threads spinning
-    # (issue 12; docs/simulate.md). Large buildings keep every thread.
+    # (docs/simulate.md). Large buildings keep every thread.
     with blas_threads_for(loop_states(specimen)):
         return _run(args, config, specimen)
 
 
 def clamp_lines(res: dict) -> list[str]:
     """The interlock's counts of a record's PCA-ATMD run, for the lines under the table."""
-    lock = getattr(res.get("pca_atmd"), "interlock", None) or {}
+    locks = getattr(res.get("pca_atmd"), "interlock", None) or ({},)
+    lock = locks[0]
     n = lock.get("clamped_samples") or 0
     if not n:
         return []
@@ -288,7 +289,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0},
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
-            "interlock": finite_or_null(res["pca_atmd"].interlock) if "pca_atmd" in res else None,
+            # One ATMD (the Table 5 view): its interlock's status.
+            "interlock": finite_or_null(res["pca_atmd"].interlock[0])
+            if "pca_atmd" in res and res["pca_atmd"].interlock else None,
             "end_stop": finite_or_null(res["pca_atmd"].end_stop) if "pca_atmd" in res else None,
             "failures": record_failures(gm, res, specimen),
         }, assessment, paper))
@@ -305,19 +308,19 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     return failed_exit(failures, args.allow_limit_violations)
 
 
-def simulate_atmds_job(job: tuple) -> dict[str, Any]:
+def simulate_cases_job(job: tuple) -> dict[str, Any]:
     """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
     limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
     :func:`pcatmd_sim.plant.workers.process_map`)."""
     ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
     noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
+    return simulate_all(ms, gm, gains, K, noise, force_limit, CASES, locks, stop, loops)
 
 
 def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """``simulate`` with every floor and every ATMD in the output (a list-form config, or
     ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
-    :func:`pcatmd_sim.plant.offline.simulate_atmds_all`; on one BLAS thread (tens of states:
+    :func:`pcatmd_sim.plant.offline.simulate_all`; on one BLAS thread (tens of states:
     :mod:`pcatmd_control.blas`)."""
     from pcatmd_control.blas import one_blas_thread
 
@@ -380,7 +383,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
                                                            len(CASES)))
     if workers > 1:
         print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    results = process_map(simulate_atmds_job, jobs, workers,
+    results = process_map(simulate_cases_job, jobs, workers,
                           on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
                           if progress else None)
     for gm, res in zip(records, results, strict=True):
@@ -438,7 +441,7 @@ def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, 
     specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
     limits = getattr(ms, "limits", None)
     if limits_missing(limits):
-        return [], [NO_LIMITS_MULTI if ms.n_atmds > 1 or limits is None else NO_LIMITS]
+        return [], [NO_LIMITS_LIST if ms.n_atmds > 1 or limits is None else NO_LIMITS]
     out: list[dict[str, Any]] = []
     lines: list[str] = []
     for case in ("passive", "pca_atmd", "lqr"):

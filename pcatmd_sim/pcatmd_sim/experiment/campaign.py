@@ -238,10 +238,10 @@ def write_report(root: str | Path) -> Path:
         objs.append(obj)
     summary = plot_summary(evaluations, plots_dir)
     text = format_table(evaluations)
-    multi = [ev for ev in evaluations if ev.multi]
-    # Several ATMDs: the table holds no warning column, and a run partly on the passive fallback
+    per_floor = [ev for ev in evaluations if ev.per_floor]
+    # The per-floor view: the table holds no warning column, and a run partly on the passive fallback
     # (or short of samples) must not pass unsaid -- the lines `pcatmd analyze` prints under it.
-    warned = [f"  warning ({ev.record}): {w}" for ev in multi for w in ev.warnings]
+    warned = [f"  warning ({ev.record}): {w}" for ev in per_floor for w in ev.warnings]
     if warned:
         text += "\n\nWarnings:\n" + "\n".join(warned)
     failed = [f"  {f}" for ev in evaluations for f in ev.failures]
@@ -255,12 +255,12 @@ def write_report(root: str | Path) -> Path:
     (root / "report.csv").write_text(format_csv(evaluations), encoding="utf-8")
     report: dict[str, Any] = {"records": objs, "problems": problems,
                               "summary_plot": str(summary) if summary else None}
-    if multi:
+    if per_floor:
         from pcatmd_sim.plant.table5 import averages
 
         # The figures of the table's "average over N records" block (the roof's and the worst
         # floor's RL1/RL2 means, the largest stroke and force), per case.
-        report["averages"] = averages([o for o, ev in zip(objs, evaluations, strict=True) if ev.multi],
+        report["averages"] = averages([o for o, ev in zip(objs, evaluations, strict=True) if ev.per_floor],
                                       ("uncontrolled", "passive", "pca_atmd"))
     (root / "report.json").write_text(json.dumps(report, indent=2), encoding="utf-8")
     return root / "report.txt"

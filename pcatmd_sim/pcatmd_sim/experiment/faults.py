@@ -1,4 +1,4 @@
-"""The fault table (issue 8, point 10): inject faults into short real-time runs of the PCA-ATMD
+"""The fault table: inject faults into short real-time runs of the PCA-ATMD
 node set (one process per node, recorder on) and measure what the system did.
 
 Every row is measured, none is assumed:
@@ -24,7 +24,7 @@ The harness observes the graph with a hidden rclpy node (``/diagnostics``, the e
 floor acceleration, the plant's ``structure/response``) and, for the sensor faults, publishes on
 the floor acceleration topic itself, as a faulty sensor driver would.
 
-Real-time runs stamp each sample with the plant node's clock (ROS time; issue 8, point 4), so a
+Real-time runs stamp each sample with the plant node's clock (ROS time), so a
 stamp does not name a sample index. The harness names samples by their stamps and turns a stamp
 into the plant's sample index k afterwards, from the bag: ``structure/response`` carries exactly
 one message per sample (the plant's handshake re-sends of sample 0 go out on the loop topics
@@ -73,18 +73,20 @@ NAN_WAIT_S = 1.5
 #: retransmissions counter on its 1 Hz /diagnostics); the row reports the last one tried.
 DUP_ATTEMPTS = 4
 DUP_WAIT_S = 2.5
-#: How long the loop run waits for a restarted controller to take control (s): about 1 s on a
-#: 2-core machine at load 4 (`ros2 run`, Python start-up, imports), more under heavier load.
+#: How long the loop run waits for a restarted controller to take control (s): a restart is
+#: `ros2 run`, Python start-up and imports, about a second on a quiet 2-core machine and several
+#: on a busy one; the wait is a deadline on the counted event, not a pause.
 RESTART_WAIT_S = 10.0
-#: How long the loop run waits for control to come back after SIGCONT (s): 0.05 s measured at load
-#: 5 (real-time readers keep the newest 2 samples); 0.7-2.1 s when they still queued 1000.
+#: How long the loop run waits for control to come back after SIGCONT (s): real-time readers keep
+#: the newest 2 samples, so control returns within a few periods; the deadline leaves room for a
+#: busy machine.
 RESUME_WAIT_S = 5.0
 #: Row keys in table order.
 ROWS = ("controller_sigkill_restart", "controller_sigstop", "filter_sigkill", "plant_sigkill",
         "recorder_sigkill", "launcher_sigterm", "launcher_sigkill", "nan_sample",
         "duplicate_out_of_order", "second_node_set", "atmd_controller_sigkill",
         *INTERLOCK_ROWS)
-#: The decentralisation row (issue 11): this bundled config's ATMD ``MULTI_VICTIM`` loses its
+#: The decentralisation row: this bundled config's ATMD ``MULTI_VICTIM`` loses its
 #: controller ``MULTI_KILL_S`` into a ``MULTI_SECONDS`` lock-step run (deterministic, so what the
 #: loss cost is the difference with the offline run of every controller, nothing else).
 MULTI_CONFIG = "sadek_10storey_3atmd.yaml"
@@ -742,7 +744,7 @@ def filter_against_offline(bag: Path, sos: np.ndarray) -> dict[str, Any]:
     entered them.
 
     In real time the filter legitimately leaves some samples unanswered, registers untouched: one
-    older than a period when it arrives (issue 8, point 5), one that comes while its output has no
+    older than a period when it arrives, one that comes while its output has no
     reader yet, and every sample after it is killed. The samples it advanced on are exactly those
     with an output of their stamp (it publishes each step, and answers a repeated stamp from its
     cache), so the offline filter runs over those (``unanswered`` counts the others). A NaN that
@@ -923,7 +925,7 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.plant.metrics import building_weight
-    from pcatmd_sim.plant.offline import simulate_atmds
+    from pcatmd_sim.plant.offline import simulate
     from pcatmd_sim.plant.run_inputs import load_input, resolve_gains
     from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
@@ -952,8 +954,8 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
         at = _dt.datetime.fromisoformat(str(fb["time"]).replace("Z", "+00:00")).timestamp()
         detected = max(0.0, at - float(res["killed_at_unix_s"]))  # event times are to the ms
     xg = gm.accel[:n]
-    unc = simulate_atmds(ms, xg, "uncontrolled")
-    full = simulate_atmds(ms, xg, "pca_atmd", gains)
+    unc = simulate(ms, xg, "uncontrolled")
+    full = simulate(ms, xg, "pca_atmd", gains)
     w = building_weight(ms)
     got = per_floor_record_metrics({"uncontrolled": unc, "pca_atmd": res["response"]}, w, ms.names,
                                ms.system.atmds)["pca_atmd"]

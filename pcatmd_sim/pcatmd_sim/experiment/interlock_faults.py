@@ -99,7 +99,7 @@ def bag_summary(bag: Path, limits: Any, trip_fraction: float = 0.9) -> dict[str,
         motor = np.abs(np.nan_to_num(np.asarray(r.motor_force, dtype=float)))
     force = np.abs(np.nan_to_num(np.asarray(r.force, dtype=float)))
     level = trip_fraction * float(limits.stroke_m)
-    over = np.flatnonzero(stroke >= level)
+    over = np.flatnonzero(np.any(stroke.reshape(stroke.shape[0], -1) >= level, axis=1))
     trips = [e for e in run.events if e.get("event") == "interlock_tripped"]
     trip_k = trip_t = None
     if trips:

@@ -440,19 +440,18 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
 
 def result_response(result: dict[str, Any], case: str, specimen: Specimen) -> Any:
     """The plant's measured time histories as an offline response, so the metrics and plots of
-    ``pcatmd simulate`` apply unchanged: :class:`~pcatmd_sim.plant.offline.AtmdsResponse` (one
-    column per ATMD) for a list-form config, its one-ATMD view
-    :class:`~pcatmd_sim.plant.offline.Response` for the one-ATMD form.
+    ``pcatmd simulate`` apply unchanged: :class:`~pcatmd_sim.plant.offline.Response` (one column
+    per ATMD, any number of ATMDs).
 
     ``force`` is each ATMD's commanded force u_i (the controller's, 0 when none ran; NaN = unknown
-    in servo-velocity mode, where the plant receives reference velocities instead). One ATMD:
+    in servo-velocity mode, where the plant receives reference velocities instead). Each ATMD's
     ``motor_force`` is what the motor delivered (:func:`pcatmd_sim.plant.metrics.motor_force`),
     from the force the plant applied; the plant reports that force at t_{k+1} (JointState effort =
     force over the last step), so it is shifted back to k."""
     from dataclasses import replace
 
     from pcatmd_sim.plant.metrics import motor_force
-    from pcatmd_sim.plant.offline import AtmdsResponse, one_atmd_response
+    from pcatmd_sim.plant.offline import Response
 
     disp = np.asarray(result["floor_disp"])
     n = disp.shape[0]
@@ -466,7 +465,7 @@ def result_response(result: dict[str, Any], case: str, specimen: Specimen) -> An
     acc = np.asarray(result["floor_abs_accel"])
     keys = ("stroke", "rel_velocity") + (("measured_accel",) if case == "pca_atmd" else ())
     per = {k: np.asarray(result[k], dtype=float).reshape(n, m) for k in keys}
-    resp = AtmdsResponse(
+    resp = Response(
         case=case, dt=specimen.dt, t=np.asarray(result["t"]), ground_accel=np.asarray(result["ground_accel"]),
         floors=tuple(int(f) for f in specimen.floors), roof_abs_accel=acc[:, -1].copy(), floor_disp=disp,
         floor_vel=np.asarray(result["floor_vel"]), floor_abs_accel=acc,
@@ -474,13 +473,13 @@ def result_response(result: dict[str, Any], case: str, specimen: Specimen) -> An
         stroke=per["stroke"], rel_velocity=per["rel_velocity"], force=force,
         measured_accel=per.get("measured_accel"),
     )
-    if specimen.list_form:
-        return resp
-    one = one_atmd_response(resp)
     if "applied_force" not in result:
-        return one
+        return resp
     if case == "uncontrolled":
-        return replace(one, motor_force=np.zeros(n))  # the slider is locked: the motor does nothing
-    applied = np.append(np.asarray(result["applied_force"], dtype=float)[1:], np.nan)
-    return replace(one, motor_force=motor_force(one.stroke, one.rel_velocity, applied, specimen.atmd,
-                                                str(result["meta"]["actuator"])))
+        return replace(resp, motor_force=np.zeros((n, m)))  # the sliders are locked: the motors do nothing
+    applied = np.asarray(result["applied_force"], dtype=float).reshape(n, m)
+    applied = np.vstack([applied[1:], np.full((1, m), np.nan)])
+    actuator = str(result["meta"]["actuator"])
+    return replace(resp, motor_force=np.column_stack([
+        motor_force(resp.stroke[:, i], resp.rel_velocity[:, i], applied[:, i], a, actuator)
+        for i, a in enumerate(specimen.system.atmds)]))

@@ -49,7 +49,7 @@ here and ``worst_over_records`` forms that maximum.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -156,11 +156,26 @@ def motor_force(stroke: np.ndarray, rel_velocity: np.ndarray, applied: np.ndarra
 
 @dataclass(frozen=True)
 class CaseMetrics:
-    """Per-case figures (SI units). RL and J are against the uncontrolled case of the same record.
+    """Per-case figures (SI units) for m >= 1 ATMDs. RL and J are against the uncontrolled case of
+    the same record; the roof's figures are the paper's Table 5, ``floors``/``worst_floor``/``atmds``
+    the per-floor view (:meth:`per_floor`).
 
     ``RL1_pct``/``RL2_pct`` and the ratio criteria are None when the uncontrolled response is
     essentially zero (``reference_ok`` False); ``peak_motor_force_N`` is None when the run gives
-    no applied force."""
+    no applied force. Strokes and forces of the roof view are the largest over the ATMDs (J3/J8
+    over the largest per-ATMD stroke, J4/J9 over the largest per-ATMD force: Spencer et al. take
+    the maximum over actuators).
+
+    Attributes:
+        floors: per floor j = 1..N: ``floor``, ``peak_abs_accel``, ``rms_abs_accel`` (m/s²),
+            ``peak_drift_m``, ``rms_drift_m`` (m), ``RL1_pct``, ``RL2_pct`` of that floor's
+            absolute acceleration against its own uncontrolled one (Eqs. 19-20).
+        worst_floor: the floors with the smallest RL1 and RL2 (``RL1_pct``, ``RL1_floor``,
+            ``RL2_pct``, ``RL2_floor``); None without a usable reference.
+        atmds: per ATMD: ``name``, ``floor``, ``peak_stroke_m``, ``rms_stroke_m`` (m),
+            ``peak_force_N``, ``rms_force_N`` (commanded u_i, N), ``peak_motor_force_N``,
+            ``rms_motor_force_N`` (N), ``saturated_samples``.
+    """
 
     peak_abs_accel: float
     rms_abs_accel: float
@@ -176,6 +191,23 @@ class CaseMetrics:
     peak_roof_disp_m: float
     criteria: dict[str, float | None]
     reference_ok: bool = True
+    floors: tuple[dict[str, Any], ...] = ()
+    worst_floor: dict[str, Any] | None = None
+    atmds: tuple[dict[str, Any], ...] = ()
+
+    def per_floor(self) -> dict[str, Any]:
+        """The per-floor JSON object of the case: the roof's keys (:data:`ROOF_KEYS`),
+        ``worst_floor``, ``floors``, ``atmds`` and ``criteria``."""
+        out: dict[str, Any] = {k: getattr(self, k) for k in ROOF_KEYS}
+        out.update(worst_floor=None if self.worst_floor is None else dict(self.worst_floor),
+                   floors=[dict(f) for f in self.floors], atmds=[dict(a) for a in self.atmds],
+                   criteria=dict(self.criteria))
+        return out
+
+
+#: The roof's keys of :meth:`CaseMetrics.per_floor` (the Table 5 figures).
+ROOF_KEYS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m",
+                       "peak_command_force_N", "peak_motor_force_N", "peak_drift_m")
 
 
 def _col_rms(x: np.ndarray) -> np.ndarray:
@@ -190,12 +222,61 @@ def _ratio(num: float, den: float) -> float:
     return num / den
 
 
-def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor: float = 0.0
-                 ) -> CaseMetrics:
-    """Metrics of one case against the uncontrolled response ``unc`` of the same record.
+def _columns(x: np.ndarray) -> list[np.ndarray]:
+    """The per-ATMD columns of ``x`` (``(n, m)``; a 1-D array is one ATMD's)."""
+    a = np.asarray(x, dtype=float)
+    return [a] if a.ndim == 1 else [a[:, i] for i in range(a.shape[1])]
+
+
+def _motor_columns(resp: Response, atmds: Sequence[Any] | None) -> list[np.ndarray] | None:
+    """Each ATMD's motor force (N) over the samples that have it: ``resp.motor_force`` when the
+    run gives it (NaN = not recorded for that sample: the last one of a run, as the plant reports
+    each force one step later), else from ``atmds`` (kd, cd: :func:`motor_force`), else None."""
+    if resp.motor_force is not None:
+        cols = _columns(resp.motor_force)
+        if not any(c.size and np.any(np.isfinite(c)) for c in cols):
+            return None
+        return [c[np.isfinite(c)] for c in cols]
+    if atmds is None:
+        return None
+    if resp.case == "uncontrolled":
+        return [np.zeros(resp.force.shape[0]) for _ in atmds]
+    return [motor_force(s, v, f, a, "force") for s, v, f, a in zip(
+        _columns(resp.stroke), _columns(resp.rel_velocity), _columns(resp.force), atmds, strict=True)]
+
+
+def _floor_figures(resp: Response, unc: Response, ok: bool) -> list[dict[str, Any]]:
+    """Per floor j = 1..N, peak/RMS absolute acceleration and drift and RL1/RL2 (None when the
+    reference is not usable)."""
+    floors = []
+    for j in range(resp.floor_abs_accel.shape[1]):
+        acc, acc_u = resp.floor_abs_accel[:, j], unc.floor_abs_accel[:, j]
+        floors.append({
+            "floor": j + 1,
+            "peak_abs_accel": peak(acc), "rms_abs_accel": rms(acc),
+            "peak_drift_m": peak(resp.drift[:, j]), "rms_drift_m": rms(resp.drift[:, j]),
+            "RL1_pct": rl1(acc, acc_u) if ok else None, "RL2_pct": rl2(acc, acc_u) if ok else None,
+        })
+    return floors
+
+
+def _worst_floor(floors: list[dict[str, Any]]) -> dict[str, Any]:
+    """The floors where the control does least (smallest RL1, RL2; the higher floor on a tie)."""
+    w1 = min(floors, key=lambda f: (f["RL1_pct"], -f["floor"]))
+    w2 = min(floors, key=lambda f: (f["RL2_pct"], -f["floor"]))
+    return {"RL1_pct": w1["RL1_pct"], "RL1_floor": w1["floor"],
+            "RL2_pct": w2["RL2_pct"], "RL2_floor": w2["floor"]}
+
+
+def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor: float = 0.0,
+                 names: Sequence[str] | None = None, atmds: Sequence[Any] | None = None) -> CaseMetrics:
+    """Metrics of one case against the uncontrolled response ``unc`` of the same record, for any
+    number of ATMDs: the roof's (Table 5), every floor's and every ATMD's.
 
     ``reference_floor`` (m/s²): below this uncontrolled peak roof acceleration RL1, RL2 and the
-    ratio criteria are None. At 0 (the default) only an identically zero reference is refused."""
+    ratio criteria are None. At 0 (the default) only an identically zero reference is refused.
+    ``names``: the ATMDs' names (default ``floor<f>``); ``atmds``: the specimen's ATMDs (kd, cd),
+    for the motor force when the run does not give it (None: not given)."""
     if not (np.isfinite(weight_N) and weight_N > 0):
         raise PcatmdError(f"weight_N: must be > 0 N, got {weight_N}")
     for name in ("roof_abs_accel", "drift", "floor_abs_accel", "stroke", "floor_disp"):
@@ -211,51 +292,70 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
         _nonzero("uncontrolled", unc_peak)
     ok = unc_peak > reference_floor
     roof_unc = unc.floor_disp[:, -1]
+    strokes, forces = _columns(resp.stroke), _columns(force)
+    stroke_pk, stroke_rms = [peak(s) for s in strokes], [rms(s) for s in strokes]
+    force_pk = [peak(f) for f in forces] if known else None
+    force_rms = [rms(f) for f in forces] if known else None
     crit: dict[str, float | None] = {
         "J1": _ratio(peak(resp.drift), peak(unc.drift)),
         "J2": _ratio(peak(resp.floor_abs_accel), peak(unc.floor_abs_accel)),
-        "J3": _ratio(peak(resp.stroke), peak(roof_unc)),
-        "J4": peak(force) / weight_N if known else None,
+        "J3": _ratio(max(stroke_pk), peak(roof_unc)),
+        "J4": max(force_pk) / weight_N if force_pk else None,
         "J6": _ratio(float(np.max(_col_rms(resp.drift))), float(np.max(_col_rms(unc.drift)))),
         "J7": _ratio(float(np.max(_col_rms(resp.floor_abs_accel))),
                      float(np.max(_col_rms(unc.floor_abs_accel)))),
-        "J8": _ratio(rms(resp.stroke), rms(roof_unc)),
-        "J9": rms(force) / weight_N if known else None,
+        "J8": _ratio(max(stroke_rms), rms(roof_unc)),
+        "J9": max(force_rms) / weight_N if force_rms else None,
     }
     for key in RATIO_CRITERIA:
         if not ok or not math.isfinite(crit[key]):  # type: ignore[arg-type]
             crit[key] = None
-    motor = getattr(resp, "motor_force", None)
-    if motor is not None:
-        # NaN = not recorded for that sample (the last one of a run: the plant reports each force
-        # one step later); the peak and RMS are over the samples that have it.
-        motor = np.asarray(motor, dtype=float)
-        motor = motor[np.isfinite(motor)] if motor.size and np.any(np.isfinite(motor)) else None
+    motor = _motor_columns(resp, atmds)
+    motor_pk = None if motor is None else [peak(f) for f in motor]
+    motor_rms = None if motor is None else [rms(f) for f in motor]
+    floors_of = getattr(resp, "floors", None) or (resp.floor_disp.shape[1],) * len(strokes)
+    names = list(names) if names is not None else [f"floor{f}" for f in floors_of]
+    saturated = tuple(getattr(resp, "saturated_samples", ()) or ())
+    per_atmd = tuple({
+        "name": names[i], "floor": int(floors_of[i]),
+        "peak_stroke_m": stroke_pk[i], "rms_stroke_m": stroke_rms[i],
+        "peak_force_N": None if force_pk is None else force_pk[i],
+        "rms_force_N": None if force_rms is None else force_rms[i],
+        "peak_motor_force_N": None if motor_pk is None else motor_pk[i],
+        "rms_motor_force_N": None if motor_rms is None else motor_rms[i],
+        "saturated_samples": int(saturated[i]) if i < len(saturated) else 0,
+    } for i in range(len(strokes)))
+    floors = _floor_figures(resp, unc, ok)
     return CaseMetrics(
         peak_abs_accel=peak(resp.roof_abs_accel),
         rms_abs_accel=rms(resp.roof_abs_accel),
         RL1_pct=rl1(resp.roof_abs_accel, unc.roof_abs_accel) if ok else None,
         RL2_pct=rl2(resp.roof_abs_accel, unc.roof_abs_accel) if ok else None,
         peak_drift_m=peak(resp.drift),
-        peak_stroke_m=peak(resp.stroke),
-        rms_stroke_m=rms(resp.stroke),
-        peak_command_force_N=peak(force) if known else None,
-        rms_command_force_N=rms(force) if known else None,
-        peak_motor_force_N=None if motor is None else peak(motor),
-        rms_motor_force_N=None if motor is None else rms(motor),
+        peak_stroke_m=max(stroke_pk),
+        rms_stroke_m=max(stroke_rms),
+        peak_command_force_N=max(force_pk) if force_pk else None,
+        rms_command_force_N=max(force_rms) if force_rms else None,
+        peak_motor_force_N=None if motor_pk is None else max(motor_pk),
+        rms_motor_force_N=None if motor_rms is None else max(motor_rms),
         peak_roof_disp_m=peak(resp.floor_disp[:, -1]),
         criteria=crit,
         reference_ok=ok,
+        floors=tuple(floors),
+        worst_floor=_worst_floor(floors) if ok else None,
+        atmds=per_atmd,
     )
 
 
-def record_metrics(responses: Mapping[str, Response], weight_N: float, reference_floor: float = 0.0
+def record_metrics(responses: Mapping[str, Response], weight_N: float, reference_floor: float = 0.0,
+                   names: Sequence[str] | None = None, atmds: Sequence[Any] | None = None
                    ) -> dict[str, CaseMetrics]:
-    """Metrics of every case in ``responses`` (which must hold ``uncontrolled``)."""
+    """:func:`case_metrics` of every case in ``responses`` (which must hold ``uncontrolled``)."""
     if "uncontrolled" not in responses:
         raise PcatmdError("responses: the uncontrolled case is needed as the reference")
     unc = responses["uncontrolled"]
-    return {case: case_metrics(r, unc, weight_N, reference_floor) for case, r in responses.items()}
+    return {case: case_metrics(r, unc, weight_N, reference_floor, names, atmds)
+            for case, r in responses.items()}
 
 
 def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[dict[str, Any]]:
@@ -281,7 +381,7 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
 #: tall building passed without a word (the paper specimen's config gives both limits).
 NO_LIMITS = ("no stroke or motor force limit in the config (specimen.atmd.limits): peak stroke and "
              "force are not checked against what the ATMD can bear")
-NO_LIMITS_MULTI = ("the list form (specimen.atmds) takes no stroke or motor force limits: peak strokes "
+NO_LIMITS_LIST = ("the list form (specimen.atmds) takes no stroke or motor force limits: peak strokes "
                    "and forces are not checked against what the ATMDs can bear")
 
 

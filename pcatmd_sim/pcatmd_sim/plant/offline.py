@@ -16,9 +16,9 @@ Four cases, all on the ZOH-discretised model of Eq. 4 at the specimen's Δt:
     Full-state feedback ``u[k] = -K z_s[k]`` (K m × n_s: every force sees every state; no filter,
     no noise).
 
-:func:`simulate_atmds` (and ``_all``, ``_stepwise``) returns :class:`AtmdsResponse` (per-ATMD
-columns); :func:`simulate` and the other one-ATMD names are its view for one ATMD
-(:class:`Response`, per-ATMD columns as 1-D arrays), bit for bit the same numbers.
+:func:`simulate` (and ``_all``, ``_stepwise``) returns :class:`Response` for any number of ATMDs
+(per-floor and per-ATMD columns; one ATMD is m = 1, its columns ``[:, 0]``). The output rows of
+every loop are named by :class:`OutputRows`.
 
 Sampled-data contract (docs/topics.md, :meth:`CompleteModel.sampled_closed_loop`) -- the ROS graph
 is checked against this to 1e-9, so it is kept exact. With ``u[-1] = 0``, the filter at rest and
@@ -62,7 +62,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pcatmd_control.blas import blas_controller
 from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.errors import PcatmdError
 from pcatmd_control.iir_filter import IirFilter
 from pcatmd_control.interlock import Interlock, InterlockSettings
 from pcatmd_control.phase_control import PhaseControlLaw
@@ -73,63 +73,11 @@ from pcatmd_sim.plant.end_stop import EndStop
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 
 CASES = ("uncontrolled", "passive", "pca_atmd", "lqr")
-#: Largest state count propagated on one BLAS thread. From ``pcatmd benchmark offline --repeats 5``
-#: (its ``blas_threads`` table, one thread / both, medians), four runs on the 2-core machine,
-#: 2026-12-17 03:47-03:48 UTC, load average 2.4-4.0 (the quietest available; other jobs ran):
-#: one thread faster at 64 states in 4 of 4 runs (0.55-0.89), at 96 in 1 of 3, at 128 in 1 of 4,
-#: at 192 and 256 in none (1.12-1.53). So one thread up to 64 states, every thread above. (At load
-#: 6-8 one thread had won at every size up to 192 -- the earlier limit -- a busy machine favours
-#: it; the specimen's loops have 6-16 states either way.) docs/simulate.md has the figures.
+#: Largest state count propagated on one BLAS thread: the largest size at which one thread beats
+#: both in every run of ``pcatmd benchmark offline`` (its ``blas_threads`` table, one thread /
+#: both, medians) on a quiet 2-core machine; a busy machine favours one thread further up. The
+#: specimen's loops have 6-16 states either way. docs/simulate.md has the figures.
 BLAS_ONE_THREAD_MAX_STATES = 64
-
-
-@dataclass(frozen=True)
-class Response:
-    """Time history of one case. Per-floor arrays are ``(n_samples, N)`` with columns floor 1..N
-    (bottom-up, as a table is read); column ``N-1`` is the roof.
-
-    Attributes:
-        case: one of :data:`CASES`.
-        dt: sample time (s).
-        t: ``k·dt`` (s).
-        ground_accel: ẍg[k] (m/s²).
-        roof_abs_accel: true absolute roof acceleration at t_k (m/s², no noise).
-        floor_disp, floor_vel: relative to the base (m, m/s).
-        floor_abs_accel: true absolute acceleration of every floor (m/s²).
-        drift: inter-storey drift ``x_i - x_{i-1}`` (x_0 = base), storeys 1..N (m).
-        stroke: ATMD stroke ``x_d - x_j`` (m); zeros when uncontrolled.
-        rel_velocity: slider velocity relative to its floor (m/s).
-        force: commanded control force u[k] (N), held over [t_k, t_k+1).
-        measured_accel: accelerometer sample a[k] incl. noise (m/s²), pca_atmd only.
-        filtered_accel: y_f[k] (m/s²), pca_atmd only.
-        saturated_samples: samples at which |u| hit the force limit.
-        motor_force: force the motor delivers to the slider over [t_k, t_k+1) (N), incl. the
-            virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
-            not known.
-        interlock: the interlock's state at the end (:meth:`pcatmd_control.interlock.Interlock.status`
-            plus ``trip_k``); None when no interlock ran.
-        end_stop: the end stops' impacts (:meth:`pcatmd_sim.plant.end_stop.EndStop.summary`);
-            None without end stops.
-    """
-
-    case: str
-    dt: float
-    t: np.ndarray
-    ground_accel: np.ndarray
-    roof_abs_accel: np.ndarray
-    floor_disp: np.ndarray
-    floor_vel: np.ndarray
-    floor_abs_accel: np.ndarray
-    drift: np.ndarray
-    stroke: np.ndarray
-    rel_velocity: np.ndarray
-    force: np.ndarray
-    measured_accel: np.ndarray | None = None
-    filtered_accel: np.ndarray | None = None
-    saturated_samples: int = 0
-    motor_force: np.ndarray | None = None
-    interlock: dict | None = None
-    end_stop: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -146,6 +94,88 @@ class LinearLoop:
     C: np.ndarray
     D: np.ndarray
     n_floors: int
+
+
+@dataclass(frozen=True)
+class OutputRows:
+    """The named rows of a loop's output ``y = C x + D w`` (:class:`LinearLoop`) for N floors and
+    m ATMDs: three blocks of N (floor 1..N) then five blocks of m (ATMD 0..m-1). Each name is a
+    slice of the whole block; ``name(i)`` of a method is the row of floor i (1..N) or ATMD i."""
+
+    n_floors: int
+    n_atmds: int
+
+    @property
+    def size(self) -> int:
+        """Rows of C: ``3 N + 5 m``."""
+        return 3 * self.n_floors + 5 * self.n_atmds
+
+    def _floor_block(self, k: int) -> slice:
+        return slice(k * self.n_floors, (k + 1) * self.n_floors)
+
+    def _atmd_block(self, k: int) -> slice:
+        r = 3 * self.n_floors
+        return slice(r + k * self.n_atmds, r + (k + 1) * self.n_atmds)
+
+    @property
+    def disp(self) -> slice:
+        """Floor displacements relative to the base (m)."""
+        return self._floor_block(0)
+
+    @property
+    def vel(self) -> slice:
+        """Floor velocities relative to the base (m/s)."""
+        return self._floor_block(1)
+
+    @property
+    def acc(self) -> slice:
+        """True absolute floor accelerations (m/s²)."""
+        return self._floor_block(2)
+
+    @property
+    def stroke(self) -> slice:
+        """ATMD strokes ``x_d - x_j`` (m)."""
+        return self._atmd_block(0)
+
+    @property
+    def rel_velocity(self) -> slice:
+        """ATMD slider velocities relative to their floors (m/s)."""
+        return self._atmd_block(1)
+
+    @property
+    def force(self) -> slice:
+        """Commanded forces u (N)."""
+        return self._atmd_block(2)
+
+    @property
+    def measured(self) -> slice:
+        """Accelerometer samples a[k] incl. noise (m/s²)."""
+        return self._atmd_block(3)
+
+    @property
+    def filtered(self) -> slice:
+        """Filtered accelerations y_f[k] (m/s²)."""
+        return self._atmd_block(4)
+
+    def acc_row(self, floor: int) -> int:
+        """The row of floor ``floor``'s (1..N) absolute acceleration."""
+        return self.acc.start + floor - 1
+
+    def stroke_row(self, i: int) -> int:
+        """The row of ATMD i's stroke."""
+        return self.stroke.start + i
+
+    def force_row(self, i: int) -> int:
+        """The row of ATMD i's commanded force."""
+        return self.force.start + i
+
+    def measured_row(self, i: int) -> int:
+        """The row of ATMD i's accelerometer sample."""
+        return self.measured.start + i
+
+    def filtered_row(self, i: int) -> int:
+        """The row of ATMD i's filtered acceleration."""
+        return self.filtered.start + i
 
 
 # --- inputs -------------------------------------------------------------------------------
@@ -165,17 +195,6 @@ def _ground_array(specimen: Specimen, ground_accel: object) -> np.ndarray:
     if not np.all(np.isfinite(xg)):
         raise PcatmdError("ground_accel: contains NaN or infinite values")
     return xg
-
-
-def _noise_array(noise: np.ndarray | None, n: int) -> np.ndarray:
-    if noise is None:
-        return np.zeros(n)
-    arr = np.asarray(noise, dtype=float)
-    if arr.shape != (n,):
-        raise PcatmdError(f"noise: expected {n} samples (one per ground sample), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise PcatmdError("noise: contains NaN or infinite values")
-    return arr
 
 
 def _lqr_matrix(K: np.ndarray | None, ns: int, m: int = 1) -> np.ndarray:
@@ -263,20 +282,33 @@ def _propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None) -
 
 
 @dataclass(frozen=True)
-class AtmdsResponse:
-    """Time history of one case with m >= 1 ATMDs (what every simulator here computes;
-    :class:`Response` is its one-ATMD view). Per-floor arrays are ``(n, N)``, columns floor 1..N;
-    per-ATMD arrays are ``(n, m)``, columns in the specimen's ATMD order.
+class Response:
+    """Time history of one case with m >= 1 ATMDs (one ATMD is m = 1: its columns are ``[:, 0]``).
+    Per-floor arrays are ``(n_samples, N)`` with columns floor 1..N (bottom-up, as a table is
+    read; column ``N-1`` is the roof); per-ATMD arrays are ``(n_samples, m)``, columns in the
+    specimen's ATMD order.
 
     Attributes:
-        case, dt, t, ground_accel: as :class:`Response`.
+        case: one of :data:`CASES`.
+        dt: sample time (s).
+        t: ``k·dt`` (s).
+        ground_accel: ẍg[k] (m/s²).
         floors: ATMD i's floor is ``floors[i]``.
-        roof_abs_accel, floor_disp, floor_vel, floor_abs_accel, drift: as :class:`Response`.
-        stroke, rel_velocity, force: per ATMD (m, m/s, N); zeros when uncontrolled.
-        measured_accel, filtered_accel: per ATMD (m/s²), pca_atmd only.
+        roof_abs_accel: true absolute roof acceleration at t_k (m/s², no noise).
+        floor_disp, floor_vel: relative to the base (m, m/s).
+        floor_abs_accel: true absolute acceleration of every floor (m/s²).
+        drift: inter-storey drift ``x_i - x_{i-1}`` (x_0 = base), storeys 1..N (m).
+        stroke: per ATMD, stroke ``x_d - x_j`` (m); zeros when uncontrolled.
+        rel_velocity: per ATMD, slider velocity relative to its floor (m/s).
+        force: per ATMD, commanded control force u[k] (N), held over [t_k, t_k+1).
+        measured_accel: per ATMD, accelerometer sample a[k] incl. noise (m/s²), pca_atmd only.
+        filtered_accel: per ATMD, y_f[k] (m/s²), pca_atmd only.
         saturated_samples: per ATMD, samples at which |u_i| hit the force limit.
         applied_force: per ATMD (N), the force the plant applied over [t_k, t_k+1) -- read from
             a run's bag (``atmd/joint_states`` effort); None offline, where it is ``force``.
+        motor_force: per ATMD, force the motor delivers to the slider over [t_k, t_k+1) (N), incl.
+            the virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
+            not known.
         interlock: per ATMD, :meth:`pcatmd_control.interlock.Interlock.status` at the end of the
             run (with ``trip_k``, the sample it tripped at); () when no interlock ran.
         end_stop: :meth:`pcatmd_sim.plant.end_stop.EndStop.summary`; None without end stops.
@@ -299,8 +331,14 @@ class AtmdsResponse:
     filtered_accel: np.ndarray | None = None
     saturated_samples: tuple[int, ...] = ()
     applied_force: np.ndarray | None = None
+    motor_force: np.ndarray | None = None
     interlock: tuple[dict, ...] = ()
     end_stop: dict | None = None
+
+    @property
+    def n_atmds(self) -> int:
+        """m, the number of ATMDs (per-ATMD columns)."""
+        return len(self.floors)
 
 
 def _gains_tuple(gains: Sequence[PhaseGains] | PhaseGains | None, m: int) -> tuple[PhaseGains, ...]:
@@ -329,13 +367,14 @@ def uncontrolled_loop(specimen: Specimen) -> LinearLoop:
     N = frame.n_floors
     nx = 2 * N
     B = np.hstack([disc.Ed, np.zeros((nx, m))])
-    C = np.zeros((3 * N + 5 * m, nx))
+    rows = OutputRows(N, m)
+    C = np.zeros((rows.size, nx))
     for f in range(1, N + 1):
         i = N - f  # bare-frame order is top floor first
-        C[f - 1, i] = 1.0
-        C[N + f - 1, N + i] = 1.0
-        C[2 * N + f - 1] = cont.A[N + i]  # relative + ẍg: the ground term cancels
-    return LinearLoop("uncontrolled", disc.Ad, B, C, np.zeros((3 * N + 5 * m, 1 + m)), N)
+        C[rows.disp.start + f - 1, i] = 1.0
+        C[rows.vel.start + f - 1, N + i] = 1.0
+        C[rows.acc_row(f)] = cont.A[N + i]  # relative + ẍg: the ground term cancels
+    return LinearLoop("uncontrolled", disc.Ad, B, C, np.zeros((rows.size, 1 + m)), N)
 
 
 def closed_loop(specimen: Specimen, case: str, gains: Sequence[PhaseGains] | None = None,
@@ -394,21 +433,19 @@ def closed_loop(specimen: Specimen, case: str, gains: Sequence[PhaseGains] | Non
     A[iu] = u_x
     B[iu] = u_w
     disp, vel, acc_z, acc_u = _floor_rows(sm)
-    ny = 3 * N + 5 * m
-    C = np.zeros((ny, nx))
-    D = np.zeros((ny, nw))
-    C[:N, :ns] = disp
-    C[N:2 * N, :ns] = vel
-    C[2 * N:3 * N, :ns] = acc_z
-    C[2 * N:3 * N, iu] = acc_u
-    r = 3 * N
-    for i in range(m):
-        C[r + i, :ns] = sm.stroke_row(i)
-        C[r + m + i, :ns] = sm.relative_velocity_row(i)
-    C[r + 2 * m:r + 3 * m], D[r + 2 * m:r + 3 * m] = u_x, u_w
+    rows = OutputRows(N, m)
+    C = np.zeros((rows.size, nx))
+    D = np.zeros((rows.size, nw))
+    C[rows.disp, :ns] = disp
+    C[rows.vel, :ns] = vel
+    C[rows.acc, :ns] = acc_z
+    C[rows.acc, iu] = acc_u
+    C[rows.stroke, :ns] = [sm.stroke_row(i) for i in range(m)]
+    C[rows.rel_velocity, :ns] = [sm.relative_velocity_row(i) for i in range(m)]
+    C[rows.force], D[rows.force] = u_x, u_w
     if pca:
-        C[r + 3 * m:r + 4 * m], D[r + 3 * m:r + 4 * m] = meas_x, meas_w
-        C[r + 4 * m:r + 5 * m], D[r + 4 * m:r + 5 * m] = filt_x, filt_w
+        C[rows.measured], D[rows.measured] = meas_x, meas_w
+        C[rows.filtered], D[rows.filtered] = filt_x, filt_w
     return LinearLoop(case, A, B, C, D, N)
 
 
@@ -421,18 +458,19 @@ def closed_loops(specimen: Specimen, gains: Sequence[PhaseGains] | None, lqr_gai
 
 
 def _atmds_response(case: str, dt: float, xg: np.ndarray, Y: np.ndarray, N: int, floors: tuple[int, ...],
-                    saturated: tuple[int, ...] = ()) -> AtmdsResponse:
+                    saturated: tuple[int, ...] = ()) -> Response:
     m = len(floors)
-    disp, vel, acc = Y[:, :N], Y[:, N:2 * N], Y[:, 2 * N:3 * N]
-    r = 3 * N
-    blk = [Y[:, r + j * m:r + (j + 1) * m].copy() for j in range(5)]
+    rows = OutputRows(N, m)
+    disp, vel, acc = Y[:, rows.disp], Y[:, rows.vel], Y[:, rows.acc]
     pca = case == "pca_atmd"
-    return AtmdsResponse(
+    return Response(
         case=case, dt=dt, t=np.arange(len(xg)) * dt, ground_accel=xg, floors=floors,
         roof_abs_accel=acc[:, N - 1].copy(), floor_disp=disp, floor_vel=vel, floor_abs_accel=acc,
         drift=np.diff(np.hstack([np.zeros((len(xg), 1)), disp]), axis=1),
-        stroke=blk[0], rel_velocity=blk[1], force=blk[2],
-        measured_accel=blk[3] if pca else None, filtered_accel=blk[4] if pca else None,
+        stroke=Y[:, rows.stroke].copy(), rel_velocity=Y[:, rows.rel_velocity].copy(),
+        force=Y[:, rows.force].copy(),
+        measured_accel=Y[:, rows.measured].copy() if pca else None,
+        filtered_accel=Y[:, rows.filtered].copy() if pca else None,
         saturated_samples=saturated or (0,) * m,
     )
 
@@ -467,7 +505,7 @@ def _interlocks(settings: InterlockSettings | Sequence[InterlockSettings] | None
     return out
 
 
-def interlock_acts(resp: AtmdsResponse, settings: tuple[InterlockSettings, ...] | None,
+def interlock_acts(resp: Response, settings: tuple[InterlockSettings, ...] | None,
                    end_stop_m: float | None) -> bool:
     """Would an interlock or an end stop act on this linear run (then it is not exact)?"""
     if end_stop_m is not None and resp.case != "uncontrolled" and np.any(np.abs(resp.stroke) > end_stop_m):
@@ -478,23 +516,26 @@ def interlock_acts(resp: AtmdsResponse, settings: tuple[InterlockSettings, ...] 
                          resp.filtered_accel[:, i]) for i, s in enumerate(settings))
 
 
-def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
-                   gains: Sequence[PhaseGains] | None = None, lqr_gain: np.ndarray | None = None,
-                   noise: np.ndarray | None = None, force_limit: float = math.inf,
-                   loop: LinearLoop | None = None,
-                   interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                   end_stop_m: float | None = None) -> AtmdsResponse:
-    """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²).
+def simulate(specimen: Specimen, ground_accel: object, case: str,
+             gains: Sequence[PhaseGains] | PhaseGains | None = None, lqr_gain: np.ndarray | None = None,
+             noise: np.ndarray | None = None, force_limit: float = math.inf,
+             loop: LinearLoop | None = None,
+             interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+             end_stop_m: float | None = None) -> Response:
+    """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²), for m >= 1 ATMDs.
 
     Args:
-        gains: one ``(Ga, ga)`` per ATMD, for ``pca_atmd``.
+        gains: Eq. 12's ``(Ga, ga)`` per ATMD (one PhaseGains stands for a one-ATMD specimen's),
+            for ``pca_atmd``.
         lqr_gain: K (m × n_s), ``u = -K z_s``, for ``lqr``.
-        noise: ``(n, m)`` accelerometer noise (m/s²), e.g. :func:`atmds_noise`; pca_atmd only.
-        force_limit: |u_i| limit (N) of every PCA-ATMD controller (reached: re-run step by step).
+        noise: ``(n, m)`` accelerometer noise (m/s²; a 1-D array for m = 1), e.g.
+            :func:`atmds_noise`; only ``pca_atmd`` measures.
+        force_limit: |u_i| limit (N) of every PCA-ATMD controller. If the linear run never exceeds
+            it the linear result is exact; otherwise the case is re-run step by step with clipping.
         loop: the case's :func:`closed_loop`, if already built.
         interlock: each ATMD's interlock (:class:`pcatmd_control.interlock.InterlockSettings`, one
             for all or one per ATMD), what the phase_controller_node runs; None = none. An
-            interlock that would act re-runs the case step by step.
+            interlock that would act (or a slider reaching its end stop) re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
     """
     ms = specimen
@@ -512,34 +553,70 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
     settings = _interlocks(interlock, ms.n_atmds)
     if (case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit) or interlock_acts(
             resp, settings, end_stop_m):
-        return simulate_atmds_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings,
-                                       end_stop_m)
+        return simulate_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings, end_stop_m)
     if settings is not None and case == "pca_atmd":
         resp = replace(resp, interlock=tuple(dict(Interlock(s).status(), trip_k=None) for s in settings))
     return resp
 
 
-def simulate_atmds_all(specimen: Specimen, ground_accel: object, gains: Sequence[PhaseGains] | None,
-                       lqr_gain: np.ndarray | None, noise: np.ndarray | None = None,
-                       force_limit: float = math.inf, cases: tuple[str, ...] = CASES,
-                       loops: dict[str, LinearLoop] | None = None,
-                       interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                       end_stop_m: float | None = None) -> dict[str, AtmdsResponse]:
-    """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None);
-    ``loops`` from :func:`closed_loops` to build them once for many records."""
-    ms = specimen
+def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[PhaseGains] | PhaseGains | None,
+                 lqr_gain: np.ndarray | None, noise: np.ndarray | None = None,
+                 force_limit: float = math.inf, cases: tuple[str, ...] = CASES,
+                 interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+                 end_stop_m: float | None = None, loops: dict[str, LinearLoop] | None = None
+                 ) -> dict[str, Response]:
+    """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None).
+
+    The closed loops depend on the specimen, the gains and K only: ``loops`` from
+    :func:`closed_loops` builds them once for many records; without it the set of the last call
+    is kept for the next call with the same specimen, gains and K."""
     run = tuple(c for c in cases if not (c == "lqr" and lqr_gain is None))
-    loops = loops if loops is not None else closed_loops(ms, gains, lqr_gain, run)
-    xg = _ground_array(ms, ground_accel)
-    return {c: simulate_atmds(ms, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
-                              end_stop_m) for c in run}
+    bad = [c for c in run if c not in CASES]
+    if bad:
+        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {bad[0]!r}")
+    xg = _ground_array(specimen, ground_accel)
+    if loops is None:
+        needs_gains = "pca_atmd" in run and gains is None
+        loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
+    return {c: simulate(specimen, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
+                        end_stop_m) for c in run}
 
 
-def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
-                            gains: Sequence[PhaseGains] | None = None, lqr_gain: np.ndarray | None = None,
-                            noise: np.ndarray | None = None, force_limit: float = math.inf,
-                            interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                            end_stop_m: float | None = None) -> AtmdsResponse:
+# The loops of the last simulate_all call, for the next record of the same run. Keyed on the
+# specimen's identity (it is a frozen dataclass, and the entry holds it, so the id stays its own),
+# the gains and K's bytes.
+_LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
+
+
+def _cached_loops(specimen: Specimen, gains: Sequence[PhaseGains] | PhaseGains | None,
+                  lqr_gain: np.ndarray | None, cases: tuple[str, ...]) -> dict[str, LinearLoop]:
+    g = None if gains is None else _gains_tuple(gains, specimen.n_atmds)
+    k = None if lqr_gain is None else np.asarray(lqr_gain, dtype=float)
+    key = (id(specimen), None if g is None else tuple((float(x.Ga), float(x.ga)) for x in g),
+           None if k is None else (k.shape, k.tobytes()), cases)
+    if _LAST_LOOPS and _LAST_LOOPS[0][0] == key and _LAST_LOOPS[0][1] is specimen:
+        return _LAST_LOOPS[0][2]
+    loops = closed_loops(specimen, g, lqr_gain, cases)
+    _LAST_LOOPS[:] = [(key, specimen, loops)]
+    return loops
+
+
+def run_loop(loop: LinearLoop, xg: np.ndarray, noise: np.ndarray, dt: float,
+             floors: tuple[int, ...] | None = None) -> Response:
+    """Vectorised run of a linear closed loop: ``noise`` ``(n, m)`` (1-D for m = 1, m/s²);
+    ``floors`` the ATMDs' floors (default: one ATMD on the roof)."""
+    W = np.column_stack([xg, noise])
+    Y = propagate(loop.A, loop.B, W) @ loop.C.T + W @ loop.D.T
+    floors = (loop.n_floors,) if floors is None else tuple(floors)
+    return _atmds_response(loop.case, dt, xg, Y, loop.n_floors, floors)
+
+
+def simulate_stepwise(specimen: Specimen, ground_accel: object, case: str,
+                      gains: Sequence[PhaseGains] | PhaseGains | None = None,
+                      lqr_gain: np.ndarray | None = None, noise: np.ndarray | None = None,
+                      force_limit: float = math.inf,
+                      interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
+                      end_stop_m: float | None = None) -> Response:
     """The contract of the module docstring literally, one sample per iteration (IirFilter.step,
     PhaseControlLaw.force and, when given, Interlock.command per ATMD: what the nodes do; then the
     end stops); slow, handles the force limit, the interlocks and the end stops."""
@@ -572,18 +649,18 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
     if case == "pca_atmd":
         laws = [PhaseControlLaw(g, force_limit) for g in _gains_tuple(gains, m)]
         filts = [IirFilter(f.sos) for f in ms.filters]  # fresh filters, at rest
-    Y = np.zeros((n, 3 * N + 5 * m))
+    rows = OutputRows(N, m)
+    Y = np.zeros((n, rows.size))
     z = np.zeros(sm.n_states)
     u_prev = np.zeros(m)
     saturated = [0] * m
-    r = 3 * N
     for k in range(n):
-        Y[k, :N] = disp @ z
-        Y[k, N:2 * N] = vel @ z
-        Y[k, 2 * N:3 * N] = acc_z @ z + acc_u @ u_prev
-        Y[k, r:r + m] = strokes @ z
+        Y[k, rows.disp] = disp @ z
+        Y[k, rows.vel] = vel @ z
+        Y[k, rows.acc] = acc_z @ z + acc_u @ u_prev
+        Y[k, rows.stroke] = strokes @ z
         v_rel = d_rv @ z
-        Y[k, r + m:r + 2 * m] = v_rel
+        Y[k, rows.rel_velocity] = v_rel
         u = np.zeros(m)
         if case == "pca_atmd":
             for i in range(m):
@@ -594,15 +671,16 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
                 saturated[i] += sat
                 if locks is not None:
                     was = locks[i].tripped
-                    u[i] = locks[i].command(float(u[i]), float(Y[k, r + i]), float(v_rel[i]), y_f, k * ms.dt)
+                    u[i] = locks[i].command(float(u[i]), float(Y[k, rows.stroke_row(i)]), float(v_rel[i]),
+                                            y_f, k * ms.dt)
                     if locks[i].tripped and not was:
                         trip_k[i] = k
-                Y[k, r + 3 * m + i] = a
-                Y[k, r + 4 * m + i] = y_f
+                Y[k, rows.measured_row(i)] = a
+                Y[k, rows.filtered_row(i)] = y_f
         elif case == "lqr":
             # Row by row (a dot product each), as the one-ATMD loop did: m = 1 stays bit for bit.
             u = -np.array([float(K[i] @ z) for i in range(m)])
-        Y[k, r + 2 * m:r + 3 * m] = u
+        Y[k, rows.force] = u
         z = disc.Ad @ z + disc.Bd @ u + disc.Ed[:, 0] * xg[k]
         if stop is not None:
             z = stop.apply(z, k + 1)
@@ -613,140 +691,3 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
                    end_stop=None if stop is None else stop.summary())
 
 
-# --- one ATMD: views of the runs above ---------------------------------------------------------
-def _one_atmd(specimen: Specimen, gains: PhaseGains | None, case: str) -> None:
-    if case != "uncontrolled" and specimen.system.n_atmds != 1:
-        raise ConfigError(f"atmd: the one-ATMD view handles one ATMD, got {specimen.system.n_atmds} "
-                          "(simulate_atmds takes any number)")
-    if case == "pca_atmd" and gains is None:
-        raise PcatmdError("gains: the pca_atmd case needs PhaseGains (Ga, ga)")
-
-
-def one_atmd_response(r: AtmdsResponse) -> Response:
-    """The run of a one-ATMD specimen as :class:`Response` (per-ATMD columns as 1-D arrays)."""
-    pca = r.case == "pca_atmd"
-
-    def col(x: np.ndarray | None) -> np.ndarray | None:
-        return None if x is None or not pca else x[:, 0].copy()
-
-    return Response(
-        case=r.case, dt=r.dt, t=r.t, ground_accel=r.ground_accel, roof_abs_accel=r.roof_abs_accel,
-        floor_disp=r.floor_disp, floor_vel=r.floor_vel, floor_abs_accel=r.floor_abs_accel, drift=r.drift,
-        stroke=r.stroke[:, 0].copy(), rel_velocity=r.rel_velocity[:, 0].copy(), force=r.force[:, 0].copy(),
-        measured_accel=col(r.measured_accel), filtered_accel=col(r.filtered_accel),
-        saturated_samples=int(r.saturated_samples[0]) if r.saturated_samples else 0,
-        interlock=r.interlock[0] if r.interlock else None, end_stop=r.end_stop,
-    )
-
-
-def run_loop(loop: LinearLoop, xg: np.ndarray, noise: np.ndarray, dt: float) -> Response:
-    """Vectorised run of a one-ATMD linear closed loop (``noise`` 1-D, m/s²)."""
-    W = np.column_stack([xg, noise])
-    Y = propagate(loop.A, loop.B, W) @ loop.C.T + W @ loop.D.T
-    return one_atmd_response(_atmds_response(loop.case, dt, xg, Y, loop.n_floors, (0,)))
-
-
-def simulate(
-    specimen: Specimen,
-    ground_accel: object,
-    case: str,
-    gains: PhaseGains | None = None,
-    lqr_gain: np.ndarray | None = None,
-    noise: np.ndarray | None = None,
-    force_limit: float = math.inf,
-    loop: LinearLoop | None = None,
-    interlock: InterlockSettings | None = None,
-    end_stop_m: float | None = None,
-) -> Response:
-    """:func:`simulate_atmds` of a one-ATMD specimen, as :class:`Response`.
-
-    Args:
-        gains: Eq. 12's (Ga, ga), for ``pca_atmd``.
-        lqr_gain: K (1 × n_s) with ``u = -K z_s``, for ``lqr``.
-        noise: accelerometer noise per sample (m/s²), e.g.
-            :func:`pcatmd_sim.plant.sensor_noise.accelerometer_noise`; only ``pca_atmd`` measures.
-        force_limit: |u| limit (N) of the pca_atmd controller. If the linear run never exceeds it
-            the linear result is exact; otherwise the case is re-run step by step with clipping.
-        loop: the case's :func:`closed_loop`, if the caller built it already.
-        interlock: the ATMD's interlock (what the phase_controller_node runs,
-            :class:`pcatmd_control.interlock.InterlockSettings`); None = none. When it would act
-            (or a slider reach its end stop), the case is re-run step by step.
-        end_stop_m: the slider's end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
-    """
-    xg = _ground_array(specimen, ground_accel)
-    w_noise = _noise_array(noise, xg.size)
-    if case not in CASES:
-        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
-    _one_atmd(specimen, gains, case)
-    r = simulate_atmds(specimen, xg, case, None if gains is None else (gains,), lqr_gain, w_noise[:, None],
-                       force_limit, loop, interlock, end_stop_m)
-    return one_atmd_response(r)
-
-
-def simulate_all(
-    specimen: Specimen,
-    ground_accel: object,
-    gains: PhaseGains,
-    lqr_gain: np.ndarray | None,
-    noise: np.ndarray | None = None,
-    force_limit: float = math.inf,
-    cases: tuple[str, ...] = CASES,
-    interlock: InterlockSettings | None = None,
-    end_stop_m: float | None = None,
-) -> dict[str, Response]:
-    """Every case of ``cases`` under the same record (``lqr`` skipped when ``lqr_gain`` is None).
-    The closed loops are built once (one structure model for every case) and kept for the next
-    call with the same specimen, gains and K."""
-    run = tuple(c for c in cases if not (c == "lqr" and lqr_gain is None))
-    bad = [c for c in run if c not in CASES]
-    if bad:
-        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {bad[0]!r}")
-    xg = _ground_array(specimen, ground_accel)
-    needs_gains = "pca_atmd" in run and gains is None
-    loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
-    return {case: simulate(specimen, xg, case, gains, lqr_gain, noise, force_limit, loops.get(case),
-                           interlock, end_stop_m)
-            for case in run}
-
-
-# The loops of the last simulate_all call, for the next record of the same run. Keyed on the
-# specimen's identity (it is a frozen dataclass, and the entry holds it, so the id stays its own),
-# the gains and K's bytes.
-_LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
-
-
-def _cached_loops(specimen: Specimen, gains: PhaseGains | None, lqr_gain: np.ndarray | None,
-                  cases: tuple[str, ...]) -> dict[str, LinearLoop]:
-    k = None if lqr_gain is None else np.asarray(lqr_gain, dtype=float)
-    key = (id(specimen), None if gains is None else (float(gains.Ga), float(gains.ga)),
-           None if k is None else (k.shape, k.tobytes()), cases)
-    if _LAST_LOOPS and _LAST_LOOPS[0][0] == key and _LAST_LOOPS[0][1] is specimen:
-        return _LAST_LOOPS[0][2]
-    _one_atmd(specimen, gains, "passive")
-    loops = closed_loops(specimen, None if gains is None else (gains,), lqr_gain, cases)
-    _LAST_LOOPS[:] = [(key, specimen, loops)]
-    return loops
-
-
-def simulate_stepwise(
-    specimen: Specimen,
-    ground_accel: object,
-    case: str,
-    gains: PhaseGains | None = None,
-    lqr_gain: np.ndarray | None = None,
-    noise: np.ndarray | None = None,
-    force_limit: float = math.inf,
-    interlock: InterlockSettings | None = None,
-    end_stop_m: float | None = None,
-) -> Response:
-    """:func:`simulate_atmds_stepwise` (the sampled-data contract literally, one sample per
-    iteration: :class:`IirFilter.step`, :meth:`PhaseControlLaw.force`, then the ZOH state update)
-    of a one-ATMD specimen, as :class:`Response`."""
-    xg = _ground_array(specimen, ground_accel)
-    w_noise = _noise_array(noise, xg.size)
-    if case not in CASES:
-        raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
-    _one_atmd(specimen, gains, case)
-    r = simulate_atmds_stepwise(specimen, xg, case, None if gains is None else (gains,), lqr_gain,
-                                w_noise[:, None], force_limit, interlock, end_stop_m)
-    return one_atmd_response(r)

@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.errors import PcatmdError
 from pcatmd_control.interlock import InterlockSettings
 from pcatmd_control.specimen import Specimen
 
@@ -44,26 +43,23 @@ from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_fai
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     NO_LIMITS,
+    ROOF_KEYS,
     CaseMetrics,
     building_weight,
     comparison_warnings,
     limit_violations,
     limits_missing,
     motor_force,
-    peak,
     record_metrics,
     reference_floor,
-    rl1,
-    rl2,
-    rms,
     violation_text,
 )
-from pcatmd_sim.plant.offline import CASES, AtmdsResponse, simulate_all
+from pcatmd_sim.plant.offline import CASES, Response, simulate_all
 from pcatmd_sim.plant.paper_results import TABLE5_AVERAGE_RL1_PCT, TABLE5_AVERAGE_RL2_PCT, paper_row
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 
-CASE_KEYS = ("peak_abs_accel", "rms_abs_accel", "RL1_pct", "RL2_pct", "peak_stroke_m",
-             "peak_command_force_N", "peak_motor_force_N", "peak_drift_m")
+#: The roof's figures of a case in the record JSON (Table 5's columns and more).
+CASE_KEYS = ROOF_KEYS
 
 #: What each force field is (the JSON carries it as ``force_definitions``).
 FORCE_DOC = {
@@ -126,8 +122,9 @@ def simulate_record(
     noise = accelerometer_noise(gm.accel.size, noise_std, noise_seed)
     res = simulate_all(specimen, gm, gains, lqr_gain, noise, interlock=interlock_settings(
         specimen, force_limit, interlock), end_stop_m=specimen.limits.stroke_m)
-    res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else
-                         motor_force(r.stroke, r.rel_velocity, r.force, specimen.atmd, "force"))
+    res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else np.column_stack(
+               [motor_force(r.stroke[:, i], r.rel_velocity[:, i], r.force[:, i], a, "force")
+                for i, a in enumerate(specimen.system.atmds)]))
            for case, r in res.items()}
     floor = reference_floor(noise_std if noise_seed is not None else None)
     return res, record_metrics(res, building_weight(specimen), floor)
@@ -297,108 +294,13 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]],
 
 # --- the per-floor view: every floor, every ATMD ---------------------------------------------
 #: Keys of a case object that the one-ATMD JSON has too (same meaning at the roof).
-ROOF_KEYS = CASE_KEYS
-
-
-def _col_rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(np.asarray(x) ** 2, axis=0))
-
-
-def _col_peak(x: np.ndarray) -> np.ndarray:
-    return np.max(np.abs(np.asarray(x)), axis=0)
-
-
-def _ratio(a: float, b: float, what: str) -> float:
-    if b == 0.0:
-        raise PcatmdError(f"{what}: the uncontrolled response is identically zero, nothing to normalise by")
-    return a / b
-
-
-def per_floor_case_metrics(resp: AtmdsResponse, unc: AtmdsResponse, weight_N: float,
-                       names: Sequence[str] | None = None, atmds: Sequence[Any] | None = None,
-                       reference_floor: float = 0.0) -> dict[str, Any]:
-    """The JSON object of one case (module docstring). ``atmds``: the specimen's ATMDs (kd, cd for
-    the motor force; None: the motor force is not given)."""
-    if not (np.isfinite(weight_N) and weight_N > 0):
-        raise PcatmdError(f"weight_N: must be > 0 N, got {weight_N}")
-    for name in ("floor_abs_accel", "drift", "stroke", "force", "floor_disp"):
-        for r in (resp, unc):
-            a = getattr(r, name)
-            if not np.all(np.isfinite(a)):
-                raise PcatmdError(f"{r.case}.{name}: contains NaN or infinite values")
-    N = resp.floor_abs_accel.shape[1]
-    m = len(resp.floors)
-    names = list(names) if names is not None else [f"floor{f}" for f in resp.floors]
-    floors = []
-    for j in range(N):
-        acc, acc_u = resp.floor_abs_accel[:, j], unc.floor_abs_accel[:, j]
-        floors.append({
-            "floor": j + 1,
-            "peak_abs_accel": peak(acc), "rms_abs_accel": rms(acc),
-            "peak_drift_m": peak(resp.drift[:, j]), "rms_drift_m": rms(resp.drift[:, j]),
-            "RL1_pct": rl1(acc, acc_u), "RL2_pct": rl2(acc, acc_u),
-        })
-    motor = [None] * m
-    if atmds is not None:
-        motor = [np.zeros(resp.force.shape[0]) if resp.case == "uncontrolled" else
-                 motor_force(resp.stroke[:, i], resp.rel_velocity[:, i], resp.force[:, i], atmds[i], "force")
-                 for i in range(m)]
-    per_atmd = [{
-        "name": names[i], "floor": int(resp.floors[i]),
-        "peak_stroke_m": peak(resp.stroke[:, i]), "rms_stroke_m": rms(resp.stroke[:, i]),
-        "peak_force_N": peak(resp.force[:, i]), "rms_force_N": rms(resp.force[:, i]),
-        "peak_motor_force_N": None if motor[i] is None else peak(motor[i]),
-        "rms_motor_force_N": None if motor[i] is None else rms(motor[i]),
-        "saturated_samples": int(resp.saturated_samples[i]) if resp.saturated_samples else 0,
-    } for i in range(m)]
-    ok = peak(unc.roof_abs_accel) > reference_floor
-    if not ok:  # an essentially zero reference says nothing (pcatmd_sim.plant.metrics)
-        for f in floors:
-            f["RL1_pct"] = f["RL2_pct"] = None
-    w1 = min(floors, key=lambda f: (f["RL1_pct"], -f["floor"])) if ok else None
-    w2 = min(floors, key=lambda f: (f["RL2_pct"], -f["floor"])) if ok else None
-    roof_unc = unc.floor_disp[:, -1]
-    stroke_pk, stroke_rms = _col_peak(resp.stroke), _col_rms(resp.stroke)
-    force_pk, force_rms = _col_peak(resp.force), _col_rms(resp.force)
-    crit = {
-        "J1": _ratio(peak(resp.drift), peak(unc.drift), "uncontrolled drift"),
-        "J2": _ratio(peak(resp.floor_abs_accel), peak(unc.floor_abs_accel), "uncontrolled acceleration"),
-        "J3": _ratio(float(np.max(stroke_pk)), peak(roof_unc), "uncontrolled roof displacement"),
-        "J4": float(np.max(force_pk)) / weight_N,
-        "J6": _ratio(float(np.max(_col_rms(resp.drift))), float(np.max(_col_rms(unc.drift))),
-                     "uncontrolled drift"),
-        "J7": _ratio(float(np.max(_col_rms(resp.floor_abs_accel))),
-                     float(np.max(_col_rms(unc.floor_abs_accel))), "uncontrolled acceleration"),
-        "J8": _ratio(float(np.max(stroke_rms)), rms(roof_unc), "uncontrolled roof displacement"),
-        "J9": float(np.max(force_rms)) / weight_N,
-    }
-    motor_pk = None if motor[0] is None else max(peak(f) for f in motor)
-    return {
-        "peak_abs_accel": peak(resp.roof_abs_accel),
-        "rms_abs_accel": rms(resp.roof_abs_accel),
-        "RL1_pct": rl1(resp.roof_abs_accel, unc.roof_abs_accel) if ok else None,
-        "RL2_pct": rl2(resp.roof_abs_accel, unc.roof_abs_accel) if ok else None,
-        "peak_stroke_m": float(np.max(stroke_pk)),
-        "peak_command_force_N": float(np.max(force_pk)),
-        "peak_motor_force_N": motor_pk,
-        "peak_drift_m": peak(resp.drift),
-        "worst_floor": None if not ok else {"RL1_pct": w1["RL1_pct"], "RL1_floor": w1["floor"],
-                                            "RL2_pct": w2["RL2_pct"], "RL2_floor": w2["floor"]},
-        "floors": floors,
-        "atmds": per_atmd,
-        "criteria": crit,
-    }
-
-
-def per_floor_record_metrics(responses: Mapping[str, AtmdsResponse], weight_N: float,
-                         names: Sequence[str] | None = None, atmds: Sequence[Any] | None = None,
-                         reference_floor: float = 0.0) -> dict[str, dict[str, Any]]:
-    """:func:`per_floor_case_metrics` of every case (``responses`` must hold ``uncontrolled``)."""
-    if "uncontrolled" not in responses:
-        raise PcatmdError("responses: the uncontrolled case is needed as the reference")
-    unc = responses["uncontrolled"]
-    return {c: per_floor_case_metrics(r, unc, weight_N, names, atmds, reference_floor)
-            for c, r in responses.items()}
+def per_floor_record_metrics(responses: Mapping[str, Response], weight_N: float,
+                             names: Sequence[str] | None = None, atmds: Sequence[Any] | None = None,
+                             reference_floor: float = 0.0) -> dict[str, dict[str, Any]]:
+    """The per-floor JSON object (:meth:`CaseMetrics.per_floor`) of every case of
+    :func:`pcatmd_sim.plant.metrics.record_metrics` (``responses`` must hold ``uncontrolled``)."""
+    return {c: cm.per_floor() for c, cm in record_metrics(responses, weight_N, reference_floor, names,
+                                                          atmds).items()}
 
 
 def averages(records: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> dict[str, dict[str, float]]:
@@ -427,6 +329,13 @@ def _f(x: float | int | None, spec: str) -> str:
     return format(x, spec)
 
 
+def _kn(x: float | None, spec: str = ".4g") -> str:
+    """A force (N) in kN, or a dash when the run does not give it (a bag without the topic)."""
+    if x is None:
+        return "—".rjust(int(spec.lstrip(">").split(".")[0] or 0))
+    return format(x / 1e3, spec)
+
+
 def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence[str]) -> str:
     """Text table: per record and case the roof's and the worst floor's RL1/RL2, the largest
     stroke and force, then the averages over the records and every ATMD's figures."""
@@ -447,7 +356,7 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
                 f"{r['record']:<13}{case:<13}{c['peak_abs_accel']:>8.3f} {_f(c['RL1_pct'], '>6.1f')} "
                 f"{_f(c['RL2_pct'], '>6.1f')} | {_f(w['RL1_pct'], '>9.1f')} {_f(w['RL1_floor'], '>4d')} "
                 f"{_f(w['RL2_pct'], '>9.1f')} {_f(w['RL2_floor'], '>4d')} | "
-                f"{c['peak_stroke_m'] * 100:>7.2f} {c['peak_command_force_N'] / 1e3:>9.4g} "
+                f"{c['peak_stroke_m'] * 100:>7.2f} {_kn(c['peak_command_force_N'], '>9.4g')} "
                 f"{c['peak_drift_m'] * 1000:>6.2f}")
     avg = averages(records, cases)
     if len(records) > 1:
@@ -466,8 +375,8 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
             if not c:
                 continue
             # kN to 4 significant digits: the paper specimen's 30 N is 0.0302, not 0.03
-            parts = [f"{a['name']}: {a['peak_stroke_m'] * 100:.2f} / {a['peak_force_N'] / 1e3:.4g} / "
-                     f"{a['rms_force_N'] / 1e3:.4g} / {a['peak_motor_force_N'] / 1e3:.4g}"
+            parts = [f"{a['name']}: {a['peak_stroke_m'] * 100:.2f} / {_kn(a['peak_force_N'])} / "
+                     f"{_kn(a['rms_force_N'])} / {_kn(a['peak_motor_force_N'])}"
                      for a in c["atmds"]]
             lines.append(f"{r['record']:<13}{case:<13}" + "; ".join(parts))
     return "\n".join(lines)

@@ -26,11 +26,11 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     - ``hysteresis.png``: force vs stroke loop (Fig. 20a);
     - ``velocity_tracking.png``: reference vs measured slider velocity, servo-velocity runs (Fig. 15).
 
-    Runs with several ATMDs (``ev.multi``): the per-floor figures of
+    Runs of a list-form config (``ev.per_floor``): the per-floor figures of
     :func:`pcatmd_sim.plots.simulation.plot_per_floor` instead (per-floor peak/RMS acceleration
     profile, per-ATMD stroke and commanded/applied/motor force).
     """
-    if ev.multi:
+    if ev.per_floor:
         return _plot_per_floor_evaluation(ev, out_dir)
     plt = _plt()
     out = Path(out_dir)
@@ -54,13 +54,15 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     plt.close(fig)
 
     run = ev.runs[ctrl_case]
+    # The first ATMD's histories (the paper specimen's one ATMD).
+    stroke, u, v_rel = ctrl.stroke[:, 0], ctrl.force[:, 0], ctrl.rel_velocity[:, 0]
+    motor = None if ctrl.motor_force is None else ctrl.motor_force[:, 0]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
-    a1.plot(ctrl.t, ctrl.stroke * 100, color="tab:red", lw=0.8)
+    a1.plot(ctrl.t, stroke * 100, color="tab:red", lw=0.8)
     a1.set(ylabel="stroke (cm)", title=title)
     a1.title.set_fontsize(9)
-    if np.any(np.isfinite(ctrl.force)):
-        a2.plot(ctrl.t, ctrl.force, color="tab:blue", lw=0.8, label="commanded u")
-    motor = ctrl.motor_force
+    if np.any(np.isfinite(u)):
+        a2.plot(ctrl.t, u, color="tab:blue", lw=0.8, label="commanded u")
     if motor is not None and np.any(np.isfinite(motor)):
         a2.plot(ctrl.t, motor, color="tab:orange", lw=0.6, alpha=0.8, label="motor (delivered)")
     a2.set(xlabel="time (s)", ylabel="force (N)")
@@ -73,8 +75,8 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(5, 4.5), layout="constrained")
     use_motor = motor is not None and np.all(np.isfinite(motor))
-    force = motor if use_motor else ctrl.force
-    ax.plot(ctrl.stroke * 100, force, color="tab:purple", lw=0.6)
+    force = motor if use_motor else u
+    ax.plot(stroke * 100, force, color="tab:purple", lw=0.6)
     ax.set(xlabel="stroke (cm)", ylabel="motor force (N)" if use_motor else "commanded u (N)",
            title=f"hysteresis loop — {ev.record}")
     ax.title.set_fontsize(9)
@@ -86,10 +88,10 @@ def plot_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path]:
     vref = run.velocity_reference
     if vref is not None and run.metadata.get("actuator") == "servo_velocity":
         t_ref, v_ref = vref
-        err = v_ref - np.interp(t_ref, ctrl.t, ctrl.rel_velocity)
+        err = v_ref - np.interp(t_ref, ctrl.t, v_rel)
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True, layout="constrained")
         a1.plot(t_ref, v_ref, color="tab:blue", lw=0.8, label="reference v_ref")
-        a1.plot(ctrl.t, ctrl.rel_velocity, color="tab:red", lw=0.6, label="measured")
+        a1.plot(ctrl.t, v_rel, color="tab:red", lw=0.6, label="measured")
         a1.set(ylabel="slider velocity (m/s)", title=title)
         a1.title.set_fontsize(9)
         a1.legend(fontsize=8, loc="upper right")
@@ -122,8 +124,8 @@ def _plot_per_floor_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path
 
 
 def _rl(m, key: str) -> float:
-    """RL of a case's metrics (a CaseMetrics, or a per-floor metrics dict: the roof's); NaN = none."""
-    v = m.get(key) if isinstance(m, dict) else getattr(m, key)
+    """RL of a case's metrics (a CaseMetrics: the roof's); NaN = none."""
+    v = getattr(m, key)
     return float("nan") if v is None else float(v)
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from pcatmd_sim.plant.offline import AtmdsResponse, Response
+from pcatmd_sim.plant.offline import Response
 
 _STYLE = {
     "uncontrolled": dict(color="0.55", lw=0.8, label="w/o control (slider locked)"),
@@ -94,7 +94,7 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in name) or "atmd"
 
 
-def plot_floor_profile(responses: Mapping[str, AtmdsResponse], out_dir: str | Path, title: str) -> Path:
+def plot_floor_profile(responses: Mapping[str, Response], out_dir: str | Path, title: str) -> Path:
     """``floor_profile.png``: peak and RMS absolute acceleration per floor, every case."""
     plt = _plt()
     out = Path(out_dir)
@@ -128,7 +128,7 @@ def plot_floor_profile(responses: Mapping[str, AtmdsResponse], out_dir: str | Pa
     return path
 
 
-def atmd_figure(responses: Mapping[str, AtmdsResponse], i: int, name: str, title: str,
+def atmd_figure(responses: Mapping[str, Response], i: int, name: str, title: str,
                 atmds: Sequence[Any] | None = None, actuator: str = "force",
                 applied_source: str = "the plant") -> Any:
     """The matplotlib figure of ATMD ``i`` (``name``): stroke, and commanded / applied / motor
@@ -181,7 +181,7 @@ def atmd_figure(responses: Mapping[str, AtmdsResponse], i: int, name: str, title
     return fig
 
 
-def plot_atmd_histories(responses: Mapping[str, AtmdsResponse], names: Sequence[str], out_dir: str | Path,
+def plot_atmd_histories(responses: Mapping[str, Response], names: Sequence[str], out_dir: str | Path,
                         title: str, atmds: Sequence[Any] | None = None, actuator: str = "force",
                         applied_source: str = "the plant") -> list[Path]:
     """``atmd_<name>.png`` per ATMD (:func:`atmd_figure`); returns the paths written."""
@@ -198,7 +198,7 @@ def plot_atmd_histories(responses: Mapping[str, AtmdsResponse], names: Sequence[
     return paths
 
 
-def plot_per_floor(responses: Mapping[str, AtmdsResponse], names: Sequence[str], out_dir: str | Path,
+def plot_per_floor(responses: Mapping[str, Response], names: Sequence[str], out_dir: str | Path,
                title: str, atmds: Sequence[Any] | None = None, actuator: str = "force",
                applied_source: str = "the plant") -> list[Path]:
     """Every plot of the module docstring for one record; returns the paths written."""
