@@ -99,7 +99,7 @@ class Damping:
             raise ConfigError(f"building.damping.kind: must be 'modal' or 'rayleigh', got {self.kind!r}")
         ratios = np.asarray(self.ratios, dtype=float)
         # ζ >= 1 is an overdamped frame: no resonance for an ATMD to act on, and J's minimum
-        # there has negative gains (issue 9: ζ = 1.5 gave Ga = -9.7), so refuse it here.
+        # there has negative gains (ζ = 1.5 gives Ga = -9.7), so refuse it here.
         if ratios.size == 0 or not np.all(np.isfinite(ratios)) or np.any(ratios < 0) or np.any(ratios >= 1):
             plain = [float(x) for x in ratios]
             raise ConfigError(f"building.damping_ratios: every ratio must be in [0, 1), got {plain}")

@@ -15,8 +15,8 @@ spectral-radius margin (that pole has |λ| just under 1) nor a damping-ratio mar
 * the gains are searched as ``log Ga_i``, ``log ga_i``: both stay positive (Eq. 12's law; Sec. 3's
   phase argument needs ga > 0), and a unit step means the same for every entry;
 * each Ga_i is kept at or below ``γ·(md_i+mi_i)/Δt`` (the *velocity-loop guard*) with
-  ``γ = 0.95·2/k_Ga`` and k_Ga the Ga gain-scaling margin of ``design.robustness`` (issue 10,
-  default 2): Ga scaled by k_Ga then leaves that pole at ``1 - 0.95·2 = -0.9``, inside the unit
+  ``γ = 0.95·2/k_Ga`` and k_Ga the Ga gain-scaling margin of ``design.robustness``
+  (default 2): Ga scaled by k_Ga then leaves that pole at ``1 - 0.95·2 = -0.9``, inside the unit
   circle (at γ = 1 the ×2-scaled loop loses stability at 1.987, measured); for the paper's specimen
   Ga/((md+mi)/Δt) = 0.41, for the one-ATMD design on the 10-storey building 0.04, so the guard
   never binds on a one-ATMD design;
@@ -129,7 +129,8 @@ class _LogProblem:
         self.m = model.n_atmds
         self.F = model.output_feedthrough()
         self.J_ref = 1.0
-        #: issue 10's margins as scenarios (robust stage): each loop's spectral radius under its limit.
+        #: The margins of design.robustness as scenarios (robust stage): each loop's spectral
+        #: radius under its limit.
         self.scenarios: list[Scenario] = []
 
     def gains(self, th: np.ndarray) -> tuple[PhaseGains, ...]:
@@ -371,7 +372,7 @@ def _design(specimen: Specimen, margin: Margin | None, max_iter: int,
     gains = nominal_gains
     stack = None
     if robust:
-        # Issue 10's margins imposed, as in the one-ATMD robust design and with its scenarios
+        # The margins of design.robustness imposed, as in the one-ATMD robust design and with its scenarios
         # (gain_design.robust_scenarios: Ga_i scaled over [0, k_Ga] and ga_i over [0, k_ga] per
         # ATMD, every model of the error set, by exchange), solved in the same log space as the
         # nominal search (in G the solve drove a Ga to ~0 on the tall building), with the stability

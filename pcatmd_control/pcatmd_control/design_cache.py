@@ -4,7 +4,7 @@ the specimen's content and the code that designs them. Pure: no rclpy, no scipy.
 Why: ``pcatmd simulate`` and ``pcatmd experiment`` run with gains designed for the specimen
 (:func:`pcatmd_control.gain_design.design_phase_gains`, robust by default). That design is about
 0.4 s of CPU on the paper specimen and pulls in ``scipy.optimize`` (another 0.3 s of import),
-about two thirds of ``simulate --record all`` (issue 12). The result depends only on the specimen
+about two thirds of ``simulate --record all``. The result depends only on the specimen
 and the code, so it is computed once and read back afterwards.
 
 Key: SHA-256 of (what was designed, the specimen's canonical content -- every field of the

@@ -61,7 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--min-damping-ratio", type=float, default=None,
                    help="smallest closed-loop damping ratio allowed (default: from the config)")
     p.add_argument("--nominal", action="store_true",
-                   help="the unconstrained optimum of J (no robustness margins; the design before issue 10)")
+                   help="the unconstrained optimum of J (no robustness margins: the optimum of J alone)")
     p.add_argument("--check-robustness", type=int, default=0, metavar="N",
                    help="Monte Carlo: draw N models from the error set, report the stable fraction with the "
                         "designed and the paper's gains and RL1/RL2 on El Centro at 65 gal")
@@ -89,7 +89,7 @@ def _gains_dict(g: PhaseGains) -> dict[str, float]:
 
 
 def _robustness_section(specimen: Any, design: PhaseDesign, stack: Any, paper_ok: bool) -> dict[str, Any]:
-    """``robustness`` of the JSON: the designed gains' margins at the top level (issue 10), the
+    """``robustness`` of the JSON: the designed gains' margins at the top level, the
     nominal optimum's and the paper's beside them, the constraints and the error set."""
     spec = specimen.design.robustness
     mine = gains_robustness(specimen, design.gains, stack)

@@ -414,7 +414,7 @@ def design_filter(mode_frequencies_hz: Sequence[float], dt: float,
             return float(filter_phase(f_next, omega_h, omega_c, shape, dt)) - phi_next
 
         # Imported here, not at the top: every command loads this module with the specimen
-        # (config -> filter_config) and scipy.optimize costs 0.3-0.4 s of import (issue 12).
+        # (config -> filter_config) and scipy.optimize costs 0.3-0.4 s of import.
         from scipy.optimize import brentq
 
         grid = np.linspace(math.log(0.2), math.log(2.0), 181)

@@ -254,7 +254,7 @@ def design_phase_gains(
     spec = robustness or specimen.design.robustness
     stack = check_models(specimen, spec)
     # With response limits the nominal design is itself a constrained optimum (above); without
-    # them (the paper's specimen) the robust stage runs exactly as before issue 11.
+    # them (the paper's specimen) the robust stage starts from the unconstrained optimum.
     rob = _robust_stage(model, problem, G_nom, spec, low, stack,
                         start_is_optimal=bool(problem.output_limits))
     if not rob.feasible:

@@ -11,7 +11,7 @@ has exactly the states the running filter holds.
 
 ``scipy.signal`` is imported only where a filter is designed or analysed (``tf2sos``, ``sosfilt``,
 ``sosfreqz``), never where one runs: a node process that only steps the filter would otherwise
-pay 0.7 s and ~78 MB for the import (issue 12).
+pay 0.7 s and ~78 MB for the import.
 """
 
 from __future__ import annotations

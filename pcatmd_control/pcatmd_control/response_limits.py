@@ -1,5 +1,5 @@
 """``design.response_limits``: peak stroke and peak force every ATMD keeps, constraints of the
-gain design (issue 11).
+gain design.
 
 Why: with Sec. 4.5's ``J = tr(H·Z0)`` and a small R nothing in J limits an ATMD's stroke or force;
 on a tall building J keeps falling as the velocity loops stiffen and the design ends with metres of

@@ -2,7 +2,7 @@
 
 Self-contained (imports nothing from the model): :func:`robustness_from_parameters` reads the
 flat ROS parameters (``specimen.design.robustness.*``) and every problem is a
-:class:`ConfigError` naming the key. Defaults (issue 10): Ga stable when scaled over [0, 2]
+:class:`ConfigError` naming the key. Defaults: Ga stable when scaled over [0, 2]
 (a 6 dB gain margin), ga over [0, 1.25]; every storey stiffness and floor mass ±10 %, the ATMD's
 kd and cd ±10 %, its mass (slider md and inertial mi together) ±5 %; the sampled loop stable with
 the command held 0, 1 or 2 extra samples (:mod:`pcatmd_control.command_delay`).

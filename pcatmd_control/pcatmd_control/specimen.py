@@ -43,9 +43,9 @@ from .errors import ConfigError, PcatmdError
 from .iir_filter import IirFilter
 from .input_files import load_yaml, read_text, yaml_error_line
 from .key_hints import closest, did_you_mean
-from .response_limits import SECTION as LIMITS_SECTION  # issue 11: design.response_limits
+from .response_limits import SECTION as LIMITS_SECTION
 from .response_limits import ResponseLimits, response_limits_from_parameters
-from .robustness_config import RobustnessSpec, robustness_from_parameters  # issue 10: design.robustness
+from .robustness_config import RobustnessSpec, robustness_from_parameters
 from .state_space import StructureModel
 
 PREFIX = "specimen"
@@ -639,7 +639,7 @@ def check_sampling(system: BuildingWithAtmds, dt: float, building_key: str, atmd
     building already has a mode above Nyquist, else the ATMD whose degree of freedom carries most
     of the highest mode (``atmd_keys[i]`` is the key prefix of ATMD i, e.g. ``specimen.atmd``)."""
     # numpy's Cholesky-reduced eigh, not scipy.linalg.eigh: every node loads its specimen at start,
-    # and importing scipy.linalg would cost it ~0.2 s and ~15 MB (issue 12; linalg.py).
+    # and importing scipy.linalg would cost it ~0.2 s and ~15 MB (linalg.py).
     from .linalg import eigh_generalized
 
     nyquist = 0.5 / dt

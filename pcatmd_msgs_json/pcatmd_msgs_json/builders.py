@@ -24,7 +24,7 @@ def new_run_id(prefix: str = "run") -> str:
 
 def _version(dist: str) -> str | None:
     # importlib.metadata is imported here, not at the top: every node process and command imports
-    # this package, and importlib.metadata (email, zipfile, ...) costs 12-25 ms to import (issue 12).
+    # this package, and importlib.metadata (email, zipfile, ...) costs 12-25 ms to import.
     from importlib import metadata as _md
 
     try:

@@ -79,9 +79,10 @@ def data_qos(depth: int = PUBLISHER_DEPTH) -> QoSProfile:
 
 #: Reliability a loop reader asks for (parameter ``sensor_qos``). ``auto`` starts reliable (lock-step
 #: must be lossless; in real time a reliable reader is resent what a loaded machine's sockets drop:
-#: real-time fault runs at load 30 fell back to the passive TMD more often with best-effort
-#: readers) and turns best effort when a best-effort writer appears (:class:`LoopReader`), so it
-#: matches every writer. ``reliable`` stays reliable (matches reliable writers only, and says so);
+#: on a busy machine best-effort readers drop samples the loop then misses, and the plant falls
+#: back to the passive TMD) and turns best effort when a best-effort writer appears
+#: (:class:`LoopReader`), so it matches every writer. ``reliable`` stays reliable (matches reliable
+#: writers only, and says so);
 #: ``best_effort`` matches best-effort writers -- an IMU driver on ``qos_profile_sensor_data`` --
 #: and reliable ones from the start. ``best_available`` is Jazzy's BEST_AVAILABLE: decided once,
 #: when the reader is created, from the writers already on the graph (reliable if all of them are,
@@ -201,7 +202,7 @@ ACK_WAIT_S = 10.0
 
 
 #: ``PCATMD_STARTUP_TRACE=1``: every node process writes its start-up milestones to stderr (its
-#: log), for ``python -m pcatmd_sim.bench.restart`` (issue 8, point 9). Off: no cost at all.
+#: log), for ``python -m pcatmd_sim.bench.restart``. Off: no cost at all.
 STARTUP_TRACE = os.environ.get("PCATMD_STARTUP_TRACE") == "1"
 
 

@@ -274,7 +274,7 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
                                                    0.0, None),
     "specimen.filter.design.max_higher_mode_gain": ("double", "filter design: largest gain above the "
                                                     "next mode (1)", 0.0, None),
-    # Robust gain design (issue 10, docs/design.md): margins and the model-error set.
+    # Robust gain design (docs/design.md): margins and the model-error set.
     "specimen.design.robustness.Ga_scale": ("double", "robust design: stable for Ga scaled over [0, k] (1)",
                                             0.0, None),
     "specimen.design.robustness.ga_scale": ("double", "robust design: stable for ga scaled over [0, k] (1)",
@@ -290,7 +290,7 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
     "specimen.design.robustness.seed": ("int", "error set: seed of the random models", 0, None),
     "specimen.design.robustness.command_delay_samples": ("int", "robust design: stable with the command held "
                                                          "0..D extra samples (samples)", 0, 10),
-    # Stroke / force limits of the gain design (issue 11, docs/design.md): read by the design only.
+    # Stroke / force limits of the gain design (docs/design.md): read by the design only.
     "specimen.design.response_limits.stroke_peak_m": ("double", "gain design: peak stroke of every ATMD (m)",
                                                       0.0, None),
     "specimen.design.response_limits.force_peak_n": ("double", "gain design: peak force of every ATMD (N)",

@@ -1,5 +1,5 @@
 """A node process goes with its parent: no node outlives the launcher or the ``ros2 run`` wrapper
-that started it (issue 8, point 1).
+that started it.
 
 Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` asks the kernel to send SIGTERM when the parent dies;
 the node's own SIGTERM handler (``nodes.common.StopOnSignal``) then ends it cleanly, so a recorder

@@ -3,7 +3,7 @@ Jazzy typestore gives them (``Typestore.generate_msgdef(t, ros_version=2)``, ``h
 
 Why a table: building that typestore imports rosbags' chain of per-distro modules (Jazzy <- Iron
 <- ... <- Dashing, some 180 dataclasses each), 0.1-0.2 s of a recorder's start before its first
-subscription (issue 12). The bag gets exactly what the typestore would have written:
+subscription. The bag gets exactly what the typestore would have written:
 tests/unit/test_bag_io.py compares every entry with the typestore, and a type not listed here is
 taken from the typestore as before. Regenerate with ``python -m pcatmd_sim.bags.jazzy_msgdefs``.
 """

@@ -1,5 +1,5 @@
 """How fast a restarted controller takes control back, and what a killed recorder costs the loop
-(``python -m pcatmd_sim.bench.restart``; issue 8, point 9).
+(``python -m pcatmd_sim.bench.restart``).
 
 One real-time run of the PCA-ATMD node set as the fault table starts it (one process per node,
 ``ros2 run`` when installed, recorder on), long enough for every cycle:

@@ -24,7 +24,7 @@ Figures (ratio = project median / baseline median):
   and its peak RSS (:mod:`pcatmd_sim.bench.startup`); peak RSS of every node process during the
   lock-step runs.
 
-Targets (issue 12), judged on this run's ratios: process-per-node lock-step >= 1.0 of the bare
+Targets, judged on this run's ratios: process-per-node lock-step >= 1.0 of the bare
 chain; real-time deadline misses no more than the bare chain's (totals over the repeats); composed
 lock-step >= 1.3 x the composed figure when the issue was filed, which was 0.91 of the bare
 process-per-node chain (:data:`COMPOSED_BEFORE_RATIO`): here composed without recorder over the
@@ -70,8 +70,8 @@ LOCKSTEP_SHAPES = (
 )
 REALTIME_SHAPES = (("process_per_node", "process", True), ("process_per_atmd", "atmd", True),
                    ("composed", "composed", True))
-#: Issue 12: the composed graph ran at 0.91 of a bare per-process rclpy chain (no recorder) before
-#: the composed-speed work; the target is 1.3 times that, against this run's bare chain.
+#: The composed graph's speed as a ratio of a bare per-process rclpy chain (no recorder) in the
+#: same run: its reference 0.91 and the target 1.3 times that.
 COMPOSED_BEFORE_RATIO = 0.91
 COMPOSED_GAIN_TARGET = 1.3
 
@@ -102,10 +102,9 @@ def _sampler(shape: str, ns: str) -> Any:
     """The RSS sampler of a run, process per node only. Composed, the project's nodes spin in
     this very process, where the sampler's /proc scan (a Python loop every 50 ms) would compete
     with their executor for the GIL, while the bare composed chain runs in a process of its own;
-    the composed shape reports no per-node RSS, so neither side samples there. (An A/B of 4
-    real-time composed runs each, 600 samples, load 3.3-3.8, showed no difference beyond the
-    noise: misses 14/3/1/2 with the sampler, 25/0/2/1 without; it is removed as a possible bias,
-    not as a measured one.)"""
+    the composed shape reports no per-node RSS, so neither side samples there (a possible bias
+    is removed; an A/B of the deadline misses with and without the sampler shows none beyond the
+    noise)."""
     return RssSampler(ns, _label) if shape == "process" else contextlib.nullcontext()
 
 

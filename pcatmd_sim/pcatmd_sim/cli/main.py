@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if argv[:1] == ["simulate"] and "numpy" not in sys.modules:
         # Its matrices are small (the specimen's closed loops have 16 states): OpenBLAS's second
-        # thread, started when numpy loads, only spins -- half the command's CPU time (issue 12).
+        # thread, started when numpy loads, only spins -- half the command's CPU time.
         # Set before numpy loads, the only time OpenBLAS reads it; plant.offline.blas_threads_for
         # raises the count again for a large building.
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

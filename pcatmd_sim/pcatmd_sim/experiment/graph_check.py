@@ -1,4 +1,4 @@
-"""A run never joins another run (issue 8, point 2): before it starts, the launcher looks at the
+"""A run never joins another run: before it starts, the launcher looks at the
 ROS graph, and a namespace that nodes already use is refused with one line naming them.
 
 Discovery is not instant. Measured here (Fast DDS, loopback, a node already running): a new
@@ -67,8 +67,8 @@ class GraphWatch:
         pids = _endpoint_pids(self.node, inside)
         # A node named in the graph without a single endpoint of its own is a ghost: rmw keeps a
         # node list that a participant's last graph message brought in after the participant
-        # itself was gone (seen: a plant node of a finished run listed for minutes; ros2/ros2
-        # issues 514, 1413). A live node's endpoints are discovered with it (a young watch
+        # itself was gone (seen: a plant node of a finished run listed for minutes; ros2/ros2#514,
+        # ros2/ros2#1413). A live node's endpoints are discovered with it (a young watch
         # keeps looking: wait_users).
         found = {n for n in found if n in pids}
         if found and os.path.isdir("/proc"):

@@ -9,7 +9,7 @@ Each node is started as
 * or, with ``mode="modules"``, ``sys.executable -m <pkg>.nodes.<exe>`` (a source checkout whose
   installed copy may be older; tests use this).
 
-Lifecycle (issue 8, docs/lifecycle.md): every node is the leader of a process group
+Lifecycle (docs/lifecycle.md): every node is the leader of a process group
 of its own (with ``ros2 run``, the wrapper and the node share it) and carries the run's marker in
 its environment (:mod:`pcatmd_sim.experiment.processes`); it is stopped by group -- SIGINT, then
 SIGTERM, then SIGKILL, each with a deadline -- and it dies with the launcher (parent-death signal).

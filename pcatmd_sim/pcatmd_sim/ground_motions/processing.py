@@ -6,7 +6,7 @@ The order :func:`pcatmd_sim.ground_motions.load_record` applies is
 The resampler is written in numpy (:func:`kaiser_lowpass`, :func:`resample_poly`), the same
 design and algorithm as ``scipy.signal.kaiserord`` / ``firwin`` / ``resample_poly`` (the tests hold
 it to them to 1e-12): importing ``scipy.signal`` costs about 0.5 s of CPU, a third of ``pcatmd
-simulate --record all`` (issue 12), and loading a record needs nothing else from it.
+simulate --record all``, and loading a record needs nothing else from it.
 """
 
 from __future__ import annotations

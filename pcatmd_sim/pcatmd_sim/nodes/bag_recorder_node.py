@@ -130,8 +130,9 @@ PARAMS = (
 #: Recorder history in real time (messages): a flush pause of a second at 200 Hz is 200 per topic.
 REALTIME_RECORDER_DEPTH = 1000
 #: Lock-step recorder history (messages): the plant paces itself on the controller, not on the
-#: recorder, and runs 10-25x real time; with depth 1000 a recorder whose Python callbacks fell
-#: behind under load lost 42-2889 of 12000 samples (`pcatmd benchmark ros`, 2026-12-17, load 1.2-2).
+#: recorder, and runs 10-25x real time, so a recorder whose Python callbacks fall behind must
+#: hold the whole backlog (a depth of 1000 loses samples of a 12000-sample run; `pcatmd
+#: benchmark ros` counts them).
 #: Reliable readers acknowledge on receipt (Fast DDS's own threads), so a deep reader history is
 #: what keeps the backlog; it grows only as far as the backlog does.
 LOCKSTEP_DEPTH = 100_000

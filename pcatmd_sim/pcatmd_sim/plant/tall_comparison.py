@@ -1,4 +1,4 @@
-"""The tall-building comparison of the README (issue 11, point 6): 1, 2 and 3 PCA-ATMDs of the same
+"""The tall-building comparison of the README: 1, 2 and 3 PCA-ATMDs of the same
 total moving mass on the bundled Sadek et al. (1997) 10-storey building, decentralised PCA-ATMDs
 against the same ATMDs passive and a centralised full-state LQR, RL1/RL2 at the roof and at the
 worst floor averaged over the seven records of ``--record all``.
