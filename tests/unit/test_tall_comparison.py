@@ -1,4 +1,4 @@
-"""The README's tall-building comparison (issue 11, point 6) is what `pcatmd simulate --record all`
+"""The tall-building comparison of docs/baselines.md is what `pcatmd simulate --record all`
 gives on the three Sadek 10-storey configs: every number of the table, recomputed."""
 
 from __future__ import annotations
@@ -19,15 +19,15 @@ def rows(repo_root):
     return comparison_rows({c: run_config(repo_root / c) for c in TALL_CONFIGS})
 
 
-def test_readme_table_is_what_the_simulator_gives(repo_root, rows):
-    text = (repo_root / "README.md").read_text()
+def test_baselines_page_table_is_what_the_simulator_gives(repo_root, rows):
+    text = (repo_root / "docs" / "baselines.md").read_text()
     m = re.search(r"<!-- tall-comparison:begin -->\n(.*?)\n<!-- tall-comparison:end -->", text, re.S)
-    assert m, "README.md has no tall-comparison table"
-    ours, readme = _cells(markdown_table(rows)), _cells(m.group(1))
-    assert len(readme) == len(ours) == 9
+    assert m, "docs/baselines.md has no tall-comparison table"
+    ours, page = _cells(markdown_table(rows)), _cells(m.group(1))
+    assert len(page) == len(ours) == 9
     # BLAS may sum in another order on another machine: the last printed digit may move by one.
     tol = [None, None, 0.15, 0.15, 0.15, 0.15, 0.015, 2.0]
-    for a, b in zip(ours, readme, strict=True):
+    for a, b in zip(ours, page, strict=True):
         assert a[:2] == b[:2]
         for x, y, t in zip(a[2:], b[2:], tol[2:], strict=True):
             assert float(x) == pytest.approx(float(y), abs=t), (a, b)

@@ -1,4 +1,4 @@
-"""The tall-building comparison of the README: 1, 2 and 3 PCA-ATMDs of the same
+"""The tall-building comparison of docs/baselines.md: 1, 2 and 3 PCA-ATMDs of the same
 total moving mass on the bundled Sadek et al. (1997) 10-storey building, decentralised PCA-ATMDs
 against the same ATMDs passive and a centralised full-state LQR, RL1/RL2 at the roof and at the
 worst floor averaged over the seven records of ``--record all``.
@@ -56,7 +56,7 @@ def comparison_rows(records_by_config: Mapping[str, Sequence[Mapping[str, Any]]]
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
-    """The README's table."""
+    """The table of docs/baselines.md."""
     lines = ["| ATMDs (floors) | controller | roof RL1 % | roof RL2 % | worst-floor RL1 % | "
              "worst-floor RL2 % | largest stroke m | largest commanded u kN |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]

@@ -1,5 +1,5 @@
-"""The README's seven-record table is what `pcatmd simulate --record all --gains paper` gives today
-(scripts/readme_seven_records.py writes it): every number recomputed, and a record whose run
+"""The seven-record table of docs/simulate.md is what `pcatmd simulate --record all --gains paper` gives today
+(scripts/seven_records_table.py writes it): every number recomputed, and a record whose run
 failed marked as such."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import pytest
 
 @pytest.fixture(scope="module")
 def tool(repo_root):
-    spec = importlib.util.spec_from_file_location("readme_seven_records",
-                                                  repo_root / "scripts" / "readme_seven_records.py")
+    spec = importlib.util.spec_from_file_location("seven_records_table",
+                                                  repo_root / "scripts" / "seven_records_table.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -23,13 +23,13 @@ def records(tool):
     return tool.run_command()
 
 
-def test_readme_seven_record_table_is_what_simulate_prints_today(repo_root, tool, records):
-    readme = tool.cells(tool.readme_block((repo_root / "README.md").read_text(encoding="utf-8")))
+def test_seven_record_table_of_the_docs_is_what_simulate_prints_today(repo_root, tool, records):
+    page = tool.cells(tool.page_block((repo_root / "docs" / "simulate.md").read_text(encoding="utf-8")))
     ours = tool.cells(tool.markdown_table(records))
-    stale = "README's seven-record table is stale: run scripts/readme_seven_records.py"
-    assert len(readme) == len(ours) == 8, stale
+    stale = "docs/simulate.md's seven-record table is stale: run scripts/seven_records_table.py"
+    assert len(page) == len(ours) == 8, stale
     # BLAS may sum in another order on another machine: the last printed digit may move by one.
-    for a, b in zip(ours, readme, strict=True):
+    for a, b in zip(ours, page, strict=True):
         assert a[0] == b[0] and a[-1] == b[-1], (a, b)
         for x, y in zip(a[1:-1], b[1:-1], strict=True):
             if x or y:

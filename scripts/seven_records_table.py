@@ -1,13 +1,13 @@
-"""The README's seven-record table ("The paper's seven cases, ours beside Table 5"): what
+"""The seven-record table of docs/simulate.md ("The paper's seven cases, ours beside Table 5"): what
 `./pcatmd simulate --record all --gains paper` prints, read from its ``--json`` output, beside
 the paper's Table 5; a record whose PCA-ATMD run failed (an interlock tripped, the slider hit its
 end stop, a limit was exceeded) is marked with what failed and when.
-tests/unit/test_readme_seven_records.py runs the command and compares.
+tests/unit/test_seven_records_table.py runs the command and compares.
 
 Regenerate the table after a change of the paper-gain runs (records, model, interlocks):
 
-    .venv/bin/python scripts/readme_seven_records.py            # runs the command, rewrites README.md
-    .venv/bin/python scripts/readme_seven_records.py --check    # exit 1 if README.md differs
+    .venv/bin/python scripts/seven_records_table.py            # runs the command, rewrites docs/simulate.md
+    .venv/bin/python scripts/seven_records_table.py --check    # exit 1 if docs/simulate.md differs
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-README = REPO / "README.md"
+PAGE = REPO / "docs" / "simulate.md"
 #: ``--allow-limit-violations``: the command exits 4 when a record's run failed; the figures are
 #: the same, the failure lines are in the JSON (``failures``).
 COMMAND = ["simulate", "--record", "all", "--gains", "paper", "--json", "--allow-limit-violations"]
-BEGIN = "<!-- seven-records: begin (scripts/readme_seven_records.py writes it) -->"
+BEGIN = "<!-- seven-records: begin (scripts/seven_records_table.py writes it) -->"
 END = "<!-- seven-records: end -->"
 #: Row labels: the paper's record (Table 4 PGA, gal) and, for a substitute, the record that ran.
 LABELS = {
@@ -73,7 +73,7 @@ def run_cell(rec: dict[str, Any]) -> str:
 
 
 def markdown_table(records: list[dict[str, Any]]) -> str:
-    """The README's table: one row per record, then the averages of RL1 and RL2 (all seven, as
+    """The table: one row per record, then the averages of RL1 and RL2 (all seven, as
     the command prints them)."""
     lines = [HEAD, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rl1, rl2, p1, p2 = [], [], [], []
@@ -100,13 +100,13 @@ def markdown_table(records: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def readme_block(readme: str) -> str:
+def page_block(page: str) -> str:
     """The text between the markers."""
-    return readme.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n"
+    return page.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n"
 
 
-def with_block(readme: str, block: str) -> str:
-    head, rest = readme.split(BEGIN, 1)
+def with_block(page: str, block: str) -> str:
+    head, rest = page.split(BEGIN, 1)
     tail = rest.split(END, 1)[1]
     return f"{head}{BEGIN}\n{block.rstrip()}\n{END}{tail}"
 
@@ -120,13 +120,13 @@ def cells(table: str) -> list[list[str]]:
 
 def main(argv: list[str]) -> int:
     block = markdown_table(run_command())
-    text = README.read_text(encoding="utf-8")
+    text = PAGE.read_text(encoding="utf-8")
     if "--check" in argv:
-        same = readme_block(text) == block
+        same = page_block(text) == block
         if not same:
             print(block, end="")
         return 0 if same else 1
-    README.write_text(with_block(text, block), encoding="utf-8")
+    PAGE.write_text(with_block(text, block), encoding="utf-8")
     return 0
 
 
