@@ -21,6 +21,7 @@ is fixed for a run: restart the node to change it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -94,6 +95,32 @@ class ParamSpec:
         if self.choices and v not in self.choices:
             raise ParameterError(f"{self.name}: expected one of {', '.join(self.choices)}, got {v!r}")
         return v
+
+
+#: The Python type of each parameter kind (the type of a field of :func:`spec_dataclass`).
+#: Arrays are tuples: the dataclass is frozen.
+PY_TYPES: dict[str, Any] = {"bool": bool, "int": int, "double": float, "str": str, "int[]": tuple[int, ...],
+                            "double[]": tuple[float, ...], "str[]": tuple[str, ...]}
+_CAST = {"bool": bool, "int": int, "double": float, "str": str, "int[]": tuple, "double[]": tuple,
+         "str[]": tuple}
+
+
+def spec_dataclass(name: str, specs: Iterable[ParamSpec], doc: str) -> type:
+    """A frozen dataclass ``name`` with one field per spec (its name, the Python type of its kind,
+    its default) and ``from_node(node)`` building it from a node's declared values: a node's
+    parameters read once, by name and type, from the one list that declares them. The class
+    docstring is ``doc`` followed by every field's description (with its unit)."""
+    specs = tuple(specs)
+    fields = [(s.name, PY_TYPES[s.kind], dataclasses.field(default=(
+        tuple(s.default) if isinstance(s.default, list) else s.default))) for s in specs]
+    cls = dataclasses.make_dataclass(name, fields, frozen=True)
+    cls.__doc__ = doc + "\n\nAttributes:\n" + "\n".join(f"    {s.name}: {s.description}" for s in specs)
+
+    def from_node(klass: type, node: Any) -> Any:
+        return klass(**{s.name: _CAST[s.kind](node.p(s.name)) for s in specs})
+
+    cls.from_node = classmethod(from_node)  # type: ignore[attr-defined]
+    return cls
 
 
 def _coerce(spec: ParamSpec, value: Any) -> Any:

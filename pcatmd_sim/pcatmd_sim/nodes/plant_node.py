@@ -193,6 +193,12 @@ PARAMS = (
       "nodes' topics may match a moment later)", low=0.0, high=3600.0),
 )
 
+#: The plant node's parameters as one object, a field per spec of :data:`PARAMS` (read once at
+#: start, :func:`pcatmd_control.nodes.parameters.spec_dataclass`).
+PlantParameters = prm.spec_dataclass(
+    "PlantParameters", PARAMS, "The plant node's parameters, read once at start (units in each "
+    "description).")
+
 #: Lock-step: how often (s) a late command's wait looks again at its writer's liveliness.
 LATE_POLL_S = 0.01
 #: How often (s) the plant looks for a command writer its leased reader does not match.
@@ -240,6 +246,7 @@ class PlantNode(PcatmdNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("plant_node", **kwargs)
+        self.params = c = PlantParameters.from_node(self)
         from pcatmd_control.specimen import is_list_form
 
         # A config listing its ATMDs (specimen.atmds) runs one node set per ATMD, each in its own
@@ -251,19 +258,19 @@ class PlantNode(PcatmdNode):
         self.spec = spec
         self.dt = spec.dt
         self._period_ns = round(spec.dt * 1e9)
-        self.case = self.p("case")
-        self.actuator = self.p("actuator")
-        self.clock_mode = self.p("clock")
+        self.case = c.case
+        self.actuator = c.actuator
+        self.clock_mode = c.clock
         self.lockstep = self.clock_mode == "lockstep"
-        xg, gm = load_ground_accel(self.p("record_file"), self.p("record"), self.p("pga_gal"), self.dt)
-        duration = float(self.p("duration_s"))
+        xg, gm = load_ground_accel(c.record_file, c.record, c.pga_gal, self.dt)
+        duration = c.duration_s
         # The whole record's length, for the run metadata: a run cut by duration_s must say it
         # played part of a longer record (the analysis warns it is not comparable with Table 5).
         self._record_samples = int(xg.size)
         if duration > 0:
             xg = xg[: max(2, round(duration / self.dt))]
-        seed = int(self.p("noise_seed"))
-        std = float(self.p("noise_std"))
+        seed = c.noise_seed
+        std = c.noise_std
         self.m = m = ms.n_atmds
         self.names = tuple(ms.names)
         self.floors = tuple(int(f) for f in ms.floors)
@@ -271,38 +278,36 @@ class PlantNode(PcatmdNode):
         noise = np.column_stack([accelerometer_noise(xg.size, std, None if seed < 0 else seed + i)
                                  for i in range(m)])
         friction = None
-        if self.p("friction"):
-            friction = Friction(float(self.p("friction_coulomb_n")),
-                                float(self.p("friction_viscous_n_s_per_m")))
-        servo = ServoLoop(float(self.p("servo_bandwidth_hz")), float(self.p("servo_integral_hz")),
-                          int(self.p("servo_substeps")))
-        stop, motor = float(self.p("stroke_limit_m")), float(self.p("motor_force_limit_n"))
+        if c.friction:
+            friction = Friction(c.friction_coulomb_n, c.friction_viscous_n_s_per_m)
+        servo = ServoLoop(c.servo_bandwidth_hz, c.servo_integral_hz, c.servo_substeps)
+        stop, motor = c.stroke_limit_m, c.motor_force_limit_n
         self.plant = ShakingTablePlant(spec, xg, self.case, self.actuator, noise, friction,
-                                       bool(self.p("quantize")), servo, stop or None, motor or None)
-        self.stamp_tolerance_ns = round(float(self.p("command_stamp_tolerance_s")) * 1e9)
-        self.command_timeout = float(self.p("command_timeout_s"))
-        self.stall_timeout = float(self.p("stall_timeout_s"))
-        self.liveliness = float(self.p("command_liveliness_s"))
+                                       c.quantize, servo, stop or None, motor or None)
+        self.stamp_tolerance_ns = round(c.command_stamp_tolerance_s * 1e9)
+        self.command_timeout = c.command_timeout_s
+        self.stall_timeout = c.stall_timeout_s
+        self.liveliness = c.command_liveliness_s
         if 0 < self.liveliness < COMMAND_LIVELINESS_S:
             raise ConfigError(f"command_liveliness_s: {self.liveliness:g} would match no pcatmd controller "
                               f"(they offer {COMMAND_LIVELINESS_S:g} s): give 0 or at least that")
-        self.startup_timeout = float(self.p("startup_timeout_s"))
-        self.handshake_period = float(self.p("handshake_period_s"))
-        self.fallback_wait = float(self.p("fallback_wait_s")) or self.dt
-        self.free_rate = float(self.p("free_run_rate_hz"))
+        self.startup_timeout = c.startup_timeout_s
+        self.handshake_period = c.handshake_period_s
+        self.fallback_wait = c.fallback_wait_s or self.dt
+        self.free_rate = c.free_run_rate_hz
         self.stroke_limit = math.inf if self.plant.end_stop is None else self.plant.end_stop.limit_m[0]
-        self._delay = int(self.p("inject_command_delay_samples"))
+        self._delay = c.inject_command_delay_samples
         self._delayed: collections.deque = collections.deque()
         self._impacts = [0] * m
-        self.result_file = self.p("result_file")
-        self.exit_when_done = bool(self.p("exit_when_done"))
-        self.linger = float(self.p("linger_s"))
-        self.wait_subscribers = _parse_wait(self.p("wait_subscribers"))
+        self.result_file = c.result_file
+        self.exit_when_done = c.exit_when_done
+        self.linger = c.linger_s
+        self.wait_subscribers = _parse_wait(c.wait_subscribers)
         # Extra wait after the graph looks connected (s): the plant sees its own matches only, and
         # a recorder's readers of the controllers' topics may be matched a moment later.
-        self.start_delay = float(self.p("start_delay_s"))
-        self.preflight_samples = int(self.p("preflight_samples"))
-        self.preflight_fraction = float(self.p("preflight_fraction"))
+        self.start_delay = c.start_delay_s
+        self.preflight_samples = c.preflight_samples
+        self.preflight_fraction = c.preflight_fraction
         self._pf: dict | None = None  # the running pre-flight: sent stamp, send time, latencies
         self._ready_at: float | None = None
         self.controlled = self.case == "pca_atmd"
@@ -429,12 +434,12 @@ class PlantNode(PcatmdNode):
         self._current: object = None
         self._start_wall = 0.0
         self._handshake_until: float | None = None
-        self.run_id = self.p("run_id") or new_run_id(self.case)
+        self.run_id = c.run_id or new_run_id(self.case)
         self.metadata = self._metadata(gm, xg, seed, std)
         self.pub_metadata.publish(String(data=self.metadata))
         self._now_ns = 0  # stamp of the newest sample (ns)
         self._last_sample_ns = 0  # stamp of the newest sample played (ns), not a re-send
-        self._clock_every = max(1, round(float(self.p("clock_period_s")) / self.dt))
+        self._clock_every = max(1, round(c.clock_period_s / self.dt))
         if self.lockstep:
             # The plant is the sim clock: its own stamps are sim time, so it does not listen to the
             # /clock it publishes (with use_sim_time that would be a DDS round trip per sample).
@@ -451,7 +456,7 @@ class PlantNode(PcatmdNode):
     def _metadata(self, gm, xg: np.ndarray, seed: int, std: float) -> str:
         """The run metadata JSON: ``metadata_json`` if given (validated), else built from the
         parameters (what a hand-written ``ros2 run`` script ran)."""
-        given = self.p("metadata_json")
+        given = self.params.metadata_json
         if given:
             try:
                 md = decode(given, "run_metadata")
@@ -459,19 +464,19 @@ class PlantNode(PcatmdNode):
                 raise ConfigError(f"metadata_json: {err}") from None
             self.run_id = md["run_id"]
             return given
-        record_key = self.p("record") or Path(self.p("record_file")).stem
+        record_key = self.params.record or Path(self.params.record_file).stem
         pga = float(gm.pga_gal) if gm is not None and hasattr(gm, "pga_gal") else \
-            float(self.p("pga_gal")) or float(np.max(np.abs(xg))) * 100.0  # m/s² -> gal
+            self.params.pga_gal or float(np.max(np.abs(xg))) * 100.0  # m/s² -> gal
         if not pga > 0:
             raise ConfigError("record_file: the record is all zeros (PGA 0): nothing to play")
         # What this plant runs, as the launcher records it (single_run.run_metadata): the locked
         # slider of the uncontrolled case has neither friction nor an encoder.
         friction = quantize = None
-        if self.case != "uncontrolled" and self.p("friction"):
+        if self.case != "uncontrolled" and self.params.friction:
             f = self.plant.friction
             friction = {"coulomb_n": f.coulomb_n, "viscous_n_s_per_m": f.viscous_n_s_per_m,
                         "smoothing_m_per_s": f.smoothing_m_per_s}
-        if self.case != "uncontrolled" and self.p("quantize"):
+        if self.case != "uncontrolled" and self.params.quantize:
             quantize = {"resolution_m": ENCODER_RESOLUTION_M}
         gains = None
         atmds = None
@@ -496,7 +501,7 @@ class PlantNode(PcatmdNode):
             noise=None if seed < 0 else {"seed": seed, "std": std}, dt_s=self.dt,
             duration_s=self._record_samples * self.dt, played_duration_s=xg.size * self.dt,
             friction=friction, quantize=quantize, specimen_limits=self.spec.limits.as_dict(),
-            campaign=self.p("campaign") or None, atmds=atmds)
+            campaign=self.params.campaign or None, atmds=atmds)
         return encode(md, "run_metadata")
 
     # --- start ----------------------------------------------------------------------------
