@@ -1,5 +1,6 @@
 """An rclpy node of the test process on a context of its own (so it never shares rclpy's global
-context with another part of the test), spun by an executor the caller ticks."""
+context with another part of the test), spun by an executor the caller ticks: the one graph probe
+(:class:`pcatmd_sim.experiment.probe.GraphProbe`) of the harnesses and benchmarks."""
 
 from __future__ import annotations
 
@@ -14,22 +15,12 @@ from helpers.wait import wait_until
 
 @contextlib.contextmanager
 def probe_node(prefix: str = "test_probe") -> Iterator[tuple[Any, Any]]:
-    """``(node, executor)``: a node named ``<prefix>_<random>`` on its own context and a
-    SingleThreadedExecutor holding it; everything is destroyed and the context shut down after."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    """``(node, executor)`` of a :class:`~pcatmd_sim.experiment.probe.GraphProbe` named after
+    ``prefix``; everything is destroyed and the context shut down after."""
+    from pcatmd_sim.experiment.probe import GraphProbe
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node(f"{prefix}_{uuid.uuid4().hex[:6]}", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    try:
-        yield node, ex
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    with GraphProbe(prefix) as probe:
+        yield probe.node, probe.executor
 
 
 def fresh_namespace(prefix: str = "pcatmd_test") -> str:

@@ -42,7 +42,7 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
     from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, load_bag
     from pcatmd_sim.cli.analyze import report
     from pcatmd_sim.experiment.launcher import GraphRun
-    from pcatmd_sim.experiment.probe import TopicCounter
+    from pcatmd_sim.experiment.probe import GraphProbe
     from pcatmd_sim.ground_motions import load_record
 
     # 20 s of wall time: room for the CLI's start-up and a repeat of its 5 s service wait under load.
@@ -56,7 +56,7 @@ def test_a_ros2_param_set_during_a_run_is_in_the_bag_and_analyze_reports_it(ros2
                    # rightly goes passive on a loaded computer (tests/ros/test_interlock_faults.py),
                    # would zero commands here, and the 200 N clamp would bend them.
                    controller_params={"interlock": False, "force_limit_n": math.inf})
-    probe = TopicCounter(f"{ns}/atmd/force_command")
+    probe = GraphProbe.counting(f"{ns}/atmd/force_command")
     ok = False
     try:
         run.start()

@@ -20,7 +20,7 @@ from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_control.nodes.common import COMMAND_LIVELINESS_S  # noqa: E402
 from pcatmd_sim.experiment import processes  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit, wait_list  # noqa: E402
-from pcatmd_sim.experiment.probe import TopicCounter  # noqa: E402
+from pcatmd_sim.experiment.probe import GraphProbe  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402
 
 #: The controller's stall: more than twice the default command_timeout_s (0.2 s), well within the
@@ -49,7 +49,7 @@ def test_a_stalled_controller_and_filter_are_waited_for_and_the_run_equals_offli
     record = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:3000]
     np.save(tmp_path / "rec.npy", record)
     ns = f"/pcatmd_stall_{uuid.uuid4().hex[:8]}"
-    probe = TopicCounter(f"{ns}/atmd/force_command")
+    probe = GraphProbe.counting(f"{ns}/atmd/force_command")
     la = Launcher(paper_config, ns, "modules", tmp_path)
     try:
         filt = la.start(NodeSpec("pcatmd_control", "filter_node", {"use_sim_time": True}))

@@ -22,7 +22,7 @@ import pytest
 from helpers.paths import REPO
 from helpers.shell import Group, docs_script, ros2_param, shell_env
 from helpers.wait import wait_until
-from pcatmd_sim.experiment.probe import TopicCounter
+from pcatmd_sim.experiment.probe import GraphProbe
 
 _env = shell_env
 
@@ -229,7 +229,7 @@ def test_ctrl_c_to_the_process_group_closes_every_node_and_the_bag(ros2_cli, tmp
     g = Group(_graph_script(ns, bag, clock="realtime", duration=60.0), tmp_path / "graph.log")
     try:
         g.wait_for("graph connected", 60)
-        probe = TopicCounter(f"{ns}/structure/response")
+        probe = GraphProbe.counting(f"{ns}/structure/response")
         try:  # a second of run (real time: 200 samples)
             assert probe.wait_for(200, 60, alive=lambda: g.proc.poll() is None), f"{probe.count} samples"
         finally:

@@ -253,7 +253,7 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int,
     when (``controller_killed``). ``fault``: a callable run at that point instead of the SIGKILL
     (``run_one``'s spec key ``fault``: e.g. the network-namespace test cuts that ATMD host's link)."""
     from pcatmd_sim.experiment.launcher import GraphRun, LaunchError
-    from pcatmd_sim.experiment.probe import TopicCounter
+    from pcatmd_sim.experiment.probe import GraphProbe
     from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
 
     run = GraphRun(**kwargs)
@@ -269,7 +269,7 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int,
     # its commands (reliable, volatile: a reader matched later would miss them, and a short
     # lock-step run can be over before it is).
     run.specs[victim].params["min_subscribers"] = int(run.specs[victim].params.get("min_subscribers", 0)) + 1
-    probe = TopicCounter(f"{run.namespace}/{topic}")
+    probe = GraphProbe.counting(f"{run.namespace}/{topic}")
     ok = False
     with StopSignals() as stop:
         try:
