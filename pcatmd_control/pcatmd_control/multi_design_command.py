@@ -47,7 +47,7 @@ from .output_dir import prepare_output_dir
 from .progress import report as report_progress
 from .progress import stage as progress_stage
 from .specimen import Specimen, atmd_gains_parameter_file_text
-from .stability import stability_map_of_atmd, stable_ranges_of_atmd
+from .stability import stability_map_of_atmd, stable_ranges
 
 
 def run_multi_design(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -173,7 +173,7 @@ def _run(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     print(f"pcatmd design: stable ranges of the {specimen.n_atmds} ATMDs ...", file=sys.stderr, flush=True)
     ranges = []
     for i in range(specimen.n_atmds):
-        ranges.append(stable_ranges_of_atmd(model, design.gains, i))
+        ranges.append(stable_ranges(model, design.gains, 121, atmd=i))
         report_progress("stable ranges", i + 1, unit="ATMD")
     t_ranges = time.perf_counter() - t
     nominal_rob = (design.robustness if not design.robust or design.nominal_gains == design.gains

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -71,14 +72,8 @@ class CompanionFilter:
         return companion_state_space(self.b, self.a, printed=self.printed)
 
 
-def _rho(model: CompleteModel, gains: PhaseGains) -> float:
+def _rho(model: CompleteModel, gains: PhaseGains | Sequence[PhaseGains]) -> float:
     return model.spectral_radius(model.closed_loop(gains))
-
-
-def _pattern(which: str) -> np.ndarray:
-    if which not in ("Ga", "ga"):
-        raise ValueError(f"which: 'Ga' or 'ga', got {which!r}")
-    return np.array([[True, True]]) if which == "Ga" else np.array([[False, True]])
 
 
 #: How far (% of the point) :func:`stable_range` searches; a range reaching it has ``hi = inf``.
@@ -87,31 +82,41 @@ MAX_PCT = 2000.0
 
 def stable_range(
     model: CompleteModel,
-    gains: PhaseGains,
+    gains: PhaseGains | Sequence[PhaseGains],
     which: str,
     max_pct: float = MAX_PCT,
     n_grid: int = 201,
     plot_max_pct: float | None = None,
     n_curve: int = 241,
+    atmd: int = 0,
 ) -> StableRange:
-    """Sweep ``which`` ("Ga" or "ga") from 0 to ``max_pct`` % of ``gains``, other gain fixed.
+    """Sweep ``which`` ("Ga": its whole row of K, or "ga") of ATMD ``atmd`` from 0 to ``max_pct`` %
+    of its gains, every other gain fixed (Figs. 13-14; one PhaseGains stands for a one-ATMD
+    model's). Any number of ATMDs.
 
     The range's ends are the exact crossing scales (module docstring), the search limit
     ``max_pct``; ``n_grid`` is used only by the bisection fallback; ``n_curve`` points of the
     spectral-radius curve (plot data).
     """
-    pattern = _pattern(which)
+    if which not in ("Ga", "ga"):
+        raise ValueError(f"which: 'Ga' or 'ga', got {which!r}")
+    every = (gains,) if isinstance(gains, PhaseGains) else tuple(gains)
+    m, i = model.n_atmds, atmd
+    if len(every) != m or not 0 <= i < m:
+        raise ConfigError(f"stable ranges: ATMD {i} of {m}, with one (Ga, ga) per ATMD")
+    gi = every[i]
+    pattern = np.zeros((m, 2 * m), dtype=bool)
+    pattern[i, 2 * i + (0 if which == "Ga" else 1): 2 * i + 2] = True
 
-    def at(pct: float) -> PhaseGains:
+    def at(pct: float) -> tuple[PhaseGains, ...]:
         f = pct / 100.0
-        return PhaseGains(gains.Ga * f, gains.ga) if which == "Ga" else PhaseGains(gains.Ga, gains.ga * f)
+        return (_with_atmd_gain(every, i, gi.Ga * f, gi.ga) if which == "Ga"
+                else _with_atmd_gain(every, i, gi.Ga, gi.ga * f))
 
     method = "nyquist"
     try:
-        if model.n_atmds != 1:
-            raise ConfigError("stable_range: one ATMD")
         loop = scaled_loop(model.A, model.B, model.output_matrix(), model.output_feedthrough(),
-                           model.local_gain_matrix(gains), pattern)
+                           model.local_gain_matrix(every), pattern)
         interval = stable_range_around(loop, 1.0, max_pct / 100.0)
         if interval is None:
             lo = hi = float("nan")
@@ -130,14 +135,20 @@ def stable_range(
     return StableRange(which, lo, hi, pct, rho, method)
 
 
-def _rho_or_inf(model: CompleteModel, gains: PhaseGains) -> float:
+def _with_atmd_gain(gains: tuple[PhaseGains, ...], i: int, Ga: float, ga: float) -> tuple[PhaseGains, ...]:
+    out = list(gains)
+    out[i] = PhaseGains(Ga, ga)
+    return tuple(out)
+
+
+def _rho_or_inf(model: CompleteModel, gains: PhaseGains | Sequence[PhaseGains]) -> float:
     try:
         return _rho(model, gains)
     except PcatmdError:  # the algebraic loop 1 - Ga·ga·D = 0 has no solution
         return float("inf")
 
 
-def _bisection_range(model: CompleteModel, at: Callable[[float], PhaseGains], max_pct: float,
+def _bisection_range(model: CompleteModel, at: Callable[[float], Any], max_pct: float,
                      n_grid: int) -> tuple[float, float]:
     """Grid bracket + bisection to 1e-4 % (not exact: an unstable window between grid points
     can be missed)."""
@@ -171,9 +182,10 @@ def _bisection_range(model: CompleteModel, at: Callable[[float], PhaseGains], ma
     return lo, hi
 
 
-def stable_ranges(model: CompleteModel, gains: PhaseGains, n_curve: int = 241) -> dict[str, StableRange]:
-    """Both sweeps (Figs. 13 and 14) at ``gains``."""
-    return {w: stable_range(model, gains, w, n_curve=n_curve) for w in ("Ga", "ga")}
+def stable_ranges(model: CompleteModel, gains: PhaseGains | Sequence[PhaseGains], n_curve: int = 241,
+                  atmd: int = 0) -> dict[str, StableRange]:
+    """Both sweeps (Figs. 13 and 14) of ATMD ``atmd`` at ``gains`` (:func:`stable_range`)."""
+    return {w: stable_range(model, gains, w, n_curve=n_curve, atmd=atmd) for w in ("Ga", "ga")}
 
 
 #: States up to which the plot data (curves, map) are drawn at full resolution; a larger model
@@ -233,58 +245,7 @@ def stability_map(model: CompleteModel, Ga_max: float, ga_max: float, n_Ga: int 
     return StabilityMap(Ga, ga, rho)
 
 
-# --- several ATMDs: one ATMD's gains swept / mapped, the others held at theirs --------------------
-def _with_atmd_gain(gains: tuple[PhaseGains, ...], i: int, Ga: float, ga: float) -> tuple[PhaseGains, ...]:
-    out = list(gains)
-    out[i] = PhaseGains(Ga, ga)
-    return tuple(out)
-
-
-def stable_ranges_of_atmd(model: CompleteModel, gains: Sequence[PhaseGains], i: int,
-                          max_pct: float = 2000.0, n_grid: int = 201) -> dict[str, StableRange]:
-    """Figs. 13-14 for ATMD ``i`` of several: its Ga (its whole row of K) or its ga swept from 0 to
-    ``max_pct`` % of its design point, every other gain fixed; exact ends as :func:`stable_range`."""
-    gains = tuple(gains)
-    m = model.n_atmds
-    if len(gains) != m or not 0 <= i < m:
-        raise ConfigError(f"stable ranges: ATMD {i} of {m}, with one (Ga, ga) per ATMD")
-    A, B, V, F = model.A, model.B, model.output_matrix(), model.output_feedthrough()
-    K = model.local_gain_matrix(gains)
-    gi = gains[i]
-    out = {}
-    for which in ("Ga", "ga"):
-        pattern = np.zeros((m, 2 * m), dtype=bool)
-        if which == "Ga":
-            pattern[i, 2 * i: 2 * i + 2] = True
-        else:
-            pattern[i, 2 * i + 1] = True
-
-        def at(pct: float, which: str = which) -> tuple[PhaseGains, ...]:
-            f = pct / 100.0
-            return (_with_atmd_gain(gains, i, gi.Ga * f, gi.ga) if which == "Ga"
-                    else _with_atmd_gain(gains, i, gi.Ga, gi.ga * f))
-
-        method = "nyquist"
-        try:
-            interval = stable_range_around(scaled_loop(A, B, V, F, K, pattern), 1.0, max_pct / 100.0)
-            if interval is None:
-                lo = hi = float("nan")
-            else:
-                lo = 100.0 * interval[0]
-                hi = float("inf") if interval[1] >= max_pct / 100.0 else 100.0 * interval[1]
-        except PcatmdError:
-            method = "bisection"
-            lo, hi = _bisection_range(model, at, max_pct, n_grid)  # type: ignore[arg-type]
-        if np.isfinite(hi):
-            pmax = min(max_pct, 1.25 * hi)
-        else:
-            pmax = max_pct if np.isnan(hi) else min(max_pct, 500.0)
-        pct = np.linspace(0.0, pmax, 121)
-        rho = np.array([_rho_or_inf(model, at(p)) for p in pct])  # type: ignore[arg-type]
-        out[which] = StableRange(which, lo, hi, pct, rho, method)
-    return out
-
-
+# --- several ATMDs: one ATMD's gains mapped, the others held at theirs --------------------------
 def stability_map_of_atmd(model: CompleteModel, gains: Sequence[PhaseGains], i: int, Ga_max: float,
                           ga_max: float, n_Ga: int = 31, n_ga: int = 25) -> StabilityMap:
     """ρ of the paper-model loop over ATMD ``i``'s ``(Ga, ga)`` on ``[0, Ga_max] × [0, ga_max]``,

@@ -28,6 +28,7 @@ from pcatmd_control.specimen import (
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
 from pcatmd_sim.plant.offline import (
     CASES,
+    OutputRows,
     atmds_noise,
     closed_loop,
     simulate,
@@ -199,9 +200,9 @@ def test_each_atmd_force_sees_only_its_own_signals(three):
     ns = three.structure_model().n_states
     orders = [f.state_space().Af.shape[0] for f in three.filters]
     off = np.concatenate([[ns], ns + np.cumsum(orders)])
-    N = three.system.building.n_floors
+    rows = OutputRows(three.system.building.n_floors, 3)
     for i in range(3):
-        u_row, u_w = loop.C[3 * N + 6 + i], loop.D[3 * N + 6 + i]
+        u_row, u_w = loop.C[rows.force_row(i)], loop.D[rows.force_row(i)]
         for j in range(3):
             blk = u_row[off[j]:off[j + 1]]
             assert (np.any(blk != 0) if i == j else np.all(blk == 0)), (i, j)
@@ -411,3 +412,27 @@ def test_the_three_atmd_design_keeps_every_robust_margin_of_issue_10(three, thre
     # The guard is what keeps the Ga margin: every velocity loop below 0.95·2/k_Ga.
     k = three.design.robustness.Ga_scale
     assert max(three_design.velocity_loop_fraction) <= 0.95 * 2 / k * (1 + 1e-9)
+
+
+def test_one_atmds_stable_range_among_three_ends_where_the_loop_crosses_the_unit_circle(three, three_design):
+    """stable_range of ATMD i (any number of ATMDs): its Ga (its whole row of K) or its ga scaled,
+    every other gain held; the exact ends are where the paper-model loop's radius crosses 1."""
+    from pcatmd_control.stability import stable_range
+
+    model = three.complete_model()
+    gains = tuple(three_design.gains)
+    rho = model.spectral_radius(model.closed_loop(gains))
+    finite = 0
+    for which in ("Ga", "ga"):
+        r = stable_range(model, gains, which, max_pct=5000.0, n_curve=11, atmd=1)
+        assert r.method == "nyquist" and r.lo_pct <= 100.0 <= r.hi_pct, (which, r.lo_pct, r.hi_pct)
+        assert r.rho.size == 11
+        if np.isfinite(r.hi_pct):
+            finite += 1
+            for f, inside in ((1 - 1e-3, True), (1 + 1e-3, False)):
+                g = list(gains)
+                k = r.hi_pct / 100.0 * f
+                g[1] = (PhaseGains(gains[1].Ga * k, gains[1].ga) if which == "Ga"
+                        else PhaseGains(gains[1].Ga, gains[1].ga * k))
+                assert (model.spectral_radius(model.closed_loop(tuple(g))) < 1.0) is inside, (which, f)
+    assert rho < 1.0 and finite >= 1

@@ -470,7 +470,7 @@ def _report_per_floor(args: argparse.Namespace, ms: Any, results: dict[str, dict
     for line in fallback:
         print(line)
     if full is not None and evaluations:
-        for line in kill_cost_lines(evaluations[0].metrics["pca_atmd"], full,
+        for line in kill_cost_lines(evaluations[0].metrics["pca_atmd"].per_floor(), full,
                                     results["pca_atmd"]["meta"], ms.dt):
             print(line)
     return failure_exit(evaluations, args.allow_limit_violations)
@@ -478,7 +478,7 @@ def _report_per_floor(args: argparse.Namespace, ms: Any, results: dict[str, dict
 
 def _full_run_offline(ms: Any, killed: dict[str, Any], gains: Any, seed: int | None,
                       args: argparse.Namespace) -> dict[str, Any]:
-    """The pca_atmd case of the offline multi simulator on the samples the killed run played,
+    """The pca_atmd case of the offline simulator on the samples the killed run played,
     with its noise: every controller running (what the run would have been without the kill)."""
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.offline import atmds_noise, simulate_all

@@ -67,19 +67,16 @@ def parse_synthetic_spec(spec: str) -> tuple[str, dict]:
     for key, value in parse_qsl(query, keep_blank_values=True, strict_parsing=False):
         if key in params:  # the last one would win silently, as a duplicated YAML key would
             raise RecordError(f"{spec}: parameter {key!r} given twice; give each parameter once")
-        if key in _INT_PARAMS:
+        if key in _INT_PARAMS or key in _FLOAT_PARAMS:
+            whole = key in _INT_PARAMS
             try:
-                params[key] = int(value)
+                params[key] = (int if whole else float)(value)
             except ValueError:
-                raise RecordError(f"{spec}: parameter {key}={value!r} is not an integer") from None
-            if not 0 <= params[key] <= MAX_SEED:
+                raise RecordError(f"{spec}: parameter {key}={value!r} is not "
+                                  f"{'an integer' if whole else 'a number'}") from None
+            if whole and not 0 <= params[key] <= MAX_SEED:
                 raise RecordError(f"{spec}: parameter {key}={value} must be a whole number in 0..{MAX_SEED}")
-        elif key in _FLOAT_PARAMS:
-            try:
-                params[key] = float(value)
-            except ValueError:
-                raise RecordError(f"{spec}: parameter {key}={value!r} is not a number") from None
-            if not math.isfinite(params[key]):  # nan/inf would give a record of NaN, or none
+            if not whole and not math.isfinite(params[key]):  # nan/inf: a record of NaN, or none
                 raise RecordError(f"{spec}: parameter {key}={value!r} must be a finite number")
         elif key in _STR_PARAMS:
             params[key] = value

@@ -748,8 +748,17 @@ class PlantNode(PcatmdNode):
         if not all(pf["got"]):
             return
         if pf["warm"]:
-            pf["lat"].append(now - pf["sent"])
+            self._preflight_count(now - pf["sent"], now)
+            return
         pf["warm"] = True  # the first answer proves the graph is matched: it is not counted
+        self._preflight_send(now)
+
+    def _preflight_count(self, latency_s: float, now: float) -> None:
+        """One pre-flight round trip (s; inf = unanswered): the next zero sample, or the decision
+        once ``preflight_samples`` are in."""
+        pf = self._pf
+        assert pf is not None
+        pf["lat"].append(latency_s)
         if len(pf["lat"]) >= self.preflight_samples:
             self._preflight_end(now)
         else:
@@ -765,11 +774,7 @@ class PlantNode(PcatmdNode):
                 self._preflight_send(now)
             return
         if now - pf["sent"] > PREFLIGHT_ANSWER_S:
-            pf["lat"].append(math.inf)  # unanswered (dropped as stale by a node, or lost)
-            if len(pf["lat"]) >= self.preflight_samples:
-                self._preflight_end(now)
-            else:
-                self._preflight_send(now)
+            self._preflight_count(math.inf, now)  # unanswered (dropped as stale by a node, or lost)
 
     def _preflight_end(self, now: float) -> None:
         from pcatmd_sim.experiment.preflight import decide, round_trips, unanswered
