@@ -303,3 +303,25 @@ def test_one_atmd_stepwise_loop_keeps_its_numbers_and_saturation_count() -> None
                for v in (float(np.max(np.abs(a))), float(np.sqrt(np.mean(a**2))))]
         np.testing.assert_allclose(got, want, rtol=STEPWISE_RTOL, atol=0, err_msg=f"{case} {limit}")
         assert r.saturated_samples == (saturated,), (case, limit)
+
+
+def test_output_rows_name_the_blocks_of_every_loops_output_matrix(specimen):
+    """OutputRows: three blocks of N floor rows, then five of m ATMD rows, in the layout every
+    loop's C and D are built in (the pca_atmd loop's stroke row is the structure's stroke row)."""
+    from pcatmd_sim.plant.offline import OutputRows
+
+    rows = OutputRows(3, 2)
+    assert [rows.disp, rows.vel, rows.acc] == [slice(0, 3), slice(3, 6), slice(6, 9)]
+    assert [rows.stroke, rows.rel_velocity, rows.force, rows.measured, rows.filtered] == [
+        slice(9, 11), slice(11, 13), slice(13, 15), slice(15, 17), slice(17, 19)]
+    assert rows.size == 19 and rows.acc_row(3) == 8 and rows.force_row(1) == 14
+    sm = specimen.structure_model()
+    one = OutputRows(3, 1)
+    for case in ("uncontrolled", "pca_atmd"):
+        loop = closed_loop(specimen, case, (PAPER_GAINS,))
+        assert loop.C.shape[0] == one.size
+    loop = closed_loop(specimen, "pca_atmd", (PAPER_GAINS,))
+    ns = sm.n_states
+    assert np.array_equal(loop.C[one.stroke_row(0), :ns], sm.stroke_row(0))
+    assert np.array_equal(loop.C[one.disp.start + 2, :ns], sm.displacement_row(3))
+    assert np.any(loop.D[one.measured_row(0)] != 0) and np.all(loop.D[one.stroke] == 0)

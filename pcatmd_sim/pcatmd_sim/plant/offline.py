@@ -96,66 +96,39 @@ class LinearLoop:
     n_floors: int
 
 
+def _block(k: int, doc: str) -> property:
+    """The slice of block ``k`` of :class:`OutputRows` (0-2: a row per floor, 3-7: a row per ATMD)."""
+
+    def rows(self: OutputRows) -> slice:
+        N, m = self.n_floors, self.n_atmds
+        start = k * N if k < 3 else 3 * N + (k - 3) * m
+        return slice(start, start + (N if k < 3 else m))
+
+    return property(rows, doc=doc)
+
+
 @dataclass(frozen=True)
 class OutputRows:
     """The named rows of a loop's output ``y = C x + D w`` (:class:`LinearLoop`) for N floors and
     m ATMDs: three blocks of N (floor 1..N) then five blocks of m (ATMD 0..m-1). Each name is a
-    slice of the whole block; ``name(i)`` of a method is the row of floor i (1..N) or ATMD i."""
+    slice of its whole block; the ``*_row`` methods give the row of floor f (1..N) or ATMD i."""
 
     n_floors: int
     n_atmds: int
+
+    disp = _block(0, "Floor displacements relative to the base (m).")
+    vel = _block(1, "Floor velocities relative to the base (m/s).")
+    acc = _block(2, "True absolute floor accelerations (m/s²).")
+    stroke = _block(3, "ATMD strokes ``x_d - x_j`` (m).")
+    rel_velocity = _block(4, "ATMD slider velocities relative to their floors (m/s).")
+    force = _block(5, "Commanded forces u (N).")
+    measured = _block(6, "Accelerometer samples a[k] incl. noise (m/s²).")
+    filtered = _block(7, "Filtered accelerations y_f[k] (m/s²).")
 
     @property
     def size(self) -> int:
         """Rows of C: ``3 N + 5 m``."""
         return 3 * self.n_floors + 5 * self.n_atmds
-
-    def _floor_block(self, k: int) -> slice:
-        return slice(k * self.n_floors, (k + 1) * self.n_floors)
-
-    def _atmd_block(self, k: int) -> slice:
-        r = 3 * self.n_floors
-        return slice(r + k * self.n_atmds, r + (k + 1) * self.n_atmds)
-
-    @property
-    def disp(self) -> slice:
-        """Floor displacements relative to the base (m)."""
-        return self._floor_block(0)
-
-    @property
-    def vel(self) -> slice:
-        """Floor velocities relative to the base (m/s)."""
-        return self._floor_block(1)
-
-    @property
-    def acc(self) -> slice:
-        """True absolute floor accelerations (m/s²)."""
-        return self._floor_block(2)
-
-    @property
-    def stroke(self) -> slice:
-        """ATMD strokes ``x_d - x_j`` (m)."""
-        return self._atmd_block(0)
-
-    @property
-    def rel_velocity(self) -> slice:
-        """ATMD slider velocities relative to their floors (m/s)."""
-        return self._atmd_block(1)
-
-    @property
-    def force(self) -> slice:
-        """Commanded forces u (N)."""
-        return self._atmd_block(2)
-
-    @property
-    def measured(self) -> slice:
-        """Accelerometer samples a[k] incl. noise (m/s²)."""
-        return self._atmd_block(3)
-
-    @property
-    def filtered(self) -> slice:
-        """Filtered accelerations y_f[k] (m/s²)."""
-        return self._atmd_block(4)
 
     def acc_row(self, floor: int) -> int:
         """The row of floor ``floor``'s (1..N) absolute acceleration."""
