@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import uuid
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -83,22 +82,11 @@ def campaign(two_records, tmp_path_factory):
     return {"out": out, "json": json.loads(so.read_text()), "stderr": se.read_text()}
 
 
-def _bag_motor_force(r, ms):
-    """The motor force (N, per ATMD) a bag gives of an offline run: the force over step k is
-    reported at k+1 (none for the last sample), plus each ATMD's virtual spring and damper."""
-    from pcatmd_sim.plant.metrics import motor_force
-
-    if r.case == "uncontrolled":
-        return np.zeros_like(r.force)
-    return np.column_stack([motor_force(r.stroke[:, i], r.rel_velocity[:, i],
-                                        np.append(r.force[:-1, i], np.nan), a, "force")
-                            for i, a in enumerate(ms.system.atmds)])
-
-
 @pytest.fixture(scope="module")
 def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
     record (simulate: gains resolved as there, noise seed + i per ATMD, the metrics of the per-floor view)."""
+    from helpers.bags import as_a_bag_gives_it
     from pcatmd_control.specimen import load_specimen
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.offline import atmds_noise, simulate_all
@@ -113,7 +101,7 @@ def offline(two_records, three_atmd_design):
         xg = gm.accel[:N]
         res = simulate_all(ms, xg, gains, None, atmds_noise(N, 3, NOISE_STD, 3), math.inf,
                            ("uncontrolled", "pca_atmd"))
-        res = {c: replace(r, motor_force=_bag_motor_force(r, ms)) for c, r in res.items()}
+        res = as_a_bag_gives_it(res, ms.system.atmds)
         met = per_floor_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds,
                                    reference_floor(NOISE_STD))
         objs.append({"record": gm.name, "pga_gal": float(gm.pga_gal), **met})

@@ -126,7 +126,7 @@ def test_each_atmd_has_its_topics_in_its_own_namespace_only(per_process):
 
 
 def test_analyze_on_the_bags_gives_the_figures_of_simulate(per_process, offline, ms):
-    """analyze's JSON (bags only) = multi_metrics of the offline runs: every floor, every ATMD,
+    """analyze's JSON (bags only) = the per-floor metrics of the offline runs: every floor, every ATMD,
     the roof and the worst floor -- what `simulate --config <multi> --json` prints."""
     from pcatmd_sim.bags.analysis import analyze_paths, format_table
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
@@ -136,8 +136,12 @@ def test_analyze_on_the_bags_gives_the_figures_of_simulate(per_process, offline,
     evaluations, problems = analyze_paths([bag_dir])
     assert problems == [] and len(evaluations) == 1
     obj = evaluations[0].as_json()
-    want = per_floor_record_metrics(offline, building_weight(ms), ms.names, ms.system.atmds,
-                                reference_floor(DEFAULT_NOISE_STD))
+    from helpers.bags import as_a_bag_gives_it
+
+    # The bag's motor force is what the plant applied (reported one step later: none for the
+    # last sample), never inferred from the command.
+    want = per_floor_record_metrics(as_a_bag_gives_it(offline, ms.system.atmds), building_weight(ms),
+                                    ms.names, ms.system.atmds, reference_floor(DEFAULT_NOISE_STD))
 
     def close(a, b, path):
         if isinstance(b, dict):

@@ -30,12 +30,11 @@ from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     NO_LIMITS,
     NO_LIMITS_LIST,
-    building_weight,
     limits_missing,
     mass_ratio_warning,
     reference_floor,
 )
-from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_all
+from pcatmd_sim.plant.offline import CASES
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -50,7 +49,6 @@ from pcatmd_sim.plant.table5 import (
     assess,
     format_per_floor_table,
     format_table,
-    per_floor_record_metrics,
     record_failures,
     record_json,
     simulate_record,
@@ -308,20 +306,12 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     return failed_exit(failures, args.allow_limit_violations)
 
 
-def simulate_cases_job(job: tuple) -> dict[str, Any]:
-    """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
-    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`)."""
-    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
-    noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_all(ms, gm, gains, K, noise, force_limit, CASES, locks, stop, loops)
-
-
 def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """``simulate`` with every floor and every ATMD in the output (a list-form config, or
-    ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
-    :func:`pcatmd_sim.plant.offline.simulate_all`; on one BLAS thread (tens of states:
-    :mod:`pcatmd_control.blas`)."""
+    ``--per-floor``): the same runs and metrics as the Table 5 view
+    (:func:`pcatmd_sim.plant.table5.simulate_record`), shown per floor and per ATMD
+    (:meth:`~pcatmd_sim.plant.metrics.CaseMetrics.per_floor`); on one BLAS thread (tens of
+    states: :mod:`pcatmd_control.blas`)."""
     from pcatmd_control.blas import one_blas_thread
 
     with one_blas_thread():
@@ -351,9 +341,6 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     noise_txt = "off" if seed is None else f"seed {seed} (+i for ATMD i), σ = {args.noise_std:.4f} m/s²"
     print(f"noise: {noise_txt}", file=log)
     want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
-    floor = reference_floor(args.noise_std if seed is not None else None)
-    loops = closed_loops(ms, gains, K, CASES)
-    weight = building_weight(ms)
     objs: list[dict[str, Any]] = []
     all_plots: list[str] = []
     progress = None
@@ -361,39 +348,32 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
-    from pcatmd_control.interlock import InterlockSettings
-
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
+    from pcatmd_sim.plant.offline import loop_states
     from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
-    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
-    # limits, so only the divergence detector and an explicit --force-limit act.
-    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
-    if args.no_interlock:
-        from dataclasses import replace
-
-        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
-                 for x in locks]
     failures: list[str] = []
-    # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
-    stop = getattr(ms.limits, "stroke_m", None)
-    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
-    n_states = max(lp.A.shape[0] for lp in loops.values())
-    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
-                                                           len(CASES)))
+    # The same runs as the Table 5 view (pcatmd_sim.plant.table5.simulate_record: each ATMD its
+    # own interlock, what its phase_controller_node runs; the list form gives no limits, so only
+    # the divergence detector and an explicit --force-limit act); a record suite on a large
+    # building runs on every core (pcatmd_sim.plant.workers).
+    jobs = [(ms, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+            for gm in records]
+    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records),
+                                                           loop_states(ms), len(CASES)))
     if workers > 1:
         print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    results = process_map(simulate_cases_job, jobs, workers,
+    results = process_map(simulate_record_job, jobs, workers,
                           on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
                           if progress else None)
-    for gm, res in zip(records, results, strict=True):
+    for gm, (res, case_metrics) in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
                 failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
                                          interlock_trips(r.interlock or None, ms.names),
                                          end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
                                          signals=(r.roof_abs_accel,))
-        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+        metrics = {c: m.per_floor() for c, m in case_metrics.items()}
         plots: list[str] = []
         if want_plots:
             plots = [str(p) for p in _plot_record(args, ms, gm, res, len(records))]

@@ -54,9 +54,8 @@ from pcatmd_sim.plant.metrics import (
     reference_floor,
     violation_text,
 )
-from pcatmd_sim.plant.offline import CASES, Response, simulate_all
+from pcatmd_sim.plant.offline import CASES, Response, atmds_noise, simulate_all
 from pcatmd_sim.plant.paper_results import TABLE5_AVERAGE_RL1_PCT, TABLE5_AVERAGE_RL2_PCT, paper_row
-from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 
 #: The roof's figures of a case in the record JSON (Table 5's columns and more).
 CASE_KEYS = ROOF_KEYS
@@ -105,41 +104,47 @@ def assess(metrics: dict[str, CaseMetrics], limits: Any, played_s: float | None,
 def simulate_record(
     specimen: Specimen,
     gm: Any,
-    gains: PhaseGains,
-    lqr_gain: np.ndarray,
+    gains: PhaseGains | Sequence[PhaseGains],
+    lqr_gain: np.ndarray | None,
     noise_seed: int | None,
     noise_std: float,
     force_limit: float | None = None,
     interlock: bool = True,
 ) -> tuple[dict, dict[str, CaseMetrics]]:
-    """(responses by case, metrics by case) for one loaded record. The offline actuator is an
-    ideal force actuator: the motor force is u plus the virtual spring and damper.
+    """(responses by case, metrics by case) for one loaded record, any number of ATMDs: what
+    ``pcatmd simulate`` shows in either view (the Table 5 view is the roof of these metrics, the
+    per-floor view :meth:`CaseMetrics.per_floor`). The offline actuator is an ideal force
+    actuator: each motor force is u_i plus the ATMD's virtual spring and damper.
 
-    The PCA-ATMD runs with the interlock the phase_controller_node runs
+    Each PCA-ATMD runs with the interlock its phase_controller_node runs
     (:func:`interlock_settings`: the motor force clamp at ``force_limit`` N, None = the specimen's
     ``motor_force_n``, ``inf`` = none; with ``interlock`` the stroke interlock and the divergence
-    detector too), and every slider has its end stop at the specimen's ``stroke_m``."""
-    noise = accelerometer_noise(gm.accel.size, noise_std, noise_seed)
+    detector too), ATMD i's accelerometer noise has seed ``noise_seed + i``
+    (:func:`pcatmd_sim.plant.offline.atmds_noise`), and every slider has its end stop at the
+    specimen's ``stroke_m``."""
+    atmds = specimen.system.atmds
+    noise = atmds_noise(gm.accel.size, len(atmds), noise_std, noise_seed)
     res = simulate_all(specimen, gm, gains, lqr_gain, noise, interlock=interlock_settings(
-        specimen, force_limit, interlock), end_stop_m=specimen.limits.stroke_m)
+        specimen, force_limit, interlock), end_stop_m=getattr(specimen.limits, "stroke_m", None))
     res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else np.column_stack(
                [motor_force(r.stroke[:, i], r.rel_velocity[:, i], r.force[:, i], a, "force")
-                for i, a in enumerate(specimen.system.atmds)]))
+                for i, a in enumerate(atmds)]))
            for case, r in res.items()}
     floor = reference_floor(noise_std if noise_seed is not None else None)
-    return res, record_metrics(res, building_weight(specimen), floor)
+    return res, record_metrics(res, building_weight(specimen), floor, specimen.names, atmds)
 
 
 def interlock_settings(specimen: Specimen, force_limit: float | None = None, trips: bool = True
-                       ) -> InterlockSettings:
-    """The interlock of the specimen's ATMD (what phase_controller_node runs by default): the motor
-    force clamp at ``force_limit`` (N; None = the specimen's ``motor_force_n``, inf = none) and,
-    with ``trips``, the stroke interlock and divergence detector; ``trips`` False keeps the clamp
-    only (``--no-interlock``)."""
-    s = InterlockSettings.for_atmd(specimen.atmd, specimen.limits, force_limit)
+                       ) -> tuple[InterlockSettings, ...]:
+    """Each ATMD's interlock (what its phase_controller_node runs by default): the motor force
+    clamp at ``force_limit`` (N; None = the specimen's ``motor_force_n``, inf = none) and, with
+    ``trips``, the stroke interlock and divergence detector; ``trips`` False keeps the clamp only
+    (``--no-interlock``)."""
+    out = tuple(InterlockSettings.for_atmd(a, specimen.limits, force_limit) for a in specimen.system.atmds)
     if trips:
-        return s
-    return replace(s, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+        return out
+    return tuple(replace(s, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
+                 for s in out)
 
 
 def record_failures(gm: Any, res: dict, specimen: Specimen) -> list[str]:
