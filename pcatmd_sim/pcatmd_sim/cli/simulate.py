@@ -204,6 +204,26 @@ def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     return simulate_record(*job)
 
 
+def simulate_records(args: argparse.Namespace, specimen: Specimen, records: list, gains: Any, K: Any,
+                     seed: int | None, progress: Any = None) -> list[tuple[dict, dict]]:
+    """:func:`pcatmd_sim.plant.table5.simulate_record` of every record (both views of
+    ``simulate``), in record order. A suite of records on a large building is worth every core
+    (one process each, one BLAS thread each, :mod:`pcatmd_sim.plant.workers`); the paper's seven
+    records on its 16-state model are not (a second process costs more than it saves)."""
+    from pcatmd_sim.plant.offline import loop_states
+    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+            for gm in records]
+    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), len(CASES))
+    workers = default_workers(len(jobs), work)
+    if workers > 1:
+        print(f"simulate: {len(jobs)} records on {workers} processes", file=sys.stderr)
+    return process_map(simulate_record_job, jobs, workers,
+                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
+                       if progress else None)
+
+
 def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:
     """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
     first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
@@ -249,21 +269,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(names), "simulate")
-    from pcatmd_sim.plant.offline import loop_states
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
-
-    # A suite of records on a large building is worth every core (one process each, one BLAS
-    # thread each); the paper's seven records on its 16-state model are not (a second process
-    # costs more than it saves).
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
-            for gm in records]
-    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), 4)
-    workers = default_workers(len(jobs), work)
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    done = process_map(simulate_record_job, jobs, workers,
-                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                       if progress else None)
+    done = simulate_records(args, specimen, records, gains, K, seed, progress)
     for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
         failures += record_failures(gm, res, specimen)
@@ -349,23 +355,12 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
 
         progress = Progress(len(records), "simulate")
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
-    from pcatmd_sim.plant.offline import loop_states
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
     failures: list[str] = []
-    # The same runs as the Table 5 view (pcatmd_sim.plant.table5.simulate_record: each ATMD its
-    # own interlock, what its phase_controller_node runs; the list form gives no limits, so only
-    # the divergence detector and an explicit --force-limit act); a record suite on a large
-    # building runs on every core (pcatmd_sim.plant.workers).
-    jobs = [(ms, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
-            for gm in records]
-    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records),
-                                                           loop_states(ms), len(CASES)))
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    results = process_map(simulate_record_job, jobs, workers,
-                          on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                          if progress else None)
+    # The same runs as the Table 5 view (each ATMD its own interlock, what its
+    # phase_controller_node runs; the list form gives no limits, so only the divergence detector
+    # and an explicit --force-limit act).
+    results = simulate_records(args, ms, records, gains, K, seed, progress)
     for gm, (res, case_metrics) in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
