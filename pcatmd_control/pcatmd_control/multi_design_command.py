@@ -47,7 +47,7 @@ from .output_dir import prepare_output_dir
 from .progress import report as report_progress
 from .progress import stage as progress_stage
 from .specimen import Specimen, atmd_gains_parameter_file_text
-from .stability import stability_map_of_atmd, stable_ranges
+from .stability import stability_map, stable_ranges
 
 
 def run_multi_design(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -269,8 +269,8 @@ def _plots(specimen: Specimen, design: DecentralisedDesign, cases: dict[str, Loo
     phases = [(lb, _atmd_phase_cases(specimen, cases, i)) for i, lb in enumerate(labels)]
     files.append(dp.plot_atmd_phases(phases, out, f1).name)
     files.append(dp.plot_stability_atmds(ranges, labels, out).name)
-    smaps = [stability_map_of_atmd(model, design.gains, i, 1.4 * max(rs.Ga_scale * g.Ga, gn.Ga),
-                                   2.0 * max(rs.ga_scale * g.ga, gn.ga))
+    smaps = [stability_map(model, 1.4 * max(rs.Ga_scale * g.Ga, gn.Ga), 2.0 * max(rs.ga_scale * g.ga, gn.ga),
+                           31, 25, design.gains, atmd=i)
              for i, (g, gn) in enumerate(zip(design.gains, design.nominal_gains, strict=True))]
     points = [{"nominal_optimum": gn, "designed": g} for g, gn in zip(design.gains, design.nominal_gains,
                                                                      strict=True)]

@@ -221,13 +221,18 @@ class StabilityMap:
 
 
 def stability_map(model: CompleteModel, Ga_max: float, ga_max: float, n_Ga: int = 81,
-                  n_ga: int = 61) -> StabilityMap:
-    """ρ of the paper-model loop on the grid ``[0, Ga_max] × [0, ga_max]`` (batched eigenvalues).
+                  n_ga: int = 61, gains: Sequence[PhaseGains] | None = None, atmd: int = 0) -> StabilityMap:
+    """ρ of the paper-model loop over ATMD ``atmd``'s ``(Ga, ga)`` on the grid
+    ``[0, Ga_max] × [0, ga_max]``, every other ATMD at its ``gains`` (needed with several ATMDs).
 
-    For one ATMD ``A + B·G·V = A + α·b·(d_rv + ga·C)`` with ``α = Ga/(1 - Ga·ga·D)`` (Eq. 13).
+    With one ATMD the loop is ``A + B·G·V = A + α·b·(d_rv + ga·C)`` with ``α = Ga/(1 - Ga·ga·D)``
+    (Eq. 13), a rank-one update batched over each row of the grid; with several, the algebraic
+    loop of Eq. 13 is solved at every point.
     """
     if model.n_atmds != 1:
-        raise ConfigError("stability map: drawn for one ATMD's (Ga, ga)")
+        if gains is None:
+            raise ConfigError("stability map: several ATMDs need every ATMD's (Ga, ga)")
+        return _stability_map_among(model, tuple(gains), atmd, Ga_max, ga_max, n_Ga, n_ga)
     Ga = np.linspace(0.0, Ga_max, n_Ga)
     ga = np.linspace(0.0, ga_max, n_ga)
     b = model.B[:, 0]
@@ -245,12 +250,10 @@ def stability_map(model: CompleteModel, Ga_max: float, ga_max: float, n_Ga: int 
     return StabilityMap(Ga, ga, rho)
 
 
-# --- several ATMDs: one ATMD's gains mapped, the others held at theirs --------------------------
-def stability_map_of_atmd(model: CompleteModel, gains: Sequence[PhaseGains], i: int, Ga_max: float,
-                          ga_max: float, n_Ga: int = 31, n_ga: int = 25) -> StabilityMap:
-    """ρ of the paper-model loop over ATMD ``i``'s ``(Ga, ga)`` on ``[0, Ga_max] × [0, ga_max]``,
-    every other ATMD at its gains (the algebraic loop of Eq. 13 solved at every point)."""
-    gains = tuple(gains)
+def _stability_map_among(model: CompleteModel, gains: tuple[PhaseGains, ...], i: int, Ga_max: float,
+                         ga_max: float, n_Ga: int, n_ga: int) -> StabilityMap:
+    """:func:`stability_map` of ATMD ``i`` among several (the algebraic loop of Eq. 13 solved at
+    every point of the grid)."""
     Ga = np.linspace(0.0, Ga_max, n_Ga)
     ga = np.linspace(0.0, ga_max, n_ga)
     V = model.output_matrix()

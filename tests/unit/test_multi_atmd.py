@@ -436,3 +436,21 @@ def test_one_atmds_stable_range_among_three_ends_where_the_loop_crosses_the_unit
                         else PhaseGains(gains[1].Ga, gains[1].ga * k))
                 assert (model.spectral_radius(model.closed_loop(tuple(g))) < 1.0) is inside, (which, f)
     assert rho < 1.0 and finite >= 1
+
+
+def test_one_atmds_stability_map_among_three_is_the_loops_radius_at_each_point(three, three_design):
+    """stability_map of ATMD i among several: ρ(A + B·G·V) with ATMD i at the grid's (Ga, ga) and
+    every other ATMD at its gains; without the others' gains it is refused in one line."""
+    from pcatmd_control.stability import stability_map
+
+    model = three.complete_model()
+    gains = tuple(three_design.gains)
+    smap = stability_map(model, 2.0 * gains[2].Ga, 2.0 * gains[2].ga, 3, 2, gains, atmd=2)
+    assert smap.rho.shape == (2, 3)
+    for r, g in enumerate(smap.ga):
+        for c, G_a in enumerate(smap.Ga):
+            at = (*gains[:2], PhaseGains(float(G_a), float(g)))
+            want = model.spectral_radius(model.closed_loop(at))
+            assert smap.rho[r, c] == pytest.approx(want, rel=1e-9), (r, c)
+    with pytest.raises(ConfigError, match="every ATMD's"):
+        stability_map(model, 1.0, 1.0, 3, 2)

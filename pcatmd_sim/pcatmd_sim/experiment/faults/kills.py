@@ -174,7 +174,7 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     ``command_timeout_s`` is 1 s for these runs), that ATMD passive to the end while the others
     keep controlling, and what it cost: the roof's and the worst floor's RL1 of the run against
     the offline run with every controller (uncontrolled reference offline too: lock-step ROS runs
-    equal the offline simulator, tests/ros/test_multi_nodes.py)."""
+    equal the offline simulator for any number of ATMDs, as the ROS tests hold)."""
     import datetime as _dt
 
     from pcatmd_control.specimen import default_config_path, load_specimen
