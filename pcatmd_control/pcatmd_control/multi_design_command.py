@@ -47,7 +47,7 @@ from .output_dir import prepare_output_dir
 from .progress import report as report_progress
 from .progress import stage as progress_stage
 from .specimen import Specimen, atmd_gains_parameter_file_text
-from .stability import stability_map_of_atmd, stable_ranges_of_atmd
+from .stability import stability_map, stable_ranges
 
 
 def run_multi_design(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -106,7 +106,7 @@ def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ..
         out[name] = {k: v for k, v in st.items() if k != "spectral_radius"}
     try:
         from pcatmd_sim.plant.metrics import rl1, rl2
-        from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
+        from pcatmd_sim.plant.offline import atmds_noise, simulate
         from pcatmd_sim.plant.run_inputs import load_input
         from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
     except ModuleNotFoundError as err:
@@ -118,11 +118,11 @@ def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ..
     per: dict[str, dict[str, list[float]]] = {k: {"RL1": [], "RL2": [], "worst_floor_RL1": []} for k in gains}
     for j, pert in enumerate(stack.perturbations):
         spec = pert.apply(specimen)
-        unc = simulate_atmds(spec, xg, "uncontrolled")
+        unc = simulate(spec, xg, "uncontrolled")
         for name, g in gains.items():
             if not stab[name]["spectral_radius"][j] < 1.0:
                 continue
-            r = simulate_atmds(spec, xg, "pca_atmd", g, noise=noise)
+            r = simulate(spec, xg, "pca_atmd", g, noise=noise)
             per[name]["RL1"].append(rl1(r.roof_abs_accel, unc.roof_abs_accel))
             per[name]["RL2"].append(rl2(r.roof_abs_accel, unc.roof_abs_accel))
             per[name]["worst_floor_RL1"].append(min(rl1(r.floor_abs_accel[:, f], unc.floor_abs_accel[:, f])
@@ -173,7 +173,7 @@ def _run(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     print(f"pcatmd design: stable ranges of the {specimen.n_atmds} ATMDs ...", file=sys.stderr, flush=True)
     ranges = []
     for i in range(specimen.n_atmds):
-        ranges.append(stable_ranges_of_atmd(model, design.gains, i))
+        ranges.append(stable_ranges(model, design.gains, 121, atmd=i))
         report_progress("stable ranges", i + 1, unit="ATMD")
     t_ranges = time.perf_counter() - t
     nominal_rob = (design.robustness if not design.robust or design.nominal_gains == design.gains
@@ -269,8 +269,8 @@ def _plots(specimen: Specimen, design: DecentralisedDesign, cases: dict[str, Loo
     phases = [(lb, _atmd_phase_cases(specimen, cases, i)) for i, lb in enumerate(labels)]
     files.append(dp.plot_atmd_phases(phases, out, f1).name)
     files.append(dp.plot_stability_atmds(ranges, labels, out).name)
-    smaps = [stability_map_of_atmd(model, design.gains, i, 1.4 * max(rs.Ga_scale * g.Ga, gn.Ga),
-                                   2.0 * max(rs.ga_scale * g.ga, gn.ga))
+    smaps = [stability_map(model, 1.4 * max(rs.Ga_scale * g.Ga, gn.Ga), 2.0 * max(rs.ga_scale * g.ga, gn.ga),
+                           31, 25, design.gains, atmd=i)
              for i, (g, gn) in enumerate(zip(design.gains, design.nominal_gains, strict=True))]
     points = [{"nominal_optimum": gn, "designed": g} for g, gn in zip(design.gains, design.nominal_gains,
                                                                      strict=True)]

@@ -85,10 +85,11 @@ def campaign(two_records, tmp_path_factory):
 @pytest.fixture(scope="module")
 def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
-    record (simulate_atmds: gains resolved as there, noise seed + i per ATMD, multi_metrics)."""
+    record (simulate: gains resolved as there, noise seed + i per ATMD, the metrics of the per-floor view)."""
+    from helpers.bags import as_a_bag_gives_it
     from pcatmd_control.specimen import load_specimen
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
-    from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds_all
+    from pcatmd_sim.plant.offline import atmds_noise, simulate_all
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
@@ -98,8 +99,9 @@ def offline(two_records, three_atmd_design):
     for c in two_records:
         gm = load_input(ms, c.key, c.pga_gal)
         xg = gm.accel[:N]
-        res = simulate_atmds_all(ms, xg, gains, None, atmds_noise(N, 3, NOISE_STD, 3), math.inf,
-                                 ("uncontrolled", "pca_atmd"))
+        res = simulate_all(ms, xg, gains, None, atmds_noise(N, 3, NOISE_STD, 3), math.inf,
+                           ("uncontrolled", "pca_atmd"))
+        res = as_a_bag_gives_it(res, ms.system.atmds)
         met = per_floor_record_metrics(res, building_weight(ms), ms.names, ms.system.atmds,
                                    reference_floor(NOISE_STD))
         objs.append({"record": gm.name, "pga_gal": float(gm.pga_gal), **met})

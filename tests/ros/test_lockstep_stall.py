@@ -20,7 +20,7 @@ from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_control.nodes.common import COMMAND_LIVELINESS_S  # noqa: E402
 from pcatmd_sim.experiment import processes  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit, wait_list  # noqa: E402
-from pcatmd_sim.experiment.probe import TopicCounter  # noqa: E402
+from pcatmd_sim.experiment.probe import GraphProbe  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402
 
 #: The controller's stall: more than twice the default command_timeout_s (0.2 s), well within the
@@ -49,7 +49,7 @@ def test_a_stalled_controller_and_filter_are_waited_for_and_the_run_equals_offli
     record = load_record("el_centro", pga_gal=65, dt=specimen.dt).accel[:3000]
     np.save(tmp_path / "rec.npy", record)
     ns = f"/pcatmd_stall_{uuid.uuid4().hex[:8]}"
-    probe = TopicCounter(f"{ns}/atmd/force_command")
+    probe = GraphProbe.counting(f"{ns}/atmd/force_command")
     la = Launcher(paper_config, ns, "modules", tmp_path)
     try:
         filt = la.start(NodeSpec("pcatmd_control", "filter_node", {"use_sim_time": True}))
@@ -77,8 +77,8 @@ def test_a_stalled_controller_and_filter_are_waited_for_and_the_run_equals_offli
     assert meta["late_command_waits"] >= 2
     assert meta["longest_command_wait_s"] >= FILTER_STOP_S - 0.3
     ref = offline.simulate(specimen, record, "pca_atmd", PAPER_GAINS)
-    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke),
-                      (r["command"], ref.force)):
+    for got, want in ((r["floor_abs_accel"][:, -1], ref.roof_abs_accel), (r["stroke"], ref.stroke[:, 0]),
+                      (r["command"], ref.force[:, 0])):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
 
 

@@ -28,12 +28,12 @@ from pcatmd_control.specimen import (
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
 from pcatmd_sim.plant.offline import (
     CASES,
+    OutputRows,
     atmds_noise,
     closed_loop,
+    simulate,
     simulate_all,
-    simulate_atmds,
-    simulate_atmds_all,
-    simulate_atmds_stepwise,
+    simulate_stepwise,
 )
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 from pcatmd_sim.plant.table5 import per_floor_record_metrics
@@ -154,21 +154,21 @@ def test_load_specimen_reads_either_form(repo_root):
 
 
 # --- the simulator -------------------------------------------------------------------------
-def test_one_atmd_runs_equal_the_one_atmd_simulator_bit_for_bit(specimen):
+def test_one_gain_pair_and_a_list_of_one_run_the_same_one_atmd_specimen(specimen):
     xg = _record(1500)
     K = matched_lqr(specimen, PAPER_GAINS).K
     noise = accelerometer_noise(xg.size, 0.05, 3)
     one = simulate_all(specimen, xg, PAPER_GAINS, K, noise)
-    multi = simulate_atmds_all(specimen, xg, (PAPER_GAINS,), K, atmds_noise(xg.size, 1, 0.05, 3))
+    multi = simulate_all(specimen, xg, (PAPER_GAINS,), K, atmds_noise(xg.size, 1, 0.05, 3))
     assert set(one) == set(multi) == set(CASES)
     for case in CASES:
         a, b = one[case], multi[case]
-        for name in ("roof_abs_accel", "floor_abs_accel", "drift", "floor_disp"):
+        assert a.stroke.shape == (xg.size, 1)
+        for name in ("roof_abs_accel", "floor_abs_accel", "drift", "floor_disp", "stroke", "force",
+                     "rel_velocity"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (case, name)
-        for name in ("stroke", "force", "rel_velocity"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)[:, 0]), (case, name)
-    assert np.array_equal(one["pca_atmd"].filtered_accel, multi["pca_atmd"].filtered_accel[:, 0])
-    # And the metrics at the roof are the one-ATMD metrics.
+    assert np.array_equal(one["pca_atmd"].filtered_accel, multi["pca_atmd"].filtered_accel)
+    # And the Table 5 figures are the roof of the per-floor view.
     w = building_weight(specimen)
     m1, m2 = record_metrics(one, w), per_floor_record_metrics(multi, w)
     for case in CASES:
@@ -183,8 +183,8 @@ def test_three_atmds_fast_path_equals_the_sample_by_sample_loop(three, case):
     xg = _record(1200)
     K = np.random.default_rng(0).normal(0, 1e3, (3, three.structure_model().n_states))
     noise = atmds_noise(xg.size, 3, 0.05, 7)
-    fast = simulate_atmds(three, xg, case, GAINS3, K, noise)
-    slow = simulate_atmds_stepwise(three, xg, case, GAINS3, K, noise)
+    fast = simulate(three, xg, case, GAINS3, K, noise)
+    slow = simulate_stepwise(three, xg, case, GAINS3, K, noise)
     for name in ("floor_abs_accel", "drift", "stroke", "force", "rel_velocity"):
         a, b = getattr(fast, name), getattr(slow, name)
         assert np.max(np.abs(a - b)) <= 1e-9 * max(np.max(np.abs(b)), 1e-12), name
@@ -200,9 +200,9 @@ def test_each_atmd_force_sees_only_its_own_signals(three):
     ns = three.structure_model().n_states
     orders = [f.state_space().Af.shape[0] for f in three.filters]
     off = np.concatenate([[ns], ns + np.cumsum(orders)])
-    N = three.system.building.n_floors
+    rows = OutputRows(three.system.building.n_floors, 3)
     for i in range(3):
-        u_row, u_w = loop.C[3 * N + 6 + i], loop.D[3 * N + 6 + i]
+        u_row, u_w = loop.C[rows.force_row(i)], loop.D[rows.force_row(i)]
         for j in range(3):
             blk = u_row[off[j]:off[j + 1]]
             assert (np.any(blk != 0) if i == j else np.all(blk == 0)), (i, j)
@@ -218,9 +218,9 @@ def test_each_atmd_force_sees_only_its_own_signals(three):
 
 def test_force_limit_saturates_each_atmd_and_is_counted(three):
     xg = 3.0 * _record(800)
-    free = simulate_atmds(three, xg, "pca_atmd", GAINS3)
+    free = simulate(three, xg, "pca_atmd", GAINS3)
     limit = 0.5 * float(np.min(np.max(np.abs(free.force), axis=0)))
-    sat = simulate_atmds(three, xg, "pca_atmd", GAINS3, force_limit=limit)
+    sat = simulate(three, xg, "pca_atmd", GAINS3, force_limit=limit)
     assert np.max(np.abs(sat.force)) <= limit * (1 + 1e-12)
     assert all(n > 0 for n in sat.saturated_samples) and len(sat.saturated_samples) == 3
 
@@ -228,16 +228,16 @@ def test_force_limit_saturates_each_atmd_and_is_counted(three):
 def test_noise_and_gains_shapes_are_checked(three):
     xg = _record(100)
     with pytest.raises(PcatmdError, match=r"noise: expected shape \(100, 3\)"):
-        simulate_atmds(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
+        simulate(three, xg, "pca_atmd", GAINS3, noise=np.zeros(100))
     with pytest.raises(PcatmdError, match=r"gains: expected one \(Ga, ga\) per ATMD \(3\), got 1"):
-        simulate_atmds(three, xg, "pca_atmd", (PAPER_GAINS,))
+        simulate(three, xg, "pca_atmd", (PAPER_GAINS,))
     with pytest.raises(PcatmdError, match=r"lqr_gain: expected shape \(3, 26\)"):
-        simulate_atmds(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
+        simulate(three, xg, "lqr", lqr_gain=np.zeros((1, 26)))
 
 
 def test_per_floor_and_per_atmd_metrics(three):
     xg = _record(3000)
-    res = simulate_atmds_all(three, xg, GAINS3, None, atmds_noise(xg.size, 3, 0.0, None))
+    res = simulate_all(three, xg, GAINS3, None, atmds_noise(xg.size, 3, 0.0, None))
     m = per_floor_record_metrics(res, building_weight(three), three.names, three.system.atmds)
     assert set(m) == {"uncontrolled", "passive", "pca_atmd"}
     pca = m["pca_atmd"]
@@ -412,3 +412,45 @@ def test_the_three_atmd_design_keeps_every_robust_margin_of_issue_10(three, thre
     # The guard is what keeps the Ga margin: every velocity loop below 0.95·2/k_Ga.
     k = three.design.robustness.Ga_scale
     assert max(three_design.velocity_loop_fraction) <= 0.95 * 2 / k * (1 + 1e-9)
+
+
+def test_one_atmds_stable_range_among_three_ends_where_the_loop_crosses_the_unit_circle(three, three_design):
+    """stable_range of ATMD i (any number of ATMDs): its Ga (its whole row of K) or its ga scaled,
+    every other gain held; the exact ends are where the paper-model loop's radius crosses 1."""
+    from pcatmd_control.stability import stable_range
+
+    model = three.complete_model()
+    gains = tuple(three_design.gains)
+    rho = model.spectral_radius(model.closed_loop(gains))
+    finite = 0
+    for which in ("Ga", "ga"):
+        r = stable_range(model, gains, which, max_pct=5000.0, n_curve=11, atmd=1)
+        assert r.method == "nyquist" and r.lo_pct <= 100.0 <= r.hi_pct, (which, r.lo_pct, r.hi_pct)
+        assert r.rho.size == 11
+        if np.isfinite(r.hi_pct):
+            finite += 1
+            for f, inside in ((1 - 1e-3, True), (1 + 1e-3, False)):
+                g = list(gains)
+                k = r.hi_pct / 100.0 * f
+                g[1] = (PhaseGains(gains[1].Ga * k, gains[1].ga) if which == "Ga"
+                        else PhaseGains(gains[1].Ga, gains[1].ga * k))
+                assert (model.spectral_radius(model.closed_loop(tuple(g))) < 1.0) is inside, (which, f)
+    assert rho < 1.0 and finite >= 1
+
+
+def test_one_atmds_stability_map_among_three_is_the_loops_radius_at_each_point(three, three_design):
+    """stability_map of ATMD i among several: ρ(A + B·G·V) with ATMD i at the grid's (Ga, ga) and
+    every other ATMD at its gains; without the others' gains it is refused in one line."""
+    from pcatmd_control.stability import stability_map
+
+    model = three.complete_model()
+    gains = tuple(three_design.gains)
+    smap = stability_map(model, 2.0 * gains[2].Ga, 2.0 * gains[2].ga, 3, 2, gains, atmd=2)
+    assert smap.rho.shape == (2, 3)
+    for r, g in enumerate(smap.ga):
+        for c, G_a in enumerate(smap.Ga):
+            at = (*gains[:2], PhaseGains(float(G_a), float(g)))
+            want = model.spectral_radius(model.closed_loop(at))
+            assert smap.rho[r, c] == pytest.approx(want, rel=1e-9), (r, c)
+    with pytest.raises(ConfigError, match="every ATMD's"):
+        stability_map(model, 1.0, 1.0, 3, 2)

@@ -29,13 +29,12 @@ from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed,
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     NO_LIMITS,
-    NO_LIMITS_MULTI,
-    building_weight,
+    NO_LIMITS_LIST,
     limits_missing,
     mass_ratio_warning,
     reference_floor,
 )
-from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_atmds_all
+from pcatmd_sim.plant.offline import CASES
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -50,7 +49,6 @@ from pcatmd_sim.plant.table5 import (
     assess,
     format_per_floor_table,
     format_table,
-    per_floor_record_metrics,
     record_failures,
     record_json,
     simulate_record,
@@ -66,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="specimen parameter file (default config/paper_specimen.yaml)")
     p.add_argument("--out", default=None,
                    help="plot directory (implies --plots; default out/simulate/<record>/)")
-    # Plots only when asked: matplotlib made up two thirds of `--record all` (issue 12).
+    # Plots only when asked: matplotlib made up two thirds of `--record all`.
     plots = p.add_mutually_exclusive_group()
     plots.add_argument("--plots", action="store_true", help="write PNG plots (off unless asked or --out)")
     plots.add_argument("--no-plots", action="store_true", help="no PNG plots, even with --out")
@@ -142,14 +140,15 @@ def run(args: argparse.Namespace) -> int:
 
     # Every matrix of this command (gain and LQR design, the closed loops) is small: on one BLAS
     # thread the command takes half the CPU time, the other half being OpenBLAS threads spinning
-    # (issue 12; docs/simulate.md). Large buildings keep every thread.
+    # (docs/simulate.md). Large buildings keep every thread.
     with blas_threads_for(loop_states(specimen)):
         return _run(args, config, specimen)
 
 
 def clamp_lines(res: dict) -> list[str]:
     """The interlock's counts of a record's PCA-ATMD run, for the lines under the table."""
-    lock = getattr(res.get("pca_atmd"), "interlock", None) or {}
+    locks = getattr(res.get("pca_atmd"), "interlock", None) or ({},)
+    lock = locks[0]
     n = lock.get("clamped_samples") or 0
     if not n:
         return []
@@ -205,6 +204,26 @@ def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     return simulate_record(*job)
 
 
+def simulate_records(args: argparse.Namespace, specimen: Specimen, records: list, gains: Any, K: Any,
+                     seed: int | None, progress: Any = None) -> list[tuple[dict, dict]]:
+    """:func:`pcatmd_sim.plant.table5.simulate_record` of every record (both views of
+    ``simulate``), in record order. A suite of records on a large building is worth every core
+    (one process each, one BLAS thread each, :mod:`pcatmd_sim.plant.workers`); the paper's seven
+    records on its 16-state model are not (a second process costs more than it saves)."""
+    from pcatmd_sim.plant.offline import loop_states
+    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+            for gm in records]
+    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), len(CASES))
+    workers = default_workers(len(jobs), work)
+    if workers > 1:
+        print(f"simulate: {len(jobs)} records on {workers} processes", file=sys.stderr)
+    return process_map(simulate_record_job, jobs, workers,
+                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
+                       if progress else None)
+
+
 def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:
     """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
     first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
@@ -250,21 +269,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(names), "simulate")
-    from pcatmd_sim.plant.offline import loop_states
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
-
-    # A suite of records on a large building is worth every core (one process each, one BLAS
-    # thread each); the paper's seven records on its 16-state model are not (a second process
-    # costs more than it saves).
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
-            for gm in records]
-    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), 4)
-    workers = default_workers(len(jobs), work)
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    done = process_map(simulate_record_job, jobs, workers,
-                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                       if progress else None)
+    done = simulate_records(args, specimen, records, gains, K, seed, progress)
     for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
         failures += record_failures(gm, res, specimen)
@@ -288,7 +293,9 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "noise": {"seed": seed, "std": args.noise_std if seed is not None else 0.0},
             "criteria_definitions": CRITERIA_DOC,
             "plots": plots,
-            "interlock": finite_or_null(res["pca_atmd"].interlock) if "pca_atmd" in res else None,
+            # One ATMD (the Table 5 view): its interlock's status.
+            "interlock": finite_or_null(res["pca_atmd"].interlock[0])
+            if "pca_atmd" in res and res["pca_atmd"].interlock else None,
             "end_stop": finite_or_null(res["pca_atmd"].end_stop) if "pca_atmd" in res else None,
             "failures": record_failures(gm, res, specimen),
         }, assessment, paper))
@@ -305,20 +312,12 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     return failed_exit(failures, args.allow_limit_violations)
 
 
-def simulate_atmds_job(job: tuple) -> dict[str, Any]:
-    """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
-    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`)."""
-    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
-    noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
-
-
 def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """``simulate`` with every floor and every ATMD in the output (a list-form config, or
-    ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
-    :func:`pcatmd_sim.plant.offline.simulate_atmds_all`; on one BLAS thread (tens of states:
-    :mod:`pcatmd_control.blas`)."""
+    ``--per-floor``): the same runs and metrics as the Table 5 view
+    (:func:`pcatmd_sim.plant.table5.simulate_record`), shown per floor and per ATMD
+    (:meth:`~pcatmd_sim.plant.metrics.CaseMetrics.per_floor`); on one BLAS thread (tens of
+    states: :mod:`pcatmd_control.blas`)."""
     from pcatmd_control.blas import one_blas_thread
 
     with one_blas_thread():
@@ -348,9 +347,6 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     noise_txt = "off" if seed is None else f"seed {seed} (+i for ATMD i), σ = {args.noise_std:.4f} m/s²"
     print(f"noise: {noise_txt}", file=log)
     want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
-    floor = reference_floor(args.noise_std if seed is not None else None)
-    loops = closed_loops(ms, gains, K, CASES)
-    weight = building_weight(ms)
     objs: list[dict[str, Any]] = []
     all_plots: list[str] = []
     progress = None
@@ -358,39 +354,21 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
-    from pcatmd_control.interlock import InterlockSettings
-
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
-    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
-    # limits, so only the divergence detector and an explicit --force-limit act.
-    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
-    if args.no_interlock:
-        from dataclasses import replace
-
-        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
-                 for x in locks]
     failures: list[str] = []
-    # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
-    stop = getattr(ms.limits, "stroke_m", None)
-    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
-    n_states = max(lp.A.shape[0] for lp in loops.values())
-    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
-                                                           len(CASES)))
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    results = process_map(simulate_atmds_job, jobs, workers,
-                          on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                          if progress else None)
-    for gm, res in zip(records, results, strict=True):
+    # The same runs as the Table 5 view (each ATMD its own interlock, what its
+    # phase_controller_node runs; the list form gives no limits, so only the divergence detector
+    # and an explicit --force-limit act).
+    results = simulate_records(args, ms, records, gains, K, seed, progress)
+    for gm, (res, case_metrics) in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
                 failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
                                          interlock_trips(r.interlock or None, ms.names),
                                          end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
                                          signals=(r.roof_abs_accel,))
-        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+        metrics = {c: m.per_floor() for c, m in case_metrics.items()}
         plots: list[str] = []
         if want_plots:
             plots = [str(p) for p in _plot_record(args, ms, gm, res, len(records))]
@@ -438,7 +416,7 @@ def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, 
     specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
     limits = getattr(ms, "limits", None)
     if limits_missing(limits):
-        return [], [NO_LIMITS_MULTI if ms.n_atmds > 1 or limits is None else NO_LIMITS]
+        return [], [NO_LIMITS_LIST if ms.n_atmds > 1 or limits is None else NO_LIMITS]
     out: list[dict[str, Any]] = []
     lines: list[str] = []
     for case in ("passive", "pca_atmd", "lqr"):
