@@ -129,6 +129,29 @@ def test_a_claim_removes_its_lock_files_when_it_ends(lock_dir):
     run_claim.claim_run(ns, "lockstep").release()  # free again
 
 
+def test_leftover_lock_files_of_killed_holders_are_swept_and_live_claims_are_not(lock_dir):
+    """A holder killed outright leaves its files (unlocked); the first claim of a later process
+    removes them and only them: a file a live process holds stays through a sweep, and that
+    claim still refuses a second one."""
+    lock_dir.mkdir(parents=True)
+    leftovers = [lock_dir / "domain7.ns.pcatmd_killed.lock", lock_dir / "domain7.clock.lock"]
+    for f in leftovers:
+        f.write_text("pid 999999 (pcatmd experiment)\n")
+    live_ns = f"/pcatmd_claim_{uuid.uuid4().hex[:6]}"
+    other = _holder(live_ns, "realtime")  # a fresh process: its first claim sweeps
+    try:
+        assert [f.exists() for f in leftovers] == [False, False]
+        assert len(list(lock_dir.iterdir())) == 1  # the live holder's namespace file
+        assert run_claim.sweep_leftovers() == 0
+        with pytest.raises(NamespaceInUseError):
+            run_claim.claim_run(live_ns, "realtime")
+        leftovers[0].write_text("")
+        assert run_claim.sweep_leftovers() == 1
+    finally:
+        _release(other)
+    assert list(lock_dir.iterdir()) == []
+
+
 def test_a_claimant_that_opened_a_lock_file_its_holder_then_removed_does_not_take_it(lock_dir):
     """Unlink while another is about to lock: a claimant that opened the file before the holder
     removed it gets the flock of a removed file, which claims nothing (:func:`_is_current`), and

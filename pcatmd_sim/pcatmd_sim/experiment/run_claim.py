@@ -7,8 +7,10 @@ lock file per ROS domain and namespace, and a lock-step run (the one that publis
 which every node of the domain with ``use_sim_time`` follows, whatever its namespace) one more
 per domain. ``flock`` is atomic and the kernel drops it when the holding process ends, SIGKILL
 included, so a file left behind claims nothing. The lock file names its holder (PID and
-command line) for the refusal's one line, and is removed when its claim ends (only a process
-killed while holding one leaves it, unlocked: the next claimant takes it).
+command line) for the refusal's one line, and is removed when its claim ends. A process killed
+while holding one leaves it, unlocked: it claims nothing, and the first claim of every later
+process removes such leftovers (:func:`sweep_leftovers`), so the directory does not grow with
+every killed run.
 
 The files live in ``$PCATMD_LOCK_DIR`` (default ``<tmp>/pcatmd-claims``): one directory per host,
 since DDS on loopback joins only the processes of one host. Runs on other hosts of a
@@ -164,10 +166,54 @@ class RunClaim:
             _unlock(p)
 
 
+_SWEPT = False
+
+
+def sweep_leftovers() -> int:
+    """Remove the claim files of :func:`lock_dir` that no process holds (killed holders' files);
+    returns how many. Each is taken as a claimant would (:func:`_try_lock`: locked, then checked
+    to be the file at its path) and removed while locked, so a live claim is never touched and a
+    claimant racing the sweep gets the file at the path afterwards. Files of another user stay."""
+    removed = 0
+    try:
+        paths = sorted(lock_dir().glob("domain*.lock"))
+    except OSError:
+        return 0
+    for path in paths:
+        if path in _HELD:
+            continue
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except OSError:  # gone already, or another user's
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue  # held: a live claim
+        try:
+            if _is_current(fd, path):
+                os.unlink(path)
+                removed += 1
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+    return removed
+
+
+def _sweep_once() -> None:
+    global _SWEPT
+    if not _SWEPT:
+        _SWEPT = True
+        sweep_leftovers()
+
+
 def claim_run(namespace: str | None, clock: str) -> RunClaim:
     """Claim ``namespace`` (None: a fresh one nobody else can name, not claimed) and, when
     ``clock`` is ``lockstep``, the domain's ``/clock``; raise :class:`NamespaceInUseError` or
     :class:`ClockInUseError` (one line each) if another process on this host holds either."""
+    _sweep_once()
     domain = domain_id()
     taken: list[Path] = []
     try:
@@ -215,6 +261,7 @@ def claim_clock() -> RunClaim:
     process (a composed run) or by one of its ancestors (the launcher that started this plant,
     through ``ros2 run`` or a launch prefix): that run's own claim, nothing more is taken.
     Held by any other process (a second plant started by hand): :class:`ClockInUseError`."""
+    _sweep_once()
     domain = domain_id()
     path = _clock_file(domain)
     if _try_lock(path):
