@@ -1,10 +1,14 @@
-"""Active baselines at equal effort: a full-state LQR driving the same actuators, its weight chosen
-so that it needs the same peak motor force (or the same RMS commanded force) as the PCA-ATMD over
-the same records, beside the PCA-ATMD itself. The paper's H2-matched LQR (Sec. 4.6) is kept as a
-labelled extra row: matching the H2 norm makes equal RMS reductions true by construction.
+"""Active baselines at equal effort, beside the PCA-ATMD itself: a full-state LQR driving the same
+actuators, and a decentralised static output feedback on each unit's own local sensors (the
+PCA-ATMD's: its floor's absolute acceleration, its stroke and stroke velocity;
+:mod:`pcatmd_sim.plant.local_feedback`), each family's weight chosen so that it needs the same peak
+motor force (or the same RMS commanded force) as the PCA-ATMD over the same records. The paper's
+H2-matched LQR (Sec. 4.6) is kept as a labelled extra row: matching the H2 norm makes equal RMS
+reductions true by construction.
 
 Every row is linear and noise-free (no clamp, no interlock, no accelerometer noise): the LQR sees
-every state exactly, so this is the most favourable case for it and a bound, not a lab result.
+every state exactly, so this is the most favourable case for it and a bound, not a lab result; the
+local-sensor feedback sees what a PCA-ATMD unit sees, unfiltered and noise-free.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from pcatmd_control.errors import PcatmdError
 from pcatmd_control.lqr import lqr_gain
 from pcatmd_control.specimen import Specimen
 
+from pcatmd_sim.plant.local_feedback import LocalFeedback, describe, local_sof
 from pcatmd_sim.plant.passive_baselines import device_force, record_row, summary
 
 #: log10 of the LQR weight scale searched for an equal effort.
@@ -35,16 +40,16 @@ def rms_command(responses: Sequence[Any]) -> float:
     return float(np.max(np.sqrt(np.mean(u**2, axis=0))))
 
 
-def equal_effort_lqr(specimen: Specimen, records: Sequence[tuple[str, Any]], simulate: Callable[..., Any],
-                     effort: Callable[[list[Any]], float], target: float, rel_tol: float = 1e-3
-                     ) -> tuple[np.ndarray, float, float]:
-    """``(K, q_scale, effort reached)`` of the LQR whose ``effort`` over ``records`` equals
-    ``target``: a scan of ``log10(q_scale)`` over :data:`LOG_Q_RANGE` for the first crossing, then
-    bisection to ``rel_tol`` of the target. Effort grows with the weight on the structure."""
-    sm = specimen.structure_model()
+def equal_effort(records: Sequence[tuple[str, Any]], simulate: Callable[..., Any], specimen: Specimen,
+                 gain_at: Callable[[float], np.ndarray], effort: Callable[[list[Any]], float], target: float,
+                 rel_tol: float = 1e-3, what: str = "lqr") -> tuple[np.ndarray, float, float]:
+    """``(K, q_scale, effort reached)`` of the state feedback ``gain_at(log10 q)`` (``u = −K z_s``)
+    whose ``effort`` over ``records`` equals ``target``: a scan of ``log10(q_scale)`` over
+    :data:`LOG_Q_RANGE` for the first crossing, then bisection to ``rel_tol`` of the target. Effort
+    grows with the weight on the structure."""
 
     def at(log_q: float) -> tuple[np.ndarray, float]:
-        K = lqr_gain(specimen, 10.0**log_q, sm)
+        K = gain_at(log_q)
         return K, effort([simulate(specimen, xg, "lqr", lqr_gain=K) for _, xg in records])
 
     grid = np.linspace(*LOG_Q_RANGE, 19)
@@ -69,31 +74,71 @@ def equal_effort_lqr(specimen: Specimen, records: Sequence[tuple[str, Any]], sim
                 if abs(best[2] - target) <= rel_tol * target or hi - lo < 1e-9:
                     return best[0], 10.0 ** best[1], best[2]
         prev = float(q)
-    raise PcatmdError(f"lqr: no weight in 1e{LOG_Q_RANGE[0]:g}..1e{LOG_Q_RANGE[1]:g} needs the target effort "
-                      f"{target:.4g} N")
+    raise PcatmdError(f"{what}: no weight in 1e{LOG_Q_RANGE[0]:g}..1e{LOG_Q_RANGE[1]:g} needs the target "
+                      f"effort {target:.4g} N")
+
+
+def lqr_family(specimen: Specimen) -> Callable[[float], np.ndarray]:
+    """``log10 q -> K`` of the full-state LQR (:func:`pcatmd_control.lqr.lqr_gain`)."""
+    sm = specimen.structure_model()
+    return lambda log_q: lqr_gain(specimen, 10.0**log_q, sm)
+
+
+def sof_family(specimen: Specimen) -> tuple[Callable[[float], np.ndarray], dict[float, LocalFeedback]]:
+    """``log10 q -> K_eq`` of the decentralised local-sensor output feedback
+    (:func:`pcatmd_sim.plant.local_feedback.local_sof`), each design warm-started from the one at
+    the nearest weight already designed (a continuation along q: the problem is not convex), and
+    the designs by ``log10 q``."""
+    sm = specimen.structure_model()
+    done: dict[float, LocalFeedback] = {}
+
+    def at(log_q: float) -> np.ndarray:
+        if log_q not in done:
+            near = min(done, key=lambda k: abs(k - log_q)) if done else None
+            done[log_q] = local_sof(specimen, 10.0**log_q, sm, None if near is None else done[near].gains)
+        return done[log_q].lqr_gain
+
+    return at, done
+
+
+#: The equal-effort families: key prefix, label, the gain family of :func:`active_rows`.
+FAMILIES = (("lqr", "LQR full state"), ("sof", "local-sensor output feedback, decentralised"))
 
 
 def active_rows(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
                 simulate: Callable[..., Any], unc: dict[str, Any], matched_K: np.ndarray | None = None,
                 progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """The PCA-ATMD at ``gains`` and the LQR at its peak motor force and at its RMS commanded force
-    (and, given ``matched_K``, the H2-matched LQR), each with per-record figures and their stats
-    against ``unc`` (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`)."""
+    """The PCA-ATMD at ``gains``; the full-state LQR and the decentralised local-sensor output
+    feedback (:mod:`pcatmd_sim.plant.local_feedback`) each at the PCA-ATMD's peak motor force and at
+    its RMS commanded force; and, given ``matched_K``, the H2-matched LQR. Each row carries
+    per-record figures and their stats against ``unc``
+    (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`)."""
     say = progress or (lambda _line: None)
     pca = {n: simulate(specimen, xg, "pca_atmd", gains=list(gains)) for n, xg in records}
     rows = [_row("pca_atmd", "PCA-ATMD (designed gains)",
                  "; ".join(f"Ga {g.Ga:.4g}, ga {g.ga:.4g}" for g in gains), specimen, pca, unc)]
     peak = peak_motor_force(list(pca.values()), specimen)
     rms = rms_command(list(pca.values()))
-    for key, label, effort, target in (
-            ("lqr_equal_peak", "LQR full state, equal peak motor force",
-             lambda rs: peak_motor_force(rs, specimen), peak),
-            ("lqr_equal_rms", "LQR full state, equal RMS command", rms_command, rms)):
-        say(f"{label}: searching the LQR weight for {target:.4g} N over {len(records)} record(s)")
-        K, q, reached = equal_effort_lqr(specimen, records, simulate, effort, target)
-        resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
-        row = _row(key, label, f"q_scale {q:.4g} ({reached:.4g} N)", specimen, resp, unc)
-        rows.append(row | {"q_scale": q})
+    floors = [a.floor for a in specimen.system.atmds]
+    for fam, fam_label in FAMILIES:
+        if fam == "lqr":
+            gain_at, designs = lqr_family(specimen), None
+        else:
+            gain_at, designs = sof_family(specimen)
+        for key, label, effort, target in (
+                ("equal_peak", "equal peak motor force", lambda rs: peak_motor_force(rs, specimen), peak),
+                ("equal_rms", "equal RMS command", rms_command, rms)):
+            full = f"{fam_label}, {label}"
+            say(f"{full}: searching the weight for {target:.4g} N over {len(records)} record(s)")
+            K, q, reached = equal_effort(records, simulate, specimen, gain_at, effort, target, what=fam)
+            resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
+            setting = f"q_scale {q:.4g} ({reached:.4g} N)"
+            extra: dict[str, Any] = {"q_scale": q, "family": fam}
+            if designs is not None:
+                d = next(v for v in designs.values() if v.lqr_gain is K)
+                setting += "; " + describe(d, floors)
+                extra["local_gains"] = d.gains.tolist()
+            rows.append(_row(f"{fam}_{key}", full, setting, specimen, resp, unc) | extra)
     if matched_K is not None:
         resp = {n: simulate(specimen, xg, "lqr", lqr_gain=matched_K) for n, xg in records}
         rows.append(_row("lqr_h2_matched", "LQR full state, H2-matched (paper Sec. 4.6; extra)",
