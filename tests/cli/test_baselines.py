@@ -54,6 +54,35 @@ def test_the_lqr_baselines_need_the_pca_atmds_effort(rows: dict, report: dict) -
     assert ("pca_atmd", "lqr_equal_peak") in pairs
 
 
+def test_the_local_sensor_feedback_needs_the_pca_atmds_effort_and_is_paired_with_it(rows: dict, report: dict
+                                                                                     ) -> None:
+    pca = rows["pca_atmd"]["records"]["el_centro"]
+    sof = rows["sof_equal_peak"]
+    assert sof["records"]["el_centro"]["peak_device_force_n"] == pytest.approx(pca["peak_device_force_n"],
+                                                                               rel=2e-3)
+    assert len(sof["local_gains"]) == 1 and len(sof["local_gains"][0]) == 3  # one unit, its 3 sensors
+    assert "sof_equal_rms" in rows
+    against = {p["than"] for p in report["paired"] if p["better"] == "pca_atmd"}
+    assert against == set(rows) - {"pca_atmd"}  # the PCA-ATMD against every baseline
+
+
+def test_every_figure_carries_its_median_and_lognormal_dispersion(rows: dict) -> None:
+    import math
+
+    s = rows["h2_optimal"]["stats"]
+    rl2 = rows["h2_optimal"]["records"]["el_centro"]["roof_rl2_pct"]
+    assert s["roof_rl2_pct"]["median"] == pytest.approx(rl2)
+    assert s["roof_rl2_pct"]["beta"] is None  # one record: no dispersion
+    import numpy as np
+    from pcatmd_sim.plant.passive_baselines import dispersion
+
+    # β of a reduction is that of the response ratio 1 - RL/100 (FEMA P695: std of ln).
+    assert dispersion("roof_rl2_pct", np.array([0.0, 50.0])) == pytest.approx(
+        np.std([0.0, math.log(0.5)], ddof=1))
+    assert dispersion("peak_stroke_m", np.array([0.1, 0.4])) == pytest.approx(
+        np.std([math.log(0.1), math.log(0.4)], ddof=1))
+
+
 def test_passive_only_skips_the_active_rows() -> None:
     rc, out, _ = run_pcatmd("baselines", "--record", "kobe", "--passive-only", "--json")
     assert rc == 0 and {r["variant"] for r in json.loads(out)["rows"]} == PASSIVE
@@ -112,7 +141,7 @@ def test_tradeoff_writes_every_family_and_its_reference_point_is_the_table_row(t
     with open(tmp_path / "t" / "tradeoff.csv") as f:
         pts = list(csv.DictReader(f))
     fams = {p["family"] for p in pts}
-    assert fams == {"passive TMD (same device)", "PCA-ATMD", "LQR full state"}
+    assert fams == {"passive TMD (same device)", "PCA-ATMD", "LQR full state", "local-sensor output feedback"}
     designed = next(p for p in pts if p["family"] == "PCA-ATMD" and float(p["value"]) == 1.0)
     assert float(designed["roof_rl2_pct"]) == pytest.approx(
         rows["pca_atmd"]["records"]["el_centro"]["roof_rl2_pct"], rel=1e-9)

@@ -30,8 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", default=None,
                    help="the PCA-ATMD's gains: designed (default), paper, config or FILE (as simulate)")
     p.add_argument("--tradeoff", default=None, metavar="DIR",
-                   help="also sweep each family (passive ζ, PCA-ATMD Ga, LQR q) and write tradeoff.csv and "
-                        "tradeoff.png into DIR")
+                   help="also sweep each family (passive ζ, PCA-ATMD ga, LQR q, local-sensor feedback q) "
+                        "and write tradeoff.csv and tradeoff.png into DIR")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
     p.set_defaults(func=run)
 
@@ -99,8 +99,9 @@ def run(args: argparse.Namespace) -> int:
         if args.tradeoff is not None:
             from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
 
-            q_ref = next(r["q_scale"] for r in rows if r["variant"] == "lqr_equal_peak")
-            points = tradeoff_points(specimen, gains, records, simulate_atmds, unc, q_ref, progress)
+            q_ref = {r["variant"]: r["q_scale"] for r in rows if "q_scale" in r}
+            points = tradeoff_points(specimen, gains, records, simulate_atmds, unc, q_ref["lqr_equal_peak"],
+                                     progress, q_ref["sof_equal_peak"])
             out = Path(args.tradeoff)
             out.mkdir(parents=True, exist_ok=True)
             for path in (write_csv(points, out / "tradeoff.csv"),
@@ -115,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"\n{len(records)} record(s): {shown}. RL = 1 - controlled/uncontrolled (sliders "
               "locked) of the absolute acceleration; device force = u + kd·s + cd·ṡ (passive: its spring and "
               "dashpot; active: what the motor delivers). Linear, noise-free, no clamp: the LQR sees "
-              "every state.")
+              "every state, the local-sensor feedback each unit's floor acceleration, stroke and stroke "
+              "velocity. β = std of ln(1 - RL/100) (of ln of a peak) over the records.")
         print(format_pairs(pairs))
     return 0

@@ -10,7 +10,9 @@ so the gain matrix is block diagonal: no unit uses another's measurement. The ac
 unfiltered sampled value (the loop is linear and noise-free, as the LQR rows are); its feed-through
 ``D_sa u`` closes an algebraic loop, solved as the PCA-ATMD's Eq. 13 does:
 ``u = (I − K D)⁻¹ K C z_s = F z_s``, so every design is simulated exactly as a state feedback
-``u = −K_eq z_s`` with ``K_eq = −F`` (the simulator's ``lqr`` case).
+``u = −K_eq z_s`` with ``K_eq = −F`` (the simulator's ``lqr`` case). (The simulator reports a floor's
+acceleration at t_k with the previous step's command, ``C_sa z_s[k] + D_sa u[k−1]``; the law sees
+``D_sa u[k]``, as the PCA-ATMD's design model does.)
 
 The 3m gains minimise the LQR's discrete cost (Sec. 4.5's weights, :func:`pcatmd_control.lqr.lqr_gain`):
 ``J = Σ q·z_sᵀ Q_s z_s + uᵀ R u`` under white ground acceleration, ``J = tr(P Ed Edᵀ)`` with
@@ -47,7 +49,7 @@ class LocalFeedback:
         gains: (m, 3) per unit ``[k_a (N·s²/m), k_s (N/m), k_v (N·s/m)]`` on :data:`MEASUREMENTS`.
         lqr_gain: (m, n_s) the equivalent ``K_eq`` of ``u = −K_eq z_s`` (the simulator's ``lqr`` case).
         q_scale: the weight on Sec. 4.5's structure weight.
-        cost: J at the optimum (the weighted discrete H2 cost, J·s/m²... in the weights' units).
+        cost: J at the optimum (:class:`CostProblem`, in the weights' units: J of strain + kinetic energy).
         spectral_radius: largest |eigenvalue| of the closed loop (< 1).
     """
 
@@ -92,57 +94,78 @@ def _scales(specimen: Specimen) -> np.ndarray:
                      (a.slider_mass + a.inertial_mass for a in specimen.system.atmds)])
 
 
+@dataclass(frozen=True)
+class CostProblem:
+    """The discrete weighted H2 cost of the module docstring at one ``q_scale``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    W: np.ndarray
+
+    @staticmethod
+    def build(specimen: Specimen, q_scale: float, sm: StructureModel | None = None) -> CostProblem:
+        if not (np.isfinite(q_scale) and q_scale > 0):
+            raise PcatmdError(f"local feedback q_scale: must be > 0, got {q_scale}")
+        sm = sm or specimen.structure_model()
+        C, D = local_measurements(sm)
+        m = sm.discrete.Bd.shape[1]
+        return CostProblem(sm.discrete.Ad, sm.discrete.Bd, C, D,
+                           q_scale * structure_state_weight(specimen, sm),
+                           specimen.design.control_weight_R * np.eye(m), sm.discrete.Ed @ sm.discrete.Ed.T)
+
+    def state_cost(self, F: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """``(J, P, A_cl)`` of ``u = F z_s``; J = +∞ (P None) outside the unit circle."""
+        Acl = self.A + self.B @ F
+        if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1.0 - 1e-12:
+            return float("inf"), None, None
+        P = solve_discrete_lyapunov(Acl.T, self.Q + F.T @ self.R @ F)
+        return float(np.trace(P @ self.W)), P, Acl
+
+    def cost(self, gains: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(J, ∂J/∂gains)`` of the (m, 3) local gains (module docstring); (+∞, 0) if unstable."""
+        m = gains.shape[0]
+        K = block_gain(gains)
+        try:
+            Minv = np.linalg.inv(np.eye(m) - K @ self.D)
+        except np.linalg.LinAlgError:
+            return float("inf"), np.zeros_like(gains)
+        F = Minv @ K @ self.C
+        J, P, Acl = self.state_cost(F)
+        if P is None or Acl is None:
+            return float("inf"), np.zeros_like(gains)
+        L = solve_discrete_lyapunov(Acl, self.W)
+        dF = 2.0 * (self.R @ F + self.B.T @ P @ Acl) @ L
+        dK = Minv.T @ dF @ (self.C + self.D @ F).T
+        return J, np.array([dK[i, 3 * i:3 * i + 3] for i in range(m)])
+
+
 def local_sof(specimen: Specimen, q_scale: float, sm: StructureModel | None = None,
               start: np.ndarray | None = None) -> LocalFeedback:
     """The decentralised static output feedback minimising the LQR's cost at ``q_scale`` (module
     docstring), from ``start`` ((m, 3) gains; default 0: the passive devices)."""
-    if not (np.isfinite(q_scale) and q_scale > 0):
-        raise PcatmdError(f"local feedback q_scale: must be > 0, got {q_scale}")
     sm = sm or specimen.structure_model()
-    A, B, E = sm.discrete.Ad, sm.discrete.Bd, sm.discrete.Ed
-    m = B.shape[1]
-    C, D = local_measurements(sm)
-    Q = q_scale * structure_state_weight(specimen, sm)
-    R = specimen.design.control_weight_R * np.eye(m)
-    W = E @ E.T
+    prob = CostProblem.build(specimen, q_scale, sm)
+    m = prob.B.shape[1]
     scale = _scales(specimen)
     x0 = np.zeros(3 * m) if start is None else (np.asarray(start, float) / scale).ravel()
-
-    def cost(x: np.ndarray, grad: bool = True) -> tuple[float, np.ndarray]:
-        g = x.reshape(m, 3) * scale
-        K = block_gain(g)
-        try:
-            Minv = np.linalg.inv(np.eye(m) - K @ D)
-        except np.linalg.LinAlgError:
-            return float("inf"), np.zeros_like(x)
-        F = Minv @ K @ C
-        Acl = A + B @ F
-        if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1.0 - 1e-12:
-            return float("inf"), np.zeros_like(x)
-        P = solve_discrete_lyapunov(Acl.T, Q + F.T @ R @ F)
-        J = float(np.trace(P @ W))
-        if not grad:
-            return J, np.zeros_like(x)
-        L = solve_discrete_lyapunov(Acl, W)
-        dF = 2.0 * (R @ F + B.T @ P @ Acl) @ L
-        dK = Minv.T @ dF @ (C + D @ F).T
-        dg = np.array([dK[i, 3 * i:3 * i + 3] for i in range(m)]) * scale
-        return J, dg.ravel()
-
-    J0, _ = cost(x0, grad=False)
+    J0, _ = prob.cost(x0.reshape(m, 3) * scale)
     if not np.isfinite(J0):
         raise PcatmdError("local feedback: the start gains do not give a stable closed loop")
 
     def scaled(x: np.ndarray) -> tuple[float, np.ndarray]:
-        J, g = cost(x)
-        return J / J0, g / J0
+        J, g = prob.cost(x.reshape(m, 3) * scale)
+        return J / J0, (g * scale).ravel() / J0
 
     res = minimize(scaled, x0, jac=True, method="BFGS", options={"gtol": 1e-7, "maxiter": 2000})
     x = res.x if np.isfinite(res.fun) and res.fun <= 1.0 else x0
     gains = x.reshape(m, 3) * scale
-    F = state_gain(gains, C, D)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A + B @ F))))
-    return LocalFeedback(gains, -F, float(q_scale), cost(x, grad=False)[0], rho)
+    F = state_gain(gains, prob.C, prob.D)
+    rho = float(np.max(np.abs(np.linalg.eigvals(prob.A + prob.B @ F))))
+    return LocalFeedback(gains, -F, float(q_scale), prob.cost(gains)[0], rho)
 
 
 def describe(design: LocalFeedback, floors: Sequence[int]) -> str:

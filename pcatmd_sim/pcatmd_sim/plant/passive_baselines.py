@@ -97,14 +97,31 @@ def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, floa
     }
 
 
-def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
-    """Mean, median and standard deviation over the records of every figure of :func:`record_row`."""
+#: Figures of :func:`record_row` that are a reduction RL (%): their dispersion is that of the
+#: response ratio controlled/uncontrolled = 1 − RL/100.
+REDUCTIONS = ("roof_rl1_pct", "roof_rl2_pct", "worst_floor_rl1_pct", "worst_floor_rl2_pct")
+
+
+def dispersion(key: str, vals: np.ndarray) -> float | None:
+    """β, the standard deviation of the natural log over the records (FEMA P695's record-to-record
+    dispersion, sample std): of the response ratio ``1 − RL/100`` for a reduction, of the value
+    itself for a peak (m, N). None where a value is not positive (a ratio ≥ 2 or a zero force)."""
+    x = 1.0 - vals / 100.0 if key in REDUCTIONS else vals
+    if vals.size < 2 or not np.all(x > 0):
+        return None
+    return float(np.std(np.log(x), ddof=1))
+
+
+def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float | None]]:
+    """Mean, median, standard deviation and β (:func:`dispersion`) over the records of every
+    figure of :func:`record_row`."""
     keys = next(iter(per.values())).keys()
-    stats = {}
+    stats: dict[str, dict[str, float | None]] = {}
     for k in keys:
         vals = np.array([per[n][k] for n in per])
         stats[k] = {"mean": float(np.mean(vals)), "median": float(np.median(vals)),
-                    "std": float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0}
+                    "std": float(np.std(vals, ddof=1)) if vals.size > 1 else 0.0,
+                    "beta": dispersion(k, vals)}
     return stats
 
 
@@ -136,53 +153,60 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
     return rows
 
 
-#: The pairs :func:`paired_differences` compares: (better candidate, reference).
-PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"),
-         ("pca_atmd", "h2_optimal"), ("pca_atmd", "md_only"), ("pca_atmd", "lqr_equal_peak"),
-         ("pca_atmd", "lqr_equal_rms"))
+#: The pairs of passive baselines :func:`paired_differences` compares: (better candidate, reference).
+PASSIVE_PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"))
+
+
+def paired(per_a: dict[str, dict[str, float]], per_b: dict[str, dict[str, float]], a: str, b: str,
+           key: str = "roof_rl2_pct") -> dict[str, Any]:
+    """The per-record differences ``a − b`` of ``key`` (points) over the records both have: mean,
+    standard deviation, the records where ``a`` is better, the two-sided Wilcoxon signed-rank
+    p-value (a paired test over the records: is the difference larger than the record-to-record
+    scatter?) and that answer as a sentence. No p-value with fewer than 6 records (the test cannot
+    reach 5 % below that)."""
+    from scipy.stats import wilcoxon
+
+    names = [n for n in per_a if n in per_b]
+    d = np.array([per_a[n][key] - per_b[n][key] for n in names])
+    p = float(wilcoxon(d).pvalue) if d.size >= 6 and np.any(d != 0) else None
+    mean = float(np.mean(d)) if d.size else 0.0
+    verdict = ("too few records for a paired test" if p is None else
+               f"{a} is {'better' if mean > 0 else 'worse'} than {b} by more than the record-to-record "
+               f"scatter" if p < 0.05 else
+               f"the difference between {a} and {b} is NOT larger than the record-to-record scatter")
+    return {"better": a, "than": b, "key": key, "records": int(d.size), "mean_difference": mean,
+            "std_difference": float(np.std(d, ddof=1)) if d.size > 1 else 0.0,
+            "records_better": int(np.sum(d > 0)), "wilcoxon_p": p, "verdict": verdict}
 
 
 def paired_differences(rows: Sequence[dict[str, Any]], key: str = "roof_rl2_pct") -> list[dict[str, Any]]:
-    """For each pair of :data:`PAIRS`, the per-record differences of ``key`` (points): their mean,
-    the records where the first is better, and the two-sided Wilcoxon signed-rank p-value (a paired
-    test over the records: is the difference larger than the record-to-record scatter?). No
-    p-value with fewer than 6 records (the test cannot reach 5 % below that)."""
-    from scipy.stats import wilcoxon
-
+    """:func:`paired` for each pair of :data:`PASSIVE_PAIRS` and for the PCA-ATMD against every
+    other row present."""
     by = {r["variant"]: r for r in rows}
-    out = []
-    for a, b in PAIRS:
-        if a not in by or b not in by:
-            continue
-        names = list(by[a]["records"])
-        d = np.array([by[a]["records"][n][key] - by[b]["records"][n][key] for n in names])
-        p = float(wilcoxon(d).pvalue) if d.size >= 6 and np.any(d != 0) else None
-        out.append({"better": a, "than": b, "key": key, "records": int(d.size),
-                    "mean_difference": float(np.mean(d)), "records_better": int(np.sum(d > 0)),
-                    "wilcoxon_p": p})
-    return out
+    pairs = list(PASSIVE_PAIRS)
+    if "pca_atmd" in by:
+        pairs += [("pca_atmd", v) for v in by if v != "pca_atmd"]
+    return [paired(by[a]["records"], by[b]["records"], a, b, key) for a, b in pairs if a in by and b in by]
 
 
 def format_pairs(pairs: Sequence[dict[str, Any]]) -> str:
-    """One line per pair: mean difference, how many records, the p-value and what it says."""
+    """One line per pair: mean (std) difference, how many records, the p-value and what it says."""
     lines = []
     for p in pairs:
         pv = p["wilcoxon_p"]
-        verdict = ("too few records for a paired test" if pv is None else
-                   "larger than the record-to-record scatter" if pv < 0.05 else
-                   "NOT larger than the record-to-record scatter")
         lines.append(f"{p['better']} - {p['than']}: {p['key']} "
-                     f"{p['mean_difference']:+.2f} points on average, better on {p['records_better']} of "
-                     f"{p['records']} records" + ("" if pv is None else f", Wilcoxon p = {pv:.2g}")
-                     + f": {verdict}")
+                     f"{p['mean_difference']:+.2f} points on average (std {p['std_difference']:.2f}), "
+                     f"better on {p['records_better']} of {p['records']} records"
+                     + ("" if pv is None else f", Wilcoxon p = {pv:.2g}") + f": {p['verdict']}")
     return "\n".join(lines)
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as a markdown table: mean (median, std) of roof RL2 over the records, means else;
-    the H2 cost relative to the first row's where a row has one."""
-    head = ("| baseline | setting | H2 cost (rel.) | roof RL1 % | roof RL2 % mean (median, std) | "
-            "worst-floor RL2 % | peak stroke cm | peak u N | peak device force N |")
+    """The rows as a markdown table: roof RL2's mean, median and β (of the response ratio,
+    :func:`dispersion`) over the records, the median and β of the peak stroke, means else; the H2
+    cost relative to the first row's where a row has one."""
+    head = ("| baseline | setting | H2 cost (rel.) | roof RL1 % | roof RL2 % mean / median (β) | "
+            "worst-floor RL2 % | peak stroke cm median (β) | peak u N | peak device force N |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     h0 = next((r["h2_cost"] for r in rows if "h2_cost" in r), None)
     for r in rows:
@@ -191,7 +215,12 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         h2 = f"{r['h2_cost'] / h0:.3f}" if "h2_cost" in r and h0 else "—"
         lines.append(
             f"| {r['label']} | {r['setting']} | {h2} | {s['roof_rl1_pct']['mean']:.1f} | "
-            f"{rl2['mean']:.1f} ({rl2['median']:.1f}, {rl2['std']:.1f}) | "
-            f"{s['worst_floor_rl2_pct']['mean']:.1f} | {100 * s['peak_stroke_m']['mean']:.2f} | "
+            f"{rl2['mean']:.1f} / {rl2['median']:.1f} ({_beta(rl2)}) | "
+            f"{s['worst_floor_rl2_pct']['mean']:.1f} | {100 * s['peak_stroke_m']['median']:.2f} "
+            f"({_beta(s['peak_stroke_m'])}) | "
             f"{s['peak_command_n']['mean']:.4g} | {s['peak_device_force_n']['mean']:.4g} |")
     return "\n".join(lines)
+
+
+def _beta(stat: dict[str, Any]) -> str:
+    return "—" if stat.get("beta") is None else f"{stat['beta']:.2f}"

@@ -6,7 +6,9 @@ Each family is one parameter swept, every point run on every record by the offli
 - PCA-ATMD: the acceleration-feedback gain ga scaled (Ga held) around the designed gains (Ga
   alone moves little: the velocity loop tracks the reference either way); the robust design keeps
   the loop stable for ga × [0, 1.25];
-- full-state LQR: the weight scale q of Sec. 4.5's structure weight.
+- full-state LQR: the weight scale q of Sec. 4.5's structure weight;
+- decentralised local-sensor output feedback (:mod:`pcatmd_sim.plant.local_feedback`): the same
+  weight scale q, each design warm-started from the previous one.
 A point's figures are the mean over the records of roof and worst-floor RL1/RL2 (%), the peak
 inter-storey drift and peak roof displacement over their uncontrolled values (Sadek et al. 1997's
 quantities), against the largest peak motor force (N) and stroke (m) of any record and device.
@@ -56,10 +58,11 @@ def _point(family: str, parameter: str, value: float, specimen: Specimen, resp: 
 
 def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
                     simulate: Callable[..., Any], unc: dict[str, Any], lqr_reference_q: float,
-                    progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+                    progress: Callable[[str], None] | None = None, sof_reference_q: float | None = None
+                    ) -> list[dict[str, Any]]:
     """Every family's points (module docstring) against the uncontrolled ``unc``
     (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`); ``lqr_reference_q`` centres the
-    LQR sweep."""
+    LQR sweep, ``sof_reference_q`` the local-sensor feedback's (None: that family is left out)."""
     say = progress or (lambda _line: None)
     points = []
     opt = optimal_passive(specimen.system, energy_weight(specimen.system, specimen.design.structure_weight))
@@ -90,6 +93,19 @@ def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Se
             continue
         resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
         points.append(_point("LQR full state", "q_scale", q, specimen, resp, unc))
+    if sof_reference_q is not None:
+        from pcatmd_sim.plant.active_baselines import sof_family
+
+        say(f"local-sensor output feedback: {len(LQR_LOG_Q_STEPS)} weights")
+        gain_at, _ = sof_family(specimen)
+        for step in LQR_LOG_Q_STEPS:
+            q = sof_reference_q * 10.0**step
+            try:
+                K = gain_at(float(np.log10(q)))
+            except PcatmdError:
+                continue
+            resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
+            points.append(_point("local-sensor output feedback", "q_scale", q, specimen, resp, unc))
     return points
 
 
