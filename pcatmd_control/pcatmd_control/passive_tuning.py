@@ -224,3 +224,69 @@ def optimal_passive(system: BuildingWithAtmds, Q: np.ndarray, start: Sequence[Tu
     best = tunings(res.x)
     return PassiveOptimum(tuned_system(system, best), best, h2_cost(tuned_system(system, best), Q), c0,
                           count[0])
+
+
+def stroke_weight(system: BuildingWithAtmds, i: int) -> np.ndarray:
+    """Q picking device i's stroke ``x_d − x_floor`` (m²): ``trace(Q P)`` is its mean square."""
+    row = np.concatenate([system.relative_vector(i), np.zeros(system.n_dof)])
+    return np.outer(row, row)
+
+
+def stroke_rms(system: BuildingWithAtmds, intensity: float) -> np.ndarray:
+    """Every device's stationary RMS stroke (m) under white ground acceleration of two-sided
+    intensity ``intensity`` (m²/s³; G0/2 for a one-sided PSD G0)."""
+    return np.array([np.sqrt(intensity * h2_cost(system, stroke_weight(system, i)))
+                     for i in range(system.n_atmds)])
+
+
+def optimal_passive_limited(system: BuildingWithAtmds, Q: np.ndarray, stroke_rms_m: float, intensity: float,
+                            start: Sequence[Tuning] | None = None) -> PassiveOptimum:
+    """:func:`optimal_passive` subject to every device's RMS stroke at most ``stroke_rms_m`` (m)
+    under white ground acceleration of two-sided intensity ``intensity`` (m²/s³): the passive
+    optimum the hardware can make, as the active design imposes ``peak_factor·σ_stroke ≤
+    stroke_peak_m`` (:mod:`pcatmd_control.response_limits`). The unconstrained optimum when it keeps
+    the limit; else SLSQP on ``log f``, ``log ζ`` from it, the constraints
+    ``1 − σ_i²/σ_max² ≥ 0`` with their exact gradients (:func:`_cost_and_gradient` on
+    :func:`stroke_weight`). ConfigError when no tuning keeps the limit."""
+    if not (np.isfinite(stroke_rms_m) and stroke_rms_m > 0 and np.isfinite(intensity) and intensity > 0):
+        raise ConfigError(f"passive tuning: the RMS stroke limit ({stroke_rms_m}) and the excitation "
+                          f"intensity ({intensity}) must be positive")
+    free = optimal_passive(system, Q, start)
+    if np.all(stroke_rms(free.system, intensity) <= stroke_rms_m * (1.0 + 1e-9)):
+        return free
+    m = system.n_atmds
+    x0 = np.log([v for t in free.tunings for v in (t.frequency_hz, t.damping_ratio)])
+    c0 = free.cost
+    Qs = [stroke_weight(system, i) * (intensity / stroke_rms_m**2) for i in range(m)]
+    count = [0]
+
+    def at(x: np.ndarray) -> BuildingWithAtmds:
+        e = np.exp(x)
+        return tuned_system(system, [Tuning(float(e[2 * i]), float(e[2 * i + 1])) for i in range(m)])
+
+    def cost(x: np.ndarray) -> tuple[float, np.ndarray]:
+        count[0] += 1
+        c, g = _cost_and_gradient(at(x), Q)
+        return (c / c0, g / c0) if np.isfinite(c) else (1e300, np.zeros_like(x))
+
+    constraints = []
+    for i in range(m):
+        def fun(x: np.ndarray, i: int = i) -> float:
+            return 1.0 - _cost_and_gradient(at(x), Qs[i], gradient=False)[0]
+
+        def jac(x: np.ndarray, i: int = i) -> np.ndarray:
+            return -_cost_and_gradient(at(x), Qs[i])[1]
+
+        constraints.append({"type": "ineq", "fun": fun, "jac": jac})
+    # A device's frequency within a factor 4 of its free optimum, its damping ratio in [1e-4, 3]:
+    # keeps SLSQP's trial steps on finite springs.
+    bounds = [(x0[k] - np.log(4.0), x0[k] + np.log(4.0)) if k % 2 == 0 else (np.log(1e-4), np.log(3.0))
+              for k in range(2 * m)]
+    res = minimize(cost, x0, jac=True, method="SLSQP", constraints=constraints, bounds=bounds,
+                   options={"ftol": 1e-12, "maxiter": 500})
+    best_system = at(res.x)
+    if not np.all(stroke_rms(best_system, intensity) <= stroke_rms_m * (1.0 + 1e-6)):
+        raise ConfigError(f"passive tuning: no tuning found keeping every RMS stroke at or below "
+                          f"{stroke_rms_m:g} m ({res.message})")
+    return PassiveOptimum(best_system, tuple(tuning_of(a) for a in best_system.atmds),
+                          h2_cost(best_system, Q), free.start_cost, free.evaluations + count[0])

@@ -93,7 +93,8 @@ def test_the_table_names_every_baseline_and_the_records() -> None:
                             "--record", "kobe", "--passive-only")
     assert rc == 0
     assert "slider mass md only, H2-optimal" in out and "same device, configured tuning" in out
-    assert sum(line.startswith("| ") for line in out.splitlines()) == 5  # header + 4 baselines
+    # header + 4 baselines + the two H2 optima within the config's stroke limit
+    assert sum(line.startswith("| ") for line in out.splitlines()) == 7
     assert "1 record(s): kobe" in out
 
 
@@ -158,3 +159,19 @@ def test_tradeoff_with_passive_only_or_into_a_file_is_refused(tmp_path) -> None:
     for argv in (("--passive-only", "--tradeoff", str(tmp_path / "d")), ("--tradeoff", str(tmp_path / "f"))):
         rc, _out, err = run_pcatmd("baselines", "--record", "kobe", *argv)
         assert rc == 2 and "--tradeoff" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_run_over_the_configs_limits_is_marked_and_exits_non_zero() -> None:
+    # The 10-storey config's limits (1 m stroke, 80 kN): the PCA-ATMD's motor force (u + kd·s + cd·ṡ)
+    # on hwa048 is above 80 kN, and every row at its peak force with it.
+    rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
+                              "--record", "hwa048", "--json")
+    rows = {r["variant"]: r for r in json.loads(out)["rows"]}
+    over = {k for k, r in rows.items() if r["exceeds"]}
+    assert rc == (1 if over else 0) and ("exceed" in err) == bool(over)
+    limit = 80000.0
+    for k, r in rows.items():
+        force = r["records"]["hwa048"]["peak_device_force_n"]
+        active = r["records"]["hwa048"]["peak_command_n"] > 0
+        assert (k in over) == ((active and force > limit) or r["records"]["hwa048"]["peak_stroke_m"] > 1.0)
+    assert {"h2_optimal_limited", "md_only_limited"} <= set(rows)

@@ -86,3 +86,23 @@ def test_a_mass_ratio_outside_zero_one_is_refused_naming_it(mu: float) -> None:
 def test_a_wrong_number_of_tunings_is_refused() -> None:
     with pytest.raises(ConfigError, match="expected 1"):
         pt.tuned_system(_one_storey(0.02), [pt.Tuning(1, 0.1), pt.Tuning(1, 0.1)])
+
+
+def test_the_stroke_limited_optimum_sits_on_the_limit_and_costs_more_than_the_free_one() -> None:
+    system = _one_storey(0.05, 1.0, zeta=0.02)
+    Q = pt.displacement_weight(system, 1)
+    free = pt.optimal_passive(system, Q)
+    sigma_free = float(pt.stroke_rms(free.system, 1.0)[0])
+    limited = pt.optimal_passive_limited(system, Q, 0.5 * sigma_free, 1.0)
+    assert float(pt.stroke_rms(limited.system, 1.0)[0]) == pytest.approx(0.5 * sigma_free, rel=1e-4)
+    assert limited.cost > free.cost
+    # Less stroke from the same mass: more damping.
+    assert limited.tunings[0].damping_ratio > free.tunings[0].damping_ratio
+
+
+def test_a_stroke_limit_the_free_optimum_keeps_changes_nothing() -> None:
+    system = _one_storey(0.02, 2.0, zeta=0.02)
+    Q = pt.displacement_weight(system, 1)
+    free = pt.optimal_passive(system, Q)
+    loose = pt.optimal_passive_limited(system, Q, 2.0 * float(pt.stroke_rms(free.system, 1.0)[0]), 1.0)
+    assert loose.tunings == free.tunings

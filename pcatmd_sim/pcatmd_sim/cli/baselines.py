@@ -1,7 +1,11 @@
 """``pcatmd baselines [--config C] [--record all|NAME] [--pga-gal G] [--json]`` -- the passive
 baselines a PCA-ATMD result is compared with: the same devices passive, configured, tuned by
 Warburton's closed form and by the numerical optimum of the design's H2 cost, and a passive TMD of
-the slider mass only (:mod:`pcatmd_sim.plant.passive_baselines`; docs/baselines.md).
+the slider mass only, both H2 optima also within the config's stroke limit
+(:mod:`pcatmd_sim.plant.passive_baselines`), then the PCA-ATMD beside the full-state LQR and the
+decentralised local-sensor output feedback at equal effort (:mod:`pcatmd_sim.plant.active_baselines`;
+docs/baselines.md). Exit 1 when a reported row exceeds ``design.response_limits`` on some record
+(stroke, or an active row's motor force u + kd·s + cd·ṡ; marked ``!``).
 """
 
 from __future__ import annotations
@@ -107,6 +111,12 @@ def run(args: argparse.Namespace) -> int:
             for path in (write_csv(points, out / "tradeoff.csv"),
                          plot(points, out / "tradeoff.png", specimen.name)):
                 progress(f"wrote {path} ({len(points)} points)")
+    from pcatmd_sim.plant.passive_baselines import limit_violations
+
+    limits = specimen.design.response_limits
+    for r in rows:
+        r["exceeds"] = limit_violations(r, limits)
+    over = [r for r in rows if r["exceeds"]]
     pairs = paired_differences(rows)
     if args.json:
         print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
@@ -119,4 +129,10 @@ def run(args: argparse.Namespace) -> int:
               "every state, the local-sensor feedback each unit's floor acceleration, stroke and stroke "
               "velocity. β = std of ln(1 - RL/100) (of ln of a peak) over the records.")
         print(format_pairs(pairs))
+        for r in over:
+            print(f"! {r['label']}: {'; '.join(r['exceeds'])}")
+    if over:
+        print(f"pcatmd baselines: {len(over)} row(s) exceed the config's limits "
+              "(design.response_limits; marked !)", file=sys.stderr)
+        return 1
     return 0

@@ -20,10 +20,12 @@ from pcatmd_control.passive_tuning import (
     energy_weight,
     h2_cost,
     optimal_passive,
+    optimal_passive_limited,
     tuned_system,
     tuning_of,
     warburton_start,
 )
+from pcatmd_control.response_limits import ResponseLimits
 from pcatmd_control.specimen import Specimen
 
 #: Variant key -> what it is, as the table prints it.
@@ -32,6 +34,8 @@ VARIANTS = {
     "warburton": "same device, Warburton closed form on md + mi",
     "h2_optimal": "same device, H2-optimal",
     "md_only": "slider mass md only, H2-optimal",
+    "h2_optimal_limited": "same device, H2-optimal within the stroke limit",
+    "md_only_limited": "slider mass md only, H2-optimal within the stroke limit",
 }
 
 
@@ -44,8 +48,12 @@ class Variant:
     h2: float
 
 
-def variants(system: BuildingWithAtmds, weight: float = 1.0) -> list[Variant]:
-    """The four passive variants of ``system`` on Sec. 4.5's energy weight ``weight``."""
+def variants(system: BuildingWithAtmds, weight: float = 1.0, limits: ResponseLimits | None = None
+             ) -> list[Variant]:
+    """The passive variants of ``system`` on Sec. 4.5's energy weight ``weight``; with a stroke limit
+    in ``limits`` also both H2 optima subject to ``peak_factor·σ_stroke ≤ stroke_peak_m`` under the
+    design excitation (white ground acceleration of one-sided PSD G0, two-sided intensity G0/2), as
+    the active design imposes it (:func:`pcatmd_control.passive_tuning.optimal_passive_limited`)."""
     Q = energy_weight(system, weight)
     same = optimal_passive(system, Q)
     md_only = replace(system, atmds=tuple(Atmd(a.floor, a.slider_mass, 0.0, a.stiffness, a.damping)
@@ -54,7 +62,34 @@ def variants(system: BuildingWithAtmds, weight: float = 1.0) -> list[Variant]:
     closed = tuned_system(system, warburton_start(system))
     out = [("configured", system), ("warburton", closed), ("h2_optimal", same.system),
            ("md_only", md_opt.system)]
+    if limits is not None and limits.stroke_rms_m is not None:
+        intensity = limits.ground_psd_m2_s3 / 2.0
+        for key, sys_k, opt in (("h2_optimal_limited", system, same), ("md_only_limited", md_only, md_opt)):
+            lim = optimal_passive_limited(sys_k, Q, limits.stroke_rms_m, intensity, opt.tunings)
+            out.append((key, lim.system))
     return [Variant(k, s, h2_cost(s, Q)) for k, s in out]
+
+
+def limit_violations(row: dict[str, Any], limits: ResponseLimits | None) -> list[str]:
+    """What ``row`` exceeds on any of its records, one phrase each: the peak stroke over
+    ``stroke_peak_m``, and for an active row (any commanded force) the peak motor force
+    ``u + kd·s + cd·ṡ`` over ``force_peak_n`` (a passive device's spring and dashpot are no motor).
+    Empty without limits or when every record keeps them."""
+    if limits is None:
+        return []
+    per = row["records"]
+    out = []
+    active = any(r["peak_command_n"] > 0 for r in per.values())
+    for key, lim, unit, applies in (("peak_stroke_m", limits.stroke_peak_m, "m", True),
+                                    ("peak_device_force_n", limits.force_peak_n, "N", active)):
+        if lim is None or not applies:
+            continue
+        over = [n for n, r in per.items() if r[key] > lim]
+        if over:
+            worst = max(per[n][key] for n in over)
+            what = "stroke" if key == "peak_stroke_m" else "motor force"
+            out.append(f"{what} {worst:.4g} {unit} > {lim:.4g} {unit} on {len(over)} of {len(per)} records")
+    return out
 
 
 def device_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
@@ -134,7 +169,7 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
     the offline simulator."""
     system = specimen.system
     f1 = float(system.building.natural_frequencies_hz()[0])
-    found = variants(system, specimen.design.structure_weight)
+    found = variants(system, specimen.design.structure_weight, specimen.design.response_limits)
     rows = []
     for v in found:
         if progress is not None:
@@ -154,7 +189,8 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
 
 
 #: The pairs of passive baselines :func:`paired_differences` compares: (better candidate, reference).
-PASSIVE_PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"))
+PASSIVE_PAIRS = (("h2_optimal", "configured"), ("md_only", "h2_optimal"), ("warburton", "configured"),
+                 ("md_only_limited", "md_only"))
 
 
 def paired(per_a: dict[str, dict[str, float]], per_b: dict[str, dict[str, float]], a: str, b: str,
@@ -202,7 +238,8 @@ def format_pairs(pairs: Sequence[dict[str, Any]]) -> str:
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as a markdown table: roof RL2's mean, median and β (of the response ratio,
+    """The rows as a markdown table (``!`` before a row that exceeds a limit on some record,
+    :func:`limit_violations`): roof RL2's mean, median and β (of the response ratio,
     :func:`dispersion`) over the records, the median and β of the peak stroke, means else; the H2
     cost relative to the first row's where a row has one."""
     head = ("| baseline | setting | H2 cost (rel.) | roof RL1 % | roof RL2 % mean / median (β) | "
@@ -213,8 +250,9 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         s = r["stats"]
         rl2 = s["roof_rl2_pct"]
         h2 = f"{r['h2_cost'] / h0:.3f}" if "h2_cost" in r and h0 else "—"
+        mark = "! " if r.get("exceeds") else ""
         lines.append(
-            f"| {r['label']} | {r['setting']} | {h2} | {s['roof_rl1_pct']['mean']:.1f} | "
+            f"| {mark}{r['label']} | {r['setting']} | {h2} | {s['roof_rl1_pct']['mean']:.1f} | "
             f"{rl2['mean']:.1f} / {rl2['median']:.1f} ({_beta(rl2)}) | "
             f"{s['worst_floor_rl2_pct']['mean']:.1f} | {100 * s['peak_stroke_m']['median']:.2f} "
             f"({_beta(s['peak_stroke_m'])}) | "
