@@ -46,14 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.offline import simulate_atmds
-    from pcatmd_sim.plant.passive_baselines import (
-        format_pairs,
-        format_table,
-        paired_differences,
-        passive_baselines,
-        uncontrolled,
-    )
+    from pcatmd_sim.plant.passive_baselines import format_pairs, format_table
     from pcatmd_sim.plant.run_inputs import load_input
 
     if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and 0 < args.pga_gal <= MAX_PGA_GAL):
@@ -90,34 +83,12 @@ def run(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
-    progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
-    unc = uncontrolled(specimen, records, simulate_atmds)
-    rows = passive_baselines(specimen, records, simulate_atmds, unc, progress)
-    if not args.passive_only:
-        from pcatmd_sim.plant.active_baselines import active_rows
-        from pcatmd_sim.plant.run_inputs import resolve_gains, resolve_lqr
+    from pcatmd_sim.plant.baseline_report import baseline_report
 
-        gains, _src = resolve_gains(specimen, args.gains, config)
-        matched_K, _ = resolve_lqr(specimen, gains)
-        rows += active_rows(specimen, gains, records, simulate_atmds, unc, matched_K, progress)
-        if args.tradeoff is not None:
-            from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
-
-            q_ref = {r["variant"]: r["q_scale"] for r in rows if "q_scale" in r}
-            points = tradeoff_points(specimen, gains, records, simulate_atmds, unc, q_ref["lqr_equal_peak"],
-                                     progress, q_ref["sof_equal_peak"])
-            out = Path(args.tradeoff)
-            out.mkdir(parents=True, exist_ok=True)
-            for path in (write_csv(points, out / "tradeoff.csv"),
-                         plot(points, out / "tradeoff.png", specimen.name)):
-                progress(f"wrote {path} ({len(points)} points)")
-    from pcatmd_sim.plant.passive_baselines import limit_violations
-
-    limits = specimen.design.response_limits
-    for r in rows:
-        r["exceeds"] = limit_violations(r, limits)
+    report = baseline_report(specimen, config, records, args.gains, args.passive_only,
+                             None if args.tradeoff is None else Path(args.tradeoff), progress=progress)
+    rows, pairs = report["rows"], report["paired"]
     over = [r for r in rows if r["exceeds"]]
-    pairs = paired_differences(rows)
     if args.json:
         print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
     else:

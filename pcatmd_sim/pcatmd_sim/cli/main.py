@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "bag": "pcatmd_sim.cli.bag",
     "faults": "pcatmd_sim.cli.faults",
     "baselines": "pcatmd_sim.cli.baselines",
+    "study": "pcatmd_sim.cli.study",
 }
 
 HELP = {
@@ -44,6 +45,7 @@ HELP = {
     "bag": "bag tools: repair a bag a killed recorder left without index and metadata.yaml",
     "faults": "inject faults into short real-time runs and print what the system did",
     "baselines": "passive baselines tuned as well as the method (same device, optimal; slider mass only)",
+    "study": "regenerate a section's tables and figures from scratch (tall: docs/tall_building.md)",
 }
 
 

@@ -35,6 +35,8 @@ from pcatmd_sim.plant.passive_baselines import record_row
 PASSIVE_ZETA_SCALES = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
 PCA_GA_SCALES = (0.1, 0.25, 0.5, 0.75, 1.0, 1.1, 1.25)
 LQR_LOG_Q_STEPS = (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0)
+#: A sweep of a few points per family (the reference and one either side): a quick check's.
+FEW = {"passive": (0.5, 1.0, 2.0), "pca": (0.5, 1.0), "lqr": (-1.0, 0.0)}
 
 COLUMNS = ("family", "parameter", "value", "roof_rl1_pct", "roof_rl2_pct", "worst_floor_rl1_pct",
            "worst_floor_rl2_pct", "drift_ratio", "roof_disp_ratio", "peak_motor_force_n", "peak_stroke_m")
@@ -58,23 +60,27 @@ def _point(family: str, parameter: str, value: float, specimen: Specimen, resp: 
 
 def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequence[tuple[str, Any]],
                     simulate: Callable[..., Any], unc: dict[str, Any], lqr_reference_q: float,
-                    progress: Callable[[str], None] | None = None, sof_reference_q: float | None = None
-                    ) -> list[dict[str, Any]]:
+                    progress: Callable[[str], None] | None = None, sof_reference_q: float | None = None,
+                    few: bool = False) -> list[dict[str, Any]]:
     """Every family's points (module docstring) against the uncontrolled ``unc``
     (:func:`pcatmd_sim.plant.passive_baselines.uncontrolled`); ``lqr_reference_q`` centres the
-    LQR sweep, ``sof_reference_q`` the local-sensor feedback's (None: that family is left out)."""
+    LQR sweep, ``sof_reference_q`` the local-sensor feedback's (None: that family is left out);
+    ``few``: the :data:`FEW` points only."""
     say = progress or (lambda _line: None)
+    zetas = FEW["passive"] if few else PASSIVE_ZETA_SCALES
+    gas = FEW["pca"] if few else PCA_GA_SCALES
+    log_qs = FEW["lqr"] if few else LQR_LOG_Q_STEPS
     points = []
     opt = optimal_passive(specimen.system, energy_weight(specimen.system, specimen.design.structure_weight))
-    say(f"passive: {len(PASSIVE_ZETA_SCALES)} damping ratios")
-    for s in PASSIVE_ZETA_SCALES:
+    say(f"passive: {len(zetas)} damping ratios")
+    for s in zetas:
         system = tuned_system(specimen.system,
                               [Tuning(t.frequency_hz, t.damping_ratio * s) for t in opt.tunings])
         spec = replace(specimen, system=system)
         resp = {n: simulate(spec, xg, "passive") for n, xg in records}
         points.append(_point("passive TMD (same device)", "zeta / H2-optimal zeta", s, spec, resp, unc))
-    say(f"PCA-ATMD: {len(PCA_GA_SCALES)} acceleration-feedback gains")
-    for s in PCA_GA_SCALES:
+    say(f"PCA-ATMD: {len(gas)} acceleration-feedback gains")
+    for s in gas:
         g = [PhaseGains(x.Ga, x.ga * s) for x in gains]
         try:
             resp = {n: simulate(specimen, xg, "pca_atmd", gains=g) for n, xg in records}
@@ -83,9 +89,9 @@ def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Se
         if not all(np.all(np.isfinite(r.roof_abs_accel)) for r in resp.values()):
             continue
         points.append(_point("PCA-ATMD", "ga / designed ga", s, specimen, resp, unc))
-    say(f"LQR: {len(LQR_LOG_Q_STEPS)} weights")
+    say(f"LQR: {len(log_qs)} weights")
     sm = specimen.structure_model()
-    for step in LQR_LOG_Q_STEPS:
+    for step in log_qs:
         q = lqr_reference_q * 10.0**step
         try:
             K = lqr_gain(specimen, q, sm)
@@ -96,9 +102,9 @@ def tradeoff_points(specimen: Specimen, gains: Sequence[PhaseGains], records: Se
     if sof_reference_q is not None:
         from pcatmd_sim.plant.active_baselines import sof_family
 
-        say(f"local-sensor output feedback: {len(LQR_LOG_Q_STEPS)} weights")
+        say(f"local-sensor output feedback: {len(log_qs)} weights")
         gain_at, _ = sof_family(specimen)
-        for step in LQR_LOG_Q_STEPS:
+        for step in log_qs:
             q = sof_reference_q * 10.0**step
             try:
                 K = gain_at(float(np.log10(q)))

@@ -1,0 +1,63 @@
+"""One comparison of a PCA-ATMD against every baseline over one set of records: what ``pcatmd
+baselines`` prints and ``pcatmd study tall`` collects (docs/baselines.md, docs/tall_building.md).
+
+Rows: the passive baselines (:mod:`pcatmd_sim.plant.passive_baselines`), then, unless passive only,
+the PCA-ATMD, the full-state LQR and the decentralised local-sensor output feedback at equal peak
+motor force and at equal RMS command, and the H2-matched LQR
+(:mod:`pcatmd_sim.plant.active_baselines`); every row with what it exceeds of the config's limits
+(:func:`pcatmd_sim.plant.passive_baselines.limit_violations`) and the paired tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from pcatmd_control.specimen import Specimen
+
+
+def baseline_report(specimen: Specimen, config: Path, records: Sequence[tuple[str, Any]],
+                    gains_spec: str | None = None, passive_only: bool = False,
+                    tradeoff_dir: Path | None = None, tradeoff_title: str | None = None,
+                    progress: Callable[[str], None] | None = None, few_tradeoff: bool = False
+                    ) -> dict[str, Any]:
+    """``{"rows", "paired", "tradeoff"}`` for ``records`` (``(name, ground motion)``); with
+    ``tradeoff_dir`` the trade-off curves are written there as ``tradeoff.csv`` / ``tradeoff.png``
+    (or ``<title>.csv`` / ``<title>.png`` given ``tradeoff_title``) and their points returned
+    (``few_tradeoff``: a few points per family, :data:`pcatmd_sim.plant.tradeoff.FEW`)."""
+    from pcatmd_sim.plant.offline import simulate_atmds
+    from pcatmd_sim.plant.passive_baselines import (
+        limit_violations,
+        paired_differences,
+        passive_baselines,
+        uncontrolled,
+    )
+
+    say = progress or (lambda _line: None)
+    say(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
+    unc = uncontrolled(specimen, records, simulate_atmds)
+    rows = passive_baselines(specimen, records, simulate_atmds, unc, say)
+    points: list[dict[str, Any]] = []
+    if not passive_only:
+        from pcatmd_sim.plant.active_baselines import active_rows
+        from pcatmd_sim.plant.run_inputs import resolve_gains, resolve_lqr
+
+        gains, _src = resolve_gains(specimen, gains_spec, config)
+        matched_K, _ = resolve_lqr(specimen, gains)
+        rows += active_rows(specimen, gains, records, simulate_atmds, unc, matched_K, say)
+        if tradeoff_dir is not None:
+            from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
+
+            q_ref = {r["variant"]: r["q_scale"] for r in rows if "q_scale" in r}
+            points = tradeoff_points(specimen, gains, records, simulate_atmds, unc, q_ref["lqr_equal_peak"],
+                                     say, q_ref["sof_equal_peak"], few_tradeoff)
+            tradeoff_dir.mkdir(parents=True, exist_ok=True)
+            stem = tradeoff_title or "tradeoff"
+            for path in (write_csv(points, tradeoff_dir / f"{stem}.csv"),
+                         plot(points, tradeoff_dir / f"{stem}.png", specimen.name)):
+                say(f"wrote {path} ({len(points)} points)")
+    limits = specimen.design.response_limits
+    for r in rows:
+        r["exceeds"] = limit_violations(r, limits)
+    return {"rows": rows, "paired": paired_differences(rows), "tradeoff": points}
