@@ -1,0 +1,101 @@
+"""``pcatmd study tall``: the tall-building page, its JSON and figures come from one command, and the
+published numbers (docs/tall_building.md, the README's tall table) are that command's."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from conftest import run_pcatmd
+from helpers.paths import REPO
+from pcatmd_sim.plant import tall_study
+from pcatmd_sim.plant.tall_comparison import markdown_table
+
+PUBLISHED = REPO / "docs" / "tall_building.json"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def published() -> dict:
+    return json.loads(PUBLISHED.read_text())
+
+
+@pytest.fixture(scope="module")
+def reduced(tmp_path_factory) -> tuple[int, str, dict, object]:
+    out = tmp_path_factory.mktemp("study")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("PCATMD_ROOT", str(REPO))
+        rc, _stdout, err = run_pcatmd("study", "tall", "--records", "1", "--out", str(out))
+    assert rc in (0, 1), err
+    return rc, err, json.loads((out / "tall_building.json").read_text()), out
+
+
+def test_a_reduced_study_writes_the_page_its_json_and_every_figure(reduced) -> None:
+    rc, err, data, out = reduced
+    assert data["reduced"] and data["records_per_set"] == 1
+    for f in data["files"]:
+        assert (out / f).is_file(), f
+    pngs = [f for f in data["files"] if f.endswith(".png")]
+    assert len(pngs) == 3 and all((out / f).read_bytes()[:8] == PNG for f in pngs)
+    # The page is made from the JSON alone: what the test of the published page relies on.
+    assert (out / "tall_building.md").read_text() == tall_study.render(data)
+    with open(out / "img" / "tall_tradeoff_3atmd.csv") as f:
+        fams = {p["family"] for p in csv.DictReader(f)}
+    assert fams == {"passive TMD (same device)", "PCA-ATMD", "LQR full state", "local-sensor output feedback"}
+    # Exit 1 exactly when a row is marked over the configs' limits, and the page marks it.
+    over = tall_study.limits_exceeded(data)
+    assert rc == (1 if over else 0) and ("exceed" in err) == bool(over)
+    if over:
+        assert "| ! " in (out / "tall_building.md").read_text()
+
+
+def test_a_reduced_study_has_the_published_structure(reduced, published) -> None:
+    _rc, _err, data, _out = reduced
+    assert set(data["sets"]) == set(published["sets"]) == {"paper", "farfield"}
+    for s, by in data["sets"].items():
+        assert set(by) == {"1atmd", "3atmd"}
+        for key, rep in by.items():
+            got = [r["variant"] for r in rep["rows"]]
+            assert got == [r["variant"] for r in published["sets"][s][key]["rows"]]
+            assert {"sof_equal_peak", "sof_equal_rms", "lqr_equal_peak", "md_only_limited"} <= set(got)
+            assert all(len(r["records"]) == 1 and "beta" in r["stats"]["roof_rl2_pct"] for r in rep["rows"])
+            against = {p["than"] for p in rep["paired"] if p["better"] == "pca_atmd"}
+            assert against == set(got) - {"pca_atmd"}
+        assert {p["better"] for p in data["one_vs_three"][s]} >= {"pca_atmd, 3 ATMDs"}
+    assert data["readme_table"] is None  # a reduced study leaves the README's rows alone
+
+
+def test_the_published_page_is_the_published_json(published) -> None:
+    assert not published["reduced"]
+    assert (REPO / "docs" / "tall_building.md").read_text() == tall_study.render(published)
+    for f in published["files"]:
+        assert (REPO / "docs" / f).is_file(), f
+    n = {s: {len(r["records"]) for rep in v.values() for r in rep["rows"]}
+         for s, v in published["sets"].items()}
+    assert n == {"paper": {7}, "farfield": {44}}
+
+
+def test_the_readmes_tall_table_is_the_published_json(published) -> None:
+    want = [[c.strip() for c in ln.strip("|").split("|")]
+            for ln in markdown_table(published["readme_table"]).splitlines()[2:]]
+    assert tall_study.readme_rows((REPO / "README.md").read_text()) == want
+
+
+@pytest.mark.full
+def test_a_fresh_study_reproduces_the_published_numbers(tmp_path, published) -> None:
+    # Every mean and median of every row, set and config, and the README rows' averages, within
+    # tall_study.TOLERANCE_POINTS (RL, points) or TOLERANCE_REL (strokes, forces).
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("PCATMD_ROOT", str(REPO))
+        rc, _out, err = run_pcatmd("study", "tall", "--out", str(tmp_path))
+    assert rc in (0, 1), err
+    fresh = json.loads((tmp_path / "tall_building.json").read_text())
+    assert tall_study.check_published(fresh, published) == []
+
+
+@pytest.mark.parametrize("argv, names", [(("--records", "0"), "--records"), (("--records", "x"), "--records"),
+                                         (("--out", "/proc/nope"), "--out")])
+def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> None:
+    rc, _out, err = run_pcatmd("study", "tall", *argv)
+    assert rc == 2 and names in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
