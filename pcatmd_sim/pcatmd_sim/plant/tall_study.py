@@ -145,6 +145,49 @@ def _set_title(set_name: str, n: int, data: Mapping[str, Any]) -> str:
             f"({n} record(s))")
 
 
+#: The baselines the summary names the PCA-ATMD against.
+SUMMARY_AGAINST = ("md_only_limited", "sof_equal_peak", "lqr_equal_peak")
+
+
+def summary_lines(data: Mapping[str, Any]) -> list[str]:
+    """The page's summary, sentences made from the JSON's numbers: per set and config the
+    PCA-ATMD's roof RL2 (median, β) beside the best row and the paired verdicts of
+    :data:`SUMMARY_AGAINST`, then 3 ATMDs against 1."""
+    out = []
+    for set_name, by in data["sets"].items():
+        n = len(next(iter(by.values()))["rows"][0]["records"])
+        what = "the seven records at the paper's scalings" if set_name == "paper" else (
+            f"the far-field suite at Sa(T1) = {data['suite']['sa_g']:g} g")
+        for key, rep in by.items():
+            rows = {r["variant"]: r for r in rep["rows"]}
+            if "pca_atmd" not in rows:
+                continue
+            st = rows["pca_atmd"]["stats"]["roof_rl2_pct"]
+            best = max(rep["rows"], key=lambda r: r["stats"]["roof_rl2_pct"]["median"])
+            verdicts = []
+            for p in rep["paired"]:
+                if p["better"] == "pca_atmd" and p["than"] in SUMMARY_AGAINST:
+                    pv = "" if p["wilcoxon_p"] is None else f", p = {p['wilcoxon_p']:.2g}"
+                    shown = p["wilcoxon_p"] is not None and p["wilcoxon_p"] < 0.05
+                    verdicts.append(f"{p['mean_difference']:+.1f} points against {rows[p['than']]['label']}"
+                                    f"{pv} ({'' if shown else 'not '}larger than the scatter)")
+            mark = " (over a limit: !)" if rows["pca_atmd"]["exceeds"] else ""
+            out.append(f"- {what}, {data['configs'][key]['n_atmds']} ATMD(s), {n} record(s): PCA-ATMD roof "
+                       f"RL2 median {st['median']:.1f} % (β {_b(st)}){mark}; largest median "
+                       f"{best['stats']['roof_rl2_pct']['median']:.1f} % ({best['label']}); "
+                       + "; ".join(verdicts) + ".")
+        for p in data["one_vs_three"].get(set_name, []):
+            if p["better"].startswith("pca_atmd"):
+                out.append(f"- {what}: 3 PCA-ATMDs against 1 of the same total mass: "
+                           f"{p['mean_difference']:+.2f} points of roof RL2 on average, better on "
+                           f"{p['records_better']} of {p['records']}: {p['verdict']}.")
+    return out
+
+
+def _b(stat: Mapping[str, Any]) -> str:
+    return "—" if stat.get("beta") is None else f"{stat['beta']:.2f}"
+
+
 def render(data: Mapping[str, Any]) -> str:
     """The page docs/tall_building.md, made from the study's JSON alone."""
     from pcatmd_sim.plant.passive_baselines import format_pairs, format_table
@@ -173,7 +216,7 @@ def render(data: Mapping[str, Any]) -> str:
         out.append(f"- `{c['path']}`: {c['n_atmds']} ATMD(s) on floor(s) "
                    f"{', '.join(str(f) for f in c['floors'])}, T1 = {c['t1_s']:.3f} s (sliders locked); "
                    f"limits: stroke {lim.get('stroke_peak_m')} m, force {lim.get('force_peak_n')} N")
-    out.append("")
+    out += ["", "## Summary", "", *summary_lines(data), ""]
     for set_name, by in data["sets"].items():
         n = len(next(iter(by.values()))["rows"][0]["records"])
         out += [f"## {_set_title(set_name, n, data)}", ""]
