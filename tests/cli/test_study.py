@@ -82,6 +82,19 @@ def test_the_readmes_tall_table_is_the_published_json(published) -> None:
     assert tall_study.readme_rows((REPO / "README.md").read_text()) == want
 
 
+def test_the_check_of_the_published_numbers_flags_a_figure_moved_past_its_tolerance(published) -> None:
+    import copy
+
+    moved = copy.deepcopy(published)
+    stats = moved["sets"]["paper"]["1atmd"]["rows"][0]["stats"]
+    stats["roof_rl2_pct"]["median"] += 0.5 * tall_study.TOLERANCE_POINTS
+    assert tall_study.check_published(moved, published) == []
+    stats["roof_rl2_pct"]["median"] += 2.0 * tall_study.TOLERANCE_POINTS
+    stats["peak_stroke_m"]["mean"] *= 1.0 + 2.0 * tall_study.TOLERANCE_REL
+    bad = tall_study.check_published(moved, published)
+    assert len(bad) == 2 and all("paper/1atmd/configured/" in b for b in bad)
+
+
 @pytest.mark.full
 def test_a_fresh_study_reproduces_the_published_numbers(tmp_path, published) -> None:
     # Every mean and median of every row, set and config, and the README rows' averages, within

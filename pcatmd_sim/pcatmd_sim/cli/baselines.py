@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_dir(args.tradeoff, "--tradeoff")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
+    g0 = None
     if args.suite is not None:
         from pcatmd_sim.ground_motions.suite import design_level_suite
 
@@ -76,6 +77,12 @@ def run(args: argparse.Namespace) -> int:
               f"{args.sa_g:g} g ...", file=sys.stderr, flush=True)
         records = [(gm.name, gm) for gm in design_level_suite(t1, args.sa_g, specimen.dt, args.suite)]
         names = [n for n, _ in records]
+        from pcatmd_sim.ground_motions.suite import design_psd
+
+        # The passive optima's stroke limit at the suite's level, not the config's G0.
+        g0 = design_psd([gm for _, gm in records], specimen.dt, 1.0 / t1)
+        print(f"pcatmd baselines: the suite's median strong-motion PSD near mode 1, G0 = {g0:.3g} m²/s³ "
+              "(the stroke limit's design excitation)", file=sys.stderr, flush=True)
     else:
         names = [c.key for c in PAPER_CASES] if args.record == "all" else [args.record]
         records = [(n, load_input(specimen, n, args.pga_gal)) for n in names]
@@ -86,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     from pcatmd_sim.plant.baseline_report import baseline_report
 
     report = baseline_report(specimen, config, records, args.gains, args.passive_only,
-                             None if args.tradeoff is None else Path(args.tradeoff), progress=progress)
+                             None if args.tradeoff is None else Path(args.tradeoff), progress=progress,
+                             design_psd=g0)
     rows, pairs = report["rows"], report["paired"]
     over = [r for r in rows if r["exceeds"]]
     if args.json:

@@ -53,3 +53,28 @@ def design_level_suite(period_s: float, sa_g: float, dt: float, set_name: str = 
                        ) -> list[GroundMotion]:
     """Every component of the set at ``dt`` (s), each scaled to Sa(``period_s``) = ``sa_g`` (g)."""
     return [scale_to_sa(load_record(n, dt=dt), period_s, sa_g) for n in suite_names(set_name)]
+
+
+def strong_motion_psd(accel: np.ndarray, dt: float, band_hz: tuple[float, float]) -> float:
+    """One-sided PSD (m²/s³) of a ground acceleration (m/s²) averaged over ``band_hz`` (Hz), on its
+    strong-motion part (5-95 % of the Arias intensity): ``2·|Δt·FFT|²/T`` of that window. The
+    measure the tall configs' ``design.response_limits.ground_psd_m2_s3`` is set by (their comments)."""
+    a = np.asarray(accel, dtype=float)
+    cum = np.cumsum(a * a)
+    if not cum[-1] > 0:
+        raise RecordError("strong-motion PSD: the record is all zeros")
+    i0, i1 = np.searchsorted(cum, [0.05 * cum[-1], 0.95 * cum[-1]])
+    seg = a[i0:i1 + 1]
+    spec = 2.0 * np.abs(np.fft.rfft(seg) * dt) ** 2 / (seg.size * dt)
+    f = np.fft.rfftfreq(seg.size, dt)
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    return float(np.mean(spec[sel]))
+
+
+def design_psd(records: list[GroundMotion] | list[np.ndarray], dt: float, f1_hz: float) -> float:
+    """The design excitation of a suite: the median over its records of :func:`strong_motion_psd`
+    in the band 0.6-1.6 × the first-mode frequency ``f1_hz`` (the tall configs' 0.3-0.8 Hz at
+    0.5 Hz), m²/s³."""
+    band = (0.6 * f1_hz, 1.6 * f1_hz)
+    vals = [strong_motion_psd(getattr(r, "accel", r), dt, band) for r in records]
+    return float(np.median(vals))

@@ -20,12 +20,14 @@ from pcatmd_control.specimen import Specimen
 def baseline_report(specimen: Specimen, config: Path, records: Sequence[tuple[str, Any]],
                     gains_spec: str | None = None, passive_only: bool = False,
                     tradeoff_dir: Path | None = None, tradeoff_title: str | None = None,
-                    progress: Callable[[str], None] | None = None, few_tradeoff: bool = False
-                    ) -> dict[str, Any]:
+                    progress: Callable[[str], None] | None = None, few_tradeoff: bool = False,
+                    design_psd: float | None = None) -> dict[str, Any]:
     """``{"rows", "paired", "tradeoff"}`` for ``records`` (``(name, ground motion)``); with
     ``tradeoff_dir`` the trade-off curves are written there as ``tradeoff.csv`` / ``tradeoff.png``
     (or ``<title>.csv`` / ``<title>.png`` given ``tradeoff_title``) and their points returned
-    (``few_tradeoff``: a few points per family, :data:`pcatmd_sim.plant.tradeoff.FEW`)."""
+    (``few_tradeoff``: a few points per family, :data:`pcatmd_sim.plant.tradeoff.FEW`).
+    ``design_psd``: the design excitation (one-sided PSD, m²/s³) the passive optima's stroke limit
+    is imposed under instead of the config's (records at a design level)."""
     from pcatmd_sim.plant.offline import simulate_atmds
     from pcatmd_sim.plant.passive_baselines import (
         limit_violations,
@@ -37,7 +39,7 @@ def baseline_report(specimen: Specimen, config: Path, records: Sequence[tuple[st
     say = progress or (lambda _line: None)
     say(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
     unc = uncontrolled(specimen, records, simulate_atmds)
-    rows = passive_baselines(specimen, records, simulate_atmds, unc, say)
+    rows = passive_baselines(specimen, records, simulate_atmds, unc, say, design_psd)
     points: list[dict[str, Any]] = []
     if not passive_only:
         from pcatmd_sim.plant.active_baselines import active_rows

@@ -162,14 +162,20 @@ def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float | Non
 
 def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarray]],
                       simulate: Callable[..., Any], unc: dict[str, Any],
-                      progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+                      progress: Callable[[str], None] | None = None, design_psd: float | None = None
+                      ) -> list[dict[str, Any]]:
     """One row per variant: its devices' tunings, H2 cost, per-record figures and their mean,
     median and standard deviation over ``records`` (``(name, ground acceleration m/s² at the
     specimen's Δt)``) against ``unc`` (:func:`uncontrolled`). ``simulate(specimen, xg, case)`` is
-    the offline simulator."""
+    the offline simulator. ``design_psd`` (m²/s³, one-sided): the design excitation the stroke limit
+    is imposed under, in place of the config's ``ground_psd_m2_s3`` (a suite at a design level:
+    :func:`pcatmd_sim.ground_motions.suite.design_psd`)."""
     system = specimen.system
     f1 = float(system.building.natural_frequencies_hz()[0])
-    found = variants(system, specimen.design.structure_weight, specimen.design.response_limits)
+    limits = specimen.design.response_limits
+    if limits is not None and design_psd is not None:
+        limits = replace(limits, ground_psd_m2_s3=float(design_psd))
+    found = variants(system, specimen.design.structure_weight, limits)
     rows = []
     for v in found:
         if progress is not None:

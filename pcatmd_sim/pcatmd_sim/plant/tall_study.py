@@ -87,9 +87,16 @@ def run_study(root: Path, out: Path, n_records: int | None = None,
                 say(f"{key}, {set_name}: {line}")
 
             tradeoff = img if set_name == "paper" else None
+            g0 = None
+            if set_name == SUITE_SET:
+                from pcatmd_sim.ground_motions.suite import design_psd
+
+                # The stroke limit at the suite's level, not the config's laboratory-level G0.
+                g0 = design_psd([gm for _, gm in records], specimen.dt, 1.0 / t1)
+                data["configs"][key]["suite_design_psd_m2_s3"] = g0
             rep = baseline_report(specimen, config, records, tradeoff_dir=tradeoff,
                                   tradeoff_title=f"tall_tradeoff_{key}", progress=step,
-                                  few_tradeoff=n_records is not None)
+                                  few_tradeoff=n_records is not None, design_psd=g0)
             if tradeoff is not None:
                 data["files"] += [f"img/tall_tradeoff_{key}.png", f"img/tall_tradeoff_{key}.csv"]
             rep.pop("tradeoff")
@@ -213,9 +220,14 @@ def render(data: Mapping[str, Any]) -> str:
                 "numbers.**", ""]
     for c in data["configs"].values():
         lim = c["limits"] or {}
+        suite_g0 = ("" if c.get("suite_design_psd_m2_s3") is None else
+                    f" (on the suite the passive optima's stroke limit is imposed under its median "
+                    f"strong-motion G0 {c['suite_design_psd_m2_s3']:.3g} m²/s³)")
         out.append(f"- `{c['path']}`: {c['n_atmds']} ATMD(s) on floor(s) "
                    f"{', '.join(str(f) for f in c['floors'])}, T1 = {c['t1_s']:.3f} s (sliders locked); "
-                   f"limits: stroke {lim.get('stroke_peak_m')} m, force {lim.get('force_peak_n')} N")
+                   f"limits: stroke {lim.get('stroke_peak_m')} m, force {lim.get('force_peak_n')} N, "
+                   f"peak factor {lim.get('peak_factor')}, design excitation G0 "
+                   f"{lim.get('ground_psd_m2_s3')} m²/s³" + suite_g0)
     out += ["", "## Summary", "", *summary_lines(data), ""]
     for set_name, by in data["sets"].items():
         n = len(next(iter(by.values()))["rows"][0]["records"])
