@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from pcatmd_sim.ground_motions.library import load_record
 from pcatmd_sim.ground_motions.records import G, RecordError
-from pcatmd_sim.ground_motions.suite import scale_to_sa, spectral_acceleration, suite_names
+from pcatmd_sim.ground_motions.suite import scale_to_sa, spectral_acceleration, strong_motion_psd, suite_names
 
 
 def test_the_far_field_set_has_its_22_records_in_two_components() -> None:
@@ -33,3 +34,12 @@ def test_an_unknown_set_is_refused_naming_the_sets(bad: str) -> None:
 def test_a_non_positive_design_level_is_refused(sa: float) -> None:
     with pytest.raises(RecordError, match="--sa-g"):
         scale_to_sa(load_record("fema:farfield:3:a", dt=0.005), 1.0, sa)
+
+
+def test_the_strong_motion_psd_of_white_noise_is_its_psd_and_scales_with_the_square() -> None:
+    dt, g0 = 0.005, 0.04  # one-sided PSD (m²/s³): variance g0 / (2·dt) per sample
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal(200_000) * np.sqrt(g0 / (2 * dt))
+    got = strong_motion_psd(a, dt, (0.3, 0.8))
+    assert got == pytest.approx(g0, rel=0.15)
+    assert strong_motion_psd(3.0 * a, dt, (0.3, 0.8)) == pytest.approx(9.0 * got, rel=1e-9)
