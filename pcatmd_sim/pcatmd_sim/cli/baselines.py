@@ -1,7 +1,11 @@
 """``pcatmd baselines [--config C] [--record all|NAME] [--pga-gal G] [--json]`` -- the passive
 baselines a PCA-ATMD result is compared with: the same devices passive, configured, tuned by
 Warburton's closed form and by the numerical optimum of the design's H2 cost, and a passive TMD of
-the slider mass only (:mod:`pcatmd_sim.plant.passive_baselines`; docs/baselines.md).
+the slider mass only, both H2 optima also within the config's stroke limit
+(:mod:`pcatmd_sim.plant.passive_baselines`), then the PCA-ATMD beside the full-state LQR and the
+decentralised local-sensor output feedback at equal effort (:mod:`pcatmd_sim.plant.active_baselines`;
+docs/baselines.md). Exit 1 when a reported row exceeds ``design.response_limits`` on some record
+(stroke, or an active row's motor force u + kd·s + cd·ṡ; marked ``!``).
 """
 
 from __future__ import annotations
@@ -30,8 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--gains", default=None,
                    help="the PCA-ATMD's gains: designed (default), paper, config or FILE (as simulate)")
     p.add_argument("--tradeoff", default=None, metavar="DIR",
-                   help="also sweep each family (passive ζ, PCA-ATMD Ga, LQR q) and write tradeoff.csv and "
-                        "tradeoff.png into DIR")
+                   help="also sweep each family (passive ζ, PCA-ATMD ga, LQR q, local-sensor feedback q) "
+                        "and write tradeoff.csv and tradeoff.png into DIR")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
     p.set_defaults(func=run)
 
@@ -42,14 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.offline import simulate
-    from pcatmd_sim.plant.passive_baselines import (
-        format_pairs,
-        format_table,
-        paired_differences,
-        passive_baselines,
-        uncontrolled,
-    )
+    from pcatmd_sim.plant.passive_baselines import format_pairs, format_table
     from pcatmd_sim.plant.run_inputs import load_input
 
     if args.pga_gal is not None and not (math.isfinite(args.pga_gal) and 0 < args.pga_gal <= MAX_PGA_GAL):
@@ -71,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_dir(args.tradeoff, "--tradeoff")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
+    g0 = None
     if args.suite is not None:
         from pcatmd_sim.ground_motions.suite import design_level_suite
 
@@ -79,6 +77,12 @@ def run(args: argparse.Namespace) -> int:
               f"{args.sa_g:g} g ...", file=sys.stderr, flush=True)
         records = [(gm.name, gm) for gm in design_level_suite(t1, args.sa_g, specimen.dt, args.suite)]
         names = [n for n, _ in records]
+        from pcatmd_sim.ground_motions.suite import design_psd
+
+        # The passive optima's stroke limit at the suite's level, not the config's G0.
+        g0 = design_psd([gm for _, gm in records], specimen.dt, 1.0 / t1)
+        print(f"pcatmd baselines: the suite's median strong-motion PSD near mode 1, G0 = {g0:.3g} m²/s³ "
+              "(the stroke limit's design excitation)", file=sys.stderr, flush=True)
     else:
         names = [c.key for c in PAPER_CASES] if args.record == "all" else [args.record]
         records = [(n, load_input(specimen, n, args.pga_gal)) for n in names]
@@ -86,27 +90,13 @@ def run(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
-    progress(f"tuning {specimen.system.n_atmds} device(s) on the H2 cost")
-    unc = uncontrolled(specimen, records, simulate)
-    rows = passive_baselines(specimen, records, simulate, unc, progress)
-    if not args.passive_only:
-        from pcatmd_sim.plant.active_baselines import active_rows
-        from pcatmd_sim.plant.run_inputs import resolve_gains, resolve_lqr
+    from pcatmd_sim.plant.baseline_report import baseline_report
 
-        gains, _src = resolve_gains(specimen, args.gains, config)
-        matched_K, _ = resolve_lqr(specimen, gains)
-        rows += active_rows(specimen, gains, records, simulate, unc, matched_K, progress)
-        if args.tradeoff is not None:
-            from pcatmd_sim.plant.tradeoff import plot, tradeoff_points, write_csv
-
-            q_ref = next(r["q_scale"] for r in rows if r["variant"] == "lqr_equal_peak")
-            points = tradeoff_points(specimen, gains, records, simulate, unc, q_ref, progress)
-            out = Path(args.tradeoff)
-            out.mkdir(parents=True, exist_ok=True)
-            for path in (write_csv(points, out / "tradeoff.csv"),
-                         plot(points, out / "tradeoff.png", specimen.name)):
-                progress(f"wrote {path} ({len(points)} points)")
-    pairs = paired_differences(rows)
+    report = baseline_report(specimen, config, records, args.gains, args.passive_only,
+                             None if args.tradeoff is None else Path(args.tradeoff), progress=progress,
+                             design_psd=g0)
+    rows, pairs = report["rows"], report["paired"]
+    over = [r for r in rows if r["exceeds"]]
     if args.json:
         print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
     else:
@@ -115,6 +105,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"\n{len(records)} record(s): {shown}. RL = 1 - controlled/uncontrolled (sliders "
               "locked) of the absolute acceleration; device force = u + kd·s + cd·ṡ (passive: its spring and "
               "dashpot; active: what the motor delivers). Linear, noise-free, no clamp: the LQR sees "
-              "every state.")
+              "every state, the local-sensor feedback each unit's floor acceleration, stroke and stroke "
+              "velocity. β = std of ln(1 - RL/100) (of ln of a peak) over the records.")
         print(format_pairs(pairs))
+        for r in over:
+            print(f"! {r['label']}: {'; '.join(r['exceeds'])}")
+    if over:
+        print(f"pcatmd baselines: {len(over)} row(s) exceed the config's limits "
+              "(design.response_limits; marked !)", file=sys.stderr)
+        return 1
     return 0
