@@ -163,27 +163,69 @@ class _LogProblem:
             g[m + i] = dK[i, 2 * i + 1] * Ga * ga
         return g
 
+    def _directions(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray],
+                                                    list[np.ndarray]]:
+        """K, S = (I - K F)⁻¹, G = S K and, per θ_k, dK/dθ_k and dG/dθ_k = S·dK·(I + F G)
+        (``G = (I - K F)⁻¹ K``, Eq. 13 with the loop's feed-through)."""
+        m = self.m
+        K = self.model.local_gain_matrix(self.gains(th))
+        S = np.linalg.inv(np.eye(m) - K @ self.F)
+        G = S @ K
+        right = np.eye(2 * m) + self.F @ G
+        dKs = []
+        for k in range(2 * m):
+            i = k % m
+            dK = np.zeros_like(K)
+            if k < m:  # d/d log Ga_i scales ATMD i's whole row [Ga, Ga·ga]
+                dK[i, 2 * i : 2 * i + 2] = K[i, 2 * i : 2 * i + 2]
+            else:  # d/d log ga_i scales its acceleration entry Ga·ga
+                dK[i, 2 * i + 1] = K[i, 2 * i + 1]
+            dKs.append(dK)
+        return K, S, G, dKs, [S @ dK @ right for dK in dKs]
+
     def margin_jac(self, th: np.ndarray) -> np.ndarray:
-        """d(margin)/dθ: the spectral-radius / damping rows by forward differences (eigenvalues
-        only, cheap), the response-limit rows analytically (:meth:`OutputFeedbackProblem.output_rms_grad`,
-        one eigen-decomposition for all of them)."""
-        c0, _G = self._margin_rows(th)
+        """d(margin)/dθ, analytically on the closed loop's one factorisation: the nominal spectral
+        radius and damping ratio by first-order eigenvalue perturbation
+        (:meth:`OutputFeedbackProblem.margin_derivatives`), each scenario's spectral radius the same
+        way on its own loop (:func:`_scenario_radius_derivative`), the response-limit rows from
+        :meth:`OutputFeedbackProblem.output_rms_grad`. Rows whose eigenvectors are unusable (a
+        defective loop) fall back to forward differences of the eigenvalues."""
+        c0, G_ok = self._margin_rows(th)
         n_lim = len(self.problem.output_limits)
         n_mg = c0.size
+        mg = self.problem.margin
+        n_nom = 2 if mg.min_damping_ratio > 0 else 1
         jac = np.zeros((n_mg + n_lim, th.size))
-        h = 1e-7
-        for k in range(th.size):
-            tk = th.copy()
-            tk[k] += h
-            jac[:n_mg, k] = (self._margin_rows(tk)[0] - c0) / h
-        if n_lim:
-            m = self.m
-            K = self.model.local_gain_matrix(self.gains(th))
+        fd = np.ones(n_mg, dtype=bool)  # rows still to difference
+        dirs = None
+        if G_ok is not None:
             try:
-                S = np.linalg.inv(np.eye(m) - K @ self.F)
-                G = S @ K
-                if self.problem.margin_values(G)[0] >= 1.0:
-                    return jac
+                K, S, G, dKs, dGs = self._directions(th)
+                dirs = (K, S, G, dKs, dGs)
+            except np.linalg.LinAlgError:
+                dirs = None
+        if dirs is not None:
+            K, S, G, dKs, dGs = dirs
+            nominal = self.problem.margin_derivatives(G, dGs)
+            if nominal is not None:
+                jac[0] = -nominal[0] / max(1.0 - mg.max_spectral_radius, 1e-6)
+                if n_nom == 2:
+                    jac[1] = nominal[1] / mg.min_damping_ratio
+                fd[:n_nom] = False
+            for r, sc in enumerate(self.scenarios):
+                d = _scenario_radius_derivative(sc, K, dKs)
+                if d is not None:
+                    jac[n_nom + r] = -d / max(1.0 - sc.max_spectral_radius, 1e-6)
+                    fd[n_nom + r] = False
+        if np.any(fd):
+            h = 1e-7
+            for k in range(th.size):
+                tk = th.copy()
+                tk[k] += h
+                jac[:n_mg, k][fd] = ((self._margin_rows(tk)[0] - c0) / h)[fd]
+        if n_lim and dirs is not None:
+            K, S, G, _dKs, _dGs = dirs
+            try:
                 _rms, grads = self.problem.output_rms_grad(G)
             except (np.linalg.LinAlgError, PcatmdError):
                 return jac
@@ -197,6 +239,10 @@ class _LogProblem:
         n = (2 if mg.min_damping_ratio > 0 else 1) + len(self.scenarios)
         try:
             G = self.G(th)
+            if self.problem.output_limits:
+                # The limits' rows need this loop's factorisation: its eigenvalues serve the
+                # margin too (no second eigenvalue computation of the same loop).
+                self.problem.schur_loop(G)
             rho, zeta = self.problem.margin_values(G)
         except (np.linalg.LinAlgError, PcatmdError, ValueError):
             return np.full(n, -1.0), None
@@ -219,6 +265,29 @@ class _LogProblem:
             return out
         lim = self.problem.output_slacks(G) if G is not None else np.full(n_lim, -1.0)
         return np.concatenate([out, lim])
+
+
+def _scenario_radius_derivative(sc: Scenario, K: np.ndarray, dKs: list[np.ndarray]) -> np.ndarray | None:
+    """d(spectral radius) of a scenario's loop along each dK of the local gains K (one per θ_k):
+    its gains ``Ks = S ⊙ K``, ``G' = (I - Ks F)⁻¹ Ks``, ``dG' = (I - Ks F)⁻¹ (S ⊙ dK)(I + F G')``,
+    then ``d|λ| = Re(conj(λ)·y·B·dG'·V·x)/|λ|`` for its eigenvalue of largest modulus (one eigen-
+    decomposition instead of one per direction). None when its eigenvectors are too
+    ill-conditioned (cond > 1e8) or its algebraic loop is singular."""
+    try:
+        Ks = sc.scale * K
+        Ss = np.linalg.inv(np.eye(Ks.shape[0]) - Ks @ sc.F)
+        Gs = Ss @ Ks
+        lam, X = np.linalg.eig(sc.A + sc.B @ Gs @ sc.V)
+        if not np.all(np.isfinite(lam)) or np.linalg.cond(X) > 1e8:
+            return None
+        i = int(np.argmax(np.abs(lam)))
+        y = np.linalg.solve(X.T, np.eye(X.shape[0])[i])  # row i of X⁻¹: the left eigenvector
+    except np.linalg.LinAlgError:
+        return None
+    yB, Vx = y @ sc.B, sc.V @ X[:, i]
+    right = np.eye(Gs.shape[1]) + sc.F @ Gs
+    dl = np.array([yB @ (Ss @ (sc.scale * dK) @ right) @ Vx for dK in dKs])
+    return np.real(np.conj(lam[i]) * dl) / max(abs(lam[i]), 1e-300)
 
 
 def velocity_loop_guards(specimen: Specimen) -> np.ndarray:

@@ -126,6 +126,49 @@ class SchurLoop:
             return None
         return 0.5 * (Xb + np.swapaxes(Xb, -1, -2))
 
+    def eigen_basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(λ, X, Y)`` with ``Acl = X·diag(λ)·Y`` and ``Y·X = I`` (X: right eigenvectors as
+        columns, Y: left eigenvectors as rows, in the loop's own coordinates), or None when the
+        eigenvectors are too ill-conditioned to use (the Schur recursion serves the solves)."""
+        if self._eig is None:
+            return None
+        W, Winv, _den = self._eig
+        return self.eigenvalues, self.d[:, None] * W, Winv / self.d[None, :]
+
+    def eigenvalue_derivatives(self, B: np.ndarray, V: np.ndarray,
+                               dGs: list[np.ndarray]) -> np.ndarray | None:
+        """``dλ_i`` of every eigenvalue along ``Acl + B·dG_k·V`` for each direction k (n×k):
+        first-order perturbation ``dλ_i = y_i·B·dG·V·x_i`` (left/right eigenvectors of
+        :meth:`eigen_basis`, ``y_i·x_i = 1``); None without a usable eigenvector basis.
+        O(n·m·p) per direction on the one factorisation the Lyapunov solves use."""
+        basis = self.eigen_basis()
+        if basis is None:
+            return None
+        _lam, X, Y = basis
+        YB = Y @ B  # n×m
+        VX = V @ X  # p×n
+        return np.stack([np.einsum("ij,ji->i", YB @ dG, VX) for dG in dGs], axis=1)
+
+    def adjoint_projections(self, ws: np.ndarray, left: np.ndarray, right: np.ndarray
+                            ) -> np.ndarray | None:
+        """``leftᵀ·P_i·right`` for every row ``w_i`` of ``ws`` (k×n), where
+        ``Aclᵀ P_i Acl - P_i + w_iᵀw_i = 0``, without forming any P_i; None without a usable
+        eigenvector basis.
+
+        In the eigenvector basis ``P_i = Yᵀ·(a aᵀ ⊘ (1 - λλᵀ))·Y`` with ``a = Xᵀ w_i`` (rank-one
+        right-hand side), so ``leftᵀ P_i right = (Y left)ᵀ·(a aᵀ ⊘ (1 - λλᵀ))·(Y right)``: O(n²)
+        per row instead of the O(n³) of a solve (the gradients of the RMS limits, one per row).
+        Accuracy is that of the eigenvector basis (cond(X) < 1e8); the limits' values themselves
+        come from the residual-checked L of :meth:`solve`."""
+        if self._eig is None:
+            return None
+        _W, _Winv, den = self._eig
+        _lam, X, Y = self.eigen_basis()  # type: ignore[misc]
+        Yl, Yr = Y @ left, Y @ right  # n×m, n×p
+        A = np.atleast_2d(ws) @ X  # k×n: row i is (Xᵀ w_i)ᵀ
+        inner = np.matmul(1.0 / den, A[:, :, None] * Yr[None])  # Σ_j a_j (Y right)_jq / den_ij
+        return np.real(np.einsum("ki,ir,kiq->krq", A, Yl, inner))
+
     def _to_schur(self, C: np.ndarray) -> np.ndarray:
         return self.U.conj().T @ C @ self.U
 
@@ -433,6 +476,36 @@ class OutputFeedbackProblem:
             zeta = float("nan")
         return rho, zeta
 
+    def margin_derivatives(self, G: np.ndarray, dGs: list[np.ndarray]
+                           ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Derivatives of :meth:`margin_values` (spectral radius, smallest damping ratio) of
+        ``A + BGV`` along each direction ``dG_k`` (two arrays of length k; the damping ratio's
+        zeros without ``dt``): first-order eigenvalue perturbation on the loop's
+        :meth:`schur_loop` (the factorisation J, its gradient and the RMS limits use), for the
+        eigenvalue of largest modulus ``d|λ| = Re(conj(λ)·dλ)/|λ|`` and the least damped one
+        (``s = ln λ/Δt = σ + iω``, ``ζ = -σ/|s|``, ``dζ = ω(σ·dω - ω·dσ)/|s|³``, ``ds = dλ/(λΔt)``).
+        None when the eigenvectors are unusable (callers then difference the eigenvalues)."""
+        G = np.asarray(G, dtype=float).reshape(self.gain_shape)
+        loop = self.schur_loop(G)
+        dlam = loop.eigenvalue_derivatives(self.B, self.V, dGs)
+        if dlam is None:
+            return None
+        lam = loop.eigenvalues
+        i = int(np.argmax(np.abs(lam)))
+        d_rho = np.real(np.conj(lam[i]) * dlam[i]) / max(abs(lam[i]), 1e-300)
+        d_zeta = np.zeros(len(dGs))
+        dt = self.margin.dt
+        if dt and np.max(np.abs(lam)) < 1.0:
+            zetas = discrete_damping_ratios(lam, dt)
+            j = int(np.argmin(zetas))
+            if abs(lam[j]) > 1e-12:
+                sv = np.log(lam[j]) / dt
+                ds = dlam[j] / (lam[j] * dt)
+                sig, om, r = sv.real, sv.imag, abs(sv)
+                if r > 0:
+                    d_zeta = om * (sig * ds.imag - om * ds.real) / r**3
+        return np.asarray(d_rho, float), np.asarray(d_zeta, float)
+
     def within_margin(self, G: np.ndarray) -> bool:
         rho, zeta = self.margin_values(G)
         if not rho < 1.0 or rho > self.margin.max_spectral_radius:
@@ -497,10 +570,18 @@ class OutputFeedbackProblem:
         Acl = self.closed_loop(G)
         rms, grads = [], []
         ws = [o.weights(G, self.V) for o in self.output_limits]
-        L, Ps = _lyapunov_adjoints(Acl, np.array(ws), self.Z0, self.schur_loop(G))
-        for o, w, P in zip(self.output_limits, ws, Ps, strict=True):
+        loop = self.schur_loop(G)
+        L = loop.solve(self.Z0)
+        ALV = Acl @ L @ self.V.T
+        # Bᵀ·P_i·(Acl L Vᵀ) for every limit at once from the eigenvector basis (O(n²) each);
+        # each P_i by a solve on the Schur form where the eigenvectors are unusable.
+        proj = loop.adjoint_projections(np.array(ws), self.B, ALV) if ws else None
+        if proj is None:
+            _L, Ps = _lyapunov_adjoints(Acl, np.array(ws), self.Z0, loop)
+            proj = [self.B.T @ P @ ALV for P in Ps]
+        for o, w, BPALV in zip(self.output_limits, ws, proj, strict=True):
             s_val = max(float(w @ L @ w), 1e-300)
-            ds = 2.0 * self.B.T @ P @ Acl @ L @ self.V.T
+            ds = 2.0 * BPALV
             if o.feedthrough is not None:
                 ds = ds + 2.0 * np.outer(o.feedthrough, w @ L @ self.V.T)
             r = o.scale * np.sqrt(s_val)

@@ -215,3 +215,61 @@ def test_schur_recursion_and_eigenvector_formula_agree_on_the_tall_loop(repo_roo
     assert np.linalg.norm(Acl @ X @ Acl.T - X + Q) < 1e-10 * max(np.linalg.norm(Q), np.linalg.norm(X))
     Y = SchurLoop(Acl).solve(Q)
     assert np.linalg.norm(X - Y) < 1e-9 * np.linalg.norm(Y)
+
+
+def _three_atmd_problem(repo_root):
+    from pcatmd_control.complete_model import PhaseGains
+
+    specimen = load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
+    model = specimen.complete_model()
+    problem = design_problem(specimen, model)
+    gains = tuple(PhaseGains(Ga=1000.0 * (1 + 0.1 * i), ga=0.7 - 0.05 * i) for i in range(model.n_atmds))
+    return problem, model.phase_gain_matrix(gains)
+
+
+def test_rms_limit_gradients_from_the_eigenvector_basis_equal_the_schur_solves(repo_root):
+    problem, G = _three_atmd_problem(repo_root)
+    assert problem.output_limits
+    rms, grads = problem.output_rms_grad(G)
+    problem.forget_loops()
+    loop = problem.schur_loop(G)
+    assert loop._eig is not None
+    loop._eig = None  # every P_i by the Schur recursion, as on a defective loop
+    loop.eigenvalues = np.diag(loop.T).copy()
+    rms_s, grads_s = problem.output_rms_grad(G)
+    assert np.allclose(rms, rms_s, rtol=1e-9)
+    for g, gs in zip(grads, grads_s, strict=True):
+        assert np.allclose(g * problem.free, gs * problem.free, rtol=1e-6, atol=1e-9 * np.max(np.abs(gs)))
+
+
+def test_margin_derivatives_equal_central_differences_of_the_eigenvalues(repo_root):
+    problem, G = _three_atmd_problem(repo_root)
+    rng = np.random.default_rng(3)
+    dGs = [rng.normal(size=G.shape) * problem.free * np.max(np.abs(G)) for _ in range(4)]
+    d_rho, d_zeta = problem.margin_derivatives(G, dGs)
+    h = 1e-5
+    for k, d in enumerate(dGs):
+        (rp, zp), (rm, zm) = problem.margin_values(G + h * d), problem.margin_values(G - h * d)
+        assert d_rho[k] == pytest.approx((rp - rm) / (2 * h), rel=1e-3, abs=1e-3 * np.max(np.abs(d_rho)))
+        assert d_zeta[k] == pytest.approx((zp - zm) / (2 * h), rel=1e-3, abs=1e-3 * np.max(np.abs(d_zeta)))
+
+
+def test_decentralised_margin_jacobian_equals_central_differences(repo_root):
+    from pcatmd_control.decentralised_design import _LogProblem
+    from pcatmd_control.gain_design import robust_scenarios
+    from pcatmd_control.robustness import check_models
+
+    specimen = load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
+    model = specimen.complete_model()
+    problem = design_problem(specimen, model)
+    lp = _LogProblem(model, problem)
+    spec = specimen.design.robustness
+    scen, _verify = robust_scenarios(model, problem, spec, check_models(specimen, spec))
+    lp.scenarios = scen[:4]  # gain scalings: each its own loop
+    m = model.n_atmds
+    th = np.concatenate([np.log([900.0, 1100.0, 1300.0]), np.log([0.6, 0.7, 0.8])])[: 2 * m]
+    jac = lp.margin_jac(th)
+    h = 1e-5
+    fd = np.column_stack([(lp.margin(th + h * e) - lp.margin(th - h * e)) / (2 * h) for e in np.eye(th.size)])
+    scale = np.maximum(np.max(np.abs(fd), axis=1, keepdims=True), 1e-12)
+    assert np.max(np.abs(jac - fd) / scale) < 1e-3
