@@ -9,11 +9,21 @@ and the code, so it is computed once and read back afterwards.
 
 Key: SHA-256 of (what was designed, the specimen's canonical content -- every field of the
 :class:`~pcatmd_control.specimen.Specimen` dataclass tree, floats exactly (``float.hex``), arrays
-by dtype, shape and bytes -- any extra inputs such as the gains an LQR is matched to, and
+by dtype, shape and bytes -- any extra inputs such as the gains an LQR is matched to,
 :func:`code_version`: the bytes of every ``.py`` of this package plus the numpy / scipy / Python
-versions). So editing the config file, the bundled building, or any design code misses the
-cache; nothing needs to be cleared by hand. A value of a type the fingerprint does not know
-makes the call compute without the cache (never a key that could ignore part of the input).
+versions, and the BLAS kernels (:func:`pcatmd_control.blas.blas_configuration`)). So editing the
+config file, the bundled building, or any design code misses the cache; nothing needs to be
+cleared by hand.
+
+Why the BLAS kernels are in the key: every design runs on one BLAS thread, so one machine gives
+the same gains run after run, but two kernels (``OPENBLAS_CORETYPE=Haswell`` against SkylakeX)
+round differently, and where J is flat at its minimum that moves the optimum: the nominal
+paper-specimen Ga by 1.2e-6 relative while J agrees to 3e-15 (measured). No polish on J can
+settle digits that J does not determine, so instead of one entry whose digits depend on which
+process wrote it first, each kernel has its own entry, reproducible on that kernel.
+
+A value of a type the fingerprint does not know makes the call compute without the cache (never
+a key that could ignore part of the input).
 
 Where: ``$PCATMD_CACHE_DIR`` when set (``PCATMD_CACHE_DIR=off`` turns the cache off), else
 ``$XDG_CACHE_HOME/pcatmd``, else ``~/.cache/pcatmd``; one JSON file per key under ``design-v1/``,
@@ -136,6 +146,12 @@ def code_version() -> str:
     return _CODE_VERSION
 
 
+def _blas() -> str:
+    from .blas import blas_configuration
+
+    return blas_configuration()
+
+
 def _scipy_version_file() -> bytes:
     import importlib.util
 
@@ -160,7 +176,7 @@ def cached(kind: str, key_parts: tuple[Any, ...], compute: Callable[[], T],
     if directory is None:
         return compute(), None
     try:
-        key = fingerprint(kind, key_parts, code_version())
+        key = fingerprint(kind, key_parts, code_version(), _blas())
     except FingerprintError:
         return compute(), None
     path = directory / f"{kind}-{key[:32]}.json"

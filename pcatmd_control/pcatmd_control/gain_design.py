@@ -205,10 +205,23 @@ def design_phase_gains(
     with the spectral-radius limit of ``margin``. ``robust=False``: the unconstrained optimum
     inside ``margin`` only (``pcatmd design --nominal``).
 
+    Runs on one BLAS thread (:func:`pcatmd_control.blas.one_blas_thread`): the loops have tens
+    to a hundred states, where a second OpenBLAS thread beside other work multiplies the time
+    (the 30-storey robust design: 3 s of CPU on one thread, over 80 s of wall on two at load
+    10), and one thread makes the result the same whatever the machine's core count.
+
     Raises:
         DesignError: no gains meet the margins (the message names the one that cannot be met),
             or J is lowest with a gain at zero (no positive gains to report).
     """
+    from .blas import one_blas_thread
+
+    with one_blas_thread():
+        return _design_phase_gains(specimen, start, margin, robust, robustness)
+
+
+def _design_phase_gains(specimen: Specimen, start: PhaseGains | None, margin: Margin | None,
+                        robust: bool, robustness: RobustnessSpec | None) -> PhaseDesign:
     model = specimen.complete_model()
     problem = design_problem(specimen, model, margin)
     start = start or NEUTRAL_GAINS

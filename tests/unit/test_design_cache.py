@@ -74,6 +74,49 @@ def test_second_call_reads_the_file_and_code_change_misses(cache, monkeypatch) -
     assert _cached(compute)[1] is None and len(calls) == 3
 
 
+def test_an_entry_written_under_another_blas_kernel_is_not_read(cache, monkeypatch) -> None:
+    compute, calls = _counting(2.5)
+    monkeypatch.setattr(design_cache, "_blas", lambda: "openblas 0.3.30 SkylakeX")
+    assert _cached(compute)[1] is None and len(calls) == 1
+    assert _cached(compute)[1] is not None and len(calls) == 1
+    monkeypatch.setattr(design_cache, "_blas", lambda: "openblas 0.3.30 Haswell")
+    assert _cached(compute)[1] is None and len(calls) == 2  # its own entry, not SkylakeX's digits
+    assert len(list(cache.glob("test-*.json"))) == 2
+
+
+def test_the_blas_configuration_names_the_kernel_openblas_coretype_selects(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    code = "from pcatmd_control.blas import blas_configuration; print(blas_configuration())"
+    lines = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                            env={"PATH": "/usr/bin:/bin", "OPENBLAS_CORETYPE": core}).stdout.strip()
+             for core in ("Haswell", "Prescott")]
+    assert lines[0] != lines[1]
+    assert "Haswell" in lines[0] or "OPENBLAS_CORETYPE=Haswell" in lines[0]
+
+
+def test_every_design_runs_on_one_blas_thread(specimen, monkeypatch) -> None:
+    from pcatmd_control.blas import blas_controller
+
+    from pcatmd_control import gain_design
+
+    ctl = blas_controller()
+    if ctl is None:
+        pytest.skip("threadpoolctl is not installed: nothing to pin")
+    seen = []
+    inner = gain_design._design_phase_gains
+
+    def spy(*args, **kwargs):
+        seen.append({i["num_threads"] for i in ctl.info() if i.get("user_api") == "blas"})
+        return inner(*args, **kwargs)
+
+    monkeypatch.setattr(gain_design, "_design_phase_gains", spy)
+    with ctl.limit(limits=2, user_api="blas"):
+        gain_design.design_phase_gains(specimen, robust=False)
+    assert seen == [{1}]
+
+
 @pytest.mark.parametrize("content", ["{not json", json.dumps({"format": design_cache.FORMAT, "key": "other",
                                                                "value": {"v": 1.0}}),
                                      "KEY_OK_BAD_VALUE", ""])

@@ -140,11 +140,10 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
     def compute() -> tuple[np.ndarray, float]:
         from pcatmd_control.lqr import matched_lqr
 
-        if m == 1:
-            design = matched_lqr(specimen, gains[0])
-        else:
-            with one_blas_thread():  # tens of states (pcatmd_control.blas)
-                design = matched_lqr(specimen, gains)
+        # One BLAS thread (tens of states, pcatmd_control.blas): faster beside other work, and the
+        # cached K does not depend on the thread count.
+        with one_blas_thread():
+            design = matched_lqr(specimen, gains[0] if m == 1 else gains)
         return np.atleast_2d(design.K), float(design.q_scale)
 
     shape = (m, 2 * specimen.system.n_dof)
