@@ -105,8 +105,8 @@ def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ..
     for name, st in stab.items():
         out[name] = {k: v for k, v in st.items() if k != "spectral_radius"}
     try:
-        from pcatmd_sim.plant.metrics import rl1, rl2
-        from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
+        from pcatmd_sim.plant.offline import atmds_noise
+        from pcatmd_sim.plant.robustness_check import atmds_model_responses
         from pcatmd_sim.plant.run_inputs import load_input
         from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
     except ModuleNotFoundError as err:
@@ -115,18 +115,9 @@ def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ..
         return out
     xg = np.asarray(load_input(specimen, record, pga_gal).accel, dtype=float)
     noise = atmds_noise(xg.size, specimen.n_atmds, DEFAULT_NOISE_STD, 0)
-    per: dict[str, dict[str, list[float]]] = {k: {"RL1": [], "RL2": [], "worst_floor_RL1": []} for k in gains}
-    for j, pert in enumerate(stack.perturbations):
-        spec = pert.apply(specimen)
-        unc = simulate_atmds(spec, xg, "uncontrolled")
-        for name, g in gains.items():
-            if not stab[name]["spectral_radius"][j] < 1.0:
-                continue
-            r = simulate_atmds(spec, xg, "pca_atmd", g, noise=noise)
-            per[name]["RL1"].append(rl1(r.roof_abs_accel, unc.roof_abs_accel))
-            per[name]["RL2"].append(rl2(r.roof_abs_accel, unc.roof_abs_accel))
-            per[name]["worst_floor_RL1"].append(min(rl1(r.floor_abs_accel[:, f], unc.floor_abs_accel[:, f])
-                                                    for f in range(r.floor_abs_accel.shape[1])))
+    # The simulations on every core (processes, one BLAS thread each; pcatmd_sim.plant.workers).
+    stable = {name: [bool(r < 1.0) for r in stab[name]["spectral_radius"]] for name in gains}
+    per = atmds_model_responses(specimen, gains, list(stack.perturbations), stable, xg, noise)
 
     def spread(v: list[float]) -> dict[str, float] | None:
         if not v:
