@@ -12,8 +12,9 @@ Figures, each beside a same-run baseline (:mod:`pcatmd_sim.bench.stats`):
   ATMDs on the Sadek 10-storey building (``config/sadek_10storey_10atmd.yaml``), each against
   one bilinear Lyapunov solve of its closed loop at the designed gains (so the ratio reads
   "the design costs this many Lyapunov solves");
-* campaign: ``simulate`` of the paper's seven records on the 30-storey frame in one process
-  against :func:`pcatmd_sim.plant.workers.process_map` on every CPU (higher ratio = speed-up).
+* campaign: ``simulate`` of the paper's seven records × three noise seeds on the 30-storey frame
+  in one process against :func:`pcatmd_sim.plant.workers.process_map` on every CPU (higher
+  ratio = speed-up).
 
 Every figure runs ``repeats`` times (``quick``: the 30-storey nominal design only, the table to
 64 states, four records). Wall times (s) in this process, BLAS on one thread; the designs' CPU
@@ -182,25 +183,43 @@ def _designs(print_fn: Callable[..., None], quick: bool, root: Path, repeats: in
     return out
 
 
+#: Accelerometer-noise seeds per record of the campaign figure (a record suite × noise draws).
+CAMPAIGN_SEEDS = 3
+
+
 def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Path) -> dict[str, Any]:
-    """``simulate``'s record-suite loop on one process against every CPU (same jobs)."""
+    """``simulate``'s record-suite loop on one process against every CPU (same jobs).
+
+    The jobs: the paper's seven records × :data:`CAMPAIGN_SEEDS` noise draws on the 30-storey
+    frame (about 7 s of one core: a campaign where a second process pays; each worker costs about
+    half a second of interpreter, numpy and scipy start). Both sides on one BLAS thread per
+    process, as ``simulate`` runs them."""
     from pcatmd_sim.cli.simulate import simulate_record_job
     from pcatmd_sim.ground_motions import PAPER_CASES
     from pcatmd_sim.plant.run_inputs import _plain_lqr, load_input
     from pcatmd_sim.plant.workers import process_map
 
     spec = load_specimen(root / "config" / "uniform_30storey.yaml")
-    gains = design_phase_gains(spec, robust=False).gains
+    with one_blas_thread():
+        gains = design_phase_gains(spec, robust=False).gains
     K = _plain_lqr(spec)
     cases = PAPER_CASES[:4] if quick else PAPER_CASES
-    jobs = [(spec, load_input(spec, c.key, c.pga_gal), gains, K, 0, 0.1 / 3, math.inf) for c in cases]
+    seeds = range(1 if quick else CAMPAIGN_SEEDS)
+    jobs = [(spec, load_input(spec, c.key, c.pga_gal), gains, K, seed, 0.1 / 3, math.inf)
+            for c in cases for seed in seeds]
     workers = max(2, os.cpu_count() or 1)
-    one = stats.repeat(stats.timed(lambda: process_map(simulate_record_job, jobs, 1)), repeats)
+
+    def in_one() -> None:
+        with one_blas_thread():
+            process_map(simulate_record_job, jobs, 1)
+
+    one = stats.repeat(stats.timed(in_one), repeats)
     many = stats.repeat(stats.timed(lambda: process_map(simulate_record_job, jobs, workers)), repeats)
     c = stats.compare([1.0 / t for t in many], [1.0 / t for t in one], "campaigns/s", True,
-                      f"simulate of {len(jobs)} records on the 30-storey frame, {workers} processes",
-                      "the same jobs in one process")
+                      f"simulate of {len(cases)} records x {len(seeds)} noise seeds on the 30-storey frame, "
+                      f"{workers} processes", "the same jobs in one process")
     c["workers"] = workers
+    c["jobs"] = len(jobs)
     print_fn(stats.line(c) + f" (speed-up {c['ratio']:.2f}x)")
     return c
 
