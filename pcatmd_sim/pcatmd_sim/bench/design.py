@@ -192,8 +192,9 @@ def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Pa
 
     The jobs: the paper's seven records × :data:`CAMPAIGN_SEEDS` noise draws on the 30-storey
     frame (about 7 s of one core: a campaign where a second process pays; each worker costs about
-    half a second of interpreter, numpy and scipy start). Both sides on one BLAS thread per
-    process, as ``simulate`` runs them."""
+    half a second of interpreter, numpy and scipy start). The one process runs as ``simulate``
+    runs it there (every BLAS thread for a loop of more than 64 states,
+    :func:`pcatmd_sim.plant.offline.blas_threads_for`); each worker keeps one BLAS thread."""
     from pcatmd_sim.cli.simulate import simulate_record_job
     from pcatmd_sim.ground_motions import PAPER_CASES
     from pcatmd_sim.plant.run_inputs import _plain_lqr, load_input
@@ -209,11 +210,7 @@ def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Pa
             for c in cases for seed in seeds]
     workers = max(2, os.cpu_count() or 1)
 
-    def in_one() -> None:
-        with one_blas_thread():
-            process_map(simulate_record_job, jobs, 1)
-
-    one = stats.repeat(stats.timed(in_one), repeats)
+    one = stats.repeat(stats.timed(lambda: process_map(simulate_record_job, jobs, 1)), repeats)
     many = stats.repeat(stats.timed(lambda: process_map(simulate_record_job, jobs, workers)), repeats)
     c = stats.compare([1.0 / t for t in many], [1.0 / t for t in one], "campaigns/s", True,
                       f"simulate of {len(cases)} records x {len(seeds)} noise seeds on the 30-storey frame, "

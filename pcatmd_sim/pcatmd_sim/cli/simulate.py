@@ -198,11 +198,21 @@ def finite_or_null(value: object) -> object:
     return value
 
 
+#: Per-floor histories of a :class:`pcatmd_sim.plant.offline.Response` that a record job does not
+#: send back: its metrics (computed in the job) summarise them, and the command uses only the
+#: roof, stroke and force histories afterwards (failures, the interlock lines, the plots).
+FLOOR_HISTORIES = ("floor_disp", "floor_vel", "floor_abs_accel", "drift")
+
+
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
     noise seed, noise std, force limit, interlock on)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`)."""
-    return simulate_record(*job)
+    :func:`pcatmd_sim.plant.workers.process_map`), without the :data:`FLOOR_HISTORIES` (None):
+    on the 30-storey frame they are 40 of a record's 43 MB, pickled through a worker's pipe."""
+    from dataclasses import replace
+
+    res, metrics = simulate_record(*job)
+    return {case: replace(r, **dict.fromkeys(FLOOR_HISTORIES)) for case, r in res.items()}, metrics
 
 
 def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:

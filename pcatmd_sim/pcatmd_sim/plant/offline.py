@@ -195,13 +195,15 @@ def _lqr_matrix(K: np.ndarray | None, ns: int, m: int = 1) -> np.ndarray:
 def blas_threads_for(n_states: int, max_states: int | None = None) -> Iterator[None]:
     """One BLAS thread while a loop of ``n_states`` states (<= ``max_states``, default
     :data:`BLAS_ONE_THREAD_MAX_STATES`) is propagated, every CPU for a larger one (even when the
-    process started with one, as ``pcatmd simulate`` does); the previous setting afterwards."""
+    process started with one, as ``pcatmd simulate`` does); the previous setting afterwards.
+    A campaign worker (``PCATMD_BLAS_THREADS=1``, :mod:`pcatmd_sim.plant.workers`) always keeps
+    one: the other cores run the other workers."""
     limit = BLAS_ONE_THREAD_MAX_STATES if max_states is None else max_states
     ctl = blas_controller()
     if ctl is None:
         yield
         return
-    if n_states <= limit:
+    if n_states <= limit or os.environ.get("PCATMD_BLAS_THREADS") == "1":
         want = 1
     else:
         have = max((lib.num_threads for lib in ctl.select(user_api="blas").lib_controllers), default=1)

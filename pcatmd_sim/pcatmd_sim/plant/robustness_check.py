@@ -102,7 +102,13 @@ def monte_carlo(
     n_workers = max(1, min(workers or os.cpu_count() or 1, 2, len(jobs)))
     chunks = [jobs[k::n_workers * 4] for k in range(n_workers * 4)] if n_workers > 1 else [jobs]
     args = [(specimen, gains, c, xg, noise) for c in chunks if c]
-    for part in process_map(_simulate_chunk, args, n_workers):
+
+    def done(k: int) -> None:  # a progress line per chunk (printed inside a command's block)
+        from pcatmd_control.progress import report
+
+        report("Monte Carlo (simulations)", sum(len(a[2]) for a in args[:k]), unit="model")
+
+    for part in process_map(_simulate_chunk, args, n_workers, on_result=done):
         for name in gains:
             per[name]["RL1"] += part[name]["RL1"]
             per[name]["RL2"] += part[name]["RL2"]

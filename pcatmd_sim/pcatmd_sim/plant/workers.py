@@ -25,7 +25,11 @@ from typing import Any
 
 from pcatmd_control.errors import PcatmdError
 
-ONE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+#: A worker's environment: one BLAS thread from the start, and ``PCATMD_BLAS_THREADS=1`` so that
+#: :func:`pcatmd_sim.plant.offline.blas_threads_for` keeps it there for a large building too (two
+#: workers of two threads each on two cores ran a campaign 0.66x as fast as one process, measured).
+ONE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                                "PCATMD_BLAS_THREADS")}
 #: Estimated seconds of one-process work below which a campaign stays in this process (a worker
 #: costs about half a second of interpreter and numpy start).
 MIN_PARALLEL_WORK_S = 2.0
