@@ -522,6 +522,10 @@ class OutputFeedbackProblem:
         self.n_evaluations += 1
         G = np.asarray(G, dtype=float).reshape(self.gain_shape)
         Acl = self.closed_loop(G)
+        if np.ascontiguousarray(G).tobytes() not in self._eigs:
+            # Not probed by a line search first: the factorisation J needs gives the eigenvalues
+            # too (not an eigenvalue computation of its own beside it).
+            self.schur_loop(G)
         rho, zeta = self.margin_values(G)
         if not rho < 1.0:
             raise UnstableError(f"gains: closed loop A+BGV has spectral radius {rho:.6f} >= 1")

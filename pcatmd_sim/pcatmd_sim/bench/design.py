@@ -41,6 +41,8 @@ from pcatmd_sim.bench import stats
 
 #: Target state counts of the scaling table (the nearest uniform frame is used).
 SCALING_STATES = (16, 24, 32, 48, 64, 96, 128, 150)
+#: Smallest state count of the second exponent fit (the n³ work dominates from about here).
+LARGE_STATES = 48
 
 
 def _frame(n_storeys: int) -> Any:
@@ -91,7 +93,13 @@ def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[s
     p_base = fitted_exponent(n, [r["baseline"]["median"] for r in rows])
     print_fn(f"  fitted exponent (time ∝ n^p): evaluation p = {p_ours:.2f}, bilinear p = {p_base:.2f} "
              f"(n = {n[0]} ... {n[-1]})")
-    return {"rows": rows, "exponent": p_ours, "baseline_exponent": p_base}
+    # Below about 48 states a call's fixed cost (Python, LAPACK set-up) hides the n³ work.
+    large = [k for k, r in enumerate(rows) if r["states"] >= LARGE_STATES]
+    p_large = math.nan
+    if len(large) >= 2:
+        p_large = fitted_exponent([n[k] for k in large], [rows[k]["figure"]["median"] for k in large])
+        print_fn(f"  fitted exponent on n >= {LARGE_STATES}: evaluation p = {p_large:.2f}")
+    return {"rows": rows, "exponent": p_ours, "baseline_exponent": p_base, "exponent_large_n": p_large}
 
 
 def _plot(scaling: dict[str, Any], out: Path) -> Path | None:
