@@ -94,3 +94,25 @@ def test_ctrl_c_stops_a_campaign_on_two_processes_with_one_line_and_exit_130(rep
     for pid in workers:  # killed and reaped by the parent before it exited
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_a_campaign_worker_keeps_one_blas_thread_for_a_large_building(monkeypatch):
+    """Two workers of two BLAS threads each on two cores ran slower than one process."""
+    import os
+
+    from pcatmd_control.blas import blas_controller
+    from pcatmd_sim.plant.offline import blas_threads_for
+    from pcatmd_sim.plant.workers import ONE_THREAD
+
+    ctl = blas_controller()
+    if ctl is None or (os.cpu_count() or 1) < 2:
+        pytest.skip("needs threadpoolctl and two CPUs")
+
+    def threads_inside() -> set[int]:
+        with blas_threads_for(500):  # far above the one-thread size
+            return {lib.num_threads for lib in ctl.select(user_api="blas").lib_controllers}
+
+    monkeypatch.delenv("PCATMD_BLAS_THREADS", raising=False)
+    assert max(threads_inside()) >= 2  # a lone process takes every core for a large loop
+    monkeypatch.setenv("PCATMD_BLAS_THREADS", ONE_THREAD["PCATMD_BLAS_THREADS"])
+    assert threads_inside() == {1}
