@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.gain_design import structure_state_weight
+from pcatmd_control.output_feedback import SchurLoop
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel
-from scipy.linalg import solve_discrete_lyapunov
 from scipy.optimize import minimize
 
 #: The local measurements of one unit, in the order of a gain row.
@@ -117,13 +117,15 @@ class CostProblem:
                            q_scale * structure_state_weight(specimen, sm),
                            specimen.design.control_weight_R * np.eye(m), sm.discrete.Ed @ sm.discrete.Ed.T)
 
-    def state_cost(self, F: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
-        """``(J, P, A_cl)`` of ``u = F z_s``; J = +∞ (P None) outside the unit circle."""
+    def state_cost(self, F: np.ndarray) -> tuple[float, np.ndarray | None, SchurLoop | None]:
+        """``(J, P, loop)`` of ``u = F z_s`` (``loop``: A_cl's one factorisation, O(n³), for
+        the adjoint solve too); J = +∞ (P None) outside the unit circle."""
         Acl = self.A + self.B @ F
         if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1.0 - 1e-12:
             return float("inf"), None, None
-        P = solve_discrete_lyapunov(Acl.T, self.Q + F.T @ self.R @ F)
-        return float(np.trace(P @ self.W)), P, Acl
+        loop = SchurLoop(Acl)
+        P = loop.solve_adjoint(self.Q + F.T @ self.R @ F)  # A_clᵀ P A_cl − P + Q + FᵀRF = 0
+        return float(np.trace(P @ self.W)), P, loop
 
     def cost(self, gains: np.ndarray) -> tuple[float, np.ndarray]:
         """``(J, ∂J/∂gains)`` of the (m, 3) local gains (module docstring); (+∞, 0) if unstable."""
@@ -134,10 +136,11 @@ class CostProblem:
         except np.linalg.LinAlgError:
             return float("inf"), np.zeros_like(gains)
         F = Minv @ K @ self.C
-        J, P, Acl = self.state_cost(F)
-        if P is None or Acl is None:
+        J, P, loop = self.state_cost(F)
+        if P is None or loop is None:
             return float("inf"), np.zeros_like(gains)
-        L = solve_discrete_lyapunov(Acl, self.W)
+        Acl = self.A + self.B @ F
+        L = loop.solve(self.W)  # A_cl L A_clᵀ − L + W = 0
         dF = 2.0 * (self.R @ F + self.B.T @ P @ Acl) @ L
         dK = Minv.T @ dF @ (self.C + self.D @ F).T
         return J, np.array([dK[i, 3 * i:3 * i + 3] for i in range(m)])
