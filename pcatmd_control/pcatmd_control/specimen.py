@@ -92,20 +92,41 @@ class DesignWeights:
 
 @dataclass(frozen=True)
 class SpecimenLimits:
-    """What the specimen's hardware can do (``specimen.atmd.limits``). A run beyond them is
-    flagged in every report, not stopped: the simulation stays linear, the lab would not.
+    """What one ATMD's hardware can do (``specimen.atmd.limits``, or ``specimen.atmds.<name>.limits``
+    for each ATMD of the list form). A run beyond them is flagged in every report (``!`` on its row,
+    exit status 4); it is not stopped unless asked (``--saturate``): the simulation stays linear, the
+    lab would not.
+
+    The motor's whole force follows from Eq. 2's slider row. With ``s = x_d - x_j`` the stroke,
+    ``M_s = mi·dᵀd + diag(md, m_s)`` gives ``md·(ẍ_d + ẍ_g) + mi·s̈ + cd·ṡ + kd·s = -u``: the motor
+    (the only element between slider and floor: no physical spring or dashpot, Sec. 4.2) makes
+    ``F = -(u + kd·s + cd·ṡ)``, of which ``mi·s̈`` accelerates its own rotating parts (screw,
+    coupling, rotor) and ``F - mi·s̈ = md·(ẍ_d + ẍ_g)`` reaches the slider through the nut. So the
+    motor's force is ``|u + kd·s + cd·ṡ|`` where the model carries mi in the mass matrix (every
+    model here); the inertia term ``mi·s̈`` is added only to a force measured at the nut (the
+    slider's ``md·ẍ_d,abs``), :func:`pcatmd_sim.plant.metrics.motor_force`.
 
     Attributes:
         stroke_m: largest |stroke| of the slider on its guide (m); None = not given.
-        motor_force_n: largest |force| the motor delivers to the slider (N): the active force plus
-            the virtual spring and damper it makes (Sec. 4.2); None = not given.
+        motor_force_n: largest |force| the motor makes, ``|u + kd·s + cd·ṡ|`` (N, above); None = not
+            given.
+        velocity_m_s: largest |ṡ|, the slider's speed relative to its floor (m/s; the motor's speed
+            times the screw lead / 2π); None = not given.
+        power_w: largest mechanical power of the motor ``|F·ṡ|`` (W); None = not given.
     """
 
     stroke_m: float | None = None
     motor_force_n: float | None = None
+    velocity_m_s: float | None = None
+    power_w: float | None = None
 
     def as_dict(self) -> dict[str, float | None]:
-        return {"stroke_m": self.stroke_m, "motor_force_n": self.motor_force_n}
+        return {"stroke_m": self.stroke_m, "motor_force_n": self.motor_force_n,
+                "velocity_m_s": self.velocity_m_s, "power_w": self.power_w}
+
+
+#: The keys of a ``limits`` block, with their units (SpecimenLimits' attributes).
+LIMIT_KEYS = (("stroke_m", "m"), ("motor_force_n", "N"), ("velocity_m_s", "m/s"), ("power_w", "W"))
 
 
 @dataclass(frozen=True)
@@ -136,6 +157,9 @@ class Specimen:
     limits: SpecimenLimits = field(default_factory=SpecimenLimits)
     listed: tuple[AtmdEntry, ...] = ()
     listed_gains: tuple[PhaseGains, ...] | None = None
+    #: The list form's ``specimen.atmds.<name>.limits`` per ATMD (() for the one-ATMD form, whose
+    #: ``limits`` is its ATMD's): read through :attr:`atmd_limits`.
+    listed_limits: tuple[SpecimenLimits, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.listed:
@@ -148,6 +172,13 @@ class Specimen:
         if self.listed_gains is not None and len(self.listed_gains) != len(self.listed):
             raise ConfigError(f"gains: expected one (Ga, ga) per ATMD ({len(self.listed)}), "
                               f"got {len(self.listed_gains)}")
+
+    @property
+    def atmd_limits(self) -> tuple[SpecimenLimits, ...]:
+        """Each ATMD's hardware limits, in the model's order (one code path for either form)."""
+        if self.listed:
+            return self.listed_limits or (SpecimenLimits(),) * len(self.listed)
+        return (self.limits,) * self.system.n_atmds
 
     @property
     def list_form(self) -> bool:
@@ -213,7 +244,8 @@ class Specimen:
         system = BuildingWithAtmds(self.system.building, (self.listed[i].atmd,))
         gains = None if self.listed_gains is None else self.listed_gains[i]
         return Specimen(name=f"{self.name} [{name}]", system=system, dt=self.dt,
-                        filter=self.listed[i].filter, design=self.design, gains=gains, limits=self.limits)
+                        filter=self.listed[i].filter, design=self.design, gains=gains,
+                        limits=self.atmd_limits[i])
 
 
 def with_gains(specimen: Specimen, gains: Sequence[PhaseGains]) -> Specimen:
@@ -527,14 +559,14 @@ def _parse_atmd(r: ParameterReader, n_floors: int) -> Atmd:
     )
 
 
-def _parse_limits(r: ParameterReader) -> SpecimenLimits:
+def _parse_limits(r: ParameterReader, head: str = "atmd.limits") -> SpecimenLimits:
+    """``<head>.{stroke_m, motor_force_n, velocity_m_s, power_w}``, each optional and > 0."""
     def optional(key: str, unit: str) -> float | None:
         if r.raw(key, None) is None:
             return None
         return r.number(key, unit=unit, lo=0.0, lo_open=True)
 
-    return SpecimenLimits(stroke_m=optional("atmd.limits.stroke_m", "m"),
-                          motor_force_n=optional("atmd.limits.motor_force_n", "N"))
+    return SpecimenLimits(**{k: optional(f"{head}.{k}", unit) for k, unit in LIMIT_KEYS})
 
 
 def _parse_filter(r: ParameterReader, building: ShearBuilding, dt: float) -> IirFilter:
@@ -725,13 +757,16 @@ def specimen_from_parameters(params: Mapping[str, Any]) -> Specimen:
     system = BuildingWithAtmds(building, tuple(e.atmd for e in entries))
     check_sampling(system, dt, r.full("building"), [f"{ATMDS_PREFIX}.{e.name}" for e in entries],
                    r.full("sample_time_s"))
+    full = ParameterReader(params)
+    per_atmd = tuple(_parse_limits(full, f"atmds.{e.name}.limits") for e in entries)
     return Specimen(name=str(name), system=system, dt=dt, filter=entries[0].filter, design=design,
-                    gains=None, listed=entries, listed_gains=_list_gains(params, [e.name for e in entries]))
+                    gains=None, listed=entries, listed_gains=_list_gains(params, [e.name for e in entries]),
+                    listed_limits=per_atmd)
 
 
 #: Keys of one ATMD block of the list form (:mod:`pcatmd_control.atmd_config`).
 _ATMD_KEYS = ("floor", "target_mode", "slider_mass_kg", "inertial_mass_kg", "stiffness_n_per_m",
-              "damping_n_s_per_m", "filter.sos")
+              "damping_n_s_per_m", "filter.sos", *(f"limits.{k}" for k, _ in LIMIT_KEYS))
 
 
 def _refuse_unknown_atmd_keys(params: Mapping[str, Any]) -> None:

@@ -263,6 +263,10 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
                                       "run beyond it is flagged", 0.0, None),
     "specimen.atmd.limits.motor_force_n": ("double", "largest motor force (N): active + virtual spring "
                                            "+ damper; a run beyond it is flagged", 0.0, None),
+    "specimen.atmd.limits.velocity_m_s": ("double", "largest slider speed relative to its floor (m/s); "
+                                          "a run beyond it is flagged", 0.0, None),
+    "specimen.atmd.limits.power_w": ("double", "largest motor power |force · relative velocity| (W); a "
+                                     "run beyond it is flagged", 0.0, None),
     # Filter design (docs/filter_design.md): used only when no filter.sos / numerator is given.
     "specimen.filter.design.target_mode": ("int", "filter design: mode (1-based) the filter passes "
                                            "with about 0° phase", 1, 10000),
@@ -319,6 +323,8 @@ ATMD_BLOCK: dict[str, tuple[str, str, float | None, float | None]] = {
                    "flattened (1)", None, None),
     **{k.removeprefix("specimen."): v for k, v in SPECIMEN.items()
        if k.startswith("specimen.filter.design.")},
+    **{k.removeprefix("specimen.atmd."): v for k, v in SPECIMEN.items()
+       if k.startswith("specimen.atmd.limits.")},
 }
 
 ATMD = ParamSpec("atmd", "", "str",

@@ -670,11 +670,20 @@ def _weight(md: dict) -> float:
 def _limits(md: dict):
     from pcatmd_control.specimen import SpecimenLimits
 
+    from pcatmd_control.specimen import LIMIT_KEYS
+
     given = md.get("specimen_limits")
     if isinstance(given, dict):
-        return SpecimenLimits(stroke_m=given.get("stroke_m"), motor_force_n=given.get("motor_force_n"))
+        return SpecimenLimits(**{k: given.get(k) for k, _ in LIMIT_KEYS})
     specimen = _specimen(md)
     return None if specimen is None else specimen.limits
+
+
+def _atmd_limits(md: dict):
+    """Each ATMD's limits (``specimen.atmds.<name>.limits``) of a run with several ATMDs, from
+    its specimen file; None when the file is not at hand."""
+    specimen = _specimen(md)
+    return None if specimen is None else specimen.atmd_limits
 
 
 def _common(by_case: dict[str, RunData]) -> tuple[dict[str, np.ndarray], list[str]]:
@@ -791,11 +800,13 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
                 problems.append(f"{by_case['uncontrolled'].path}: cannot evaluate {record}: {err}")
                 continue
             sub = unc_md["record"].get("substitute_for")
-            from pcatmd_sim.plant.metrics import NO_LIMITS_MULTI
+            from pcatmd_sim.plant.metrics import NO_LIMITS_MULTI, limits_missing
 
+            per_atmd = _atmd_limits(unc_md)
+            none = per_atmd is None or all(limits_missing(x) for x in per_atmd)
             evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics,
-                                          [*warnings, NO_LIMITS_MULTI], None,
-                                          failures=run_data_failures(by_case, None)))
+                                          [*warnings, NO_LIMITS_MULTI] if none else list(warnings), None,
+                                          failures=run_data_failures(by_case, per_atmd)))
             continue
         try:
             metrics = record_metrics(responses, _weight(unc_md), floor)
@@ -872,7 +883,7 @@ def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:
                             "speed_m_per_s": 0.0})
         motor = getattr(r, "motor_force", None)
         out += run_failures(label, r.t, r.stroke, motor, limits, trips, impacts,
-                            signals=(r.roof_abs_accel,))
+                            signals=(r.roof_abs_accel,), rel_velocity=getattr(r, "rel_velocity", None))
     return out
 
 

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
@@ -33,6 +34,7 @@ from pcatmd_sim.plant.metrics import (
     building_weight,
     limits_missing,
     mass_ratio_warning,
+    motor_force,
     reference_floor,
 )
 from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_atmds_all
@@ -363,9 +365,10 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
     from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
-    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
-    # limits, so only the divergence detector and an explicit --force-limit act.
-    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
+    # Each ATMD its own interlock with its own limits (what its phase_controller_node runs).
+    per_atmd = ms.atmd_limits
+    locks = [InterlockSettings.for_atmd(a, lim, args.force_limit)
+             for a, lim in zip(ms.system.atmds, per_atmd, strict=True)]
     if args.no_interlock:
         from dataclasses import replace
 
@@ -373,7 +376,9 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
                  for x in locks]
     failures: list[str] = []
     # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
-    stop = getattr(ms.limits, "stroke_m", None)
+    strokes = [lim.stroke_m for lim in per_atmd if lim.stroke_m is not None]
+    # One end-stop travel for all sliders (pcatmd_sim.plant.end_stop): the shortest guide given.
+    stop = min(strokes) if strokes else None
     jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
     n_states = max(lp.A.shape[0] for lp in loops.values())
     workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
@@ -386,10 +391,13 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     for gm, res in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
-                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
+                motor = np.column_stack([motor_force(r.stroke[:, i], r.rel_velocity[:, i],
+                                                     _applied(r)[:, i], a, "force")
+                                         for i, a in enumerate(ms.system.atmds)])
+                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, motor, per_atmd,
                                          interlock_trips(r.interlock or None, ms.names),
                                          end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
-                                         signals=(r.roof_abs_accel,))
+                                         signals=(r.roof_abs_accel,), rel_velocity=r.rel_velocity)
         metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
         plots: list[str] = []
         if want_plots:
@@ -434,26 +442,40 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
 
 
 def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
-    """(violations, warning lines) of every ATMD's peak stroke (m) and motor force (N) against the
-    specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
-    limits = getattr(ms, "limits", None)
-    if limits_missing(limits):
-        return [], [NO_LIMITS_MULTI if ms.n_atmds > 1 or limits is None else NO_LIMITS]
+    """(violations, warning lines) of every ATMD's peak stroke (m), motor force (N), velocity (m/s)
+    and motor power (W) against that ATMD's limits (:attr:`Specimen.atmd_limits`:
+    ``specimen.atmd.limits`` or ``specimen.atmds.<name>.limits``)."""
+    from pcatmd_sim.plant.failures import limit_key
+
+    per_atmd = ms.atmd_limits
+    if all(limits_missing(x) for x in per_atmd):
+        return [], [NO_LIMITS_MULTI if ms.list_form else NO_LIMITS]
     out: list[dict[str, Any]] = []
     lines: list[str] = []
     for case in ("passive", "pca_atmd", "lqr"):
-        for a in (obj.get(case) or {}).get("atmds", []):
-            checks = (("stroke", a["peak_stroke_m"], limits.stroke_m, "m", 100, "cm", "stroke_m"),
-                      ("motor_force", a["peak_motor_force_N"], limits.motor_force_n, "N", 1, "N",
-                       "motor_force_n"))
+        for i, a in enumerate((obj.get(case) or {}).get("atmds", [])):
+            lim = per_atmd[i]
+            checks = (("stroke", a["peak_stroke_m"], lim.stroke_m, "m", 100, "cm", "stroke_m"),
+                      ("motor_force", a["peak_motor_force_N"], lim.motor_force_n, "N", 1, "N",
+                       "motor_force_n"),
+                      ("velocity", a.get("peak_rel_velocity_m_s"), lim.velocity_m_s, "m/s", 1, "m/s",
+                       "velocity_m_s"),
+                      ("motor_power", a.get("peak_motor_power_W"), lim.power_w, "W", 1, "W", "power_w"))
             for quantity, value, limit, unit, scale, shown, key in checks:
-                if value is not None and limit is not None and value > limit:
+                if value is not None and limit is not None and value > limit * (1 + 1e-9):
                     out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
                                 "limit": float(limit), "unit": unit})
+                    where = limit_key(a["name"] if ms.list_form else None, key)
                     lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
                                  f"{value * scale:.4g} {shown} exceeds the specimen's limit "
-                                 f"{limit * scale:.4g} {shown} (specimen.atmd.limits.{key})")
+                                 f"{limit * scale:.4g} {shown} ({where})")
     return out, lines
+
+
+def _applied(r: Any) -> np.ndarray:
+    """The force the plant applied per ATMD (N): the saturated one when the run saturated
+    (``applied_force``), else the command itself."""
+    return r.force if r.applied_force is None else r.applied_force
 
 
 def _plot_record(args: argparse.Namespace, ms: Specimen, gm: Any, res: dict[str, Any],

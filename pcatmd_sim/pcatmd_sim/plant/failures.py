@@ -1,9 +1,10 @@
 """Did a run fail? One line per failure, naming what and when (s from the run's first sample).
 
 A run fails when an interlock fired (:mod:`pcatmd_control.interlock`), a slider hit its end stop
-(:mod:`pcatmd_sim.plant.end_stop`), the stroke or the motor's force went beyond the specimen's
-limits (``specimen.atmd.limits``), or the loop went unstable (a non-finite response). ``simulate``,
-``experiment`` and ``analyze`` then exit with :data:`RUN_FAILED_EXIT` (the campaign marks the
+(:mod:`pcatmd_sim.plant.end_stop`), the stroke, the motor's whole force, the slider's velocity
+or the motor's power went beyond an ATMD's limits (``specimen.atmd.limits``, or
+``specimen.atmds.<name>.limits`` per ATMD), or the loop went unstable (a non-finite response).
+``simulate``, ``experiment`` and ``analyze`` then exit with :data:`RUN_FAILED_EXIT` (the campaign marks the
 case), unless ``--allow-limit-violations`` (studies) keeps the exit status 0. Pure.
 """
 
@@ -34,17 +35,20 @@ def _at(t: float | None) -> str:
 def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np.ndarray | None,
                  limits: Any, trips: Iterable[Mapping[str, Any]] = (),
                  impacts: Iterable[Mapping[str, Any]] = (), names: tuple[str, ...] | None = None,
-                 signals: Iterable[np.ndarray] = ()) -> list[str]:
+                 signals: Iterable[np.ndarray] = (), rel_velocity: np.ndarray | None = None) -> list[str]:
     """Failure lines of one run (``label`` is e.g. ``"el_centro pca_atmd"``).
 
     Args:
         t: sample times (s from the run's first sample).
         stroke: (n,) or (n, m) strokes (m); motor: the same shape of motor forces (N), NaN where
             not known.
-        limits: :class:`pcatmd_control.specimen.SpecimenLimits` or None.
+        limits: :class:`pcatmd_control.specimen.SpecimenLimits` (all ATMDs), one per ATMD, or None.
         trips: ``{"reason": str, "t_s": float | None, "atmd": name | None}`` per interlock trip.
         impacts: ``{"impacts": int, "t_s": float | None, "speed_m_per_s": float, "atmd": ...}``.
         signals: further response arrays (m/s², m) that must stay finite.
+        rel_velocity: the sliders' velocities relative to their floors (m/s), the shape of
+            ``stroke``: checked against ``velocity_m_s``, and with ``motor`` the motor power
+            ``|F·ṡ|`` (W) against ``power_w``.
     """
     out: list[str] = []
     t = np.asarray(t, dtype=float)
@@ -69,23 +73,47 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
             when = _at(_first(t, bad)) or " the start"
             out.append(f"{label}: loop unstable: non-finite response from{when}")
             return out
-    checks = (("stroke", stroke, getattr(limits, "stroke_m", None), 100.0, "cm", "stroke_m"),
-              ("motor force", motor, getattr(limits, "motor_force_n", None), 1.0, "N", "motor_force_n"))
-    for what, x, limit, scale, unit, key in checks:
-        if x is None or limit is None:
+    vel = None if rel_velocity is None else np.asarray(rel_velocity, dtype=float)
+    power = None if vel is None or motor is None else np.asarray(motor, dtype=float) * vel
+    checks = (("stroke", stroke, "stroke_m", 100.0, "cm", ".2f"),
+              ("motor force", motor, "motor_force_n", 1.0, "N", ".2f"),
+              ("velocity", vel, "velocity_m_s", 1.0, "m/s", ".3f"),
+              ("motor power", power, "power_w", 1.0, "W", ".1f"))
+    for what, x, key, scale, unit, spec in checks:
+        if x is None:
             continue
         a = np.abs(np.asarray(x, dtype=float))
         a2 = a if a.ndim > 1 else a[:, None]
-        # Rounding of the clamp (a motor force exactly at the limit) is not a violation.
-        over = np.nan_to_num(a2, nan=0.0) > float(limit) * (1 + 1e-9)
+        per = column_limits(limits, a2.shape[1])
         for i in range(a2.shape[1]):
-            if over[:, i].any():
+            limit = getattr(per[i], key, None)
+            if limit is None:
+                continue
+            # Rounding of the clamp (a motor force exactly at the limit) is not a violation.
+            over = np.nan_to_num(a2[:, i], nan=0.0) > float(limit) * (1 + 1e-9)
+            if over.any():
                 who = f" ({names[i]})" if names and a2.shape[1] > 1 else ""
                 peak = float(np.nanmax(a2[:, i]))
-                out.append(f"{label}: {what}{who} {peak * scale:.2f} {unit} beyond the specimen's limit "
-                           f"{float(limit) * scale:.2f} {unit} (specimen.atmd.limits.{key}), first"
-                           f"{_at(_first(t, over[:, i]))}")
+                where = limit_key(names[i] if names and a2.shape[1] > 1 else None, key)
+                out.append(f"{label}: {what}{who} {peak * scale:{spec}} {unit} beyond the specimen's limit "
+                           f"{float(limit) * scale:{spec}} {unit} ({where}), first{_at(_first(t, over))}")
     return out
+
+
+def column_limits(limits: Any, m: int) -> tuple[Any, ...]:
+    """One limits object per ATMD column: ``limits`` is one
+    :class:`pcatmd_control.specimen.SpecimenLimits` for all, one per ATMD (a sequence), or None."""
+    if isinstance(limits, list | tuple):
+        if len(limits) != m:
+            raise ValueError(f"limits: expected one per ATMD ({m}), got {len(limits)}")
+        return tuple(limits)
+    return (limits,) * m
+
+
+def limit_key(name: str | None, key: str) -> str:
+    """The config key of a limit: ``specimen.atmd.limits.<key>`` (one ATMD) or
+    ``specimen.atmds.<name>.limits.<key>`` (the list form)."""
+    return f"specimen.atmds.{name}.limits.{key}" if name else f"specimen.atmd.limits.{key}"
 
 
 def interlock_trips(status: Mapping[str, Any] | Iterable[Mapping[str, Any]] | None,

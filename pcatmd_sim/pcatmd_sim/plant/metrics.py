@@ -176,6 +176,9 @@ class CaseMetrics:
     peak_roof_disp_m: float
     criteria: dict[str, float | None]
     reference_ok: bool = True
+    #: Peak |ṡ| (m/s) and peak motor power |F·ṡ| (W; None without a motor force).
+    peak_rel_velocity_m_s: float | None = None
+    peak_motor_power_W: float | None = None
 
 
 def _col_rms(x: np.ndarray) -> np.ndarray:
@@ -226,11 +229,19 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
         if not ok or not math.isfinite(crit[key]):  # type: ignore[arg-type]
             crit[key] = None
     motor = getattr(resp, "motor_force", None)
+    vel = np.asarray(resp.rel_velocity, dtype=float) if getattr(resp, "rel_velocity", None) is not None \
+        else None
+    power = None
     if motor is not None:
         # NaN = not recorded for that sample (the last one of a run: the plant reports each force
         # one step later); the peak and RMS are over the samples that have it.
         motor = np.asarray(motor, dtype=float)
+        if vel is not None and vel.shape == motor.shape:
+            p = np.abs(motor * vel)
+            power = float(np.max(p[np.isfinite(p)])) if np.any(np.isfinite(p)) else None
         motor = motor[np.isfinite(motor)] if motor.size and np.any(np.isfinite(motor)) else None
+    vel_pk = float(np.max(np.abs(vel[np.isfinite(vel)]))) if vel is not None and np.any(np.isfinite(vel)) \
+        else None
     return CaseMetrics(
         peak_abs_accel=peak(resp.roof_abs_accel),
         rms_abs_accel=rms(resp.roof_abs_accel),
@@ -246,6 +257,8 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
         peak_roof_disp_m=peak(resp.floor_disp[:, -1]),
         criteria=crit,
         reference_ok=ok,
+        peak_rel_velocity_m_s=vel_pk,
+        peak_motor_power_W=power,
     )
 
 
@@ -269,7 +282,9 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
         if case == "uncontrolled":
             continue
         checks = (("stroke", m.peak_stroke_m, getattr(limits, "stroke_m", None), "m"),
-                  ("motor_force", m.peak_motor_force_N, getattr(limits, "motor_force_n", None), "N"))
+                  ("motor_force", m.peak_motor_force_N, getattr(limits, "motor_force_n", None), "N"),
+                  ("velocity", m.peak_rel_velocity_m_s, getattr(limits, "velocity_m_s", None), "m/s"),
+                  ("motor_power", m.peak_motor_power_W, getattr(limits, "power_w", None), "W"))
         for quantity, value, limit, unit in checks:
             if value is not None and limit is not None and value > limit:
                 out.append({"case": case, "quantity": quantity, "peak": float(value), "limit": float(limit),
@@ -281,8 +296,8 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
 #: tall building passed without a word (the paper specimen's config gives both limits).
 NO_LIMITS = ("no stroke or motor force limit in the config (specimen.atmd.limits): peak stroke and "
              "force are not checked against what the ATMD can bear")
-NO_LIMITS_MULTI = ("the list form (specimen.atmds) takes no stroke or motor force limits: peak strokes "
-                   "and forces are not checked against what the ATMDs can bear")
+NO_LIMITS_MULTI = ("no stroke or motor force limit for the ATMDs (specimen.atmds.<name>.limits): peak "
+                   "strokes and forces are not checked against what the ATMDs can bear")
 
 
 #: Largest ATMD moving mass (md + mi, all ATMDs) as a fraction of the building's mass said without
@@ -303,9 +318,9 @@ def mass_ratio_warning(system: Any) -> str | None:
 
 
 def limits_missing(limits: Any) -> bool:
-    """No limit at all (None, or neither stroke_m nor motor_force_n given)."""
-    return limits is None or (getattr(limits, "stroke_m", None) is None
-                              and getattr(limits, "motor_force_n", None) is None)
+    """No limit at all (None, or none of stroke_m, motor_force_n, velocity_m_s, power_w given)."""
+    return limits is None or all(getattr(limits, k, None) is None
+                                 for k in ("stroke_m", "motor_force_n", "velocity_m_s", "power_w"))
 
 
 def violation_text(v: Mapping[str, Any]) -> str:
@@ -313,6 +328,12 @@ def violation_text(v: Mapping[str, Any]) -> str:
     if v["quantity"] == "stroke":
         return (f"{v['case']}: peak stroke {v['peak'] * 100:.2f} cm exceeds the specimen's stroke limit "
                 f"{v['limit'] * 100:.2f} cm (specimen.atmd.limits.stroke_m)")
+    if v["quantity"] == "velocity":
+        return (f"{v['case']}: peak slider velocity {v['peak']:.3f} m/s exceeds the specimen's velocity "
+                f"limit {v['limit']:.3f} m/s (specimen.atmd.limits.velocity_m_s)")
+    if v["quantity"] == "motor_power":
+        return (f"{v['case']}: peak motor power {v['peak']:.1f} W exceeds the specimen's power limit "
+                f"{v['limit']:.1f} W (specimen.atmd.limits.power_w)")
     return (f"{v['case']}: peak motor force {v['peak']:.1f} N exceeds the specimen's motor force limit "
             f"{v['limit']:.1f} N (specimen.atmd.limits.motor_force_n)")
 

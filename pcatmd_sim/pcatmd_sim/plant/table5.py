@@ -155,7 +155,7 @@ def record_failures(gm: Any, res: dict, specimen: Specimen) -> list[str]:
             continue
         out += run_failures(f"{gm.name} {case}", r.t, r.stroke, r.motor_force, specimen.limits,
                             interlock_trips(r.interlock), end_stop_impacts(r.end_stop, r.dt),
-                            signals=(r.roof_abs_accel,))
+                            signals=(r.roof_abs_accel,), rel_velocity=r.rel_velocity)
     return out
 
 
@@ -275,14 +275,16 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]],
                 continue
             c = m[case]
             fs, ff = _flagged(case, "stroke", a), _flagged(case, "motor_force", a)
-            flagged = flagged or fs or ff
+            # Velocity and power have no column: the row ends in "!" (the warning line says which).
+            fo = _flagged(case, "velocity", a) or _flagged(case, "motor_power", a)
+            flagged = flagged or fs or ff or fo
             lines.append(
                 f"{gm.name:<13}{case:<13}{c.peak_abs_accel:>7.3f} {c.rms_abs_accel:>7.3f} "
                 f"{_fmt(c.RL1_pct, '>6.1f')} {_fmt(c.RL2_pct, '>6.1f')} "
                 f"{_mark(_fmt(c.peak_stroke_m * 100, '>7.2f'), fs)} {_fmt(c.peak_command_force_N, '>7.1f')} "
                 f"{_mark(_fmt(c.peak_motor_force_N, '>7.1f'), ff)} {c.peak_drift_m * 1000:>7.2f} "
                 f"{_fmt(c.criteria['J1'], '>5.2f')} {_fmt(c.criteria['J2'], '>5.2f')} "
-                f"{_fmt(c.criteria['J4'], '>6.3f')}"
+                f"{_fmt(c.criteria['J4'], '>6.3f')}" + (" !" if fo else "")
             )
     lines.append(f"  J1 = {CRITERIA_DOC['J1']}; J2 = {CRITERIA_DOC['J2']}; J4 = {CRITERIA_DOC['J4']}; "
                  "drift = peak inter-storey drift")
@@ -349,6 +351,8 @@ def per_floor_case_metrics(resp: AtmdsResponse, unc: AtmdsResponse, weight_N: fl
         "peak_force_N": peak(resp.force[:, i]), "rms_force_N": rms(resp.force[:, i]),
         "peak_motor_force_N": None if motor[i] is None else peak(motor[i]),
         "rms_motor_force_N": None if motor[i] is None else rms(motor[i]),
+        "peak_rel_velocity_m_s": peak(resp.rel_velocity[:, i]),
+        "peak_motor_power_W": None if motor[i] is None else peak(motor[i] * resp.rel_velocity[:, i]),
         "saturated_samples": int(resp.saturated_samples[i]) if resp.saturated_samples else 0,
     } for i in range(m)]
     ok = peak(unc.roof_abs_accel) > reference_floor
@@ -437,18 +441,24 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
     lines = ["Roof and worst floor (smallest reduction) absolute acceleration; largest ATMD stroke and "
              "commanded force (u cmd; motor force per ATMD below); drift: largest inter-storey drift",
              head, unit]
+    flagged = False
     for r in records:
         for case in cases:
             c = r.get(case)
             if not c:
                 continue
+            over = sorted({v["quantity"] for v in r.get("limit_violations") or () if v["case"] == case})
+            flagged = flagged or bool(over)
             w = c["worst_floor"] or {"RL1_pct": None, "RL1_floor": None, "RL2_pct": None, "RL2_floor": None}
             lines.append(
                 f"{r['record']:<13}{case:<13}{c['peak_abs_accel']:>8.3f} {_f(c['RL1_pct'], '>6.1f')} "
                 f"{_f(c['RL2_pct'], '>6.1f')} | {_f(w['RL1_pct'], '>9.1f')} {_f(w['RL1_floor'], '>4d')} "
                 f"{_f(w['RL2_pct'], '>9.1f')} {_f(w['RL2_floor'], '>4d')} | "
                 f"{c['peak_stroke_m'] * 100:>7.2f} {c['peak_command_force_N'] / 1e3:>9.4g} "
-                f"{c['peak_drift_m'] * 1000:>6.2f}")
+                f"{c['peak_drift_m'] * 1000:>6.2f}" + (f" ! {', '.join(over)}" if over else ""))
+    if flagged:
+        lines.append("  ! beyond an ATMD's limits (specimen.atmd.limits / specimen.atmds.<name>.limits): "
+                     "the quantities named; the warning lines name the ATMD")
     avg = averages(records, cases)
     if len(records) > 1:
         lines += ["", f"average over {len(records)} records",
