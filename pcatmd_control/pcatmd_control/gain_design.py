@@ -132,27 +132,11 @@ def design_problem(specimen: Specimen, model: CompleteModel | None = None,
 
 
 def response_limits(specimen: Specimen, model: CompleteModel | None = None) -> tuple[OutputLimit, ...]:
-    """The RMS limits of ``design.response_limits`` (:mod:`pcatmd_control.response_limits`), per
-    ATMD: its stroke, then its commanded force; none without that section.
-    ``sqrt(G0/(2Δt))·sqrt(w·L·wᵀ) <= peak/peak_factor`` (m, N)."""
-    lim = specimen.design.response_limits
-    if lim is None:
-        return ()
-    model = model or specimen.complete_model()
-    sm = model.structure
-    m = model.n_atmds
-    names = getattr(specimen, "names", None) or [f"floor{a.floor}" for a in specimen.system.atmds]
-    scale = lim.excitation_scale(specimen.dt)
-    out = []
-    for i, name in enumerate(names):
-        if lim.stroke_rms_m is not None:
-            row = np.zeros(model.n_states)
-            row[: sm.n_states] = sm.stroke_row(i)
-            out.append(OutputLimit(f"stroke {name}", row, scale, lim.stroke_rms_m))
-        if lim.force_rms_n is not None:
-            out.append(OutputLimit(f"force {name}", np.zeros(model.n_states), scale, lim.force_rms_n,
-                                   feedthrough=np.eye(m)[i]))
-    return tuple(out)
+    """The RMS limits of ``design.response_limits`` per ATMD (stroke, commanded force, the motor's
+    whole force, slider velocity): :func:`pcatmd_control.response_limits.output_limits`."""
+    from .response_limits import output_limits
+
+    return output_limits(specimen, model)
 
 
 def _phase_mask(m: int) -> np.ndarray:

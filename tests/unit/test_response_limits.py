@@ -54,7 +54,7 @@ def test_the_tall_configs_carry_limits_and_the_paper_specimen_none(repo_root, pa
     ({"stroke_peak_m": "1 m", "peak_factor": 3.0, "ground_psd_m2_s3": 0.035},
      f"{PREFIX}.stroke_peak_m: expected a number, got '1 m'"),
     ({"stroke_peak_m": 1.0, "ground_psd_m2_s3": 0.035}, f"{PREFIX}.peak_factor: missing key"),
-    ({"peak_factor": 3.0, "ground_psd_m2_s3": 0.035}, "give stroke_peak_m, force_peak_n or both"),
+    ({"peak_factor": 3.0, "ground_psd_m2_s3": 0.035}, "give at least one of stroke_peak_m, force_peak_n"),
     ({"stroke_peak": 1.0, "peak_factor": 3.0, "ground_psd_m2_s3": 0.035},
      f"{PREFIX}.stroke_peak: unknown key"),
 ])

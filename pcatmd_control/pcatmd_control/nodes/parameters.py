@@ -299,6 +299,12 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
                                                       0.0, None),
     "specimen.design.response_limits.force_peak_n": ("double", "gain design: peak force of every ATMD (N)",
                                                      0.0, None),
+    "specimen.design.response_limits.motor_force_peak_n": ("double", "gain design: peak of the motor's whole "
+                                                           "force u + kd·stroke + cd·v_rel of every ATMD (N)",
+                                                           0.0, None),
+    "specimen.design.response_limits.velocity_peak_m_s": ("double", "gain design: peak slider velocity "
+                                                          "relative to its floor of every ATMD (m/s)",
+                                                          0.0, None),
     "specimen.design.response_limits.peak_factor": ("double", "gain design: peak / RMS assumed (1)",
                                                     1.0, None),
     "specimen.design.response_limits.ground_psd_m2_s3": ("double", "gain design: one-sided PSD of the white "
