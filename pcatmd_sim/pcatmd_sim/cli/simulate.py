@@ -19,6 +19,7 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,50 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-interlock", action="store_true",
                    help="no stroke interlock, divergence detector or deadline guard (studies; the "
                         "force clamp stays, see --force-limit)")
+    p.add_argument("--saturate", action="store_true",
+                   help="the motors saturate: in every controlled case the plant clips each motor's whole "
+                        "force u + kd·stroke + cd·v_rel at that ATMD's motor_force_n (specimen.atmd.limits "
+                        "or specimen.atmds.<name>.limits); u cmd stays the command, motor is what was "
+                        "applied. Default: the plant is linear and a run beyond a limit is marked ! "
+                        "(exit 4)")
     add_allow_limit_violations(p)
+
+
+def saturation_limits(args: argparse.Namespace, specimen: Specimen) -> tuple[float, ...] | None:
+    """Each ATMD's motor force limit (N) with ``--saturate``, None without; one line naming the key
+    when an ATMD has no motor force limit to saturate at."""
+    if not getattr(args, "saturate", False):
+        return None
+    out = []
+    for name, lim in zip(specimen.names, specimen.atmd_limits, strict=True):
+        if lim.motor_force_n is None:
+            key = (f"specimen.atmds.{name}.limits.motor_force_n" if specimen.list_form
+                   else "specimen.atmd.limits.motor_force_n")
+            raise PcatmdError(f"--saturate: the config gives no motor force limit to saturate at ({key})")
+        out.append(float(lim.motor_force_n))
+    return tuple(out)
+
+
+def saturation_lines(res: dict[str, Any], names: tuple[str, ...],
+                     limits: tuple[float, ...] | None) -> list[str]:
+    """What ``--saturate`` did to each controlled case: samples at which the plant applied less
+    than the command (per ATMD), and the labels of the two forces."""
+    if limits is None:
+        return []
+    lines = []
+    for case, r in res.items():
+        applied = getattr(r, "applied_force", None)
+        if applied is None:
+            continue
+        cmd = np.asarray(r.force, dtype=float).reshape(len(r.t), -1)
+        app = np.asarray(applied, dtype=float).reshape(len(r.t), -1)
+        counts = [int(np.sum(np.abs(app[:, i] - cmd[:, i]) > 1e-9 * max(1.0, limits[i])))
+                  for i in range(cmd.shape[1])]
+        if any(counts):
+            shown = ", ".join(f"{n}: {c}" for n, c in zip(names, counts, strict=True))
+            lines.append(f"{case}: motor saturated (--saturate) in {shown} samples: u cmd = commanded, "
+                         "motor = applied whole force, clipped at the motor's limit")
+    return lines
 
 
 # --- command ------------------------------------------------------------------------------
@@ -202,7 +246,7 @@ def finite_or_null(value: object) -> object:
 
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
-    noise seed, noise std, force limit, interlock on)`` (a job of
+    noise seed, noise std, force limit, interlock on, saturation limits or None)`` (a job of
     :func:`pcatmd_sim.plant.workers.process_map`)."""
     return simulate_record(*job)
 
@@ -211,8 +255,6 @@ def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[obj
     """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
     first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
     plays it."""
-    from dataclasses import replace
-
     out = []
     for name, pga in record_names(args):
         gm = load_input(specimen, name, pga)
@@ -258,7 +300,8 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     # A suite of records on a large building is worth every core (one process each, one BLAS
     # thread each); the paper's seven records on its 16-state model are not (a second process
     # costs more than it saves).
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+    saturate = saturation_limits(args, specimen)
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock, saturate)
             for gm in records]
     work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), 4)
     workers = default_workers(len(jobs), work)
@@ -272,7 +315,8 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         failures += record_failures(gm, res, specimen)
         oversized = mass_ratio_warning(specimen.system)
         assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor,
-                            clamp_lines(res) + ([oversized] if oversized else []))
+                            clamp_lines(res) + saturation_lines(res, specimen.names, saturate)
+                            + ([oversized] if oversized else []))
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses
@@ -293,6 +337,10 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             "interlock": finite_or_null(res["pca_atmd"].interlock) if "pca_atmd" in res else None,
             "end_stop": finite_or_null(res["pca_atmd"].end_stop) if "pca_atmd" in res else None,
             "failures": record_failures(gm, res, specimen),
+            "saturation": None if saturate is None else {
+                "motor_force_limit_N": list(saturate),
+                "force_definitions": "peak_command_force_N: what the controller commanded; "
+                                     "peak_motor_force_N: the whole force the plant applied (clipped)"},
         }, assessment, paper))
         all_plots += plots
     if progress:
@@ -309,11 +357,12 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
 
 def simulate_atmds_job(job: tuple) -> dict[str, Any]:
     """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
-    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
+    limit, closed loops, interlock settings per ATMD, end stop (m) or None, saturation limits (N)
+    or None)`` (a job of
     :func:`pcatmd_sim.plant.workers.process_map`)."""
-    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
+    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop, saturate = job
     noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
+    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop, saturate)
 
 
 def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -370,8 +419,6 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     locks = [InterlockSettings.for_atmd(a, lim, args.force_limit)
              for a, lim in zip(ms.system.atmds, per_atmd, strict=True)]
     if args.no_interlock:
-        from dataclasses import replace
-
         locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
                  for x in locks]
     failures: list[str] = []
@@ -379,7 +426,9 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     strokes = [lim.stroke_m for lim in per_atmd if lim.stroke_m is not None]
     # One end-stop travel for all sliders (pcatmd_sim.plant.end_stop): the shortest guide given.
     stop = min(strokes) if strokes else None
-    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
+    saturate = saturation_limits(args, ms)
+    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop, saturate)
+            for gm in records]
     n_states = max(lp.A.shape[0] for lp in loops.values())
     workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
                                                            len(CASES)))
@@ -398,7 +447,17 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
                                          interlock_trips(r.interlock or None, ms.names),
                                          end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
                                          signals=(r.roof_abs_accel,), rel_velocity=r.rel_velocity)
-        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+        # The motor force of a saturated run is the applied one (the command stays `force`).
+        applied = {c: r if r.applied_force is None else replace(r, force=r.applied_force)
+                   for c, r in res.items()}
+        metrics = per_floor_record_metrics(applied, weight, ms.names, ms.system.atmds, floor)
+        if saturate is not None:
+            for c, r in res.items():
+                if metrics.get(c) and r.applied_force is not None:
+                    metrics[c]["peak_command_force_N"] = float(np.max(np.abs(r.force)))
+                    for i, a in enumerate(metrics[c]["atmds"]):
+                        a["peak_applied_force_N"], a["peak_force_N"] = a["peak_force_N"], float(
+                            np.max(np.abs(r.force[:, i])))
         plots: list[str] = []
         if want_plots:
             plots = [str(p) for p in _plot_record(args, ms, gm, res, len(records))]
@@ -421,6 +480,8 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
             "plots": plots,
         })
         obj["limit_violations"], obj["warnings"] = atmd_limit_check(ms, obj)
+        obj["warnings"] += saturation_lines(res, ms.names, saturate)
+        obj["saturation"] = None if saturate is None else {"motor_force_limit_N": list(saturate)}
         oversized = mass_ratio_warning(ms.system)
         if oversized:
             obj["warnings"].append(oversized)

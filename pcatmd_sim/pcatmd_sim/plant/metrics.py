@@ -286,7 +286,8 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
                   ("velocity", m.peak_rel_velocity_m_s, getattr(limits, "velocity_m_s", None), "m/s"),
                   ("motor_power", m.peak_motor_power_W, getattr(limits, "power_w", None), "W"))
         for quantity, value, limit, unit in checks:
-            if value is not None and limit is not None and value > limit:
+            # A force held at the limit by a clamp or a saturated motor is at it, not beyond it.
+            if value is not None and limit is not None and value > limit * (1 + 1e-9):
                 out.append({"case": case, "quantity": quantity, "peak": float(value), "limit": float(limit),
                             "unit": unit})
     return out

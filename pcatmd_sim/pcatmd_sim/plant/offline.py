@@ -64,7 +64,7 @@ from pcatmd_control.blas import blas_controller
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError, PcatmdError
 from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.interlock import Interlock, InterlockSettings
+from pcatmd_control.interlock import Interlock, InterlockSettings, clamp_motor_force
 from pcatmd_control.phase_control import PhaseControlLaw
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel, bare_frame_model
@@ -110,6 +110,8 @@ class Response:
             plus ``trip_k``); None when no interlock ran.
         end_stop: the end stops' impacts (:meth:`pcatmd_sim.plant.end_stop.EndStop.summary`);
             None without end stops.
+        applied_force: the u the plant applied (N) when the motor saturated (``saturate``); None =
+            the command was applied as it is.
     """
 
     case: str
@@ -130,6 +132,7 @@ class Response:
     motor_force: np.ndarray | None = None
     interlock: dict | None = None
     end_stop: dict | None = None
+    applied_force: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -483,7 +486,8 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
                    noise: np.ndarray | None = None, force_limit: float = math.inf,
                    loop: LinearLoop | None = None,
                    interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                   end_stop_m: float | None = None) -> AtmdsResponse:
+                   end_stop_m: float | None = None,
+                   saturate: Sequence[float] | None = None) -> AtmdsResponse:
     """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²).
 
     Args:
@@ -496,6 +500,11 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
             for all or one per ATMD), what the phase_controller_node runs; None = none. An
             interlock that would act re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
+        saturate: each ATMD's motor force limit F_i (N, inf = none): the motor cannot make more, so
+            the plant applies ``u_i`` clipped so that ``|u_i + kd_i·s_i + cd_i·ṡ_i| <= F_i``
+            (:func:`pcatmd_control.interlock.clamp_motor_force`, the ROS plant's motor) in every
+            controlled case; a linear run that stays within it is exact, else the case is re-run
+            step by step and ``applied_force`` holds what the plant applied. None = no saturation.
     """
     ms = specimen
     xg = _ground_array(ms, ground_accel)
@@ -511,12 +520,24 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
     resp = _atmds_response(case, ms.dt, xg, Y, loop.n_floors, ms.floors)
     settings = _interlocks(interlock, ms.n_atmds)
     if (case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit) or interlock_acts(
-            resp, settings, end_stop_m):
+            resp, settings, end_stop_m) or motor_saturates(ms, resp, saturate):
         return simulate_atmds_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings,
-                                       end_stop_m)
+                                       end_stop_m, saturate)
     if settings is not None and case == "pca_atmd":
         resp = replace(resp, interlock=tuple(dict(Interlock(s).status(), trip_k=None) for s in settings))
     return resp
+
+
+def motor_saturates(specimen: Specimen, resp: AtmdsResponse, saturate: Sequence[float] | None) -> bool:
+    """Would a motor of limit ``saturate[i]`` (N) saturate on this linear run (whole force
+    ``u + kd·s + cd·ṡ`` beyond it)?"""
+    if saturate is None or resp.case == "uncontrolled":
+        return False
+    for i, a in enumerate(specimen.system.atmds):
+        f = resp.force[:, i] + a.stiffness * resp.stroke[:, i] + a.damping * resp.rel_velocity[:, i]
+        if np.any(np.abs(f) > float(saturate[i])):
+            return True
+    return False
 
 
 def simulate_atmds_all(specimen: Specimen, ground_accel: object, gains: Sequence[PhaseGains] | None,
@@ -524,25 +545,30 @@ def simulate_atmds_all(specimen: Specimen, ground_accel: object, gains: Sequence
                        force_limit: float = math.inf, cases: tuple[str, ...] = CASES,
                        loops: dict[str, LinearLoop] | None = None,
                        interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                       end_stop_m: float | None = None) -> dict[str, AtmdsResponse]:
+                       end_stop_m: float | None = None,
+                       saturate: Sequence[float] | None = None) -> dict[str, AtmdsResponse]:
     """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None);
-    ``loops`` from :func:`closed_loops` to build them once for many records."""
+    ``loops`` from :func:`closed_loops` to build them once for many records; ``saturate`` as
+    :func:`simulate_atmds`."""
     ms = specimen
     run = tuple(c for c in cases if not (c == "lqr" and lqr_gain is None))
     loops = loops if loops is not None else closed_loops(ms, gains, lqr_gain, run)
     xg = _ground_array(ms, ground_accel)
     return {c: simulate_atmds(ms, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
-                              end_stop_m) for c in run}
+                              end_stop_m, saturate) for c in run}
 
 
 def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
                             gains: Sequence[PhaseGains] | None = None, lqr_gain: np.ndarray | None = None,
                             noise: np.ndarray | None = None, force_limit: float = math.inf,
                             interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                            end_stop_m: float | None = None) -> AtmdsResponse:
+                            end_stop_m: float | None = None,
+                            saturate: Sequence[float] | None = None) -> AtmdsResponse:
     """The contract of the module docstring literally, one sample per iteration (IirFilter.step,
     PhaseControlLaw.force and, when given, Interlock.command per ATMD: what the nodes do; then the
-    end stops); slow, handles the force limit, the interlocks and the end stops."""
+    motors' saturation ``saturate`` and the end stops); slow, handles the force limit, the
+    interlocks, the saturation and the end stops. ``force`` is the command, ``applied_force``
+    (with ``saturate``) what the plant applied."""
     ms = specimen
     xg = _ground_array(ms, ground_accel)
     n, m = xg.size, ms.n_atmds
@@ -576,6 +602,9 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
     z = np.zeros(sm.n_states)
     u_prev = np.zeros(m)
     saturated = [0] * m
+    applied = np.zeros((n, m)) if saturate is not None else None
+    motors = [(float(a.stiffness), float(a.damping), float(saturate[i]))
+              for i, a in enumerate(sm.system.atmds)] if saturate is not None else None
     r = 3 * N
     for k in range(n):
         Y[k, :N] = disp @ z
@@ -603,12 +632,19 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
             # Row by row (a dot product each), as the one-ATMD loop did: m = 1 stays bit for bit.
             u = -np.array([float(K[i] @ z) for i in range(m)])
         Y[k, r + 2 * m:r + 3 * m] = u
+        if motors is not None:
+            # The motor makes at most F_i of its whole force u + kd·s + cd·ṡ (Eq. 2's slider row):
+            # the plant applies what it can, the command stays what the controller asked.
+            u = u.copy()
+            for i, (kd, cd, F) in enumerate(motors):
+                u[i], _ = clamp_motor_force(float(u[i]), float(Y[k, r + i]), float(v_rel[i]), kd, cd, F)
+            applied[k] = u
         z = disc.Ad @ z + disc.Bd @ u + disc.Ed[:, 0] * xg[k]
         if stop is not None:
             z = stop.apply(z, k + 1)
         u_prev = u
     resp = _atmds_response(case, ms.dt, xg, Y, N, ms.floors, tuple(saturated))
-    return replace(resp, interlock=() if locks is None else tuple(
+    return replace(resp, applied_force=applied, interlock=() if locks is None else tuple(
                        dict(lk.status(), trip_k=tk) for lk, tk in zip(locks, trip_k, strict=True)),
                    end_stop=None if stop is None else stop.summary())
 
@@ -636,6 +672,7 @@ def one_atmd_response(r: AtmdsResponse) -> Response:
         measured_accel=col(r.measured_accel), filtered_accel=col(r.filtered_accel),
         saturated_samples=int(r.saturated_samples[0]) if r.saturated_samples else 0,
         interlock=r.interlock[0] if r.interlock else None, end_stop=r.end_stop,
+        applied_force=None if r.applied_force is None else r.applied_force[:, 0].copy(),
     )
 
 
@@ -657,6 +694,7 @@ def simulate(
     loop: LinearLoop | None = None,
     interlock: InterlockSettings | None = None,
     end_stop_m: float | None = None,
+    saturate: Sequence[float] | None = None,
 ) -> Response:
     """:func:`simulate_atmds` of a one-ATMD specimen, as :class:`Response`.
 
@@ -679,7 +717,7 @@ def simulate(
         raise PcatmdError(f"case: expected one of {', '.join(CASES)}, got {case!r}")
     _one_atmd(specimen, gains, case)
     r = simulate_atmds(specimen, xg, case, None if gains is None else (gains,), lqr_gain, w_noise[:, None],
-                       force_limit, loop, interlock, end_stop_m)
+                       force_limit, loop, interlock, end_stop_m, saturate)
     return one_atmd_response(r)
 
 
@@ -693,6 +731,7 @@ def simulate_all(
     cases: tuple[str, ...] = CASES,
     interlock: InterlockSettings | None = None,
     end_stop_m: float | None = None,
+    saturate: Sequence[float] | None = None,
 ) -> dict[str, Response]:
     """Every case of ``cases`` under the same record (``lqr`` skipped when ``lqr_gain`` is None).
     The closed loops are built once (one structure model for every case) and kept for the next
@@ -705,7 +744,7 @@ def simulate_all(
     needs_gains = "pca_atmd" in run and gains is None
     loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
     return {case: simulate(specimen, xg, case, gains, lqr_gain, noise, force_limit, loops.get(case),
-                           interlock, end_stop_m)
+                           interlock, end_stop_m, saturate)
             for case in run}
 
 

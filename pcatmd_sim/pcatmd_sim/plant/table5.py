@@ -115,6 +115,7 @@ def simulate_record(
     noise_std: float,
     force_limit: float | None = None,
     interlock: bool = True,
+    saturate: Sequence[float] | None = None,
 ) -> tuple[dict, dict[str, CaseMetrics]]:
     """(responses by case, metrics by case) for one loaded record. The offline actuator is an
     ideal force actuator: the motor force is u plus the virtual spring and damper.
@@ -122,12 +123,16 @@ def simulate_record(
     The PCA-ATMD runs with the interlock the phase_controller_node runs
     (:func:`interlock_settings`: the motor force clamp at ``force_limit`` N, None = the specimen's
     ``motor_force_n``, ``inf`` = none; with ``interlock`` the stroke interlock and the divergence
-    detector too), and every slider has its end stop at the specimen's ``stroke_m``."""
+    detector too), and every slider has its end stop at the specimen's ``stroke_m``. ``saturate``:
+    the motor's force limit (N, one per ATMD) at which the plant clips the whole force in every
+    controlled case (:func:`pcatmd_sim.plant.offline.simulate_atmds`); the motor force is then
+    computed from the force applied, the commanded force stays ``force``."""
     noise = accelerometer_noise(gm.accel.size, noise_std, noise_seed)
     res = simulate_all(specimen, gm, gains, lqr_gain, noise, interlock=interlock_settings(
-        specimen, force_limit, interlock), end_stop_m=specimen.limits.stroke_m)
+        specimen, force_limit, interlock), end_stop_m=specimen.limits.stroke_m, saturate=saturate)
     res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else
-                         motor_force(r.stroke, r.rel_velocity, r.force, specimen.atmd, "force"))
+                         motor_force(r.stroke, r.rel_velocity, r.force if r.applied_force is None
+                                     else r.applied_force, specimen.atmd, "force"))
            for case, r in res.items()}
     floor = reference_floor(noise_std if noise_seed is not None else None)
     return res, record_metrics(res, building_weight(specimen), floor)
