@@ -180,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
                           f"record), got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
+    saturation_limits(args, specimen)  # before any work: a --saturate with nothing to saturate at
     if specimen.list_form or args.per_floor:
         return run_per_floor(args, specimen, config)
     if args.out or args.plots:  # checked before any work, even when no plot will use it

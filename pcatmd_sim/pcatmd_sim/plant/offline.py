@@ -64,7 +64,7 @@ from pcatmd_control.blas import blas_controller
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError, PcatmdError
 from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.interlock import Interlock, InterlockSettings, clamp_motor_force
+from pcatmd_control.interlock import Interlock, InterlockSettings
 from pcatmd_control.phase_control import PhaseControlLaw
 from pcatmd_control.specimen import Specimen
 from pcatmd_control.state_space import StructureModel, bare_frame_model
@@ -501,10 +501,12 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
             interlock that would act re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
         saturate: each ATMD's motor force limit F_i (N, inf = none): the motor cannot make more, so
-            the plant applies ``u_i`` clipped so that ``|u_i + kd_i·s_i + cd_i·ṡ_i| <= F_i``
-            (:func:`pcatmd_control.interlock.clamp_motor_force`, the ROS plant's motor) in every
-            controlled case; a linear run that stays within it is exact, else the case is re-run
-            step by step and ``applied_force`` holds what the plant applied. None = no saturation.
+            the plant applies ``u_i`` clipped so that ``|u_i + kd_i·s_i + cd_i·ṡ_i| <= F_i`` in
+            every controlled case (the whole force alone: the ROS plant's
+            :func:`pcatmd_control.interlock.clamp_motor_force` also bounds |u_i|, which differs only
+            when the spring and damper alone need more than 2·F_i); a linear run that
+            stays within it is exact, else the case is re-run step by step and ``applied_force``
+            holds what the plant applied. None = no saturation.
     """
     ms = specimen
     xg = _ground_array(ms, ground_accel)
@@ -637,7 +639,8 @@ def simulate_atmds_stepwise(specimen: Specimen, ground_accel: object, case: str,
             # the plant applies what it can, the command stays what the controller asked.
             u = u.copy()
             for i, (kd, cd, F) in enumerate(motors):
-                u[i], _ = clamp_motor_force(float(u[i]), float(Y[k, r + i]), float(v_rel[i]), kd, cd, F)
+                w = kd * float(Y[k, r + i]) + cd * float(v_rel[i])
+                u[i] = min(max(float(u[i]) + w, -F), F) - w
             applied[k] = u
         z = disc.Ad @ z + disc.Bd @ u + disc.Ed[:, 0] * xg[k]
         if stop is not None:
