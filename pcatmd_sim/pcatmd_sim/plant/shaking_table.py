@@ -218,14 +218,20 @@ class ShakingTablePlant:
         self.u_mean = np.zeros(m)  # force averaged over the last step (N): JointState effort
         self.v_ref = np.zeros(m)  # reference tracked over the last step (m/s)
         self._integ = np.zeros(m)
-        limits = specimen.limits
+        # Each ATMD's own limits (specimen.atmd.limits, or specimen.atmds.<name>.limits).
+        per_atmd = getattr(specimen, "atmd_limits", None) or (specimen.limits,) * m
         if end_stop_m is None:
-            end_stop_m = getattr(limits, "stroke_m", None)
+            strokes = [x.stroke_m for x in per_atmd if getattr(x, "stroke_m", None) is not None]
+            end_stop_m = min(strokes) if strokes else None  # one travel for all: the shortest guide
         if motor_force_limit_n is None:
-            motor_force_limit_n = getattr(limits, "motor_force_n", None)
-        self.motor_force_limit = math.inf if motor_force_limit_n is None else float(motor_force_limit_n)
-        if not self.motor_force_limit > 0:
+            forces = [getattr(x, "motor_force_n", None) for x in per_atmd]
+        else:
+            forces = [motor_force_limit_n] * m
+        self.motor_force_limits = np.array([math.inf if f is None else float(f) for f in forces])
+        if not np.all(self.motor_force_limits > 0):
             raise PcatmdError(f"motor_force_limit_n: must be > 0 N, got {motor_force_limit_n}")
+        #: The smallest of them (N), for the health report.
+        self.motor_force_limit = float(np.min(self.motor_force_limits))
         self.end_stop = None if case == "uncontrolled" else EndStop.for_system(specimen.system, end_stop_m)
         self.motor_saturated_samples = np.zeros(m, dtype=int)
         self._build()
@@ -350,15 +356,15 @@ class ShakingTablePlant:
             self.z = self._Ad @ self.z + self._Ed * xg
         elif self.actuator == "force":
             u = [0.0] * self.m if self.case == "passive" else cmd
-            F = self.motor_force_limit
-            if math.inf != F:
+            Fs = self.motor_force_limits
+            if np.any(np.isfinite(Fs)):
                 # The stroke and velocity exactly as sample() computes them (what the controller
                 # got): a command it clamped is not changed here.
                 strokes, vels = self._stroke @ self.z, self._rv @ self.z
                 u = list(u)
                 for i, a in enumerate(self.atmds):
                     u[i], sat = clamp_motor_force(u[i], float(strokes[i]), float(vels[i]), a.stiffness,
-                                                  a.damping, F)
+                                                  a.damping, float(Fs[i]))
                     self.motor_saturated_samples[i] += sat
             if self.friction is not None:
                 u = [u[i] + self.friction.force(float(self._rv[i] @ self.z)) for i in range(self.m)]
@@ -382,7 +388,7 @@ class ShakingTablePlant:
         u_ff = -mass * (v_target - v0) / self.dt
         total = np.zeros(m)
         u = np.zeros(m)
-        F = self.motor_force_limit
+        Fs = self.motor_force_limits
         saturated = np.zeros(m, dtype=bool)
         for j in range(1, n + 1):
             u = np.empty(m)
@@ -391,8 +397,8 @@ class ShakingTablePlant:
                 e = r - float(self._rv[i] @ self.z)
                 self._integ[i] += e * self._h
                 u[i] = u_ff[i] - self._kp[i] * e - self._ki[i] * self._integ[i]
-                if abs(u[i]) > F:  # the motor loop's force is the motor's whole force
-                    u[i] = math.copysign(F, u[i])
+                if abs(u[i]) > Fs[i]:  # the motor loop's force is the motor's whole force
+                    u[i] = math.copysign(float(Fs[i]), u[i])
                     saturated[i] = True
                 if self.friction is not None:
                     u[i] += self.friction.force(float(self._rv[i] @ self.z))
