@@ -83,3 +83,18 @@ def test_saturate_without_a_motor_force_limit_is_one_line_exit_2():
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "--saturate: the config gives no motor force limit" in lines[0]
     assert "specimen.atmds.floor10.limits.motor_force_n" in lines[0] and "Traceback" not in err
+
+
+def test_a_baseline_beyond_the_atmds_limits_ends_its_row_in_a_mark_and_exits_4(tmp_path):
+    """The same device passive, H2-optimal, strokes 3.9 cm at El Centro: beyond a 3 cm guide. The
+    slider-only TMD has a real spring: its stroke is checked, its force is not a motor's."""
+    cfg = _config(tmp_path, "stroke_m: 0.2185", "stroke_m: 0.03")
+    rc, out, err = _run("baselines", "--config", str(cfg), "--record", "el_centro", "--passive-only")
+    assert rc == 4
+    rows = {ln.split("|")[1].strip(): ln for ln in out.splitlines() if ln.startswith("| ")}
+    assert rows["same device, H2-optimal"].endswith(" !")
+    assert not rows["same device, configured tuning"].endswith("!")
+    assert "run failed: same device, H2-optimal (el_centro): peak stroke" in err
+    rc, _, _ = _run("baselines", "--config", str(cfg), "--record", "el_centro", "--passive-only",
+                    "--allow-limit-violations")
+    assert rc == 0

@@ -33,7 +33,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="also sweep each family (passive ζ, PCA-ATMD Ga, LQR q) and write tradeoff.csv and "
                         "tradeoff.png into DIR")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (per record figures included)")
+    from pcatmd_sim.cli.options import add_allow_limit_violations
+
+    add_allow_limit_violations(p)
     p.set_defaults(func=run)
+
+
+#: Rows whose device is not the specimen's motor-driven ATMD (a passive TMD with a real spring and
+#: dashpot): their stroke is checked, their spring force is not a motor's.
+NO_MOTOR = ("md_only",)
+
+
+def limit_failures(rows: list[dict], specimen) -> tuple[set[str], list[str]]:
+    """(labels of the rows beyond a limit, one line per row, record and quantity) of every row's
+    per-record peak stroke (m) and peak device force (N, the motor's whole force u + kd·s + cd·ṡ)
+    against the ATMDs' limits (``specimen.atmd.limits`` / ``specimen.atmds.<name>.limits``). The
+    rows carry the largest peak over the ATMDs, so it is held against the tightest ATMD's limit."""
+    limits = specimen.atmd_limits
+    tight = {k: min((getattr(x, k) for x in limits if getattr(x, k) is not None), default=None)
+             for k in ("stroke_m", "motor_force_n")}
+    flagged: set[str] = set()
+    lines: list[str] = []
+    for r in rows:
+        checks = [("peak_stroke_m", "stroke_m", "peak stroke", 100.0, "cm")]
+        if r.get("variant") not in NO_MOTOR:
+            checks.append(("peak_device_force_n", "motor_force_n", "peak motor force", 1.0, "N"))
+        for name, per in (r.get("records") or {}).items():
+            for key, lim_key, what, scale, unit in checks:
+                limit = tight[lim_key]
+                value = per.get(key)
+                if limit is None or value is None or not value > limit * (1 + 1e-9):
+                    continue
+                flagged.add(r["label"])
+                lines.append(f"{r['label']} ({name}): {what} {value * scale:.4g} {unit} beyond the ATMDs' "
+                             f"limit {limit * scale:.4g} {unit} (limits.{lim_key})")
+    return flagged, lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -107,14 +141,22 @@ def run(args: argparse.Namespace) -> int:
                          plot(points, out / "tradeoff.png", specimen.name)):
                 progress(f"wrote {path} ({len(points)} points)")
     pairs = paired_differences(rows)
+    flagged, failures = limit_failures(rows, specimen)
     if args.json:
-        print(json.dumps({"rows": rows, "paired": pairs}, indent=1))
+        print(json.dumps({"rows": rows, "paired": pairs, "limit_violations": failures}, indent=1))
     else:
         shown = ", ".join(names) if len(names) <= 10 else f"{', '.join(names[:3])}, ... ({args.suite})"
-        print(format_table(rows))
+        table = format_table(rows).splitlines()
+        # "!" ends the row of a baseline beyond a limit (the lines under the table say where).
+        print("\n".join(ln + " !" if any(ln.startswith(f"| {lab} |") for lab in flagged) else ln
+                        for ln in table))
+        if flagged:
+            print("  ! beyond the ATMDs' stroke or motor force limit (run failed, see below)")
         print(f"\n{len(records)} record(s): {shown}. RL = 1 - controlled/uncontrolled (sliders "
               "locked) of the absolute acceleration; device force = u + kd·s + cd·ṡ (passive: its spring and "
               "dashpot; active: what the motor delivers). Linear, noise-free, no clamp: the LQR sees "
               "every state.")
         print(format_pairs(pairs))
-    return 0
+    from pcatmd_sim.cli.simulate import failed_exit
+
+    return failed_exit(failures, args.allow_limit_violations)
