@@ -620,6 +620,12 @@ class Evaluation:
             "bags": {case: str(r.path) for case, r in self.runs.items()},
             "plots": list(self.plots), "warnings": list(self.warnings),
         })
+        from pcatmd_sim.plant.table5 import per_atmd_limit_check
+
+        # Each ATMD against its own limits: the per-floor table marks the rows beyond them.
+        limits = _atmd_limits(md)
+        if limits is not None and len(limits) == len(md["atmds"]):
+            obj["limit_violations"], _ = per_atmd_limit_check(obj, limits, True)
         return obj
 
 

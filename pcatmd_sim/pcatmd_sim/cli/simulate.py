@@ -30,10 +30,7 @@ from pcatmd_control.specimen import Specimen, default_config_path, is_paper_spec
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
-    NO_LIMITS,
-    NO_LIMITS_MULTI,
     building_weight,
-    limits_missing,
     mass_ratio_warning,
     motor_force,
     reference_floor,
@@ -504,34 +501,11 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
 
 
 def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
-    """(violations, warning lines) of every ATMD's peak stroke (m), motor force (N), velocity (m/s)
-    and motor power (W) against that ATMD's limits (:attr:`Specimen.atmd_limits`:
-    ``specimen.atmd.limits`` or ``specimen.atmds.<name>.limits``)."""
-    from pcatmd_sim.plant.failures import limit_key
+    """(violations, warning lines) of every ATMD of one record's object against its own limits
+    (:func:`pcatmd_sim.plant.table5.per_atmd_limit_check`)."""
+    from pcatmd_sim.plant.table5 import per_atmd_limit_check
 
-    per_atmd = ms.atmd_limits
-    if all(limits_missing(x) for x in per_atmd):
-        return [], [NO_LIMITS_MULTI if ms.list_form else NO_LIMITS]
-    out: list[dict[str, Any]] = []
-    lines: list[str] = []
-    for case in ("passive", "pca_atmd", "lqr"):
-        for i, a in enumerate((obj.get(case) or {}).get("atmds", [])):
-            lim = per_atmd[i]
-            checks = (("stroke", a["peak_stroke_m"], lim.stroke_m, "m", 100, "cm", "stroke_m"),
-                      ("motor_force", a["peak_motor_force_N"], lim.motor_force_n, "N", 1, "N",
-                       "motor_force_n"),
-                      ("velocity", a.get("peak_rel_velocity_m_s"), lim.velocity_m_s, "m/s", 1, "m/s",
-                       "velocity_m_s"),
-                      ("motor_power", a.get("peak_motor_power_W"), lim.power_w, "W", 1, "W", "power_w"))
-            for quantity, value, limit, unit, scale, shown, key in checks:
-                if value is not None and limit is not None and value > limit * (1 + 1e-9):
-                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
-                                "limit": float(limit), "unit": unit})
-                    where = limit_key(a["name"] if ms.list_form else None, key)
-                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
-                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
-                                 f"{limit * scale:.4g} {shown} ({where})")
-    return out, lines
+    return per_atmd_limit_check(obj, ms.atmd_limits, ms.list_form)
 
 
 def _applied(r: Any) -> np.ndarray:

@@ -271,6 +271,10 @@ def record_metrics(responses: Mapping[str, Response], weight_N: float, reference
     return {case: case_metrics(r, unc, weight_N, reference_floor) for case, r in responses.items()}
 
 
+#: A motor force held at its limit by a clamp or a saturated motor lands on it to rounding: not beyond.
+CLAMP_TOL = {"motor_force": 1e-9, "motor_power": 1e-9}
+
+
 def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[dict[str, Any]]:
     """Cases whose peak stroke or motor force exceeds the specimen's limits
     (:class:`pcatmd_control.specimen.SpecimenLimits`; None = no limit given): one dict per
@@ -286,8 +290,8 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
                   ("velocity", m.peak_rel_velocity_m_s, getattr(limits, "velocity_m_s", None), "m/s"),
                   ("motor_power", m.peak_motor_power_W, getattr(limits, "power_w", None), "W"))
         for quantity, value, limit, unit in checks:
-            # A force held at the limit by a clamp or a saturated motor is at it, not beyond it.
-            if value is not None and limit is not None and value > limit * (1 + 1e-9):
+            tol = CLAMP_TOL.get(quantity, 0.0)
+            if value is not None and limit is not None and value > limit * (1 + tol):
                 out.append({"case": case, "quantity": quantity, "peak": float(value), "limit": float(limit),
                             "unit": unit})
     return out

@@ -486,3 +486,37 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
                      for a in c["atmds"]]
             lines.append(f"{r['record']:<13}{case:<13}" + "; ".join(parts))
     return "\n".join(lines)
+
+
+def per_atmd_limit_check(obj: Mapping[str, Any], limits: Sequence[Any] | None, list_form: bool
+                         ) -> tuple[list[dict[str, Any]], list[str]]:
+    """(violations, warning lines) of every ATMD's peak stroke (m), motor force (N), velocity (m/s)
+    and motor power (W) in one record's per-floor object against that ATMD's limits (``limits[i]``,
+    :attr:`pcatmd_control.specimen.Specimen.atmd_limits`: ``specimen.atmd.limits`` or
+    ``specimen.atmds.<name>.limits``; None = not known)."""
+    from pcatmd_sim.plant.failures import limit_key
+    from pcatmd_sim.plant.metrics import CLAMP_TOL, NO_LIMITS, NO_LIMITS_MULTI
+
+    if limits is None or all(limits_missing(x) for x in limits):
+        return [], [NO_LIMITS_MULTI if list_form else NO_LIMITS]
+    out: list[dict[str, Any]] = []
+    lines: list[str] = []
+    for case in ("passive", "pca_atmd", "lqr"):
+        for i, a in enumerate((obj.get(case) or {}).get("atmds", [])):
+            lim = limits[i]
+            checks = (("stroke", a["peak_stroke_m"], lim.stroke_m, "m", 100, "cm", "stroke_m"),
+                      ("motor_force", a["peak_motor_force_N"], lim.motor_force_n, "N", 1, "N",
+                       "motor_force_n"),
+                      ("velocity", a.get("peak_rel_velocity_m_s"), lim.velocity_m_s, "m/s", 1, "m/s",
+                       "velocity_m_s"),
+                      ("motor_power", a.get("peak_motor_power_W"), lim.power_w, "W", 1, "W", "power_w"))
+            for quantity, value, limit, unit, scale, shown, key in checks:
+                tol = CLAMP_TOL.get(quantity, 0.0)
+                if value is not None and limit is not None and value > limit * (1 + tol):
+                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
+                                "limit": float(limit), "unit": unit})
+                    where = limit_key(a["name"] if list_form else None, key)
+                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
+                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
+                                 f"{limit * scale:.4g} {shown} ({where})")
+    return out, lines
