@@ -1,14 +1,17 @@
-# Sadek et al. (1997) 10-storey shear building with one PCA-ATMD on the roof, tuned to mode 1.
+# Sadek et al. (1997) 10-storey shear building with one building-scale PCA-ATMD on the roof, tuned to mode 1.
 # Building: pcatmd_control/pcatmd_control/data/buildings/sadek_1997_10storey/ (numbers + provenance);
-# tests/unit/test_bundled_building.py holds this file equal to them. ATMD: 2 % of the building's mass as
-# moving mass md + mi, split like the paper's device (Table 2: 1.40 : 3.73), tuned like Table 2
-# (frequency ratio 1.0, damping ratio 0.2 on md + mi) to mode 1 (pcatmd_control.placement).
-# Filter: designed for mode 1 by pcatmd_control.filter_design (defaults); delete `filter:` to have
-# the loader design it. Usable as a ROS 2 --params-file (`/**`).
+# tests/unit/test_bundled_building.py holds this file equal to them. ATMD: the device of
+# pcatmd_control.generated_configs.tall_devices (its docstring says why): slider mass md = 21.26 t, the
+# paper's mass ratio on the paper's definition (md over the roof-normalised modal mass of mode 1, 600.5 t:
+# 3.54 %, Table 2), 1.5 % of the building's mass; rotating inertia of the linear drive mi = 0.05 md (an
+# engineering estimate, no published figure); tuned like Table 2 (frequency ratio 1.0, damping ratio 0.2
+# on md + mi) to mode 1 (pcatmd_control.placement). tests/unit/test_tall_building_configs.py holds the
+# ATMD equal to tall_devices. Filter: designed for mode 1 by pcatmd_control.filter_design (defaults);
+# delete `filter:` to have the loader design it. Usable as a ROS 2 --params-file (`/**`).
 /**:
   ros__parameters:
     specimen:
-      name: "Sadek et al. (1997) 10-storey shear building + roof PCA-ATMD (2 % mass, mode 1)"
+      name: "Sadek et al. (1997) 10-storey shear building + roof PCA-ATMD (mass ratio 3.54 % on the paper's definition, mode 1)"
       sample_time_s: 0.005
       building:
         floor_masses_kg: [179000.0, 170000.0, 161000.0, 152000.0, 143000.0, 134000.0, 125000.0, 116000.0, 107000.0, 98000.0]
@@ -17,10 +20,19 @@
         damping_ratios: [0.05]                            # 5 % in every mode (Sadek et al.)
       atmd:
         floor: 10
-        slider_mass_kg: 7559.454191033138
-        inertial_mass_kg: 20140.54580896686
-        stiffness_n_per_m: 273790.68089666707
-        damping_n_s_per_m: 34834.46996487859
+        slider_mass_kg: 21258.0546343638
+        inertial_mass_kg: 1062.9027317181913
+        stiffness_n_per_m: 220623.46987454762
+        damping_n_s_per_m: 28069.989854011284
+        limits:
+          # What the device can do; a run beyond either is flagged (! and exit 4), the stroke
+          # interlock trips at 90 % of stroke_m, the motor saturates at motor_force_n.
+          #   stroke_m 1.0: the upper end of the ±0.5-1 m stroke a building-scale ATMD of this size
+          #     can be given (an engineering choice, not a published figure for this building);
+          #   motor_force_n 65000.0: an actuator that can accelerate its moving mass md + mi = 22321 kg
+          #     at 0.3 g (65667 N, rounded down): the motor's whole force u + kd*s + cd*v.
+          stroke_m: 1.0
+          motor_force_n: 65000.0
       filter:
         # HP 0.5822 Hz, LP top pair 1.1448 Hz: mode 1 +2.96 deg, mode 2
         # -351.38 deg, largest gain at modes 3-10 0.0073.
@@ -34,11 +46,10 @@
         max_spectral_radius: 0.99995
         # design.response_limits (pcatmd_control.response_limits, docs/design.md): without them J of
         # Sec. 4.5 keeps falling as the velocity loops stiffen and the design ends with metres of stroke
-        # and forces near 1 MN that raise the lower floors' peaks (README, tall section). Limits:
-        #   stroke_peak_m 1.0: the upper end of the ±0.5-1 m stroke a building-scale ATMD of this size
-        #     can be given (an engineering choice, not a published figure for this building);
-        #   force_peak_n 80000.0: an actuator that can accelerate its moving mass md + mi = 27700 kg at
-        #     about 0.3 g (81493 N, rounded down);
+        # and forces near 1 MN that raise the lower floors' peaks (README, tall section). The device's
+        # limits above as constraints of the design:
+        #   stroke_peak_m 1.0 and motor_force_peak_n 65000.0: atmd.limits (the motor's whole force
+        #     u + kd*s + cd*v, not only u: the virtual spring and damper are the motor's too);
         #   ground_psd_m2_s3 0.035: the design excitation, white ground acceleration with the largest of
         #     the seven records' strong-motion one-sided PSDs (as `--record all` scales them; mean over
         #     0.3-0.8 Hz, the 5-95 % Arias-intensity part of the record: hwa048 0.035, the others
@@ -47,6 +58,6 @@
         #     over 60 s); conservative for the 0.5 Hz stroke.
         response_limits:
           stroke_peak_m: 1.0
-          force_peak_n: 80000.0
+          motor_force_peak_n: 65000.0
           peak_factor: 3.0
           ground_psd_m2_s3: 0.035

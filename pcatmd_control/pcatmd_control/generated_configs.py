@@ -9,12 +9,25 @@ building that the scale benchmark (``pcatmd benchmark design``) designs. Pure (n
     :mod:`pcatmd_control.filter_design` (defaults), Sec. 4.5's weights with R scaled by the
     building's mass against the paper's 63.85 kg (as ``config/sadek_10storey.yaml`` scales it).
     ``config/uniform_30storey.yaml`` and ``config/uniform_60storey.yaml`` hold n = 30 and 60.
-``sadek_atmd_per_floor_parameters(n)``
-    The bundled Sadek et al. (1997) 10-storey building with n ATMDs in the list form on the n
-    floors of largest mode-1 amplitude, all tuned to mode 1, sharing 2 % of the building's mass,
-    each with its own force limit (an actuator accelerating its md + mi at 0.3 g, rounded down
-    to 1000 N) and the stroke limit of ``config/sadek_10storey_3atmd.yaml``.
-    ``config/sadek_10storey_10atmd.yaml`` holds n = 10.
+``sadek_atmd_per_floor_parameters(n, strategy)``
+    The bundled Sadek et al. (1997) 10-storey building with n building-scale ATMDs
+    (:func:`tall_devices`) in the list form, placed by :func:`pcatmd_control.placement.place_atmds`
+    (``first_mode``: the n floors of largest mode-1 amplitude, all tuned to mode 1; ``modes``:
+    ATMD i on mode i), each with its hardware limits (``limits``: stroke 1 m, motor force = an
+    actuator accelerating its md + mi at 0.3 g, rounded down to 1000 N) and the same limits as
+    constraints of the design (``design.response_limits``: stroke and the motor's whole force).
+    ``config/sadek_10storey_{2,3,10}atmd.yaml`` hold n = 2, 3, 10 (first_mode),
+    ``config/sadek_10storey_modes12.yaml`` n = 2 (modes).
+
+The building-scale device (:func:`tall_devices`): the paper's specimen moves 1.40 kg of slider
+with 3.73 kg of rotating inertia (a small ball screw, Table 2); scaled by mass, the 10-storey
+building's ATMD carried 20.1 t of rotating inertia for 7.6 t of slider, which absorbs nothing
+(REFERENCE §9). A building's ATMD is driven by a linear actuator (hydraulic, or a linear motor /
+rack and pinion) whose moving parts are mostly the mass itself: here ``mi = 0.05·md`` (the drive's
+rotor and pinion referred to the slider; an engineering estimate, no published figure for this
+building). The slider mass gives the paper's mass ratio on the paper's definition
+(:func:`pcatmd_control.placement.paper_mass_ratio`: md over the roof-normalised modal mass of
+mode 1; Table 2: 3.54 %): md = 0.0354 · 600.5 t = 21.3 t in all, 1.5 % of the building's mass.
 
 :func:`config_text` writes either as a ROS 2 parameter file.
 """
@@ -28,7 +41,7 @@ import yaml
 
 from .building import Damping, ShearBuilding
 from .filter_design import FilterSpec, design_filter_for_building
-from .placement import PAPER_SLIDER_FRACTION, place_atmds, tuned_atmds
+from .placement import PAPER_SLIDER_FRACTION, paper_mass_ratio, place_atmds, tuned_atmds
 
 DT = 0.005
 STOREY_MASS_KG = 30.0
@@ -73,32 +86,82 @@ def uniform_frame_parameters(n_storeys: int) -> dict[str, Any]:
     }}
 
 
-def sadek_atmd_per_floor_parameters(n_atmds: int) -> dict[str, Any]:
-    """The nested parameter tree of the bundled 10-storey building with ``n_atmds`` ATMDs."""
+#: The tall building's ATMDs (module docstring): the paper's mass ratio on its own definition
+#: (Table 2, md over the roof-normalised modal mass of mode 1), the drive's inertia per slider mass,
+#: the stroke (m) and the acceleration (g) the actuator can give its md + mi.
+TALL_MASS_RATIO = 0.0354
+TALL_INERTIA_PER_SLIDER = 0.05
+TALL_STROKE_M = 1.0
+TALL_ACTUATOR_G = 0.3
+
+
+def tall_devices(building: ShearBuilding, placements: tuple[Any, ...]) -> tuple[Any, ...]:
+    """Building-scale ATMDs for ``placements`` (module docstring): md in all = TALL_MASS_RATIO ×
+    the roof-normalised modal mass of mode 1 (kg), shared equally, ``mi = 0.05·md``, each tuned
+    like Table 2 (frequency ratio 1.0, damping ratio 0.2 on its md + mi) to its target mode."""
+    md_total = TALL_MASS_RATIO / paper_mass_ratio(building, building.n_floors, 1.0, 1)
+    moving = md_total * (1.0 + TALL_INERTIA_PER_SLIDER)
+    return tuned_atmds(building, placements, moving, 1.0 / (1.0 + TALL_INERTIA_PER_SLIDER))
+
+
+#: Half-width of :func:`mode_band_pass`: its band edges are the mode's frequency ÷ and × this.
+BAND_PASS_HALF_WIDTH = 1.3
+
+
+def mode_band_pass(building: ShearBuilding, dt: float, mode: int) -> Any:
+    """A filter for an ATMD tuned to a higher mode: a 2nd-order Butterworth band-pass (one section)
+    with edges f_mode / 1.3 and f_mode · 1.3 (Hz), so the mode passes with gain 1 and 0° phase
+    (the band-pass's centre, the ``≈ 0 rad`` of Sec. 4.4) and the modes below and above are
+    attenuated. The paper's HP × LP shape cannot serve mode 2 of a tall shear building: it needs
+    the next mode about 2.35× higher (:mod:`pcatmd_control.filter_design`), the 10-storey
+    building's mode 3 is 1.62× above its mode 2."""
+    from scipy.signal import butter
+
+    from .iir_filter import IirFilter
+
+    f = float(building.natural_frequencies_hz()[mode - 1])
+    sos = butter(1, [f / BAND_PASS_HALF_WIDTH, f * BAND_PASS_HALF_WIDTH], "bandpass", fs=1.0 / dt,
+                 output="sos")
+    return IirFilter([float(v) for v in sos.reshape(-1)])
+
+
+def tall_force_limit_n(atmd: Any) -> float:
+    """The motor force limit of a tall device (N): TALL_ACTUATOR_G on its md + mi, rounded down to
+    1000 N."""
+    return math.floor(TALL_ACTUATOR_G * G_M_S2 * atmd.moving_mass / 1000.0) * 1000.0
+
+
+def sadek_atmd_per_floor_parameters(n_atmds: int, strategy: str = "first_mode") -> dict[str, Any]:
+    """The nested parameter tree of the bundled 10-storey building with ``n_atmds`` ATMDs placed by
+    ``strategy`` (:func:`pcatmd_control.placement.place_atmds`), module docstring."""
     from .atmd_config import AtmdEntry, atmds_parameter_tree
     from .bundled_buildings import load_bundled_building
 
     b = load_bundled_building("sadek_1997_10storey").building
-    total = float(sum(b.floor_masses))
-    placements = place_atmds(b, n_atmds)
-    atmds = tuned_atmds(b, placements, MASS_RATIO * total, PAPER_SLIDER_FRACTION)
+    placements = place_atmds(b, n_atmds, strategy)
+    atmds = tall_devices(b, placements)
     filters = {}
     entries = []
     for p, a in zip(placements, atmds, strict=True):
         if p.target_mode not in filters:
-            spec = FilterSpec(target_mode=p.target_mode)
-            filters[p.target_mode] = design_filter_for_building(b, DT, spec).filter
+            filters[p.target_mode] = (design_filter_for_building(b, DT, FilterSpec(target_mode=1)).filter
+                                      if p.target_mode == 1 else mode_band_pass(b, DT, p.target_mode))
         entries.append(AtmdEntry(f"floor{p.floor}", a, p.target_mode, filters[p.target_mode], False))
-    force = math.floor(0.3 * G_M_S2 * atmds[0].moving_mass / 1000.0) * 1000.0
+    force = tall_force_limit_n(atmds[0])
+    tree = atmds_parameter_tree(entries)
+    for e in entries:
+        tree[e.name]["limits"] = {"stroke_m": TALL_STROKE_M, "motor_force_n": force}
+    modes = sorted({p.target_mode for p in placements})
+    on = "mode 1" if modes == [1] else "modes " + ", ".join(str(m) for m in modes)
     return {"specimen": {
-        "name": (f"Sadek et al. (1997) 10-storey shear building + {n_atmds} PCA-ATMDs (2 % mass in total, "
-                 "mode 1)"),
+        "name": (f"Sadek et al. (1997) 10-storey shear building + {n_atmds} PCA-ATMDs "
+                 f"(mass ratio {100 * TALL_MASS_RATIO:.2f} % on the paper's definition, {on})"),
         "sample_time_s": DT,
         "building": _building_tree(b),
-        "atmds": atmds_parameter_tree(entries),
+        "atmds": tree,
         "design": {"control_weight_R": 6.9e-09, "structure_weight": 0.5, "max_spectral_radius": 0.99995,
-                   "response_limits": {"stroke_peak_m": 1.0, "force_peak_n": force, "peak_factor": 3.0,
-                                       "ground_psd_m2_s3": 0.035}},
+                   "response_limits": {"stroke_peak_m": TALL_STROKE_M, "motor_force_peak_n": force,
+                                       "peak_factor": 3.0, "ground_psd_m2_s3": 0.035}},
     }}
 
 

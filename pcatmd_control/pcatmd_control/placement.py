@@ -135,3 +135,23 @@ def tuned_atmds(
         out.append(Atmd.tuned(p.floor, slider_fraction * m, (1.0 - slider_fraction) * m,
                               frequency_ratio * p.frequency_hz, damping_ratio))
     return tuple(out)
+
+
+def paper_mass_ratio(building: ShearBuilding, floor: int, slider_mass_kg: float, mode: int = 1) -> float:
+    """The ATMD mass ratio on the paper's definition (Table 2's 3.54 %): the slider mass md over the
+    modal mass of its target mode with the shape normalised to 1 at the ATMD's floor,
+    ``μ = md / (φᵀ·m_s·φ)`` with ``φ(floor) = 1`` (= ``md·φ̂(floor)²`` for the mass-normalised φ̂).
+    Only md counts: the rotating inertia mi absorbs nothing (it adds to the device's inertia, not to
+    the tuned mass). The paper's specimen: 1.40 kg on floor 3, mode 1 -> 0.03545. Unitless.
+
+    Raises:
+        ConfigError: a floor or mode outside the building, or a node of the mode at that floor.
+    """
+    n = building.n_floors
+    if not 1 <= floor <= n or not 1 <= mode <= n:
+        raise ConfigError(f"mass ratio: floor {floor} and mode {mode} must be in 1..{n}")
+    _, phi = building.modes()
+    amp = float(phi[n - floor, mode - 1])  # rows top floor first, phi mass-normalised
+    if abs(amp) < 1e-12 * float(np.max(np.abs(phi[:, mode - 1]))):
+        raise ConfigError(f"mass ratio: mode {mode} has a node at floor {floor} (no modal mass there)")
+    return float(slider_mass_kg) * amp * amp
