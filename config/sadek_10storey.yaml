@@ -4,8 +4,9 @@
 # pcatmd_control.generated_configs.tall_devices (its docstring says why): slider mass md = 21.26 t, the
 # paper's mass ratio on the paper's definition (md over the roof-normalised modal mass of mode 1, 600.5 t:
 # 3.54 %, Table 2), 1.5 % of the building's mass; rotating inertia of the linear drive mi = 0.05 md (an
-# engineering estimate, no published figure); tuned like Table 2 (frequency ratio 1.0, damping ratio 0.2
-# on md + mi) to mode 1 (pcatmd_control.placement). tests/unit/test_tall_building_configs.py holds the
+# engineering estimate, no published figure); tuned to mode 1 by Warburton's closed form for that mass
+# ratio (f/f1 0.957, damping ratio 0.093 on md + mi; Table 2's 1.0 / 0.2 over-damps a device whose mass
+# absorbs, and the design then finds no positive gains). tests/unit/test_tall_building_configs.py holds the
 # ATMD equal to tall_devices. Filter: designed for mode 1 by pcatmd_control.filter_design (defaults);
 # delete `filter:` to have the loader design it. Usable as a ROS 2 --params-file (`/**`).
 /**:
@@ -21,18 +22,20 @@
       atmd:
         floor: 10
         slider_mass_kg: 21258.0546343638
-        inertial_mass_kg: 1062.9027317181913
-        stiffness_n_per_m: 220623.46987454762
-        damping_n_s_per_m: 28069.989854011284
+        inertial_mass_kg: 1062.9027317181901
+        stiffness_n_per_m: 202152.6940490228
+        damping_n_s_per_m: 12476.459093764235
         limits:
           # What the device can do; a run beyond either is flagged (! and exit 4), the stroke
           # interlock trips at 90 % of stroke_m, the motor saturates at motor_force_n.
           #   stroke_m 1.0: the upper end of the ±0.5-1 m stroke a building-scale ATMD of this size
           #     can be given (an engineering choice, not a published figure for this building);
-          #   motor_force_n 65000.0: an actuator that can accelerate its moving mass md + mi = 22321 kg
-          #     at 0.3 g (65667 N, rounded down): the motor's whole force u + kd*s + cd*v.
+          #   motor_force_n 218000.0: an actuator that can accelerate its moving mass md + mi = 22321 kg
+          #     at 1 g (218896 N, rounded down): the motor's whole force u + kd*s + cd*v. The virtual
+          #     spring alone needs kd * 1 m = 202 kN at full stroke, so less could not hold the stroke
+          #     limit (generated_configs.TALL_ACTUATOR_G).
           stroke_m: 1.0
-          motor_force_n: 65000.0
+          motor_force_n: 218000.0
       filter:
         # HP 0.5822 Hz, LP top pair 1.1448 Hz: mode 1 +2.96 deg, mode 2
         # -351.38 deg, largest gain at modes 3-10 0.0073.
@@ -48,7 +51,7 @@
         # Sec. 4.5 keeps falling as the velocity loops stiffen and the design ends with metres of stroke
         # and forces near 1 MN that raise the lower floors' peaks (README, tall section). The device's
         # limits above as constraints of the design:
-        #   stroke_peak_m 1.0 and motor_force_peak_n 65000.0: atmd.limits (the motor's whole force
+        #   stroke_peak_m 1.0 and motor_force_peak_n 218000.0: atmd.limits (the motor's whole force
         #     u + kd*s + cd*v, not only u: the virtual spring and damper are the motor's too);
         #   ground_psd_m2_s3 0.035: the design excitation, white ground acceleration with the largest of
         #     the seven records' strong-motion one-sided PSDs (as `--record all` scales them; mean over
@@ -58,6 +61,6 @@
         #     over 60 s); conservative for the 0.5 Hz stroke.
         response_limits:
           stroke_peak_m: 1.0
-          motor_force_peak_n: 65000.0
+          motor_force_peak_n: 218000.0
           peak_factor: 3.0
           ground_psd_m2_s3: 0.035

@@ -25,9 +25,9 @@
           floor: 10
           target_mode: 1
           slider_mass_kg: 10629.0273171819
-          inertial_mass_kg: 531.4513658590956
-          stiffness_n_per_m: 110311.73493727381
-          damping_n_s_per_m: 14034.994927005642
+          inertial_mass_kg: 531.4513658590951
+          stiffness_n_per_m: 105565.38874100857
+          damping_n_s_per_m: 4536.764451350062
           filter:
             sos: [0.7302220862291335, -1.460444172458267, 0.7302220862291335, 1.0, -1.9896085488984463, 0.9899413435421688,
               0.00012436314508085738, 0.00024872629016171475, 0.00012436314508085738, 1.0, -1.9747120142939434,
@@ -35,25 +35,25 @@
               0.9944088817901249, 0.008575780876462687, 0.008575780876462687, 0.0, 1.0, -0.9908283109548471, 0.0]
           limits:
             stroke_m: 1.0
-            motor_force_n: 32000.0
+            motor_force_n: 109000.0
         floor9:
           floor: 9
           target_mode: 2
           slider_mass_kg: 10629.0273171819
-          inertial_mass_kg: 531.4513658590956
-          stiffness_n_per_m: 775056.5507780582
-          damping_n_s_per_m: 37202.155019535734
+          inertial_mass_kg: 531.4513658590951
+          stiffness_n_per_m: 750710.1397082943
+          damping_n_s_per_m: 10316.057121448515
           filter:
             sos: [0.010937360594869328, 0.0, -0.010937360594869328, 1.0, -1.9764082829761709, 0.9781252788102615]
           limits:
             stroke_m: 1.0
-            motor_force_n: 32000.0
+            motor_force_n: 109000.0
       design:
         control_weight_R: 6.9e-09
         structure_weight: 0.5
         max_spectral_radius: 0.99995
         response_limits:
           stroke_peak_m: 1.0
-          motor_force_peak_n: 32000.0
+          motor_force_peak_n: 109000.0
           peak_factor: 3.0
           ground_psd_m2_s3: 0.035

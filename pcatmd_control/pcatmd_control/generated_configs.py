@@ -14,7 +14,7 @@ building that the scale benchmark (``pcatmd benchmark design``) designs. Pure (n
     (:func:`tall_devices`) in the list form, placed by :func:`pcatmd_control.placement.place_atmds`
     (``first_mode``: the n floors of largest mode-1 amplitude, all tuned to mode 1; ``modes``:
     ATMD i on mode i), each with its hardware limits (``limits``: stroke 1 m, motor force = an
-    actuator accelerating its md + mi at 0.3 g, rounded down to 1000 N) and the same limits as
+    actuator accelerating its md + mi at 1 g, rounded down to 1000 N) and the same limits as
     constraints of the design (``design.response_limits``: stroke and the motor's whole force).
     ``config/sadek_10storey_{2,3,10}atmd.yaml`` hold n = 2, 3, 10 (first_mode),
     ``config/sadek_10storey_modes12.yaml`` n = 2 (modes).
@@ -25,7 +25,8 @@ building's ATMD carried 20.1 t of rotating inertia for 7.6 t of slider, which ab
 (REFERENCE §9). A building's ATMD is driven by a linear actuator (hydraulic, or a linear motor /
 rack and pinion) whose moving parts are mostly the mass itself: here ``mi = 0.05·md`` (the drive's
 rotor and pinion referred to the slider; an engineering estimate, no published figure for this
-building). The slider mass gives the paper's mass ratio on the paper's definition
+building), tuned by Warburton's closed form (:func:`tall_devices`). The slider mass gives the
+paper's mass ratio on the paper's definition
 (:func:`pcatmd_control.placement.paper_mass_ratio`: md over the roof-normalised modal mass of
 mode 1; Table 2: 3.54 %): md = 0.0354 · 600.5 t = 21.3 t in all, 1.5 % of the building's mass.
 
@@ -88,20 +89,39 @@ def uniform_frame_parameters(n_storeys: int) -> dict[str, Any]:
 
 #: The tall building's ATMDs (module docstring): the paper's mass ratio on its own definition
 #: (Table 2, md over the roof-normalised modal mass of mode 1), the drive's inertia per slider mass,
-#: the stroke (m) and the acceleration (g) the actuator can give its md + mi.
+#: the stroke (m) and the acceleration (g) the actuator can give its md + mi. The motor makes the
+#: virtual spring: at full stroke on mode 1 (0.50 Hz) that alone is (2π·0.5)²·1 m = 9.9 m/s² ≈ 1 g
+#: of the moving mass, so a smaller motor could not hold its own spring at full stroke (with 0.3 g
+#: the design under the stated excitation was infeasible: the passive device's RMS motor force was
+#: above the limit).
 TALL_MASS_RATIO = 0.0354
 TALL_INERTIA_PER_SLIDER = 0.05
 TALL_STROKE_M = 1.0
-TALL_ACTUATOR_G = 0.3
+TALL_ACTUATOR_G = 1.0
 
 
 def tall_devices(building: ShearBuilding, placements: tuple[Any, ...]) -> tuple[Any, ...]:
     """Building-scale ATMDs for ``placements`` (module docstring): md in all = TALL_MASS_RATIO ×
-    the roof-normalised modal mass of mode 1 (kg), shared equally, ``mi = 0.05·md``, each tuned
-    like Table 2 (frequency ratio 1.0, damping ratio 0.2 on its md + mi) to its target mode."""
+    the roof-normalised modal mass of mode 1 (kg), shared equally, ``mi = 0.05·md``, each tuned to
+    its target mode by Warburton's closed form (:func:`pcatmd_control.passive_tuning.warburton_optimum`)
+    on its own mass ratio (:func:`pcatmd_control.placement.paper_mass_ratio` at its floor and mode).
+
+    Not Table 2's frequency ratio 1.0 and damping ratio 0.2: that tuning is about ten times
+    over-damped for a device whose mass absorbs (issue of the tall baselines, docs/baselines.md),
+    and with it the gain design finds J lowest at Ga = 0 (negative velocity feedback would undo
+    the excess damping), so it has no positive gains to give."""
+    from .building import Atmd
+    from .passive_tuning import warburton_optimum
+
     md_total = TALL_MASS_RATIO / paper_mass_ratio(building, building.n_floors, 1.0, 1)
-    moving = md_total * (1.0 + TALL_INERTIA_PER_SLIDER)
-    return tuned_atmds(building, placements, moving, 1.0 / (1.0 + TALL_INERTIA_PER_SLIDER))
+    md = md_total / len(placements)
+    f = building.natural_frequencies_hz()
+    out = []
+    for p in placements:
+        w = warburton_optimum(paper_mass_ratio(building, p.floor, md, p.target_mode))
+        out.append(Atmd.tuned(p.floor, md, TALL_INERTIA_PER_SLIDER * md,
+                              w.frequency_ratio * float(f[p.target_mode - 1]), w.damping_ratio))
+    return tuple(out)
 
 
 #: Half-width of :func:`mode_band_pass`: its band edges are the mode's frequency ÷ and × this.

@@ -13,9 +13,10 @@ from pcatmd_control.building import BuildingWithAtmds
 from pcatmd_control.bundled_buildings import load_bundled_building
 from pcatmd_control.complete_model import CompleteModel
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.filter_design import FilterSpec, design_filter_for_building
-from pcatmd_control.placement import place_atmds, tuned_atmds
-from pcatmd_control.specimen import flatten, read_parameter_file
+from pcatmd_control.filter_design import design_filter_for_building
+from pcatmd_control.generated_configs import sadek_atmd_per_floor_parameters, tall_devices
+from pcatmd_control.placement import paper_mass_ratio, place_atmds
+from pcatmd_control.specimen import flatten, load_specimen, read_parameter_file
 from pcatmd_control.state_space import StructureModel
 
 DT = 0.005
@@ -30,26 +31,50 @@ def _config(repo_root: Path, n: int) -> dict:
     return read_parameter_file(repo_root / "config" / f"sadek_10storey_{n}atmd.yaml")
 
 
-@pytest.mark.parametrize("n", [2, 3])
-def test_config_holds_placement_tuning_and_designed_filters(repo_root, sadek, n):
-    params = _config(repo_root, n)
-    assert params["specimen.building.floor_masses_kg"] == list(sadek.floor_masses)
-    assert params["specimen.building.storey_stiffness_n_per_m"] == list(sadek.storey_stiffnesses)
+@pytest.mark.parametrize("n, strategy, name", [(2, "first_mode", "2atmd"), (3, "first_mode", "3atmd"),
+                                                (2, "modes", "modes12")])
+def test_config_holds_placement_tuning_and_designed_filters(repo_root, sadek, n, strategy, name):
+    params = read_parameter_file(repo_root / "config" / f"sadek_10storey_{name}.yaml")
+    assert params == flatten(sadek_atmd_per_floor_parameters(n, strategy))
     entries = atmd_entries_from_parameters(params, sadek, DT)
-    placements = place_atmds(sadek, n)
-    expected = tuned_atmds(sadek, placements, 0.02 * sum(sadek.floor_masses))
+    placements = place_atmds(sadek, n, strategy)
+    expected = tall_devices(sadek, placements)
     assert len(entries) == n
     for e, p, a in zip(entries, placements, expected, strict=True):
         assert e.name == f"floor{p.floor}" and e.atmd.floor == p.floor and e.target_mode == p.target_mode
-        for name in ("slider_mass", "inertial_mass", "stiffness", "damping"):
-            assert getattr(e.atmd, name) == pytest.approx(getattr(a, name), rel=1e-12)
+        for attr in ("slider_mass", "inertial_mass", "stiffness", "damping"):
+            assert getattr(e.atmd, attr) == pytest.approx(getattr(a, attr), rel=1e-12)
         assert not e.filter_designed
-        designed = design_filter_for_building(sadek, DT, FilterSpec(target_mode=p.target_mode)).filter
-        assert e.filter.sos == pytest.approx(designed.sos, rel=1e-12)
-    # Same total moving mass as the one-ATMD config.
+    # Same total slider mass as the one-ATMD config.
     one = read_parameter_file(repo_root / "config" / "sadek_10storey.yaml")
-    total_one = one["specimen.atmd.slider_mass_kg"] + one["specimen.atmd.inertial_mass_kg"]
-    assert sum(e.atmd.moving_mass for e in entries) == pytest.approx(total_one, rel=1e-12)
+    assert sum(e.atmd.slider_mass for e in entries) == pytest.approx(one["specimen.atmd.slider_mass_kg"],
+                                                                      rel=1e-12)
+
+
+def test_the_tall_devices_have_the_papers_mass_ratio_and_little_rotating_inertia(repo_root, sadek):
+    """md over the roof-normalised modal mass of mode 1 is Table 2's 3.54 % (the paper's specimen
+    gives 3.545 % on the same definition); mi is 5 % of md, not 2.7 times it."""
+    one = load_specimen(repo_root / "config" / "sadek_10storey.yaml")
+    (a,) = tall_devices(sadek, place_atmds(sadek, 1))
+    for attr in ("slider_mass", "inertial_mass", "stiffness", "damping"):
+        assert getattr(one.atmd, attr) == pytest.approx(getattr(a, attr), rel=1e-12)
+    assert paper_mass_ratio(sadek, 10, one.atmd.slider_mass) == pytest.approx(0.0354, rel=1e-12)
+    assert one.atmd.inertial_mass == pytest.approx(0.05 * one.atmd.slider_mass, rel=1e-12)
+    paper = load_specimen(repo_root / "config" / "paper_specimen.yaml")
+    assert paper_mass_ratio(paper.system.building, 3, paper.atmd.slider_mass) == pytest.approx(0.03545,
+                                                                                                abs=5e-5)
+    assert one.limits.motor_force_n == 65000.0 and one.limits.stroke_m == 1.0
+    assert one.design.response_limits.motor_force_peak_n == 65000.0
+
+
+def test_the_mode_2_unit_has_a_filter_that_passes_its_mode_at_zero_phase(repo_root, sadek):
+    s = load_specimen(repo_root / "config" / "sadek_10storey_modes12.yaml")
+    unit = s.entries[1]
+    assert unit.target_mode == 2 and unit.atmd.floor == 9
+    f = sadek.natural_frequencies_hz()
+    h = unit.filter.frequency_response(f, DT)
+    assert abs(h[1]) == pytest.approx(1.0, abs=0.01) and abs(np.angle(h[1], deg=True)) < 1.0
+    assert abs(h[0]) < 0.3 and abs(h[2]) < 0.6  # modes 1 and 3 attenuated
 
 
 def test_three_atmds_build_a_complete_model_with_one_filter_each(repo_root, sadek):

@@ -118,6 +118,18 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     add_allow_limit_violations(p)
 
 
+def mass_ratio_text(specimen: Specimen) -> str:
+    """Every ATMD's mass ratio on the paper's definition (Table 2's 3.54 %: md over the modal mass
+    of its target mode normalised to 1 at its floor, :func:`pcatmd_control.placement.paper_mass_ratio`)."""
+    from pcatmd_control.placement import paper_mass_ratio
+
+    b = specimen.system.building
+    parts = [f"{e.name} {100 * paper_mass_ratio(b, e.atmd.floor, e.atmd.slider_mass, e.target_mode):.2f} % "
+             f"(mode {e.target_mode})" for e in specimen.entries]
+    return ("mass ratio (the paper's definition: md over the modal mass of its mode, shape 1 at its floor): "
+            + ", ".join(parts))
+
+
 def saturation_limits(args: argparse.Namespace, specimen: Specimen) -> tuple[float, ...] | None:
     """Each ATMD's motor force limit (N) with ``--saturate``, None without; one line naming the key
     when an ATMD has no motor force limit to saturate at."""
@@ -282,6 +294,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     if note:
         print(f"  {note}", file=log)
     print(f"noise: {'off' if seed is None else f'seed {seed}, σ = {args.noise_std:.4f} m/s²'}", file=log)
+    print(mass_ratio_text(specimen), file=log)
 
     rows, objs, assessments = [], [], []
     failures: list[str] = []
@@ -396,6 +409,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     print(f"gains ({gains_src}): {shown}; LQR: {lqr_src}", file=log)
     noise_txt = "off" if seed is None else f"seed {seed} (+i for ATMD i), σ = {args.noise_std:.4f} m/s²"
     print(f"noise: {noise_txt}", file=log)
+    print(mass_ratio_text(ms), file=log)
     want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
     floor = reference_floor(args.noise_std if seed is not None else None)
     loops = closed_loops(ms, gains, K, CASES)
