@@ -179,17 +179,22 @@ def test_the_paper_columns_are_not_shown_beside_another_specimen():
     assert json.loads(out)[0]["paper_table5"]["RL2_pct"] == 80.1
 
 
-def test_a_specimen_without_limits_says_its_strokes_are_not_checked():
-    """The tall configs have no limits: a 73 cm (one ATMD) or 1.7 m (two) stroke and 0.26-0.49 MN
-    passed without a word; the paper specimen's limits (21.85 cm, 200 N) flag its rows."""
+def test_a_specimen_without_limits_says_its_strokes_are_not_checked(tmp_path):
+    """A config without limits: a 73 cm (one ATMD) or 1.7 m (two) stroke and 0.26-0.49 MN passed
+    without a word; the configs' limits (the tall devices', the paper specimen's 21.85 cm, 200 N)
+    flag their rows."""
     import json
 
     from pcatmd_sim.plant.metrics import NO_LIMITS, NO_LIMITS_MULTI
 
-    rc, out, _ = _run("simulate", "--config", str(TALL1), "--record", "el_centro", "--no-noise", "--json")
+    bare = tmp_path / "bare.yaml"
+    text = TALL1.read_text()
+    bare.write_text(text[:text.index("        limits:")] + text[text.index("      filter:"):])
+    rc, out, _ = _run("simulate", "--config", str(bare), "--record", "el_centro", "--no-noise", "--json",
+                      "--duration", "10")
     assert rc == 0 and NO_LIMITS in json.loads(out)[0]["warnings"]
-    rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise")
-    assert rc == 0 and NO_LIMITS_MULTI in out
+    rc, out, _ = _run("simulate", "--config", str(TALL2), "--record", "el_centro", "--no-noise", "--json")
+    assert NO_LIMITS_MULTI not in json.loads(out)[0]["warnings"]
     rc, out, _ = _run("simulate", "--record", "el_centro", "--no-noise", "--json")
     assert NO_LIMITS not in json.loads(out)[0]["warnings"]
 

@@ -8,7 +8,8 @@ import pytest
 from pcatmd_control.bundled_buildings import bundled_building_names, load_bundled_building
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.filter_design import design_filter_for_building
-from pcatmd_control.placement import place_atmds, tuned_atmds
+from pcatmd_control.generated_configs import tall_devices
+from pcatmd_control.placement import place_atmds
 from pcatmd_control.specimen import load_specimen
 
 NAME = "sadek_1997_10storey"
@@ -61,7 +62,7 @@ def test_one_atmd_config_is_the_bundled_building_with_a_placed_tuned_atmd(sadek,
     assert s.system.building.floor_masses == b.floor_masses
     assert s.system.building.storey_stiffnesses == b.storey_stiffnesses
     assert s.system.building.damping.ratios == (0.05,)
-    (expected,) = tuned_atmds(b, place_atmds(b, 1), 0.02 * sum(b.floor_masses))
+    (expected,) = tall_devices(b, place_atmds(b, 1))
     got = s.atmd
     assert got.floor == expected.floor == 10
     for name in ("slider_mass", "inertial_mass", "stiffness", "damping"):
@@ -79,12 +80,13 @@ def test_one_atmd_tall_specimen_designs_stable_gains_that_cut_el_centro_rms(repo
     s = load_specimen(repo_root / "config" / "sadek_10storey.yaml")
     d = design_phase_gains(s)
     # Held by the config's force limit (design.response_limits), not an interior minimum of J.
-    assert d.margin_reason.startswith("constraint decided: RMS force floor10") and d.spectral_radius < 0.9999
+    assert d.margin_reason.startswith("constraint decided: RMS motor force floor10")
+    assert d.spectral_radius < 0.9999
     rec = load_record("el_centro", pga_gal=65.0, dt=s.dt)
     res = simulate_all(s, rec, d.gains, None, None, cases=("uncontrolled", "passive", "pca_atmd"))
     unc = res["uncontrolled"].roof_abs_accel
     pca, passive = rl2(res["pca_atmd"].roof_abs_accel, unc), rl2(res["passive"].roof_abs_accel, unc)
-    # Measured: 7.1 % vs 1.5 % (the frame already has 5 % damping; 18.3 % without the force limit).
+    # Measured: 20.0 % vs 10.7 % (the frame already has 5 % damping).
     assert pca > passive + 5.0
     assert np.isfinite(res["pca_atmd"].stroke).all()
 

@@ -36,32 +36,35 @@ def _with_limits(specimen, **limits):
 
 def test_a_motor_force_limit_binds_the_whole_force_not_only_u_in_design_and_white_noise_run(tall):
     """On the tall building's roof ATMD the virtual spring and damper dominate the motor's force: a
-    limit on the whole force (80 kN peak, factor 3) ends the design on it, the design's RMS of u
+    limit on the whole force (150 kN peak, factor 3) ends the design on it, the design's RMS of u
     alone is well below it, and the offline simulator under white ground acceleration of the stated
     PSD gives that RMS of metrics.motor_force (the row kd·stroke + cd·v_rel + u is the simulator's)."""
-    s = _with_limits(tall, motor_force_peak_n=80000.0)
+    s = _with_limits(tall, motor_force_peak_n=150000.0)
     d = design_phase_gains(s, robust=False)
     (rms,) = design_problem(s).output_rms(d.G)
-    assert rms == pytest.approx(80000.0 / 3.0, rel=1e-5)
+    assert rms == pytest.approx(150000.0 / 3.0, rel=1e-5)
     assert "RMS motor force floor10" in d.margin_reason
     n = int(400 / s.dt)
     xg = np.random.default_rng(5).standard_normal(n) * s.design.response_limits.excitation_scale(s.dt)
     r = simulate_atmds(s, xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
     f = motor_force(r.stroke[:, 0], r.rel_velocity[:, 0], r.force[:, 0], s.atmd)[n // 10:]
     u = r.force[n // 10:, 0]
-    assert float(np.sqrt(np.mean(f**2))) == pytest.approx(80000.0 / 3.0, rel=0.15)
-    assert float(np.sqrt(np.mean(u**2))) < 0.5 * 80000.0 / 3.0
+    assert float(np.sqrt(np.mean(f**2))) == pytest.approx(150000.0 / 3.0, rel=0.15)
+    assert float(np.sqrt(np.mean(u**2))) < 0.5 * 150000.0 / 3.0
 
 
 def test_a_velocity_limit_holds_for_each_of_several_atmds(repo_root):
     s = load_specimen(repo_root / "config" / "sadek_10storey_2atmd.yaml")
     s = _with_limits(s, velocity_peak_m_s=0.3)
     p = design_problem(s)
-    assert [o.name for o in p.output_limits] == ["velocity floor10", "velocity floor9"]
+    assert [o.name for o in p.output_limits if o.name.startswith("velocity")] == ["velocity floor10",
+                                                                                  "velocity floor9"]
     from pcatmd_control.decentralised_design import design_decentralised_gains
 
     d = design_decentralised_gains(s, robust=False)
-    assert max(p.output_rms(d.G)) <= 0.1 * (1 + 1e-6)
+    rms = p.output_rms(d.G)
+    vel = [r for o, r in zip(p.output_limits, rms, strict=True) if o.name.startswith("velocity")]
+    assert max(vel) <= 0.1 * (1 + 1e-6)
 
 
 def _tall_params(repo_root, extra):
@@ -75,9 +78,11 @@ def test_each_listed_atmd_reads_its_own_limits(repo_root):
         "specimen.atmds.floor10.limits.motor_force_n": 50000.0,
         "specimen.atmds.floor10.limits.power_w": 2e4,
         "specimen.atmds.floor9.limits.velocity_m_s": 0.5}))
-    assert s.atmd_limits == (SpecimenLimits(motor_force_n=50000.0, power_w=2e4),
-                             SpecimenLimits(velocity_m_s=0.5))
-    assert s.atmd_view("floor9").limits == SpecimenLimits(velocity_m_s=0.5)
+    base = load_specimen(repo_root / "config" / "sadek_10storey_2atmd.yaml").atmd_limits
+    expected = (dataclasses.replace(base[0], motor_force_n=50000.0, power_w=2e4),
+                dataclasses.replace(base[1], velocity_m_s=0.5))
+    assert s.atmd_limits == expected and expected[0] != expected[1]
+    assert s.atmd_view("floor9").limits == expected[1]
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [

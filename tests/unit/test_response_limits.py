@@ -39,9 +39,10 @@ def test_the_tall_configs_carry_limits_and_the_paper_specimen_none(repo_root, pa
     assert load_specimen(paper_config).design.response_limits is None
     assert design_problem(load_specimen(paper_config)).output_limits == ()
     lim = load_specimen(repo_root / "config" / "sadek_10storey.yaml").design.response_limits
-    assert lim == ResponseLimits(stroke_peak_m=1.0, force_peak_n=80000.0, peak_factor=3.0,
-                                 ground_psd_m2_s3=0.035)
-    assert lim.stroke_rms_m == pytest.approx(1.0 / 3.0) and lim.force_rms_n == pytest.approx(80000.0 / 3.0)
+    assert lim == ResponseLimits(stroke_peak_m=1.0, force_peak_n=None, peak_factor=3.0,
+                                 ground_psd_m2_s3=0.035, motor_force_peak_n=218000.0)
+    assert lim.stroke_rms_m == pytest.approx(1.0 / 3.0) and lim.rms("motor_force_peak_n") == pytest.approx(
+        218000.0 / 3.0)
 
 
 @pytest.mark.parametrize(("limits", "message"), [
@@ -89,18 +90,21 @@ def test_rms_gradient_is_the_derivative(tall):
 
 
 def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tall):
-    """Stroke limit only, 0.3 m peak / factor 3: the design ends on it (RMS 0.1 m) instead of the
-    unconstrained optimum, and the offline simulator under white ground acceleration of the stated
-    PSD gives that RMS stroke (the G0/(2Δt) scaling of the constraint is the simulator's)."""
-    lim = ResponseLimits(stroke_peak_m=0.3, force_peak_n=None, peak_factor=3.0, ground_psd_m2_s3=0.035)
+    """Stroke limit 0.6 m peak / factor 3 beside the device's motor force limit: the design ends on
+    it (RMS 0.2 m) instead of the optimum under a loose motor limit (an interior minimum), and the
+    offline simulator under white ground acceleration of the stated PSD gives that RMS stroke (the
+    G0/(2Δt) scaling of the constraint is the simulator's)."""
+    lim = ResponseLimits(stroke_peak_m=0.6, force_peak_n=None, peak_factor=3.0, ground_psd_m2_s3=0.035,
+                         motor_force_peak_n=218000.0)
+    loose = dataclasses.replace(lim, stroke_peak_m=None, motor_force_peak_n=400000.0)
     s = dataclasses.replace(tall, design=dataclasses.replace(tall.design, response_limits=lim))
-    free = dataclasses.replace(tall, design=dataclasses.replace(tall.design, response_limits=None))
+    free = dataclasses.replace(tall, design=dataclasses.replace(tall.design, response_limits=loose))
     d = design_phase_gains(s, robust=False)
-    p_free = design_problem(s)  # the limited problem's RMS at the unconstrained optimum
+    p_free = design_problem(s)  # the limited problem's RMS at the loose optimum
     G_free = design_phase_gains(free, robust=False).G
-    assert p_free.output_rms(G_free)[0] > 0.11  # the limit binds
+    assert p_free.output_rms(G_free)[0] > 0.22  # the limit binds
     rms = design_problem(s).output_rms(d.G)[0]
-    assert rms == pytest.approx(0.1, rel=1e-5) and "RMS stroke floor10" in d.margin_reason
+    assert rms == pytest.approx(0.2, rel=1e-5) and "RMS stroke floor10" in d.margin_reason
     from pcatmd_sim.plant.offline import simulate_atmds
 
     rng = np.random.default_rng(5)
@@ -108,22 +112,22 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
     xg = rng.standard_normal(n) * lim.excitation_scale(s.dt)
     r = simulate_atmds(s, xg, "pca_atmd", d.all_gains, noise=np.zeros((n, 1)))
     stroke = r.stroke[n // 10:, 0]
-    assert float(np.sqrt(np.mean(stroke**2))) == pytest.approx(0.1, rel=0.12)
+    assert float(np.sqrt(np.mean(stroke**2))) == pytest.approx(0.2, rel=0.12)
 
 
-def test_the_one_atmd_tall_design_keeps_its_force_limit(tall):
+def test_the_one_atmd_tall_design_keeps_its_motor_force_limit(tall):
     from pcatmd_control.design_command import _limits_section
     from pcatmd_control.output_feedback import Margin
 
     d = design_phase_gains(tall)
     p = design_problem(tall)
     rms = p.output_rms(d.G)
-    assert rms[0] <= 1.0 / 3.0 and rms[1] == pytest.approx(80000.0 / 3.0, rel=1e-6)
-    assert d.margin_reason.startswith("constraint decided: RMS force floor10")
+    assert rms[0] <= 1.0 / 3.0 and rms[1] == pytest.approx(218000.0 / 3.0, rel=1e-6)
+    assert d.margin_reason.startswith("constraint decided: RMS motor force floor10")
     # What `pcatmd design` on this config puts in its JSON (response_limits).
     section = _limits_section(tall, d.G, Margin(tall.design.max_spectral_radius, 0.0, tall.dt))
     force = section["designed"][1]
-    assert force["name"] == "force floor10" and force["peak"] == pytest.approx(80000.0, rel=1e-6)
+    assert force["name"] == "motor force floor10" and force["peak"] == pytest.approx(218000.0, rel=1e-6)
 
 
 def test_robust_margins_are_imposed_on_several_atmds_not_only_checked(repo_root):
@@ -153,7 +157,7 @@ def test_nominal_and_monte_carlo_on_three_atmds(repo_root, tmp_path, capsys):
     assert mc["n_models"] == 4 and mc["designed"]["stable_count"] == 4
     assert mc["designed"]["RL2_pct"]["min"] > 0 and mc["designed"]["worst_floor_RL1_pct"] is not None
     lim = out["response_limits"]
-    assert [r["name"] for r in lim["designed"]][:2] == ["stroke floor10", "force floor10"]
+    assert [r["name"] for r in lim["designed"]][:2] == ["stroke floor10", "motor force floor10"]
     assert all(r["peak"] <= r["peak_limit"] * (1 + 1e-6) for r in lim["designed"])
     report = (tmp_path / "report.txt").read_text()
     assert "Monte Carlo check: 4 models" in report and "response limits" in report

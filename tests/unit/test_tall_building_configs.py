@@ -63,8 +63,8 @@ def test_the_tall_devices_have_the_papers_mass_ratio_and_little_rotating_inertia
     paper = load_specimen(repo_root / "config" / "paper_specimen.yaml")
     assert paper_mass_ratio(paper.system.building, 3, paper.atmd.slider_mass) == pytest.approx(0.03545,
                                                                                                 abs=5e-5)
-    assert one.limits.motor_force_n == 65000.0 and one.limits.stroke_m == 1.0
-    assert one.design.response_limits.motor_force_peak_n == 65000.0
+    assert one.limits.motor_force_n == 218000.0 and one.limits.stroke_m == 1.0
+    assert one.design.response_limits.motor_force_peak_n == 218000.0
 
 
 def test_the_mode_2_unit_has_a_filter_that_passes_its_mode_at_zero_phase(repo_root, sadek):
