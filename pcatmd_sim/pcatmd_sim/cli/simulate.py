@@ -75,6 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "the default); a shorter run is flagged as not comparable with Table 5, as in "
                         "`pcatmd experiment --duration`")
     p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
+    add_offline_options(p)
     p.add_argument("--per-floor", action="store_true",
                    help="every floor and every ATMD in the output (always so for a config with several "
                         "ATMDs, specimen.atmds)")
@@ -109,13 +110,25 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-interlock", action="store_true",
                    help="no stroke interlock, divergence detector or deadline guard (studies; the "
                         "force clamp stays, see --force-limit)")
+    add_allow_limit_violations(p)
+
+
+def add_offline_options(p: argparse.ArgumentParser) -> None:
+    """What only the offline plant does: a failed unit, the modal view, saturation on request (the
+    ROS plant's motors always saturate at their limits, :mod:`pcatmd_sim.plant.shaking_table`)."""
+    p.add_argument("--fail-unit", default=None, metavar="NAME",
+                   help="ATMD NAME's controller has failed: its u = 0 (the passive TMD its interlock trips "
+                        "to, the motor keeping the virtual spring and damper), the others as designed; "
+                        "the table then shows the cost (pcatmd_sim.plant.multi_atmd)")
+    p.add_argument("--modal", action="store_true",
+                   help="with several ATMDs: the RMS of each of the first 3 modes' coordinates, controlled / "
+                        "uncontrolled (spillover into a mode no unit is tuned to)")
     p.add_argument("--saturate", action="store_true",
                    help="the motors saturate: in every controlled case the plant clips each motor's whole "
                         "force u + kd·stroke + cd·v_rel at that ATMD's motor_force_n (specimen.atmd.limits "
                         "or specimen.atmds.<name>.limits); u cmd stays the command, motor is what was "
                         "applied. Default: the plant is linear and a run beyond a limit is marked ! "
                         "(exit 4)")
-    add_allow_limit_violations(p)
 
 
 def mass_ratio_text(specimen: Specimen) -> str:
@@ -190,7 +203,11 @@ def run(args: argparse.Namespace) -> int:
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     saturation_limits(args, specimen)  # before any work: a --saturate with nothing to saturate at
-    if specimen.list_form or args.per_floor:
+    if args.fail_unit is not None:
+        from pcatmd_sim.plant.multi_atmd import failed_gains
+
+        failed_gains(specimen.atmd_gains or (None,) * specimen.n_atmds, specimen.names, args.fail_unit)
+    if specimen.list_form or args.per_floor or args.fail_unit or args.modal:
         return run_per_floor(args, specimen, config)
     if args.out or args.plots:  # checked before any work, even when no plot will use it
         check_output_dir(args.out or Path("out") / "simulate")
@@ -400,6 +417,11 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
             print(f"pcatmd simulate: warning: {gm.name}: played {gm.accel.size * ms.dt:.3f} s of "
                   f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
     gains, gains_src = resolve_gains(ms, args.gains, config)
+    if getattr(args, "fail_unit", None):
+        from pcatmd_sim.plant.multi_atmd import failed_gains
+
+        gains = failed_gains(gains, ms.names, args.fail_unit)
+        gains_src += f"; {args.fail_unit} failed: its u = 0 (--fail-unit)"
     check_stable(ms, gains)
     K, lqr_src = resolve_lqr(ms, gains, (str(config.resolve()), config.stat().st_mtime, gains))
     seed = None if args.no_noise else args.noise_seed
@@ -494,6 +516,12 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         obj["limit_violations"], obj["warnings"] = atmd_limit_check(ms, obj)
         obj["warnings"] += saturation_lines(res, ms.names, saturate)
         obj["saturation"] = None if saturate is None else {"motor_force_limit_N": list(saturate)}
+        if getattr(args, "modal", False):
+            from pcatmd_sim.plant.multi_atmd import modal_rms_ratio
+
+            unc = res["uncontrolled"]
+            obj["modal_rms_ratio"] = {c: modal_rms_ratio(r, unc, ms.system.building)
+                                      for c, r in res.items() if c != "uncontrolled"}
         oversized = mass_ratio_warning(ms.system)
         if oversized:
             obj["warnings"].append(oversized)
@@ -506,6 +534,9 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         print(f"{ms.name}: {ms.n_atmds} ATMD(s) on floor(s) {', '.join(str(f) for f in ms.floors)}")
         print(format_per_floor_table(objs, CASES))
         for obj in objs:
+            for c, ratios in (obj.get("modal_rms_ratio") or {}).items():
+                shown = ", ".join(f"mode {k + 1} {v:.3f}" for k, v in enumerate(ratios))
+                print(f"  modal RMS / uncontrolled ({obj['record']}, {c}): {shown}")
             for w in obj["warnings"]:
                 print(f"  warning ({obj['record']}): {w}")
         if all_plots:
