@@ -120,6 +120,9 @@ def add_offline_options(p: argparse.ArgumentParser) -> None:
                    help="ATMD NAME's controller has failed: its u = 0 (the passive TMD its interlock trips "
                         "to, the motor keeping the virtual spring and damper), the others as designed; "
                         "the table then shows the cost (pcatmd_sim.plant.multi_atmd)")
+    p.add_argument("--locked", action="store_true",
+                   help="with --fail-unit: the failed unit's slider is locked to its floor instead (md rides "
+                        "on the floor), the building then has the other units only")
     p.add_argument("--modal", action="store_true",
                    help="with several ATMDs: the RMS of each of the first 3 modes' coordinates, controlled / "
                         "uncontrolled (spillover into a mode no unit is tuned to)")
@@ -203,10 +206,15 @@ def run(args: argparse.Namespace) -> int:
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
     saturation_limits(args, specimen)  # before any work: a --saturate with nothing to saturate at
+    if args.locked and args.fail_unit is None:
+        raise PcatmdError("--locked: goes with --fail-unit NAME (the unit whose slider is locked)")
     if args.fail_unit is not None:
         from pcatmd_sim.plant.multi_atmd import failed_gains
 
         failed_gains(specimen.atmd_gains or (None,) * specimen.n_atmds, specimen.names, args.fail_unit)
+        if args.locked and specimen.n_atmds < 2:
+            raise PcatmdError(f"--locked: {args.fail_unit!r} is the only ATMD; locked, it is the "
+                              "uncontrolled case")
     if specimen.list_form or args.per_floor or args.fail_unit or args.modal:
         return run_per_floor(args, specimen, config)
     if args.out or args.plots:  # checked before any work, even when no plot will use it
@@ -418,10 +426,14 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
                   f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
     gains, gains_src = resolve_gains(ms, args.gains, config)
     if getattr(args, "fail_unit", None):
-        from pcatmd_sim.plant.multi_atmd import failed_gains
+        from pcatmd_sim.plant.multi_atmd import failed_gains, with_unit_locked
 
-        gains = failed_gains(gains, ms.names, args.fail_unit)
-        gains_src += f"; {args.fail_unit} failed: its u = 0 (--fail-unit)"
+        if args.locked:
+            ms, gains = with_unit_locked(ms, gains, args.fail_unit)
+            gains_src += f"; {args.fail_unit} failed: its slider locked to its floor (--fail-unit --locked)"
+        else:
+            gains = failed_gains(gains, ms.names, args.fail_unit)
+            gains_src += f"; {args.fail_unit} failed: its u = 0 (--fail-unit)"
     check_stable(ms, gains)
     K, lqr_src = resolve_lqr(ms, gains, (str(config.resolve()), config.stat().st_mtime, gains))
     seed = None if args.no_noise else args.noise_seed

@@ -10,7 +10,9 @@ unit failed. Pure (no rclpy), SI units.
   state its interlock trips to (:mod:`pcatmd_control.interlock`) and what a killed controller
   leaves (the plant holds the passive TMD: the motor still makes the virtual spring and damper).
   ``pcatmd simulate --fail-unit NAME`` runs it; the cost is the roof RL2 lost against all units
-  active.
+  active. A unit *locked* (:func:`with_unit_locked`, ``--fail-unit NAME --locked``): its slider
+  held to its floor (a seized screw or a brake), md riding on the floor, mi still -- the building
+  with the other units only, as the uncontrolled reference locks every slider.
 """
 
 from __future__ import annotations
@@ -53,3 +55,25 @@ def modal_rms_ratio(resp: Any, unc: Any, building: Any, modes: int = 3) -> list[
     q, q0 = modal_coordinates(resp.floor_disp, building), modal_coordinates(unc.floor_disp, building)
     r = np.sqrt(np.mean(q[:, :modes] ** 2, axis=0)) / np.sqrt(np.mean(q0[:, :modes] ** 2, axis=0))
     return [float(v) for v in r]
+
+
+def with_unit_locked(specimen: Any, gains: Sequence[PhaseGains],
+                     locked: str) -> tuple[Any, tuple[PhaseGains, ...]]:
+    """(the specimen without ATMD ``locked``, its md added to its floor; the gains of the others).
+    The uncontrolled reference of the result is the original's (every slider locked)."""
+    from dataclasses import replace
+
+    from pcatmd_control.building import BuildingWithAtmds
+
+    i = specimen.index(locked)
+    if specimen.n_atmds < 2:
+        raise ConfigError(f"--locked: {locked!r} is the only ATMD; locked, it is the uncontrolled case")
+    a = specimen.system.atmds[i]
+    building = specimen.system.building.with_top_mass_added(a.floor, a.slider_mass)
+    keep = [j for j in range(specimen.n_atmds) if j != i]
+    system = BuildingWithAtmds(building, tuple(specimen.system.atmds[j] for j in keep))
+    limits = specimen.atmd_limits
+    out = replace(specimen, system=system, listed=tuple(specimen.entries[j] for j in keep),
+                  listed_gains=None, listed_limits=tuple(limits[j] for j in keep),
+                  name=f"{specimen.name} [{locked} locked]")
+    return out, tuple(gains[j] for j in keep)
