@@ -105,7 +105,9 @@ def test_a_misspelt_atmd_name_in_the_list_names_both_spellings(tmp_path):
     from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "typo.yaml"
-    path.write_text(TALL2.read_text().replace('names: ["floor10", "floor9"]', 'names: ["floor10", "flor9"]'))
+    text = TALL2.read_text()
+    assert "names: [floor10, floor9]" in text
+    path.write_text(text.replace("names: [floor10, floor9]", 'names: ["floor10", "flor9"]'))
     with pytest.raises(ConfigError) as err:
         load_specimen(path)
     assert str(err.value).endswith(

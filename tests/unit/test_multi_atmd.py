@@ -272,8 +272,8 @@ def test_decentralised_design_of_one_atmd_is_the_one_atmd_design(repo_root, limi
     assert d.gains[0].Ga == pytest.approx(ref.gains.Ga, rel=1e-4)
     assert d.gains[0].ga == pytest.approx(ref.gains.ga, rel=1e-4)
     if limits:  # the config's force limit decides both, the same way
-        assert d.decided_by.startswith("constraint decided: RMS force floor10")
-        assert ref.margin_reason.startswith("constraint decided: RMS force floor10")
+        assert d.decided_by.startswith("constraint decided: RMS motor force floor10")
+        assert ref.margin_reason.startswith("constraint decided: RMS motor force floor10")
     else:
         assert d.decided_by.startswith("J decided")
 
@@ -304,8 +304,9 @@ def test_decentralised_design_of_three_atmds(three, three_design):
             if p.within_margin(G) and np.all(p.output_slacks(G) >= 0):
                 feasible.append(p.cost(G))
     assert feasible and d.cost_J < min(feasible)
-    # Every ATMD is used, and each is held by its force limit (all three at it).
-    assert all(n.startswith("RMS force") for n in d.active) and len(d.active) == 3
+    # Every ATMD is used, and each is held by its motor's whole-force limit (all three at it;
+    # the robust margins may be active beside them).
+    assert sum(n.startswith("RMS motor force") for n in d.active) == 3
     assert np.all(p.output_slacks(d.G) >= -1e-6)
     # Deterministic.
     again = design_decentralised_gains(three)

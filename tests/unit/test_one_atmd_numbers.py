@@ -745,7 +745,8 @@ def test_per_floor_output_of_the_paper_specimen_is_the_pinned_one(capsys):
 
 
 def test_tall_building_with_three_atmds_design_and_records_are_the_pinned_ones(capsys, tmp_path, repo_root):
-    cfg = str(Path(repo_root) / "config" / "sadek_10storey_3atmd.yaml")
+    # The 3-ATMD config of the pins (the devices before the building-scale ones): a pin of the code.
+    cfg = str(Path(repo_root) / "tests" / "helpers" / "configs" / "sadek_10storey_3atmd_table2_device.yaml")
     d = _json(capsys, "design", "--json", "--no-plots", "--config", cfg, "--out", str(tmp_path))
     got = (*(x for a in d["atmds"] for x in (a["Ga"], a["ga"])),
            d["cost_J"], d["cost_J_passive"], d["spectral_radius"])
