@@ -302,7 +302,8 @@ def _report(r: dict[str, Any]) -> str:
         lines.append(f"response limits (design.response_limits; white ground acceleration G0 = "
                      f"{lim['ground_psd_m2_s3']:g} m²/s³, peak factor {lim['peak_factor']:g}):")
         for row in lim["designed"]:
-            unit = "m" if row["name"].startswith("stroke") else "N"
+            unit = ("m" if row["name"].startswith("stroke") else
+                    "m/s" if row["name"].startswith("velocity") else "N")
             lines.append(f"  {row['name']:<18} RMS {row['rms']:.4g} {unit} -> peak {row['peak']:.4g} {unit} "
                          f"(limit {row['peak_limit']:.4g} {unit})")
     lines += [f"robust margins (design.robustness, {'imposed' if r['design'] == 'robust' else 'checked'}): "
