@@ -31,7 +31,9 @@ CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
 #: controller checks that), and every ATMD pushes (the designed gains switch the roof's off).
 GAINS = [PhaseGains(2e5, 5.0)] * 3
 SEED = 5
-N = 400  # 2 s of record: keeps the 10+ processes of a run short (CI time)
+# 2.5 s of record: keeps the 10+ processes of a run short (CI time), and the uncontrolled roof peak
+# must stand well above the RL reference floor 0.1 m/s² (0.52 m/s² at 500 samples, 0.097 at 400).
+N = 500
 
 
 def _ns() -> str:
