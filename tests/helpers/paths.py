@@ -27,3 +27,7 @@ PAPER = CONFIG / "paper_specimen.yaml"
 TALL1 = CONFIG / "sadek_10storey.yaml"
 TALL2 = CONFIG / "sadek_10storey_2atmd.yaml"
 TALL3 = CONFIG / "sadek_10storey_3atmd.yaml"
+#: The 3-ATMD building with the devices before the building-scale ones and no hardware limits: for
+#: the tests that hold a ROS run equal to the linear offline simulator (a motor at its limit
+#: saturates in the ROS plant) and the numerics pins.
+TALL3_NO_LIMITS = REPO / "tests" / "helpers" / "configs" / "sadek_10storey_3atmd_table2_device.yaml"

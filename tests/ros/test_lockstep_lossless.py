@@ -34,12 +34,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.paths import CONFIG as CONFIG_DIR
-from helpers.paths import REPO
+from helpers.paths import REPO, TALL3_NO_LIMITS
 from helpers.runs import driver_result, killed_on_exit, recorder_stopped, start_driver
 from helpers.wait import wait_until
 
-CONFIG = CONFIG_DIR / "sadek_10storey_3atmd.yaml"
+# Held equal to the linear offline simulator: the 3-ATMD building without hardware limits (with them
+# the ROS plant's motors saturate under these gains, the linear reference does not).
+CONFIG = TALL3_NO_LIMITS
 #: Moderate gains every ATMD is stable with (tests/ros/test_multi_nodes.py): every controller pushes.
 GAINS = [(2e5, 5.0)] * 3
 SEED = 5

@@ -1,7 +1,7 @@
 """An ATMD per computer (``--network subnet``): hosts simulated by Linux network namespaces.
 
 The test makes one network namespace per host -- the plant's and one per ATMD of
-config/sadek_10storey_3atmd.yaml -- joined by veth pairs to a bridge in a namespace of its own,
+the 3-ATMD building (paths.TALL3_NO_LIMITS) -- joined by veth pairs to a bridge in a namespace of its own,
 with addresses 10.231.0.x that exist only inside them (nothing is added to, or sent from, the
 test's own network namespace), and removes them all afterwards, on failure too.
 
@@ -31,9 +31,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.paths import REPO, sources_first_on_pythonpath
+from helpers.paths import TALL3_NO_LIMITS, sources_first_on_pythonpath
 
-CONFIG = REPO / "config" / "sadek_10storey_3atmd.yaml"
+# Held equal to the linear offline simulator: the 3-ATMD building without hardware limits (with them
+# the ROS plant's motors saturate, the linear reference does not).
+CONFIG = TALL3_NO_LIMITS
 ATMDS = ("floor10", "floor9", "floor8")
 SEED = 5
 N = 400  # 2 s of record, as test_multi_nodes
