@@ -6,6 +6,7 @@ simulation."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,26 @@ def test_velocity_and_power_beyond_their_limits_fail_the_run_per_atmd():
             "(specimen.atmds.a.limits.power_w)") in out[0]
     assert "t=0.010 s" in out[0]
     assert "velocity (b) 0.900 m/s beyond the specimen's limit 0.500 m/s" in out[1] and "t=0.005 s" in out[1]
+
+
+def test_the_motors_whole_force_holds_the_rotating_inertia_as_eq_2_says():
+    """Eq. 2's slider row: the motor's force -(u + kd·s + cd·ṡ) accelerates the slider
+    (md·ẍ_d,abs) and the screw's rotating parts (mi·s̈); so metrics.motor_force needs no inertia term
+    beside it. Checked on the continuous model at random states, forces and ground accelerations,
+    for each ATMD of a list-form config."""
+    s = load_specimen(Path(__file__).resolve().parents[2] / "config" / "sadek_10storey_modes12.yaml")
+    sm = s.structure_model()
+    c = sm.continuous
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        z = rng.standard_normal(sm.n_states)
+        u = rng.standard_normal(s.n_atmds) * 1e4
+        xg = float(rng.standard_normal())
+        dz = c.A @ z + c.B @ u + c.E[:, 0] * xg
+        for i, a in enumerate(s.system.atmds):
+            s_dd = float(sm.relative_velocity_row(i) @ dz)
+            floor_dd = float(sm.velocity_row(a.floor) @ dz)
+            slider_abs = s_dd + floor_dd + xg
+            f = motor_force(np.array([sm.stroke_row(i) @ z]), np.array([sm.relative_velocity_row(i) @ z]),
+                            np.array([u[i]]), a)[0]
+            assert a.slider_mass * slider_abs + a.inertial_mass * s_dd == pytest.approx(-f, rel=1e-9)

@@ -146,7 +146,10 @@ def motor_force(stroke: np.ndarray, rel_velocity: np.ndarray, applied: np.ndarra
 
     ``applied`` is the force the plant applied over ``[t_k, t_k+1)`` (N, same sign convention as
     u: > 0 decelerates the relative motion); in ``force`` mode the virtual spring ``kd·stroke``
-    and damper ``cd·v_rel`` (Sec. 4.2, made by the motor on the specimen) are added."""
+    and damper ``cd·v_rel`` (Sec. 4.2, made by the motor on the specimen) are added. No inertia term
+    is added: with mi in the mass matrix (Eq. 2) the motor's force ``-(u + kd·s + cd·ṡ)`` already
+    accelerates both the slider (``md·ẍ_d,abs``) and the screw's rotating parts (``mi·s̈``)
+    (:class:`pcatmd_control.specimen.SpecimenLimits`)."""
     f = np.asarray(applied, dtype=float)
     if actuator.replace("-", "_") == "force":
         f = f + float(atmd.stiffness) * np.asarray(stroke, float) + float(atmd.damping) * np.asarray(
