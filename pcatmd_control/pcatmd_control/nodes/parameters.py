@@ -290,6 +290,10 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
                                       "run beyond it is flagged", 0.0, None),
     "specimen.atmd.limits.motor_force_n": ("double", "largest motor force (N): active + virtual spring "
                                            "+ damper; a run beyond it is flagged", 0.0, None),
+    "specimen.atmd.limits.velocity_m_s": ("double", "largest slider speed relative to its floor (m/s); "
+                                          "a run beyond it is flagged", 0.0, None),
+    "specimen.atmd.limits.power_w": ("double", "largest motor power |force · relative velocity| (W); a "
+                                     "run beyond it is flagged", 0.0, None),
     # Filter design (docs/filter_design.md): used only when no filter.sos / numerator is given.
     "specimen.filter.design.target_mode": ("int", "filter design: mode (1-based) the filter passes "
                                            "with about 0° phase", 1, 10000),
@@ -322,6 +326,12 @@ SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
                                                       0.0, None),
     "specimen.design.response_limits.force_peak_n": ("double", "gain design: peak force of every ATMD (N)",
                                                      0.0, None),
+    "specimen.design.response_limits.motor_force_peak_n": ("double", "gain design: peak of the motor's whole "
+                                                           "force u + kd·stroke + cd·v_rel of every ATMD (N)",
+                                                           0.0, None),
+    "specimen.design.response_limits.velocity_peak_m_s": ("double", "gain design: peak slider velocity "
+                                                          "relative to its floor of every ATMD (m/s)",
+                                                          0.0, None),
     "specimen.design.response_limits.peak_factor": ("double", "gain design: peak / RMS assumed (1)",
                                                     1.0, None),
     "specimen.design.response_limits.ground_psd_m2_s3": ("double", "gain design: one-sided PSD of the white "
@@ -346,6 +356,8 @@ ATMD_BLOCK: dict[str, tuple[str, str, float | None, float | None]] = {
                    "flattened (1)", None, None),
     **{k.removeprefix("specimen."): v for k, v in SPECIMEN.items()
        if k.startswith("specimen.filter.design.")},
+    **{k.removeprefix("specimen.atmd."): v for k, v in SPECIMEN.items()
+       if k.startswith("specimen.atmd.limits.")},
 }
 
 ATMD = ParamSpec("atmd", "", "str",

@@ -651,6 +651,12 @@ class Evaluation:
             "bags": {case: str(r.path) for case, r in self.runs.items()},
             "plots": list(self.plots), "warnings": list(self.warnings),
         })
+        from pcatmd_sim.plant.table5 import per_atmd_limit_check
+
+        # Each ATMD against its own limits: the per-floor table marks the rows beyond them.
+        limits = _atmd_limits(md)
+        if limits is not None and len(limits) == len(md["atmds"]):
+            obj["limit_violations"], _ = per_atmd_limit_check(obj, limits, True)
         return obj
 
 
@@ -701,11 +707,20 @@ def _weight(md: dict) -> float:
 def _limits(md: dict):
     from pcatmd_control.specimen import SpecimenLimits
 
+    from pcatmd_control.specimen import LIMIT_KEYS
+
     given = md.get("specimen_limits")
     if isinstance(given, dict):
-        return SpecimenLimits(stroke_m=given.get("stroke_m"), motor_force_n=given.get("motor_force_n"))
+        return SpecimenLimits(**{k: given.get(k) for k, _ in LIMIT_KEYS})
     specimen = _specimen(md)
     return None if specimen is None else specimen.limits
+
+
+def _atmd_limits(md: dict):
+    """Each ATMD's limits (``specimen.atmds.<name>.limits``) of a run with several ATMDs, from
+    its specimen file; None when the file is not at hand."""
+    specimen = _specimen(md)
+    return None if specimen is None else specimen.atmd_limits
 
 
 def _common(by_case: dict[str, RunData]) -> tuple[dict[str, np.ndarray], list[str]]:
@@ -819,13 +834,15 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
             problems.append(f"{by_case['uncontrolled'].path}: cannot evaluate {record}: {err}")
             continue
         if unc_md.get("atmds"):
-            # The list form gives no limits (NO_LIMITS_LIST) and has no Table 5 assessment.
+            # The list form: each ATMD against its own limits; no Table 5 assessment.
             sub = unc_md["record"].get("substitute_for")
-            from pcatmd_sim.plant.metrics import NO_LIMITS_LIST
+            from pcatmd_sim.plant.metrics import NO_LIMITS_MULTI, limits_missing
 
+            per_atmd = _atmd_limits(unc_md)
+            none = per_atmd is None or all(limits_missing(x) for x in per_atmd)
             evaluations.append(Evaluation(record, float(pga), sub, by_case, metrics,
-                                          [*warnings, NO_LIMITS_LIST], None,
-                                          failures=run_data_failures(by_case, None)))
+                                          [*warnings, NO_LIMITS_MULTI] if none else list(warnings), None,
+                                          failures=run_data_failures(by_case, per_atmd)))
             continue
         dt = by_case["uncontrolled"].dt
         # How far into the record the compared samples reach (k of the last one + 1), not how
@@ -897,7 +914,7 @@ def run_data_failures(by_case: dict[str, RunData], limits) -> list[str]:
                             "speed_m_per_s": 0.0})
         motor = getattr(r, "motor_force", None)
         out += run_failures(label, r.t, r.stroke, motor, limits, trips, impacts,
-                            signals=(r.roof_abs_accel,))
+                            signals=(r.roof_abs_accel,), rel_velocity=getattr(r, "rel_velocity", None))
     return out
 
 

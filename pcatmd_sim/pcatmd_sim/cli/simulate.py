@@ -19,18 +19,17 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
-    NO_LIMITS,
-    NO_LIMITS_LIST,
-    limits_missing,
     mass_ratio_warning,
     reference_floor,
 )
@@ -73,6 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "the default); a shorter run is flagged as not comparable with Table 5, as in "
                         "`pcatmd experiment --duration`")
     p.add_argument("--json", action="store_true", help="print a JSON array (one object per record)")
+    add_offline_options(p)
     p.add_argument("--per-floor", action="store_true",
                    help="every floor and every ATMD in the output (always so for a config with several "
                         "ATMDs, specimen.atmds)")
@@ -110,6 +110,76 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     add_allow_limit_violations(p)
 
 
+def add_offline_options(p: argparse.ArgumentParser) -> None:
+    """What only the offline plant does: a failed unit, the modal view, saturation on request (the
+    ROS plant's motors always saturate at their limits, :mod:`pcatmd_sim.plant.shaking_table`)."""
+    p.add_argument("--fail-unit", default=None, metavar="NAME",
+                   help="ATMD NAME's controller has failed: its u = 0 (the passive TMD its interlock trips "
+                        "to, the motor keeping the virtual spring and damper), the others as designed; "
+                        "the table then shows the cost (pcatmd_sim.plant.multi_atmd)")
+    p.add_argument("--locked", action="store_true",
+                   help="with --fail-unit: the failed unit's slider is locked to its floor instead (md rides "
+                        "on the floor), the building then has the other units only")
+    p.add_argument("--modal", action="store_true",
+                   help="with several ATMDs: the RMS of each of the first 3 modes' coordinates, controlled / "
+                        "uncontrolled (spillover into a mode no unit is tuned to)")
+    p.add_argument("--saturate", action="store_true",
+                   help="the motors saturate: in every controlled case the plant clips each motor's whole "
+                        "force u + kd·stroke + cd·v_rel at that ATMD's motor_force_n (specimen.atmd.limits "
+                        "or specimen.atmds.<name>.limits); u cmd stays the command, motor is what was "
+                        "applied. Default: the plant is linear and a run beyond a limit is marked ! "
+                        "(exit 4)")
+
+
+def mass_ratio_text(specimen: Specimen) -> str:
+    """Every ATMD's mass ratio on the paper's definition (Table 2's 3.54 %: md over the modal mass
+    of its target mode normalised to 1 at its floor, :func:`pcatmd_control.placement.paper_mass_ratio`)."""
+    from pcatmd_control.placement import paper_mass_ratio
+
+    b = specimen.system.building
+    parts = [f"{e.name} {100 * paper_mass_ratio(b, e.atmd.floor, e.atmd.slider_mass, e.target_mode):.2f} % "
+             f"(mode {e.target_mode})" for e in specimen.entries]
+    return ("mass ratio (the paper's definition: md over the modal mass of its mode, shape 1 at its floor): "
+            + ", ".join(parts))
+
+
+def saturation_limits(args: argparse.Namespace, specimen: Specimen) -> tuple[float, ...] | None:
+    """Each ATMD's motor force limit (N) with ``--saturate``, None without; one line naming the key
+    when an ATMD has no motor force limit to saturate at."""
+    if not getattr(args, "saturate", False):
+        return None
+    out = []
+    for name, lim in zip(specimen.names, specimen.atmd_limits, strict=True):
+        if lim.motor_force_n is None:
+            key = (f"specimen.atmds.{name}.limits.motor_force_n" if specimen.list_form
+                   else "specimen.atmd.limits.motor_force_n")
+            raise PcatmdError(f"--saturate: the config gives no motor force limit to saturate at ({key})")
+        out.append(float(lim.motor_force_n))
+    return tuple(out)
+
+
+def saturation_lines(res: dict[str, Any], names: tuple[str, ...],
+                     limits: tuple[float, ...] | None) -> list[str]:
+    """What ``--saturate`` did to each controlled case: samples at which the plant applied less
+    than the command (per ATMD), and the labels of the two forces."""
+    if limits is None:
+        return []
+    lines = []
+    for case, r in res.items():
+        applied = getattr(r, "applied_force", None)
+        if applied is None:
+            continue
+        cmd = np.asarray(r.force, dtype=float).reshape(len(r.t), -1)
+        app = np.asarray(applied, dtype=float).reshape(len(r.t), -1)
+        counts = [int(np.sum(np.abs(app[:, i] - cmd[:, i]) > 1e-9 * max(1.0, limits[i])))
+                  for i in range(cmd.shape[1])]
+        if any(counts):
+            shown = ", ".join(f"{n}: {c}" for n, c in zip(names, counts, strict=True))
+            lines.append(f"{case}: motor saturated (--saturate) in {shown} samples: u cmd = commanded, "
+                         "motor = applied whole force, clipped at the motor's limit")
+    return lines
+
+
 # --- command ------------------------------------------------------------------------------
 def check_run_options(args: argparse.Namespace) -> None:
     """The options `simulate` and `experiment` share: one line naming the bad one."""
@@ -132,7 +202,17 @@ def run(args: argparse.Namespace) -> int:
                           f"record), got {args.duration}")
     config = Path(args.config or default_config_path())
     specimen = load_specimen(config)
-    if specimen.list_form or args.per_floor:
+    saturation_limits(args, specimen)  # before any work: a --saturate with nothing to saturate at
+    if args.locked and args.fail_unit is None:
+        raise PcatmdError("--locked: goes with --fail-unit NAME (the unit whose slider is locked)")
+    if args.fail_unit is not None:
+        from pcatmd_sim.plant.multi_atmd import failed_gains
+
+        failed_gains(specimen.atmd_gains or (None,) * specimen.n_atmds, specimen.names, args.fail_unit)
+        if args.locked and specimen.n_atmds < 2:
+            raise PcatmdError(f"--locked: {args.fail_unit!r} is the only ATMD; locked, it is the "
+                              "uncontrolled case")
+    if specimen.list_form or args.per_floor or args.fail_unit or args.modal:
         return run_per_floor(args, specimen, config)
     if args.out or args.plots:  # checked before any work, even when no plot will use it
         check_output_dir(args.out or Path("out") / "simulate")
@@ -199,13 +279,14 @@ def finite_or_null(value: object) -> object:
 
 #: Per-floor histories of a :class:`pcatmd_sim.plant.offline.Response` that a record job does not
 #: send back: its metrics (computed in the job) summarise them, and the command uses only the
-#: roof, stroke and force histories afterwards (failures, the interlock lines, the plots).
-FLOOR_HISTORIES = ("floor_disp", "floor_vel", "floor_abs_accel", "drift")
+#: roof, stroke, force and floor acceleration histories afterwards (failures, the interlock
+#: lines, the plots: the floor profile).
+FLOOR_HISTORIES = ("floor_disp", "floor_vel", "drift")
 
 
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
-    noise seed, noise std, force limit, interlock on)`` (a job of
+    noise seed, noise std, force limit, interlock on, saturation limits or None)`` (a job of
     :func:`pcatmd_sim.plant.workers.process_map`), without the :data:`FLOOR_HISTORIES` (None):
     on the 30-storey frame they are 40 of a record's 43 MB, pickled through a worker's pipe."""
     from dataclasses import replace
@@ -223,7 +304,8 @@ def simulate_records(args: argparse.Namespace, specimen: Specimen, records: list
     from pcatmd_sim.plant.offline import loop_states
     from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock)
+    saturate = saturation_limits(args, specimen)
+    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock, saturate)
             for gm in records]
     work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), len(CASES))
     workers = default_workers(len(jobs), work)
@@ -238,8 +320,6 @@ def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[obj
     """(ground motion as played, whole record's duration in s) per ``--record``: scaled to its PGA
     first, then cut to the first ``--duration`` seconds (at least 2 samples), as `experiment`
     plays it."""
-    from dataclasses import replace
-
     out = []
     for name, pga in record_names(args):
         gm = load_input(specimen, name, pga)
@@ -269,6 +349,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     if note:
         print(f"  {note}", file=log)
     print(f"noise: {'off' if seed is None else f'seed {seed}, σ = {args.noise_std:.4f} m/s²'}", file=log)
+    print(mass_ratio_text(specimen), file=log)
 
     rows, objs, assessments = [], [], []
     failures: list[str] = []
@@ -279,13 +360,15 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(names), "simulate")
+    saturate = saturation_limits(args, specimen)
     done = simulate_records(args, specimen, records, gains, K, seed, progress)
     for gm, (res, metrics) in zip(records, done, strict=True):
         name = gm.name
         failures += record_failures(gm, res, specimen)
         oversized = mass_ratio_warning(specimen.system)
         assessment = assess(metrics, specimen.limits, gm.accel.size * specimen.dt, record_s[id(gm)], floor,
-                            clamp_lines(res) + ([oversized] if oversized else []))
+                            clamp_lines(res) + saturation_lines(res, specimen.names, saturate)
+                            + ([oversized] if oversized else []))
         plots: list[str] = []
         if (args.plots or args.out) and not args.no_plots:
             from pcatmd_sim.plots.simulation import plot_responses
@@ -308,6 +391,10 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
             if "pca_atmd" in res and res["pca_atmd"].interlock else None,
             "end_stop": finite_or_null(res["pca_atmd"].end_stop) if "pca_atmd" in res else None,
             "failures": record_failures(gm, res, specimen),
+            "saturation": None if saturate is None else {
+                "motor_force_limit_N": list(saturate),
+                "force_definitions": "peak_command_force_N: what the controller commanded; "
+                                     "peak_motor_force_N: the whole force the plant applied (clipped)"},
         }, assessment, paper))
         all_plots += plots
     if progress:
@@ -347,6 +434,15 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
             print(f"pcatmd simulate: warning: {gm.name}: played {gm.accel.size * ms.dt:.3f} s of "
                   f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
     gains, gains_src = resolve_gains(ms, args.gains, config)
+    if getattr(args, "fail_unit", None):
+        from pcatmd_sim.plant.multi_atmd import failed_gains, with_unit_locked
+
+        if args.locked:
+            ms, gains = with_unit_locked(ms, gains, args.fail_unit)
+            gains_src += f"; {args.fail_unit} failed: its slider locked to its floor (--fail-unit --locked)"
+        else:
+            gains = failed_gains(gains, ms.names, args.fail_unit)
+            gains_src += f"; {args.fail_unit} failed: its u = 0 (--fail-unit)"
     check_stable(ms, gains)
     K, lqr_src = resolve_lqr(ms, gains, (str(config.resolve()), config.stat().st_mtime, gains))
     seed = None if args.no_noise else args.noise_seed
@@ -356,6 +452,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     print(f"gains ({gains_src}): {shown}; LQR: {lqr_src}", file=log)
     noise_txt = "off" if seed is None else f"seed {seed} (+i for ATMD i), σ = {args.noise_std:.4f} m/s²"
     print(f"noise: {noise_txt}", file=log)
+    print(mass_ratio_text(ms), file=log)
     want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
     objs: list[dict[str, Any]] = []
     all_plots: list[str] = []
@@ -366,19 +463,25 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         progress = Progress(len(records), "simulate")
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
 
+    per_atmd = ms.atmd_limits
+    saturate = saturation_limits(args, ms)
     failures: list[str] = []
-    # The same runs as the Table 5 view (each ATMD its own interlock, what its
-    # phase_controller_node runs; the list form gives no limits, so only the divergence detector
-    # and an explicit --force-limit act).
+    # The same runs as the Table 5 view (each ATMD its own interlock with its own limits, what its
+    # phase_controller_node runs; the motor force from what the plant applied).
     results = simulate_records(args, ms, records, gains, K, seed, progress)
     for gm, (res, case_metrics) in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs
-                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, None, ms.limits,
+                failures += run_failures(f"{gm.name} {case}", r.t, r.stroke, r.motor_force, per_atmd,
                                          interlock_trips(r.interlock or None, ms.names),
                                          end_stop_impacts(r.end_stop, r.dt, ms.names), ms.names,
-                                         signals=(r.roof_abs_accel,))
+                                         signals=(r.roof_abs_accel,), rel_velocity=r.rel_velocity)
         metrics = {c: m.per_floor() for c, m in case_metrics.items()}
+        # A saturated run: peak_force_N stays the command, the applied u beside it.
+        for c, r in res.items():
+            if metrics.get(c) and r.applied_force is not None:
+                for i, a in enumerate(metrics[c]["atmds"]):
+                    a["peak_applied_force_N"] = float(np.max(np.abs(r.applied_force[:, i])))
         plots: list[str] = []
         if want_plots:
             plots = [str(p) for p in _plot_record(args, ms, gm, res, len(records))]
@@ -401,6 +504,14 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
             "plots": plots,
         })
         obj["limit_violations"], obj["warnings"] = atmd_limit_check(ms, obj)
+        obj["warnings"] += saturation_lines(res, ms.names, saturate)
+        obj["saturation"] = None if saturate is None else {"motor_force_limit_N": list(saturate)}
+        if getattr(args, "modal", False):
+            from pcatmd_sim.plant.multi_atmd import modal_rms_ratio
+
+            unc = res["uncontrolled"]
+            obj["modal_rms_ratio"] = {c: modal_rms_ratio(r, unc, ms.system.building)
+                                      for c, r in res.items() if c != "uncontrolled"}
         oversized = mass_ratio_warning(ms.system)
         if oversized:
             obj["warnings"].append(oversized)
@@ -413,6 +524,9 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         print(f"{ms.name}: {ms.n_atmds} ATMD(s) on floor(s) {', '.join(str(f) for f in ms.floors)}")
         print(format_per_floor_table(objs, CASES))
         for obj in objs:
+            for c, ratios in (obj.get("modal_rms_ratio") or {}).items():
+                shown = ", ".join(f"mode {k + 1} {v:.3f}" for k, v in enumerate(ratios))
+                print(f"  modal RMS / uncontrolled ({obj['record']}, {c}): {shown}")
             for w in obj["warnings"]:
                 print(f"  warning ({obj['record']}): {w}")
         if all_plots:
@@ -422,26 +536,17 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
 
 
 def atmd_limit_check(ms: Specimen, obj: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
-    """(violations, warning lines) of every ATMD's peak stroke (m) and motor force (N) against the
-    specimen's limits (``specimen.atmd.limits``; the list form gives none, and says so)."""
-    limits = getattr(ms, "limits", None)
-    if limits_missing(limits):
-        return [], [NO_LIMITS_LIST if ms.n_atmds > 1 or limits is None else NO_LIMITS]
-    out: list[dict[str, Any]] = []
-    lines: list[str] = []
-    for case in ("passive", "pca_atmd", "lqr"):
-        for a in (obj.get(case) or {}).get("atmds", []):
-            checks = (("stroke", a["peak_stroke_m"], limits.stroke_m, "m", 100, "cm", "stroke_m"),
-                      ("motor_force", a["peak_motor_force_N"], limits.motor_force_n, "N", 1, "N",
-                       "motor_force_n"))
-            for quantity, value, limit, unit, scale, shown, key in checks:
-                if value is not None and limit is not None and value > limit:
-                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
-                                "limit": float(limit), "unit": unit})
-                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
-                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
-                                 f"{limit * scale:.4g} {shown} (specimen.atmd.limits.{key})")
-    return out, lines
+    """(violations, warning lines) of every ATMD of one record's object against its own limits
+    (:func:`pcatmd_sim.plant.table5.per_atmd_limit_check`)."""
+    from pcatmd_sim.plant.table5 import per_atmd_limit_check
+
+    return per_atmd_limit_check(obj, ms.atmd_limits, ms.list_form)
+
+
+def _applied(r: Any) -> np.ndarray:
+    """The force the plant applied per ATMD (N): the saturated one when the run saturated
+    (``applied_force``), else the command itself."""
+    return r.force if r.applied_force is None else r.applied_force
 
 
 def _plot_record(args: argparse.Namespace, ms: Specimen, gm: Any, res: dict[str, Any],

@@ -146,7 +146,10 @@ def motor_force(stroke: np.ndarray, rel_velocity: np.ndarray, applied: np.ndarra
 
     ``applied`` is the force the plant applied over ``[t_k, t_k+1)`` (N, same sign convention as
     u: > 0 decelerates the relative motion); in ``force`` mode the virtual spring ``kd·stroke``
-    and damper ``cd·v_rel`` (Sec. 4.2, made by the motor on the specimen) are added."""
+    and damper ``cd·v_rel`` (Sec. 4.2, made by the motor on the specimen) are added. No inertia term
+    is added: with mi in the mass matrix (Eq. 2) the motor's force ``-(u + kd·s + cd·ṡ)`` already
+    accelerates both the slider (``md·ẍ_d,abs``) and the screw's rotating parts (``mi·s̈``)
+    (:class:`pcatmd_control.specimen.SpecimenLimits`)."""
     f = np.asarray(applied, dtype=float)
     if actuator.replace("-", "_") == "force":
         f = f + float(atmd.stiffness) * np.asarray(stroke, float) + float(atmd.damping) * np.asarray(
@@ -191,6 +194,9 @@ class CaseMetrics:
     peak_roof_disp_m: float
     criteria: dict[str, float | None]
     reference_ok: bool = True
+    #: Peak |ṡ| (m/s) and peak motor power |F·ṡ| (W; None without a motor force).
+    peak_rel_velocity_m_s: float | None = None
+    peak_motor_power_W: float | None = None
     floors: tuple[dict[str, Any], ...] = ()
     worst_floor: dict[str, Any] | None = None
     atmds: tuple[dict[str, Any], ...] = ()
@@ -228,21 +234,28 @@ def _columns(x: np.ndarray) -> list[np.ndarray]:
     return [a] if a.ndim == 1 else [a[:, i] for i in range(a.shape[1])]
 
 
-def _motor_columns(resp: Response, atmds: Sequence[Any] | None) -> list[np.ndarray] | None:
-    """Each ATMD's motor force (N) over the samples that have it: ``resp.motor_force`` when the
-    run gives it (NaN = not recorded for that sample: the last one of a run, as the plant reports
-    each force one step later), else from ``atmds`` (kd, cd: :func:`motor_force`), else None."""
+def _motor_full(resp: Response, atmds: Sequence[Any] | None) -> list[np.ndarray] | None:
+    """Each ATMD's motor force (N) at every sample: ``resp.motor_force`` when the run gives it
+    (NaN = not recorded for that sample: the last one of a run, as the plant reports each force
+    one step later), else from ``atmds`` (kd, cd: :func:`motor_force`), else None."""
     if resp.motor_force is not None:
-        cols = _columns(resp.motor_force)
+        cols = [np.asarray(c, dtype=float) for c in _columns(resp.motor_force)]
         if not any(c.size and np.any(np.isfinite(c)) for c in cols):
             return None
-        return [c[np.isfinite(c)] for c in cols]
+        return cols
     if atmds is None:
         return None
     if resp.case == "uncontrolled":
         return [np.zeros(resp.force.shape[0]) for _ in atmds]
     return [motor_force(s, v, f, a, "force") for s, v, f, a in zip(
         _columns(resp.stroke), _columns(resp.rel_velocity), _columns(resp.force), atmds, strict=True)]
+
+
+def _finite_peak(x: np.ndarray) -> float | None:
+    """Peak |x| over the samples that have a value (None when none has)."""
+    x = np.abs(np.asarray(x, dtype=float))
+    ok = np.isfinite(x)
+    return float(np.max(x[ok])) if np.any(ok) else None
 
 
 def _floor_figures(resp: Response, unc: Response, ok: bool) -> list[dict[str, Any]]:
@@ -310,9 +323,14 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
     for key in RATIO_CRITERIA:
         if not ok or not math.isfinite(crit[key]):  # type: ignore[arg-type]
             crit[key] = None
-    motor = _motor_columns(resp, atmds)
+    motor_full = _motor_full(resp, atmds)
+    motor = None if motor_full is None else [f[np.isfinite(f)] for f in motor_full]
     motor_pk = None if motor is None else [peak(f) for f in motor]
     motor_rms = None if motor is None else [rms(f) for f in motor]
+    vel_pk = [_finite_peak(v) for v in _columns(resp.rel_velocity)]
+    # Power |F·ṡ| at each sample, over the samples whose motor force is known.
+    power_pk = None if motor_full is None else [
+        _finite_peak(f * v) for f, v in zip(motor_full, _columns(resp.rel_velocity), strict=True)]
     floors_of = getattr(resp, "floors", None) or (resp.floor_disp.shape[1],) * len(strokes)
     names = list(names) if names is not None else [f"floor{f}" for f in floors_of]
     saturated = tuple(getattr(resp, "saturated_samples", ()) or ())
@@ -324,6 +342,8 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
         "peak_motor_force_N": None if motor_pk is None else motor_pk[i],
         "rms_motor_force_N": None if motor_rms is None else motor_rms[i],
         "saturated_samples": int(saturated[i]) if i < len(saturated) else 0,
+        "peak_rel_velocity_m_s": vel_pk[i],
+        "peak_motor_power_W": None if power_pk is None else power_pk[i],
     } for i in range(len(strokes)))
     floors = _floor_figures(resp, unc, ok)
     return CaseMetrics(
@@ -344,6 +364,9 @@ def case_metrics(resp: Response, unc: Response, weight_N: float, reference_floor
         floors=tuple(floors),
         worst_floor=_worst_floor(floors) if ok else None,
         atmds=per_atmd,
+        peak_rel_velocity_m_s=max((v for v in vel_pk if v is not None), default=None),
+        peak_motor_power_W=None if power_pk is None else max((p for p in power_pk if p is not None),
+                                                             default=None),
     )
 
 
@@ -358,6 +381,10 @@ def record_metrics(responses: Mapping[str, Response], weight_N: float, reference
             for case, r in responses.items()}
 
 
+#: A motor force held at its limit by a clamp or a saturated motor lands on it to rounding: not beyond.
+CLAMP_TOL = {"motor_force": 1e-9, "motor_power": 1e-9}
+
+
 def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[dict[str, Any]]:
     """Cases whose peak stroke or motor force exceeds the specimen's limits
     (:class:`pcatmd_control.specimen.SpecimenLimits`; None = no limit given): one dict per
@@ -369,9 +396,12 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
         if case == "uncontrolled":
             continue
         checks = (("stroke", m.peak_stroke_m, getattr(limits, "stroke_m", None), "m"),
-                  ("motor_force", m.peak_motor_force_N, getattr(limits, "motor_force_n", None), "N"))
+                  ("motor_force", m.peak_motor_force_N, getattr(limits, "motor_force_n", None), "N"),
+                  ("velocity", m.peak_rel_velocity_m_s, getattr(limits, "velocity_m_s", None), "m/s"),
+                  ("motor_power", m.peak_motor_power_W, getattr(limits, "power_w", None), "W"))
         for quantity, value, limit, unit in checks:
-            if value is not None and limit is not None and value > limit:
+            tol = CLAMP_TOL.get(quantity, 0.0)
+            if value is not None and limit is not None and value > limit * (1 + tol):
                 out.append({"case": case, "quantity": quantity, "peak": float(value), "limit": float(limit),
                             "unit": unit})
     return out
@@ -381,8 +411,8 @@ def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[di
 #: tall building passed without a word (the paper specimen's config gives both limits).
 NO_LIMITS = ("no stroke or motor force limit in the config (specimen.atmd.limits): peak stroke and "
              "force are not checked against what the ATMD can bear")
-NO_LIMITS_LIST = ("the list form (specimen.atmds) takes no stroke or motor force limits: peak strokes "
-                   "and forces are not checked against what the ATMDs can bear")
+NO_LIMITS_MULTI = ("no stroke or motor force limit for the ATMDs (specimen.atmds.<name>.limits): peak "
+                   "strokes and forces are not checked against what the ATMDs can bear")
 
 
 #: Largest ATMD moving mass (md + mi, all ATMDs) as a fraction of the building's mass said without
@@ -403,9 +433,9 @@ def mass_ratio_warning(system: Any) -> str | None:
 
 
 def limits_missing(limits: Any) -> bool:
-    """No limit at all (None, or neither stroke_m nor motor_force_n given)."""
-    return limits is None or (getattr(limits, "stroke_m", None) is None
-                              and getattr(limits, "motor_force_n", None) is None)
+    """No limit at all (None, or none of stroke_m, motor_force_n, velocity_m_s, power_w given)."""
+    return limits is None or all(getattr(limits, k, None) is None
+                                 for k in ("stroke_m", "motor_force_n", "velocity_m_s", "power_w"))
 
 
 def violation_text(v: Mapping[str, Any]) -> str:
@@ -413,6 +443,12 @@ def violation_text(v: Mapping[str, Any]) -> str:
     if v["quantity"] == "stroke":
         return (f"{v['case']}: peak stroke {v['peak'] * 100:.2f} cm exceeds the specimen's stroke limit "
                 f"{v['limit'] * 100:.2f} cm (specimen.atmd.limits.stroke_m)")
+    if v["quantity"] == "velocity":
+        return (f"{v['case']}: peak slider velocity {v['peak']:.3f} m/s exceeds the specimen's velocity "
+                f"limit {v['limit']:.3f} m/s (specimen.atmd.limits.velocity_m_s)")
+    if v["quantity"] == "motor_power":
+        return (f"{v['case']}: peak motor power {v['peak']:.1f} W exceeds the specimen's power limit "
+                f"{v['limit']:.1f} W (specimen.atmd.limits.power_w)")
     return (f"{v['case']}: peak motor force {v['peak']:.1f} N exceeds the specimen's motor force limit "
             f"{v['limit']:.1f} N (specimen.atmd.limits.motor_force_n)")
 

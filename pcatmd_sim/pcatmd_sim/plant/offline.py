@@ -279,8 +279,9 @@ class Response:
         measured_accel: per ATMD, accelerometer sample a[k] incl. noise (m/s²), pca_atmd only.
         filtered_accel: per ATMD, y_f[k] (m/s²), pca_atmd only.
         saturated_samples: per ATMD, samples at which |u_i| hit the force limit.
-        applied_force: per ATMD (N), the force the plant applied over [t_k, t_k+1) -- read from
-            a run's bag (``atmd/joint_states`` effort); None offline, where it is ``force``.
+        applied_force: per ATMD (N), the u the plant applied over [t_k, t_k+1) -- read from a
+            run's bag (``atmd/joint_states`` effort), or offline the command clipped where the
+            motor saturated (``saturate``); None where it is ``force``.
         motor_force: per ATMD, force the motor delivers to the slider over [t_k, t_k+1) (N), incl.
             the virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
             not known.
@@ -496,7 +497,7 @@ def simulate(specimen: Specimen, ground_accel: object, case: str,
              noise: np.ndarray | None = None, force_limit: float = math.inf,
              loop: LinearLoop | None = None,
              interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-             end_stop_m: float | None = None) -> Response:
+             end_stop_m: float | None = None, saturate: Sequence[float] | None = None) -> Response:
     """One case under a ground acceleration sampled at ``specimen.dt`` (m/s²), for m >= 1 ATMDs.
 
     Args:
@@ -512,6 +513,13 @@ def simulate(specimen: Specimen, ground_accel: object, case: str,
             for all or one per ATMD), what the phase_controller_node runs; None = none. An
             interlock that would act (or a slider reaching its end stop) re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
+        saturate: each ATMD's motor force limit F_i (N, inf = none): the motor cannot make more, so
+            the plant applies ``u_i`` clipped so that ``|u_i + kd_i·s_i + cd_i·ṡ_i| <= F_i`` in
+            every controlled case (the whole force alone: the ROS plant's
+            :func:`pcatmd_control.interlock.clamp_motor_force` also bounds |u_i|, which differs only
+            when the spring and damper alone need more than 2·F_i); a linear run that
+            stays within it is exact, else the case is re-run step by step and ``applied_force``
+            holds what the plant applied. None = no saturation.
     """
     ms = specimen
     xg = _ground_array(ms, ground_accel)
@@ -527,20 +535,34 @@ def simulate(specimen: Specimen, ground_accel: object, case: str,
     resp = _atmds_response(case, ms.dt, xg, Y, loop.n_floors, ms.floors)
     settings = _interlocks(interlock, ms.n_atmds)
     if (case == "pca_atmd" and np.max(np.abs(resp.force)) > force_limit) or interlock_acts(
-            resp, settings, end_stop_m):
-        return simulate_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings, end_stop_m)
+            resp, settings, end_stop_m) or motor_saturates(ms, resp, saturate):
+        return simulate_stepwise(ms, xg, case, gains, lqr_gain, W_noise, force_limit, settings, end_stop_m,
+                                 saturate)
     if settings is not None and case == "pca_atmd":
         resp = replace(resp, interlock=tuple(dict(Interlock(s).status(), trip_k=None) for s in settings))
     return resp
+
+
+def motor_saturates(specimen: Specimen, resp: Response, saturate: Sequence[float] | None) -> bool:
+    """Would a motor of limit ``saturate[i]`` (N) saturate on this linear run (whole force
+    ``u + kd·s + cd·ṡ`` beyond it)?"""
+    if saturate is None or resp.case == "uncontrolled":
+        return False
+    for i, a in enumerate(specimen.system.atmds):
+        f = resp.force[:, i] + a.stiffness * resp.stroke[:, i] + a.damping * resp.rel_velocity[:, i]
+        if np.any(np.abs(f) > float(saturate[i])):
+            return True
+    return False
 
 
 def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[PhaseGains] | PhaseGains | None,
                  lqr_gain: np.ndarray | None, noise: np.ndarray | None = None,
                  force_limit: float = math.inf, cases: tuple[str, ...] = CASES,
                  interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                 end_stop_m: float | None = None, loops: dict[str, LinearLoop] | None = None
-                 ) -> dict[str, Response]:
-    """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None).
+                 end_stop_m: float | None = None, loops: dict[str, LinearLoop] | None = None,
+                 saturate: Sequence[float] | None = None) -> dict[str, Response]:
+    """Every case of ``cases`` under one record (``lqr`` skipped when ``lqr_gain`` is None);
+    ``saturate`` as :func:`simulate`.
 
     The closed loops depend on the specimen, the gains and K only: ``loops`` from
     :func:`closed_loops` builds them once for many records; without it the set of the last call
@@ -554,7 +576,7 @@ def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[Phase
         needs_gains = "pca_atmd" in run and gains is None
         loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
     return {c: simulate(specimen, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
-                        end_stop_m) for c in run}
+                        end_stop_m, saturate) for c in run}
 
 
 # The loops of the last simulate_all call, for the next record of the same run. Keyed on the
@@ -591,10 +613,12 @@ def simulate_stepwise(specimen: Specimen, ground_accel: object, case: str,
                       lqr_gain: np.ndarray | None = None, noise: np.ndarray | None = None,
                       force_limit: float = math.inf,
                       interlock: InterlockSettings | Sequence[InterlockSettings] | None = None,
-                      end_stop_m: float | None = None) -> Response:
+                      end_stop_m: float | None = None, saturate: Sequence[float] | None = None) -> Response:
     """The contract of the module docstring literally, one sample per iteration (IirFilter.step,
     PhaseControlLaw.force and, when given, Interlock.command per ATMD: what the nodes do; then the
-    end stops); slow, handles the force limit, the interlocks and the end stops."""
+    motors' saturation ``saturate`` and the end stops); slow, handles the force limit, the
+    interlocks, the saturation and the end stops. ``force`` is the command, ``applied_force``
+    (with ``saturate``) what the plant applied."""
     ms = specimen
     xg = _ground_array(ms, ground_accel)
     n, m = xg.size, ms.n_atmds
@@ -629,6 +653,9 @@ def simulate_stepwise(specimen: Specimen, ground_accel: object, case: str,
     z = np.zeros(sm.n_states)
     u_prev = np.zeros(m)
     saturated = [0] * m
+    applied = np.zeros((n, m)) if saturate is not None else None
+    motors = [(float(a.stiffness), float(a.damping), float(saturate[i]))
+              for i, a in enumerate(sm.system.atmds)] if saturate is not None else None
     for k in range(n):
         Y[k, rows.disp] = disp @ z
         Y[k, rows.vel] = vel @ z
@@ -656,12 +683,20 @@ def simulate_stepwise(specimen: Specimen, ground_accel: object, case: str,
             # Row by row (a dot product each), as the one-ATMD loop did: m = 1 stays bit for bit.
             u = -np.array([float(K[i] @ z) for i in range(m)])
         Y[k, rows.force] = u
+        if motors is not None:
+            # The motor makes at most F_i of its whole force u + kd·s + cd·ṡ (Eq. 2's slider row):
+            # the plant applies what it can, the command stays what the controller asked.
+            u = u.copy()
+            for i, (kd, cd, F) in enumerate(motors):
+                w = kd * float(Y[k, rows.stroke_row(i)]) + cd * float(v_rel[i])
+                u[i] = min(max(float(u[i]) + w, -F), F) - w
+            applied[k] = u
         z = disc.Ad @ z + disc.Bd @ u + disc.Ed[:, 0] * xg[k]
         if stop is not None:
             z = stop.apply(z, k + 1)
         u_prev = u
     resp = _atmds_response(case, ms.dt, xg, Y, N, ms.floors, tuple(saturated))
-    return replace(resp, interlock=() if locks is None else tuple(
+    return replace(resp, applied_force=applied, interlock=() if locks is None else tuple(
                        dict(lk.status(), trip_k=tk) for lk, tk in zip(locks, trip_k, strict=True)),
                    end_stop=None if stop is None else stop.summary())
 

@@ -110,6 +110,7 @@ def simulate_record(
     noise_std: float,
     force_limit: float | None = None,
     interlock: bool = True,
+    saturate: Sequence[float] | None = None,
 ) -> tuple[dict, dict[str, CaseMetrics]]:
     """(responses by case, metrics by case) for one loaded record, any number of ATMDs: what
     ``pcatmd simulate`` shows in either view (the Table 5 view is the roof of these metrics, the
@@ -121,13 +122,18 @@ def simulate_record(
     ``motor_force_n``, ``inf`` = none; with ``interlock`` the stroke interlock and the divergence
     detector too), ATMD i's accelerometer noise has seed ``noise_seed + i``
     (:func:`pcatmd_sim.plant.offline.atmds_noise`), and every slider has its end stop at the
-    specimen's ``stroke_m``."""
+    shortest ``stroke_m`` of the ATMDs' limits. ``saturate``: each motor's force limit (N, one per
+    ATMD) at which the plant clips the whole force in every controlled case
+    (:func:`pcatmd_sim.plant.offline.simulate`); the motor force is then computed from the force
+    applied, the commanded force stays ``force``."""
     atmds = specimen.system.atmds
     noise = atmds_noise(gm.accel.size, len(atmds), noise_std, noise_seed)
+    strokes = [lim.stroke_m for lim in specimen.atmd_limits if lim.stroke_m is not None]
     res = simulate_all(specimen, gm, gains, lqr_gain, noise, interlock=interlock_settings(
-        specimen, force_limit, interlock), end_stop_m=getattr(specimen.limits, "stroke_m", None))
+        specimen, force_limit, interlock), end_stop_m=min(strokes) if strokes else None, saturate=saturate)
     res = {case: replace(r, motor_force=np.zeros_like(r.force) if case == "uncontrolled" else np.column_stack(
-               [motor_force(r.stroke[:, i], r.rel_velocity[:, i], r.force[:, i], a, "force")
+               [motor_force(r.stroke[:, i], r.rel_velocity[:, i],
+                            (r.force if r.applied_force is None else r.applied_force)[:, i], a, "force")
                 for i, a in enumerate(atmds)]))
            for case, r in res.items()}
     floor = reference_floor(noise_std if noise_seed is not None else None)
@@ -140,7 +146,8 @@ def interlock_settings(specimen: Specimen, force_limit: float | None = None, tri
     clamp at ``force_limit`` (N; None = the specimen's ``motor_force_n``, inf = none) and, with
     ``trips``, the stroke interlock and divergence detector; ``trips`` False keeps the clamp only
     (``--no-interlock``)."""
-    out = tuple(InterlockSettings.for_atmd(a, specimen.limits, force_limit) for a in specimen.system.atmds)
+    out = tuple(InterlockSettings.for_atmd(a, lim, force_limit)
+                for a, lim in zip(specimen.system.atmds, specimen.atmd_limits, strict=True))
     if trips:
         return out
     return tuple(replace(s, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
@@ -157,7 +164,7 @@ def record_failures(gm: Any, res: dict, specimen: Specimen) -> list[str]:
             continue
         out += run_failures(f"{gm.name} {case}", r.t, r.stroke, r.motor_force, specimen.limits,
                             interlock_trips(r.interlock), end_stop_impacts(r.end_stop, r.dt),
-                            signals=(r.roof_abs_accel,))
+                            signals=(r.roof_abs_accel,), rel_velocity=r.rel_velocity)
     return out
 
 
@@ -277,14 +284,16 @@ def format_table(rows: list[tuple[Any, dict[str, CaseMetrics]]],
                 continue
             c = m[case]
             fs, ff = _flagged(case, "stroke", a), _flagged(case, "motor_force", a)
-            flagged = flagged or fs or ff
+            # Velocity and power have no column: the row ends in "!" (the warning line says which).
+            fo = _flagged(case, "velocity", a) or _flagged(case, "motor_power", a)
+            flagged = flagged or fs or ff or fo
             lines.append(
                 f"{gm.name:<13}{case:<13}{c.peak_abs_accel:>7.3f} {c.rms_abs_accel:>7.3f} "
                 f"{_fmt(c.RL1_pct, '>6.1f')} {_fmt(c.RL2_pct, '>6.1f')} "
                 f"{_mark(_fmt(c.peak_stroke_m * 100, '>7.2f'), fs)} {_fmt(c.peak_command_force_N, '>7.1f')} "
                 f"{_mark(_fmt(c.peak_motor_force_N, '>7.1f'), ff)} {c.peak_drift_m * 1000:>7.2f} "
                 f"{_fmt(c.criteria['J1'], '>5.2f')} {_fmt(c.criteria['J2'], '>5.2f')} "
-                f"{_fmt(c.criteria['J4'], '>6.3f')}"
+                f"{_fmt(c.criteria['J4'], '>6.3f')}" + (" !" if fo else "")
             )
     lines.append(f"  J1 = {CRITERIA_DOC['J1']}; J2 = {CRITERIA_DOC['J2']}; J4 = {CRITERIA_DOC['J4']}; "
                  "drift = peak inter-storey drift")
@@ -351,18 +360,24 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
     lines = ["Roof and worst floor (smallest reduction) absolute acceleration; largest ATMD stroke and "
              "commanded force (u cmd; motor force per ATMD below); drift: largest inter-storey drift",
              head, unit]
+    flagged = False
     for r in records:
         for case in cases:
             c = r.get(case)
             if not c:
                 continue
+            over = sorted({v["quantity"] for v in r.get("limit_violations") or () if v["case"] == case})
+            flagged = flagged or bool(over)
             w = c["worst_floor"] or {"RL1_pct": None, "RL1_floor": None, "RL2_pct": None, "RL2_floor": None}
             lines.append(
                 f"{r['record']:<13}{case:<13}{c['peak_abs_accel']:>8.3f} {_f(c['RL1_pct'], '>6.1f')} "
                 f"{_f(c['RL2_pct'], '>6.1f')} | {_f(w['RL1_pct'], '>9.1f')} {_f(w['RL1_floor'], '>4d')} "
                 f"{_f(w['RL2_pct'], '>9.1f')} {_f(w['RL2_floor'], '>4d')} | "
                 f"{c['peak_stroke_m'] * 100:>7.2f} {_kn(c['peak_command_force_N'], '>9.4g')} "
-                f"{c['peak_drift_m'] * 1000:>6.2f}")
+                f"{c['peak_drift_m'] * 1000:>6.2f}" + (f" ! {', '.join(over)}" if over else ""))
+    if flagged:
+        lines.append("  ! beyond an ATMD's limits (specimen.atmd.limits / specimen.atmds.<name>.limits): "
+                     "the quantities named; the warning lines name the ATMD")
     avg = averages(records, cases)
     if len(records) > 1:
         lines += ["", f"average over {len(records)} records",
@@ -385,3 +400,37 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
                      for a in c["atmds"]]
             lines.append(f"{r['record']:<13}{case:<13}" + "; ".join(parts))
     return "\n".join(lines)
+
+
+def per_atmd_limit_check(obj: Mapping[str, Any], limits: Sequence[Any] | None, list_form: bool
+                         ) -> tuple[list[dict[str, Any]], list[str]]:
+    """(violations, warning lines) of every ATMD's peak stroke (m), motor force (N), velocity (m/s)
+    and motor power (W) in one record's per-floor object against that ATMD's limits (``limits[i]``,
+    :attr:`pcatmd_control.specimen.Specimen.atmd_limits`: ``specimen.atmd.limits`` or
+    ``specimen.atmds.<name>.limits``; None = not known)."""
+    from pcatmd_sim.plant.failures import limit_key
+    from pcatmd_sim.plant.metrics import CLAMP_TOL, NO_LIMITS, NO_LIMITS_MULTI
+
+    if limits is None or all(limits_missing(x) for x in limits):
+        return [], [NO_LIMITS_MULTI if list_form else NO_LIMITS]
+    out: list[dict[str, Any]] = []
+    lines: list[str] = []
+    for case in ("passive", "pca_atmd", "lqr"):
+        for i, a in enumerate((obj.get(case) or {}).get("atmds", [])):
+            lim = limits[i]
+            checks = (("stroke", a["peak_stroke_m"], lim.stroke_m, "m", 100, "cm", "stroke_m"),
+                      ("motor_force", a["peak_motor_force_N"], lim.motor_force_n, "N", 1, "N",
+                       "motor_force_n"),
+                      ("velocity", a.get("peak_rel_velocity_m_s"), lim.velocity_m_s, "m/s", 1, "m/s",
+                       "velocity_m_s"),
+                      ("motor_power", a.get("peak_motor_power_W"), lim.power_w, "W", 1, "W", "power_w"))
+            for quantity, value, limit, unit, scale, shown, key in checks:
+                tol = CLAMP_TOL.get(quantity, 0.0)
+                if value is not None and limit is not None and value > limit * (1 + tol):
+                    out.append({"case": case, "atmd": a["name"], "quantity": quantity, "peak": float(value),
+                                "limit": float(limit), "unit": unit})
+                    where = limit_key(a["name"] if list_form else None, key)
+                    lines.append(f"{case} ({a['name']}): peak {quantity.replace('_', ' ')} "
+                                 f"{value * scale:.4g} {shown} exceeds the specimen's limit "
+                                 f"{limit * scale:.4g} {shown} ({where})")
+    return out, lines
