@@ -4,7 +4,7 @@
 # a band-pass centred on it, generated_configs.mode_band_pass) and its virtual spring and damper tuned to
 # its mode (Table 2's rule). Same total slider mass as
 # config/sadek_10storey.yaml. Made by pcatmd_control.generated_configs.sadek_atmd_per_floor_parameters(2,
-# "modes"); tests/unit/test_tall_building_configs.py holds this file equal to it. docs/multi_atmd.md:
+# "modes"); tests/unit/test_tall_building_configs.py holds this file equal to it. docs/several_atmds.md:
 # spillover and one unit failed.
 /**:
   ros__parameters:

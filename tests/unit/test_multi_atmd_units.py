@@ -1,5 +1,5 @@
 """Several ATMDs on different modes: the modal coordinates that show spillover, and one unit failed
-(passive or locked) -- pcatmd_sim.plant.multi_atmd and `simulate --fail-unit / --modal`."""
+(passive or locked) -- pcatmd_sim.plant.atmd_units and `simulate --fail-unit / --modal`."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from helpers.paths import CONFIG, TALL2
 from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError
 from pcatmd_control.specimen import load_specimen
-from pcatmd_sim.plant.multi_atmd import PASSIVE_GAINS, failed_gains, modal_coordinates, with_unit_locked
+from pcatmd_sim.plant.atmd_units import PASSIVE_GAINS, failed_gains, modal_coordinates, with_unit_locked
 from pcatmd_sim.plant.offline import simulate
 
 MODES12 = CONFIG / "sadek_10storey_modes12.yaml"

@@ -116,7 +116,7 @@ def add_offline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fail-unit", default=None, metavar="NAME",
                    help="ATMD NAME's controller has failed: its u = 0 (the passive TMD its interlock trips "
                         "to, the motor keeping the virtual spring and damper), the others as designed; "
-                        "the table then shows the cost (pcatmd_sim.plant.multi_atmd)")
+                        "the table then shows the cost (pcatmd_sim.plant.atmd_units)")
     p.add_argument("--locked", action="store_true",
                    help="with --fail-unit: the failed unit's slider is locked to its floor instead (md rides "
                         "on the floor), the building then has the other units only")
@@ -206,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     if args.locked and args.fail_unit is None:
         raise PcatmdError("--locked: goes with --fail-unit NAME (the unit whose slider is locked)")
     if args.fail_unit is not None:
-        from pcatmd_sim.plant.multi_atmd import failed_gains
+        from pcatmd_sim.plant.atmd_units import failed_gains
 
         failed_gains(specimen.atmd_gains or (None,) * specimen.n_atmds, specimen.names, args.fail_unit)
         if args.locked and specimen.n_atmds < 2:
@@ -435,7 +435,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
                   f"{record_s:.3f} s (--duration): not comparable with Table 5", file=sys.stderr)
     gains, gains_src = resolve_gains(ms, args.gains, config)
     if getattr(args, "fail_unit", None):
-        from pcatmd_sim.plant.multi_atmd import failed_gains, with_unit_locked
+        from pcatmd_sim.plant.atmd_units import failed_gains, with_unit_locked
 
         if args.locked:
             ms, gains = with_unit_locked(ms, gains, args.fail_unit)
@@ -507,7 +507,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         obj["warnings"] += saturation_lines(res, ms.names, saturate)
         obj["saturation"] = None if saturate is None else {"motor_force_limit_N": list(saturate)}
         if getattr(args, "modal", False):
-            from pcatmd_sim.plant.multi_atmd import modal_rms_ratio
+            from pcatmd_sim.plant.atmd_units import modal_rms_ratio
 
             unc = res["uncontrolled"]
             obj["modal_rms_ratio"] = {c: modal_rms_ratio(r, unc, ms.system.building)
