@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from helpers.ros import FilterProbe as _Probe
 from helpers.ros import fresh_namespace
+from helpers.wait import wait_until
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit
 
 REPO = Path(__file__).resolve().parents[2]
@@ -80,18 +80,22 @@ def test_the_default_filter_takes_a_best_effort_imu_driver_and_a_reliable_writer
                          60, "the best-effort driver and the reliable writer matched with the filter", proc)
         sent: dict[str, set[int]] = {"driver": set(), "reliable": set()}
         got = {"driver": 0, "reliable": 0}
-        end = time.monotonic() + 60
-        i = 0
-        while min(got.values()) < 10:
-            assert time.monotonic() < end and proc.poll() is None, f"filtered per writer in 60 s: {got}"
-            who, pub = (("driver", driver), ("reliable", probe.pub))[i % 2]
+        sent_n = [0]
+
+        def send_next() -> None:  # the two writers in turn, one sample each look
+            who, pub = (("driver", driver), ("reliable", probe.pub))[sent_n[0] % 2]
             stamp = probe.now_ns()
             sent[who].add(stamp)
             pub.publish(probe.imu(stamp, 0.1))
             probe.spin_for(0.005)
-            i += 1
+            sent_n[0] += 1
+
+        def ten_each() -> bool:
             stamps = {stamp_ns(m.header.stamp) for m in probe.out}
-            got = {w: len(stamps & s) for w, s in sent.items()}
+            got.update({w: len(stamps & s) for w, s in sent.items()})
+            return min(got.values()) >= 10
+
+        wait_until(ten_each, 60, "10 samples filtered per writer", alive=(proc,), tick=send_next)
         assert {stamp_ns(m.header.stamp) for m in probe.out} <= sent["driver"] | sent["reliable"]
         log = la.log_tail("filter_node", 30)
         log = log[log.rindex("ready "):]  # the default filter's lines (the log file holds both runs)
@@ -213,11 +217,13 @@ def _late_run(paper_config: Path, tmp_path: Path, tol: float) -> tuple[int, obje
         def error():
             return next((st for _, st in probe.diag if st.level == DiagnosticStatus.ERROR), None)
 
-        end = time.monotonic() + 60
-        while not (error() if tol == 0 else len(probe.out) >= 20):
-            assert time.monotonic() < end and proc.poll() is None, f"tol {tol}: {len(probe.out)} filtered"
+        def send_late() -> None:  # one sample stamped 10 ms before it is sent
             probe.pub.publish(probe.imu(probe.now_ns() - 10_000_000, 0.1))
             probe.spin_for(0.005)
+
+        wait_until(lambda: error() if tol == 0 else len(probe.out) >= 20, 60,
+                   f"tol {tol}: " + ("the ERROR status" if tol == 0 else "20 samples filtered"),
+                   alive=(proc,), tick=send_late)
         return len(probe.out), error()
     finally:
         la.stop_all()

@@ -17,7 +17,6 @@ import contextlib
 import io
 import json
 import re
-import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -191,43 +190,57 @@ def test_a_recorder_stalled_past_the_end_of_the_run_still_gets_every_sample(shap
 
 @pytest.mark.ros
 def test_a_recorder_whose_samples_never_come_says_how_many_the_bag_lacks(paper_config, tmp_path):
-    """The plant says it played 8 samples; only 5 ever reach the recorder. It waits while samples
-    keep coming, then (none for GIVE_UP_S) closes the bag by itself and names the shortfall:
-    in its log, in its last line and in the bag's recorder_stopped event."""
+    """The plant says it played 8 samples; 4 reach the recorder before the run's end, 1 after it
+    (the recorder has written the run_finished event), the other 3 never. It waits while samples
+    keep coming -- the late one is in the bag -- then (none for GIVE_UP_S) closes the bag by itself
+    and names the shortfall: in its log, in its last line and in the bag's recorder_stopped event."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
     from pcatmd_sim.bags.reader import decode_strings, load_bag
     from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
-    from pcatmd_sim.nodes.bag_recorder_node import GIVE_UP_S
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from pcatmd_msgs_json import event
 
     ns = f"/drain_{uuid.uuid4().hex[:8]}"
+    written = [-1]  # what the recorder's 1 Hz status beat says it has written (messages)
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if values.get("output") == str(tmp_path / "bag") and "written" in values:
+                written[0] = int(values["written"])
+
+    def sample(k: int) -> JointState:
+        msg = JointState(name=["floor1"], position=[0.0], velocity=[0.0], effort=[0.0])
+        msg.header.stamp.nanosec = k * 5_000_000
+        return msg
+
     with probe_node("fake_plant") as (node, ex):
         truth = node.create_publisher(JointState, f"{ns}/structure/response", data_qos())
         events = node.create_publisher(String, f"{ns}/experiment/events", EVENTS_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        spin = lambda: ex.spin_once(timeout_sec=0.05)  # noqa: E731
         la = Launcher(paper_config, ns, "modules", tmp_path / "run")
         try:
             rec = la.start(NodeSpec("pcatmd_sim", "bag_recorder_node", {
                 "output": str(tmp_path / "bag"), "exit_on_run_end": True,
                 "topics": ["structure/response", "experiment/events"]}))
             subscribed = lambda: truth.get_subscription_count() >= 1 and events.get_subscription_count() >= 1  # noqa: E731
-            wait_until(subscribed, 60, "the recorder subscribed", alive=[rec],
-                       tick=lambda: ex.spin_once(timeout_sec=0.05))
-            for k in range(5):
-                msg = JointState(name=["floor1"], position=[0.0], velocity=[0.0], effort=[0.0])
-                msg.header.stamp.nanosec = k * 5_000_000
-                truth.publish(msg)
+            wait_until(subscribed, 60, "the recorder subscribed", alive=[rec], tick=spin)
+            for k in range(4):
+                truth.publish(sample(k))
             events.publish(String(data=event("run_finished", "r1", details={"samples": 8})))
-            t_end = time.monotonic()
+            # The run has ended for the recorder once it has written the 4 samples and the event.
+            wait_until(lambda: written[0] >= 5, 60, "the recorder wrote 4 samples and run_finished",
+                       alive=[rec], tick=spin)
+            truth.publish(sample(4))  # late: the recorder is still draining, it takes it
             code = wait_for_exit(rec, 60)
-            waited = time.monotonic() - t_end
         finally:
             la.stop_all()
     log = la.log_tail("bag_recorder_node", 30)
     assert code == 0, log
-    assert waited >= GIVE_UP_S - 0.5, (waited, log)  # it waited for the missing ones first
     assert "the bag lacks 3 of the 8 samples the plant played" in log, log
     assert re.search(r"SHORT: \S+/structure/response holds 5 of the 8 samples the plant played "
                      r"\(3 missing\)", log), log

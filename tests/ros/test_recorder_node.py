@@ -285,16 +285,15 @@ def test_diagnostics_of_another_namespace_stay_out_of_the_bag(ros, tmp_path):
     def array(*names: str) -> DiagnosticArray:
         return DiagnosticArray(status=[DiagnosticStatus(name=n, message="ok") for n in names])
 
-    deadline = time.monotonic() + 30
-    while pub.get_subscription_count() < 2:  # the recorder and the rig's own reader
-        assert time.monotonic() < deadline, "the recorder did not subscribe to /diagnostics"
-        rclpy.spin_once(ros, timeout_sec=0.05)
+    spin = lambda: rclpy.spin_once(ros, timeout_sec=0.05)  # noqa: E731
+    # The recorder and the rig's own reader.
+    wait_until(lambda: pub.get_subscription_count() >= 2, 30, "the recorder subscribed to /diagnostics",
+               alive=(rig.proc,), tick=spin)
     for arr in (array(own), array(other), array(child, other, lab), array(other)):
         pub.publish(arr)
-    deadline = time.monotonic() + 30
-    while rig.foreign_dropped < 3:  # the recorder's 1 Hz beat says how many it left out
-        assert time.monotonic() < deadline, f"recorder left out {rig.foreign_dropped} of 3 statuses"
-        rclpy.spin_once(ros, timeout_sec=0.05)
+    # The recorder's 1 Hz beat says how many it left out.
+    wait_until(lambda: rig.foreign_dropped >= 3, 30, "the recorder left out 3 statuses", alive=(rig.proc,),
+               tick=spin)
     rc, err = rig.stop(signal.SIGINT)
     ros.destroy_publisher(pub)
     assert rc == 0, err
