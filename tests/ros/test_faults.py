@@ -71,8 +71,11 @@ def test_controller_sigkill_falls_back_to_passive_and_a_restart_takes_over(table
 def test_controller_sigstop_falls_back_and_resumes_after_sigcont(table):
     r = table["controller_sigstop"]
     assert r["detected_s"] is not None and "fallback_passive" in r["detected_by"]
-    assert r["details"]["resumed_after_sigcont_s"] is not None, r["action"]
-    assert r["uncontrolled_samples"] >= 2.0 / 0.005 * 0.8  # passive for (about) the 2 s it was stopped
+    # Control came back after SIGCONT, as the plant's own per-sample record has it (counted, not
+    # timed: the harness's view of the control_resumed event may come late on a loaded machine).
+    c = r["details"]["control"]
+    assert c["controlled_after_first_uncontrolled"] > 0, (r["action"], c)
+    assert c["longest_uncontrolled_stretch"] >= 2.0 / 0.005 * 0.8  # passive for (about) the 2 s stopped
     _bag_ok(r)
 
 
@@ -113,7 +116,12 @@ def test_recorder_sigkill_leaves_a_bag_analyze_reads_and_repair_finishes(table):
     # went into its zombie port, which once cost the loop ~2 s, 392 samples). A loaded machine
     # may still fall back for a few samples anywhere in the run (seen: 2 samples, 2.9 s after
     # the kill), not because of it.
-    assert r["details"]["played"] == 1000 and r["details"]["uncontrolled"] <= 50, r["action"]
+    # What the kill would cost is one long stretch without commands (over shared memory: ~2 s, 392
+    # samples, in one piece); a loaded machine's late commands are short ones. Counted: no stretch
+    # after the kill as long as 1 s, and control after it.
+    after = r["details"]["control_after_kill"]
+    assert r["details"]["played"] == 1000 and after["controlled"] > 0, r["action"]
+    assert after["longest_uncontrolled_stretch"] < 1.0 / 0.005, (r["action"], after)
     # The row's two counts, each what its name says: the loop's samples without a command, and
     # the samples played that the unfinished bag lacks.
     assert r["uncontrolled_samples"] == r["details"]["uncontrolled"]
@@ -157,8 +165,11 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     check = d["filter_vs_offline"]
     assert check["compared"] > 2000 and check["outputs_without_input"] == 0
     assert check["max_abs_diff"] <= 1e-12
-    assert d["commands_at_k"] >= 1, (r["action"], d["attempts"], d["stamps_tried_ns"])
-    assert r["uncontrolled_samples"] <= 10
+    # The duplicate never makes a second command for stamp k (none, if sample k itself came late).
+    assert d["commands_at_k"] <= 1, (r["action"], d["attempts"], d["stamps_tried_ns"])
+    # Control goes on: no stretch without commands as long as 1 s (a NaN in the loop would end it).
+    c = d["control"]
+    assert c["controlled"] > 0 and c["longest_uncontrolled_stretch"] < 1.0 / 0.005, c
     _bag_ok(r)
 
 
@@ -168,9 +179,11 @@ def test_a_second_node_set_on_the_namespace_is_refused(table):
     d = r["details"]
     assert d["exit_code"] == 2 and not d["bag_created"]
     assert "is in use by" in r["action"] and "stop them or pass --namespace" in r["action"]
-    # Refused before it started a node: the running set keeps control (starting a second Python
-    # launcher on a loaded 2-core machine costs the odd sample; seen: 30).
-    assert r["uncontrolled_samples"] <= 100
+    # Refused before it started a node: the running set keeps control. Starting a second Python
+    # launcher on a loaded 2-core machine costs late commands (seen: 30; 163 under load 15), in
+    # short stretches; a set that lost control would show one long one and none controlled after.
+    c = d["control"]
+    assert c["controlled"] > 0 and c["longest_uncontrolled_stretch"] < 1.0 / 0.005, c
 
 
 @pytest.mark.full
@@ -226,6 +239,22 @@ def test_missing_from_the_bag_is_counted_per_fault_window():
     marks = {"b": 400, "a": 150}  # the windows: a = [150, 400), b = [400, end)
     assert missing_in_windows(seen, bag, marks) == {"a": 1, "b": 2}
     assert missing_in_windows(seen, np.array(seen), marks) == {"a": 0, "b": 0}
+
+
+def test_control_counts_tell_a_stretch_without_commands_from_scattered_late_ones():
+    from pcatmd_sim.experiment.faults import control_counts
+
+    scattered = np.ones(100, bool)
+    scattered[[10, 30, 31, 70]] = False
+    assert control_counts(scattered) == {"controlled": 96, "longest_uncontrolled_stretch": 2,
+                                         "controlled_after_first_uncontrolled": 86}
+    lost = np.ones(100, bool)
+    lost[40:] = False  # control ended at sample 40
+    assert control_counts(lost) == {"controlled": 40, "longest_uncontrolled_stretch": 60,
+                                    "controlled_after_first_uncontrolled": 0}
+    assert control_counts(lost, 50) == {"controlled": 0, "longest_uncontrolled_stretch": 50,
+                                        "controlled_after_first_uncontrolled": 0}
+    assert control_counts(np.ones(5, bool))["longest_uncontrolled_stretch"] == 0
 
 
 def test_a_refused_faults_call_leaves_no_directory_and_says_what_config_applies_to(tmp_path, monkeypatch):

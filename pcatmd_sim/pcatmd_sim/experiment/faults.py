@@ -76,9 +76,10 @@ DUP_WAIT_S = 2.5
 #: How long the loop run waits for a restarted controller to take control (s): about 1 s on a
 #: 2-core machine at load 4 (`ros2 run`, Python start-up, imports), more under heavier load.
 RESTART_WAIT_S = 10.0
-#: How long the loop run waits for control to come back after SIGCONT (s): 0.05 s measured at load
-#: 5 (real-time readers keep the newest 2 samples); 0.7-2.1 s when they still queued 1000.
-RESUME_WAIT_S = 5.0
+#: How long the loop run waits at most for control to come back after SIGCONT (s): 0.05 s measured
+#: at load 5 (real-time readers keep the newest 2 samples); 0.7-2.1 s when they still queued 1000.
+#: A bound on a hang: the run goes on as soon as the plant's control_resumed event is seen.
+RESUME_WAIT_S = 15.0
 #: Row keys in table order.
 ROWS = ("controller_sigkill_restart", "controller_sigstop", "filter_sigkill", "plant_sigkill",
         "recorder_sigkill", "launcher_sigterm", "launcher_sigkill", "nan_sample",
@@ -441,6 +442,24 @@ def _uncontrolled(controlled: np.ndarray, k0: int, k1: int | None = None) -> int
     return int(np.count_nonzero(~controlled[max(k0, 0):k1]))
 
 
+def control_counts(controlled: np.ndarray, k0: int = 0, k1: int | None = None) -> dict[str, int]:
+    """Counts of samples ``k0 .. k1`` (the plant's per-sample "a command was applied"): how many
+    were controlled, the longest stretch of consecutive ones without a command, and how many
+    were controlled after the first sample without one (> 0: control came back). Counts a
+    loaded machine moves only by what it loses itself (a late command here and there), unlike a
+    fault that stops control: that is one long stretch, and nothing controlled after it."""
+    c = np.asarray(controlled, bool)[max(k0, 0):k1]
+    off = np.flatnonzero(~c)
+    longest = 0
+    if off.size:
+        breaks = np.flatnonzero(np.diff(off) != 1)
+        starts = np.r_[0, breaks + 1]
+        ends = np.r_[breaks, off.size - 1]
+        longest = int((ends - starts + 1).max())
+    return {"controlled": int(np.count_nonzero(c)), "longest_uncontrolled_stretch": longest,
+            "controlled_after_first_uncontrolled": int(np.count_nonzero(c[off[0]:])) if off.size else 0}
+
+
 def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list[FaultRow]:
     """One run, the loop faults one after the other, each in a window of its own (samples from its
     injection to the next one's): NaN sample, duplicate + out-of-order sample, a second node set on
@@ -657,7 +676,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         row.uncontrolled_samples = _uncontrolled(controlled, k0, k1)
         row.missing_from_bag = missing[key]
         row.bag = cell
-        row.details.update(window_samples=[k0, k1], bag=facts)
+        row.details.update(window_samples=[k0, k1], bag=facts, control=control_counts(controlled, k0, k1))
     w = rows["second_node_set"].details.pop("window_stamps_ns")
     rows["second_node_set"].details["window"] = [sample_index(stamps, w[0]), sample_index(stamps, w[1])]
     # The NaN's k: the first real sample stamped after it (the NaN came between k-1 and k).
@@ -838,7 +857,9 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
                            f"before the kill were not yet flushed)",
                            unc, max(0, played - in_bag), cell,
                            {"played": played, "played_at_kill": at_kill, "uncontrolled": unc,
-                            "fallback_events": int(result["meta"].get("fallback_events", 0)), "bag": facts})
+                            "fallback_events": int(result["meta"].get("fallback_events", 0)), "bag": facts,
+                            "control_after_kill": control_counts(np.asarray(result["controlled"], bool),
+                                                                 at_kill)})
         ok = True
     finally:
         obs.close()
