@@ -126,10 +126,15 @@ def three_atmd_specimen(repo_root: Path):
 
 @pytest.fixture(scope="session")
 def three_atmd_design(three_atmd_specimen):
-    """Its decentralised gain design (what ``simulate``/``design`` compute for it), once a session."""
+    """Its decentralised gain design (what ``simulate``/``design`` compute for it), once a session
+    (per worker). Its gains go into the run's design cache, so the commands the tests run on this
+    building (simulate, experiment, the campaign) read them instead of designing them again."""
     from pcatmd_control.decentralised_design import design_decentralised_gains
+    from pcatmd_control.design_cache import designed_gains
 
-    return design_decentralised_gains(three_atmd_specimen)
+    d = design_decentralised_gains(three_atmd_specimen)
+    designed_gains(three_atmd_specimen, lambda: d.all_gains)
+    return d
 
 
 #: The skip reason of every test that needs the real ROS 2 command line (ros2cli); `.ci/run`

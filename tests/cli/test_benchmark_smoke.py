@@ -95,6 +95,13 @@ def test_ros_benchmark_json_has_every_shape_beside_the_bare_chain(capfd) -> None
         for side, total in (("figure", "figure_total"), ("baseline", "baseline_total")):
             assert misses[total] == sum(misses[side]["values"]), (shape, side)
             assert all(0 <= v <= misses["samples_per_run"] for v in misses[side]["values"]), (shape, side)
+    # --quick: each shape's pre-flight verdict from its lock-step run's round trips (the samples
+    # after the warm-up of one run of 3 x 200 steps), beside its real-time misses.
+    cal = part["preflight_calibration"]
+    assert set(cal) == {"process_per_node", "process_per_atmd", "composed"}
+    for key, c in cal.items():
+        assert isinstance(c["preflight"]["ok"], bool) and 0 < c["preflight"]["samples"] <= 600, key
+        assert c["realtime_samples_total"] == 3 * part["realtime"][key]["samples_per_run"], key
     nodes = part["startup"]["nodes"]
     assert set(nodes) == {"plant_node", "filter_node", "phase_controller_node", "velocity_predictor_node",
                           "bag_recorder_node", "plant_node_named_record"}

@@ -56,8 +56,9 @@ def two_records():
 
 
 @pytest.fixture(scope="module")
-def campaign(two_records, tmp_path_factory):
-    """``pcatmd experiment --config <3 ATMDs> --record all --json`` (composed, 2 s per record)."""
+def campaign(two_records, three_atmd_design, tmp_path_factory):
+    """``pcatmd experiment --config <3 ATMDs> --record all --json`` (composed, 2 s per record);
+    after the session's design (``three_atmd_design``), whose gains it reads from the cache."""
     import contextlib
 
     from pcatmd_sim.cli.main import main

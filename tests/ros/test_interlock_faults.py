@@ -35,7 +35,10 @@ def _env() -> dict[str, str]:
     return env
 
 
-@pytest.mark.parametrize("attempt", [1, 2, 3])
+# The default run makes one attempt; CI (marker `full`) three. Each is about 100 s with busy
+# loops on every core, which slow the other worker's tests as much as this one.
+@pytest.mark.parametrize("attempt", [1, pytest.param(2, marks=pytest.mark.full),
+                                     pytest.param(3, marks=pytest.mark.full)])
 def test_realtime_run_beside_busy_loops_stays_within_limits_or_trips_and_fails(tmp_path, attempt):
     out = tmp_path / "bags"
     with busy_loops(2 * (os.cpu_count() or 1), seconds=400):

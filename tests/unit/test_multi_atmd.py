@@ -307,9 +307,14 @@ def test_decentralised_design_of_three_atmds(three, three_design):
     # Every ATMD is used, and each is held by its force limit (all three at it).
     assert all(n.startswith("RMS force") for n in d.active) and len(d.active) == 3
     assert np.all(p.output_slacks(d.G) >= -1e-6)
-    # Deterministic.
+
+
+@pytest.mark.full
+def test_the_decentralised_design_of_three_atmds_is_deterministic(three, three_design):
+    """A second design in the same process gives the same gains, to the bit (a second 3-ATMD
+    design: about 30 s, so CI's run only)."""
     again = design_decentralised_gains(three)
-    assert again.gains == d.gains
+    assert again.gains == three_design.gains
 
 
 def test_centralised_lqr_drives_every_atmd_from_the_full_state_h2_matched(three, three_design):

@@ -37,6 +37,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -156,7 +157,11 @@ def _project(
     shutil.rmtree(run_dir, ignore_errors=True)
     resends, peaks = int(meta.get("retransmissions", 0)), rss.by_label() if rss else {}
     if segments > 1:
-        return split_segments(lat, r["sent_wall_s"], segments, dt, clock, resends, peaks)
+        parts = split_segments(lat, r["sent_wall_s"], segments, dt, clock, resends, peaks)
+        # The whole run's per-sample round trips (s): --quick's pre-flight calibration reads its
+        # verdict from the lock-step runs instead of starting each graph once more.
+        parts[0]["run_latency_s"] = lat
+        return parts
     return [_figures(float(meta["steps_per_s"]), lat, int(meta.get("deadline_misses", 0)), resends, peaks)]
 
 
@@ -332,10 +337,11 @@ def run_benchmark(
     out["section_wall_s"] = took  # where a --quick run's minutes go, on this machine at this load
     try:
         t0 = time.monotonic()
-        _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn, quick)
+        lockstep_runs = _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn, quick)
         took["lockstep"] = time.monotonic() - t0
         t0 = time.monotonic()
-        _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn, quick)
+        _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn, quick,
+                  lockstep_runs if quick else None)
         took["realtime_and_preflight"] = time.monotonic() - t0
         from pcatmd_sim.bench.startup import run_startup
 
@@ -392,7 +398,8 @@ def _lockstep(
     repeats: int,
     print_fn: Callable[..., None],
     segmented: bool = False,
-) -> None:
+) -> dict[str, dict[str, list[dict]]]:
+    """The lock-step section (``out["lockstep"]``); returns its runs (:func:`_alternating`)."""
     runs = _alternating(LOCKSTEP_SHAPES, "lockstep", steps, dt, tmp, mode, executor, repeats, segmented)
     print_fn(f"lock-step, {steps} steps (200 steps/s = real time):")
     section: dict[str, Any] = {}
@@ -414,6 +421,7 @@ def _lockstep(
             entry["peak_rss"] = _rss(p, b, print_fn)
         section[key] = entry
     out["lockstep"] = section
+    return runs
 
 
 def _rss(project: list[dict], bare: list[dict], print_fn: Callable[..., None]) -> dict[str, Any]:
@@ -438,7 +446,10 @@ def _realtime(
     repeats: int,
     print_fn: Callable[..., None],
     segmented: bool = False,
+    lockstep_runs: dict[str, dict[str, list[dict]]] | None = None,
 ) -> None:
+    """The real-time section and the pre-flight calibration; ``lockstep_runs`` (--quick): the
+    lock-step section's runs, whose round trips give the pre-flight verdicts."""
     runs = _alternating(REALTIME_SHAPES, "realtime", n, dt, tmp, mode, executor, repeats, segmented)
     print_fn(f"real time 200 Hz, {n * dt:g} s = {n} samples per run, recorder on:")
     section: dict[str, Any] = {}
@@ -466,20 +477,38 @@ def _realtime(
             print_fn(stats.line(entry[k]))
         section[key] = entry
     out["realtime"] = section
-    out["preflight_calibration"] = _preflight_calibration(section, dt, mode, print_fn)
+    out["preflight_calibration"] = _preflight_calibration(section, dt, mode, print_fn, lockstep_runs)
 
 
-def _preflight_calibration(section: dict[str, Any], dt: float, mode: str,
-                           print_fn: Callable[..., None]) -> dict[str, Any]:
+#: --quick: the lock-step run whose round trips stand for each real-time shape's pre-flight (the
+#: pre-flight runs the graph without a recorder; process per ATMD has only the run with one).
+PREFLIGHT_FROM_LOCKSTEP = {"process_per_node": "process_per_node_no_recorder",
+                           "process_per_atmd": "process_per_atmd", "composed": "composed_no_recorder"}
+
+
+def _preflight_calibration(section: dict[str, Any], dt: float, mode: str, print_fn: Callable[..., None],
+                           lockstep_runs: dict[str, dict[str, list[dict]]] | None = None) -> dict[str, Any]:
     """The real-time pre-flight (:mod:`pcatmd_sim.experiment.preflight`) of each real-time shape,
     beside the deadline misses that shape's real-time runs just had: whether its verdict (p99 of
-    the lock-step round trip against 60 % of Δt) foretold them on this machine."""
-    from pcatmd_sim.experiment.preflight import measure
+    the lock-step round trip against 60 % of Δt) foretold them on this machine. With
+    ``lockstep_runs`` (--quick) the verdict is :func:`~pcatmd_sim.experiment.preflight.decide` on
+    the round trips of that shape's lock-step run (:data:`PREFLIGHT_FROM_LOCKSTEP`), the same
+    figure the pre-flight measures, without a graph start of its own; else a pre-flight run."""
+    from pcatmd_sim.experiment.preflight import decide, measure, node_processes, round_trips, unanswered
 
     cal: dict[str, Any] = {}
     for key, shape, _rec in REALTIME_SHAPES:
         launch = {"composed": "composed", "atmd": "per-atmd"}.get(shape, mode)
-        v = measure({"config": str(default_config_path()), "launch": launch, "actuator": "force"}, dt, 1)
+        if lockstep_runs is not None:
+            src = lockstep_runs[PREFLIGHT_FROM_LOCKSTEP[key]]["project"][0]
+            lat = src["run_latency_s"]
+            p50, p99, n = round_trips(lat)
+            v = decide(p50, p99, dt, samples=n, launch=launch,
+                       processes=node_processes(launch, 1, "force", recorder=False),
+                       steps_per_s=float(src["steps_per_s"]), loadavg_1min=os.getloadavg()[0],
+                       unanswered=unanswered(lat))
+        else:
+            v = measure({"config": str(default_config_path()), "launch": launch, "actuator": "force"}, dt, 1)
         misses = section[key]["deadline_misses"]
         runs, per_run = len(misses["figure"]["values"]), misses["samples_per_run"]
         cal[key] = {"preflight": v.as_dict(), "realtime_misses_total": misses["figure_total"],
