@@ -347,7 +347,7 @@ def run_benchmark(
 
         t0 = time.monotonic()
         print_fn("start-up to first matched subscription, and peak RSS, per node process:")
-        out["startup"] = run_startup(default_config_path(), repeats, print_fn)
+        out["startup"] = run_startup(default_config_path(), repeats, print_fn, together=quick)
         took["startup"] = time.monotonic() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -72,7 +72,7 @@ NODES = (
                 {"record": "el_centro", "pga_gal": 65.0, **_PLANT_WAIT}),
 )
 BARE_SCRIPT = Path(__file__).with_name("bare_chain.py")
-MATCH_TIMEOUT_S = 30.0
+MATCH_TIMEOUT_S = 60.0  # a bound on a hang (a round started together waits for the cores)
 #: What the bare relay imports (the baseline of the import-only figure).
 BARE_IMPORTS = "import numpy, rclpy, rclpy.experimental; from sensor_msgs.msg import Imu, JointState"
 
@@ -86,59 +86,94 @@ def cpu_s(pid: int) -> float | None:
         return None
 
 
-def _probe(cmd: list[str], topic: str, msg_type: type, node: Any, log: Path,
-           env: dict[str, str]) -> dict[str, float]:
-    """Spawn one process: spawn -> first match (s), CPU until then (s), peak RSS (bytes)."""
+#: One process a start-up probe starts: (command, input topic, message class, log file, environment).
+ProbeItem = tuple[list[str], str, type, Path, dict[str, str]]
+
+
+def _probe(items: list[ProbeItem], node: Any) -> list[dict[str, float]]:
+    """Spawn the processes of ``items`` together (a list of one: the process alone) and give each
+    its spawn -> first match (s), CPU until then (s), and peak RSS (bytes) at least 0.3 s after
+    its match."""
     from pcatmd_control.nodes.common import with_liveliness
     from rclpy.qos import QoSProfile
 
     # Offering the command writers' liveliness lease matches every reader (the plant's command
     # input asks for it; the other nodes' inputs ask for none).
-    pub = node.create_publisher(msg_type, topic, with_liveliness(QoSProfile(depth=10)))
+    qos = with_liveliness(QoSProfile(depth=10))
+    pubs = [node.create_publisher(t, topic, qos) for _, topic, t, _, _ in items]
+    procs: list[Any] = []
     try:
-        t0 = time.monotonic()
-        proc = spawn(cmd, log, env)
-        try:
-            while pub.get_subscription_count() < 1:
-                if proc.poll() is not None:
+        t0: list[float] = []
+        for cmd, _, _, log, env in items:
+            t0.append(time.monotonic())
+            procs.append(spawn(cmd, log, env))
+        match: list[float | None] = [None] * len(items)
+        cpu: list[float | None] = [None] * len(items)
+        while any(m is None for m in match):
+            for i, (pub, proc) in enumerate(zip(pubs, procs, strict=True)):
+                if match[i] is not None:
+                    continue
+                cmd, topic, _, log, _ = items[i]
+                if pub.get_subscription_count() >= 1:
+                    match[i], cpu[i] = time.monotonic() - t0[i], cpu_s(proc.pid)
+                elif proc.poll() is not None:
                     tail = log.read_text(errors="replace").splitlines()[-3:]
                     raise BenchError(
                         f"start-up probe: {' '.join(cmd[:3])} exited with {proc.returncode}: "
                         + " | ".join(tail)
                     )
-                if time.monotonic() - t0 > MATCH_TIMEOUT_S:
+                elif time.monotonic() - t0[i] > MATCH_TIMEOUT_S:
                     raise BenchError(
                         f"start-up probe: {' '.join(cmd[:3])} not matched on {topic} "
                         f"within {MATCH_TIMEOUT_S:g} s"
                     )
-                time.sleep(0.001)
-            t_match = time.monotonic() - t0
-            cpu = cpu_s(proc.pid)
-            time.sleep(0.3)
-            rss = peak_rss_bytes(proc.pid) or 0
-        finally:
-            stop([proc])
+            time.sleep(0.001)
+        time.sleep(0.3)
+        rss = [peak_rss_bytes(p.pid) or 0 for p in procs]
     finally:
-        node.destroy_publisher(pub)
-    return {"match_s": t_match, "cpu_s": float("nan") if cpu is None else cpu, "rss": float(rss)}
+        stop(procs)
+        for pub in pubs:
+            node.destroy_publisher(pub)
+    return [{"match_s": float(m), "cpu_s": float("nan") if c is None else c, "rss": float(r)}
+            for m, c, r in zip(match, cpu, rss, strict=True)]
 
 
-def _run_to_exit(code: str, log: Path, env: dict[str, str]) -> float:
-    """Spawn -> exit (s) of ``python -c CODE`` (``pass``: the interpreter's own start)."""
-    t0 = time.monotonic()
-    proc = spawn([sys.executable, "-c", code], log, env)
-    if proc.wait(timeout=60) != 0:
-        raise BenchError(
-            f"start-up probe: python -c {code!r} failed: {log.read_text(errors='replace')[-300:]}"
-        )
-    return time.monotonic() - t0
+def _run_to_exit(runs: list[tuple[str, Path, dict[str, str]]]) -> list[float]:
+    """Spawn -> exit (s) of ``python -c CODE`` for each ``(CODE, log, env)`` of ``runs``, started
+    together (a list of one: alone; ``pass``: the interpreter's own start)."""
+    t0: list[float] = []
+    procs: list[Any] = []
+    took: list[float | None] = [None] * len(runs)
+    try:
+        for code, log, env in runs:
+            t0.append(time.monotonic())
+            procs.append(spawn([sys.executable, "-c", code], log, env))
+        end = time.monotonic() + 60.0
+        while any(t is None for t in took):
+            for i, proc in enumerate(procs):
+                if took[i] is None and proc.poll() is not None:
+                    took[i] = time.monotonic() - t0[i]
+                    if proc.returncode != 0:
+                        code, log, _ = runs[i]
+                        raise BenchError(f"start-up probe: python -c {code!r} failed: "
+                                         f"{log.read_text(errors='replace')[-300:]}")
+            if time.monotonic() > end:
+                raise BenchError("start-up probe: python -c did not exit within 60 s")
+            time.sleep(0.001)
+    finally:
+        stop(procs)
+    return [float(t) for t in took]
 
 
 def run_startup(config: Path, repeats: int, print_fn: Callable[..., None],
-                nodes: tuple[StartupNode, ...] = NODES, src: str | None = None) -> dict[str, Any]:
+                nodes: tuple[StartupNode, ...] = NODES, src: str | None = None,
+                together: bool = False) -> dict[str, Any]:
     """Start-up and memory figures of every node against the bare relay, ``repeats`` rounds
     (each round: the interpreter, the imports, the bare relay, then every node once, so load that
-    drifts hits all of them). ``src``: a source tree to run the nodes from instead (A/B)."""
+    drifts hits all of them). ``src``: a source tree to run the nodes from instead (A/B).
+    ``together`` (``benchmark ros --quick``): a round's imports start at once, then its bare relay
+    and nodes at once -- a smoke check's minutes, not one process's start-up: every figure and its
+    baseline then share the round's contention for the cores."""
     import rclpy
     from sensor_msgs.msg import Imu, JointState
 
@@ -164,35 +199,46 @@ def run_startup(config: Path, repeats: int, print_fn: Callable[..., None],
     bare_imp: list[float] = []
     bare_runs: list[dict[str, float]] = []
     imports: dict[str, list[float]] = {n.label: [] for n in nodes}
-    runs: dict[str, list[dict[str, float]]] = {n.label: [] for n in nodes}
+    runs_of: dict[str, list[dict[str, float]]] = {n.label: [] for n in nodes}
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node("pcatmd_bench_probe", context=context)
     state = stats.machine_state()
     try:
         for r in range(max(stats.MIN_REPEATS, repeats)):
-            interp.append(_run_to_exit("pass", tmp / "interp.log", bare))
-            bare_imp.append(_run_to_exit(BARE_IMPORTS, tmp / "imp.log", bare))
-            for n in nodes:
-                if n.label == n.executable:  # a variant imports the same module
-                    imports[n.label].append(
-                        _run_to_exit(f"import {n.package}.nodes.{n.executable}", tmp / "imp.log", node_env))
+            # The round's runs to exit: the interpreter, the bare imports, every node module's.
+            runs: list[tuple[str, Path, dict[str, str]]] = [("pass", tmp / "interp.log", bare),
+                                                            (BARE_IMPORTS, tmp / "imp_bare.log", bare)]
+            own = [n for n in nodes if n.label == n.executable]  # a variant imports the same module
+            runs += [(f"import {n.package}.nodes.{n.executable}", tmp / f"imp_{n.label}.log", node_env)
+                     for n in own]
+            took = _in_groups(runs, _batches(len(runs), together), _run_to_exit)
+            interp.append(took[0])
+            bare_imp.append(took[1])
+            for n, t in zip(own, took[2:], strict=True):
+                imports[n.label].append(t)
+            # The round's probes: the bare relay, then every node.
             ns = f"/pcatmd_bench_start_{uuid.uuid4().hex[:6]}"
             cmd = [sys.executable, "-I", str(BARE_SCRIPT), "relay", "--ns", ns]
-            bare_runs.append(_probe(cmd, f"{ns}/floor3/acceleration", Imu, probe, tmp / "bare.log", bare))
+            items: list[ProbeItem] = [(cmd, f"{ns}/floor3/acceleration", Imu, tmp / "bare.log", bare)]
             for n in nodes:
                 ns = f"/pcatmd_bench_start_{uuid.uuid4().hex[:6]}"
                 fill = {"RECORD_FILE": str(rec), "OUTPUT": str(tmp / f"bag_{r}_{uuid.uuid4().hex[:4]}")}
                 params = {k: fill.get(v, v) if isinstance(v, str) else v for k, v in n.params.items()}
                 la = launcher(ns)
-                cmd = la.command(NodeSpec(n.package, n.executable, params))
-                runs[n.label].append(
-                    _probe(cmd, f"{ns}/{n.topic}", types[n.msg_type], probe, tmp / f"{n.label}.log", la.env))
+                items.append((la.command(NodeSpec(n.package, n.executable, params)), f"{ns}/{n.topic}",
+                              types[n.msg_type], tmp / f"{n.label}.log", la.env))
+            kinds = ["bare_relay", *(n.executable for n in nodes)]
+            got = _in_groups(items, _batches(len(items), together, kinds), lambda b: _probe(b, probe))
+            bare_runs.append(got[0])
+            for n, x in zip(nodes, got[1:], strict=True):
+                runs_of[n.label].append(x)
     finally:
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
         shutil.rmtree(tmp, ignore_errors=True)
     out: dict[str, Any] = {"machine_before": state, "interpreter_start": stats.summary(interp, "s"),
+                           "started": "a round's processes together" if together else "one at a time",
                            "nodes": {}}
     med_interp = out["interpreter_start"]["median"]
     print_fn(f"  interpreter start (python -c pass): {stats.triple(out['interpreter_start'])}; "
@@ -202,7 +248,7 @@ def run_startup(config: Path, repeats: int, print_fn: Callable[..., None],
         return [r[key] - minus for r in rs]
 
     for n in nodes:
-        rs, what = runs[n.label], n.label
+        rs, what = runs_of[n.label], n.label
         entry = {
             "spawn_to_first_match": stats.compare(
                 col(rs, "match_s"), col(bare_runs, "match_s"), "s", False, f"{what} spawn -> first match",
@@ -225,6 +271,34 @@ def run_startup(config: Path, repeats: int, print_fn: Callable[..., None],
         for c in entry.values():
             print_fn("  " + stats.line(c))
     out["machine_after"] = stats.machine_state()
+    return out
+
+
+def _batches(n: int, together: bool, kinds: list[str] | None = None) -> list[list[int]]:
+    """The groups (indices 0 .. n-1) a round's processes start in, in order: one at a time, or
+    ``together`` as few groups as hold at most one process of each kind (``kinds``, one per
+    process): two lock-step plants never share a domain (the second refuses: one /clock per
+    domain)."""
+    if not together:
+        return [[i] for i in range(n)]
+    groups: list[tuple[set[str], list[int]]] = []
+    for i in range(n):
+        kind = kinds[i] if kinds is not None else str(i)
+        g = next((g for g in groups if kind not in g[0]), None)
+        if g is None:
+            g = (set(), [])
+            groups.append(g)
+        g[0].add(kind)
+        g[1].append(i)
+    return [g[1] for g in groups]
+
+
+def _in_groups(items: list[Any], groups: list[list[int]], run: Callable[[list[Any]], list[Any]]) -> list[Any]:
+    """``run`` on each group of ``items`` in turn; the results in the order of ``items``."""
+    out: list[Any] = [None] * len(items)
+    for g in groups:
+        for i, r in zip(g, run([items[i] for i in g]), strict=True):
+            out[i] = r
     return out
 
 
