@@ -47,6 +47,7 @@ from pcatmd_sim.experiment.faults.harness import (
     bag_samples,
     bag_stamps,
     bag_status,
+    control_counts,
     missing_in_windows,
     sample_index,
 )
@@ -69,6 +70,7 @@ __all__ = [
     "bag_stamps",
     "bag_status",
     "check_one_atmd_config",
+    "control_counts",
     "format_table",
     "launcher_kill_run",
     "loop_run",

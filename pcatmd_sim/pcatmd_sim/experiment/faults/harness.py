@@ -40,10 +40,10 @@ DUP_WAIT_S = 2.5
 #: `ros2 run`, Python start-up and imports, about a second on a quiet 2-core machine and several
 #: on a busy one; the wait is a deadline on the counted event, not a pause.
 RESTART_WAIT_S = 10.0
-#: How long the loop run waits for control to come back after SIGCONT (s): real-time readers keep
-#: the newest 2 samples, so control returns within a few periods; the deadline leaves room for a
-#: busy machine.
-RESUME_WAIT_S = 5.0
+#: How long the loop run waits at most for control to come back after SIGCONT (s): 0.05 s measured
+#: at load 5 (real-time readers keep the newest 2 samples); 0.7-2.1 s when they still queued 1000.
+#: A bound on a hang: the run goes on as soon as the plant's control_resumed event is seen.
+RESUME_WAIT_S = 15.0
 #: Row keys in table order.
 ROWS = ("controller_sigkill_restart", "controller_sigstop", "filter_sigkill", "plant_sigkill",
         "recorder_sigkill", "launcher_sigterm", "launcher_sigkill", "nan_sample",
@@ -332,3 +332,21 @@ def _fresh_ns(name: str) -> str:
 
 def _uncontrolled(controlled: np.ndarray, k0: int, k1: int | None = None) -> int:
     return int(np.count_nonzero(~controlled[max(k0, 0):k1]))
+
+
+def control_counts(controlled: np.ndarray, k0: int = 0, k1: int | None = None) -> dict[str, int]:
+    """Counts of samples ``k0 .. k1`` (the plant's per-sample "a command was applied"): how many
+    were controlled, the longest stretch of consecutive ones without a command, and how many
+    were controlled after the first sample without one (> 0: control came back). Counts a
+    loaded machine moves only by what it loses itself (a late command here and there), unlike a
+    fault that stops control: that is one long stretch, and nothing controlled after it."""
+    c = np.asarray(controlled, bool)[max(k0, 0):k1]
+    off = np.flatnonzero(~c)
+    longest = 0
+    if off.size:
+        breaks = np.flatnonzero(np.diff(off) != 1)
+        starts = np.r_[0, breaks + 1]
+        ends = np.r_[breaks, off.size - 1]
+        longest = int((ends - starts + 1).max())
+    return {"controlled": int(np.count_nonzero(c)), "longest_uncontrolled_stretch": longest,
+            "controlled_after_first_uncontrolled": int(np.count_nonzero(c[off[0]:])) if off.size else 0}

@@ -28,6 +28,7 @@ from pcatmd_sim.experiment.faults.harness import (
     _graph_run,
     _uncontrolled,
     bag_status,
+    control_counts,
     lost_from_bag,
     played_count,
     readable_stamps,
@@ -97,7 +98,9 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
                            f"before the kill were not yet flushed)",
                            unc, max(0, played - in_bag), cell,
                            {"played": played, "played_at_kill": at_kill, "uncontrolled": unc,
-                            "fallback_events": int(result["meta"].get("fallback_events", 0)), "bag": facts})
+                            "fallback_events": int(result["meta"].get("fallback_events", 0)), "bag": facts,
+                            "control_after_kill": control_counts(np.asarray(result["controlled"], bool),
+                                                                 at_kill)})
         ok = True
     finally:
         obs.close()

@@ -35,6 +35,7 @@ from pcatmd_sim.experiment.faults.harness import (
     _uncontrolled,
     bag_stamps,
     bag_status,
+    control_counts,
     missing_in_windows,
     sample_index,
 )
@@ -305,7 +306,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         row.uncontrolled_samples = _uncontrolled(controlled, k0, k1)
         row.missing_from_bag = missing[key]
         row.bag = cell
-        row.details.update(window_samples=[k0, k1], bag=facts)
+        row.details.update(window_samples=[k0, k1], bag=facts, control=control_counts(controlled, k0, k1))
     w = rows["second_node_set"].details.pop("window_stamps_ns")
     rows["second_node_set"].details["window"] = [sample_index(stamps, w[0]), sample_index(stamps, w[1])]
     # The NaN's k: the first real sample stamped after it (the NaN came between k-1 and k).
