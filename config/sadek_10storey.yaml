@@ -2,8 +2,8 @@
 # Building: pcatmd_control/pcatmd_control/data/buildings/sadek_1997_10storey/ (numbers + provenance);
 # tests/unit/test_bundled_building.py holds this file equal to them. ATMD: 2 % of the building's mass as
 # moving mass md + mi, split like the paper's device (Table 2: 1.40 : 3.73), tuned like Table 2
-# (frequency ratio 1.0, damping ratio 0.2 on md + mi) to mode 1 (pcatmd_control.placement).
-# Filter: designed for mode 1 by pcatmd_control.filter_design (defaults); delete `filter:` to have
+# (frequency ratio 1.0, damping ratio 0.2 on md + mi) to mode 1 (pcatmd_control.design.placement).
+# Filter: designed for mode 1 by pcatmd_control.filter.filter_design (defaults); delete `filter:` to have
 # the loader design it. Usable as a ROS 2 --params-file (`/**`).
 /**:
   ros__parameters:
@@ -32,7 +32,7 @@
         control_weight_R: 6.9e-09     # Sec. 4.5's 1.5e-4 scaled by the mass ratio 63.85 kg / 1385 t
         structure_weight: 0.5
         max_spectral_radius: 0.99995
-        # design.response_limits (pcatmd_control.response_limits, docs/design.md): without them J of
+        # design.response_limits (pcatmd_control.design.response_limits, docs/design.md): without them J of
         # Sec. 4.5 keeps falling as the velocity loops stiffen and the design ends with metres of stroke
         # and forces near 1 MN that raise the lower floors' peaks (README, tall section). Limits:
         #   stroke_peak_m 1.0: the upper end of the ±0.5-1 m stroke a building-scale ATMD of this size

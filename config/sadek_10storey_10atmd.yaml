@@ -1,6 +1,6 @@
 # Sadek et al. (1997) 10-storey building with one PCA-ATMD on every floor (10 in all) for the scale
 # benchmark (pcatmd benchmark design): made by
-# pcatmd_control.generated_configs.sadek_atmd_per_floor_parameters(10); tests/cli/test_design_scale.py holds
+# pcatmd_control.config.generated_configs.sadek_atmd_per_floor_parameters(10); tests/cli/test_design_scale.py holds
 # this file equal to it.
 /**:
   ros__parameters:

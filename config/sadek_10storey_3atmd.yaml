@@ -1,9 +1,9 @@
 # Sadek et al. (1997) 10-storey shear building with 3 PCA-ATMDs of the same total moving mass as
 # config/sadek_10storey.yaml (2 % of the building's mass, split equally), in the multi-ATMD list form
-# of pcatmd_control.atmd_config (specimen.atmds.names + one block per ATMD, each with its own filter).
-# Placement (pcatmd_control.placement, strategy "first_mode"): all tuned to mode 1 (80 % of the
+# of pcatmd_control.config.atmd_config (specimen.atmds.names + one block per ATMD, each with its own filter).
+# Placement (pcatmd_control.design.placement, strategy "first_mode"): all tuned to mode 1 (80 % of the
 # effective mass) on the 3 floors of largest mode-1 amplitude; each tuned like Table 2 (frequency
-# ratio 1.0, damping ratio 0.2 on its md + mi); filters designed by pcatmd_control.filter_design.
+# ratio 1.0, damping ratio 0.2 on its md + mi); filters designed by pcatmd_control.filter.filter_design.
 # tests/unit/test_tall_building_configs.py holds this file equal to what those functions give.
 # Read by pcatmd_control.multi_specimen (design, simulate, experiment: one node set per ATMD, each
 # node given atmd:=<name>); it takes no stroke/force limits (specimen.atmd.limits is one-ATMD only).
@@ -62,7 +62,7 @@
         control_weight_R: 6.9e-09     # Sec. 4.5's 1.5e-4 scaled by the mass ratio 63.85 kg / 1385 t
         structure_weight: 0.5
         max_spectral_radius: 0.99995
-        # design.response_limits (pcatmd_control.response_limits, docs/design.md): without them J of
+        # design.response_limits (pcatmd_control.design.response_limits, docs/design.md): without them J of
         # Sec. 4.5 keeps falling as the velocity loops stiffen and the design ends with metres of stroke
         # and forces near 1 MN that raise the lower floors' peaks (README, tall section). Limits:
         #   stroke_peak_m 1.0: the upper end of the ±0.5-1 m stroke a building-scale ATMD of this size

@@ -1,5 +1,5 @@
 # A uniform 60-storey shear frame for the scale benchmark (pcatmd benchmark design):
-# made by pcatmd_control.generated_configs.uniform_frame_parameters(60); tests/cli/test_design_scale.py
+# made by pcatmd_control.config.generated_configs.uniform_frame_parameters(60); tests/cli/test_design_scale.py
 # holds this file equal to it.
 /**:
   ros__parameters:

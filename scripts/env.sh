@@ -17,7 +17,7 @@ export MPLBACKEND=Agg
 # stall a node 333 ms). The nodes pick it by themselves when it is not set.
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$ROOT/pcatmd_control/pcatmd_control/nodes/fastdds_discovery.xml}"
 # PCATMD_NETWORK=subnet (docs/nodes.md, "An ATMD per computer"): discovery on the subnet and the
-# profile that sends topics on every interface (pcatmd_control/network.py), for this shell too.
+# profile that sends topics on every interface (pcatmd_control/graph/network.py), for this shell too.
 if [ "${PCATMD_NETWORK:-loopback}" = subnet ]; then
   export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
   case "$FASTRTPS_DEFAULT_PROFILES_FILE" in

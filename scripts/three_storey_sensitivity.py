@@ -47,7 +47,7 @@ def variant(text: str, tmp: Path, name: str, stiffness_scale: float = 1.0, slide
 
 
 def f1_hz(config: Path) -> float:
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     return float(load_specimen(config).system.with_atmds_locked().natural_frequencies_hz()[0])
 

@@ -42,7 +42,7 @@ os.environ.setdefault("PCATMD_ROOT", str(REPO))
 # default profile takes topics over shared memory, which could stall a node 333 ms.
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
                       str(REPO / "pcatmd_control" / "pcatmd_control" / "nodes" / "fastdds_discovery.xml"))
-# The design cache (pcatmd_control.design_cache) of this test run: its own, shared by the run's
+# The design cache (pcatmd_control.design.design_cache) of this test run: its own, shared by the run's
 # processes, removed at the end -- a test never reads nor leaves files in the user's ~/.cache.
 if "PCATMD_CACHE_DIR" not in os.environ:
     os.environ["PCATMD_CACHE_DIR"] = tempfile.mkdtemp(prefix="pcatmd_test_cache_")
@@ -111,7 +111,7 @@ def paper_config(repo_root: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def specimen(paper_config: Path):
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     return load_specimen(paper_config)
 
@@ -119,7 +119,7 @@ def specimen(paper_config: Path):
 @pytest.fixture(scope="session")
 def three_atmd_specimen(repo_root: Path):
     """The bundled 10-storey building with 3 ATMDs (config/sadek_10storey_3atmd.yaml)."""
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     return load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
 
@@ -127,7 +127,7 @@ def three_atmd_specimen(repo_root: Path):
 @pytest.fixture(scope="session")
 def three_atmd_design(three_atmd_specimen):
     """Its decentralised gain design (what ``simulate``/``design`` compute for it), once a session."""
-    from pcatmd_control.decentralised_design import design_decentralised_gains
+    from pcatmd_control.design.decentralised_design import design_decentralised_gains
 
     return design_decentralised_gains(three_atmd_specimen)
 

@@ -22,29 +22,42 @@ from typing import Any
 
 import numpy as np
 
-from .command_delay import delay_margin_lines, delay_margin_section
-from .complete_model import PAPER_GAINS, PhaseGains
-from .errors import ConfigError
-from .frequency_response import CASE_LABELS, all_cases, atmd_phase_deg, pca_case, response_table
-from .gain_design import NEUTRAL_GAINS, PhaseDesign, design_phase_gains
-from .lqr import matched_lqr
-from .output_dir import check_output_dir, prepare_output_dir
-from .output_feedback import Margin
-from .progress import stage
-from .robustness import (
+from pcatmd_control.config.output_dir import check_output_dir, prepare_output_dir
+from pcatmd_control.config.specimen import (
+    default_config_path,
+    gains_parameter_file_text,
+    is_paper_specimen,
+    load_specimen,
+)
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS, PhaseDesign, design_phase_gains
+from pcatmd_control.design.lqr import matched_lqr
+from pcatmd_control.design.output_feedback import Margin
+from pcatmd_control.design.progress import stage
+from pcatmd_control.design.robustness import (
     check_models,
     draw_models,
     error_set_description,
     gains_robustness,
     stability_fractions,
 )
-from .specimen import (
-    default_config_path,
-    gains_parameter_file_text,
-    is_paper_specimen,
-    load_specimen,
+from pcatmd_control.design.stability import (
+    MAX_PCT,
+    StabilityMap,
+    plot_resolution,
+    stability_map,
+    stable_ranges,
 )
-from .stability import MAX_PCT, StabilityMap, plot_resolution, stability_map, stable_ranges
+from pcatmd_control.law.command_delay import delay_margin_lines, delay_margin_section
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
+from pcatmd_control.model.frequency_response import (
+    CASE_LABELS,
+    all_cases,
+    atmd_phase_deg,
+    pca_case,
+    response_table,
+)
+
+from .errors import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -71,7 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--design-filter", action="store_true",
                    help="replace the config's filter by one designed for the building's modes "
-                        "(pcatmd_control.filter_design, docs/filter_design.md) and design the gains with it; "
+                        "(pcatmd_control.filter.filter_design, docs/filter_design.md) and design the "
+                        "gains with it; "
                         "the report and the JSON (filter_design) say what was designed")
     p.set_defaults(func=run)
 
@@ -146,7 +160,7 @@ def _limits_section(specimen: Any, G: np.ndarray, margin: Margin) -> dict[str, A
     lim = specimen.design.response_limits
     if lim is None:
         return None
-    from .gain_design import design_problem
+    from pcatmd_control.design.gain_design import design_problem
 
     problem = design_problem(specimen, margin=margin)
     rows = [{"name": o.name, "rms": float(r), "rms_limit": o.limit, "peak": float(r) * lim.peak_factor,
@@ -178,10 +192,10 @@ def margin_from_args(args: argparse.Namespace, specimen: Any) -> tuple[Margin, f
 
 def run(args: argparse.Namespace) -> int:
     """The ``design`` command: on one BLAS thread (matrices of tens to a few hundred states,
-    :mod:`pcatmd_control.blas`), with progress lines of the optimisers on stderr
-    (:mod:`pcatmd_control.progress`)."""
-    from .blas import one_blas_thread
-    from .progress import reporting
+    :mod:`pcatmd_control.model.blas`), with progress lines of the optimisers on stderr
+    (:mod:`pcatmd_control.design.progress`)."""
+    from pcatmd_control.design.progress import reporting
+    from pcatmd_control.model.blas import one_blas_thread
 
     with one_blas_thread(), reporting("pcatmd design"):
         return _run(args)
@@ -204,7 +218,7 @@ def _run(args: argparse.Namespace) -> int:
         if specimen.list_form:
             raise ConfigError("--design-filter: a config that lists its ATMDs designs each ATMD's filter "
                               "itself: leave filter.sos out of an ATMD's block (specimen.atmds.<name>)")
-        from .filter_config import specimen_with_designed_filter
+        from pcatmd_control.config.filter_config import specimen_with_designed_filter
 
         _progress("designing the filter for the building's modes ...")
         specimen, filter_design = specimen_with_designed_filter(specimen)

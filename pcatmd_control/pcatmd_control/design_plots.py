@@ -10,10 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .complete_model import PhaseGains
-from .frequency_response import CASE_LABELS, LoopCase, atmd_phase_deg, frf
-from .iir_filter import IirFilter
-from .stability import StabilityMap, StableRange
+from pcatmd_control.design.stability import StabilityMap, StableRange
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.complete_model import PhaseGains
+from pcatmd_control.model.frequency_response import CASE_LABELS, LoopCase, atmd_phase_deg, frf
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:

@@ -1,7 +1,7 @@
 """``pcatmd design`` on a config with several ATMDs (the list form ``specimen.atmds``).
 
 Designs every ATMD's ``(Ga, ga)`` at once with the decentralised structure
-(:func:`pcatmd_control.decentralised_design.design_decentralised_gains`; each ATMD's filter is the
+(:func:`pcatmd_control.design.decentralised_design.design_decentralised_gains`; each ATMD's filter is the
 config's, or designed by the loader for its target mode): robust by default (issue 10's margins of
 ``design.robustness`` imposed per ATMD), ``--nominal`` the unconstrained optimum; the response
 limits of ``design.response_limits`` are constraints of both. Then the centralised H2-matched LQR
@@ -25,17 +25,21 @@ from typing import Any
 
 import numpy as np
 
-from .blas import one_blas_thread
-from .command_delay import delay_margin_lines, delay_margin_section
-from .complete_model import PhaseGains
-from .decentralised_design import (
+from pcatmd_control.config.output_dir import prepare_output_dir
+from pcatmd_control.config.specimen import Specimen, atmd_gains_parameter_file_text
+from pcatmd_control.design.decentralised_design import (
     DecentralisedDesign,
     centralised_lqr,
     design_decentralised_gains,
     robustness_report,
 )
-from .errors import ConfigError
-from .frequency_response import (
+from pcatmd_control.design.progress import report as report_progress
+from pcatmd_control.design.progress import stage as progress_stage
+from pcatmd_control.design.stability import stability_map_of_atmd, stable_ranges_of_atmd
+from pcatmd_control.law.command_delay import delay_margin_lines, delay_margin_section
+from pcatmd_control.model.blas import one_blas_thread
+from pcatmd_control.model.complete_model import PhaseGains
+from pcatmd_control.model.frequency_response import (
     LoopCase,
     h2_norm,
     lqr_case,
@@ -43,11 +47,8 @@ from .frequency_response import (
     pca_case,
     uncontrolled_case,
 )
-from .output_dir import prepare_output_dir
-from .progress import report as report_progress
-from .progress import stage as progress_stage
-from .specimen import Specimen, atmd_gains_parameter_file_text
-from .stability import stability_map_of_atmd, stable_ranges_of_atmd
+
+from .errors import ConfigError
 
 
 def run_multi_design(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
@@ -91,12 +92,12 @@ def _atmd_phase_cases(specimen: Specimen, cases: dict[str, LoopCase], i: int) ->
 def _multi_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ...]], n: int,
                        seed: int, record: str = "el_centro", pga_gal: float = 65.0) -> dict[str, Any]:
     """``--check-robustness N`` for several ATMDs: N models drawn uniformly from the error set
-    (:func:`pcatmd_control.robustness.draw_models`), per gain set the fraction with a Schur-stable
+    (:func:`pcatmd_control.design.robustness.draw_models`), per gain set the fraction with a Schur-stable
     loop and the worst spectral radius; with pcatmd_sim installed also roof and worst-floor RL1/RL2
     on ``record`` at ``pga_gal`` over the stable models (its offline N-ATMD simulator, the
     sampled-data loop, accelerometer noise seed 0 as ``pcatmd simulate``), each against that
     model's own uncontrolled response."""
-    from .robustness import draw_models, stability_fractions
+    from pcatmd_control.design.robustness import draw_models, stability_fractions
 
     t = time.perf_counter()
     stack = draw_models(specimen, n, seed)

@@ -14,7 +14,7 @@ import yaml
 from conftest import run_pcatmd as _run
 from helpers.paths import PAPER, REPO, TALL2, TALL3
 from helpers.runs import RunStarted, stop_at_run_one
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.config.specimen import load_specimen
 
 
 @pytest.mark.parametrize("command", ["simulate", "experiment"])
@@ -101,8 +101,8 @@ def test_a_misspelt_atmd_name_in_the_list_names_both_spellings(tmp_path):
     """`names: ["floor10", "flor9"]` with a `floor9:` block was answered "specimen.atmds.floor9.
     damping_n_s_per_m: unknown key (did you mean specimen.atmds.flor9.damping_n_s_per_m?)": rename
     the block to the typo."""
+    from pcatmd_control.config.specimen import load_specimen
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "typo.yaml"
     path.write_text(TALL2.read_text().replace('names: ["floor10", "floor9"]', 'names: ["floor10", "flor9"]'))
@@ -123,8 +123,8 @@ def test_a_bad_atmd_value_names_the_configs_key(tmp_path, key, value, says):
     atmd.slider_mass: must be > 0 kg": a key the config does not have."""
     import re
 
+    from pcatmd_control.config.specimen import load_specimen
     from pcatmd_control.errors import ConfigError
-    from pcatmd_control.specimen import load_specimen
 
     path = tmp_path / "bad.yaml"
     path.write_text(re.sub(rf"{key}: [0-9.e+-]+", f"{key}: {value}", TALL2.read_text(), count=1))

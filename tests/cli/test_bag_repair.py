@@ -26,8 +26,8 @@ N, KILL_AT = 400, 300
 #: optionally after a partial record went to disk (a kill in the middle of a write).
 KILLED_WRITER = r"""
 import os, signal, sys
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
+from pcatmd_control.config.specimen import default_config_path, load_specimen
 from pcatmd_msgs_json import run_metadata
 from pcatmd_sim.bags.synth import write_response_bag
 from pcatmd_sim.ground_motions import load_record
@@ -164,8 +164,8 @@ def test_repair_refuses_a_bag_that_was_closed_cleanly(bags):
 def _closed_bag_of_many_chunks(path: Path, monkeypatch) -> Path:
     """A finished uncontrolled bag whose every message is its own chunk (so half a file is half
     the messages, as in a long real run)."""
-    from pcatmd_control.complete_model import PAPER_GAINS
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags import synth
     from pcatmd_sim.ground_motions import load_record
     from pcatmd_sim.plant.offline import simulate

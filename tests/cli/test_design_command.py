@@ -11,7 +11,7 @@ import pytest
 import yaml
 from conftest import run_pcatmd as _run
 from helpers.paths import TALL1
-from pcatmd_control.specimen import load_gains, load_specimen
+from pcatmd_control.config.specimen import load_gains, load_specimen
 from pcatmd_sim.cli import main
 
 
@@ -191,7 +191,7 @@ def test_margins_no_gains_can_meet_are_named_in_one_line(tmp_path, paper_config,
     assert rc == 2 and captured.out == "" and "Traceback" not in captured.err
     assert lines[-1].startswith("pcatmd design: error: design: no gains meet the margins: ")
     assert "model k -10/-10/-10 %" in lines[-1] and "cannot be met" in lines[-1]
-    # The stage line, the optimisers' progress lines (after 2 s: pcatmd_control.progress), the error.
+    # The stage line, the optimisers' progress lines (after 2 s: pcatmd_control.design.progress), the error.
     progress = re.compile(r"^pcatmd design: .+: (iteration|evaluation) \d+")
     assert len([ln for ln in lines if not progress.match(ln)]) <= 2
     assert not (tmp_path / "gains.yaml").exists()
@@ -206,7 +206,7 @@ def _design_json(argv, capsys) -> dict:
 def test_design_filter_on_the_paper_frame_gives_back_the_printed_filter(tmp_path, paper_config, capsys):
     """--design-filter (issue 11 pt 1): the filter designed for the frame's modes replaces the
     config's; on the paper's frame it is the printed one (denominators to 1e-9)."""
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     r = _design_json(["--config", str(paper_config), "--out", str(tmp_path), "--design-filter"], capsys)
     fd = r["filter_design"]
@@ -256,7 +256,7 @@ def test_design_filter_with_a_list_form_config_is_one_line(tmp_path, repo_root, 
 def test_the_h2_norm_of_an_undamped_loop_is_inf_and_no_scipy_warning_leaks(paper_config, tmp_path):
     import warnings
 
-    from pcatmd_control.frequency_response import h2_norm, uncontrolled_case
+    from pcatmd_control.model.frequency_response import h2_norm, uncontrolled_case
 
     undamped = tmp_path / "undamped.yaml"
     undamped.write_text(paper_config.read_text().replace("[0.003, 0.003, 0.003]", "[0.0, 0.0, 0.0]", 1))

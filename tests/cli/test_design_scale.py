@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.gain_design import NEUTRAL_GAINS, design_problem
-from pcatmd_control.generated_configs import (
+from pcatmd_control.config.generated_configs import (
     sadek_atmd_per_floor_parameters,
     uniform_frame_parameters,
 )
-from pcatmd_control.output_feedback import SchurLoop, solve_stein
-from pcatmd_control.specimen import flatten, load_specimen, read_parameter_file
+from pcatmd_control.config.specimen import flatten, load_specimen, read_parameter_file
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS, design_problem
+from pcatmd_control.design.output_feedback import SchurLoop, solve_stein
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from scipy.linalg import solve_discrete_lyapunov
 
 
@@ -116,8 +116,8 @@ def test_ten_atmd_config_holds_what_the_generator_gives(repo_root):
 def test_a_long_design_prints_its_stage_iteration_and_j_to_the_progress_stream(repo_root, capsys):
     import io
 
-    from pcatmd_control.gain_design import design_phase_gains
-    from pcatmd_control.progress import reporting
+    from pcatmd_control.design.gain_design import design_phase_gains
+    from pcatmd_control.design.progress import reporting
 
     specimen = load_specimen(repo_root / "config" / "paper_specimen.yaml")
     out = io.StringIO()
@@ -177,7 +177,7 @@ def test_every_evaluation_of_j_reports_under_the_enclosing_stage(repo_root):
     """Searches that call evaluate() directly (the decentralised N-ATMD design) report too."""
     import io
 
-    from pcatmd_control.progress import reporting, stage
+    from pcatmd_control.design.progress import reporting, stage
 
     problem, G = _problem_and_G(repo_root / "config" / "paper_specimen.yaml", PAPER_GAINS)
     out = io.StringIO()

@@ -1,4 +1,4 @@
-"""The shared file reader and YAML loader (pcatmd_control.input_files): every file a command reads
+"""The shared file reader and YAML loader (pcatmd_control.config.input_files): every file a command reads
 is read only if it is a regular file and only up to a size cap, and a YAML mapping that gives one
 key twice is refused at its lines, for configs, gains files and bag metadata alike."""
 
@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 from conftest import run_pcatmd
 from helpers.paths import REPO
+from pcatmd_control.config.input_files import TEXT_CAP_BYTES, load_yaml, read_capped_bytes, read_text
+from pcatmd_control.config.specimen import load_gains, load_specimen
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.input_files import TEXT_CAP_BYTES, load_yaml, read_capped_bytes, read_text
-from pcatmd_control.specimen import load_gains, load_specimen
 
 PAPER = REPO / "config" / "paper_specimen.yaml"
 

@@ -32,8 +32,8 @@ from helpers.paths import REPO
 from helpers.runs import RunStarted, stop_at_run_one
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pcatmd_control.config.specimen import flatten, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import flatten, load_specimen
 
 # Profiles: "ci" (the full example counts, derandomised: CI and `./scripts/test --full`), "quick"
 # (the same, a quarter of the examples: the default run, tests/conftest.py picks it) and "explore"
@@ -397,7 +397,7 @@ def test_experiment_options_are_checked_before_the_graph(files, tmp_path_factory
 @pytest.fixture(scope="module")
 def bag_pair(tmp_path_factory):
     """A small uncontrolled/PCA pair of real rosbag2 bags (synthetic writer, offline responses)."""
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.ground_motions.library import load_record
     from pcatmd_sim.plant.offline import simulate_all

@@ -86,7 +86,7 @@ def campaign(two_records, tmp_path_factory):
 def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
     record (simulate_atmds: gains resolved as there, noise seed + i per ATMD, multi_metrics)."""
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds_all
     from pcatmd_sim.plant.run_inputs import load_input

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
 from helpers.paths import TALL1, TALL2, TALL3
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import gains_parameter_file_text
+from pcatmd_control.config.specimen import gains_parameter_file_text
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.cli import main
 from pcatmd_sim.plant.offline import CASES
 
@@ -198,11 +198,10 @@ def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, cap
     """`simulate --config` with 10 ATMDs (one per floor) sat more than 5 minutes in the
     decentralised design without a line; now the command says what it is doing first."""
     monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))  # designs, not reads it back
+    from pcatmd_control.config.specimen import load_specimen
+    from pcatmd_control.design import decentralised_design
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import load_specimen
     from pcatmd_sim.plant.run_inputs import resolve_gains
-
-    from pcatmd_control import decentralised_design
 
     def stop(_specimen, *_args, **_kwargs):
         raise PcatmdError("stopped by the test")

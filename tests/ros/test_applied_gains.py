@@ -15,7 +15,7 @@ from helpers.shell import ros2_param
 
 sources_first_on_pythonpath()
 
-from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
 
 from pcatmd_msgs_json import SchemaError, applied_gains, decode  # noqa: E402
 

@@ -13,7 +13,7 @@ from helpers.paths import sources_first_on_pythonpath
 
 sources_first_on_pythonpath()
 
-from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_sim.experiment.launcher import NODE_SET, GraphRun, Launcher, NodeSpec  # noqa: E402
 from pcatmd_sim.experiment.preflight import decide, node_processes  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402

@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.bags.analysis import analyze_paths
 from pcatmd_sim.experiment.single_run import run_one
 from pcatmd_sim.plant.metrics import building_weight, motor_force, record_metrics

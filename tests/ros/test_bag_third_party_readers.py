@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, load_bag
 from pcatmd_sim.experiment.single_run import run_one
 

@@ -135,7 +135,7 @@ def test_configs_are_installed_to_share_and_only_nodes_to_lib(install):
 
 
 def test_the_installed_package_is_the_one_imported_and_finds_its_config(install):
-    out = _run(install, "python3 -c 'import pcatmd_control.specimen as s; print(s.__file__); "
+    out = _run(install, "python3 -c 'import pcatmd_control.config.specimen as s; print(s.__file__); "
                         "print(s.default_config_path())'")
     module, config = out.split()
     assert module.startswith(str(install)) and config == str(

@@ -15,7 +15,7 @@ from helpers.wait import wait_until
 
 sources_first_on_pythonpath()
 
-from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_sim.experiment.composed import run_composed  # noqa: E402
 from pcatmd_sim.experiment.launcher import (  # noqa: E402
     Launcher,

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
 from pcatmd_sim.experiment.interlock_faults import ROWS, bag_summary, busy_loops
 from pcatmd_sim.plant.failures import RUN_FAILED_EXIT
 

@@ -163,7 +163,7 @@ def test_stamps_that_jump_back_reset_the_filter_and_say_warn_a_stray_old_one_is_
     reset. Then the source restarts: 1..10 again. That series is filtered from fresh registers
     (equal to a new IirFilter), the jump counted and logged, and the status WARN."""
     from diagnostic_msgs.msg import DiagnosticStatus
-    from pcatmd_control.iir_filter import IirFilter
+    from pcatmd_control.filter.iir_filter import IirFilter
     from pcatmd_control.nodes.common import sample_ns
 
     ns = _ns()
@@ -242,7 +242,7 @@ def test_a_realtime_run_bag_holds_at_most_150_diagnostics_a_minute_per_node(tmp_
     is no new message). Each status names its node, and the plant's values carry its counters."""
     from collections import Counter
 
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.experiment.single_run import run_one
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore

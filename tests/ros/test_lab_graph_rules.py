@@ -17,7 +17,7 @@ import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from pcatmd_control.stamps import BACK, LATE, NEW, REPEAT, classify_stamp, within
+from pcatmd_control.graph.stamps import BACK, LATE, NEW, REPEAT, classify_stamp, within
 
 REPO = Path(__file__).resolve().parents[2]
 MS = 1_000_000
@@ -38,7 +38,7 @@ def test_a_stamp_is_new_repeat_back_or_late():
 
 
 def test_one_old_sample_is_a_stray_two_in_a_row_are_a_jump_back():
-    from pcatmd_control.stamps import BackStamps
+    from pcatmd_control.graph.stamps import BackStamps
 
     b = BackStamps()
     assert b.back(25 * MS, "a") is None  # one old sample: wait for the next

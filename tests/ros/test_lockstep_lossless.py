@@ -82,8 +82,8 @@ def test_lockstep_writers_keep_what_a_recorder_may_still_need():
 
 @pytest.mark.ros
 def test_a_recorder_stopped_for_the_whole_lockstep_run_gets_every_sample(tmp_path, monkeypatch):
-    from pcatmd_control.complete_model import PhaseGains
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
+    from pcatmd_control.model.complete_model import PhaseGains
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.reader import load_bag
     from pcatmd_sim.experiment.processes import describe, marked_processes

@@ -21,8 +21,8 @@ from helpers.paths import REPO, sources_first_on_pythonpath
 
 sources_first_on_pythonpath()
 
-from pcatmd_control.complete_model import PhaseGains  # noqa: E402
-from pcatmd_control.specimen import load_specimen  # noqa: E402
+from pcatmd_control.config.specimen import load_specimen  # noqa: E402
+from pcatmd_control.model.complete_model import PhaseGains  # noqa: E402
 from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds  # noqa: E402
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD  # noqa: E402
 

@@ -120,10 +120,10 @@ DRIVER = textwrap.dedent('''
     """Runs in the plant's host: one pca_atmd lock-step run of the 3-ATMD config, results to JSON/npz."""
     import json, subprocess, sys
     import numpy as np
-    from pcatmd_control.complete_model import PhaseGains
+    from pcatmd_control.model.complete_model import PhaseGains
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.plant.run_inputs import load_input
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     cfg, out, n, seed, cut = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5:]
     ms = load_specimen(cfg)
@@ -162,8 +162,8 @@ def _rel(got, want) -> float:
 
 
 def test_three_atmd_hosts_in_lockstep_equal_the_offline_simulator(hosts, tmp_path):
-    from pcatmd_control.complete_model import PhaseGains
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
+    from pcatmd_control.model.complete_model import PhaseGains
     from pcatmd_sim.plant.offline import atmds_noise, simulate_atmds
     from pcatmd_sim.plant.run_inputs import load_input
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD

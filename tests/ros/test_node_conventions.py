@@ -74,7 +74,11 @@ def test_a_bad_parameter_value_is_one_line_naming_the_key(args, says):
 def test_declared_specimen_tree_is_the_configs_and_builds_the_same_specimen(specimen):
     """Every specimen key of the config is declared with its kind, and the values a node declares
     rebuild the config's specimen (the model a node runs is the one the offline tools use)."""
-    from pcatmd_control.specimen import default_config_path, read_parameter_file, specimen_from_parameters
+    from pcatmd_control.config.specimen import (
+        default_config_path,
+        read_parameter_file,
+        specimen_from_parameters,
+    )
 
     flat = read_parameter_file(default_config_path())
     keys = {k for k in flat if k.startswith("specimen.")}

@@ -17,7 +17,7 @@ sources_first_on_pythonpath()
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from helpers.wait import wait_until  # noqa: E402
-from pcatmd_control.complete_model import PAPER_GAINS  # noqa: E402
+from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
 from pcatmd_control.nodes.common import DEFAULT_EXECUTOR  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, run_graph, wait_for_exit  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402

@@ -18,7 +18,7 @@ from conftest import run_pcatmd as _run
 from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.procs import descendants
 from helpers.wait import wait_until
-from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.experiment import launcher as launcher_mod
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
 from pcatmd_sim.plant.offline import simulate

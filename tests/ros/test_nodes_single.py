@@ -16,11 +16,11 @@ from helpers.ros import probe_node
 sources_first_on_pythonpath()
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains  # noqa: E402
-from pcatmd_control.iir_filter import IirFilter  # noqa: E402
+from pcatmd_control.filter.iir_filter import IirFilter  # noqa: E402
+from pcatmd_control.law.phase_control import PhaseControlLaw  # noqa: E402
+from pcatmd_control.law.velocity_predictor import VelocityPredictor  # noqa: E402
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains  # noqa: E402
 from pcatmd_control.nodes.common import data_qos, ns_stamp, sample_ns, stamp_ns  # noqa: E402
-from pcatmd_control.phase_control import PhaseControlLaw  # noqa: E402
-from pcatmd_control.velocity_predictor import VelocityPredictor  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParamMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402

@@ -220,8 +220,8 @@ def test_a_passed_preflight_goes_into_every_runs_spec_and_the_run_metadata(monke
 
 
 def test_analyze_prints_a_real_time_runs_preflight_under_the_table_and_in_json(tmp_path, capsys):
-    from pcatmd_control.complete_model import PAPER_GAINS
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.cli import main
     from pcatmd_sim.ground_motions.library import load_record

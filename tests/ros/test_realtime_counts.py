@@ -5,7 +5,7 @@ without being told what the gaps are.
 * deadline misses: commands not back by the plant's next tick (none in an uncontrolled run);
 * skipped periods: Δt slots the plant's tick left without a sample (it came late), counted by the
   plant from its own stamps and by ``pcatmd analyze`` from the bag's, with one function
-  (:func:`pcatmd_control.stamps.periods_without_a_sample`);
+  (:func:`pcatmd_control.graph.stamps.periods_without_a_sample`);
 * samples missing from the bag: played but not recorded (their own line, ``report_bag_shortfall``).
 """
 
@@ -24,7 +24,7 @@ import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
 from helpers.ros import probe_node
 from helpers.wait import stall, wait_until
-from pcatmd_control.stamps import periods_without_a_sample
+from pcatmd_control.graph.stamps import periods_without_a_sample
 from pcatmd_sim.cli.experiment import timing_counts
 
 DT = 0.005
@@ -49,8 +49,8 @@ def test_the_real_time_line_names_each_count_and_lock_step_keeps_its_own():
 
 
 def _bag(path, clock: str, **kw):
-    from pcatmd_control.complete_model import PAPER_GAINS
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.plant.offline import simulate
 

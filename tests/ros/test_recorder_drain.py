@@ -27,8 +27,8 @@ import pytest
 from helpers.ros import probe_node
 from helpers.runs import driver_result, killed_on_exit, recorder_stopped, start_driver
 from helpers.wait import stall, wait_until
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.bags.synth import write_response_bag
 from pcatmd_sim.experiment.processes import describe, marked_processes
 from pcatmd_sim.ground_motions.library import load_record

@@ -12,7 +12,7 @@ from helpers.paths import sources_first_on_pythonpath
 sources_first_on_pythonpath()
 
 import rclpy  # noqa: E402
-from pcatmd_control.iir_filter import IirFilter  # noqa: E402
+from pcatmd_control.filter.iir_filter import IirFilter  # noqa: E402
 from pcatmd_control.nodes.common import data_qos, ns_stamp  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -85,7 +85,7 @@ def test_docs_script_runs_as_written(ros2_cli, specimen, tmp_path):
     assert p.returncode == 0, p.stderr
     (ev,) = json.loads(p.stdout)
     assert ev["record"] == "el_centro" and ev["pga_gal"] == pytest.approx(65.0)
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.ground_motions import load_record
     from pcatmd_sim.plant.metrics import building_weight, record_metrics
     from pcatmd_sim.plant.offline import simulate

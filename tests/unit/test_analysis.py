@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, CompleteModel, PhaseGains
-from pcatmd_control.frequency_response import (
+from pcatmd_control.design.lqr import lqr_gain, matched_lqr
+from pcatmd_control.design.stability import CompanionFilter, stable_range
+from pcatmd_control.model.complete_model import PAPER_GAINS, CompleteModel, PhaseGains
+from pcatmd_control.model.frequency_response import (
     all_cases,
     atmd_phase_deg,
     frf,
@@ -15,8 +17,6 @@ from pcatmd_control.frequency_response import (
     response_table,
     uncontrolled_case,
 )
-from pcatmd_control.lqr import lqr_gain, matched_lqr
-from pcatmd_control.stability import CompanionFilter, stable_range
 
 
 def test_frf_equals_direct_resolvent_and_h2_equals_impulse_energy(specimen):
@@ -53,7 +53,7 @@ def test_control_cases_are_ordered_and_lqr_matches_pca_h2(specimen):
     assert table["uncontrolled"]["h2_acc"] > table["passive"]["h2_acc"] > table["pca"]["h2_acc"]
     assert table["lqr"]["h2_acc"] == pytest.approx(table["pca"]["h2_acc"], rel=1e-6)
     # More structural weight -> a stiffer full-state controller -> less roof displacement.
-    from pcatmd_control.frequency_response import lqr_case
+    from pcatmd_control.model.frequency_response import lqr_case
 
     assert h2_norm(lqr_case(specimen, lqr_gain(specimen, 10.0)), "disp") < \
         h2_norm(lqr_case(specimen, lqr_gain(specimen, 0.1)), "disp")

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
 from helpers.paths import PAPER
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.bags.synth import string_message, write_response_bag
 from pcatmd_sim.bags.writer import BagWriter
 from pcatmd_sim.ground_motions.library import load_record
@@ -184,7 +184,7 @@ def test_a_bag_with_an_empty_response_topic_is_not_called_foreign(tmp_path):
 def test_analyze_csv_gives_the_tables_warnings_on_stderr(specimen, tmp_path, capsys):
     """`analyze --csv` printed the numbers of a 10 s run of a 53.7 s record with a stroke beyond
     the specimen's 21.85 cm and said nothing (the text table warns about both)."""
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.ground_motions.library import load_record
     from pcatmd_sim.plant.offline import simulate_all
@@ -216,7 +216,7 @@ def test_analyze_csv_gives_the_tables_warnings_on_stderr(specimen, tmp_path, cap
 def test_a_damaged_metadata_yaml_is_named_not_called_an_unclosed_bag(specimen, tmp_path, content):
     """An empty, binary or broken metadata.yaml beside a complete storage file was reported as
     "bag was not closed cleanly; data after t=... may be missing" -- the bag had been closed."""
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.plant.offline import simulate
@@ -238,7 +238,7 @@ def test_a_damaged_metadata_yaml_is_named_not_called_an_unclosed_bag(specimen, t
 def test_passive_fallback_and_deadline_misses_are_warned(specimen, tmp_path):
     """`pcatmd faults`' loop run: the plant ran 4976 of its 7200 samples as the passive TMD (the
     controller or filter killed) and the analysis of its bag gave the PCA-ATMD row without a word."""
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.plant.offline import simulate
@@ -264,7 +264,7 @@ def test_passive_fallback_and_deadline_misses_are_warned(specimen, tmp_path):
 def _pair(specimen, tmp_path, n: int = 2000):
     """An uncontrolled + pca_atmd pair of bags of the first ``n`` samples of El Centro (the whole
     record as far as the metadata say), loaded."""
-    from pcatmd_control.complete_model import PAPER_GAINS
+    from pcatmd_control.model.complete_model import PAPER_GAINS
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.ground_motions.library import load_record

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.state_space import StructureModel, zoh_discretize
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
+from pcatmd_control.model.state_space import StructureModel, zoh_discretize
 from scipy.linalg import expm
 
 FRAME = ShearBuilding((16.97, 12.95, 33.93), (24231.9, 7013.6, 7455.8), Damping("modal", (0.003,)))

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.bundled_buildings import bundled_building_names, load_bundled_building
+from pcatmd_control.config.bundled_buildings import bundled_building_names, load_bundled_building
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design.placement import place_atmds, tuned_atmds
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.filter_design import design_filter_for_building
-from pcatmd_control.placement import place_atmds, tuned_atmds
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.filter.filter_design import design_filter_for_building
 
 NAME = "sadek_1997_10storey"
 
@@ -71,7 +71,7 @@ def test_one_atmd_config_is_the_bundled_building_with_a_placed_tuned_atmd(sadek,
 
 
 def test_one_atmd_tall_specimen_designs_stable_gains_that_cut_el_centro_rms(repo_root):
-    from pcatmd_control.gain_design import design_phase_gains
+    from pcatmd_control.design.gain_design import design_phase_gains
     from pcatmd_sim.ground_motions import load_record
     from pcatmd_sim.plant.metrics import rl2
     from pcatmd_sim.plant.offline import simulate_all
@@ -90,8 +90,8 @@ def test_one_atmd_tall_specimen_designs_stable_gains_that_cut_el_centro_rms(repo
 
 
 def test_lqr_baseline_solves_on_the_tall_building_and_is_unchanged_on_the_paper_frame(repo_root, specimen):
-    from pcatmd_control.gain_design import structure_state_weight
-    from pcatmd_control.lqr import lqr_gain
+    from pcatmd_control.design.gain_design import structure_state_weight
+    from pcatmd_control.design.lqr import lqr_gain
     from scipy.linalg import solve_discrete_are
 
     tall = load_specimen(repo_root / "config" / "sadek_10storey.yaml")

@@ -10,9 +10,9 @@ import json
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.config.specimen import default_config_path, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.bags.synth import write_response_bag
 from pcatmd_sim.experiment.campaign import run_campaign
 from pcatmd_sim.plant.metrics import building_weight, record_metrics

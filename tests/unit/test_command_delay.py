@@ -1,5 +1,5 @@
 """The delay margin: the sampled closed loop with the command held d extra samples
-(pcatmd_control.command_delay), its constraint in the robust design for one and for N ATMDs, and
+(pcatmd_control.law.command_delay), its constraint in the robust design for one and for N ATMDs, and
 the config key ``design.robustness.command_delay_samples``."""
 
 from __future__ import annotations
@@ -11,21 +11,21 @@ import math
 import numpy as np
 import pytest
 import yaml
-from pcatmd_control.command_delay import (
+from pcatmd_control.config.robustness_config import RobustnessSpec, robustness_from_parameters
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design.decentralised_design import design_decentralised_gains, robustness_report
+from pcatmd_control.design.design_cache import fingerprint
+from pcatmd_control.design.gain_design import design_phase_gains
+from pcatmd_control.errors import ConfigError
+from pcatmd_control.law.command_delay import (
     delay_margin,
     delay_margin_report,
     delayed_loop_matrices,
     delayed_sampled_loop,
     delayed_spectral_radii,
 )
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.decentralised_design import design_decentralised_gains, robustness_report
-from pcatmd_control.design_cache import fingerprint
-from pcatmd_control.errors import ConfigError
-from pcatmd_control.gain_design import design_phase_gains
-from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_control.robustness_config import RobustnessSpec, robustness_from_parameters
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.law.phase_control import PhaseControlLaw
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_sim.plant.shaking_table import ShakingTablePlant
 
 #: The robust default before the delay constraint (design.robustness without command_delay_samples).
@@ -192,8 +192,8 @@ def test_the_design_cache_key_depends_on_the_command_delay(specimen):
 
 def test_every_robustness_key_is_a_specimen_parameter_the_nodes_accept(paper_config):
     """The nodes load the same config file: a design key they did not know would stop them."""
+    from pcatmd_control.config.specimen import read_parameter_file
     from pcatmd_control.nodes.parameters import SPECIMEN, specimen_specs
-    from pcatmd_control.specimen import read_parameter_file
 
     for name in RobustnessSpec.__dataclass_fields__:
         assert f"specimen.design.robustness.{name}" in SPECIMEN, name

@@ -1,4 +1,4 @@
-"""The on-disk design cache (pcatmd_control.design_cache): what invalidates it, that a corrupt file
+"""The on-disk design cache (pcatmd_control.design.design_cache): what invalidates it, that a corrupt file
 is ignored with a warning, and that `simulate` gives the same numbers from it."""
 
 from __future__ import annotations
@@ -8,11 +8,10 @@ import json
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.specimen import load_specimen
-
-from pcatmd_control import design_cache
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design import design_cache
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.complete_model import PhaseGains
 
 
 @pytest.fixture
@@ -106,7 +105,7 @@ def test_off_and_unwritable(tmp_path, monkeypatch) -> None:
 
 
 def test_designed_gains_from_the_cache_equal_the_design(specimen, cache) -> None:
-    from pcatmd_control.gain_design import design_phase_gains
+    from pcatmd_control.design.gain_design import design_phase_gains
 
     want = design_phase_gains(specimen).all_gains
     cold, path0 = design_cache.designed_gains(specimen)
@@ -164,9 +163,9 @@ def test_a_cached_simulate_imports_no_scipy(tmp_path) -> None:
     env = {**os.environ, "PCATMD_CACHE_DIR": str(tmp_path / "cache")}
     code = ("import sys; from pcatmd_sim.cli import main; main(['simulate', '--record', 'el_centro']); "
             "print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.') "
-            "or m == 'pcatmd_control.gain_design'), file=sys.stderr)")
+            "or m == 'pcatmd_control.design.gain_design'), file=sys.stderr)")
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert "pcatmd_control.gain_design" in first.stderr.splitlines()[-1]  # cold: designed here
+    assert "pcatmd_control.design.gain_design" in first.stderr.splitlines()[-1]  # cold: designed here
     warm = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert "read from the design cache" in warm.stderr
     assert warm.stderr.splitlines()[-1] == "[]"
@@ -177,7 +176,7 @@ def test_a_cached_lqr_gain_that_does_not_stabilise_the_structure_is_redesigned(s
                                                                               monkeypatch) -> None:
     """A finite K of the right shape is not enough: one that makes A - B·K unstable would run as
     "the LQR" baseline without a word."""
-    from pcatmd_control.gain_design import design_phase_gains
+    from pcatmd_control.design.gain_design import design_phase_gains
     from pcatmd_sim.plant import run_inputs
 
     monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})
@@ -201,10 +200,9 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
     one-ATMD design is: the second `simulate` of the same config designs nothing."""
     from types import SimpleNamespace
 
+    from pcatmd_control.design import decentralised_design
     from pcatmd_sim.cli import main
     from pcatmd_sim.plant import run_inputs
-
-    from pcatmd_control import decentralised_design
 
     calls = []
 

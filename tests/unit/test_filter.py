@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, CompleteModel
+from pcatmd_control.design.stability import CompanionFilter
 from pcatmd_control.errors import UnstableError
-from pcatmd_control.iir_filter import (
+from pcatmd_control.filter.iir_filter import (
     PAPER_B0,
     TABLE3_A,
     TABLE3_B,
@@ -16,7 +16,7 @@ from pcatmd_control.iir_filter import (
     companion_state_space,
     section_pole_radii,
 )
-from pcatmd_control.stability import CompanionFilter
+from pcatmd_control.model.complete_model import PAPER_GAINS, CompleteModel
 
 
 def _printed_tolerance(value: float, decimals_in_mantissa: int | None = None,

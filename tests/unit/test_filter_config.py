@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from pcatmd_control.complete_model import PAPER_GAINS
+from pcatmd_control.config.filter_config import filter_spec_from_parameters, specimen_with_designed_filter
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design.gain_design import phase_cost
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.filter_config import filter_spec_from_parameters, specimen_with_designed_filter
-from pcatmd_control.filter_design import FilterDesignError, FilterSpec, design_filter_for_building
-from pcatmd_control.gain_design import phase_cost
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.filter.filter_design import FilterDesignError, FilterSpec, design_filter_for_building
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.complete_model import PAPER_GAINS
 
 
 def _without_filter(paper_config: Path, tmp_path: Path, design: dict | None = None) -> Path:
@@ -77,7 +77,7 @@ def test_specimen_with_designed_filter_replaces_only_the_filter(specimen):
 
 
 def test_a_filter_for_another_sample_time_is_named_when_the_design_fails(paper_config, tmp_path):
-    from pcatmd_control.filter_config import filter_mismatch_note
+    from pcatmd_control.config.filter_config import filter_mismatch_note
 
     assert filter_mismatch_note(load_specimen(paper_config)) == ""  # the paper's filter peaks at mode 1
     # The same coefficients at 50 Hz pass 0.38 Hz most: the first mode (1.43 Hz) gets 6.6 % of that.

@@ -1,4 +1,4 @@
-"""The filter designer (pcatmd_control.filter_design): the printed filter's shape, its reproduction
+"""The filter designer (pcatmd_control.filter.filter_design): the printed filter's shape, its reproduction
 on the paper's frame, the phase/gain conditions of Sec. 4.4 on other buildings, and the design
 model running the designed sections."""
 
@@ -8,9 +8,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Damping, ShearBuilding
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.filter_design import (
+from pcatmd_control.design.gain_design import phase_cost
+from pcatmd_control.filter.filter_design import (
     PAPER_MODE_HZ,
     PAPER_MODE_PHASES_DEG,
     FilterDesignError,
@@ -21,8 +20,9 @@ from pcatmd_control.filter_design import (
     filter_sections,
     paper_analog,
 )
-from pcatmd_control.gain_design import phase_cost
-from pcatmd_control.iir_filter import IirFilter
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.building import Damping, ShearBuilding
+from pcatmd_control.model.complete_model import PAPER_GAINS
 
 LITERAL = FilterSpec(phase_target_deg=0.0, next_phase_target_deg=-360.0)
 
@@ -32,7 +32,7 @@ def _warp(f_hz: float, dt: float) -> float:
 
 
 def _sadek() -> ShearBuilding:
-    from pcatmd_control.bundled_buildings import load_bundled_building
+    from pcatmd_control.config.bundled_buildings import load_bundled_building
 
     return load_bundled_building("sadek_1997_10storey").building
 

@@ -6,9 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.errors import UnstableError
-from pcatmd_control.gain_design import (
+from pcatmd_control.design.gain_design import (
     check_filter_in_loop,
     check_gains,
     design_phase_gains,
@@ -16,7 +14,9 @@ from pcatmd_control.gain_design import (
     phase_cost,
     structure_weight_matrix,
 )
-from pcatmd_control.iir_filter import IirFilter
+from pcatmd_control.errors import UnstableError
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 
 def test_Q_weights_floor_displacements_by_ks_and_velocities_by_ms_only(specimen):

@@ -1,13 +1,19 @@
-"""Exact stable intervals of a scaled gain (pcatmd_control.gain_margin): Nyquist crossings."""
+"""Exact stable intervals of a scaled gain (pcatmd_control.design.gain_margin): Nyquist crossings."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
+from pcatmd_control.design.gain_margin import (
+    ScaledLoop,
+    crossing_scales,
+    scaled_loop,
+    stable_intervals,
+    stable_over,
+)
+from pcatmd_control.design.stability import stable_range
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.gain_margin import ScaledLoop, crossing_scales, scaled_loop, stable_intervals, stable_over
-from pcatmd_control.stability import stable_range
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 
 def _rho(A: np.ndarray) -> float:

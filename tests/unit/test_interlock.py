@@ -1,4 +1,4 @@
-"""The interlocks (pcatmd_control.interlock), the end stops (pcatmd_sim.plant.end_stop) and a failed
+"""The interlocks (pcatmd_control.law.interlock), the end stops (pcatmd_sim.plant.end_stop) and a failed
 run that fails (exit 4 unless --allow-limit-violations)."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Atmd
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.interlock import DeadlineGuard, Interlock, InterlockSettings, clamp_motor_force
-from pcatmd_control.specimen import SpecimenLimits, default_config_path, load_specimen
+from pcatmd_control.config.specimen import SpecimenLimits, default_config_path, load_specimen
+from pcatmd_control.law.interlock import DeadlineGuard, Interlock, InterlockSettings, clamp_motor_force
+from pcatmd_control.model.building import Atmd
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.cli import main
 from pcatmd_sim.plant.failures import RUN_FAILED_EXIT
 from pcatmd_sim.plant.offline import simulate, simulate_stepwise

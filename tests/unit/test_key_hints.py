@@ -1,6 +1,6 @@
 """One "did you mean" rule for every unknown-key message: configs, parameter files, ROS parameters."""
 
-from pcatmd_control.key_hints import did_you_mean
+from pcatmd_control.config.key_hints import did_you_mean
 
 
 def test_a_one_letter_typo_of_a_dotted_key_gets_the_known_key_suggested():

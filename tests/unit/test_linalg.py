@@ -1,4 +1,4 @@
-"""pcatmd_control.linalg (numpy only, so node processes never import scipy.linalg) agrees with
+"""pcatmd_control.model.linalg (numpy only, so node processes never import scipy.linalg) agrees with
 scipy.linalg: expm over every Padé branch and scaling, the ZOH block of the specimen, and the
 generalised symmetric eigenproblem with M-orthonormal modes."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sl
-from pcatmd_control.linalg import eigh_generalized, expm
+from pcatmd_control.model.linalg import eigh_generalized, expm
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 12, 25])

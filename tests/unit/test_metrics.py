@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
-from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.errors import PcatmdError
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.plant.metrics import (
     G,
     building_weight,
@@ -117,7 +117,7 @@ def test_rl2_of_runs_of_different_lengths_names_the_sample_counts_not_array_shap
 
 
 def test_an_atmd_heavier_than_a_quarter_of_the_building_is_warned(paper_config, tmp_path):
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
     from pcatmd_sim.plant.metrics import mass_ratio_warning
 
     assert mass_ratio_warning(load_specimen(paper_config).system) is None  # 5.13 kg on 63.85 kg

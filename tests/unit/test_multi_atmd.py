@@ -8,16 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.decentralised_design import (
-    centralised_lqr,
-    design_decentralised_gains,
-    velocity_loop_guards,
-)
-from pcatmd_control.errors import ConfigError, PcatmdError
-from pcatmd_control.gain_design import design_phase_gains
-from pcatmd_control.lqr import matched_lqr
-from pcatmd_control.specimen import (
+from pcatmd_control.config.specimen import (
     Specimen,
     atmd_gains_parameter_file_text,
     load_atmd_gains,
@@ -25,6 +16,15 @@ from pcatmd_control.specimen import (
     read_parameter_file,
     specimen_from_parameters,
 )
+from pcatmd_control.design.decentralised_design import (
+    centralised_lqr,
+    design_decentralised_gains,
+    velocity_loop_guards,
+)
+from pcatmd_control.design.gain_design import design_phase_gains
+from pcatmd_control.design.lqr import matched_lqr
+from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_sim.plant.metrics import building_weight, record_metrics
 from pcatmd_sim.plant.offline import (
     CASES,
@@ -79,14 +79,14 @@ def test_one_atmd_config_is_a_list_of_one_atmd_with_its_filter_and_gains(specime
     assert specimen.filters == (specimen.filter,) and specimen.atmd_gains == (PAPER_GAINS,)
     assert specimen.atmd_view("floor3") is specimen
     # The model of the list of one is the model with the filter given alone (Eqs. 8-10, m = 1).
-    from pcatmd_control.complete_model import CompleteModel
+    from pcatmd_control.model.complete_model import CompleteModel
 
     alone = CompleteModel.build(specimen.structure_model(), specimen.filter)
     assert np.array_equal(specimen.complete_model().A, alone.A)
 
 
 def test_design_gains_chooses_the_strategy_by_the_number_of_atmds(specimen, three, monkeypatch):
-    from pcatmd_control import decentralised_design
+    from pcatmd_control.design import decentralised_design
 
     calls = []
     monkeypatch.setattr(decentralised_design, "design_phase_gains",
@@ -293,7 +293,7 @@ def test_decentralised_design_of_three_atmds(three, three_design):
     # At least as good as the best two-parameter law (same ga, Ga in proportion to the mass) and
     # as the one-ATMD-per-mass start: all gains optimised at once.
     model = three.complete_model()
-    from pcatmd_control.gain_design import design_problem
+    from pcatmd_control.design.gain_design import design_problem
 
     p = design_problem(three, model)
     # ... among the two-parameter points that keep the config's response limits (design.response_limits).

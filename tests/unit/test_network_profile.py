@@ -1,4 +1,4 @@
-"""Which network the pcatmd processes' DDS uses (pcatmd_control.network): loopback unless
+"""Which network the pcatmd processes' DDS uses (pcatmd_control.graph.network): loopback unless
 PCATMD_NETWORK=subnet asks for the hosts' subnet; a bad value is one line, exit 2."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.network import apply_network, profile_file
+from pcatmd_control.graph.network import apply_network, profile_file
 
 
 def test_loopback_is_the_default_whatever_the_shell_says():

@@ -7,8 +7,8 @@ import os
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_control.errors import PcatmdError
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_sim.plant.offline import CASES, closed_loop, propagate, simulate, simulate_all, simulate_stepwise
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
 from scipy import signal
@@ -27,7 +27,7 @@ def _ground(n: int = 3000, seed: int = 7) -> np.ndarray:
 
 
 def _lqr_gain(specimen) -> np.ndarray:
-    """A plain discrete LQR on the structure (stand-in for pcatmd_control.lqr in these tests)."""
+    """A plain discrete LQR on the structure (stand-in for pcatmd_control.design.lqr in these tests)."""
     d = specimen.structure_model().discrete
     Q = np.eye(d.Ad.shape[0])
     R = np.array([[1e-4]])
@@ -289,7 +289,7 @@ STEPWISE_RTOL = 1e-9
 
 
 def test_one_atmd_stepwise_loop_keeps_its_numbers_and_saturation_count() -> None:
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
     from pcatmd_sim.plant.run_inputs import load_input
 
     sp = load_specimen(default_config_path())

@@ -6,18 +6,18 @@ import itertools
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.errors import ConfigError, UnstableError
-from pcatmd_control.gain_design import NEUTRAL_GAINS, design_phase_gains, design_problem
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.output_feedback import (
+from pcatmd_control.config.specimen import DesignWeights, Specimen
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS, design_phase_gains, design_problem
+from pcatmd_control.design.output_feedback import (
     Margin,
     OutputFeedbackProblem,
     discrete_damping_ratios,
     optimise_output_feedback,
 )
-from pcatmd_control.specimen import DesignWeights, Specimen
+from pcatmd_control.errors import ConfigError, UnstableError
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 
 def random_problem(seed: int = 3, n: int = 6, m: int = 2, p: int = 3) -> OutputFeedbackProblem:

@@ -4,13 +4,13 @@ optimum is an optimum."""
 from __future__ import annotations
 
 import numpy as np
-import pcatmd_control.passive_tuning as pt
+import pcatmd_control.design.passive_tuning as pt
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pcatmd_control.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
+from pcatmd_control.config.specimen import load_specimen
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
 
 from tests.helpers.paths import REPO
 

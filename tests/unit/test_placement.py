@@ -1,13 +1,19 @@
-"""ATMD placement by mode shapes (pcatmd_control.placement)."""
+"""ATMD placement by mode shapes (pcatmd_control.design.placement)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Damping, ShearBuilding
-from pcatmd_control.bundled_buildings import load_bundled_building
+from pcatmd_control.config.bundled_buildings import load_bundled_building
+from pcatmd_control.design.placement import (
+    PAPER_SLIDER_FRACTION,
+    Placement,
+    mode_shapes,
+    place_atmds,
+    tuned_atmds,
+)
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.placement import PAPER_SLIDER_FRACTION, Placement, mode_shapes, place_atmds, tuned_atmds
+from pcatmd_control.model.building import Damping, ShearBuilding
 
 
 @pytest.fixture(scope="module")

@@ -10,12 +10,12 @@ import json
 import numpy as np
 import pytest
 import yaml
-from pcatmd_control.decentralised_design import design_decentralised_gains, robustness_report
+from pcatmd_control.config.robustness_config import RobustnessSpec
+from pcatmd_control.config.specimen import load_specimen, specimen_from_parameters
+from pcatmd_control.design.decentralised_design import design_decentralised_gains, robustness_report
+from pcatmd_control.design.gain_design import design_phase_gains, design_problem
+from pcatmd_control.design.response_limits import ResponseLimits
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.gain_design import design_phase_gains, design_problem
-from pcatmd_control.response_limits import ResponseLimits
-from pcatmd_control.robustness_config import RobustnessSpec
-from pcatmd_control.specimen import load_specimen, specimen_from_parameters
 from pcatmd_sim.cli import main
 
 PREFIX = "specimen.design.response_limits"
@@ -27,7 +27,7 @@ def tall(repo_root):
 
 
 def _params(repo_root, **limits):
-    from pcatmd_control.specimen import read_parameter_file
+    from pcatmd_control.config.specimen import read_parameter_file
 
     p = read_parameter_file(repo_root / "config" / "sadek_10storey.yaml")
     p = {k: v for k, v in p.items() if not k.startswith(PREFIX)}
@@ -112,8 +112,8 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
 
 
 def test_the_one_atmd_tall_design_keeps_its_force_limit(tall):
+    from pcatmd_control.design.output_feedback import Margin
     from pcatmd_control.design_command import _limits_section
-    from pcatmd_control.output_feedback import Margin
 
     d = design_phase_gains(tall)
     p = design_problem(tall)

@@ -7,11 +7,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
-from pcatmd_control.command_delay import delay_scenarios
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
-from pcatmd_control.errors import ConfigError
-from pcatmd_control.gain_design import (
+from pcatmd_control.config.robustness_config import RobustnessSpec, robustness_from_parameters
+from pcatmd_control.config.specimen import load_specimen, read_parameter_file
+from pcatmd_control.design.gain_design import (
     NEUTRAL_GAINS,
     DesignError,
     _robust_stage,
@@ -19,7 +17,7 @@ from pcatmd_control.gain_design import (
     design_problem,
     positive_lower_bounds,
 )
-from pcatmd_control.output_feedback import (
+from pcatmd_control.design.output_feedback import (
     Margin,
     OutputFeedbackProblem,
     Scenario,
@@ -28,10 +26,18 @@ from pcatmd_control.output_feedback import (
     optimise_output_feedback,
     tied_tightest,
 )
-from pcatmd_control.robustness import ErrorSet, ModelStack, check_models, draw_models, stability_fractions
-from pcatmd_control.robustness_config import RobustnessSpec, robustness_from_parameters
-from pcatmd_control.specimen import load_specimen, read_parameter_file
-from pcatmd_control.stability import stability_map, stable_range
+from pcatmd_control.design.robustness import (
+    ErrorSet,
+    ModelStack,
+    check_models,
+    draw_models,
+    stability_fractions,
+)
+from pcatmd_control.design.stability import stability_map, stable_range
+from pcatmd_control.errors import ConfigError
+from pcatmd_control.law.command_delay import delay_scenarios
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds, Damping, ShearBuilding
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 SPECIMENS = ("paper", "variant_28kg_roof")
 

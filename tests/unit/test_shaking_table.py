@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.phase_control import PhaseControlLaw
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.law.phase_control import PhaseControlLaw
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from pcatmd_sim.plant import offline
 from pcatmd_sim.plant.shaking_table import ENCODER_RESOLUTION_M, Friction, ShakingTablePlant
 
@@ -74,7 +74,7 @@ def test_friction_dissipates_and_quantisation_is_one_count(specimen):
 def test_servo_velocity_loop_tracks_the_predicted_reference(specimen):
     """Servo mode: predictor-made references are tracked (Fig. 15 reports a 0.010 m/s maximum
     error) and the controlled roof response comes out close to force mode's."""
-    from pcatmd_control.velocity_predictor import VelocityPredictor
+    from pcatmd_control.law.velocity_predictor import VelocityPredictor
 
     xg = 0.3 * _record()  # peak relative velocity ≈ 0.6 m/s, El Centro at 65 gal's order
     acc_force, stroke_force, _ = _run_pca(ShakingTablePlant(specimen, xg, "pca_atmd"), specimen)

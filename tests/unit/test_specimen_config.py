@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 from helpers.paths import PAPER
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import gains_parameter_file_text, load_gains, load_specimen
 from pcatmd_control.errors import ConfigError, UnstableError
-from pcatmd_control.specimen import gains_parameter_file_text, load_gains, load_specimen
+from pcatmd_control.model.complete_model import PhaseGains
 from pcatmd_sim.cli import main
 
 

@@ -1,4 +1,4 @@
-"""The multi-ATMD list form (pcatmd_control.atmd_config) and the 2- and 3-ATMD tall-building
+"""The multi-ATMD list form (pcatmd_control.config.atmd_config) and the 2- and 3-ATMD tall-building
 configs written in it: they hold what placement, tuning and the filter designer give, and they build
 a complete model with one filter per ATMD."""
 
@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pcatmd_control.atmd_config import AtmdEntry, atmd_entries_from_parameters, atmds_parameter_tree
-from pcatmd_control.building import BuildingWithAtmds
-from pcatmd_control.bundled_buildings import load_bundled_building
-from pcatmd_control.complete_model import CompleteModel
+from pcatmd_control.config.atmd_config import AtmdEntry, atmd_entries_from_parameters, atmds_parameter_tree
+from pcatmd_control.config.bundled_buildings import load_bundled_building
+from pcatmd_control.config.specimen import flatten, read_parameter_file
+from pcatmd_control.design.placement import place_atmds, tuned_atmds
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.filter_design import FilterSpec, design_filter_for_building
-from pcatmd_control.placement import place_atmds, tuned_atmds
-from pcatmd_control.specimen import flatten, read_parameter_file
-from pcatmd_control.state_space import StructureModel
+from pcatmd_control.filter.filter_design import FilterSpec, design_filter_for_building
+from pcatmd_control.model.building import BuildingWithAtmds
+from pcatmd_control.model.complete_model import CompleteModel
+from pcatmd_control.model.state_space import StructureModel
 
 DT = 0.005
 

@@ -34,7 +34,7 @@ def test_readme_table_is_what_the_simulator_gives(repo_root, rows):
 
 
 def test_comparison_has_one_two_three_atmds_of_the_same_total_mass(rows, repo_root):
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     assert [r["n_atmds"] for r in rows] == [1] * 3 + [2] * 3 + [3] * 3
     masses = [sum(a.moving_mass for a in load_specimen(repo_root / c).system.atmds)

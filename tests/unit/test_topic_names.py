@@ -3,7 +3,13 @@ inside an ATMD's namespace is one level per concept (the run, the ATMD, the sign
 
 from __future__ import annotations
 
-from pcatmd_control.topic_names import KEYS, atmd_topic, is_applied_gains_topic, own_topic_key, run_topic
+from pcatmd_control.graph.topic_names import (
+    KEYS,
+    atmd_topic,
+    is_applied_gains_topic,
+    own_topic_key,
+    run_topic,
+)
 from pcatmd_sim.experiment.launcher import recorder_params, wait_list
 
 

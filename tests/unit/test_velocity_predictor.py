@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.building import Atmd
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.velocity_predictor import VelocityPredictor, atmd_relative_model
+from pcatmd_control.law.velocity_predictor import VelocityPredictor, atmd_relative_model
+from pcatmd_control.model.building import Atmd
 from scipy.signal import cont2discrete
 
 

@@ -44,16 +44,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from pcatmd_control.errors import PcatmdError
-from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.parameters import ParameterError, ParamSpec
-from pcatmd_control.nodes.parent_watch import watch_parent
-from pcatmd_control.specimen import (
+from pcatmd_control.config.specimen import (
     Specimen,
     default_config_path,
     read_parameter_file,
     specimen_from_parameters,
 )
+from pcatmd_control.errors import PcatmdError
+from pcatmd_control.nodes import parameters as prm
+from pcatmd_control.nodes.parameters import ParameterError, ParamSpec
+from pcatmd_control.nodes.parent_watch import watch_parent
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
@@ -371,7 +371,7 @@ class PcatmdNode(Node):
         (:meth:`Specimen.atmd_view`): a node set serves one ATMD and knows only it."""
         flat = self.flat_parameters()
         flat.update(overrides or {})
-        from pcatmd_control.specimen import is_list_form
+        from pcatmd_control.config.specimen import is_list_form
 
         if not is_list_form(flat):
             return specimen_from_parameters(flat)
@@ -385,9 +385,9 @@ class PcatmdNode(Node):
         return ms.atmd_view(name)
 
     def every_atmd_specimen(self, flat: dict[str, Any] | None = None) -> Any:
-        """Every ATMD of the parameters as a :class:`~pcatmd_control.specimen.Specimen`
+        """Every ATMD of the parameters as a :class:`~pcatmd_control.config.specimen.Specimen`
         (the one-ATMD form as one ATMD named ``floor<j>``)."""
-        from pcatmd_control.specimen import is_list_form, specimen_from_parameters
+        from pcatmd_control.config.specimen import is_list_form, specimen_from_parameters
 
         flat = dict(self.flat_parameters() if flat is None else flat)
         if not is_list_form(flat):
@@ -398,10 +398,10 @@ class PcatmdNode(Node):
 
     def atmd_topic(self, key: str, floor: int) -> str:
         """This node's relative name of its ATMD's topic ``key``
-        (:func:`pcatmd_control.topic_names.atmd_topic`): with a config that lists its ATMDs the
+        (:func:`pcatmd_control.graph.topic_names.atmd_topic`): with a config that lists its ATMDs the
         node set runs in the ATMD's own namespace, and the names are those inside it."""
-        from pcatmd_control.specimen import is_list_form
-        from pcatmd_control.topic_names import atmd_topic
+        from pcatmd_control.config.specimen import is_list_form
+        from pcatmd_control.graph.topic_names import atmd_topic
 
         return atmd_topic(key, floor, own_namespace=is_list_form(self.flat_parameters()))
 
@@ -947,10 +947,10 @@ def use_fast_discovery(env: dict[str, str] | None = None) -> None:
     run before the process's first participant is created (``rclpy.init``/first node).
 
     With ``PCATMD_NETWORK`` set (``subnet``: an ATMD's node set on another computer), the
-    discovery range and profile of that network instead (:func:`pcatmd_control.network.apply_network`).
+    discovery range and profile of that network instead (:func:`pcatmd_control.graph.network.apply_network`).
     """
     env = os.environ if env is None else env
-    from pcatmd_control.network import NETWORK_ENV, apply_network
+    from pcatmd_control.graph.network import NETWORK_ENV, apply_network
 
     if env.get(NETWORK_ENV):
         apply_network(env)

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- pcatmd node processes on several hosts (PCATMD_NETWORK=subnet, `pcatmd experiment --network
-     subnet`; pcatmd_control.network). With ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET rmw_fastrtps keeps
+     subnet`; pcatmd_control.graph.network). With ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET rmw_fastrtps keeps
      the transports of this profile and discovery is multicast on the subnet.
 
      1. and 2. as fastdds_discovery.xml: announcements and reliable heartbeats every 0.1 s, so a

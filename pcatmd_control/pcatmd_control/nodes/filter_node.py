@@ -3,13 +3,13 @@
 Subscribes ``floor<j>/acceleration`` (sensor_msgs/Imu, ``linear_acceleration.x`` in m/s²),
 publishes ``floor<j>/acceleration/filtered`` with the same header (the stamp names the sample);
 both names are relative (``-r __ns:=/lab2`` moves them, ``-r floor3/acceleration:=/imu/data``
-remaps the input). The filter is :class:`pcatmd_control.iir_filter.IirFilter` built from the
+remaps the input). The filter is :class:`pcatmd_control.filter.iir_filter.IirFilter` built from the
 parameter ``specimen.filter.sos``. A NaN/inf sample is rejected and counted: it never enters the
 filter's registers (one bad sample would poison every later output of an IIR filter). A sample
 whose stamp was already filtered (a lock-step retransmission) is answered from the cache, so the
 registers advance exactly once per sample. One stray sample stamped before the last one (sent late,
 reordered) is dropped and counted (``out_of_order_dropped``); two in a row going on from there (a
-restarted source, a looped bag: :class:`pcatmd_control.stamps.BackStamps`) reset the filter, are
+restarted source, a looped bag: :class:`pcatmd_control.graph.stamps.BackStamps`) reset the filter, are
 counted (``time_jumps_back``), logged and said as WARN, and are filtered.
 In real time (``clock:=realtime``) a sample older than ``late_tolerance_s`` (0: one period) is
 dropped and counted (``stale_samples_dropped``); a node dropping most of its input says WARN (none
@@ -28,11 +28,11 @@ import sys
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from pcatmd_control.iir_filter import IirFilter
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node, writer_qos
 from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
-from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 
 
 class FilterNode(PcatmdNode):

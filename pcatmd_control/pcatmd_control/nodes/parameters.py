@@ -14,7 +14,7 @@ file is refused at start with its name (nodes are not created with
 ``automatically_declare_parameters_from_overrides``).
 
 The specimen tree (``specimen.*``, see ``config/paper_specimen.yaml`` and
-:func:`pcatmd_control.specimen.specimen_from_parameters`) and the gains are declared on every
+:func:`pcatmd_control.config.specimen.specimen_from_parameters`) and the gains are declared on every
 node, so one ``/**`` params file serves the whole node set; the specimen is read-only (the model
 is fixed for a run: restart the node to change it).
 """
@@ -28,8 +28,8 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+from pcatmd_control.config.key_hints import did_you_mean
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.key_hints import did_you_mean
 
 KINDS = ("bool", "int", "double", "str", "int[]", "double[]", "str[]")
 
@@ -224,7 +224,7 @@ LATE_TOLERANCE = ParamSpec("late_tolerance_s", 0.0, "double",
                            low=0.0, high=60.0)
 
 #: The specimen tree: ``name -> (kind, description with unit, low, high)``. Mirrors what
-#: :func:`pcatmd_control.specimen.specimen_from_parameters` reads (tests/test_node_parameters.py
+#: :func:`pcatmd_control.config.specimen.specimen_from_parameters` reads (tests/test_node_parameters.py
 #: checks the two agree).
 SPECIMEN: dict[str, tuple[str, str, float | None, float | None]] = {
     "specimen.name": ("str", "name of the test set-up (free text)", None, None),
@@ -307,7 +307,7 @@ GAINS = {
 }
 
 
-#: One ATMD block of the list form ``specimen.atmds.<name>.<key>`` (pcatmd_control.atmd_config).
+#: One ATMD block of the list form ``specimen.atmds.<name>.<key>`` (pcatmd_control.config.atmd_config).
 ATMD_BLOCK: dict[str, tuple[str, str, float | None, float | None]] = {
     "floor": ("int", "floor (1..N) that carries this ATMD", 1, 10000),
     "target_mode": ("int", "mode (1-based) this ATMD is tuned to and its filter designed for", 1, 10000),

@@ -3,7 +3,7 @@
 Pairs the filtered floor acceleration y_f[k] (``floor<j>/acceleration/filtered``, Imu) with the
 ATMD's relative velocity v_rel[k] (``atmd/joint_states``, JointState velocity) *of the same
 stamp* and publishes ``u[k] = Ga·(v_rel + ga·y_f)`` (:class:`PhaseControlLaw`) through the
-ATMD's interlock (:class:`pcatmd_control.interlock.Interlock`) on ``atmd/force_command``
+ATMD's interlock (:class:`pcatmd_control.law.interlock.Interlock`) on ``atmd/force_command``
 (JointState effort, stamp = sample k). All three are relative names, resolved in the node's
 namespace.
 
@@ -48,9 +48,9 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from pcatmd_control.complete_model import CompleteModel, PhaseGains
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.interlock import (
+from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
+from pcatmd_control.law.interlock import (
     DEFAULT_ACCEL_BOUND,
     DEFAULT_GUARD_FRACTION,
     DEFAULT_GUARD_WINDOW,
@@ -59,6 +59,8 @@ from pcatmd_control.interlock import (
     Interlock,
     InterlockSettings,
 )
+from pcatmd_control.law.phase_control import PhaseControlLaw
+from pcatmd_control.model.complete_model import CompleteModel, PhaseGains
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import (
     APPLIED_GAINS_QOS,
@@ -75,8 +77,6 @@ from pcatmd_control.nodes.common import (
 )
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
-from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_msgs_json import applied_gains, event
 
 MAX_PENDING = 200
@@ -106,7 +106,7 @@ GUARD_FRACTION = prm.ParamSpec("deadline_guard_fraction", DEFAULT_GUARD_FRACTION
 
 def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
     """Refuse gains whose paper-model closed loop ``A + B·G·V`` is not Schur-stable (the test
-    :func:`pcatmd_control.gain_design.check_gains` makes, without importing the design's
+    :func:`pcatmd_control.design.gain_design.check_gains` makes, without importing the design's
     optimiser: scipy.optimize would double this node's start-up)."""
     rho = model.spectral_radius(model.closed_loop(gains))
     if not rho < 1.0:

@@ -5,7 +5,7 @@ For each sample k it pairs, by stamp, the floor's measured absolute acceleration
 the corrector of Fig. 8) and the controller's force u[k] (``atmd/force_command`` effort), and
 publishes the predicted relative velocity ``v_ref[k+1]`` on ``atmd/velocity_reference``
 (JointState velocity, stamp = sample k) for the motor's velocity loop; all relative names. The
-math is :class:`pcatmd_control.velocity_predictor.VelocityPredictor`. When a sample is skipped
+math is :class:`pcatmd_control.law.velocity_predictor.VelocityPredictor`. When a sample is skipped
 (the controller was away: two answered stamps more than 1.5 periods apart) the predictor
 restarts from the measured velocity instead of extrapolating an old prediction.
 """
@@ -19,12 +19,12 @@ import sys
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
+from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
+from pcatmd_control.law.velocity_predictor import VelocityPredictor
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node
 from pcatmd_control.nodes.imu_cdr import read_imu
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
-from pcatmd_control.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
-from pcatmd_control.velocity_predictor import VelocityPredictor
 
 MAX_PENDING = 200
 

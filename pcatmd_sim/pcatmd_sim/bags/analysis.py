@@ -30,9 +30,9 @@ from types import SimpleNamespace
 
 import numpy as np
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.stamps import periods_without_a_sample
+from pcatmd_control.graph.stamps import periods_without_a_sample
+from pcatmd_control.graph.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
 
-from pcatmd_control.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
 from pcatmd_msgs_json import SchemaError, decode
 from pcatmd_sim.bags.reader import (
     Bag,
@@ -99,7 +99,7 @@ def _find_topic(bag: Bag, suffix: str, msgtype: str) -> str | None:
 
 
 def _find_atmd_topic(bag: Bag, ns: str, key: str, floor: int, msgtype: str) -> str | None:
-    """ATMD topic ``key`` (:mod:`pcatmd_control.topic_names`) of the ATMD in namespace ``ns`` on
+    """ATMD topic ``key`` (:mod:`pcatmd_control.graph.topic_names`) of the ATMD in namespace ``ns`` on
     floor ``floor``; a bag that names it with the one-ATMD name inside that namespace
     (``atmd_floor8/atmd/force_command``) is read too."""
     return (_find_topic(bag, run_topic(key, floor, f"{ns}/"), msgtype)
@@ -423,7 +423,7 @@ def _multi_response(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata
     from its ``atmd<j>`` joint of ``structure/response``, its command u_i from
     ``<its namespace>/force_command``, its accelerometer from ``<its namespace>/acceleration`` (and
     ``.../acceleration/filtered``), and the force the plant applied from
-    ``<its namespace>/joint_states`` (:mod:`pcatmd_control.topic_names`; effort stamped
+    ``<its namespace>/joint_states`` (:mod:`pcatmd_control.graph.topic_names`; effort stamped
     k+1 = force over [t_k, t_k+1), as the one-ATMD path reads it; NaN where k+1 is not there)."""
     from pcatmd_sim.plant.offline import AtmdsResponse
 
@@ -563,7 +563,7 @@ class Evaluation:
     @property
     def paper_specimen(self) -> bool:
         """Were the runs made on the paper's specimen (the one Table 5 was measured on)?"""
-        from pcatmd_control.specimen import is_paper_specimen
+        from pcatmd_control.config.specimen import is_paper_specimen
 
         md = self.runs["uncontrolled"].metadata
         return not md.get("specimen", {}).get("parameters") or is_paper_specimen(_specimen(md))
@@ -640,12 +640,12 @@ def _json_applied(run: RunData) -> list[dict] | None:
 
 def _specimen(md: dict):
     """The specimen the run metadata carries (``specimen.parameters``), else the default config's."""
-    from pcatmd_control.specimen import default_config_path, load_specimen, specimen_from_parameters
+    from pcatmd_control.config.specimen import default_config_path, load_specimen, specimen_from_parameters
 
     params = md.get("specimen", {}).get("parameters") or {}
     for candidate in (params, {f"specimen.{k}": v for k, v in params.items()}):
         try:
-            from pcatmd_control.specimen import is_list_form, specimen_from_parameters
+            from pcatmd_control.config.specimen import is_list_form, specimen_from_parameters
 
             if is_list_form(candidate):
                 return specimen_from_parameters(candidate)
@@ -659,7 +659,7 @@ def _specimen(md: dict):
 
 
 def _weight(md: dict) -> float:
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.plant.metrics import building_weight
 
@@ -668,7 +668,7 @@ def _weight(md: dict) -> float:
 
 
 def _limits(md: dict):
-    from pcatmd_control.specimen import SpecimenLimits
+    from pcatmd_control.config.specimen import SpecimenLimits
 
     given = md.get("specimen_limits")
     if isinstance(given, dict):

@@ -28,8 +28,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pcatmd_control.config.input_files import (
+    BINARY_CAP_BYTES,
+    check_regular_file,
+    read_capped_bytes,
+    read_yaml,
+)
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.input_files import BINARY_CAP_BYTES, check_regular_file, read_capped_bytes, read_yaml
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 

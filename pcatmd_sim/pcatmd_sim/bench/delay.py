@@ -7,7 +7,7 @@ the same robust design without the delay margin (D = 0, the default before it) -
 PGA, accelerometer noise seed 0, offline simulator, sampled-data loop); printed per record: RL1 and
 RL2 (%) and the ratio RL2 / RL2 of the baseline (higher is better), and per gain set the delay
 margin (samples, ms: the sampled loop stays stable with the command held that many extra samples,
-:mod:`pcatmd_control.command_delay`). Deterministic: ``repeats`` does not apply (one run), and
+:mod:`pcatmd_control.law.command_delay`). Deterministic: ``repeats`` does not apply (one run), and
 ``quick`` runs El Centro only.
 """
 
@@ -17,9 +17,9 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
-from pcatmd_control.command_delay import delay_margin_report
-from pcatmd_control.gain_design import design_phase_gains
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
+from pcatmd_control.design.gain_design import design_phase_gains
+from pcatmd_control.law.command_delay import delay_margin_report
 
 from pcatmd_sim.bench import stats
 from pcatmd_sim.ground_motions import PAPER_CASES, load_record

@@ -4,7 +4,7 @@ Figures, each beside a same-run baseline (:mod:`pcatmd_sim.bench.stats`):
 
 * scaling: one evaluation of J and its gradient (Eqs. A9-A11: the Schur factorisation of the
   closed loop, H, L, the gradient; :meth:`OutputFeedbackProblem.evaluate`) on uniform frames
-  (``pcatmd_control.generated_configs``) of n = 16 ... 150 states, against one
+  (``pcatmd_control.config.generated_configs``) of n = 16 ... 150 states, against one
   ``scipy.linalg.solve_discrete_lyapunov(method="bilinear")`` of the same closed loop; a table,
   the exponent of ``time ∝ n^p`` fitted to both by least squares on log-log, and a log-log PNG;
 * designs: the nominal design of the 30- and 60-storey uniform frames (one ATMD on the roof),
@@ -30,10 +30,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.blas import one_blas_thread
-from pcatmd_control.gain_design import NEUTRAL_GAINS, design_phase_gains, design_problem
-from pcatmd_control.generated_configs import uniform_frame_parameters
-from pcatmd_control.specimen import flatten, load_specimen, specimen_from_parameters
+from pcatmd_control.config.generated_configs import uniform_frame_parameters
+from pcatmd_control.config.specimen import flatten, load_specimen, specimen_from_parameters
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS, design_phase_gains, design_problem
+from pcatmd_control.model.blas import one_blas_thread
 from scipy.linalg import solve_discrete_lyapunov
 
 from pcatmd_sim.bench import stats
@@ -168,7 +168,7 @@ def _designs(print_fn: Callable[..., None], quick: bool, root: Path, repeats: in
     out["robust_30_storey"] = _design_figure(
         print_fn, "robust design, 30-storey frame, 1 ATMD", lambda: design_phase_gains(f30),
         _one_atmd_loop(f30), 60.0, repeats)
-    from pcatmd_control.decentralised_design import design_decentralised_gains
+    from pcatmd_control.design.decentralised_design import design_decentralised_gains
 
     s10 = load_specimen(root / "config" / "sadek_10storey_10atmd.yaml")
 
@@ -208,7 +208,7 @@ def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Pa
 def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, repeats: int = 3,
                   out: Path | None = None) -> dict[str, Any]:
     """Every figure of the module docstring (JSON-ready); the PNG goes to ``out``."""
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.config.specimen import default_config_path
 
     root = default_config_path().parent.parent
     state = stats.machine_state()

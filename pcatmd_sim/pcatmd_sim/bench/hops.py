@@ -187,7 +187,7 @@ def breakdown(events: list[tuple[int, str, str]], ns: str, floor: int = 3,
 
 def _traced_run(shape: str, tmp: Path) -> dict[str, Any]:
     """One lock-step pca_atmd run of ``shape`` (``process`` | ``composed``), no recorder, traced."""
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.config.specimen import default_config_path
 
     from pcatmd_sim.experiment.launcher import run_graph
     from pcatmd_sim.experiment.single_run import run_one

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from scipy import signal
 
 from pcatmd_sim.bench import stats
@@ -138,7 +138,7 @@ def _blas_table(
 def _end_to_end(repeats: int, quick: bool, print_fn: Callable[..., None]) -> dict[str, Any]:
     """``pcatmd simulate --record all`` (default output) in a fresh interpreter, vs the bare
     interpreter importing what any numpy/scipy CLI imports; with the design cache
-    (:mod:`pcatmd_control.design_cache`) warm -- every run after the first for a specimen and
+    (:mod:`pcatmd_control.design.design_cache`) warm -- every run after the first for a specimen and
     code version -- and cold (an empty cache directory each time: the gains and the LQR designed
     in the run, as on first use or after any change to the specimen or the design code)."""
     import os

@@ -59,7 +59,7 @@ def _trace(log: Path, since_wall: float) -> dict[str, float]:
 
 def run(restarts: int, gap_s: float, recorder_kills: int, window_s: float, mode: str,
         config: str | None, settle_s: float) -> dict[str, Any]:
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.config.specimen import default_config_path
 
     from pcatmd_sim.experiment.faults import Observer, Settings, _graph_run
     from pcatmd_sim.experiment.processes import node_process_age_s

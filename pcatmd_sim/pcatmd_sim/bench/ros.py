@@ -49,7 +49,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from pcatmd_control.specimen import default_config_path, load_specimen
+from pcatmd_control.config.specimen import default_config_path, load_specimen
 
 from pcatmd_sim.bench import stats
 from pcatmd_sim.bench.procs import BenchError, RssSampler, spawn, stop

@@ -229,7 +229,7 @@ def run_startup(config: Path, repeats: int, print_fn: Callable[..., None],
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.config.specimen import default_config_path
 
     ap = argparse.ArgumentParser(prog="python -m pcatmd_sim.bench.startup",
                                  description=__doc__.splitlines()[0])

@@ -37,8 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tradeoff is not None:
         if args.passive_only:
             raise PcatmdError("--tradeoff: sweeps the active families too; drop --passive-only")
-        from pcatmd_control.output_dir import check_output_dir
+        from pcatmd_control.config.output_dir import check_output_dir
 
         check_output_dir(args.tradeoff, "--tradeoff")
     config = Path(args.config or default_config_path())

@@ -6,7 +6,7 @@ So ``.venv/bin/pcatmd experiment ...`` (or ``python -m pcatmd_sim.cli``) works w
 so its ``ros2``) is on PATH, DDS stays on loopback, and a ROS domain is picked when none is given.
 A value the caller set is kept, except the discovery range: every process pcatmd starts keeps DDS
 on loopback (the brief's ground rule), whatever the shell says, unless ``PCATMD_NETWORK=subnet``
-asks for the hosts' subnet (:mod:`pcatmd_control.network`).
+asks for the hosts' subnet (:mod:`pcatmd_control.graph.network`).
 """
 
 from __future__ import annotations
@@ -39,12 +39,12 @@ def prepare_environment(environ: MutableMapping[str, str] | None = None) -> None
     env.setdefault("MPLBACKEND", "Agg")
     # Loopback unless PCATMD_NETWORK=subnet, and the nodes' Fast DDS profile, for this process's
     # own participants (graph check, fault probes), the ros2 daemon it may start and the nodes
-    # (pcatmd_control.network; no rclpy import). Every ROS process, not only the nodes: a
+    # (pcatmd_control.graph.network; no rclpy import). Every ROS process, not only the nodes: a
     # participant on Fast DDS's default profile takes topics over shared memory, and a node's
     # samples to it went through the shared-memory health check, which can sleep 333 ms in the
     # sending thread (measured: 336 ms lock-step stalls in 2 of 8 runs with a `ros2 daemon` on
     # the default profile, none with it on the nodes' one).
-    from pcatmd_control.network import apply_network
+    from pcatmd_control.graph.network import apply_network
 
     apply_network(env)
     root = Path(prefix).parent  # the repo that holds .venv/

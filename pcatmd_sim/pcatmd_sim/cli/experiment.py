@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pcatmd_control.config.specimen import default_config_path, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import default_config_path, load_specimen
 
 from pcatmd_sim.cli.analyze import failure_exit
 from pcatmd_sim.cli.options import check_namespace, check_output_dir, shell_quote, shown_path
@@ -183,10 +183,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _apply_network_options(args: argparse.Namespace) -> None:
     """--network and --launch-prefix into this process's environment, which the graph check, the
-    launcher and every node inherit (pcatmd_control.network, launcher.launch_prefixes)."""
+    launcher and every node inherit (pcatmd_control.graph.network, launcher.launch_prefixes)."""
     import os
 
-    from pcatmd_control.network import apply_network
+    from pcatmd_control.graph.network import apply_network
 
     from pcatmd_sim.experiment.launcher import LAUNCH_PREFIX_ENV, launch_prefixes
 
@@ -267,7 +267,7 @@ def _run_claimed(args: argparse.Namespace, cases: list[str], kill: Any) -> int:
         experiment_id, results = _run_cases(args, cases, gm, list(gains), gains_src, seed, out, config,
                                             {"kill_controller": kill} if kill is not None else None)
         return _report_per_floor(args, specimen, results, experiment_id, out, gains, seed, kill)
-    from pcatmd_control.gain_design import check_gains
+    from pcatmd_control.design.gain_design import check_gains
 
     (gains1,) = gains
     check_gains(specimen, gains1)
@@ -387,7 +387,7 @@ def preflight(args: argparse.Namespace, config: Path, spec: dict[str, Any]) -> d
     with that line (exit 2, before any run). Returns the figures for the run metadata, or None."""
     if getattr(args, "clock", "lockstep") != "realtime" or getattr(args, "no_preflight", False):
         return None
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     from pcatmd_sim.experiment.preflight import DEFAULT_FRACTION, measure
 

@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"pcatmd faults: note: the atmd_controller_sigkill row runs config/{MULTI_CONFIG}, not "
               f"{args.config}", file=sys.stderr)
     if args.out:
-        from pcatmd_control.output_dir import check_output_dir
+        from pcatmd_control.config.output_dir import check_output_dir
 
         check_output_dir(args.out)
     made = not args.out

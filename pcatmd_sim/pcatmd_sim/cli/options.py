@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 import re
 
+from pcatmd_control.config.output_dir import check_output_dir
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.output_dir import check_output_dir
 
 __all__ = ["check_namespace", "check_noise_seed", "check_output_dir", "shell_quote", "shown_path"]
 

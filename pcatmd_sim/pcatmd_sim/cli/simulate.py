@@ -5,7 +5,7 @@ of the paper's Table 5, with PNG plots and an optional JSON array.
                     [--noise-std X] [--force-limit N] [--config FILE] [--plots] [--out DIR] [--json]
     pcatmd simulate --record all        # the paper's seven Table 4 cases at their PGAs
 
-Defaults: gains from ``pcatmd_control.gain_design.design_phase_gains`` on the specimen (what
+Defaults: gains from ``pcatmd_control.design.gain_design.design_phase_gains`` on the specimen (what
 ``pcatmd design`` produces); accelerometer noise ON with seed 0 and σ = 0.1/3 m/s² (a lab run has
 noise, REFERENCE §1); PGA = the Table 4 value for a paper case, else the record unscaled.
 
@@ -22,8 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from pcatmd_control.config.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
 from pcatmd_sim.plant.metrics import (
@@ -318,8 +318,8 @@ def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) ->
     """``simulate`` with every floor and every ATMD in the output (a list-form config, or
     ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
     :func:`pcatmd_sim.plant.offline.simulate_atmds_all`; on one BLAS thread (tens of states:
-    :mod:`pcatmd_control.blas`)."""
-    from pcatmd_control.blas import one_blas_thread
+    :mod:`pcatmd_control.model.blas`)."""
+    from pcatmd_control.model.blas import one_blas_thread
 
     with one_blas_thread():
         return _run_per_floor(args, specimen, config)
@@ -358,7 +358,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
         from pcatmd_sim.cli.progress import Progress
 
         progress = Progress(len(records), "simulate")
-    from pcatmd_control.interlock import InterlockSettings
+    from pcatmd_control.law.interlock import InterlockSettings
 
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
     from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s

@@ -159,7 +159,7 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
     for all) under ``--out`` (default ``bags/<YYYYmmdd-HHMMSS>_campaign``); prints the report."""
     import time
 
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.ground_motions import PAPER_CASES
 

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from pcatmd_control.config.specimen import read_parameter_file
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import read_parameter_file
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 

@@ -10,8 +10,8 @@ import importlib
 from collections.abc import Iterable
 from pathlib import Path
 
+from pcatmd_control.config.key_hints import did_you_mean
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.key_hints import did_you_mean
 
 #: Parameters rclpy declares on every node itself (not in the nodes' PARAMS).
 RCLPY_DECLARED = ("use_sim_time", "start_type_description_service")
@@ -36,7 +36,7 @@ def node_parameter_names(executable: str) -> set[str]:
 def check_config_for_nodes(config: str | Path, executables: Iterable[str]) -> None:
     """Raise :class:`ConfigError` naming the first key of ``config``'s parameters outside
     ``specimen.*`` and ``gains.*`` that one of ``executables`` does not declare."""
-    from pcatmd_control.specimen import read_parameter_file
+    from pcatmd_control.config.specimen import read_parameter_file
 
     keys = [k for k in read_parameter_file(config) if not k.startswith(("specimen.", "gains."))]
     if not keys:

@@ -404,7 +404,7 @@ class Settings:
     gains: tuple[float, float] | None = None
 
     def record(self, seconds: float) -> np.ndarray:
-        from pcatmd_control.specimen import load_specimen
+        from pcatmd_control.config.specimen import load_specimen
 
         from pcatmd_sim.ground_motions import load_record
 
@@ -412,7 +412,7 @@ class Settings:
         return np.asarray(xg[: round(seconds / DT)], dtype=float)
 
     def metadata(self, case: str, seconds: float) -> str:
-        from pcatmd_control.specimen import load_specimen
+        from pcatmd_control.config.specimen import load_specimen
 
         from pcatmd_sim.experiment.single_run import _metadata_json
         from pcatmd_sim.ground_motions import load_record
@@ -672,7 +672,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
            else "") + "); "
         f"commands stayed finite ({int(np.count_nonzero(~np.isfinite(command[controlled])))} non-finite)")
     rows["nan_sample"].details["command_at_k"] = float(command[nan_k]) if nan_k < command.size else None
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     check = filter_against_offline(bag, load_specimen(s.config).filter.sos)
     rows["nan_sample"].details["filter_vs_offline"] = check
@@ -749,7 +749,7 @@ def filter_against_offline(bag: Path, sos: np.ndarray) -> dict[str, Any]:
     entered the registers would make every later output NaN (``max_abs_diff`` NaN) and leave an
     output without a finite input; a duplicate or old sample that advanced them would shift every
     later output."""
-    from pcatmd_control.iir_filter import IirFilter
+    from pcatmd_control.filter.iir_filter import IirFilter
 
     from pcatmd_sim.bags.reader import decode_imu, load_bag
 
@@ -918,7 +918,7 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     equal the offline simulator, tests/ros/test_multi_nodes.py)."""
     import datetime as _dt
 
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.experiment.single_run import run_one
@@ -1001,8 +1001,13 @@ def check_one_atmd_config(config: str | Path | None) -> str:
     run: it reads as a specimen, and with one ATMD -- the fault runs start one node set without
     ``atmd:=<name>``, so a list-form config (``specimen.atmds``) waited 90 s for a loop that never
     started and ended in a traceback. Raises PcatmdError (one line)."""
+    from pcatmd_control.config.specimen import (
+        default_config_path,
+        is_list_form,
+        load_specimen,
+        read_parameter_file,
+    )
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import default_config_path, is_list_form, load_specimen, read_parameter_file
 
     path = str(config or default_config_path())
     if is_list_form(read_parameter_file(path)):

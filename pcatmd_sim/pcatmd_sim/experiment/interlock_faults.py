@@ -1,5 +1,5 @@
 """The interlock rows of the fault table (docs/lifecycle.md): what the interlocks
-(:mod:`pcatmd_control.interlock`) and the plant's end stops and motor limit do when the computer
+(:mod:`pcatmd_control.law.interlock`) and the plant's end stops and motor limit do when the computer
 is late or the loop goes wrong. Each row is one short run of the node set with its recorder
 (:func:`pcatmd_sim.experiment.single_run.run_one`), its fault present from sample 0, and what the
 row says is read back from the run's bag (``pcatmd analyze``'s reader):
@@ -129,7 +129,7 @@ def bag_summary(bag: Path, limits: Any, trip_fraction: float = 0.9) -> dict[str,
 
 def _run(s: Any, name: str, clock: str, pga: float = 65.0, seconds: float = SECONDS,
          plant_params: dict | None = None, namespace: str | None = None) -> dict[str, Any]:
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     from pcatmd_sim.experiment.single_run import run_one
     from pcatmd_sim.ground_motions import load_record

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pcatmd_control.topic_names import run_topic
+from pcatmd_control.graph.topic_names import run_topic
 
 from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.experiment import processes
@@ -105,7 +105,7 @@ def child_env() -> dict[str, str]:
     """The children's environment: this one, DDS on loopback (REFERENCE §5), our source tree on
     PYTHONPATH when running modules, and the ament index pointing at the venv."""
     env = dict(os.environ)
-    from pcatmd_control.network import apply_network
+    from pcatmd_control.graph.network import apply_network
 
     apply_network(env)  # loopback unless PCATMD_NETWORK=subnet
     prefix = sys.prefix
@@ -401,9 +401,9 @@ RELAY_NODES = ("filter_node", "phase_controller_node", "velocity_predictor_node"
 
 #: What the recorder records (relative names, resolved in its namespace), plus /diagnostics: the
 #: run's topics, and every ATMD's (:data:`ATMD_TOPICS`, named by
-#: :func:`pcatmd_control.topic_names.run_topic`).
+#: :func:`pcatmd_control.graph.topic_names.run_topic`).
 RUN_TOPICS = ("ground/acceleration", "structure/response", "experiment/events", "experiment/run_metadata")
-#: The keys of one ATMD's recorded topics (:data:`pcatmd_control.topic_names.KEYS`).
+#: The keys of one ATMD's recorded topics (:data:`pcatmd_control.graph.topic_names.KEYS`).
 ATMD_TOPICS = ("acceleration", "filtered", "joint_states", "force_command", "velocity_reference",
                "applied_gains")
 

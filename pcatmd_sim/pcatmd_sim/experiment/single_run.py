@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen, default_config_path, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import Specimen, default_config_path, load_specimen
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
@@ -44,7 +44,7 @@ def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, 
     controller used (none when no controller ran), friction and quantisation as applied, the
     played duration beside the record's, and the experiment id the analysis pairs runs by."""
     try:
-        from pcatmd_control.specimen import read_parameter_file
+        from pcatmd_control.config.specimen import read_parameter_file
 
         from pcatmd_msgs_json import encode, new_run_id, run_metadata
     except ImportError:
@@ -257,7 +257,7 @@ def _run_graph_killing(kwargs: dict[str, Any], name: str, after_samples: int,
     from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
 
     run = GraphRun(**kwargs)
-    from pcatmd_control.topic_names import atmd_namespace, run_topic
+    from pcatmd_control.graph.topic_names import atmd_namespace, run_topic
 
     topic = run_topic("force_command", 0, f"{atmd_namespace(name)}/")
     wait = run.specs["plant_node"].params["wait_subscribers"]

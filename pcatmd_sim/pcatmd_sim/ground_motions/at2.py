@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pcatmd_control.config.input_files import read_text
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.input_files import read_text
 
 from .records import G, RecordError
 

@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
             raise RecordError(f"--damping: must be in [0, 1), got {args.damping}")
         if args.pga_gal is not None and not (np.isfinite(args.pga_gal) and 0 < args.pga_gal <= 1e12):
             raise RecordError(f"--pga-gal: must be a positive number of gal up to 1e+12, got {args.pga_gal}")
-        from pcatmd_control.output_dir import check_output_dir
+        from pcatmd_control.config.output_dir import check_output_dir
 
         check_output_dir(args.out)  # before the record is loaded and plotted
         print(_plot(args))

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pcatmd_control.config.input_files import check_regular_file
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.input_files import check_regular_file
 
 from .records import G, RecordError
 

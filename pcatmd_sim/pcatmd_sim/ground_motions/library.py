@@ -17,7 +17,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from pcatmd_control.input_files import read_text
+from pcatmd_control.config.input_files import read_text
 
 from .at2 import read_at2
 from .hdf5_records import PACKAGE_VERSION as FEMA_VERSION

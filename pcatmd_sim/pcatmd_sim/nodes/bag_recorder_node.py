@@ -56,6 +56,7 @@ import sys
 import time
 
 from pcatmd_control.errors import PcatmdError
+from pcatmd_control.graph.topic_names import atmd_topic, is_applied_gains_topic, own_topic_key
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import (
     APPLIED_GAINS_QOS,
@@ -70,7 +71,6 @@ from pcatmd_control.nodes.common import (
     run_end_event,
     spin_node,
 )
-from pcatmd_control.topic_names import atmd_topic, is_applied_gains_topic, own_topic_key
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
@@ -140,7 +140,7 @@ LOCKSTEP_DEPTH = 100_000
 def _one_atmd_name(rel: str) -> str:
     """A relative topic name as the one-ATMD contract names it: an ATMD's topic inside its
     namespace ``atmd_<name>/`` (several ATMDs: ``atmd_floor8/force_command``) as the one-ATMD
-    name (``atmd/force_command``, :mod:`pcatmd_control.topic_names`), any floor's
+    name (``atmd/force_command``, :mod:`pcatmd_control.graph.topic_names`), any floor's
     ``floor<j>/...`` as ``floor3/...``; other names as they are."""
     own = re.match(r"^atmd_[A-Za-z][A-Za-z0-9_]*/(.+)$", rel)
     if own:

@@ -67,6 +67,8 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from pcatmd_control.errors import ConfigError, PcatmdError
+from pcatmd_control.graph.stamps import periods_without_a_sample, within
+from pcatmd_control.graph.topic_names import run_topic
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.common import (
     COMMAND_LIVELINESS_S,
@@ -86,8 +88,6 @@ from pcatmd_control.nodes.common import (
 )
 from pcatmd_control.nodes.imu_cdr import ImuWriter
 from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
-from pcatmd_control.stamps import periods_without_a_sample, within
-from pcatmd_control.topic_names import run_topic
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -228,9 +228,9 @@ def load_ground_accel(record_file: str, record: str, pga_gal: float, dt: float):
 
 def atmd_namespace(name: str) -> str:
     """The topic namespace of a list-form ATMD ``name``, relative to the run's: ``atmd_<name>``
-    (``/pcatmd/atmd_floor8/...``, :mod:`pcatmd_control.topic_names`). Its node set runs there;
+    (``/pcatmd/atmd_floor8/...``, :mod:`pcatmd_control.graph.topic_names`). Its node set runs there;
     one-ATMD configs have none."""
-    from pcatmd_control.topic_names import atmd_namespace as ns
+    from pcatmd_control.graph.topic_names import atmd_namespace as ns
 
     return ns(name)
 
@@ -240,7 +240,7 @@ class PlantNode(PcatmdNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("plant_node", **kwargs)
-        from pcatmd_control.specimen import is_list_form
+        from pcatmd_control.config.specimen import is_list_form
 
         # A config listing its ATMDs (specimen.atmds) runs one node set per ATMD, each in its own
         # namespace atmd_<name>: the plant publishes each ATMD's topics there and takes each
@@ -983,7 +983,7 @@ class PlantNode(PcatmdNode):
         if not self.lockstep and k >= 2:
             # Real time: Δt slots the tick left without a sample between k-1 and k (it came late);
             # from sample 1 on: the gap after sample 0 is the start handshake. The bag analysis
-            # counts the same from the bag's stamps (pcatmd_control.stamps).
+            # counts the same from the bag's stamps (pcatmd_control.graph.stamps).
             self.health["skipped_periods"] += periods_without_a_sample(ns - self._last_sample_ns, self.dt)
         self._last_sample_ns = ns
         self._sample_wall = time.monotonic()

@@ -13,10 +13,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.lqr import lqr_gain
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.lqr import lqr_gain
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.passive_baselines import device_force, record_row, summary
 

@@ -7,7 +7,7 @@ on it (``x_d = x_j ± stroke_m``) and, if it still moves outwards, its velocity 
 floor is set to zero (the stop takes the momentum). Each impact (a sample at which a moving slider
 reaches the stop) is counted with its impact speed (m/s).
 
-State layout: z = [x; ẋ] of :class:`pcatmd_control.state_space.StructureModel`, ATMD i's slider
+State layout: z = [x; ẋ] of :class:`pcatmd_control.model.state_space.StructureModel`, ATMD i's slider
 at degree of freedom i (``BuildingWithAtmds.relative_vector``).
 """
 

@@ -1,6 +1,6 @@
 """Did a run fail? One line per failure, naming what and when (s from the run's first sample).
 
-A run fails when an interlock fired (:mod:`pcatmd_control.interlock`), a slider hit its end stop
+A run fails when an interlock fired (:mod:`pcatmd_control.law.interlock`), a slider hit its end stop
 (:mod:`pcatmd_sim.plant.end_stop`), the stroke or the motor's force went beyond the specimen's
 limits (``specimen.atmd.limits``), or the loop went unstable (a non-finite response). ``simulate``,
 ``experiment`` and ``analyze`` then exit with :data:`RUN_FAILED_EXIT` (the campaign marks the
@@ -41,7 +41,7 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
         t: sample times (s from the run's first sample).
         stroke: (n,) or (n, m) strokes (m); motor: the same shape of motor forces (N), NaN where
             not known.
-        limits: :class:`pcatmd_control.specimen.SpecimenLimits` or None.
+        limits: :class:`pcatmd_control.config.specimen.SpecimenLimits` or None.
         trips: ``{"reason": str, "t_s": float | None, "atmd": name | None}`` per interlock trip.
         impacts: ``{"impacts": int, "t_s": float | None, "speed_m_per_s": float, "atmd": ...}``.
         signals: further response arrays (m/s², m) that must stay finite.

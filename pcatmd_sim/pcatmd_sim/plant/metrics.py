@@ -126,7 +126,7 @@ def rl2(controlled: np.ndarray, uncontrolled: np.ndarray) -> float:
 
 
 def building_weight(specimen: object) -> float:
-    """W = g·(Σ floor masses + Σ md) (N) of a :class:`pcatmd_control.specimen.Specimen`."""
+    """W = g·(Σ floor masses + Σ md) (N) of a :class:`pcatmd_control.config.specimen.Specimen`."""
     system = specimen.system  # type: ignore[attr-defined]
     mass = sum(system.building.floor_masses) + sum(a.slider_mass for a in system.atmds)
     return G * float(mass)
@@ -260,7 +260,7 @@ def record_metrics(responses: Mapping[str, Response], weight_N: float, reference
 
 def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[dict[str, Any]]:
     """Cases whose peak stroke or motor force exceeds the specimen's limits
-    (:class:`pcatmd_control.specimen.SpecimenLimits`; None = no limit given): one dict per
+    (:class:`pcatmd_control.config.specimen.SpecimenLimits`; None = no limit given): one dict per
     violation, ``{case, quantity ('stroke' | 'motor_force'), peak, limit, unit}``."""
     out: list[dict[str, Any]] = []
     if limits is None:

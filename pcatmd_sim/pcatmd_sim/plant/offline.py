@@ -5,7 +5,7 @@ Four cases, all on the ZOH-discretised model of Eq. 4 at the specimen's Δt:
 
 ``uncontrolled``
     Every slider locked to its floor (``BuildingWithAtmds.with_atmds_locked``): the bare frame of
-    :func:`pcatmd_control.state_space.bare_frame_model` with md added to its floor; no ATMD state.
+    :func:`pcatmd_control.model.state_space.bare_frame_model` with md added to its floor; no ATMD state.
 ``passive``
     Every ATMD a TMD: the motor's virtual spring kd and damper cd only, ``u = 0``.
 ``pca_atmd``
@@ -60,14 +60,14 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from pcatmd_control.blas import blas_controller
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
 from pcatmd_control.errors import ConfigError, PcatmdError
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.interlock import Interlock, InterlockSettings
-from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_control.specimen import Specimen
-from pcatmd_control.state_space import StructureModel, bare_frame_model
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.law.interlock import Interlock, InterlockSettings
+from pcatmd_control.law.phase_control import PhaseControlLaw
+from pcatmd_control.model.blas import blas_controller
+from pcatmd_control.model.complete_model import PhaseGains
+from pcatmd_control.model.state_space import StructureModel, bare_frame_model
 
 from pcatmd_sim.plant.end_stop import EndStop
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
@@ -106,7 +106,7 @@ class Response:
         motor_force: force the motor delivers to the slider over [t_k, t_k+1) (N), incl. the
             virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
             not known.
-        interlock: the interlock's state at the end (:meth:`pcatmd_control.interlock.Interlock.status`
+        interlock: the interlock's state at the end (:meth:`pcatmd_control.law.interlock.Interlock.status`
             plus ``trip_k``); None when no interlock ran.
         end_stop: the end stops' impacts (:meth:`pcatmd_sim.plant.end_stop.EndStop.summary`);
             None without end stops.
@@ -277,7 +277,7 @@ class AtmdsResponse:
         saturated_samples: per ATMD, samples at which |u_i| hit the force limit.
         applied_force: per ATMD (N), the force the plant applied over [t_k, t_k+1) -- read from
             a run's bag (``atmd/joint_states`` effort); None offline, where it is ``force``.
-        interlock: per ATMD, :meth:`pcatmd_control.interlock.Interlock.status` at the end of the
+        interlock: per ATMD, :meth:`pcatmd_control.law.interlock.Interlock.status` at the end of the
             run (with ``trip_k``, the sample it tripped at); () when no interlock ran.
         end_stop: :meth:`pcatmd_sim.plant.end_stop.EndStop.summary`; None without end stops.
     """
@@ -492,7 +492,7 @@ def simulate_atmds(specimen: Specimen, ground_accel: object, case: str,
         noise: ``(n, m)`` accelerometer noise (m/s²), e.g. :func:`atmds_noise`; pca_atmd only.
         force_limit: |u_i| limit (N) of every PCA-ATMD controller (reached: re-run step by step).
         loop: the case's :func:`closed_loop`, if already built.
-        interlock: each ATMD's interlock (:class:`pcatmd_control.interlock.InterlockSettings`, one
+        interlock: each ATMD's interlock (:class:`pcatmd_control.law.interlock.InterlockSettings`, one
             for all or one per ATMD), what the phase_controller_node runs; None = none. An
             interlock that would act re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
@@ -669,7 +669,7 @@ def simulate(
             the linear result is exact; otherwise the case is re-run step by step with clipping.
         loop: the case's :func:`closed_loop`, if the caller built it already.
         interlock: the ATMD's interlock (what the phase_controller_node runs,
-            :class:`pcatmd_control.interlock.InterlockSettings`); None = none. When it would act
+            :class:`pcatmd_control.law.interlock.InterlockSettings`); None = none. When it would act
             (or a slider reach its end stop), the case is re-run step by step.
         end_stop_m: the slider's end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
     """

@@ -1,7 +1,7 @@
 """Passive baselines tuned as well as the method: the same devices passive, tuned by a closed form
 and by the numerical optimum of the design's H2 cost, and a passive TMD of the real absorbing mass
 only (the slider, md: the ball screw's rotating inertia mi takes no ground load), on the seven
-records of ``--record all`` (:mod:`pcatmd_control.passive_tuning`; docs/baselines.md).
+records of ``--record all`` (:mod:`pcatmd_control.design.passive_tuning`; docs/baselines.md).
 
 Each variant is the building with every device's spring and dashpot set by that variant's tuning
 and no active force, simulated by the offline simulator's ``passive`` case against the
@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from pcatmd_control.building import Atmd, BuildingWithAtmds
-from pcatmd_control.passive_tuning import (
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.passive_tuning import (
     energy_weight,
     h2_cost,
     optimal_passive,
@@ -24,7 +24,7 @@ from pcatmd_control.passive_tuning import (
     tuning_of,
     warburton_start,
 )
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds
 
 #: Variant key -> what it is, as the table prints it.
 VARIANTS = {

@@ -1,7 +1,7 @@
 """Monte Carlo robustness check of a gain design (``pcatmd design --check-robustness N``).
 
 ``N`` models are drawn uniformly from the specimen's error set (``design.robustness``,
-:mod:`pcatmd_control.robustness`); for each gain set (designed, paper) the check counts the
+:mod:`pcatmd_control.design.robustness`); for each gain set (designed, paper) the check counts the
 models whose paper-model loop ``A + B·G·V`` is Schur-stable and, on the stable ones, runs the
 offline simulator (:mod:`pcatmd_sim.plant.offline`, the sampled-data loop) on a record --
 El Centro at 65 gal by default -- for RL1 and RL2 (Eqs. 19-20) against that model's own
@@ -18,9 +18,9 @@ import time
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.robustness import draw_models, stability_fractions
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.robustness import draw_models, stability_fractions
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.metrics import rl1, rl2
 from pcatmd_sim.plant.offline import closed_loop, run_loop

@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
+from pcatmd_control.config.specimen import Specimen, load_atmd_gains, load_gains
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.specimen import Specimen, load_atmd_gains, load_gains
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 from pcatmd_sim.plant.offline import closed_loop
 
@@ -45,12 +45,12 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
     The one rule: the ``gains:`` block of the config file is what the nodes run when a user starts
     them by hand with that file; the commands run what ``--gains`` names, and use the config's
     block only for ``--gains config``. The block is validated in every case (the nodes read it).
-    ``designed``: :func:`pcatmd_control.decentralised_design.design_gains` (one ATMD: the
+    ``designed``: :func:`pcatmd_control.design.decentralised_design.design_gains` (one ATMD: the
     one-ATMD design; several: all at once, decentralised), read back from the design cache when
     the specimen and the code are unchanged (the design is most of a run's time)."""
     m = specimen.n_atmds
     if spec is None or spec == "designed":
-        from pcatmd_control.design_cache import designed_gains
+        from pcatmd_control.design.design_cache import designed_gains
 
         def stable(gs: tuple[PhaseGains, ...]) -> None:
             try:
@@ -62,7 +62,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
 
         def design() -> tuple[PhaseGains, ...]:
             # Imported here: a run that reads the gains from the cache loads no optimiser (scipy).
-            from pcatmd_control.decentralised_design import design_gains
+            from pcatmd_control.design.decentralised_design import design_gains
 
             if m > 1:
                 print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; --gains "
@@ -73,7 +73,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
             return d.all_gains
 
         gains, cached_in = designed_gains(specimen, design, check=stable)
-        src = ("designed for the specimen (pcatmd_control.gain_design)" if m == 1
+        src = ("designed for the specimen (pcatmd_control.design.gain_design)" if m == 1
                else f"designed, decentralised, all {m} at once")
         if cached_in is not None:
             return gains, f"{src}, read from the design cache {cached_in}"
@@ -118,7 +118,7 @@ _LQR_CACHE: dict[tuple, tuple[np.ndarray, str]] = {}
 def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | None = None
                 ) -> tuple[np.ndarray, str]:
     """K (m × n_s) of the LQR baseline ``u = -K z_s``: full state, every ATMD driven, H2-matched to
-    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.lqr.matched_lqr`, Sec. 4.6) when present,
+    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.design.lqr.matched_lqr`, Sec. 4.6) when present,
     otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in).
 
     The matched design takes seconds (a bisection on H2 norms): it is in the design cache, and
@@ -132,18 +132,18 @@ def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | 
 
 
 def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.ndarray, str]:
-    from pcatmd_control.blas import one_blas_thread
-    from pcatmd_control.design_cache import matched_lqr_gain
+    from pcatmd_control.design.design_cache import matched_lqr_gain
+    from pcatmd_control.model.blas import one_blas_thread
 
     m = specimen.n_atmds
 
     def compute() -> tuple[np.ndarray, float]:
-        from pcatmd_control.lqr import matched_lqr
+        from pcatmd_control.design.lqr import matched_lqr
 
         if m == 1:
             design = matched_lqr(specimen, gains[0])
         else:
-            with one_blas_thread():  # tens of states (pcatmd_control.blas)
+            with one_blas_thread():  # tens of states (pcatmd_control.model.blas)
                 design = matched_lqr(specimen, gains)
         return np.atleast_2d(design.K), float(design.q_scale)
 
@@ -169,7 +169,7 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
 
 
 def _plain_lqr(specimen: Specimen) -> np.ndarray:
-    from pcatmd_control.gain_design import structure_weight_matrix
+    from pcatmd_control.design.gain_design import structure_weight_matrix
     from scipy.linalg import solve_discrete_are
 
     model = specimen.complete_model()

@@ -29,7 +29,7 @@ Hardware limits (``specimen.atmd.limits``, when given): every slider has its end
 specimen's ``stroke_m`` (:class:`pcatmd_sim.plant.end_stop.EndStop`, the offline simulator's),
 so a failed run stays finite and readable, and the motor cannot deliver more than
 ``motor_force_n``: in force mode the applied u is clamped so that the motor's whole force
-``u + kd·stroke + cd·v_rel`` stays within it (:func:`pcatmd_control.interlock.clamp_motor_force`,
+``u + kd·stroke + cd·v_rel`` stays within it (:func:`pcatmd_control.law.interlock.clamp_motor_force`,
 the controller's clamp: a command the controller clamped passes unchanged), in servo-velocity
 mode the velocity loop's force is. Samples at the motor's limit are counted
 (``motor_saturated_samples``).
@@ -42,12 +42,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from pcatmd_control.building import Atmd, BuildingWithAtmds
+from pcatmd_control.config.specimen import Specimen
 from pcatmd_control.errors import ConfigError, PcatmdError
-from pcatmd_control.interlock import clamp_motor_force
-from pcatmd_control.specimen import Specimen
-from pcatmd_control.state_space import StructureModel, bare_frame_model
-from pcatmd_control.velocity_predictor import VelocityPredictor
+from pcatmd_control.law.interlock import clamp_motor_force
+from pcatmd_control.law.velocity_predictor import VelocityPredictor
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds
+from pcatmd_control.model.state_space import StructureModel, bare_frame_model
 
 from pcatmd_sim.plant.end_stop import EndStop
 
@@ -149,7 +149,7 @@ class ShakingTablePlant:
     """The discrete plant, one sample at a time, with m >= 1 ATMDs.
 
     Args:
-        specimen: the set-up (one ATMD, or a :class:`~pcatmd_control.specimen.Specimen`
+        specimen: the set-up (one ATMD, or a :class:`~pcatmd_control.config.specimen.Specimen`
             with several: each ATMD has its own accelerometer on its own floor and takes its own
             command).
         ground_accel: ẍg[k] (m/s²) sampled at ``specimen.dt``.

@@ -35,10 +35,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.interlock import InterlockSettings
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.law.interlock import InterlockSettings
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
 from pcatmd_sim.plant.metrics import (
@@ -167,7 +167,7 @@ def record_json(gm: Any, metrics: dict[str, CaseMetrics], extra: dict,
                 assessment: Assessment | None = None, paper: bool = True) -> dict:
     """The JSON object of one record (SI units); a case that did not run is null; ``paper_table5``
     is null unless the specimen is the paper's (``paper``,
-    :func:`pcatmd_control.specimen.is_paper_specimen`)."""
+    :func:`pcatmd_control.config.specimen.is_paper_specimen`)."""
     obj: dict[str, Any] = {
         "record": gm.name,
         "pga_gal": float(gm.pga_gal),

@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.lqr import lqr_gain
+from pcatmd_control.design.passive_tuning import Tuning, energy_weight, optimal_passive, tuned_system
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.lqr import lqr_gain
-from pcatmd_control.passive_tuning import Tuning, energy_weight, optimal_passive, tuned_system
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.passive_baselines import record_row
 

@@ -1,0 +1,3 @@
+"""The ROS graph's conventions, pure (no rclpy): topic names, input-sample stamps and the
+DDS network a process joins.
+"""
