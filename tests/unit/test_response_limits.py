@@ -113,7 +113,7 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
 
 def test_the_one_atmd_tall_design_keeps_its_force_limit(tall):
     from pcatmd_control.design.output_feedback import Margin
-    from pcatmd_control.design_command import _limits_section
+    from pcatmd_sim.cli.design import _limits_section
 
     d = design_phase_gains(tall)
     p = design_problem(tall)

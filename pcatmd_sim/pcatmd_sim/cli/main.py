@@ -23,7 +23,7 @@ from pcatmd_sim.cli.environment import prepare_environment
 
 #: subcommand -> module that implements it.
 COMMANDS: dict[str, str] = {
-    "design": "pcatmd_control.design_command",
+    "design": "pcatmd_sim.cli.design",
     "records": "pcatmd_sim.ground_motions.command",
     "simulate": "pcatmd_sim.cli.simulate",
     "experiment": "pcatmd_sim.cli.experiment",

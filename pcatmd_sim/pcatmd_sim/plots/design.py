@@ -9,7 +9,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-
 from pcatmd_control.design.stability import StabilityMap, StableRange
 from pcatmd_control.filter.iir_filter import IirFilter
 from pcatmd_control.model.complete_model import PhaseGains
