@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from pcatmd_control.config.specimen import Specimen
 
 #: Keys of :class:`FilterSpec` a config may set, with the type each must have.
-_SPEC_KEYS = {
+SPEC_KEYS = {
     "target_mode": int,
     "phase_target_deg": float,
     "next_phase_target_deg": float,
@@ -51,7 +51,7 @@ def filter_spec_from_parameters(params: Mapping[str, Any], prefix: str = "specim
     values: dict[str, Any] = {}
     if target_mode is not None:
         values["target_mode"] = target_mode
-    for key, kind in _SPEC_KEYS.items():
+    for key, kind in SPEC_KEYS.items():
         full = f"{prefix}.{key}"
         if full not in params:
             continue

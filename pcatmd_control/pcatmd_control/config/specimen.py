@@ -557,9 +557,9 @@ def _parse_filter(r: ParameterReader, building: ShearBuilding, dt: float) -> Iir
         build = lambda: IirFilter.from_transfer_function(b, a)  # noqa: E731
     else:
         # No filter given: designed for the building's modes (filter.design.* keys, all optional).
-        from pcatmd_control.config.filter_config import _SPEC_KEYS
+        from pcatmd_control.config.filter_config import SPEC_KEYS
 
-        r.read.update(r.full(f"filter.design.{k}") for k in _SPEC_KEYS)
+        r.read.update(r.full(f"filter.design.{k}") for k in SPEC_KEYS)
         return filter_when_config_gives_none(r.params, building, dt)
     try:
         return build()
@@ -743,13 +743,13 @@ def _refuse_unknown_atmd_keys(params: Mapping[str, Any]) -> None:
     """A ``specimen.atmds.*`` key that nothing reads is refused (a misspelt optional key would
     silently fall back to its default), as the one-ATMD keys are."""
     from pcatmd_control.config.atmd_config import atmd_names
-    from pcatmd_control.config.filter_config import _SPEC_KEYS
+    from pcatmd_control.config.filter_config import SPEC_KEYS
 
     names = atmd_names(params)
     known = {f"{ATMDS_PREFIX}.names"}
     for n in names:
         known |= {f"{ATMDS_PREFIX}.{n}.{k}" for k in _ATMD_KEYS}
-        known |= {f"{ATMDS_PREFIX}.{n}.filter.design.{k}" for k in _SPEC_KEYS}
+        known |= {f"{ATMDS_PREFIX}.{n}.filter.design.{k}" for k in SPEC_KEYS}
     head = ATMDS_PREFIX + "."
     unknown = sorted(k for k in params if str(k).startswith(head) and k not in known)
     if unknown:

@@ -55,9 +55,9 @@ from pcatmd_control.design.output_feedback import (
     Margin,
     OutputFeedbackProblem,
     Scenario,
-    _constraint_values,
-    _kind,
+    constraint_values,
     infeasible_reason,
+    kind_of,
 )
 from pcatmd_control.design.robustness import ModelStack, check_models
 from pcatmd_control.errors import ConfigError, PcatmdError, UnstableError
@@ -398,7 +398,7 @@ def _design(specimen: Specimen, margin: Margin | None, max_iter: int,
                          options={"maxiter": max_iter, "ftol": 1e-13})
             iterations += int(r.nit)
             if not np.all(lp.margin(r.x) >= -1e-6):
-                worst = min(_constraint_values(problem, lp.G(r.x), lp.scenarios, None), key=lambda c: c[1])
+                worst = min(constraint_values(problem, lp.G(r.x), lp.scenarios, None), key=lambda c: c[1])
                 raise DesignError(f"design: {infeasible_reason(worst)}")
             th = r.x
             names = {sc.name for sc in lp.scenarios}
@@ -409,11 +409,11 @@ def _design(specimen: Specimen, margin: Margin | None, max_iter: int,
         G = lp.G(th)
         gains = lp.gains(th)
         constraints = tuple(ConstraintState(n, v, lv, bool(sl < 1e-3))
-                            for n, sl, v, lv in _constraint_values(problem, G, lp.scenarios, None))
+                            for n, sl, v, lv in constraint_values(problem, G, lp.scenarios, None))
         active = tuple(c.name for c in constraints if c.active)
         if active:
             decided = "constraint decided: " + "; ".join(
-                f"{c.name}: {_kind(c.name)} {c.value:.6g} at its limit {c.limit:g}"
+                f"{c.name}: {kind_of(c.name)} {c.value:.6g} at its limit {c.limit:g}"
                 for c in constraints if c.active)
         else:
             decided = "J decided: interior minimum inside every margin and limit"

@@ -815,7 +815,7 @@ class ConstrainedResult:
     rel_grad: float = float("nan")
 
 
-def _constraint_values(problem: OutputFeedbackProblem, G: np.ndarray, scenarios: list[Scenario],
+def constraint_values(problem: OutputFeedbackProblem, G: np.ndarray, scenarios: list[Scenario],
                        lower: np.ndarray | None) -> list[tuple[str, float, float, float]]:
     """(name, slack, value, limit) of every constraint at G; slack >= 0 means it holds."""
     mg = problem.margin
@@ -967,7 +967,7 @@ def optimise_constrained(
     low = None if lower is None else np.asarray(lower, dtype=float).reshape(problem.gain_shape)
 
     def feasible(G: np.ndarray, sc: list[Scenario]) -> bool:
-        slack = [c[1] for c in _constraint_values(problem, G, sc, low)]
+        slack = [c[1] for c in constraint_values(problem, G, sc, low)]
         return bool(np.all(np.asarray(slack) >= 0)) and problem.within_margin(G)
 
     G = G0
@@ -975,14 +975,14 @@ def optimise_constrained(
     # (Within 1e-6 of a limit counts: G0 comes from a solver that ends on its active constraints
     # to its own tolerance, 1e-8 relative on the response limits here.)
     done = (start_is_optimal and problem.within_margin(G0)
-            and all(c[1] >= -1e-6 for c in _constraint_values(problem, G0, scen, low))
+            and all(c[1] >= -1e-6 for c in constraint_values(problem, G0, scen, low))
             and not (verify(G0) if verify else []))
     while not done:
         rounds += 1
         start, worst = find_feasible(problem, G, scen, low)
         if start is None:
             states = [ConstraintState(n, v, lim, sl < 0) for n, sl, v, lim in
-                      _constraint_values(problem, G, scen, low)]
+                      constraint_values(problem, G, scen, low)]
             return ConstrainedResult(G, float("nan"), False, states, [w[0] for w in worst],
                                      infeasible_reason(worst),
                                      rounds, iterations, scen, time.perf_counter() - t0)
@@ -994,13 +994,13 @@ def optimise_constrained(
         scen += new
     ev = problem.evaluate(G)
     states = [ConstraintState(n, v, lim, bool(sl < active_tol))
-              for n, sl, v, lim in _constraint_values(problem, G, scen, low)]
+              for n, sl, v, lim in constraint_values(problem, G, scen, low)]
     active = [c.name for c in states if c.active]
     Gm = G[mask]
     rel_grad = float(np.linalg.norm(ev.grad[mask] * np.where(Gm != 0, Gm, 1.0)) / abs(ev.J))
     if active:
         reason = "constraint decided: " + "; ".join(
-            f"{c.name}: {_kind(c.name)} {c.value:.6g} at its limit {c.limit:g}" for c in states if c.active)
+            f"{c.name}: {kind_of(c.name)} {c.value:.6g} at its limit {c.limit:g}" for c in states if c.active)
         reason += f" (J still falls beyond it: relative gradient {rel_grad:.1e})"
     else:
         reason = (f"J decided: interior minimum (relative gradient {rel_grad:.1e}), every constraint met "
@@ -1009,7 +1009,7 @@ def optimise_constrained(
                              time.perf_counter() - t0, rel_grad)
 
 
-def _kind(name: str) -> str:
+def kind_of(name: str) -> str:
     if name.startswith("RMS "):
         return "RMS"
     return "damping ratio" if "damping ratio" in name else ("gain" if "bound" in name else "spectral radius")
@@ -1032,9 +1032,9 @@ def infeasible_reason(worst: Constraint | list[Constraint]) -> str:
     tied = [worst] if isinstance(worst, tuple) else list(worst)
     if len(tied) == 1:
         name, _slack, value, limit = tied[0]
-        return (f"no gains meet the margins: {name} cannot be met (best {_kind(name)} {value:.6g} against "
+        return (f"no gains meet the margins: {name} cannot be met (best {kind_of(name)} {value:.6g} against "
                 f"its limit {limit:g})")
-    parts = "; ".join(f"{name} (best {_kind(name)} {value:.6g}, limit {limit:g})"
+    parts = "; ".join(f"{name} (best {kind_of(name)} {value:.6g}, limit {limit:g})"
                       for name, _slack, value, limit in tied)
     return f"no gains meet the margins: {len(tied)} constraints tie and cannot be met together: {parts}"
 
@@ -1066,7 +1066,7 @@ def find_feasible(
     low = None if lower is None else np.asarray(lower, dtype=float).reshape(problem.gain_shape)
 
     def tightest(G: np.ndarray) -> Constraint:
-        return min(_constraint_values(problem, G, scenarios, low), key=lambda c: c[1])
+        return min(constraint_values(problem, G, scenarios, low), key=lambda c: c[1])
 
     for k in range(41):
         Gt = G0 * 0.5**k
@@ -1106,7 +1106,7 @@ def find_feasible(
             return G, [w]
         if w[1] > best[1]:
             best_G, best = G, w
-    return None, tied_tightest(_constraint_values(problem, best_G, scenarios, low))
+    return None, tied_tightest(constraint_values(problem, best_G, scenarios, low))
 
 
 def _slsqp(problem: OutputFeedbackProblem, G_start: np.ndarray, scen: list[Scenario], low: np.ndarray | None,

@@ -529,7 +529,7 @@ def _motor_force(metadata: dict, stroke: np.ndarray, rel_vel: np.ndarray, applie
     nxt = np.full(len(applied), np.nan)
     follows = np.flatnonzero(np.diff(k_index) == 1)
     nxt[follows] = applied[follows + 1]
-    specimen = _specimen(metadata)
+    specimen = run_specimen(metadata)
     if specimen is None:
         return None
     return motor_force(stroke, rel_vel, nxt, specimen.atmd, str(metadata.get("actuator", "force")))
@@ -566,7 +566,7 @@ class Evaluation:
         from pcatmd_control.config.specimen import is_paper_specimen
 
         md = self.runs["uncontrolled"].metadata
-        return not md.get("specimen", {}).get("parameters") or is_paper_specimen(_specimen(md))
+        return not md.get("specimen", {}).get("parameters") or is_paper_specimen(run_specimen(md))
 
     def as_json(self) -> dict:
         """The object of ``pcatmd simulate --json`` for this record, plus bag paths and warnings."""
@@ -638,7 +638,7 @@ def _json_applied(run: RunData) -> list[dict] | None:
     return [dict(g) for g in run.applied_gains] or None
 
 
-def _specimen(md: dict):
+def run_specimen(md: dict):
     """The specimen the run metadata carries (``specimen.parameters``), else the default config's."""
     from pcatmd_control.config.specimen import default_config_path, load_specimen, specimen_from_parameters
 
@@ -663,7 +663,7 @@ def _weight(md: dict) -> float:
 
     from pcatmd_sim.plant.metrics import building_weight
 
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     return building_weight(specimen if specimen is not None else load_specimen(default_config_path()))
 
 
@@ -673,7 +673,7 @@ def _limits(md: dict):
     given = md.get("specimen_limits")
     if isinstance(given, dict):
         return SpecimenLimits(stroke_m=given.get("stroke_m"), motor_force_n=given.get("motor_force_n"))
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     return None if specimen is None else specimen.limits
 
 
@@ -882,7 +882,7 @@ def _multi_metrics(responses: dict, md: dict, floor: float) -> dict:
     from pcatmd_sim.plant.metrics import building_weight
     from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     names = [a["name"] for a in md["atmds"]]
     if specimen is None or getattr(specimen, "names", None) != tuple(names):
         raise PcatmdError("the run metadata's specimen parameters do not describe its ATMDs "

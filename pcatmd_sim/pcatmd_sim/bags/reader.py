@@ -135,7 +135,7 @@ def load_bag(path: str | Path) -> Bag:
         except BagError as err:
             # metadata.yaml or the index is damaged: read what the storage file itself holds.
             try:
-                bag = (_recover_mcap(path, mcaps[0]) if mcaps else
+                bag = (recover_mcap(path, mcaps[0]) if mcaps else
                        _recover_sqlite(path, dbs[0]) if dbs else None)
             except BagError as rerr:
                 if expected and mcaps:  # metadata.yaml promises messages: the file is damaged
@@ -155,7 +155,7 @@ def load_bag(path: str | Path) -> Bag:
         _check_counts(bag, mcaps, dbs)
         return bag
     if mcaps:
-        return _recover_mcap(path, mcaps[0])
+        return recover_mcap(path, mcaps[0])
     if dbs:
         return _recover_sqlite(path, dbs[0])
     raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml, .mcap or .db3)")
@@ -194,7 +194,7 @@ def _check_counts(bag: Bag, mcaps: list[Path], dbs: list[Path]) -> None:
     where = ""
     if file is not None and file.suffix == ".mcap":
         try:
-            scan = _recover_mcap(bag.path, file)
+            scan = recover_mcap(bag.path, file)
             where = f" ({scan.problem})" if scan.problem else ""
         except BagError as err:
             where = f" ({_why(err)})"
@@ -254,7 +254,7 @@ def _str(b: memoryview, o: int) -> tuple[str, int]:
     return bytes(b[o + 4:o + 4 + n]).decode("utf-8", errors="replace"), o + 4 + n
 
 
-def _recover_mcap(path: Path, file: Path) -> Bag:
+def recover_mcap(path: Path, file: Path) -> Bag:
     """Scan an mcap file record by record (no summary needed) up to the first truncated one."""
     try:
         return _scan_mcap(path, file)
@@ -405,12 +405,12 @@ def run_metadata_text(bag: Bag) -> str | None:
 
 # -- numpy decoding -------------------------------------------------------------------------
 
-def _pad(pos: int, align: int) -> int:
+def pad_to(pos: int, align: int) -> int:
     """Position ``pos`` (from the start of the buffer) aligned to ``align`` counted from byte 4."""
     return pos + (-(pos - 4)) % align
 
 
-def _header_end(buf: bytes) -> int:
+def header_end(buf: bytes) -> int:
     """End of std_msgs/Header (stamp + frame_id) in a CDR buffer."""
     return 16 + _u32(buf, 12)
 
@@ -451,10 +451,10 @@ def decode_imu(topic: Topic) -> dict[str, np.ndarray]:
         joined = b"".join(topic.data[i] for i in idx)
         m = len(idx)
         first = topic.data[idx[0]]
-        start = _pad(_header_end(first), 8) if length >= 16 else 0
+        start = pad_to(header_end(first), 8) if length >= 16 else 0
         sel = np.asarray(idx)
         if length == start + 37 * 8:
-            ok = _same_prefix(joined, m, length, 12, _header_end(first))
+            ok = _same_prefix(joined, m, length, 12, header_end(first))
             t[sel] = _stamps(joined, m, length)
             ang[sel] = _strided(joined, m, length, start + 8 * 13, 3)
             lin[sel] = _strided(joined, m, length, start + 8 * 25, 3)
@@ -472,25 +472,25 @@ def decode_imu(topic: Topic) -> dict[str, np.ndarray]:
             "angular_velocity": ang[order]}
 
 
-def _joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int]]]:
+def joint_state_layout(buf: bytes) -> tuple[list[str], int, list[tuple[int, int]]]:
     """Names, end of the names block and (offset, count) of position/velocity/effort."""
-    pos = _pad(_header_end(buf), 4)
+    pos = pad_to(header_end(buf), 4)
     count = _u32(buf, pos)
     pos += 4
     names = []
     for _ in range(count):
-        pos = _pad(pos, 4)
+        pos = pad_to(pos, 4)
         ln = _u32(buf, pos)
         names.append(buf[pos + 4:pos + 3 + ln].decode("utf-8", errors="replace"))
         pos += 4 + ln
     names_end = pos
     arrays = []
     for _ in range(3):
-        pos = _pad(pos, 4)
+        pos = pad_to(pos, 4)
         cnt = _u32(buf, pos)
         pos += 4
         if cnt:
-            pos = _pad(pos, 8)
+            pos = pad_to(pos, 8)
         arrays.append((pos, cnt))
         pos += 8 * cnt
     if pos != len(buf):
@@ -516,7 +516,7 @@ def decode_joint_state(topic: Topic) -> dict:
     for length, idx in _groups(topic.data).items():
         first = topic.data[idx[0]]
         try:
-            g_names, names_end, arrays = _joint_state_layout(first) if length >= 16 else (None, 0, [])
+            g_names, names_end, arrays = joint_state_layout(first) if length >= 16 else (None, 0, [])
         except (ValueError, IndexError, UnicodeDecodeError):
             g_names, names_end, arrays = None, 0, []
         if names is None and g_names is not None:

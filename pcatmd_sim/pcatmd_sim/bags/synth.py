@@ -17,7 +17,7 @@ import numpy as np
 
 from pcatmd_msgs_json import encode, event
 
-from pcatmd_sim.bags.reader import _header_end, _joint_state_layout, _pad
+from pcatmd_sim.bags.reader import header_end, joint_state_layout, pad_to
 from pcatmd_sim.bags.writer import METADATA_KEY, BagWriter, jazzy_typestore
 from pcatmd_sim.plant.offline import Response
 
@@ -52,7 +52,7 @@ def imu_messages(stamps_ns: np.ndarray, accel_x: np.ndarray, frame: str = "") ->
         linear_acceleration_covariance=z), "sensor_msgs/msg/Imu"))
     arr = np.tile(np.frombuffer(tmpl, np.uint8), (len(stamps_ns), 1))
     _put_stamps(arr, np.asarray(stamps_ns, np.int64))
-    off = _pad(_header_end(tmpl), 8) + 8 * 25
+    off = pad_to(header_end(tmpl), 8) + 8 * 25
     arr[:, off:off + 8] = np.ascontiguousarray(accel_x, "<f8").view(np.uint8).reshape(-1, 8)
     return _rows(arr)
 
@@ -68,7 +68,7 @@ def joint_state_messages(stamps_ns: np.ndarray, names: list[str], position: np.n
         position=np.zeros(m if position is not None else 0),
         velocity=np.zeros(m if velocity is not None else 0),
         effort=np.zeros(m if effort is not None else 0)), "sensor_msgs/msg/JointState"))
-    _, _, arrays = _joint_state_layout(tmpl)
+    _, _, arrays = joint_state_layout(tmpl)
     arr = np.tile(np.frombuffer(tmpl, np.uint8), (len(stamps_ns), 1))
     _put_stamps(arr, np.asarray(stamps_ns, np.int64))
     for values, (off, cnt) in zip(fields, arrays, strict=True):

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from pcatmd_sim.bags.reader import _recover_mcap, decode_imu, decode_joint_state, deserialize_all, load_bag
+from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, deserialize_all, load_bag, recover_mcap
 from pcatmd_sim.bags.synth import imu_messages, joint_state_messages
 from pcatmd_sim.bags.writer import BagWriter, jazzy_typestore
 from pcatmd_sim.bench import stats
@@ -133,7 +133,7 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
                 add(f"read_{storage}_plain", total, time.perf_counter() - t0)
             mcap = next((tmp / f"ours_mcap_{r}").glob("*.mcap"))
             t0 = time.perf_counter()
-            _recover_mcap(mcap.parent, mcap)
+            recover_mcap(mcap.parent, mcap)
             add("read_recovery_scan", total, time.perf_counter() - t0)
             bag = load_bag(tmp / f"ours_mcap_{r}")
             t0 = time.perf_counter()

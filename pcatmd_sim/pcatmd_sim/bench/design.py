@@ -184,14 +184,14 @@ def _designs(print_fn: Callable[..., None], quick: bool, root: Path, repeats: in
 
 def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Path) -> dict[str, Any]:
     """``simulate``'s record-suite loop on one process against every CPU (same jobs)."""
-    from pcatmd_sim.cli.simulate import simulate_record_job
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.run_inputs import _plain_lqr, load_input
+    from pcatmd_sim.plant.run_inputs import load_input, plain_lqr
+    from pcatmd_sim.plant.table5 import simulate_record_job
     from pcatmd_sim.plant.workers import process_map
 
     spec = load_specimen(root / "config" / "uniform_30storey.yaml")
     gains = design_phase_gains(spec, robust=False).gains
-    K = _plain_lqr(spec)
+    K = plain_lqr(spec)
     cases = PAPER_CASES[:4] if quick else PAPER_CASES
     jobs = [(spec, load_input(spec, c.key, c.pga_gal), gains, K, 0, 0.1 / 3, math.inf) for c in cases]
     workers = max(2, os.cpu_count() or 1)

@@ -53,7 +53,7 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
                   mode: str = "modules", executor: str = "events", realtime_s: float | None = None
                   ) -> dict[str, Any]:
     """Measure and print; returns every figure (JSON-ready)."""
-    from pcatmd_sim.bench.ros import _bare
+    from pcatmd_sim.bench.ros import bare_chain_run
     from pcatmd_sim.experiment.interlock_faults import busy_loops
 
     repeats = max(stats.MIN_REPEATS, repeats)
@@ -71,7 +71,7 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
             with busy_loops(busy, seconds=3600):
                 for r in range(repeats):
                     p_runs.append(_project(seconds, tmp, busy * 100 + r, mode))
-                    b_runs.append(_bare("process", True, "realtime", n, tmp, executor))
+                    b_runs.append(bare_chain_run("process", True, "realtime", n, tmp, executor))
             if busy == 0:
                 ref = {"trips": [x["trips"] for x in p_runs], "peak": [x["peak_stroke_m"] for x in p_runs]}
             entry = {

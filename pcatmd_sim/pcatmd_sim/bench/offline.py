@@ -117,7 +117,7 @@ def _blas_table(
             for limit, acc in ((1, one), (threads, many)):
                 with ctl.limit(limits=limit, user_api="blas"):
                     t0 = time.perf_counter()
-                    offline._propagate(A, B, W, None)
+                    offline.propagate_on_this_thread(A, B, W, None)
                     acc.append(time.perf_counter() - t0)
         c = stats.compare(one, many, "s", False, f"  {nx:4d} states, 1 BLAS thread", f"{threads} threads")
         rows[str(nx)] = c
@@ -187,7 +187,7 @@ def _end_to_end(repeats: int, quick: bool, print_fn: Callable[..., None]) -> dic
 
 def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, repeats: int = 3) -> dict:
     """Time ours and the baselines; returns every figure (JSON-ready)."""
-    from pcatmd_sim.plant.run_inputs import _plain_lqr
+    from pcatmd_sim.plant.run_inputs import plain_lqr
 
     state = stats.machine_state()
     specimen = load_specimen(default_config_path())
@@ -196,7 +196,7 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
     repeats = max(stats.MIN_REPEATS, repeats)
     xg = _record(n, specimen.dt)
     noise = accelerometer_noise(n, seed=0)
-    K = _plain_lqr(specimen)
+    K = plain_lqr(specimen)
     loops = closed_loops(specimen, PAPER_GAINS, K)
     W = np.column_stack([xg, noise])
     print_fn(
@@ -205,7 +205,7 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
     )
 
     def ours_full() -> None:  # model assembly (expm) + simulation + Response objects, as simulate does
-        offline._LAST_LOOPS.clear()
+        offline.LAST_LOOPS.clear()
         simulate_all(specimen, xg, PAPER_GAINS, K, noise)
 
     def each(fn: Callable[[LinearLoop], object]) -> Callable[[], None]:

@@ -61,14 +61,14 @@ def run(restarts: int, gap_s: float, recorder_kills: int, window_s: float, mode:
         config: str | None, settle_s: float) -> dict[str, Any]:
     from pcatmd_control.config.specimen import default_config_path
 
-    from pcatmd_sim.experiment.faults import Observer, Settings, _graph_run
+    from pcatmd_sim.experiment.faults import Observer, Settings, graph_run
     from pcatmd_sim.experiment.processes import node_process_age_s
 
     out = Path(tempfile.mkdtemp(prefix="pcatmd_restart_bench_"))
     s = Settings(str(config or default_config_path()), out, mode, None, None)
     seconds = 20.0 + restarts * (gap_s + 4.0 + settle_s) + recorder_kills * (window_s + 3.0)
     os.environ["PCATMD_STARTUP_TRACE"] = "1"
-    run_ = _graph_run(s, "bench", seconds)
+    run_ = graph_run(s, "bench", seconds)
     obs = Observer(run_.namespace)
     la = run_.launcher
     rows: list[dict[str, Any]] = []

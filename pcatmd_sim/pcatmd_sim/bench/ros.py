@@ -197,7 +197,7 @@ def project_qos_depths(clock: str) -> tuple[int, int]:
     return pub, (loop_qos(clock).depth if loop_qos else pub)
 
 
-def _bare(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executor: str,
+def bare_chain_run(shape: str, recorder: bool, clock: str, steps: int, tmp: Path, executor: str,
           segments: int = 1, dt: float = 0.005) -> list[dict[str, Any]]:
     ns = f"/pcatmd_bare_{uuid.uuid4().hex[:8]}"
     run_dir = tmp / ns.strip("/")
@@ -373,7 +373,7 @@ def _alternating(
     for _ in range(rounds):
         for key, shape, rec in shapes:
             runs[key]["project"] += _project(shape, rec, clock, xg, tmp, mode, executor, parts, dt)
-            runs[key]["bare"] += _bare(shape, rec, clock, n * parts, tmp, executor, parts, dt)
+            runs[key]["bare"] += bare_chain_run(shape, rec, clock, n * parts, tmp, executor, parts, dt)
     return runs
 
 

@@ -106,7 +106,7 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
 def failure_exit(evaluations: list, allow: bool) -> int:
     """Each failure of the analysed runs as one line on stderr; the exit status (0 when none, or
     with ``allow``)."""
-    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import failed_exit
 
     return failed_exit([f for ev in evaluations for f in ev.failures], allow)
 

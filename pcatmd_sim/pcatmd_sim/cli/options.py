@@ -9,27 +9,10 @@ import re
 from pcatmd_control.config.output_dir import check_output_dir
 from pcatmd_control.errors import PcatmdError
 
+from pcatmd_sim.text import shell_quote, shown_path
+
 __all__ = ["check_namespace", "check_noise_seed", "check_output_dir", "shell_quote", "shown_path"]
 
-
-def shown_path(path: object) -> str:
-    """A path as the commands print it: relative to the working directory when it lies inside it
-    (as the user typed it, and the same for bags and plots), else absolute."""
-    import os
-
-    text = str(path)
-    if not os.path.isabs(text):
-        return text
-    here = os.getcwd()
-    full = os.path.normpath(text)  # symlinks kept: the path as reached, not as stored
-    return os.path.relpath(full, here) if full.startswith(here.rstrip(os.sep) + os.sep) else text
-
-
-def shell_quote(*words: object) -> str:
-    """A command line a user can paste: each word shell-quoted where it needs it."""
-    import shlex
-
-    return " ".join(shlex.quote(str(w)) for w in words)
 
 #: ROS 2 int64 parameters carry the seed to plant_node; numpy takes any non-negative integer.
 MAX_NOISE_SEED = 2**63 - 1

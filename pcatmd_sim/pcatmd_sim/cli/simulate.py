@@ -26,6 +26,7 @@ from pcatmd_control.config.specimen import Specimen, default_config_path, is_pap
 from pcatmd_control.errors import PcatmdError
 
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
+from pcatmd_sim.plant.failures import failed_exit
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     NO_LIMITS,
@@ -35,7 +36,8 @@ from pcatmd_sim.plant.metrics import (
     mass_ratio_warning,
     reference_floor,
 )
-from pcatmd_sim.plant.offline import CASES, atmds_noise, closed_loops, simulate_atmds_all
+from pcatmd_sim.plant.offline import CASES
+from pcatmd_sim.plant.per_floor import per_floor_results
 from pcatmd_sim.plant.run_inputs import (
     GAINS_HELP,
     check_stable,
@@ -53,7 +55,7 @@ from pcatmd_sim.plant.table5 import (
     per_floor_record_metrics,
     record_failures,
     record_json,
-    simulate_record,
+    simulate_record_job,
 )
 
 
@@ -157,23 +159,6 @@ def clamp_lines(res: dict) -> list[str]:
             f"{lock.get('force_limit_n'):g} N (interlock)"]
 
 
-def failed_exit(failures: list[str], allow: bool, stream=None) -> int:
-    """Print each failure as one line (stderr) and return the command's exit status:
-    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
-    (``--allow-limit-violations``) or without failures."""
-    from pcatmd_sim.plant.failures import ALLOW_OPTION, RUN_FAILED_EXIT
-
-    stream = stream or sys.stderr
-    for line in dict.fromkeys(failures):
-        print(f"run failed: {line}", file=stream)
-    if not failures:
-        return 0
-    if allow:
-        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
-        return 0
-    return RUN_FAILED_EXIT
-
-
 def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     """(record key, PGA in gal or None = Table 4's / unscaled) of ``--record`` and ``--pga-gal``;
     ``--record all`` = the paper's seven cases (``--pga-gal`` then scales all of them)."""
@@ -196,13 +181,6 @@ def finite_or_null(value: object) -> object:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
-
-
-def simulate_record_job(job: tuple) -> tuple[dict, dict]:
-    """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
-    noise seed, noise std, force limit, interlock on)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`)."""
-    return simulate_record(*job)
 
 
 def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:
@@ -247,7 +225,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     all_plots: list[str] = []
     progress = None
     if len(names) > 1:
-        from pcatmd_sim.cli.progress import Progress
+        from pcatmd_sim.progress import Progress
 
         progress = Progress(len(names), "simulate")
     from pcatmd_sim.plant.offline import loop_states
@@ -305,15 +283,6 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     return failed_exit(failures, args.allow_limit_violations)
 
 
-def simulate_atmds_job(job: tuple) -> dict[str, Any]:
-    """The four cases of one record: ``(specimen, record, gains, K, noise std, noise seed, force
-    limit, closed loops, interlock settings per ATMD, end stop (m) or None)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`)."""
-    ms, gm, gains, K, noise_std, seed, force_limit, loops, locks, stop = job
-    noise = atmds_noise(gm.accel.size, ms.n_atmds, noise_std, seed)
-    return simulate_atmds_all(ms, gm, gains, K, noise, force_limit, CASES, loops, locks, stop)
-
-
 def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
     """``simulate`` with every floor and every ATMD in the output (a list-form config, or
     ``--per-floor``): the same gains, LQR and cases as the Table 5 view, through
@@ -349,40 +318,19 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     print(f"noise: {noise_txt}", file=log)
     want_plots = (getattr(args, "plots", False) or bool(args.out)) and not getattr(args, "no_plots", False)
     floor = reference_floor(args.noise_std if seed is not None else None)
-    loops = closed_loops(ms, gains, K, CASES)
     weight = building_weight(ms)
     objs: list[dict[str, Any]] = []
     all_plots: list[str] = []
     progress = None
     if len(records) > 1:
-        from pcatmd_sim.cli.progress import Progress
+        from pcatmd_sim.progress import Progress
 
         progress = Progress(len(records), "simulate")
-    from pcatmd_control.law.interlock import InterlockSettings
-
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
 
-    # Each ATMD its own interlock (what its phase_controller_node runs); the list form gives no
-    # limits, so only the divergence detector and an explicit --force-limit act.
-    locks = [InterlockSettings.for_atmd(a, ms.limits, args.force_limit) for a in ms.system.atmds]
-    if args.no_interlock:
-        from dataclasses import replace
-
-        locks = [replace(x, stroke_trip_m=math.inf, command_bound_n=math.inf, accel_bound_m_s2=math.inf)
-                 for x in locks]
     failures: list[str] = []
-    # A record suite on a large building runs on every core (pcatmd_sim.plant.workers).
-    stop = getattr(ms.limits, "stroke_m", None)
-    jobs = [(ms, gm, gains, K, args.noise_std, seed, math.inf, loops, locks, stop) for gm in records]
-    n_states = max(lp.A.shape[0] for lp in loops.values())
-    workers = default_workers(len(jobs), simulation_work_s(sum(gm.accel.size for gm in records), n_states,
-                                                           len(CASES)))
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=log)
-    results = process_map(simulate_atmds_job, jobs, workers,
-                          on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                          if progress else None)
+    results = per_floor_results(ms, records, gains, K, args.noise_std, seed, args.force_limit,
+                                not args.no_interlock, progress, log)
     for gm, res in zip(records, results, strict=True):
         for case, r in res.items():
             if case in ("passive", "pca_atmd"):  # the LQR case is a reference no node runs

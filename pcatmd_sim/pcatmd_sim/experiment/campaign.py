@@ -25,7 +25,7 @@ from typing import Any
 
 from pcatmd_control.errors import PcatmdError
 
-from pcatmd_sim.cli.progress import Progress
+from pcatmd_sim.progress import Progress
 
 RUN_CASES = ("uncontrolled", "pca_atmd")
 
@@ -196,7 +196,7 @@ def run_campaign_from_args(args: argparse.Namespace, run_one: Callable[[dict], d
         print(f"campaign report: {report}, {out / 'report.csv'}, {out / 'report.json'}; "
               f"plots in {out / 'plots'}")
         print(f"bags: {out}/<record>/<case>/")
-    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import failed_exit
 
     records = json.loads((out / "report.json").read_text(encoding="utf-8"))["records"]
     return failed_exit([f for r in records for f in r.get("failures") or []],

@@ -414,17 +414,17 @@ class Settings:
     def metadata(self, case: str, seconds: float) -> str:
         from pcatmd_control.config.specimen import load_specimen
 
-        from pcatmd_sim.experiment.single_run import _metadata_json
+        from pcatmd_sim.experiment.single_run import metadata_json
         from pcatmd_sim.ground_motions import load_record
 
         spec = load_specimen(self.config)
         gm = load_record("el_centro", pga_gal=65, dt=spec.dt)
-        return _metadata_json({"case": case, "config": self.config, "clock": "realtime",
+        return metadata_json({"case": case, "config": self.config, "clock": "realtime",
                                "duration_s": seconds, "run_id": f"faults-{case}-{uuid.uuid4().hex[:6]}"},
                               spec, gm, self.gains)
 
 
-def _graph_run(s: Settings, name: str, seconds: float, **kw: Any):
+def graph_run(s: Settings, name: str, seconds: float, **kw: Any):
     from pcatmd_sim.experiment.launcher import GraphRun
 
     return GraphRun(params_file=s.config, ground_accel=s.record(seconds), case="pca_atmd", clock="realtime",
@@ -448,7 +448,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
     # Long enough for every fault's longest wait on a loaded machine; what is left after the
     # filter kill is that row's window.
     seconds = 36.0
-    run = _graph_run(s, "loop", seconds)
+    run = graph_run(s, "loop", seconds)
     ns = run.namespace
     obs = Observer(ns)
     rows: dict[str, FaultRow] = {}
@@ -782,7 +782,7 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
 
     seconds = 5.0
     name = "plant_sigkill" if exe == "plant_node" else "recorder_sigkill"
-    run = _graph_run(s, name, seconds)
+    run = graph_run(s, name, seconds)
     obs = Observer(run.namespace)
     ok = False
     try:

@@ -42,7 +42,6 @@ import numpy as np
 import yaml
 from pcatmd_control.graph.topic_names import run_topic
 
-from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.experiment import processes
 from pcatmd_sim.experiment.errors import LaunchError, NamespaceInUseError
 from pcatmd_sim.experiment.recorder_drain import (
@@ -52,6 +51,7 @@ from pcatmd_sim.experiment.recorder_drain import (
     wait_while_progressing,
 )
 from pcatmd_sim.experiment.stop_signals import Interrupted, StopSignals
+from pcatmd_sim.text import shell_quote
 
 __all__ = ["LaunchError", "Launcher", "NamespaceInUseError", "NodeSpec", "load_result", "run_graph"]
 

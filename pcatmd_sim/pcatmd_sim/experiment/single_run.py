@@ -16,8 +16,8 @@ from pcatmd_control.config.specimen import Specimen, default_config_path, load_s
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.model.complete_model import PhaseGains
 
-from pcatmd_sim.cli.options import shell_quote
 from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
+from pcatmd_sim.text import shell_quote
 
 CASES = ("uncontrolled", "passive", "pca_atmd")
 #: installed executables (one process per node), source modules (the same, ``python -m``), every
@@ -37,7 +37,7 @@ def _gains_pair(gains: Any) -> tuple[float, float] | None:
     return float(Ga), float(ga)
 
 
-def _metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, float] | None,
+def metadata_json(spec: dict, specimen: Specimen, gm: Any, gains: tuple[float, float] | None,
                    played_samples: int | None = None,
                    atmd_gains: list[tuple[float, float]] | None = None) -> str:
     """The run metadata of one run: exactly what ran (schema v2, docs/bags.md) -- the gains the
@@ -177,7 +177,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     if launch not in LAUNCH_MODES:
         raise PcatmdError(f"launch: expected one of {', '.join(LAUNCH_MODES)}, got {launch!r}")
     bag = spec.get("bag") or spec.get("bag_path")  # the campaign says bag_path
-    md = _metadata_json(dict(spec, case=case), specimen, gm, gains, len(xg), atmd_gains) if bag else ""
+    md = metadata_json(dict(spec, case=case), specimen, gm, gains, len(xg), atmd_gains) if bag else ""
     # None: the controller's default (the specimen's motor_force_n); inf ("inf" from a campaign's
     # JSON settings) is passed on (no clamp).
     force_limit = spec.get("force_limit_n")

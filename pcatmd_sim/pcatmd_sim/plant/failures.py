@@ -10,6 +10,7 @@ case), unless ``--allow-limit-violations`` (studies) keeps the exit status 0. Pu
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -123,3 +124,18 @@ def end_stop_impacts(summary: Mapping[str, Any] | None, dt: float,
                         "speed_m_per_s": speeds[i] if i < len(speeds) else 0.0,
                         "atmd": names[i] if names and len(counts) > 1 else None})
     return out
+
+
+def failed_exit(failures: list[str], allow: bool, stream: Any = None) -> int:
+    """Print each failure as one line (stderr) and return the command's exit status:
+    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
+    (``--allow-limit-violations``) or without failures."""
+    stream = stream or sys.stderr
+    for line in dict.fromkeys(failures):
+        print(f"run failed: {line}", file=stream)
+    if not failures:
+        return 0
+    if allow:
+        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
+        return 0
+    return RUN_FAILED_EXIT

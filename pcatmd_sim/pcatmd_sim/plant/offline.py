@@ -227,10 +227,10 @@ def propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None = N
     recurrence to rounding (no eigen-decomposition, whose conditioning would cost digits).
     """
     with blas_threads_for(A.shape[0]):
-        return _propagate(A, B, W, block)
+        return propagate_on_this_thread(A, B, W, block)
 
 
-def _propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None) -> np.ndarray:
+def propagate_on_this_thread(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None) -> np.ndarray:
     W = np.asarray(W, dtype=float)
     n, p = W.shape
     nx = A.shape[0]
@@ -712,7 +712,7 @@ def simulate_all(
 # The loops of the last simulate_all call, for the next record of the same run. Keyed on the
 # specimen's identity (it is a frozen dataclass, and the entry holds it, so the id stays its own),
 # the gains and K's bytes.
-_LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
+LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
 
 
 def _cached_loops(specimen: Specimen, gains: PhaseGains | None, lqr_gain: np.ndarray | None,
@@ -720,11 +720,11 @@ def _cached_loops(specimen: Specimen, gains: PhaseGains | None, lqr_gain: np.nda
     k = None if lqr_gain is None else np.asarray(lqr_gain, dtype=float)
     key = (id(specimen), None if gains is None else (float(gains.Ga), float(gains.ga)),
            None if k is None else (k.shape, k.tobytes()), cases)
-    if _LAST_LOOPS and _LAST_LOOPS[0][0] == key and _LAST_LOOPS[0][1] is specimen:
-        return _LAST_LOOPS[0][2]
+    if LAST_LOOPS and LAST_LOOPS[0][0] == key and LAST_LOOPS[0][1] is specimen:
+        return LAST_LOOPS[0][2]
     _one_atmd(specimen, gains, "passive")
     loops = closed_loops(specimen, None if gains is None else (gains,), lqr_gain, cases)
-    _LAST_LOOPS[:] = [(key, specimen, loops)]
+    LAST_LOOPS[:] = [(key, specimen, loops)]
     return loops
 
 

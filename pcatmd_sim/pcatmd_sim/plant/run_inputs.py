@@ -104,7 +104,7 @@ def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None =
     """A line saying the config's ``gains:`` block did not run, when it holds other gains."""
     if specimen.gains is None or spec == "config":
         return None
-    from pcatmd_sim.cli.options import shown_path
+    from pcatmd_sim.text import shown_path
 
     where = shown_path(config) if config else "the config"
     return (f"(the gains: block of {where} -- Ga = {specimen.gains.Ga}, "
@@ -160,7 +160,7 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
                                                    check=stabilises,
                                                    kind="matched_lqr" if m == 1 else "centralised_lqr")
     except ModuleNotFoundError as err:  # the LQR module (or one it needs) is not in this build
-        return _plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
+        return plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
     if m == 1:
         return K, f"matched_lqr (H2 of roof accel. matched to the PCA-ATMD, q_scale {q_scale:.3g})"
     where = "" if cached_in is None else f", read from the design cache {cached_in}"
@@ -168,7 +168,7 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
                               f"matched to the PCA-ATMDs, q_scale {q_scale:.3g}{where})")
 
 
-def _plain_lqr(specimen: Specimen) -> np.ndarray:
+def plain_lqr(specimen: Specimen) -> np.ndarray:
     from pcatmd_control.design.gain_design import structure_weight_matrix
     from scipy.linalg import solve_discrete_are
 

@@ -471,3 +471,10 @@ def format_per_floor_table(records: Sequence[Mapping[str, Any]], cases: Sequence
                      for a in c["atmds"]]
             lines.append(f"{r['record']:<13}{case:<13}" + "; ".join(parts))
     return "\n".join(lines)
+
+
+def simulate_record_job(job: tuple) -> tuple[dict, dict]:
+    """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
+    noise seed, noise std, force limit, interlock on)`` (a job of
+    :func:`pcatmd_sim.plant.workers.process_map`)."""
+    return simulate_record(*job)

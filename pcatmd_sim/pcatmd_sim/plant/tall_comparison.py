@@ -4,16 +4,15 @@ against the same ATMDs passive and a centralised full-state LQR, RL1/RL2 at the 
 worst floor averaged over the seven records of ``--record all``.
 
 Each row is what ``pcatmd simulate --config <config> --record all --per-floor --json`` prints
-(defaults: designed gains, accelerometer noise seed 0); ``--per-floor`` only matters for the
-one-ATMD config (a list-form config always reports every floor), and the roof figures are those of
-``pcatmd simulate`` without it. ``python -m pcatmd_sim.plant.tall_comparison`` prints the table.
+(defaults: designed gains, accelerometer noise seed 0), computed by the same functions
+(:func:`pcatmd_sim.plant.per_floor.per_floor_results` and the per-floor metrics), not by running
+the command; ``--per-floor`` only matters for the one-ATMD config (a list-form config always
+reports every floor), and the roof figures are those of ``pcatmd simulate`` without it.
+``python -m pcatmd_sim.plant.tall_comparison`` prints the table.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -29,16 +28,37 @@ CASE_LABELS = {"passive": "passive TMDs", "pca_atmd": "PCA-ATMD, decentralised",
 
 
 def run_config(config: str | Path) -> list[dict[str, Any]]:
-    """The JSON of ``pcatmd simulate --config config --record all --per-floor --json``."""
-    from pcatmd_sim.cli import main
+    """Per record of ``--record all``, what ``pcatmd simulate --config config --record all
+    --per-floor --json`` reports of it and the table needs: ``atmd_gains`` (name, floor,
+    target mode, Ga in N·s/m, ga in s) and the per-floor metrics of each case
+    (:func:`pcatmd_sim.plant.table5.per_floor_record_metrics`), with that command's defaults
+    (designed gains, accelerometer noise seed 0 at the default σ, interlocks on)."""
+    from pcatmd_control.config.specimen import load_specimen
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["simulate", "--config", str(config), "--record", "all", "--per-floor", "--no-plots",
-                   "--json"])
-    if rc != 0:
-        raise RuntimeError(f"pcatmd simulate --config {config} failed (exit {rc})")
-    return json.loads(buf.getvalue())
+    from pcatmd_sim.ground_motions import PAPER_CASES
+    from pcatmd_sim.plant.metrics import building_weight, reference_floor
+    from pcatmd_sim.plant.offline import CASES
+    from pcatmd_sim.plant.per_floor import per_floor_results
+    from pcatmd_sim.plant.run_inputs import check_stable, load_input, resolve_gains, resolve_lqr
+    from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
+    from pcatmd_sim.plant.table5 import per_floor_record_metrics
+
+    path = Path(config)
+    ms = load_specimen(path)
+    records = [load_input(ms, c.key, c.pga_gal) for c in PAPER_CASES]
+    gains, _ = resolve_gains(ms, None, path)
+    check_stable(ms, gains)
+    K, _ = resolve_lqr(ms, gains, (str(path.resolve()), path.stat().st_mtime, gains))
+    results = per_floor_results(ms, records, gains, K, DEFAULT_NOISE_STD, 0)
+    weight, floor = building_weight(ms), reference_floor(DEFAULT_NOISE_STD)
+    atmd_gains = [{"name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
+                   "Ga": g.Ga, "ga": g.ga} for e, g in zip(ms.entries, gains, strict=True)]
+    out = []
+    for gm, res in zip(records, results, strict=True):
+        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+        out.append({"record": gm.name, **{case: metrics.get(case) for case in CASES},
+                    "atmd_gains": atmd_gains})
+    return out
 
 
 def comparison_rows(records_by_config: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[dict[str, Any]]:

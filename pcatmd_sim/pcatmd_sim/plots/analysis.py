@@ -107,7 +107,7 @@ def _plot_per_floor_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path
     """:func:`pcatmd_sim.plots.simulation.plot_per_floor` of one record's bags: the runs' whole responses,
     the applied force from each ATMD's ``atmd/joint_states``, the motor force with the k_d, c_d
     of the specimen the run metadata carries."""
-    from pcatmd_sim.bags.analysis import _specimen
+    from pcatmd_sim.bags.analysis import run_specimen
     from pcatmd_sim.plots.simulation import plot_per_floor
 
     sub = f" (substitute for {ev.substitute_for})" if ev.substitute_for else ""
@@ -115,7 +115,7 @@ def _plot_per_floor_evaluation(ev: Evaluation, out_dir: str | Path) -> list[Path
     ctrl = ev.runs.get("pca_atmd") or ev.runs.get("passive") or ev.runs["uncontrolled"]
     md = ctrl.metadata
     names = [a["name"] for a in md["atmds"]]
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     atmds = None if getattr(specimen, "names", None) != tuple(names) else specimen.system.atmds
     return plot_per_floor({c: r.response for c, r in ev.runs.items()}, names, out_dir, title, atmds,
                       str(md.get("actuator") or "force"), "the plant (atmd/joint_states)")
