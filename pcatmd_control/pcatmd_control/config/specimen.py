@@ -853,7 +853,7 @@ def default_config_path() -> Path:
                       "share/pcatmd_control/config of the ament index (AMENT_PREFIX_PATH); pass --config")
 
 
-def is_paper_specimen(specimen: Any) -> bool:
+def is_paper_specimen(specimen: Specimen | None) -> bool:
     """Is ``specimen`` the paper's, the one Table 5 was measured on (frame and ATMD of
     config/paper_specimen.yaml, Tables 1-2)? Compared by content (the design cache's fingerprint of
     ``specimen.system``). True when either is unknown (no specimen, the repo's config not found):

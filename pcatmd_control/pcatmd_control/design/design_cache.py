@@ -34,9 +34,13 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+
+if TYPE_CHECKING:  # the specimen module imports this one (a function-local import) to fingerprint
+    from pcatmd_control.config.specimen import Specimen
+    from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_control.config.input_files import read_text
 
@@ -198,11 +202,11 @@ def finite_float(x: Any, what: str) -> float:
 
 
 # --- the two results the commands cache ---------------------------------------------------------
-def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None = None,
+def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ...]] | None = None,
                    warn: Callable[[str], None] = _stderr,
-                   check: Callable[[tuple[Any, ...]], None] | None = None,
+                   check: Callable[[tuple[PhaseGains, ...]], None] | None = None,
                    kind: str | None = None,
-                   ) -> tuple[tuple[Any, ...], Path | None]:
+                   ) -> tuple[tuple[PhaseGains, ...], Path | None]:
     """Every ATMD's gains of the default (robust) design of ``specimen``, from the cache or from
     ``design`` (default :func:`pcatmd_control.design.decentralised_design.design_gains`); and the cache
     file they came from.
@@ -243,7 +247,7 @@ def designed_gains(specimen: Any, design: Callable[[], tuple[Any, ...]] | None =
                   lambda gs: [{"Ga": g.Ga, "ga": g.ga} for g in gs], decode, warn)
 
 
-def matched_lqr_gain(specimen: Any, gains: Any, shape: tuple[int, int],
+def matched_lqr_gain(specimen: Specimen, gains: PhaseGains | tuple[PhaseGains, ...], shape: tuple[int, int],
                      compute: Callable[[], tuple[np.ndarray, float]],
                      warn: Callable[[str], None] = _stderr,
                      check: Callable[[np.ndarray], None] | None = None,

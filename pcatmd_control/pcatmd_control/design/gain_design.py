@@ -217,9 +217,10 @@ def design_phase_gains(
     paper_ok = _paper_stable(model)
     G_start = model.phase_gain_matrix((start,) * m)
     if not problem.within_margin(G_start):
-        G_start, worst = find_feasible(problem, G_start, [], low)
-        if G_start is None:
+        feasible, worst = find_feasible(problem, G_start, [], low)
+        if feasible is None:
             raise DesignError(f"design: {infeasible_reason(worst)}")
+        G_start = feasible
     res = optimise_output_feedback(problem, G_start, lower=low)
     G_nom, J_nom, reason_nom, rho_nom = res.G, res.J, res.margin_reason, res.spectral_radius
     active_nom, iters_nom, t_nom, rel_nom = res.margin_active, res.iterations, res.elapsed_s, res.rel_grad

@@ -455,7 +455,7 @@ class OutputFeedbackProblem:
         K = G @ self.V
         Qbar = self.Q + K.T @ self.R @ K
         H, L, h_rel = _lyapunov_pair(Acl, Qbar, self.Z0, self.schur_loop(G))
-        res = float(np.linalg.norm(Acl.T @ H @ Acl - H + Qbar) / max(np.linalg.norm(Qbar), 1e-300))
+        res = float(np.linalg.norm(Acl.T @ H @ Acl - H + Qbar) / max(float(np.linalg.norm(Qbar)), 1e-300))
         if h_rel < -1e-8 or res > 1e-6:
             raise UnstableError(
                 f"gains: Lyapunov solution H not positive semi-definite (relative min eig {h_rel:.3g}, "
@@ -592,7 +592,7 @@ def optimise_output_feedback(
             d = -g
         if fresh:
             # Steepest-descent step sized for a 1 % drop of J, at most 10 % of the gains.
-            gn = max(np.linalg.norm(g), 1e-300)
+            gn = max(float(np.linalg.norm(g)), 1e-300)
             d = -g * min(0.01 * abs(J) / gn**2, 0.1 / gn)
         t, accepted, margin_hit = 1.0, False, False
         for _ in range(50):

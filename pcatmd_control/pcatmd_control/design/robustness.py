@@ -124,7 +124,7 @@ class ErrorSet:
             return np.array(list(itertools.product((-1.0, 1.0), repeat=p)))
         rng = rng or np.random.default_rng(self.spec.seed)
         seen: set[bytes] = set()
-        rows = []
+        rows: list[np.ndarray] = []
         while len(rows) < self.spec.max_corners:
             c = rng.choice((-1.0, 1.0), size=p)
             if c.tobytes() not in seen:

@@ -203,7 +203,7 @@ class StabilityMap:
     rho: np.ndarray
 
     def as_dict(self, digits: int = 6) -> dict[str, list]:
-        rho = np.where(np.isfinite(self.rho), np.round(self.rho, digits), None)
+        rho = np.where(np.isfinite(self.rho), np.round(self.rho, digits), np.array(None, dtype=object))
         return {"Ga": [float(x) for x in self.Ga], "ga": [float(x) for x in self.ga],
                 "spectral_radius": rho.tolist(), "layout": "spectral_radius[i][j] at (Ga[j], ga[i])"}
 

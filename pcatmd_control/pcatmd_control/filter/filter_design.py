@@ -349,7 +349,7 @@ def filter_sections(omega_h: float, omega_c: float, shape: FilterShape, dt: floa
     zinv = np.exp(-1j * 2.0 * np.pi * gain_frequency_hz * dt)
     for i in range(len(sos) - 1):
         h = np.polyval(sos[i, 2::-1], zinv) / np.polyval(sos[i, 5:2:-1], zinv)
-        g = 1.0 / abs(h)
+        g = float(1.0 / abs(h))
         sos[i, :3] *= g
         sos[-1, :3] /= g
     return sos
@@ -498,4 +498,4 @@ def _evaluate(freqs: np.ndarray, dt: float, spec: FilterSpec, omega_h: float, om
 def design_filter_for_building(building: ShearBuilding, dt: float,
                                spec: FilterSpec | None = None) -> FilterDesign:
     """:func:`design_filter` on the bare frame's natural frequencies (as Table 1 and Sec. 4.4 do)."""
-    return design_filter(building.natural_frequencies_hz(), dt, spec)
+    return design_filter([float(f) for f in building.natural_frequencies_hz()], dt, spec)

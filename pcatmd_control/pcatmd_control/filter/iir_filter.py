@@ -250,7 +250,7 @@ def paper_sos() -> np.ndarray:
     gain_left = PAPER_B0
     for i in range(len(sos) - 1):
         h = np.polyval(sos[i, 2::-1], zinv) / np.polyval(sos[i, 5:2:-1], zinv)
-        g = 1.0 / abs(h)
+        g = float(1.0 / abs(h))
         sos[i, :3] *= g
         gain_left /= g
     sos[-1, :3] *= gain_left

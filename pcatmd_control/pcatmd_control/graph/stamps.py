@@ -20,6 +20,11 @@ Every loop node answers each sample once, in stamp order. The stamp of an input 
 
 from __future__ import annotations
 
+from typing import Generic, TypeVar
+
+#: What a node keeps of an input to take it later (its fields, its sample).
+T = TypeVar("T")
+
 NEW, REPEAT, BACK, LATE = "new", "repeat", "back", "late"
 
 
@@ -42,7 +47,7 @@ def within(ns: int, reference_ns: int, tolerance_ns: int) -> bool:
     return abs(ns - reference_ns) <= tolerance_ns
 
 
-class BackStamps:
+class BackStamps(Generic[T]):
     """Tells a stray old sample from a jump back in time.
 
     One sample stamped before the last answered one, followed by a newer one (a duplicate sent
@@ -54,10 +59,10 @@ class BackStamps:
     CONFIRM = 2
 
     def __init__(self) -> None:
-        self.pending: list[tuple[int, object]] = []
+        self.pending: list[tuple[int, T]] = []
         self.dropped = 0
 
-    def back(self, ns: int, item: object) -> list[tuple[int, object]] | None:
+    def back(self, ns: int, item: T) -> list[tuple[int, T]] | None:
         """An input stamped ``ns`` (ns) behind the last answered one, with what the node needs to
         take it later (``item``): the series to take after a reset once it is a jump, else None."""
         if self.pending and ns < self.pending[-1][0]:

@@ -29,7 +29,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -286,7 +286,7 @@ class PcatmdNode(Node):
                 callback(msg)
 
             kwargs.setdefault("event_callbacks", SubscriptionEventCallbacks(
-                matched=lambda info: startup_trace(f"sub matched {topic} ({info.current_count})")))
+                matched=lambda info: startup_trace(f"sub matched {topic} ({info.current_count})")))  # type: ignore[attr-defined]
             return super().create_subscription(msg_type, topic, traced, qos_profile, **kwargs)
 
         def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, **kwargs: Any) -> Any:
@@ -294,7 +294,7 @@ class PcatmdNode(Node):
             from rclpy.event_handler import PublisherEventCallbacks
 
             kwargs.setdefault("event_callbacks", PublisherEventCallbacks(
-                matched=lambda info: startup_trace(f"pub matched {topic} ({info.current_count})")))
+                matched=lambda info: startup_trace(f"pub matched {topic} ({info.current_count})")))  # type: ignore[attr-defined]
             return super().create_publisher(msg_type, topic, qos_profile, **kwargs)
 
     # --- parameters -----------------------------------------------------------------------
@@ -867,7 +867,7 @@ def spin_node(factory: Callable[[], PcatmdNode], args: list[str] | None = None) 
     return spin_nodes([factory], args)
 
 
-def spin_nodes(factories: list[Callable[[], PcatmdNode]], args: list[str] | None = None) -> int:
+def spin_nodes(factories: Sequence[Callable[[], PcatmdNode]], args: list[str] | None = None) -> int:
     """Jazzy-safe main: ``rclpy.init`` returns None (no context manager); build every node of
     ``factories`` (in order) and spin them on one executor (the first node's parameter
     ``executor``: ``events`` | ``single``) until SIGINT/SIGTERM or every node says it is finished;
@@ -937,7 +937,7 @@ def spin_nodes(factories: list[Callable[[], PcatmdNode]], args: list[str] | None
 FAST_DISCOVERY_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
 
 
-def use_fast_discovery(env: dict[str, str] | None = None) -> None:
+def use_fast_discovery(env: MutableMapping[str, str] | None = None) -> None:
     """Point Fast DDS at :data:`FAST_DISCOVERY_PROFILE` unless a profile file is already set.
 
     Why: with discovery on loopback (unicast), a node that joins a running graph -- a restarted

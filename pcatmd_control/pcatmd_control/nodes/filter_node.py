@@ -48,7 +48,7 @@ class FilterNode(PcatmdNode):
         self._late_ns = self.late_tolerance_ns(spec.dt)
         self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0, "stale_samples_dropped": 0,
                        "time_jumps_back": 0, "out_of_order_dropped": 0}
-        self._back = BackStamps()
+        self._back: BackStamps[tuple[int, int, bytes, float]] = BackStamps()
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._writer = ImuWriter()

@@ -172,7 +172,7 @@ class PhaseControllerNode(PcatmdNode):
         self.health.update(self.interlock.status())
         self._acc: dict[int, float] = {}
         self._vel: dict[int, float] = {}
-        self._back = BackStamps()
+        self._back: BackStamps[tuple[float, dict[int, float]]] = BackStamps()
         self._last_ns = -1
         self._last_out: bytes | None = None
         self._out = JointStateWriter([f"atmd{floor}"], 0, 0, 1)

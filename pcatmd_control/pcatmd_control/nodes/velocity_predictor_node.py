@@ -54,7 +54,7 @@ class VelocityPredictorNode(PcatmdNode):
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0, "rejected_samples": 0, "retransmissions": 0,
                        "stale_samples_dropped": 0, "time_jumps_back": 0, "out_of_order_dropped": 0}
-        self._back = BackStamps()
+        self._back: BackStamps[tuple[float, dict]] = BackStamps()
         self._acc: dict[int, float] = {}
         self._joint: dict[int, tuple[float, float]] = {}
         self._force: dict[int, float] = {}
