@@ -17,7 +17,8 @@ from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 
-from pcatmd_sim.cli.options import add_allow_limit_violations, check_output_dir, shown_path
+from pcatmd_sim.cli.options import add_allow_limit_violations, check_output_dir
+from pcatmd_sim.text import shown_path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

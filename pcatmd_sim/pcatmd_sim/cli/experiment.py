@@ -33,9 +33,10 @@ from pcatmd_control.config.specimen import default_config_path, load_specimen
 from pcatmd_control.errors import PcatmdError
 
 from pcatmd_sim.cli.analyze import failure_exit
-from pcatmd_sim.cli.options import check_namespace, check_output_dir, shell_quote, shown_path
+from pcatmd_sim.cli.options import check_namespace, check_output_dir
 from pcatmd_sim.experiment.single_run import CASES, LAUNCH_MODES, run_one
 from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metrics
+from pcatmd_sim.text import shell_quote, shown_path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
