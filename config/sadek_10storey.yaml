@@ -1,13 +1,13 @@
 # Sadek et al. (1997) 10-storey shear building with one building-scale PCA-ATMD on the roof, tuned to mode 1.
 # Building: pcatmd_control/pcatmd_control/data/buildings/sadek_1997_10storey/ (numbers + provenance);
 # tests/unit/test_bundled_building.py holds this file equal to them. ATMD: the device of
-# pcatmd_control.generated_configs.tall_devices (its docstring says why): slider mass md = 21.26 t, the
+# pcatmd_control.config.generated_configs.tall_devices (its docstring says why): slider mass md = 21.26 t, the
 # paper's mass ratio on the paper's definition (md over the roof-normalised modal mass of mode 1, 600.5 t:
 # 3.54 %, Table 2), 1.5 % of the building's mass; rotating inertia of the linear drive mi = 0.05 md (an
 # engineering estimate, no published figure); tuned to mode 1 by Warburton's closed form for that mass
 # ratio (f/f1 0.957, damping ratio 0.093 on md + mi; Table 2's 1.0 / 0.2 over-damps a device whose mass
 # absorbs, and the design then finds no positive gains). tests/unit/test_tall_building_configs.py holds the
-# ATMD equal to tall_devices. Filter: designed for mode 1 by pcatmd_control.filter_design (defaults);
+# ATMD equal to tall_devices. Filter: designed for mode 1 by pcatmd_control.filter.filter_design (defaults);
 # delete `filter:` to have the loader design it. Usable as a ROS 2 --params-file (`/**`).
 /**:
   ros__parameters:
@@ -47,7 +47,7 @@
         control_weight_R: 6.9e-09     # Sec. 4.5's 1.5e-4 scaled by the mass ratio 63.85 kg / 1385 t
         structure_weight: 0.5
         max_spectral_radius: 0.99995
-        # design.response_limits (pcatmd_control.response_limits, docs/design.md): without them J of
+        # design.response_limits (pcatmd_control.design.response_limits, docs/design.md): without them J of
         # Sec. 4.5 keeps falling as the velocity loops stiffen and the design ends with metres of stroke
         # and forces near 1 MN that raise the lower floors' peaks (README, tall section). The device's
         # limits above as constraints of the design:

@@ -1,7 +1,7 @@
 # Sadek et al. (1997) 10-storey shear building with 3 building-scale PCA-ATMDs of the same total slider
 # mass as config/sadek_10storey.yaml (split equally), in the multi-ATMD list form of
-# pcatmd_control.atmd_config (specimen.atmds.names + one block per ATMD, each with its own filter and limits).
-# Made by pcatmd_control.generated_configs.sadek_atmd_per_floor_parameters(3) (its docstring: the device,
+# pcatmd_control.config.atmd_config (specimen.atmds.names + one block per ATMD, each with its own filter and limits).
+# Made by pcatmd_control.config.generated_configs.sadek_atmd_per_floor_parameters(3) (its docstring: the device,
 # the mass ratio on the paper's definition, the limits and why); tests/unit/test_tall_building_configs.py
 # holds this file equal to it. Placement "first_mode": all on mode 1, on the 3 floors of largest mode-1
 # amplitude. design.response_limits (docs/design.md): the stroke and the motor's whole force u + kd*s + cd*v

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PAPER_GAINS
-from pcatmd_control.gain_design import NEUTRAL_GAINS, design_problem
-from pcatmd_control.generated_configs import (
+from pcatmd_control.config.generated_configs import (
     sadek_atmd_per_floor_parameters,
     uniform_frame_parameters,
 )
-from pcatmd_control.output_feedback import SchurLoop, solve_stein
-from pcatmd_control.specimen import flatten, load_specimen, read_parameter_file
+from pcatmd_control.config.specimen import flatten, load_specimen, read_parameter_file
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS, design_problem
+from pcatmd_control.design.output_feedback import SchurLoop, solve_stein
+from pcatmd_control.model.complete_model import PAPER_GAINS
 from scipy.linalg import solve_discrete_lyapunov
 
 
@@ -116,8 +116,8 @@ def test_ten_atmd_config_holds_what_the_generator_gives(repo_root):
 def test_a_long_design_prints_its_stage_iteration_and_j_to_the_progress_stream(repo_root, capsys):
     import io
 
-    from pcatmd_control.gain_design import design_phase_gains
-    from pcatmd_control.progress import reporting
+    from pcatmd_control.design.gain_design import design_phase_gains
+    from pcatmd_control.design.progress import reporting
 
     specimen = load_specimen(repo_root / "config" / "paper_specimen.yaml")
     out = io.StringIO()
@@ -177,7 +177,7 @@ def test_every_evaluation_of_j_reports_under_the_enclosing_stage(repo_root):
     """Searches that call evaluate() directly (the decentralised N-ATMD design) report too."""
     import io
 
-    from pcatmd_control.progress import reporting, stage
+    from pcatmd_control.design.progress import reporting, stage
 
     problem, G = _problem_and_G(repo_root / "config" / "paper_specimen.yaml", PAPER_GAINS)
     out = io.StringIO()
@@ -218,7 +218,7 @@ def test_schur_recursion_and_eigenvector_formula_agree_on_the_tall_loop(repo_roo
 
 
 def _three_atmd_problem(repo_root):
-    from pcatmd_control.complete_model import PhaseGains
+    from pcatmd_control.model.complete_model import PhaseGains
 
     specimen = load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
     model = specimen.complete_model()
@@ -255,9 +255,9 @@ def test_margin_derivatives_equal_central_differences_of_the_eigenvalues(repo_ro
 
 
 def test_decentralised_margin_jacobian_equals_central_differences(repo_root):
-    from pcatmd_control.decentralised_design import _LogProblem
-    from pcatmd_control.gain_design import robust_scenarios
-    from pcatmd_control.robustness import check_models
+    from pcatmd_control.design.decentralised_design import _LogProblem
+    from pcatmd_control.design.gain_design import robust_scenarios
+    from pcatmd_control.design.robustness import check_models
 
     specimen = load_specimen(repo_root / "config" / "sadek_10storey_3atmd.yaml")
     model = specimen.complete_model()

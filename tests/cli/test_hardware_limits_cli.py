@@ -9,7 +9,7 @@ import json
 import numpy as np
 from conftest import run_pcatmd as _run
 from helpers.paths import PAPER, TALL2
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.config.specimen import load_specimen
 from pcatmd_sim.plant.offline import simulate
 
 SHORT = ("--gains", "paper", "--no-noise", "--duration", "8", "--no-plots", "--no-interlock")

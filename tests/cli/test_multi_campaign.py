@@ -88,7 +88,7 @@ def offline(two_records, three_atmd_design):
     """What ``simulate --config <3 ATMDs> --record all --json`` computes, on the same 2 s of each
     record (simulate: gains resolved as there, noise seed + i per ATMD, the metrics of the per-floor view)."""
     from helpers.bags import as_a_bag_gives_it
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
     from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.offline import atmds_noise, simulate_all
     from pcatmd_sim.plant.run_inputs import load_input

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pcatmd_control.errors import ConfigError
-from pcatmd_control.gain_design import design_phase_gains, design_problem
-from pcatmd_control.response_limits import ResponseLimits
-from pcatmd_control.specimen import (
+from pcatmd_control.config.specimen import (
     SpecimenLimits,
     load_specimen,
     read_parameter_file,
     specimen_from_parameters,
 )
+from pcatmd_control.design.gain_design import design_phase_gains, design_problem
+from pcatmd_control.design.response_limits import ResponseLimits
+from pcatmd_control.errors import ConfigError
 from pcatmd_sim.plant.failures import run_failures
 from pcatmd_sim.plant.metrics import motor_force
 from pcatmd_sim.plant.offline import simulate
@@ -60,7 +60,7 @@ def test_a_velocity_limit_holds_for_each_of_several_atmds(repo_root):
     p = design_problem(s)
     assert [o.name for o in p.output_limits if o.name.startswith("velocity")] == ["velocity floor10",
                                                                                   "velocity floor9"]
-    from pcatmd_control.decentralised_design import design_decentralised_gains
+    from pcatmd_control.design.decentralised_design import design_decentralised_gains
 
     d = design_decentralised_gains(s, robust=False)
     rms = p.output_rms(d.G)

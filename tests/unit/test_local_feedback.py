@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pcatmd_control.lqr import lqr_gain
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design.lqr import lqr_gain
 from pcatmd_sim.plant.local_feedback import CostProblem, local_measurements, local_sof
 from pcatmd_sim.plant.offline import simulate
 from pcatmd_sim.plant.run_inputs import load_input

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import run_pcatmd as _run
 from helpers.paths import CONFIG, TALL2
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import load_specimen
 from pcatmd_control.errors import ConfigError
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.model.complete_model import PhaseGains
 from pcatmd_sim.plant.atmd_units import PASSIVE_GAINS, failed_gains, modal_coordinates, with_unit_locked
 from pcatmd_sim.plant.offline import simulate
 

@@ -7,9 +7,9 @@ import io
 
 import numpy as np
 import pytest
-from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.robustness import draw_models
-from pcatmd_control.specimen import load_specimen
+from pcatmd_control.config.specimen import load_specimen
+from pcatmd_control.design.robustness import draw_models
+from pcatmd_control.model.complete_model import PhaseGains
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def three_atmds(repo_root):
 
 
 def test_monte_carlo_simulations_on_two_processes_equal_one_in_model_order(three_atmds):
-    from pcatmd_control.progress import reporting
+    from pcatmd_control.design.progress import reporting
     from pcatmd_sim.plant.robustness_check import atmds_model_responses
 
     one = atmds_model_responses(*three_atmds, workers=1)
@@ -100,7 +100,7 @@ def test_a_campaign_worker_keeps_one_blas_thread_for_a_large_building(monkeypatc
     """Two workers of two BLAS threads each on two cores ran slower than one process."""
     import os
 
-    from pcatmd_control.blas import blas_controller
+    from pcatmd_control.model.blas import blas_controller
     from pcatmd_sim.plant.offline import blas_threads_for
     from pcatmd_sim.plant.workers import ONE_THREAD
 

@@ -30,8 +30,8 @@ from types import SimpleNamespace
 
 import numpy as np
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.stamps import periods_without_a_sample
-from pcatmd_control.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
+from pcatmd_control.graph.stamps import periods_without_a_sample
+from pcatmd_control.graph.topic_names import atmd_namespace_of, atmd_topic, is_applied_gains_topic, run_topic
 
 from pcatmd_msgs_json import SchemaError, decode
 from pcatmd_sim.bags.reader import (
@@ -98,7 +98,7 @@ def _find_topic(bag: Bag, suffix: str, msgtype: str) -> str | None:
 
 
 def _find_atmd_topic(bag: Bag, ns: str, key: str, floor: int, msgtype: str) -> str | None:
-    """ATMD topic ``key`` (:mod:`pcatmd_control.topic_names`) of the ATMD in namespace ``ns`` on
+    """ATMD topic ``key`` (:mod:`pcatmd_control.graph.topic_names`) of the ATMD in namespace ``ns`` on
     floor ``floor`` (``ns`` '': the one ATMD of the run's namespace, one-ATMD names); a bag that
     names it with the one-ATMD name inside that namespace (``atmd_floor8/atmd/force_command``) is
     read too."""
@@ -260,7 +260,7 @@ def _atmd_signals(bag: Bag, path: Path, js: dict, stamps: np.ndarray, metadata: 
     stamped k+1 = force over [t_k, t_k+1); NaN where k+1 is not there), and from that the force
     its motor delivered (:func:`pcatmd_sim.plant.metrics.motor_force`; None without the topic:
     a bag's motor force is what the plant applied, never inferred). Topic names:
-    :mod:`pcatmd_control.topic_names`."""
+    :mod:`pcatmd_control.graph.topic_names`."""
     n, m = len(stamps), len(atmds)
     case = metadata["case"]
     cols = {nm: i for i, nm in enumerate(js["names"])}
@@ -555,7 +555,7 @@ def _motor_force(metadata: dict, stroke: np.ndarray, rel_vel: np.ndarray, applie
 
     if metadata.get("case") == "uncontrolled":
         return np.zeros_like(stroke)  # the sliders are locked
-    specimen = _specimen(metadata)
+    specimen = run_specimen(metadata)
     if specimen is None or specimen.n_atmds != stroke.shape[1]:
         return None
     actuator = str(metadata.get("actuator", "force"))
@@ -593,10 +593,10 @@ class Evaluation:
     @property
     def paper_specimen(self) -> bool:
         """Were the runs made on the paper's specimen (the one Table 5 was measured on)?"""
-        from pcatmd_control.specimen import is_paper_specimen
+        from pcatmd_control.config.specimen import is_paper_specimen
 
         md = self.runs["uncontrolled"].metadata
-        return not md.get("specimen", {}).get("parameters") or is_paper_specimen(_specimen(md))
+        return not md.get("specimen", {}).get("parameters") or is_paper_specimen(run_specimen(md))
 
     def as_json(self) -> dict:
         """The object of ``pcatmd simulate --json`` for this record, plus bag paths and warnings."""
@@ -675,14 +675,14 @@ def _json_applied(run: RunData) -> list[dict] | None:
     return [dict(g) for g in run.applied_gains] or None
 
 
-def _specimen(md: dict):
+def run_specimen(md: dict):
     """The specimen the run metadata carries (``specimen.parameters``), else the default config's."""
-    from pcatmd_control.specimen import default_config_path, load_specimen, specimen_from_parameters
+    from pcatmd_control.config.specimen import default_config_path, load_specimen, specimen_from_parameters
 
     params = md.get("specimen", {}).get("parameters") or {}
     for candidate in (params, {f"specimen.{k}": v for k, v in params.items()}):
         try:
-            from pcatmd_control.specimen import is_list_form, specimen_from_parameters
+            from pcatmd_control.config.specimen import is_list_form, specimen_from_parameters
 
             if is_list_form(candidate):
                 return specimen_from_parameters(candidate)
@@ -696,30 +696,28 @@ def _specimen(md: dict):
 
 
 def _weight(md: dict) -> float:
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.plant.metrics import building_weight
 
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     return building_weight(specimen if specimen is not None else load_specimen(default_config_path()))
 
 
 def _limits(md: dict):
-    from pcatmd_control.specimen import SpecimenLimits
-
-    from pcatmd_control.specimen import LIMIT_KEYS
+    from pcatmd_control.config.specimen import LIMIT_KEYS, SpecimenLimits
 
     given = md.get("specimen_limits")
     if isinstance(given, dict):
         return SpecimenLimits(**{k: given.get(k) for k, _ in LIMIT_KEYS})
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     return None if specimen is None else specimen.limits
 
 
 def _atmd_limits(md: dict):
     """Each ATMD's limits (``specimen.atmds.<name>.limits``) of a run with several ATMDs, from
     its specimen file; None when the file is not at hand."""
-    specimen = _specimen(md)
+    specimen = run_specimen(md)
     return None if specimen is None else specimen.atmd_limits
 
 
@@ -927,7 +925,7 @@ def _metrics(responses: dict, md: dict, floor: float) -> dict:
 
     names = [a["name"] for a in md.get("atmds") or []]
     if names:
-        specimen = _specimen(md)
+        specimen = run_specimen(md)
         if specimen is None or getattr(specimen, "names", None) != tuple(names):
             raise PcatmdError("the run metadata's specimen parameters do not describe its ATMDs "
                               f"({', '.join(names)})")

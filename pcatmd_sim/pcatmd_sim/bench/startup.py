@@ -303,7 +303,7 @@ def _in_groups(items: list[Any], groups: list[list[int]], run: Callable[[list[An
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pcatmd_control.specimen import default_config_path
+    from pcatmd_control.config.specimen import default_config_path
 
     ap = argparse.ArgumentParser(prog="python -m pcatmd_sim.bench.startup",
                                  description=__doc__.splitlines()[0])

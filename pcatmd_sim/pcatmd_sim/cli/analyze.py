@@ -17,7 +17,8 @@ from pathlib import Path
 
 from pcatmd_control.errors import PcatmdError
 
-from pcatmd_sim.cli.options import add_allow_limit_violations, check_output_dir, shown_path
+from pcatmd_sim.cli.options import add_allow_limit_violations, check_output_dir
+from pcatmd_sim.text import shown_path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -106,7 +107,7 @@ def report(paths: list[str | Path], out: str | Path | None = None, fmt: str = "t
 def failure_exit(evaluations: list, allow: bool) -> int:
     """Each failure of the analysed runs as one line on stderr; the exit status (0 when none, or
     with ``allow``)."""
-    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import failed_exit
 
     return failed_exit([f for ev in evaluations for f in ev.failures], allow)
 

@@ -75,8 +75,8 @@ def limit_failures(rows: list[dict], specimen) -> tuple[set[str], list[str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.cli.simulate import MAX_PGA_GAL
     from pcatmd_sim.ground_motions import PAPER_CASES
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tradeoff is not None:
         if args.passive_only:
             raise PcatmdError("--tradeoff: sweeps the active families too; drop --passive-only")
-        from pcatmd_control.output_dir import check_output_dir
+        from pcatmd_control.config.output_dir import check_output_dir
 
         check_output_dir(args.tradeoff, "--tradeoff")
     config = Path(args.config or default_config_path())
@@ -151,6 +151,6 @@ def run(args: argparse.Namespace) -> int:
               "every state, the local-sensor feedback each unit's floor acceleration, stroke and stroke "
               "velocity. β = std of ln(1 - RL/100) (of ln of a peak) over the records.")
         print(format_pairs(pairs))
-    from pcatmd_sim.cli.simulate import failed_exit
+    from pcatmd_sim.plant.failures import failed_exit
 
     return failed_exit(failures, args.allow_limit_violations)

@@ -5,7 +5,7 @@ of the paper's Table 5, with PNG plots and an optional JSON array.
                     [--noise-std X] [--force-limit N] [--config FILE] [--plots] [--out DIR] [--json]
     pcatmd simulate --record all        # the paper's seven Table 4 cases at their PGAs
 
-Defaults: gains from ``pcatmd_control.gain_design.design_phase_gains`` on the specimen (what
+Defaults: gains from ``pcatmd_control.design.gain_design.design_phase_gains`` on the specimen (what
 ``pcatmd design`` produces); accelerometer noise ON with seed 0 and σ = 0.1/3 m/s² (a lab run has
 noise, REFERENCE §1); PGA = the Table 4 value for a paper case, else the record unscaled.
 
@@ -24,10 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pcatmd_control.config.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.specimen import Specimen, default_config_path, is_paper_specimen, load_specimen
 
 from pcatmd_sim.cli.options import add_allow_limit_violations, check_noise_seed, check_output_dir
+from pcatmd_sim.plant.failures import failed_exit
 from pcatmd_sim.plant.metrics import (
     CRITERIA_DOC,
     mass_ratio_warning,
@@ -50,7 +51,7 @@ from pcatmd_sim.plant.table5 import (
     format_table,
     record_failures,
     record_json,
-    simulate_record,
+    simulate_record_job,
 )
 
 
@@ -133,8 +134,9 @@ def add_offline_options(p: argparse.ArgumentParser) -> None:
 
 def mass_ratio_text(specimen: Specimen) -> str:
     """Every ATMD's mass ratio on the paper's definition (Table 2's 3.54 %: md over the modal mass
-    of its target mode normalised to 1 at its floor, :func:`pcatmd_control.placement.paper_mass_ratio`)."""
-    from pcatmd_control.placement import paper_mass_ratio
+    of its target mode normalised to 1 at its floor,
+    :func:`pcatmd_control.design.placement.paper_mass_ratio`)."""
+    from pcatmd_control.design.placement import paper_mass_ratio
 
     b = specimen.system.building
     parts = [f"{e.name} {100 * paper_mass_ratio(b, e.atmd.floor, e.atmd.slider_mass, e.target_mode):.2f} % "
@@ -236,23 +238,6 @@ def clamp_lines(res: dict) -> list[str]:
             f"{lock.get('force_limit_n'):g} N (interlock)"]
 
 
-def failed_exit(failures: list[str], allow: bool, stream=None) -> int:
-    """Print each failure as one line (stderr) and return the command's exit status:
-    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
-    (``--allow-limit-violations``) or without failures."""
-    from pcatmd_sim.plant.failures import ALLOW_OPTION, RUN_FAILED_EXIT
-
-    stream = stream or sys.stderr
-    for line in dict.fromkeys(failures):
-        print(f"run failed: {line}", file=stream)
-    if not failures:
-        return 0
-    if allow:
-        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
-        return 0
-    return RUN_FAILED_EXIT
-
-
 def record_names(args: argparse.Namespace) -> list[tuple[str, float | None]]:
     """(record key, PGA in gal or None = Table 4's / unscaled) of ``--record`` and ``--pga-gal``;
     ``--record all`` = the paper's seven cases (``--pga-gal`` then scales all of them)."""
@@ -275,24 +260,6 @@ def finite_or_null(value: object) -> object:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
-
-
-#: Per-floor histories of a :class:`pcatmd_sim.plant.offline.Response` that a record job does not
-#: send back: its metrics (computed in the job) summarise them, and the command uses only the
-#: roof, stroke, force and floor acceleration histories afterwards (failures, the interlock
-#: lines, the plots: the floor profile).
-FLOOR_HISTORIES = ("floor_disp", "floor_vel", "drift")
-
-
-def simulate_record_job(job: tuple) -> tuple[dict, dict]:
-    """:func:`pcatmd_sim.plant.table5.simulate_record` of one ``(specimen, record, gains, K,
-    noise seed, noise std, force limit, interlock on, saturation limits or None)`` (a job of
-    :func:`pcatmd_sim.plant.workers.process_map`), without the :data:`FLOOR_HISTORIES` (None):
-    on the 30-storey frame they are 40 of a record's 43 MB, pickled through a worker's pipe."""
-    from dataclasses import replace
-
-    res, metrics = simulate_record(*job)
-    return {case: replace(r, **dict.fromkeys(FLOOR_HISTORIES)) for case, r in res.items()}, metrics
 
 
 def simulate_records(args: argparse.Namespace, specimen: Specimen, records: list, gains: Any, K: Any,
@@ -357,7 +324,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     all_plots: list[str] = []
     progress = None
     if len(names) > 1:
-        from pcatmd_sim.cli.progress import Progress
+        from pcatmd_sim.progress import Progress
 
         progress = Progress(len(names), "simulate")
     saturate = saturation_limits(args, specimen)
@@ -414,8 +381,8 @@ def run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) ->
     ``--per-floor``): the same runs and metrics as the Table 5 view
     (:func:`pcatmd_sim.plant.table5.simulate_record`), shown per floor and per ATMD
     (:meth:`~pcatmd_sim.plant.metrics.CaseMetrics.per_floor`); on one BLAS thread (tens of
-    states: :mod:`pcatmd_control.blas`)."""
-    from pcatmd_control.blas import one_blas_thread
+    states: :mod:`pcatmd_control.model.blas`)."""
+    from pcatmd_control.model.blas import one_blas_thread
 
     with one_blas_thread():
         return _run_per_floor(args, specimen, config)
@@ -458,7 +425,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
     all_plots: list[str] = []
     progress = None
     if len(records) > 1:
-        from pcatmd_sim.cli.progress import Progress
+        from pcatmd_sim.progress import Progress
 
         progress = Progress(len(records), "simulate")
     from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures

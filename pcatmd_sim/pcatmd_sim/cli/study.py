@@ -27,8 +27,8 @@ def run(args: argparse.Namespace) -> int:
     import os
     import time
 
+    from pcatmd_control.config.output_dir import check_output_dir
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.output_dir import check_output_dir
 
     from pcatmd_sim.plant.tall_study import CONFIGS, limits_exceeded, run_study
 

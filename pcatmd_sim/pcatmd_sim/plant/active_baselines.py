@@ -17,10 +17,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.lqr import lqr_gain
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.lqr import lqr_gain
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.local_feedback import LocalFeedback, describe, local_sof
 from pcatmd_sim.plant.passive_baselines import device_force, record_row, summary
@@ -79,7 +79,7 @@ def equal_effort(records: Sequence[tuple[str, Any]], simulate: Callable[..., Any
 
 
 def lqr_family(specimen: Specimen) -> Callable[[float], np.ndarray]:
-    """``log10 q -> K`` of the full-state LQR (:func:`pcatmd_control.lqr.lqr_gain`)."""
+    """``log10 q -> K`` of the full-state LQR (:func:`pcatmd_control.design.lqr.lqr_gain`)."""
     sm = specimen.structure_model()
     return lambda log_q: lqr_gain(specimen, 10.0**log_q, sm)
 

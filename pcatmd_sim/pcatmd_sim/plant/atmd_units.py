@@ -2,12 +2,12 @@
 unit failed. Pure (no rclpy), SI units.
 
 * **Modal response.** With the bare frame's undamped modes φ (mass-normalised, φᵀ·m_s·φ = I,
-  :meth:`pcatmd_control.building.ShearBuilding.modes`) the floor displacements x (m) are
+  :meth:`pcatmd_control.model.building.ShearBuilding.modes`) the floor displacements x (m) are
   ``x = Σ_k φ_k·q_k``, so the modal coordinate of mode k is ``q_k = φ_kᵀ·m_s·x`` (m·kg^½). The
   RMS of q_k under a record, controlled against uncontrolled, is how much of mode k a set of
   ATMDs takes out; a unit tuned to mode 1 that raises mode 2's RMS spills over into it.
 * **A failed unit** (:func:`failed_gains`): its controller is passive, ``u_i = 0`` -- the safe
-  state its interlock trips to (:mod:`pcatmd_control.interlock`) and what a killed controller
+  state its interlock trips to (:mod:`pcatmd_control.law.interlock`) and what a killed controller
   leaves (the plant holds the passive TMD: the motor still makes the virtual spring and damper).
   ``pcatmd simulate --fail-unit NAME`` runs it; the cost is the roof RL2 lost against all units
   active. A unit *locked* (:func:`with_unit_locked`, ``--fail-unit NAME --locked``): its slider
@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
 from pcatmd_control.errors import ConfigError
+from pcatmd_control.model.complete_model import PhaseGains
 
 #: Eq. 12's gains of a unit whose controller has failed: u = 0, the passive TMD.
 PASSIVE_GAINS = PhaseGains(Ga=0.0, ga=0.0)
@@ -63,7 +63,7 @@ def with_unit_locked(specimen: Any, gains: Sequence[PhaseGains],
     The uncontrolled reference of the result is the original's (every slider locked)."""
     from dataclasses import replace
 
-    from pcatmd_control.building import BuildingWithAtmds
+    from pcatmd_control.model.building import BuildingWithAtmds
 
     i = specimen.index(locked)
     if specimen.n_atmds < 2:

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.config.specimen import Specimen
 
 
 def baseline_report(specimen: Specimen, config: Path, records: Sequence[tuple[str, Any]],

@@ -1,6 +1,6 @@
 """Did a run fail? One line per failure, naming what and when (s from the run's first sample).
 
-A run fails when an interlock fired (:mod:`pcatmd_control.interlock`), a slider hit its end stop
+A run fails when an interlock fired (:mod:`pcatmd_control.law.interlock`), a slider hit its end stop
 (:mod:`pcatmd_sim.plant.end_stop`), the stroke, the motor's whole force, the slider's velocity
 or the motor's power went beyond an ATMD's limits (``specimen.atmd.limits``, or
 ``specimen.atmds.<name>.limits`` per ATMD), or the loop went unstable (a non-finite response).
@@ -11,6 +11,7 @@ case), unless ``--allow-limit-violations`` (studies) keeps the exit status 0. Pu
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -42,7 +43,7 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
         t: sample times (s from the run's first sample).
         stroke: (n,) or (n, m) strokes (m); motor: the same shape of motor forces (N), NaN where
             not known.
-        limits: :class:`pcatmd_control.specimen.SpecimenLimits` (all ATMDs), one per ATMD, or None.
+        limits: :class:`pcatmd_control.config.specimen.SpecimenLimits` (all ATMDs), one per ATMD, or None.
         trips: ``{"reason": str, "t_s": float | None, "atmd": name | None}`` per interlock trip.
         impacts: ``{"impacts": int, "t_s": float | None, "speed_m_per_s": float, "atmd": ...}``.
         signals: further response arrays (m/s², m) that must stay finite.
@@ -102,7 +103,7 @@ def run_failures(label: str, t: np.ndarray, stroke: np.ndarray | None, motor: np
 
 def column_limits(limits: Any, m: int) -> tuple[Any, ...]:
     """One limits object per ATMD column: ``limits`` is one
-    :class:`pcatmd_control.specimen.SpecimenLimits` for all, one per ATMD (a sequence), or None."""
+    :class:`pcatmd_control.config.specimen.SpecimenLimits` for all, one per ATMD (a sequence), or None."""
     if isinstance(limits, list | tuple):
         if len(limits) != m:
             raise ValueError(f"limits: expected one per ATMD ({m}), got {len(limits)}")
@@ -151,3 +152,18 @@ def end_stop_impacts(summary: Mapping[str, Any] | None, dt: float,
                         "speed_m_per_s": speeds[i] if i < len(speeds) else 0.0,
                         "atmd": names[i] if names and len(counts) > 1 else None})
     return out
+
+
+def failed_exit(failures: list[str], allow: bool, stream: Any = None) -> int:
+    """Print each failure as one line (stderr) and return the command's exit status:
+    :data:`~pcatmd_sim.plant.failures.RUN_FAILED_EXIT` when a run failed, 0 with ``allow``
+    (``--allow-limit-violations``) or without failures."""
+    stream = stream or sys.stderr
+    for line in dict.fromkeys(failures):
+        print(f"run failed: {line}", file=stream)
+    if not failures:
+        return 0
+    if allow:
+        print(f"  ({ALLOW_OPTION}: exit status 0 all the same)", file=stream)
+        return 0
+    return RUN_FAILED_EXIT

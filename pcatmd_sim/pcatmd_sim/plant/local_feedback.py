@@ -14,7 +14,8 @@ unfiltered sampled value (the loop is linear and noise-free, as the LQR rows are
 acceleration at t_k with the previous step's command, ``C_sa z_s[k] + D_sa u[k−1]``; the law sees
 ``D_sa u[k]``, as the PCA-ATMD's design model does.)
 
-The 3m gains minimise the LQR's discrete cost (Sec. 4.5's weights, :func:`pcatmd_control.lqr.lqr_gain`):
+The 3m gains minimise the LQR's discrete cost (Sec. 4.5's weights,
+:func:`pcatmd_control.design.lqr.lqr_gain`):
 ``J = Σ q·z_sᵀ Q_s z_s + uᵀ R u`` under white ground acceleration, ``J = tr(P Ed Edᵀ)`` with
 ``P = A_clᵀ P A_cl + q Q_s + Fᵀ R F``, ``A_cl = Ad + Bd F``; gradient
 ``∂J/∂F = 2 (R F + Bdᵀ P A_cl) L`` with ``L = A_cl L A_clᵀ + Ed Edᵀ``, chained to K by
@@ -30,11 +31,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.gain_design import structure_state_weight
+from pcatmd_control.design.output_feedback import SchurLoop
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.gain_design import structure_state_weight
-from pcatmd_control.output_feedback import SchurLoop
-from pcatmd_control.specimen import Specimen
-from pcatmd_control.state_space import StructureModel
+from pcatmd_control.model.state_space import StructureModel
 from scipy.optimize import minimize
 
 #: The local measurements of one unit, in the order of a gain row.

@@ -126,7 +126,7 @@ def rl2(controlled: np.ndarray, uncontrolled: np.ndarray) -> float:
 
 
 def building_weight(specimen: object) -> float:
-    """W = g·(Σ floor masses + Σ md) (N) of a :class:`pcatmd_control.specimen.Specimen`."""
+    """W = g·(Σ floor masses + Σ md) (N) of a :class:`pcatmd_control.config.specimen.Specimen`."""
     system = specimen.system  # type: ignore[attr-defined]
     mass = sum(system.building.floor_masses) + sum(a.slider_mass for a in system.atmds)
     return G * float(mass)
@@ -149,7 +149,7 @@ def motor_force(stroke: np.ndarray, rel_velocity: np.ndarray, applied: np.ndarra
     and damper ``cd·v_rel`` (Sec. 4.2, made by the motor on the specimen) are added. No inertia term
     is added: with mi in the mass matrix (Eq. 2) the motor's force ``-(u + kd·s + cd·ṡ)`` already
     accelerates both the slider (``md·ẍ_d,abs``) and the screw's rotating parts (``mi·s̈``)
-    (:class:`pcatmd_control.specimen.SpecimenLimits`)."""
+    (:class:`pcatmd_control.config.specimen.SpecimenLimits`)."""
     f = np.asarray(applied, dtype=float)
     if actuator.replace("-", "_") == "force":
         f = f + float(atmd.stiffness) * np.asarray(stroke, float) + float(atmd.damping) * np.asarray(
@@ -387,7 +387,7 @@ CLAMP_TOL = {"motor_force": 1e-9, "motor_power": 1e-9}
 
 def limit_violations(metrics: Mapping[str, CaseMetrics], limits: Any) -> list[dict[str, Any]]:
     """Cases whose peak stroke or motor force exceeds the specimen's limits
-    (:class:`pcatmd_control.specimen.SpecimenLimits`; None = no limit given): one dict per
+    (:class:`pcatmd_control.config.specimen.SpecimenLimits`; None = no limit given): one dict per
     violation, ``{case, quantity ('stroke' | 'motor_force'), peak, limit, unit}``."""
     out: list[dict[str, Any]] = []
     if limits is None:

@@ -5,7 +5,7 @@ Four cases, all on the ZOH-discretised model of Eq. 4 at the specimen's Δt:
 
 ``uncontrolled``
     Every slider locked to its floor (``BuildingWithAtmds.with_atmds_locked``): the bare frame of
-    :func:`pcatmd_control.state_space.bare_frame_model` with md added to its floor; no ATMD state.
+    :func:`pcatmd_control.model.state_space.bare_frame_model` with md added to its floor; no ATMD state.
 ``passive``
     Every ATMD a TMD: the motor's virtual spring kd and damper cd only, ``u = 0``.
 ``pca_atmd``
@@ -60,14 +60,14 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from pcatmd_control.blas import blas_controller
-from pcatmd_control.complete_model import PhaseGains
+from pcatmd_control.config.specimen import Specimen
 from pcatmd_control.errors import PcatmdError
-from pcatmd_control.iir_filter import IirFilter
-from pcatmd_control.interlock import Interlock, InterlockSettings
-from pcatmd_control.phase_control import PhaseControlLaw
-from pcatmd_control.specimen import Specimen
-from pcatmd_control.state_space import StructureModel, bare_frame_model
+from pcatmd_control.filter.iir_filter import IirFilter
+from pcatmd_control.law.interlock import Interlock, InterlockSettings
+from pcatmd_control.law.phase_control import PhaseControlLaw
+from pcatmd_control.model.blas import blas_controller
+from pcatmd_control.model.complete_model import PhaseGains
+from pcatmd_control.model.state_space import StructureModel, bare_frame_model
 
 from pcatmd_sim.plant.end_stop import EndStop
 from pcatmd_sim.plant.sensor_noise import accelerometer_noise
@@ -221,10 +221,10 @@ def propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None = N
     recurrence to rounding (no eigen-decomposition, whose conditioning would cost digits).
     """
     with blas_threads_for(A.shape[0]):
-        return _propagate(A, B, W, block)
+        return propagate_on_this_thread(A, B, W, block)
 
 
-def _propagate(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None) -> np.ndarray:
+def propagate_on_this_thread(A: np.ndarray, B: np.ndarray, W: np.ndarray, block: int | None) -> np.ndarray:
     W = np.asarray(W, dtype=float)
     n, p = W.shape
     nx = A.shape[0]
@@ -285,7 +285,7 @@ class Response:
         motor_force: per ATMD, force the motor delivers to the slider over [t_k, t_k+1) (N), incl.
             the virtual spring and damper (:func:`pcatmd_sim.plant.metrics.motor_force`); None when
             not known.
-        interlock: per ATMD, :meth:`pcatmd_control.interlock.Interlock.status` at the end of the
+        interlock: per ATMD, :meth:`pcatmd_control.law.interlock.Interlock.status` at the end of the
             run (with ``trip_k``, the sample it tripped at); () when no interlock ran.
         end_stop: :meth:`pcatmd_sim.plant.end_stop.EndStop.summary`; None without end stops.
     """
@@ -509,14 +509,14 @@ def simulate(specimen: Specimen, ground_accel: object, case: str,
         force_limit: |u_i| limit (N) of every PCA-ATMD controller. If the linear run never exceeds
             it the linear result is exact; otherwise the case is re-run step by step with clipping.
         loop: the case's :func:`closed_loop`, if already built.
-        interlock: each ATMD's interlock (:class:`pcatmd_control.interlock.InterlockSettings`, one
+        interlock: each ATMD's interlock (:class:`pcatmd_control.law.interlock.InterlockSettings`, one
             for all or one per ATMD), what the phase_controller_node runs; None = none. An
             interlock that would act (or a slider reaching its end stop) re-runs the case step by step.
         end_stop_m: the sliders' end stops (m, :mod:`pcatmd_sim.plant.end_stop`); None = none.
         saturate: each ATMD's motor force limit F_i (N, inf = none): the motor cannot make more, so
             the plant applies ``u_i`` clipped so that ``|u_i + kd_i·s_i + cd_i·ṡ_i| <= F_i`` in
             every controlled case (the whole force alone: the ROS plant's
-            :func:`pcatmd_control.interlock.clamp_motor_force` also bounds |u_i|, which differs only
+            :func:`pcatmd_control.law.interlock.clamp_motor_force` also bounds |u_i|, which differs only
             when the spring and damper alone need more than 2·F_i); a linear run that
             stays within it is exact, else the case is re-run step by step and ``applied_force``
             holds what the plant applied. None = no saturation.
@@ -582,7 +582,7 @@ def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[Phase
 # The loops of the last simulate_all call, for the next record of the same run. Keyed on the
 # specimen's identity (it is a frozen dataclass, and the entry holds it, so the id stays its own),
 # the gains and K's bytes.
-_LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
+LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
 
 
 def _cached_loops(specimen: Specimen, gains: Sequence[PhaseGains] | PhaseGains | None,
@@ -591,10 +591,10 @@ def _cached_loops(specimen: Specimen, gains: Sequence[PhaseGains] | PhaseGains |
     k = None if lqr_gain is None else np.asarray(lqr_gain, dtype=float)
     key = (id(specimen), None if g is None else tuple((float(x.Ga), float(x.ga)) for x in g),
            None if k is None else (k.shape, k.tobytes()), cases)
-    if _LAST_LOOPS and _LAST_LOOPS[0][0] == key and _LAST_LOOPS[0][1] is specimen:
-        return _LAST_LOOPS[0][2]
+    if LAST_LOOPS and LAST_LOOPS[0][0] == key and LAST_LOOPS[0][1] is specimen:
+        return LAST_LOOPS[0][2]
     loops = closed_loops(specimen, g, lqr_gain, cases)
-    _LAST_LOOPS[:] = [(key, specimen, loops)]
+    LAST_LOOPS[:] = [(key, specimen, loops)]
     return loops
 
 

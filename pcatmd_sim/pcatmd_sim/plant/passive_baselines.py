@@ -1,7 +1,7 @@
 """Passive baselines tuned as well as the method: the same devices passive, tuned by a closed form
 and by the numerical optimum of the design's H2 cost, and a passive TMD of the real absorbing mass
 only (the slider, md: the ball screw's rotating inertia mi takes no ground load), on the seven
-records of ``--record all`` (:mod:`pcatmd_control.passive_tuning`; docs/baselines.md).
+records of ``--record all`` (:mod:`pcatmd_control.design.passive_tuning`; docs/baselines.md).
 
 Each variant is the building with every device's spring and dashpot set by that variant's tuning
 and no active force, simulated by the offline simulator's ``passive`` case against the
@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from pcatmd_control.building import Atmd, BuildingWithAtmds
-from pcatmd_control.passive_tuning import (
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.design.passive_tuning import (
     energy_weight,
     h2_cost,
     optimal_passive,
@@ -25,8 +25,8 @@ from pcatmd_control.passive_tuning import (
     tuning_of,
     warburton_start,
 )
-from pcatmd_control.response_limits import ResponseLimits
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.design.response_limits import ResponseLimits
+from pcatmd_control.model.building import Atmd, BuildingWithAtmds
 
 #: Variant key -> what it is, as the table prints it.
 VARIANTS = {
@@ -53,7 +53,7 @@ def variants(system: BuildingWithAtmds, weight: float = 1.0, limits: ResponseLim
     """The passive variants of ``system`` on Sec. 4.5's energy weight ``weight``; with a stroke limit
     in ``limits`` also both H2 optima subject to ``peak_factor·σ_stroke ≤ stroke_peak_m`` under the
     design excitation (white ground acceleration of one-sided PSD G0, two-sided intensity G0/2), as
-    the active design imposes it (:func:`pcatmd_control.passive_tuning.optimal_passive_limited`)."""
+    the active design imposes it (:func:`pcatmd_control.design.passive_tuning.optimal_passive_limited`)."""
     Q = energy_weight(system, weight)
     same = optimal_passive(system, Q)
     md_only = replace(system, atmds=tuple(Atmd(a.floor, a.slider_mass, 0.0, a.stiffness, a.damping)

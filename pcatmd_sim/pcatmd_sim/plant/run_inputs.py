@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PAPER_GAINS, PhaseGains
+from pcatmd_control.config.specimen import Specimen, load_atmd_gains, load_gains
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.specimen import Specimen, load_atmd_gains, load_gains
+from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 
 from pcatmd_sim.plant.offline import closed_loop
 
@@ -45,12 +45,12 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
     The one rule: the ``gains:`` block of the config file is what the nodes run when a user starts
     them by hand with that file; the commands run what ``--gains`` names, and use the config's
     block only for ``--gains config``. The block is validated in every case (the nodes read it).
-    ``designed``: :func:`pcatmd_control.decentralised_design.design_gains` (one ATMD: the
+    ``designed``: :func:`pcatmd_control.design.decentralised_design.design_gains` (one ATMD: the
     one-ATMD design; several: all at once, decentralised), read back from the design cache when
     the specimen and the code are unchanged (the design is most of a run's time)."""
     m = specimen.n_atmds
     if spec is None or spec == "designed":
-        from pcatmd_control.design_cache import designed_gains
+        from pcatmd_control.design.design_cache import designed_gains
 
         def stable(gs: tuple[PhaseGains, ...]) -> None:
             try:
@@ -62,7 +62,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
 
         def design() -> tuple[PhaseGains, ...]:
             # Imported here: a run that reads the gains from the cache loads no optimiser (scipy).
-            from pcatmd_control.decentralised_design import design_gains
+            from pcatmd_control.design.decentralised_design import design_gains
 
             if m > 1:
                 print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; --gains "
@@ -73,7 +73,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
             return d.all_gains
 
         gains, cached_in = designed_gains(specimen, design, check=stable)
-        src = ("designed for the specimen (pcatmd_control.gain_design)" if m == 1
+        src = ("designed for the specimen (pcatmd_control.design.gain_design)" if m == 1
                else f"designed, decentralised, all {m} at once")
         if cached_in is not None:
             return gains, f"{src}, read from the design cache {cached_in}"
@@ -104,7 +104,7 @@ def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None =
     """A line saying the config's ``gains:`` block did not run, when it holds other gains."""
     if specimen.gains is None or spec == "config":
         return None
-    from pcatmd_sim.cli.options import shown_path
+    from pcatmd_sim.text import shown_path
 
     where = shown_path(config) if config else "the config"
     return (f"(the gains: block of {where} -- Ga = {specimen.gains.Ga}, "
@@ -118,7 +118,7 @@ _LQR_CACHE: dict[tuple, tuple[np.ndarray, str]] = {}
 def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | None = None
                 ) -> tuple[np.ndarray, str]:
     """K (m × n_s) of the LQR baseline ``u = -K z_s``: full state, every ATMD driven, H2-matched to
-    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.lqr.matched_lqr`, Sec. 4.6) when present,
+    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.design.lqr.matched_lqr`, Sec. 4.6) when present,
     otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in).
 
     The matched design takes seconds (a bisection on H2 norms): it is in the design cache, and
@@ -132,15 +132,15 @@ def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | 
 
 
 def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.ndarray, str]:
-    from pcatmd_control.blas import one_blas_thread
-    from pcatmd_control.design_cache import matched_lqr_gain
+    from pcatmd_control.design.design_cache import matched_lqr_gain
+    from pcatmd_control.model.blas import one_blas_thread
 
     m = specimen.n_atmds
 
     def compute() -> tuple[np.ndarray, float]:
-        from pcatmd_control.lqr import matched_lqr
+        from pcatmd_control.design.lqr import matched_lqr
 
-        # One BLAS thread (tens of states, pcatmd_control.blas): faster beside other work, and the
+        # One BLAS thread (tens of states, pcatmd_control.model.blas): faster beside other work, and the
         # cached K does not depend on the thread count.
         with one_blas_thread():
             design = matched_lqr(specimen, gains[0] if m == 1 else gains)
@@ -159,7 +159,7 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
                                                    check=stabilises,
                                                    kind="matched_lqr" if m == 1 else "centralised_lqr")
     except ModuleNotFoundError as err:  # the LQR module (or one it needs) is not in this build
-        return _plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
+        return plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
     if m == 1:
         return K, f"matched_lqr (H2 of roof accel. matched to the PCA-ATMD, q_scale {q_scale:.3g})"
     where = "" if cached_in is None else f", read from the design cache {cached_in}"
@@ -167,8 +167,8 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
                               f"matched to the PCA-ATMDs, q_scale {q_scale:.3g}{where})")
 
 
-def _plain_lqr(specimen: Specimen) -> np.ndarray:
-    from pcatmd_control.gain_design import structure_weight_matrix
+def plain_lqr(specimen: Specimen) -> np.ndarray:
+    from pcatmd_control.design.gain_design import structure_weight_matrix
     from scipy.linalg import solve_discrete_are
 
     model = specimen.complete_model()

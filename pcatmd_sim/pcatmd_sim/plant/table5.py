@@ -35,9 +35,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from pcatmd_control.complete_model import PhaseGains
-from pcatmd_control.interlock import InterlockSettings
-from pcatmd_control.specimen import Specimen
+from pcatmd_control.config.specimen import Specimen
+from pcatmd_control.law.interlock import InterlockSettings
+from pcatmd_control.model.complete_model import PhaseGains
 
 from pcatmd_sim.plant.failures import end_stop_impacts, interlock_trips, run_failures
 from pcatmd_sim.plant.metrics import (
@@ -140,6 +140,22 @@ def simulate_record(
     return res, record_metrics(res, building_weight(specimen), floor, specimen.names, atmds)
 
 
+#: Per-floor histories of a :class:`pcatmd_sim.plant.offline.Response` that a record job does not
+#: send back: its metrics (computed in the job) summarise them, and the command uses only the
+#: roof, stroke, force and floor acceleration histories afterwards (failures, the interlock
+#: lines, the plots: the floor profile).
+FLOOR_HISTORIES = ("floor_disp", "floor_vel", "drift")
+
+
+def simulate_record_job(job: tuple) -> tuple[dict, dict]:
+    """:func:`simulate_record` of one ``(specimen, record, gains, K, noise seed, noise std, force
+    limit, interlock on, saturation limits or None)`` (a job of
+    :func:`pcatmd_sim.plant.workers.process_map`), without the :data:`FLOOR_HISTORIES` (None):
+    on the 30-storey frame they are 40 of a record's 43 MB, pickled through a worker's pipe."""
+    res, metrics = simulate_record(*job)
+    return {case: replace(r, **dict.fromkeys(FLOOR_HISTORIES)) for case, r in res.items()}, metrics
+
+
 def interlock_settings(specimen: Specimen, force_limit: float | None = None, trips: bool = True
                        ) -> tuple[InterlockSettings, ...]:
     """Each ATMD's interlock (what its phase_controller_node runs by default): the motor force
@@ -176,7 +192,7 @@ def record_json(gm: Any, metrics: dict[str, CaseMetrics], extra: dict,
                 assessment: Assessment | None = None, paper: bool = True) -> dict:
     """The JSON object of one record (SI units); a case that did not run is null; ``paper_table5``
     is null unless the specimen is the paper's (``paper``,
-    :func:`pcatmd_control.specimen.is_paper_specimen`)."""
+    :func:`pcatmd_control.config.specimen.is_paper_specimen`)."""
     obj: dict[str, Any] = {
         "record": gm.name,
         "pga_gal": float(gm.pga_gal),
@@ -406,7 +422,7 @@ def per_atmd_limit_check(obj: Mapping[str, Any], limits: Sequence[Any] | None, l
                          ) -> tuple[list[dict[str, Any]], list[str]]:
     """(violations, warning lines) of every ATMD's peak stroke (m), motor force (N), velocity (m/s)
     and motor power (W) in one record's per-floor object against that ATMD's limits (``limits[i]``,
-    :attr:`pcatmd_control.specimen.Specimen.atmd_limits`: ``specimen.atmd.limits`` or
+    :attr:`pcatmd_control.config.specimen.Specimen.atmd_limits`: ``specimen.atmd.limits`` or
     ``specimen.atmds.<name>.limits``; None = not known)."""
     from pcatmd_sim.plant.failures import limit_key
     from pcatmd_sim.plant.metrics import CLAMP_TOL, NO_LIMITS, NO_LIMITS_MULTI

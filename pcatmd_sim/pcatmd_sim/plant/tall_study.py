@@ -61,7 +61,7 @@ def run_study(root: Path, out: Path, n_records: int | None = None,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The study (module docstring) with configs under ``root``, written into ``out``; returns the
     JSON it wrote."""
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     from pcatmd_sim.plant.baseline_report import baseline_report
     from pcatmd_sim.plant.passive_baselines import paired

@@ -297,7 +297,7 @@ class Settings:
     gains: tuple[float, float] | None = None
 
     def record(self, seconds: float) -> np.ndarray:
-        from pcatmd_control.specimen import load_specimen
+        from pcatmd_control.config.specimen import load_specimen
 
         from pcatmd_sim.ground_motions import load_record
 
@@ -305,19 +305,19 @@ class Settings:
         return np.asarray(xg[: round(seconds / DT)], dtype=float)
 
     def metadata(self, case: str, seconds: float) -> str:
-        from pcatmd_control.specimen import load_specimen
+        from pcatmd_control.config.specimen import load_specimen
 
-        from pcatmd_sim.experiment.single_run import _metadata_json
+        from pcatmd_sim.experiment.single_run import metadata_json
         from pcatmd_sim.ground_motions import load_record
 
         spec = load_specimen(self.config)
         gm = load_record("el_centro", pga_gal=65, dt=spec.dt)
-        return _metadata_json({"case": case, "config": self.config, "clock": "realtime",
+        return metadata_json({"case": case, "config": self.config, "clock": "realtime",
                                "duration_s": seconds, "run_id": f"faults-{case}-{uuid.uuid4().hex[:6]}"},
                               spec, gm, self.gains)
 
 
-def _graph_run(s: Settings, name: str, seconds: float, **kw: Any):
+def graph_run(s: Settings, name: str, seconds: float, **kw: Any):
     from pcatmd_sim.experiment.launcher import GraphRun
 
     return GraphRun(params_file=s.config, ground_accel=s.record(seconds), case="pca_atmd", clock="realtime",
@@ -326,11 +326,11 @@ def _graph_run(s: Settings, name: str, seconds: float, **kw: Any):
                     plant_params={"run_id": name}, **kw)
 
 
-def _fresh_ns(name: str) -> str:
+def fresh_namespace(name: str) -> str:
     return f"/pcatmd_fault_{name}_{uuid.uuid4().hex[:6]}"
 
 
-def _uncontrolled(controlled: np.ndarray, k0: int, k1: int | None = None) -> int:
+def uncontrolled_count(controlled: np.ndarray, k0: int, k1: int | None = None) -> int:
     return int(np.count_nonzero(~controlled[max(k0, 0):k1]))
 
 

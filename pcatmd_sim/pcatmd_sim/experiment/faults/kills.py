@@ -24,14 +24,14 @@ from pcatmd_sim.experiment.faults.harness import (
     FaultRow,
     Observer,
     Settings,
-    _fresh_ns,
-    _graph_run,
-    _uncontrolled,
     bag_status,
     control_counts,
+    fresh_namespace,
+    graph_run,
     lost_from_bag,
     played_count,
     readable_stamps,
+    uncontrolled_count,
 )
 from pcatmd_sim.experiment.stop_signals import StopSignals
 
@@ -42,7 +42,7 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
 
     seconds = 5.0
     name = "plant_sigkill" if exe == "plant_node" else "recorder_sigkill"
-    run = _graph_run(s, name, seconds)
+    run = graph_run(s, name, seconds)
     obs = Observer(run.namespace)
     ok = False
     try:
@@ -90,7 +90,7 @@ def node_kill_run(s: Settings, exe: str, stop: StopSignals, log: Callable[[str],
             cell, facts = bag_status(Path(run.bag))
             in_bag = facts.get("samples_in_bag", 0)
             at_kill = played_count(obs, readable_stamps(Path(run.bag)), seen_at_kill)
-            unc = _uncontrolled(np.asarray(result["controlled"], bool), 0)
+            unc = uncontrolled_count(np.asarray(result["controlled"], bool), 0)
             row = FaultRow("recorder_sigkill", "recorder SIGKILL", None if seen is None else seen - t_kill,
                            "launcher (the recorder's process ended)" if seen else "nothing",
                            f"run went on to the end ({unc} samples without control); the bag keeps "
@@ -117,7 +117,7 @@ def launcher_kill_run(s: Settings, sig: signal.Signals, stop: StopSignals, log: 
     """A launcher process (``run_one``, as ``pcatmd experiment`` calls it) gets ``sig`` 1.5 s into
     its run; measured: how long until no process of the run is left, and the bag."""
     name = f"launcher_{sig.name.lower()}"
-    ns = _fresh_ns(name)
+    ns = fresh_namespace(name)
     bag = s.out / name
     outer = os.environ.get(processes.RUN_MARKER_ENV, "")
     marker = f"{outer}/faults-{uuid.uuid4().hex[:10]}" if outer else f"faults-{uuid.uuid4().hex[:10]}"
@@ -180,7 +180,7 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     equal the offline simulator for any number of ATMDs, as the ROS tests hold)."""
     import datetime as _dt
 
-    from pcatmd_control.specimen import default_config_path, load_specimen
+    from pcatmd_control.config.specimen import default_config_path, load_specimen
 
     from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.experiment.single_run import run_one
@@ -199,7 +199,7 @@ def atmd_kill_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) ->
     bag.parent.mkdir(parents=True, exist_ok=True)
     res = run_one({"ground_motion": gm, "case": "pca_atmd", "gains": list(gains), "config": str(config),
                    "launch": s.mode, "duration_s": MULTI_SECONDS, "noise_seed": None, "bag": str(bag),
-                   "kill_controller": (MULTI_VICTIM, MULTI_KILL_S), "namespace": _fresh_ns("atmd_kill"),
+                   "kill_controller": (MULTI_VICTIM, MULTI_KILL_S), "namespace": fresh_namespace("atmd_kill"),
                    "ros2": s.ros2, "run_dir": str(s.out / "atmd_controller_sigkill" / "logs")})
     meta = res["meta"]
     i = ms.names.index(MULTI_VICTIM)

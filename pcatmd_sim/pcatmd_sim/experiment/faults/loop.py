@@ -31,13 +31,13 @@ from pcatmd_sim.experiment.faults.harness import (
     FaultRow,
     Observer,
     Settings,
-    _graph_run,
-    _uncontrolled,
     bag_stamps,
     bag_status,
     control_counts,
+    graph_run,
     missing_in_windows,
     sample_index,
+    uncontrolled_count,
 )
 from pcatmd_sim.experiment.stop_signals import StopSignals
 
@@ -269,7 +269,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
     # Long enough for every fault's longest wait on a loaded machine; what is left after the
     # filter kill is that row's window.
     seconds = 36.0
-    run = _graph_run(s, "loop", seconds)
+    run = graph_run(s, "loop", seconds)
     ns = run.namespace
     obs = Observer(ns)
     rows: dict[str, FaultRow] = {}
@@ -303,7 +303,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
     missing = missing_in_windows(obs.stamps, stamps, marks)
     for key, row in rows.items():
         k0, k1 = windows[key]
-        row.uncontrolled_samples = _uncontrolled(controlled, k0, k1)
+        row.uncontrolled_samples = uncontrolled_count(controlled, k0, k1)
         row.missing_from_bag = missing[key]
         row.bag = cell
         row.details.update(window_samples=[k0, k1], bag=facts, control=control_counts(controlled, k0, k1))
@@ -321,7 +321,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
            else "") + "); "
         f"commands stayed finite ({int(np.count_nonzero(~np.isfinite(command[controlled])))} non-finite)")
     rows["nan_sample"].details["command_at_k"] = float(command[nan_k]) if nan_k < command.size else None
-    from pcatmd_control.specimen import load_specimen
+    from pcatmd_control.config.specimen import load_specimen
 
     check = filter_against_offline(bag, load_specimen(s.config).filter.sos)
     rows["nan_sample"].details["filter_vs_offline"] = check
@@ -398,7 +398,7 @@ def filter_against_offline(bag: Path, sos: np.ndarray) -> dict[str, Any]:
     entered the registers would make every later output NaN (``max_abs_diff`` NaN) and leave an
     output without a finite input; a duplicate or old sample that advanced them would shift every
     later output."""
-    from pcatmd_control.iir_filter import IirFilter
+    from pcatmd_control.filter.iir_filter import IirFilter
 
     from pcatmd_sim.bags.reader import decode_imu, load_bag
 

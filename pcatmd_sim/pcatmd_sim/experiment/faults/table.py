@@ -29,8 +29,13 @@ def check_one_atmd_config(config: str | Path | None) -> str:
     run: it reads as a specimen, and with one ATMD -- the fault runs start one node set without
     ``atmd:=<name>``, so a list-form config (``specimen.atmds``) waited 90 s for a loop that never
     started and ended in a traceback. Raises PcatmdError (one line)."""
+    from pcatmd_control.config.specimen import (
+        default_config_path,
+        is_list_form,
+        load_specimen,
+        read_parameter_file,
+    )
     from pcatmd_control.errors import PcatmdError
-    from pcatmd_control.specimen import default_config_path, is_list_form, load_specimen, read_parameter_file
 
     path = str(config or default_config_path())
     if is_list_form(read_parameter_file(path)):
