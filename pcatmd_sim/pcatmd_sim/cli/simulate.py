@@ -51,7 +51,6 @@ from pcatmd_sim.plant.table5 import (
     format_table,
     record_failures,
     record_json,
-    simulate_record_job,
 )
 
 
@@ -264,23 +263,12 @@ def finite_or_null(value: object) -> object:
 
 def simulate_records(args: argparse.Namespace, specimen: Specimen, records: list, gains: Any, K: Any,
                      seed: int | None, progress: Any = None) -> list[tuple[dict, dict]]:
-    """:func:`pcatmd_sim.plant.table5.simulate_record` of every record (both views of
-    ``simulate``), in record order. A suite of records on a large building is worth every core
-    (one process each, one BLAS thread each, :mod:`pcatmd_sim.plant.workers`); the paper's seven
-    records on its 16-state model are not (a second process costs more than it saves)."""
-    from pcatmd_sim.plant.offline import loop_states
-    from pcatmd_sim.plant.workers import default_workers, process_map, simulation_work_s
+    """:func:`pcatmd_sim.plant.per_floor.simulate_records` with the command's options (both views
+    of ``simulate``)."""
+    from pcatmd_sim.plant.per_floor import simulate_records as run_records
 
-    saturate = saturation_limits(args, specimen)
-    jobs = [(specimen, gm, gains, K, seed, args.noise_std, args.force_limit, not args.no_interlock, saturate)
-            for gm in records]
-    work = simulation_work_s(sum(gm.accel.size for gm in records), loop_states(specimen), len(CASES))
-    workers = default_workers(len(jobs), work)
-    if workers > 1:
-        print(f"simulate: {len(jobs)} records on {workers} processes", file=sys.stderr)
-    return process_map(simulate_record_job, jobs, workers,
-                       on_result=(lambda k: progress.advance(records[k - 1].name if workers == 1 else ""))
-                       if progress else None)
+    return run_records(specimen, records, gains, K, seed, args.noise_std, args.force_limit,
+                       not args.no_interlock, saturation_limits(args, specimen), progress)
 
 
 def load_records(args: argparse.Namespace, specimen: Specimen) -> list[tuple[object, float]]:

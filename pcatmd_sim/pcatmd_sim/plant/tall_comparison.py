@@ -5,7 +5,7 @@ worst floor averaged over the seven records of ``--record all``.
 
 Each row is what ``pcatmd simulate --config <config> --record all --per-floor --json`` prints
 (defaults: designed gains, accelerometer noise seed 0), computed by the same functions
-(:func:`pcatmd_sim.plant.per_floor.per_floor_results` and the per-floor metrics), not by running
+(:func:`pcatmd_sim.plant.per_floor.simulate_records` and the per-floor metrics), not by running
 the command; ``--per-floor`` only matters for the one-ATMD config (a list-form config always
 reports every floor), and the roof figures are those of ``pcatmd simulate`` without it.
 ``python -m pcatmd_sim.plant.tall_comparison`` prints the table.
@@ -31,17 +31,15 @@ def run_config(config: str | Path) -> list[dict[str, Any]]:
     """Per record of ``--record all``, what ``pcatmd simulate --config config --record all
     --per-floor --json`` reports of it and the table needs: ``atmd_gains`` (name, floor,
     target mode, Ga in N·s/m, ga in s) and the per-floor metrics of each case
-    (:func:`pcatmd_sim.plant.table5.per_floor_record_metrics`), with that command's defaults
+    (:meth:`pcatmd_sim.plant.metrics.CaseMetrics.per_floor`), with that command's defaults
     (designed gains, accelerometer noise seed 0 at the default σ, interlocks on)."""
     from pcatmd_control.config.specimen import load_specimen
 
     from pcatmd_sim.ground_motions import PAPER_CASES
-    from pcatmd_sim.plant.metrics import building_weight, reference_floor
     from pcatmd_sim.plant.offline import CASES
-    from pcatmd_sim.plant.per_floor import per_floor_results
+    from pcatmd_sim.plant.per_floor import simulate_records
     from pcatmd_sim.plant.run_inputs import check_stable, load_input, resolve_gains, resolve_lqr
     from pcatmd_sim.plant.sensor_noise import DEFAULT_NOISE_STD
-    from pcatmd_sim.plant.table5 import per_floor_record_metrics
 
     path = Path(config)
     ms = load_specimen(path)
@@ -49,13 +47,12 @@ def run_config(config: str | Path) -> list[dict[str, Any]]:
     gains, _ = resolve_gains(ms, None, path)
     check_stable(ms, gains)
     K, _ = resolve_lqr(ms, gains, (str(path.resolve()), path.stat().st_mtime, gains))
-    results = per_floor_results(ms, records, gains, K, DEFAULT_NOISE_STD, 0)
-    weight, floor = building_weight(ms), reference_floor(DEFAULT_NOISE_STD)
+    results = simulate_records(ms, records, gains, K, 0, DEFAULT_NOISE_STD)
     atmd_gains = [{"name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
                    "Ga": g.Ga, "ga": g.ga} for e, g in zip(ms.entries, gains, strict=True)]
     out = []
-    for gm, res in zip(records, results, strict=True):
-        metrics = per_floor_record_metrics(res, weight, ms.names, ms.system.atmds, floor)
+    for gm, (_res, case_metrics) in zip(records, results, strict=True):
+        metrics = {c: m.per_floor() for c, m in case_metrics.items()}
         out.append({"record": gm.name, **{case: metrics.get(case) for case in CASES},
                     "atmd_gains": atmd_gains})
     return out
