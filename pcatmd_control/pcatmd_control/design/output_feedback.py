@@ -579,7 +579,8 @@ class OutputFeedbackProblem:
         ALV = Acl @ L @ self.V.T
         # Bᵀ·P_i·(Acl L Vᵀ) for every limit at once from the eigenvector basis (O(n²) each);
         # each P_i by a solve on the Schur form where the eigenvectors are unusable.
-        proj = loop.adjoint_projections(np.array(ws), self.B, ALV) if ws else None
+        proj: np.ndarray | list[np.ndarray] | None = (
+            loop.adjoint_projections(np.array(ws), self.B, ALV) if ws else None)
         if proj is None:
             _L, Ps = _lyapunov_adjoints(Acl, np.array(ws), self.Z0, loop)
             proj = [self.B.T @ P @ ALV for P in Ps]

@@ -73,7 +73,7 @@ class CompanionFilter:
 
 
 def _rho(model: CompleteModel, gains: PhaseGains | Sequence[PhaseGains]) -> float:
-    return model.spectral_radius(model.closed_loop(gains))
+    return model.spectral_radius(model.closed_loop(gains if isinstance(gains, PhaseGains) else tuple(gains)))
 
 
 #: How far (% of the point) :func:`stable_range` searches; a range reaching it has ``hi = inf``.
