@@ -162,16 +162,24 @@ def test_tradeoff_with_passive_only_or_into_a_file_is_refused(tmp_path) -> None:
 
 
 def test_a_run_over_the_configs_limits_is_marked_and_exits_non_zero() -> None:
-    # The 10-storey config's limits (1 m stroke, 80 kN): the PCA-ATMD's motor force (u + kd·s + cd·ṡ)
-    # on hwa048 is above 80 kN, and every row at its peak force with it.
-    rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
-                              "--record", "hwa048", "--json")
+    # The 10-storey config's design limits (stroke, the motor's whole force u + kd·s + cd·ṡ, the
+    # command): a row is marked exactly when one of its hwa048 peaks is beyond one, and the
+    # command then fails (exit 4, one "run failed" line each).
+    from pcatmd_control.config.specimen import load_specimen
+
+    config = REPO / "config" / "sadek_10storey.yaml"
+    lim = load_specimen(config).design.response_limits
+    rc, out, err = run_pcatmd("baselines", "--config", str(config), "--record", "hwa048", "--json")
     rows = {r["variant"]: r for r in json.loads(out)["rows"]}
     over = {k for k, r in rows.items() if r["exceeds"]}
-    assert rc == (1 if over else 0) and ("exceed" in err) == bool(over)
-    limit = 80000.0
+    assert rc == (4 if over or "run failed" in err else 0)
+    assert bool(over) <= ("run failed" in err)
     for k, r in rows.items():
-        force = r["records"]["hwa048"]["peak_device_force_n"]
-        active = r["records"]["hwa048"]["peak_command_n"] > 0
-        assert (k in over) == ((active and force > limit) or r["records"]["hwa048"]["peak_stroke_m"] > 1.0)
+        p = r["records"]["hwa048"]
+        active = p["peak_command_n"] > 0
+        beyond = (p["peak_stroke_m"] > lim.stroke_peak_m
+                  or (active and lim.motor_force_peak_n is not None
+                      and p["peak_device_force_n"] > lim.motor_force_peak_n)
+                  or (active and lim.force_peak_n is not None and p["peak_command_n"] > lim.force_peak_n))
+        assert (k in over) == beyond
     assert {"h2_optimal_limited", "md_only_limited"} <= set(rows)

@@ -77,8 +77,11 @@ def test_saturation_in_the_offline_loop_holds_every_sample_and_changes_nothing_b
     assert same.applied_force is None and np.array_equal(same.stroke, free.stroke)
 
 
-def test_saturate_without_a_motor_force_limit_is_one_line_exit_2():
-    rc, out, err = _run("simulate", "--config", str(TALL2), "--no-noise", "--duration", "2", "--saturate")
+def test_saturate_without_a_motor_force_limit_is_one_line_exit_2(tmp_path):
+    bare = tmp_path / "no_motor_limit.yaml"
+    bare.write_text("".join(ln for ln in TALL2.read_text().splitlines(keepends=True)
+                            if "motor_force_n:" not in ln))
+    rc, out, err = _run("simulate", "--config", str(bare), "--no-noise", "--duration", "2", "--saturate")
     assert rc == 2 and out == ""
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "--saturate: the config gives no motor force limit" in lines[0]

@@ -10,7 +10,6 @@ import pytest
 from conftest import run_pcatmd
 from helpers.paths import REPO
 from pcatmd_sim.plant import tall_study
-from pcatmd_sim.plant.tall_comparison import markdown_table
 
 PUBLISHED = REPO / "docs" / "tall_building.json"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -27,7 +26,7 @@ def reduced(tmp_path_factory) -> tuple[int, str, dict, object]:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("PCATMD_ROOT", str(REPO))
         rc, _stdout, err = run_pcatmd("study", "tall", "--records", "1", "--out", str(out))
-    assert rc in (0, 1), err
+    assert rc in (0, 4), err
     return rc, err, json.loads((out / "tall_building.json").read_text()), out
 
 
@@ -45,7 +44,7 @@ def test_a_reduced_study_writes_the_page_its_json_and_every_figure(reduced) -> N
     assert fams == {"passive TMD (same device)", "PCA-ATMD", "LQR full state", "local-sensor output feedback"}
     # Exit 1 exactly when a row is marked over the configs' limits, and the page marks it.
     over = tall_study.limits_exceeded(data)
-    assert rc == (1 if over else 0) and ("exceed" in err) == bool(over)
+    assert rc == (4 if over else 0) and ("exceed" in err) == bool(over)
     if over:
         assert "| ! " in (out / "tall_building.md").read_text()
 
@@ -77,9 +76,7 @@ def test_the_published_page_is_the_published_json(published) -> None:
 
 
 def test_the_readmes_tall_table_is_the_published_json(published) -> None:
-    want = [[c.strip() for c in ln.strip("|").split("|")]
-            for ln in markdown_table(published["readme_table"]).splitlines()[2:]]
-    assert tall_study.readme_rows((REPO / "README.md").read_text()) == want
+    assert tall_study.readme_block((REPO / "README.md").read_text()) == tall_study.readme_table(published)
 
 
 def test_the_check_of_the_published_numbers_flags_a_figure_moved_past_its_tolerance(published) -> None:
@@ -102,7 +99,7 @@ def test_a_fresh_study_reproduces_the_published_numbers(tmp_path, published) -> 
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("PCATMD_ROOT", str(REPO))
         rc, _out, err = run_pcatmd("study", "tall", "--out", str(tmp_path))
-    assert rc in (0, 1), err
+    assert rc in (0, 4), err
     fresh = json.loads((tmp_path / "tall_building.json").read_text())
     assert tall_study.check_published(fresh, published) == []
 

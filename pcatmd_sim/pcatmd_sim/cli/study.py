@@ -1,6 +1,7 @@
 """``pcatmd study tall [--out DIR] [--records N]`` -- regenerate every table and figure of the
 tall-building section from scratch (:mod:`pcatmd_sim.plant.tall_study`; docs/tall_building.md):
-the page, its JSON and its figures into DIR (default docs/), progress on stderr. Exit 1 when a
+the page, its JSON and its figures into DIR (default docs/; with the default the README's
+tall-building table too), progress on stderr. Exit 4 (a run failed, as ``simulate``) when a
 reported row exceeds the configs' limits (marked ``!`` on the page), after writing everything.
 """
 
@@ -30,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     from pcatmd_control.config.output_dir import check_output_dir
     from pcatmd_control.errors import PcatmdError
 
-    from pcatmd_sim.plant.tall_study import CONFIGS, limits_exceeded, run_study
+    from pcatmd_sim.plant.failures import RUN_FAILED_EXIT
+    from pcatmd_sim.plant.tall_study import CONFIGS, limits_exceeded, run_study, write_readme_block
 
     root = Path(os.environ.get("PCATMD_ROOT") or Path.cwd())
     missing = [c for c in CONFIGS.values() if not (root / c).is_file()]
@@ -49,9 +51,11 @@ def run(args: argparse.Namespace) -> int:
     data = run_study(root, out, args.records, progress)
     for f in data["files"]:
         print(out / f)
+    if args.out is None and args.records is None and write_readme_block(root / "README.md", data):
+        print(root / "README.md")
     over = limits_exceeded(data)
     if over:
         print(f"pcatmd study tall: {len(over)} row(s) exceed the configs' limits (marked !): "
               f"{over[0]}{' ...' if len(over) > 1 else ''}", file=sys.stderr)
-        return 1
+        return RUN_FAILED_EXIT
     return 0

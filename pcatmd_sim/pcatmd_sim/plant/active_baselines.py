@@ -46,7 +46,9 @@ def equal_effort(records: Sequence[tuple[str, Any]], simulate: Callable[..., Any
     """``(K, q_scale, effort reached)`` of the state feedback ``gain_at(log10 q)`` (``u = −K z_s``)
     whose ``effort`` over ``records`` equals ``target``: a scan of ``log10(q_scale)`` over
     :data:`LOG_Q_RANGE` for the first crossing, then bisection to ``rel_tol`` of the target. Effort
-    grows with the weight on the structure."""
+    grows with the weight on the structure. A family that cannot give the target anywhere in the
+    range (a static law on local sensors tops out) returns its strongest setting: ``effort
+    reached`` below ``target`` then says so, and the row is labelled with it."""
 
     def at(log_q: float) -> tuple[np.ndarray, float]:
         K = gain_at(log_q)
@@ -54,11 +56,14 @@ def equal_effort(records: Sequence[tuple[str, Any]], simulate: Callable[..., Any
 
     grid = np.linspace(*LOG_Q_RANGE, 19)
     prev = None
+    strongest: tuple[np.ndarray, float, float] | None = None
     for q in grid:
         try:
             K, e = at(float(q))
         except PcatmdError:
             continue
+        if strongest is None or e > strongest[2]:
+            strongest = (K, 10.0 ** float(q), e)
         if e >= target:
             if prev is None:
                 return K, 10.0**q, e
@@ -74,6 +79,8 @@ def equal_effort(records: Sequence[tuple[str, Any]], simulate: Callable[..., Any
                 if abs(best[2] - target) <= rel_tol * target or hi - lo < 1e-9:
                     return best[0], 10.0 ** best[1], best[2]
         prev = float(q)
+    if strongest is not None:
+        return strongest
     raise PcatmdError(f"{what}: no weight in 1e{LOG_Q_RANGE[0]:g}..1e{LOG_Q_RANGE[1]:g} needs the target "
                       f"effort {target:.4g} N")
 
@@ -131,6 +138,9 @@ def active_rows(specimen: Specimen, gains: Sequence[PhaseGains], records: Sequen
             full = f"{fam_label}, {label}"
             say(f"{full}: searching the weight for {target:.4g} N over {len(records)} record(s)")
             K, q, reached = equal_effort(records, simulate, specimen, gain_at, effort, target, what=fam)
+            if reached < target * (1.0 - 1e-2):
+                full += f" (tops out at {reached / target:.0%} of it)"
+                say(f"{full}: no weight gives the target; its strongest setting is the row")
             resp = {n: simulate(specimen, xg, "lqr", lqr_gain=K) for n, xg in records}
             setting = f"q_scale {q:.4g} ({reached:.4g} N)"
             extra: dict[str, Any] = {"q_scale": q, "family": fam}

@@ -72,22 +72,24 @@ def variants(system: BuildingWithAtmds, weight: float = 1.0, limits: ResponseLim
 
 def limit_violations(row: dict[str, Any], limits: ResponseLimits | None) -> list[str]:
     """What ``row`` exceeds on any of its records, one phrase each: the peak stroke over
-    ``stroke_peak_m``, and for an active row (any commanded force) the peak motor force
-    ``u + kd·s + cd·ṡ`` over ``force_peak_n`` (a passive device's spring and dashpot are no motor).
-    Empty without limits or when every record keeps them."""
+    ``stroke_peak_m`` and, for an active row (any commanded force), the peak motor force
+    ``u + kd·s + cd·ṡ`` over ``motor_force_peak_n`` and the peak command u over ``force_peak_n``
+    (a passive device's spring and dashpot are no motor). Empty without limits or when every
+    record keeps them."""
     if limits is None:
         return []
     per = row["records"]
     out = []
     active = any(r["peak_command_n"] > 0 for r in per.values())
-    for key, lim, unit, applies in (("peak_stroke_m", limits.stroke_peak_m, "m", True),
-                                    ("peak_device_force_n", limits.force_peak_n, "N", active)):
+    for key, lim, unit, applies, what in (
+            ("peak_stroke_m", limits.stroke_peak_m, "m", True, "stroke"),
+            ("peak_device_force_n", getattr(limits, "motor_force_peak_n", None), "N", active, "motor force"),
+            ("peak_command_n", limits.force_peak_n, "N", active, "commanded force")):
         if lim is None or not applies:
             continue
         over = [n for n, r in per.items() if r[key] > lim]
         if over:
             worst = max(per[n][key] for n in over)
-            what = "stroke" if key == "peak_stroke_m" else "motor force"
             out.append(f"{what} {worst:.4g} {unit} > {lim:.4g} {unit} on {len(over)} of {len(per)} records")
     return out
 

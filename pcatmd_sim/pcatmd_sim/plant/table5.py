@@ -142,16 +142,16 @@ def simulate_record(
 
 #: Per-floor histories of a :class:`pcatmd_sim.plant.offline.Response` that a record job does not
 #: send back: its metrics (computed in the job) summarise them, and the command uses only the
-#: roof, stroke, force and floor acceleration histories afterwards (failures, the interlock
-#: lines, the plots: the floor profile).
-FLOOR_HISTORIES = ("floor_disp", "floor_vel", "drift")
+#: roof, stroke, force, floor displacement and acceleration histories afterwards (failures, the
+#: interlock lines, the modal view, the plots' floor profile).
+FLOOR_HISTORIES = ("floor_vel", "drift")
 
 
 def simulate_record_job(job: tuple) -> tuple[dict, dict]:
     """:func:`simulate_record` of one ``(specimen, record, gains, K, noise seed, noise std, force
     limit, interlock on, saturation limits or None)`` (a job of
     :func:`pcatmd_sim.plant.workers.process_map`), without the :data:`FLOOR_HISTORIES` (None):
-    on the 30-storey frame they are 40 of a record's 43 MB, pickled through a worker's pipe."""
+    on the 30-storey frame each is 10 of a record's 43 MB, pickled through a worker's pipe."""
     res, metrics = simulate_record(*job)
     return {case: replace(r, **dict.fromkeys(FLOOR_HISTORIES)) for case, r in res.items()}, metrics
 

@@ -25,7 +25,7 @@ same structure, for a quick check.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -297,9 +297,45 @@ def check_published(data: Mapping[str, Any], published: Mapping[str, Any]) -> li
     return bad + [f"{n}: not published" for n in got if n not in want]
 
 
-def readme_rows(readme: str) -> list[Sequence[str]]:
-    """The cells of the README's tall-comparison table (between its markers), header excluded."""
-    a = readme.index("<!-- tall-comparison:begin -->")
-    b = readme.index("<!-- tall-comparison:end -->")
-    lines = [ln for ln in readme[a:b].splitlines() if ln.startswith("| ") and not ln.startswith("| ATMDs")]
-    return [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+#: The README's tall-building block: between these markers, :func:`readme_table` of the JSON.
+README_BEGIN = "<!-- tall-baselines:begin (pcatmd study tall writes it) -->"
+README_END = "<!-- tall-baselines:end -->"
+
+
+def readme_table(data: Mapping[str, Any]) -> str:
+    """The README's tall-building table: one ATMD, every controller of the study, roof RL2 median
+    and β over the paper's seven records and over the FEMA P695 suite, and the peak stroke (m)
+    and motor force (kN) averaged over the seven records; ``!`` where a row exceeds a limit."""
+    paper = {r["variant"]: r for r in data["sets"]["paper"]["1atmd"]["rows"]}
+    suite = {r["variant"]: r for r in data["sets"][SUITE_SET]["1atmd"]["rows"]}
+    sa = data["suite"]["sa_g"]
+    lines = [f"| controller (1 ATMD) | roof RL2 %, 7 records: median (β) | roof RL2 %, {SUITE_SET} at "
+             f"Sa(T1) = {sa:g} g: median (β) | peak stroke m | peak motor force kN |",
+             "|---|---:|---:|---:|---:|"]
+    for key, r in paper.items():
+        st, su = r["stats"], suite.get(key, {}).get("stats")
+        mark = " !" if r.get("exceeds") or (suite.get(key) or {}).get("exceeds") else ""
+        far = f"{su['roof_rl2_pct']['median']:.1f} ({su['roof_rl2_pct']['beta']:.2f})" if su else "–"
+        rl2 = st["roof_rl2_pct"]
+        lines.append(f"| {r['label']}{mark} | {rl2['median']:.1f} ({rl2['beta']:.2f}) | {far} | "
+                     f"{st['peak_stroke_m']['mean']:.2f} | {st['peak_device_force_n']['mean'] / 1e3:.0f} |")
+    return "\n".join(lines)
+
+
+def readme_block(readme: str) -> str:
+    """The README's tall-building table as it stands (between :data:`README_BEGIN` and
+    :data:`README_END`, markers excluded, stripped)."""
+    a = readme.index(README_BEGIN) + len(README_BEGIN)
+    return readme[a:readme.index(README_END, a)].strip()
+
+
+def write_readme_block(readme_path: Path, data: Mapping[str, Any]) -> bool:
+    """Put :func:`readme_table` between the README's markers; False (nothing written) where the
+    README has none."""
+    text = readme_path.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        return False
+    a = text.index(README_BEGIN) + len(README_BEGIN)
+    b = text.index(README_END, a)
+    readme_path.write_text(text[:a] + "\n" + readme_table(data) + "\n" + text[b:])
+    return True

@@ -40,9 +40,10 @@ DUP_WAIT_S = 2.5
 #: `ros2 run`, Python start-up and imports, about a second on a quiet 2-core machine and several
 #: on a busy one; the wait is a deadline on the counted event, not a pause.
 RESTART_WAIT_S = 10.0
-#: How long the loop run waits at most for control to come back after SIGCONT (s): 0.05 s measured
-#: at load 5 (real-time readers keep the newest 2 samples); 0.7-2.1 s when they still queued 1000.
-#: A bound on a hang: the run goes on as soon as the plant's control_resumed event is seen.
+#: How long the loop run waits at most for control to come back after SIGCONT (s): a bound on a
+#: hang, not an expected time (real-time readers keep the newest 2 samples, so control comes back
+#: within a few periods on an idle machine); the run goes on as soon as the plant's
+#: control_resumed event is seen.
 RESUME_WAIT_S = 15.0
 #: Row keys in table order.
 ROWS = ("controller_sigkill_restart", "controller_sigstop", "filter_sigkill", "plant_sigkill",

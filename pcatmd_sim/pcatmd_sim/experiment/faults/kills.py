@@ -1,5 +1,5 @@
 """The kill faults, one run each: a node SIGKILLed (plant, recorder), the launcher SIGTERMed or
-SIGKILLed (in a child process, :func:`_child`), one ATMD's controller of a 3-ATMD run SIGKILLed."""
+SIGKILLed (in a child process, :func:`child_main`), one ATMD's controller of a 3-ATMD run SIGKILLed."""
 
 from __future__ import annotations
 
@@ -258,7 +258,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _child(spec_json: str) -> int:
+def child_main(spec_json: str) -> int:
     """The launcher process of the launcher rows: one ``run_one``."""
     from pcatmd_sim.experiment.single_run import run_one
 
