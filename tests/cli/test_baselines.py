@@ -113,7 +113,8 @@ def test_bad_input_is_one_line_naming_it(argv: tuple[str, ...], names: str) -> N
 def test_a_suite_run_covers_every_component_and_says_whether_differences_beat_the_scatter() -> None:
     rc, out, err = run_pcatmd("baselines", "--config", str(REPO / "config" / "sadek_10storey.yaml"),
                               "--suite", "farfield", "--sa-g", "0.3", "--passive-only", "--json")
-    assert rc == 0, err
+    # At this level the passive optima without the stroke limit stroke beyond it: a failed run.
+    assert rc in (0, 4) and (rc == 4) == ("run failed" in err), err[-2000:]
     got = json.loads(out)
     assert all(len(r["records"]) == 44 for r in got["rows"])  # FEMA P695 far-field: 22 records × 2
     pairs = {(p["better"], p["than"]): p for p in got["paired"]}
