@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.procs import interrupted_command
 from pcatmd_control.config.generated_configs import (
     sadek_atmd_per_floor_parameters,
     uniform_frame_parameters,
@@ -136,37 +137,13 @@ def test_a_long_design_prints_its_stage_iteration_and_j_to_the_progress_stream(r
 
 def test_ctrl_c_stops_a_long_design_with_one_line_and_exit_130(repo_root, tmp_path):
     import os
-    import signal
-    import subprocess
     import sys
-    import threading
 
     env = {**os.environ, "PCATMD_CACHE_DIR": "off", "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
+    rc, err_lines = interrupted_command(
         [sys.executable, "-m", "pcatmd_sim.cli", "design", "--config",
          str(repo_root / "config" / "uniform_60storey.yaml"), "--nominal", "--no-plots", "--out",
-         str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        cwd=repo_root)
-    started = threading.Event()
-    err_lines: list[str] = []
-
-    def read_err() -> None:
-        for line in proc.stderr:
-            err_lines.append(line.rstrip("\n"))
-            if line.startswith("pcatmd design: designing"):
-                started.set()
-
-    reader = threading.Thread(target=read_err, daemon=True)
-    reader.start()
-    try:
-        assert started.wait(300), f"the design never started: {err_lines}"
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    reader.join(10)
+         str(tmp_path / "out")], env, repo_root, lambda ln: ln.startswith("pcatmd design: designing"), 300)
     assert rc == 130
     assert err_lines[-1] == "pcatmd design: interrupted"
     assert sum("interrupted" in ln for ln in err_lines) == 1

@@ -1,8 +1,11 @@
-"""/proc walkers: the live members of a process group, the descendants of a process."""
+"""/proc walkers (the live members of a process group, the descendants of a process) and a
+command run until SIGINT interrupts it."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def _stat(pid: str) -> list[str] | None:
@@ -35,3 +38,39 @@ def descendants(pid: int) -> list[int]:
         out += kids
         todo += kids
     return out
+
+
+def interrupted_command(argv: list[str], env: dict[str, str], cwd: Any, started: Callable[[str], bool],
+                        wait_s: float, before_sigint: Callable[[Any, list[str]], None] | None = None
+                        ) -> tuple[int, list[str]]:
+    """Run ``argv``, read its stderr until a line satisfies ``started`` (at most ``wait_s``), call
+    ``before_sigint(proc, lines so far)`` if given, send SIGINT, and return (exit code, every
+    stderr line). The process is killed if it outlives the test's checks."""
+    import signal
+    import subprocess
+    import threading
+
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+    seen = threading.Event()
+    err_lines: list[str] = []
+
+    def read_err() -> None:
+        for line in proc.stderr:
+            err_lines.append(line.rstrip("\n"))
+            if started(line):
+                seen.set()
+
+    reader = threading.Thread(target=read_err, daemon=True)
+    reader.start()
+    try:
+        assert seen.wait(wait_s), f"{argv[3]} never reached the point to interrupt: {err_lines}"
+        if before_sigint is not None:
+            before_sigint(proc, err_lines)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(10)
+    return rc, err_lines

@@ -7,6 +7,7 @@ import io
 
 import numpy as np
 import pytest
+from helpers.procs import interrupted_command
 from pcatmd_control.config.specimen import load_specimen
 from pcatmd_control.design.robustness import draw_models
 from pcatmd_control.model.complete_model import PhaseGains
@@ -50,43 +51,24 @@ def test_ctrl_c_stops_a_campaign_on_two_processes_with_one_line_and_exit_130(rep
     """A real SIGINT to `simulate --record all` on the 30-storey frame once its workers run: exit
     130, one "interrupted" line and no traceback, and every worker process ended (counted by PID)."""
     import os
-    import signal
-    import subprocess
     import sys
-    import threading
 
     gains = tmp_path / "gains.yaml"
     gains.write_text("gains: {Ga: 10.0, ga: 1.0}\n")  # small stable gains: no design in the way
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "PCATMD_WORKERS": "2"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pcatmd_sim.cli", "simulate", "--config",
-         str(repo_root / "config" / "uniform_30storey.yaml"), "--record", "all", "--gains", str(gains)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=repo_root)
-    started = threading.Event()
-    err_lines: list[str] = []
-
-    def read_err() -> None:
-        for line in proc.stderr:
-            err_lines.append(line.rstrip("\n"))
-            if line.startswith("simulate [") and " 1/7 " in line:  # the first record is back
-                started.set()
-
-    reader = threading.Thread(target=read_err, daemon=True)
-    reader.start()
     workers: list[int] = []
-    try:
-        assert started.wait(600), f"the campaign never returned a record: {err_lines}"
+
+    def workers_running(proc, err_lines: list[str]) -> None:
         assert any(ln.startswith("simulate: 7 records on 2 processes") for ln in err_lines)
         with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
-            workers = [int(p) for p in f.read().split()]
+            workers.extend(int(p) for p in f.read().split())
         assert workers  # six records to go: the workers are still running
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    reader.join(10)
+
+    rc, err_lines = interrupted_command(
+        [sys.executable, "-m", "pcatmd_sim.cli", "simulate", "--config",
+         str(repo_root / "config" / "uniform_30storey.yaml"), "--record", "all", "--gains", str(gains)],
+        env, repo_root, lambda ln: ln.startswith("simulate [") and " 1/7 " in ln,  # the first record is back
+        600, workers_running)
     assert rc == 130
     assert err_lines[-1] == "pcatmd simulate: interrupted"
     assert sum("interrupted" in ln for ln in err_lines) == 1
