@@ -122,6 +122,11 @@ class Observer:
             f"{namespace}/atmd/force_command", JointState,
             QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                        depth=1000), newer_only=False)
+        # The filter's answers, by stamp: a sample the filter took once shows up here.
+        self.filtered = self.probe.track_stamps(
+            f"{namespace}/floor{floor}/acceleration/filtered", Imu,
+            QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                       depth=1000), newer_only=False)
         self.recent: deque[tuple[int, bytes]] = deque(maxlen=100)
         self.hooks: list[Callable[[int, bytes], bool]] = []
         topic = f"{namespace}/floor{floor}/acceleration"

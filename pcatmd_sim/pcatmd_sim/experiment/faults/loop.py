@@ -108,8 +108,8 @@ def duplicate_out_of_order(f: LoopRun) -> None:
     # answers the duplicate from its cache (retransmissions + 1) when it took sample k; on a
     # loaded machine sample k itself may reach the filter or the controller late and be dropped
     # there (stale_samples_dropped), and its duplicate with it: nothing about duplicates is then
-    # shown, so another sample is tried (``attempts``) until the filter re-answered and the
-    # controller commanded sample k.
+    # shown, so another sample is tried (``attempts``) until the filter re-answered, the
+    # controller commanded sample k and the filter had taken sample k-5.
     dup: dict[str, Any] = {}
 
     def retrans() -> int:
@@ -135,8 +135,10 @@ def duplicate_out_of_order(f: LoopRun) -> None:
             raise RuntimeError(f"loop run: no floor sample to duplicate (logs in {run.run_dir})")
         marks.setdefault("duplicate_out_of_order", dup["ns"])  # the window starts at the first try
         dup_tries.append(dup["ns"])
-        if obs.spin_until(lambda r0=retrans0, k=dup["ns"]: retrans() > r0 and k in obs.commanded,
-                          DUP_WAIT_S, stop):
+        # Shown only when the filter took both originals: sample k (commanded) and sample k-5
+        # (filtered once); under load either may have reached the filter late and been dropped.
+        if obs.spin_until(lambda r0=retrans0, k=dup["ns"], k5=dup["old_ns"]: retrans() > r0
+                          and k in obs.commanded and k5 in obs.filtered, DUP_WAIT_S, stop):
             t_seen = next((w for w, n, _l, _m, v in obs.diags
                            if w >= dup["t"] and n.endswith("/filter_node")
                            and int(v.get("retransmissions", 0) or 0) > retrans0), None)
