@@ -134,7 +134,8 @@ def suite_figure(data: Mapping[str, Any], path: Path) -> Path:
     for ax, (key, rep) in zip(axes, by.items(), strict=True):
         rows = rep["rows"]
         vals = [[r["records"][n]["roof_rl2_pct"] for n in r["records"]] for r in rows]
-        ax.boxplot(vals, vert=False, tick_labels=[("! " if r["exceeds"] else "") + r["label"] for r in rows])
+        labels = [("! " if r["exceeds"] else "") + r["label"] for r in rows]
+        ax.boxplot(vals, orientation="horizontal", tick_labels=labels)
         ax.set_title(f"{data['configs'][key]['n_atmds']} ATMD(s): {len(vals[0])} records at "
                      f"Sa(T1) = {SUITE_SA_G:g} g", fontsize=9)
         ax.set_xlabel("roof RL2 (%) per record")
