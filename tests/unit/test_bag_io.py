@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -181,6 +182,63 @@ def test_truncated_mcap_is_recovered_to_the_last_whole_chunk(tmp_path):
     got = load_bag(path)
     n = len(got.topics["/t/imu"])
     assert n in (100, 200) and got.problem and not got.complete
+
+
+def test_overwritten_message_bytes_lose_their_chunk_and_never_read_as_other_numbers(tmp_path):
+    # Three chunks of 100 samples. The values of the middle chunk's messages are overwritten (the
+    # record lengths left whole, so the message records still parse): the chunk's CRC names it
+    # damaged, its samples are missing, the chunks after it are read, and no value read differs
+    # from the one written.
+    path = tmp_path / "bag"
+    bag = BagWriter(path, "mcap", flush_interval_s=3600).open()
+    bag.add_topic("/t/imu", "sensor_msgs/msg/Imu")
+    written = {}
+    for k in range(300):
+        written[10**9 + k] = float(np.sin(k * 0.1))
+        bag.write("/t/imu", 10**9 + k, imu_bytes(k, written[10**9 + k]))
+        if k in (99, 199):
+            bag.flush()
+    bag.close()
+    mcap = next(path.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    probe = imu_bytes(150, written[10**9 + 150])  # a message of the middle chunk, found by its bytes
+    at = data.find(probe)
+    assert at > 0
+    value_at = at + probe.find(np.float64(written[10**9 + 150]).tobytes())
+    data[value_at:value_at + 8] = np.float64(123.0).tobytes()
+    mcap.write_bytes(bytes(data))
+    got = load_bag(path)
+    assert got.damage is not None and "chunk fails its CRC check" in got.damage
+    imu = got.topics["/t/imu"]
+    assert len(imu) == 200  # the first and the last chunk
+    d = decode_imu(imu)
+    assert 10**9 + 150 not in set(imu.times_ns)
+    read = dict(zip(imu.times_ns, d["linear_acceleration"][:, 0], strict=True))
+    assert all(read[t] == written[t] for t in read)
+
+
+def test_chunks_written_carry_the_crc_of_their_records(tmp_path):
+    # A chunk stored with CRC 0 is never checked: every chunk of ours carries the CRC32 of its
+    # records (MCAP Chunk: start, end, uncompressed size, CRC, compression, records), and
+    # rosbags' reader, which checks a non-zero CRC, reads every message back.
+    path = tmp_path / "bag"
+    _write(path, "mcap", 300)
+    data = next(path.glob("*.mcap")).read_bytes()
+    pos, crcs = 8, []
+    while pos + 9 <= len(data):
+        op, ln = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        rec = data[pos + 9:pos + 9 + ln]
+        if op == 0x06:
+            crc = int.from_bytes(rec[24:28], "little")
+            n_str = int.from_bytes(rec[28:32], "little")
+            assert rec[32:32 + n_str] == b""  # uncompressed
+            o = 32 + n_str
+            body = rec[o + 8:o + 8 + int.from_bytes(rec[o:o + 8], "little")]
+            crcs.append((crc, zlib.crc32(body)))
+        pos += 9 + ln
+    assert crcs and all(stored == actual != 0 for stored, actual in crcs)
+    with AnyReader([path], default_typestore=TS) as reader:
+        assert sum(1 for _ in reader.messages()) == 1 + 2 * 300
 
 
 def test_contract_msgdefs_table_equals_the_jazzy_typestore(tmp_path):

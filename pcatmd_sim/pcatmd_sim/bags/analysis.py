@@ -195,7 +195,8 @@ def _run_metadata(bag: Bag) -> dict:
     """The run metadata (pcatmd_msgs_json ``run_metadata``) of the bag."""
     md_text = run_metadata_text(bag)
     if md_text is None:
-        raise BagError(f"{bag.path}: no run metadata in the bag (custom_data pcatmd.run_metadata or an event)")
+        raise BagError(f"{bag.path}: no run metadata in the bag "
+                       "(custom_data pcatmd.run_metadata or an event)")
     try:
         return decode(md_text, "run_metadata")
     except SchemaError as err:
@@ -214,7 +215,8 @@ def _structure_samples(bag: Bag, resp_topic: str, warnings: list[str]) -> tuple[
     return js, stamps
 
 
-def _damage_line(bag: Bag, resp_topic: str, k_index: np.ndarray, dt: float, warnings: list[str]) -> str | None:
+def _damage_line(bag: Bag, resp_topic: str, k_index: np.ndarray, dt: float,
+                 warnings: list[str]) -> str | None:
     """One line naming the damaged file and from which time on its data are missing (the first
     samples missing from the k·Δt sequence, else the tail); None for an undamaged bag."""
     if not bag.damage:
@@ -431,7 +433,8 @@ def _applied_gains(bag: Bag, path: Path, t0: int, dt: float, warnings: list[str]
 
 def _gains_text(g: dict) -> str:
     limit = g.get("force_limit_n")
-    return f"Ga={g['Ga']:.6g} N·s/m, ga={g['ga']:.6g} s" + (f", |u| <= {limit:.6g} N" if limit is not None else "")
+    bound = f", |u| <= {limit:.6g} N" if limit is not None else ""
+    return f"Ga={g['Ga']:.6g} N·s/m, ga={g['ga']:.6g} s" + bound
 
 
 def gains_lines(applied: list[dict], metadata: dict) -> list[str]:
@@ -467,7 +470,8 @@ def played_samples(events: list[dict], metadata: dict) -> tuple[int | None, str]
         if isinstance(n, int) and not isinstance(n, bool) and n >= 0:
             return n, "the plant played"
     played_s, dt = metadata.get("played_duration_s"), metadata.get("dt_s")
-    if isinstance(played_s, int | float) and isinstance(dt, int | float) and dt > 0 and math.isfinite(played_s):
+    if (isinstance(played_s, int | float) and isinstance(dt, int | float) and dt > 0
+            and math.isfinite(played_s)):
         return round(played_s / dt), "the run was to play"
     return None, ""
 
@@ -526,7 +530,8 @@ def _decode(fn, bag: Bag, name: str, path: Path, warnings: list[str] | None = No
                 continue
             keep.append(i)
         if keep:
-            kept = Topic(topic.name, topic.msgtype, [topic.times_ns[i] for i in keep], [topic.data[i] for i in keep])
+            kept = Topic(topic.name, topic.msgtype, [topic.times_ns[i] for i in keep],
+                         [topic.data[i] for i in keep])
             try:
                 out = fn(kept)
             except Exception:
@@ -534,7 +539,8 @@ def _decode(fn, bag: Bag, name: str, path: Path, warnings: list[str] | None = No
             else:
                 bag.topics[name] = kept
                 if warnings is not None:
-                    warnings.append(f"{name}: {len(topic) - len(keep)} undecodable (damaged) messages dropped")
+                    warnings.append(f"{name}: {len(topic) - len(keep)} undecodable (damaged) "
+                                    "messages dropped")
                 return out
     hint = f"; {bag.damage}" if bag.damage else ""
     raise BagError(f"{path}: {name}: undecodable messages ({type(first).__name__}: {first}){hint}"
@@ -768,7 +774,7 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
 
     Returns the evaluations (in Table 4's order, then by record name) and one-line problems (no
     partner, an ambiguous pair)."""
-    from pcatmd_sim.plant.metrics import record_metrics, reference_floor
+    from pcatmd_sim.plant.metrics import reference_floor
     from pcatmd_sim.plant.table5 import assess
 
     groups: dict[tuple, dict[str, list[RunData]]] = {}
@@ -801,19 +807,20 @@ def evaluate(runs: list[RunData], pair_by_record: bool = False,
                 hint = (f"; {'it may be' if len(unreadable) == 1 else 'it may be one of'} the unreadable "
                         f"{', '.join(str(u) for u in unreadable)} (see above)")
             for c in controlled:
-                problems.append(f"{by_case[c].path}: {c} run of {record} at {pga:g} gal{of} has no uncontrolled "
-                                f"partner (same experiment, record and PGA) among the bags given{hint}")
+                problems.append(f"{by_case[c].path}: {c} run of {record} at {pga:g} gal{of} has no "
+                                "uncontrolled partner (same experiment, record and PGA) among the bags "
+                                f"given{hint}")
             continue
         if not controlled:
-            problems.append(f"{by_case['uncontrolled'].path}: uncontrolled run of {record} at {pga:g} gal{of} "
-                            "has no controlled partner among the bags given")
+            problems.append(f"{by_case['uncontrolled'].path}: uncontrolled run of {record} at "
+                            f"{pga:g} gal{of} has no controlled partner among the bags given")
             continue
         warnings = [f"{r.case}: {w}" for r in by_case.values() for w in r.warnings]
         if pair_by_record:
             ids = {r.experiment_id for r in by_case.values()}
             if len(ids) > 1:
-                warnings.append(f"paired across experiments ({', '.join(sorted(map(str, ids)))}) by record and "
-                                "PGA (--pair-by-record): make sure the runs are comparable")
+                warnings.append(f"paired across experiments ({', '.join(sorted(map(str, ids)))}) by "
+                                "record and PGA (--pair-by-record): make sure the runs are comparable")
         elif exp is None:
             warnings.append("the run metadata carry no experiment id: paired by record and PGA")
         rows, notes = _common(by_case)
@@ -942,7 +949,8 @@ def _table4_index(record: str) -> int:
     return keys.index(record) if record in keys else len(keys)
 
 
-def analyze_paths(paths: list[str | Path], pair_by_record: bool = False) -> tuple[list[Evaluation], list[str]]:
+def analyze_paths(paths: list[str | Path],
+                  pair_by_record: bool = False) -> tuple[list[Evaluation], list[str]]:
     """Find every bag under ``paths``, read them, pair and evaluate; bad bags become problems."""
     runs, problems, unreadable = [], [], []
     for bag_path in find_bags(paths):
@@ -965,7 +973,8 @@ def format_table(evaluations: list[Evaluation]) -> str:
     if per_floor:
         from pcatmd_sim.plant.table5 import format_per_floor_table
 
-        text = format_per_floor_table([ev.as_json() for ev in per_floor], ("uncontrolled", "passive", "pca_atmd"))
+        text = format_per_floor_table([ev.as_json() for ev in per_floor],
+                                      ("uncontrolled", "passive", "pca_atmd"))
         table5 = [ev for ev in evaluations if not ev.per_floor]
         return text if not table5 else format_table(table5) + "\n\n" + text
     rows = []

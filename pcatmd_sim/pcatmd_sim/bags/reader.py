@@ -10,10 +10,12 @@ A damaged file is named, never read as a shorter run: a finished bag whose stora
 fewer messages than its metadata.yaml counts (bytes overwritten, the file truncated) gets
 ``Bag.damage``, one line with the file, the byte where the scan of the file broke and what is
 missing; the analysis adds from which time on (:mod:`pcatmd_sim.bags.analysis`). Chunks are checked
-against their CRC32 when the writer stored one. ``decode_imu`` / ``decode_joint_state`` turn the CDR bytes of many messages into arrays in
-one go (``np.ndarray`` views with a row stride over the joined bytes) after checking that every
-message has the same layout (same length, same frame_id/name strings, same array lengths);
-messages that differ fall back to rosbags ``deserialize_cdr`` one by one.
+against their CRC32 when the writer stored one (rosbag2's mcap writer and
+:class:`pcatmd_sim.bags.writer.BagWriter` do). ``decode_imu`` / ``decode_joint_state`` turn the
+CDR bytes of many messages into arrays in one go (``np.ndarray`` views with a row stride over the
+joined bytes) after checking that every message has the same layout (same length, same frame_id/name
+strings, same array lengths); messages that differ fall back to rosbags ``deserialize_cdr`` one by
+one.
 
 CDR (XCDR1, little endian): a 4-byte encapsulation header (``00 01 00 00``), then fields aligned
 to their size counted from byte 4; strings are a uint32 length (including the NUL) + bytes.
@@ -22,7 +24,6 @@ to their size counted from byte 4; strings are a uint32 length (including the NU
 from __future__ import annotations
 
 import sqlite3
-import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -261,7 +262,8 @@ def recover_mcap(path: Path, file: Path) -> Bag:
     except BagError:
         raise
     except Exception as err:  # garbage bytes where a record should be
-        raise BagError(f"{path}: {file} is damaged ({type(err).__name__}: {err})".replace("\n", " ")) from None
+        raise BagError(f"{path}: {file} is damaged ({type(err).__name__}: {err})"
+                       .replace("\n", " ")) from None
 
 
 def _scan_mcap(path: Path, file: Path) -> Bag:
@@ -307,6 +309,10 @@ def _scan_mcap(path: Path, file: Path) -> Bag:
             times.append(_u64(rec, 6))
             datas.append(bytes(rec[22:]))
 
+    # A chunk whose bytes are damaged (bad header, CRC, compression, inner records) is skipped and
+    # the scan goes on: the file's record lengths still say where the next chunk starts. The
+    # first damaged chunk is named, with how many more there were.
+    bad_chunks: list[str] = []
     pos_of_chunk = 8
     for op, rec in records(data, 8):
         chunk_at = pos_of_chunk
@@ -318,30 +324,33 @@ def _scan_mcap(path: Path, file: Path) -> Bag:
                 compression, o = _str(rec, 28)
                 n = _u64(rec, o)
             except (IndexError, ValueError):
-                problem = f"byte {chunk_at}: bad chunk header"
-                break
+                bad_chunks.append(f"byte {chunk_at}: bad chunk header")
+                continue
             body = rec[o + 8:o + 8 + n]
             if compression:
                 from rosbags.rosbag2.storage_mcap import decompress
                 try:
                     body = memoryview(decompress(bytes(body), compression, size, crc))
                 except (ReaderError, ValueError, OSError) as err:
-                    problem = f"byte {chunk_at}: bad chunk ({err})"
-                    break
+                    bad_chunks.append(f"byte {chunk_at}: bad chunk ({err})")
+                    continue
             elif crc and zlib.crc32(body) != crc:
-                problem = f"byte {chunk_at}: chunk fails its CRC check"
-                break
+                bad_chunks.append(f"byte {chunk_at}: chunk fails its CRC check")
+                continue
             saved = problem
             for iop, irec in records(body, 0):
                 handle(iop, irec)
             if problem != saved:
-                problem = f"byte {chunk_at}: truncated chunk"
-                break
+                problem = saved
+                bad_chunks.append(f"byte {chunk_at}: truncated chunk")
         elif op == 0x02:  # footer: the file was finished after all (metadata.yaml lost)
             complete = True
             break
         else:
             handle(op, rec)
+    if bad_chunks:
+        more = f" (and {len(bad_chunks) - 1} more damaged chunks)" if len(bad_chunks) > 1 else ""
+        problem = bad_chunks[0] + more + (f"; {problem}" if problem else "")
     topics: dict[str, Topic] = {}
     for cid, (times, datas) in per_channel.items():
         if cid not in channels:
@@ -367,7 +376,8 @@ def _recover_sqlite(path: Path, file: Path) -> Bag:
     except BagError:
         raise
     except Exception as err:
-        raise BagError(f"{path}: {file} is damaged ({type(err).__name__}: {err})".replace("\n", " ")) from None
+        raise BagError(f"{path}: {file} is damaged ({type(err).__name__}: {err})"
+                       .replace("\n", " ")) from None
 
 
 def _read_sqlite(path: Path, file: Path) -> Bag:

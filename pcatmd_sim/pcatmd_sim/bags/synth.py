@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from pcatmd_msgs_json import encode, event
-
 from pcatmd_sim.bags.reader import header_end, joint_state_layout, pad_to
 from pcatmd_sim.bags.writer import METADATA_KEY, BagWriter, jazzy_typestore
 from pcatmd_sim.plant.offline import Response

@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 import time
+import zlib
 from pathlib import Path
+from typing import Any
 
 from pcatmd_control.errors import PcatmdError
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -81,6 +84,8 @@ class BagWriter:
         except (WriterError, OSError) as err:
             raise PcatmdError(f"output: cannot create bag {self.path}: {err}") from None
         self._open = True
+        if self.storage_id == "mcap":
+            _store_chunk_crcs(self._writer.storage)
         return self
 
     def __enter__(self) -> BagWriter:
@@ -108,7 +113,8 @@ class BagWriter:
         else:
             store = jazzy_typestore()
             if msgtype not in store.types:
-                raise PcatmdError(f"topic_types: {topic}: type {msgtype!r} is not in the ROS 2 Jazzy typestore")
+                raise PcatmdError(f"topic_types: {topic}: type {msgtype!r} is not in the "
+                                  "ROS 2 Jazzy typestore")
             conn = self._writer.add_connection(topic, msgtype, typestore=store, offered_qos_profiles=qos)
         self._connections[topic] = conn
         self.counts[topic] = 0
@@ -167,6 +173,29 @@ class BagWriter:
             self._open = False
             self.flush()
             self._writer.abort()
+
+
+#: Offset of a Chunk record's uncompressed_crc (uint32) from the record's start: opcode (1 byte),
+#: record length (8), message_start_time, message_end_time, uncompressed_size (8 each).
+_CHUNK_CRC_OFFSET = 1 + 8 + 3 * 8
+
+
+def _store_chunk_crcs(storage: Any) -> None:
+    """Give every chunk rosbags writes its CRC32 (it stores 0, "no CRC"), as rosbag2's own mcap
+    writer does: a reader can then tell a chunk whose bytes were damaged from a good one, where
+    without it damaged message bytes decode into numbers nobody can tell are wrong."""
+    close_chunk = storage.close_chunk
+
+    def close_chunk_with_crc() -> None:
+        crc = zlib.crc32(storage.chunk.bio.getbuffer())
+        start = storage.bio.tell()
+        close_chunk()
+        end = storage.bio.tell()
+        storage.bio.seek(start + _CHUNK_CRC_OFFSET)
+        storage.bio.write(struct.pack("<I", crc))
+        storage.bio.seek(end)
+
+    storage.close_chunk = close_chunk_with_crc
 
 
 def set_ros_distro(metadata_yaml: Path, distro: str = ROS_DISTRO) -> None:
