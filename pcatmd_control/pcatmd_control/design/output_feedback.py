@@ -757,6 +757,51 @@ def optimise_output_feedback(
     )
 
 
+@dataclass(frozen=True)
+class _GainVariables:
+    """An SLSQP solve's variables: the free entries of the loop-solved gains G (Eq. 13) divided by
+    their magnitude at the start ``G0`` (1 where a start gain is 0), so every variable starts at
+    ±1 or 0 whatever its units (N/(m/s²), N/(m/s))."""
+
+    G0: np.ndarray
+    mask: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def at(cls, problem: OutputFeedbackProblem, G0: np.ndarray) -> _GainVariables:
+        """The variables of ``problem``'s free gains around ``G0``."""
+        mask = problem.free
+        return cls(G0, mask, np.where(np.abs(G0[mask]) > 0, np.abs(G0[mask]), 1.0))
+
+    @property
+    def x0(self) -> np.ndarray:
+        """``G0`` as variables."""
+        return self.G0[self.mask] / self.scale
+
+    def to_G(self, x: np.ndarray) -> np.ndarray:
+        """The gain matrix of variables ``x`` (the fixed entries those of ``G0``)."""
+        G = self.G0.copy()
+        G[self.mask] = x * self.scale
+        return G
+
+    def objective(self, problem: OutputFeedbackProblem, J_ref: float, penalty: float,
+                  errors: tuple[type[BaseException], ...], label: str
+                  ) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
+        """``x -> (J / J_ref, dJ/dx / J_ref)`` (J of Eq. 23); a point the cost cannot be evaluated
+        at (one of ``errors``: unstable, singular) scores ``penalty`` with a zero gradient, so the
+        solver steps back from it. ``J_ref`` > 0; ``label`` names the solve in the progress line."""
+
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            try:
+                ev = problem.evaluate(self.to_G(x))
+            except errors:
+                return penalty, np.zeros_like(x)
+            report(label, problem.n_evaluations, ev.J, "evaluation")
+            return ev.J / J_ref, ev.grad[self.mask] * self.scale / J_ref
+
+        return fun
+
+
 def _polish_on_margin(
     problem: OutputFeedbackProblem,
     ev0: Evaluation,
@@ -769,24 +814,10 @@ def _polish_on_margin(
     SLSQP may probe outside the margin; such probes get a large J and are never kept. Only a
     result inside the margin with lower J replaces the BFGS point.
     """
-    mask = problem.free
-    G = ev0.G
-    J = ev0.J
-    scale = np.where(np.abs(G[mask]) > 0, np.abs(G[mask]), 1.0)
+    gv = _GainVariables.at(problem, ev0.G)
+    scale, to_G = gv.scale, gv.to_G
     mg = problem.margin
-
-    def to_G(x: np.ndarray) -> np.ndarray:
-        Gx = G.copy()
-        Gx[mask] = x * scale
-        return Gx
-
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        try:
-            ev = problem.evaluate(to_G(x))
-        except UnstableError:
-            return 10.0, np.zeros_like(x)
-        report("polish on the stability margin (SLSQP)", problem.n_evaluations, ev.J, "evaluation")
-        return ev.J / abs(J), ev.grad[mask] * scale / abs(J)
+    fun = gv.objective(problem, abs(ev0.J), 10.0, (UnstableError,), "polish on the stability margin (SLSQP)")
 
     def cons(x: np.ndarray) -> np.ndarray:
         rho, zeta = problem.margin_values(to_G(x))
@@ -795,7 +826,7 @@ def _polish_on_margin(
             out.append((zeta - mg.min_damping_ratio) / mg.min_damping_ratio)
         return np.asarray(out)
 
-    x0 = G[mask] / scale
+    x0 = gv.x0
     bounds = [(lo / sc if np.isfinite(lo) else None, None) for lo, sc in zip(low, scale, strict=True)]
     res = minimize(fun, x0, jac=True, method="SLSQP", constraints=[{"type": "ineq", "fun": cons}],
                    bounds=bounds, options={"maxiter": 100, "ftol": 1e-15})
@@ -1218,22 +1249,11 @@ def _slsqp_once(problem: OutputFeedbackProblem, G_start: np.ndarray, scen: list[
                 low: np.ndarray | None, feasible: Callable) -> tuple[np.ndarray, int]:
     """One SLSQP solve from a feasible ``G_start``; returns a feasible G (never worse)."""
     mask = problem.free
-    scale = np.where(np.abs(G_start[mask]) > 0, np.abs(G_start[mask]), 1.0)
+    gv = _GainVariables.at(problem, G_start)
+    scale, to_G = gv.scale, gv.to_G
     J_start = problem.cost(G_start)
-
-    def to_G(x: np.ndarray) -> np.ndarray:
-        Gx = G_start.copy()
-        Gx[mask] = x * scale
-        return Gx
-
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        try:
-            ev = problem.evaluate(to_G(x))
-        except (UnstableError, np.linalg.LinAlgError):
-            return 1e3, np.zeros_like(x)
-        report(f"constrained optimum (SLSQP, {len(scen)} scenarios)", problem.n_evaluations, ev.J,
-               "evaluation")
-        return ev.J / J_start, ev.grad[mask] * scale / J_start
+    fun = gv.objective(problem, J_start, 1e3, (UnstableError, np.linalg.LinAlgError),
+                       f"constrained optimum (SLSQP, {len(scen)} scenarios)")
 
     def cons(x: np.ndarray) -> np.ndarray:
         return _slack_vector(problem, to_G(x), scen)
@@ -1251,7 +1271,7 @@ def _slsqp_once(problem: OutputFeedbackProblem, G_start: np.ndarray, scen: list[
     if low is not None:
         bounds = [(lo / sc if np.isfinite(lo) else None, None)
                   for lo, sc in zip(low[mask], scale, strict=True)]
-    x0 = G_start[mask] / scale
+    x0 = gv.x0
     res = minimize(fun, x0, jac=True, method="SLSQP", bounds=bounds,
                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                    options={"maxiter": 200, "ftol": 1e-13})
