@@ -234,7 +234,7 @@ def test_the_markdown_table_prints_every_cell_and_says_what_was_not_detected():
 
 
 def test_missing_from_the_bag_is_counted_per_fault_window():
-    from pcatmd_sim.experiment.faults import missing_in_windows
+    from pcatmd_sim.experiment.faults.harness import missing_in_windows
 
     seen = [100, 200, 300, 400, 500, 600, 700]  # stamps (ns) the harness saw played
     bag = np.array([100, 300, 400, 700])  # the bag lacks 200, 500, 600
@@ -244,7 +244,7 @@ def test_missing_from_the_bag_is_counted_per_fault_window():
 
 
 def test_control_counts_tell_a_stretch_without_commands_from_scattered_late_ones():
-    from pcatmd_sim.experiment.faults import control_counts
+    from pcatmd_sim.experiment.faults.harness import control_counts
 
     scattered = np.ones(100, bool)
     scattered[[10, 30, 31, 70]] = False

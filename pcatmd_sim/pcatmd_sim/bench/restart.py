@@ -61,7 +61,7 @@ def run(restarts: int, gap_s: float, recorder_kills: int, window_s: float, mode:
         config: str | None, settle_s: float) -> dict[str, Any]:
     from pcatmd_control.config.specimen import default_config_path
 
-    from pcatmd_sim.experiment.faults import Observer, Settings, graph_run
+    from pcatmd_sim.experiment.faults.harness import Observer, Settings, graph_run
     from pcatmd_sim.experiment.processes import node_process_age_s
 
     out = Path(tempfile.mkdtemp(prefix="pcatmd_restart_bench_"))

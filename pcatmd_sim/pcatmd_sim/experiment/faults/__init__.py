@@ -32,50 +32,21 @@ only) and the bag holds a run from its sample 0 on (the plant waits for the reco
 the stamp's rank among the bag's ``structure/response`` stamps.
 
 The package: :mod:`.harness` (rows, observer, bag checks, settings), :mod:`.loop` (a function per
-loop fault), :mod:`.kills` (the kill runs), :mod:`.table` (the whole table).
+loop fault), :mod:`.kills` (the kill runs), :mod:`.table` (the whole table). Here: the table and
+its rows; the parts a harness of its own builds on (observer, settings, bag checks) are imported
+from :mod:`.harness`, where they are defined.
 """
 
-from pcatmd_sim.experiment.faults.harness import (
-    INTERLOCK_ROWS,
-    MULTI_CONFIG,
-    MULTI_VICTIM,
-    ROWS,
-    FaultRow,
-    Observer,
-    Settings,
-    bag_samples,
-    bag_stamps,
-    bag_status,
-    control_counts,
-    graph_run,
-    missing_in_windows,
-    sample_index,
-)
-from pcatmd_sim.experiment.faults.kills import atmd_kill_run, launcher_kill_run, node_kill_run
-from pcatmd_sim.experiment.faults.loop import LOOP_FAULTS, loop_run
+from pcatmd_sim.experiment.faults.harness import INTERLOCK_ROWS, MULTI_CONFIG, MULTI_VICTIM, ROWS, FaultRow
 from pcatmd_sim.experiment.faults.table import check_one_atmd_config, format_table, run_fault_table
 
 __all__ = [
     "INTERLOCK_ROWS",
-    "LOOP_FAULTS",
     "MULTI_CONFIG",
     "MULTI_VICTIM",
     "ROWS",
     "FaultRow",
-    "Observer",
-    "Settings",
-    "atmd_kill_run",
-    "bag_samples",
-    "bag_stamps",
-    "bag_status",
     "check_one_atmd_config",
-    "control_counts",
     "format_table",
-    "graph_run",
-    "launcher_kill_run",
-    "loop_run",
-    "missing_in_windows",
-    "node_kill_run",
     "run_fault_table",
-    "sample_index",
 ]
