@@ -18,11 +18,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+from pcatmd_sim.marked_block import MarkedBlock
+
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
 COMMAND = ["experiment", "--record", "el_centro", "--pga-gal", "65"]
-BEGIN = "<!-- first-command-output: begin (scripts/readme_first_output.py writes it) -->"
-END = "<!-- first-command-output: end -->"
+BLOCK = MarkedBlock("<!-- first-command-output: begin (scripts/readme_first_output.py writes it) -->",
+                    "<!-- first-command-output: end -->", fence=True)
 
 _RULES = [
     (re.compile(r"samples in [0-9.]+ s \([0-9]+ steps/s in the loop\)"),
@@ -56,28 +58,14 @@ def run_first_command(cwd: Path) -> str:
 
 
 def readme_block(readme: str) -> str:
-    """The text between the markers (without the code fence)."""
-    body = readme.split(BEGIN, 1)[1].split(END, 1)[0]
-    return body.strip("\n").removeprefix("```").removesuffix("```").strip("\n") + "\n"
-
-
-def with_block(readme: str, block: str) -> str:
-    head, rest = readme.split(BEGIN, 1)
-    tail = rest.split(END, 1)[1]
-    return f"{head}{BEGIN}\n```\n{block.rstrip()}\n```\n{END}{tail}"
+    """The block as the README shows it (without the code fence)."""
+    return BLOCK.read(readme)
 
 
 def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="pcatmd_readme_") as tmp:
         block = run_first_command(Path(tmp))
-    text = README.read_text(encoding="utf-8")
-    if "--check" in argv:
-        same = readme_block(text) == block
-        if not same:
-            print(block, end="")
-        return 0 if same else 1
-    README.write_text(with_block(text, block), encoding="utf-8")
-    return 0
+    return BLOCK.check_or_write(README, block, argv)
 
 
 if __name__ == "__main__":

@@ -20,13 +20,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from pcatmd_sim.marked_block import MarkedBlock
+
 REPO = Path(__file__).resolve().parents[1]
 PAGE = REPO / "docs" / "simulate.md"
 #: ``--allow-limit-violations``: the command exits 4 when a record's run failed; the figures are
 #: the same, the failure lines are in the JSON (``failures``).
 COMMAND = ["simulate", "--record", "all", "--gains", "paper", "--json", "--allow-limit-violations"]
-BEGIN = "<!-- seven-records: begin (scripts/seven_records_table.py writes it) -->"
-END = "<!-- seven-records: end -->"
+BLOCK = MarkedBlock("<!-- seven-records: begin (scripts/seven_records_table.py writes it) -->",
+                    "<!-- seven-records: end -->")
 #: Row labels: the paper's record (Table 4 PGA, gal) and, for a substitute, the record that ran.
 LABELS = {
     "el_centro": "El Centro (65 gal)",
@@ -101,14 +103,8 @@ def markdown_table(records: list[dict[str, Any]]) -> str:
 
 
 def page_block(page: str) -> str:
-    """The text between the markers."""
-    return page.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n") + "\n"
-
-
-def with_block(page: str, block: str) -> str:
-    head, rest = page.split(BEGIN, 1)
-    tail = rest.split(END, 1)[1]
-    return f"{head}{BEGIN}\n{block.rstrip()}\n{END}{tail}"
+    """The table as the page shows it."""
+    return BLOCK.read(page)
 
 
 def cells(table: str) -> list[list[str]]:
@@ -119,15 +115,7 @@ def cells(table: str) -> list[list[str]]:
 
 
 def main(argv: list[str]) -> int:
-    block = markdown_table(run_command())
-    text = PAGE.read_text(encoding="utf-8")
-    if "--check" in argv:
-        same = page_block(text) == block
-        if not same:
-            print(block, end="")
-        return 0 if same else 1
-    PAGE.write_text(with_block(text, block), encoding="utf-8")
-    return 0
+    return BLOCK.check_or_write(PAGE, markdown_table(run_command()), argv)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from pcatmd_sim.marked_block import MarkedBlock
+
 #: The configs of the study, by name: one ATMD, three ATMDs (repo-relative).
 CONFIGS = {"1atmd": "config/sadek_10storey.yaml", "3atmd": "config/sadek_10storey_3atmd.yaml"}
 #: The FEMA P695 set and the design level of the suite (5 %-damped Sa at T1, g).
@@ -298,8 +300,8 @@ def check_published(data: Mapping[str, Any], published: Mapping[str, Any]) -> li
 
 
 #: The README's tall-building block: between these markers, :func:`readme_table` of the JSON.
-README_BEGIN = "<!-- tall-baselines:begin (pcatmd study tall writes it) -->"
-README_END = "<!-- tall-baselines:end -->"
+README_BLOCK = MarkedBlock("<!-- tall-baselines:begin (pcatmd study tall writes it) -->",
+                           "<!-- tall-baselines:end -->")
 
 
 def readme_table(data: Mapping[str, Any]) -> str:
@@ -323,19 +325,16 @@ def readme_table(data: Mapping[str, Any]) -> str:
 
 
 def readme_block(readme: str) -> str:
-    """The README's tall-building table as it stands (between :data:`README_BEGIN` and
-    :data:`README_END`, markers excluded, stripped)."""
-    a = readme.index(README_BEGIN) + len(README_BEGIN)
-    return readme[a:readme.index(README_END, a)].strip()
+    """The README's tall-building table as it stands (between the markers of
+    :data:`README_BLOCK`, markers excluded, stripped)."""
+    return README_BLOCK.read(readme).strip()
 
 
 def write_readme_block(readme_path: Path, data: Mapping[str, Any]) -> bool:
     """Put :func:`readme_table` between the README's markers; False (nothing written) where the
     README has none."""
-    text = readme_path.read_text()
-    if README_BEGIN not in text or README_END not in text:
+    text = readme_path.read_text(encoding="utf-8")
+    if not README_BLOCK.found(text):
         return False
-    a = text.index(README_BEGIN) + len(README_BEGIN)
-    b = text.index(README_END, a)
-    readme_path.write_text(text[:a] + "\n" + readme_table(data) + "\n" + text[b:])
+    readme_path.write_text(README_BLOCK.replace(text, readme_table(data)), encoding="utf-8")
     return True
