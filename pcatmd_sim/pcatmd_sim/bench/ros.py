@@ -26,9 +26,9 @@ Figures (ratio = project median / baseline median):
 
 Targets, judged on this run's ratios: process-per-node lock-step >= 1.0 of the bare
 chain; real-time deadline misses no more than the bare chain's (totals over the repeats); composed
-lock-step >= 1.3 x the composed figure when the issue was filed, which was 0.91 of the bare
-process-per-node chain (:data:`COMPOSED_BEFORE_RATIO`): here composed without recorder over the
-bare process-per-node chain without recorder, >= 1.3 x 0.91.
+lock-step >= 1.3 x its reference figure, 0.91 of the bare process-per-node chain
+(:data:`COMPOSED_BEFORE_RATIO`): here composed without recorder over the bare process-per-node
+chain without recorder, >= 1.3 x 0.91.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -336,11 +337,11 @@ def run_benchmark(
     out["section_wall_s"] = took  # where a --quick run's minutes go, on this machine at this load
     try:
         t0 = time.monotonic()
-        lockstep_runs = _lockstep(out, steps, dt, tmp, mode, executor, repeats, print_fn, quick)
+        ctx = _Sections(dt, tmp, mode, executor, repeats, print_fn, quick)
+        lockstep_runs = _lockstep(out, steps, ctx)
         took["lockstep"] = time.monotonic() - t0
         t0 = time.monotonic()
-        _realtime(out, rt_steps, dt, tmp, mode, executor, repeats, print_fn, quick,
-                  lockstep_runs if quick else None)
+        _realtime(out, rt_steps, ctx, lockstep_runs if quick else None)
         took["realtime_and_preflight"] = time.monotonic() - t0
         from pcatmd_sim.bench.startup import run_startup
 
@@ -357,29 +358,47 @@ def run_benchmark(
     return out
 
 
-def _alternating(
-    shapes: tuple[tuple[str, str, bool], ...],
-    clock: str,
-    n: int,
-    dt: float,
-    tmp: Path,
-    mode: str,
-    executor: str,
-    repeats: int,
-    segmented: bool = False,
-) -> dict[str, dict[str, list[dict]]]:
-    """``repeats`` rounds of every shape, project then bare chain each time (load that drifts
-    during the benchmark hits both sides): ``{key: {"project": [...], "bare": [...]}}``.
-    ``segmented`` (``--quick``): one run of ``repeats`` × ``n`` samples per shape and side, its
-    figures cut into ``repeats`` consecutive parts (:func:`split_segments`)."""
-    rounds, parts = (1, repeats) if segmented else (repeats, 1)
-    xg = _record(n * parts, dt)
-    runs: dict[str, dict[str, list[dict]]] = {k: {"project": [], "bare": []} for k, *_ in shapes}
-    for _ in range(rounds):
-        for key, shape, rec in shapes:
-            runs[key]["project"] += _project(shape, rec, clock, xg, tmp, mode, executor, parts, dt)
-            runs[key]["bare"] += bare_chain_run(shape, rec, clock, n * parts, tmp, executor, parts, dt)
-    return runs
+@dataclass(frozen=True)
+class _Sections:
+    """What the lock-step and real-time sections of one invocation share: the sample period
+    ``dt`` (s), the scratch directory, how the project's node processes start (``mode``), the
+    executor, the repeats per figure, where lines go, and ``segmented`` (``--quick``: one run of
+    ``repeats`` × ``n`` samples per shape and side, its figures cut into ``repeats`` consecutive
+    parts, :func:`split_segments`)."""
+
+    dt: float
+    tmp: Path
+    mode: str
+    executor: str
+    repeats: int
+    print_fn: Callable[..., None]
+    segmented: bool = False
+
+    def alternating(self, shapes: tuple[tuple[str, str, bool], ...], clock: str, n: int
+                    ) -> dict[str, dict[str, list[dict]]]:
+        """``repeats`` rounds of every shape, project then bare chain each time (load that drifts
+        during the benchmark hits both sides): ``{key: {"project": [...], "bare": [...]}}``."""
+        rounds, parts = (1, self.repeats) if self.segmented else (self.repeats, 1)
+        dt, tmp, executor = self.dt, self.tmp, self.executor
+        xg = _record(n * parts, dt)
+        runs: dict[str, dict[str, list[dict]]] = {k: {"project": [], "bare": []} for k, *_ in shapes}
+        for _ in range(rounds):
+            for key, shape, rec in shapes:
+                runs[key]["project"] += _project(shape, rec, clock, xg, tmp, self.mode, executor, parts, dt)
+                runs[key]["bare"] += bare_chain_run(shape, rec, clock, n * parts, tmp, executor, parts, dt)
+        return runs
+
+    def section(self, shapes: tuple[tuple[str, str, bool], ...], clock: str, n: int, title: str,
+                entry: Callable[[str, str, bool, list[dict], list[dict]], dict[str, Any]]
+                ) -> tuple[dict[str, Any], dict[str, dict[str, list[dict]]]]:
+        """Run every shape (:meth:`alternating`), print ``title``, then ``entry(key, shape,
+        recorder, project_runs, bare_runs)`` of each shape: the section's figures by key, and the
+        runs."""
+        runs = self.alternating(shapes, clock, n)
+        self.print_fn(title)
+        section = {key: entry(key, shape, rec, runs[key]["project"], runs[key]["bare"])
+                   for key, shape, rec in shapes}
+        return section, runs
 
 
 def _compare(p: list[dict], b: list[dict], key: str, unit: str, higher: bool, what: str) -> dict[str, Any]:
@@ -387,25 +406,13 @@ def _compare(p: list[dict], b: list[dict], key: str, unit: str, higher: bool, wh
     return stats.compare([r[key] for r in p], [r[key] for r in b], unit, higher, what, "bare chain")
 
 
-def _lockstep(
-    out: dict,
-    steps: int,
-    dt: float,
-    tmp: Path,
-    mode: str,
-    executor: str,
-    repeats: int,
-    print_fn: Callable[..., None],
-    segmented: bool = False,
-) -> dict[str, dict[str, list[dict]]]:
-    """The lock-step section (``out["lockstep"]``); returns its runs (:func:`_alternating`)."""
-    runs = _alternating(LOCKSTEP_SHAPES, "lockstep", steps, dt, tmp, mode, executor, repeats, segmented)
-    print_fn(f"lock-step, {steps} steps (200 steps/s = real time):")
-    section: dict[str, Any] = {}
-    for key, shape, rec in LOCKSTEP_SHAPES:
-        p, b = runs[key]["project"], runs[key]["bare"]
+def _lockstep(out: dict, steps: int, ctx: _Sections) -> dict[str, dict[str, list[dict]]]:
+    """The lock-step section (``out["lockstep"]``); returns its runs (:meth:`_Sections.alternating`)."""
+    dt = ctx.dt
+
+    def entry(key: str, shape: str, rec: bool, p: list[dict], b: list[dict]) -> dict[str, Any]:
         c = _compare(p, b, "steps_per_s", "steps/s", True, f"  {key.replace('_', ' ')}")
-        entry: dict[str, Any] = {
+        e: dict[str, Any] = {
             "shape": shape,
             "recorder": rec,
             "throughput": c,
@@ -415,11 +422,13 @@ def _lockstep(
                 "bare": [r["handshake_resends"] for r in b],
             },
         }
-        print_fn(stats.line(c) + f" = {c['figure']['median'] * dt:.1f}x real time")
+        ctx.print_fn(stats.line(c) + f" = {c['figure']['median'] * dt:.1f}x real time")
         if shape == "process":
-            entry["peak_rss"] = _rss(p, b, print_fn)
-        section[key] = entry
-    out["lockstep"] = section
+            e["peak_rss"] = _rss(p, b, ctx.print_fn)
+        return e
+
+    out["lockstep"], runs = ctx.section(LOCKSTEP_SHAPES, "lockstep", steps,
+                                        f"lock-step, {steps} steps (200 steps/s = real time):", entry)
     return runs
 
 
@@ -435,27 +444,14 @@ def _rss(project: list[dict], bare: list[dict], print_fn: Callable[..., None]) -
     return out
 
 
-def _realtime(
-    out: dict,
-    n: int,
-    dt: float,
-    tmp: Path,
-    mode: str,
-    executor: str,
-    repeats: int,
-    print_fn: Callable[..., None],
-    segmented: bool = False,
-    lockstep_runs: dict[str, dict[str, list[dict]]] | None = None,
-) -> None:
+def _realtime(out: dict, n: int, ctx: _Sections,
+              lockstep_runs: dict[str, dict[str, list[dict]]] | None = None) -> None:
     """The real-time section and the pre-flight calibration; ``lockstep_runs`` (--quick): the
     lock-step section's runs, whose round trips give the pre-flight verdicts."""
-    runs = _alternating(REALTIME_SHAPES, "realtime", n, dt, tmp, mode, executor, repeats, segmented)
-    print_fn(f"real time 200 Hz, {n * dt:g} s = {n} samples per run, recorder on:")
-    section: dict[str, Any] = {}
-    for key, shape, _rec in REALTIME_SHAPES:
-        p, b = runs[key]["project"], runs[key]["bare"]
+
+    def entry(key: str, shape: str, _rec: bool, p: list[dict], b: list[dict]) -> dict[str, Any]:
         what = key.replace("_", " ")
-        entry = {
+        e = {
             "shape": shape,
             "samples_per_run": n,
             "latency_p50": _compare(p, b, "latency_p50_s", "s", False, f"  {what}: sample -> command p50"),
@@ -473,10 +469,14 @@ def _realtime(
             },
         }
         for k in ("latency_p50", "latency_p99", "deadline_misses"):
-            print_fn(stats.line(entry[k]))
-        section[key] = entry
+            ctx.print_fn(stats.line(e[k]))
+        return e
+
+    section, _ = ctx.section(REALTIME_SHAPES, "realtime", n,
+                             f"real time 200 Hz, {n * ctx.dt:g} s = {n} samples per run, recorder on:", entry)
     out["realtime"] = section
-    out["preflight_calibration"] = _preflight_calibration(section, dt, mode, print_fn, lockstep_runs)
+    out["preflight_calibration"] = _preflight_calibration(section, ctx.dt, ctx.mode, ctx.print_fn,
+                                                          lockstep_runs)
 
 
 #: --quick: the lock-step run whose round trips stand for each real-time shape's pre-flight (the
