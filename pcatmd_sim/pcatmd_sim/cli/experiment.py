@@ -39,26 +39,35 @@ from pcatmd_sim.plant.metrics import CRITERIA_DOC, building_weight, record_metri
 from pcatmd_sim.text import shell_quote, shown_path
 
 
+def _add_choice(p: argparse.ArgumentParser, flag: str, meanings: dict[str, str]) -> None:
+    """An option of named choices, the first the default; its help says what each choice means
+    (``a (default): ...; b: ...``)."""
+    default = next(iter(meanings))
+    text = "; ".join(f"{c} (default): {m}" if c == default else f"{c}: {m}" for c, m in meanings.items())
+    p.add_argument(flag, choices=tuple(meanings), default=default, help=text)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment",
                               help="run a record through the ROS 2 node set (plant + controller)")
     from pcatmd_sim.cli.simulate import add_run_options
 
     add_run_options(p)
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
-                   help="lockstep (default): the plant waits for each command, deterministic, sim time "
-                        "on /clock; realtime: 200 Hz on the wall clock, the latest command applied, "
-                        "deadline misses counted")
+    _add_choice(p, "--clock", {
+        "lockstep": "the plant waits for each command, deterministic, sim time on /clock",
+        "realtime": "200 Hz on the wall clock, the latest command applied, deadline misses counted",
+    })
     p.add_argument("--no-preflight", action="store_true",
                    help="realtime: skip the pre-flight (a short lock-step run of the same graph shape that "
                         "refuses real time when its round trip's p99 exceeds --preflight-fraction of Δt)")
     p.add_argument("--preflight-fraction", type=float, default=None, metavar="F",
                    help="realtime: the share of the sample period the pre-flight's p99 round trip may take "
                         "(0 < F <= 1; default 0.6)")
-    p.add_argument("--actuator", choices=("force", "servo-velocity"), default="force",
-                   help="force (default): the plant applies the commanded force u; servo-velocity: "
-                        "velocity_predictor_node turns u into a reference velocity (Eqs. 16-18) that "
-                        "the motor's velocity loop tracks (Sec. 4.3)")
+    _add_choice(p, "--actuator", {
+        "force": "the plant applies the commanded force u",
+        "servo-velocity": "velocity_predictor_node turns u into a reference velocity (Eqs. 16-18) that "
+                          "the motor's velocity loop tracks (Sec. 4.3)",
+    })
     p.add_argument("--cases", default="uncontrolled,pca_atmd",
                    help="comma-separated: uncontrolled, pca_atmd, passive (default uncontrolled,pca_atmd; "
                         "uncontrolled is always run, as the reference)")
