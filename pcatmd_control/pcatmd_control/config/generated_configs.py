@@ -108,7 +108,7 @@ def tall_devices(building: ShearBuilding, placements: tuple[Any, ...]) -> tuple[
     (:func:`pcatmd_control.design.placement.paper_mass_ratio` at its floor and mode).
 
     Not Table 2's frequency ratio 1.0 and damping ratio 0.2: that tuning is about ten times
-    over-damped for a device whose mass absorbs (issue of the tall baselines, docs/baselines.md),
+    over-damped for a device whose mass absorbs (docs/baselines.md, the tall baselines),
     and with it the gain design finds J lowest at Ga = 0 (negative velocity feedback would undo
     the excess damping), so it has no positive gains to give."""
     from pcatmd_control.design.passive_tuning import warburton_optimum

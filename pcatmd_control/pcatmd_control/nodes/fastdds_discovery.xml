@@ -27,7 +27,7 @@
         regenerates the port (Fast DDS SharedMemGlobal.hpp / SharedMemManager.hpp, v2.14.5:
         WatchTask::run, Port::try_push -> regenerate_port). Opening a new port also runs a health
         check in the sending thread that may sleep port_wait_timeout_ms = 333 ms even on a healthy
-        port (eProsima/Fast-DDS issue 6535; docs: the SHM transport's healthy_check_timeout_ms).
+        port (https://github.com/eProsima/Fast-DDS/issues/6535; docs: the SHM transport's healthy_check_timeout_ms).
         Measured with bare rclpy (200 Hz reliable publisher, a reader SIGKILLed and restarted
         0.5 s later): first sample 1.2-3.3 s after the restarted reader matched over SHM, shorter
         leases and heartbeats did not change it; 0.00-0.04 s with this locator. A port of zero in

@@ -2,8 +2,8 @@
 Python message objects.
 
 Why: in the composed lock-step graph the interpreter, not DDS, bounds the speed, and building or
-converting a JointState (a Header, a Time, four Python lists) is a large part of each hop (issue
-12: about 8 ``Time``, 4 ``Header`` and 2 ``JointState`` objects per step). The loop's JointState
+converting a JointState (a Header, a Time, four Python lists) is a large part of each hop
+(about 8 ``Time``, 4 ``Header`` and 2 ``JointState`` objects per step). The loop's JointState
 topics (``atmd/joint_states``, ``atmd/force_command``, ``atmd/velocity_reference``,
 ``structure/response``) and ``/clock`` are therefore published as bytes and the nodes that read
 them subscribe with ``raw=True`` (as they already do for Imu, :mod:`imu_cdr`). The bytes
