@@ -184,26 +184,9 @@ def test_a_bag_with_an_empty_response_topic_is_not_called_foreign(tmp_path):
 def test_analyze_csv_gives_the_tables_warnings_on_stderr(specimen, tmp_path, capsys):
     """`analyze --csv` printed the numbers of a 10 s run of a 53.7 s record with a stroke beyond
     the specimen's 21.85 cm and said nothing (the text table warns about both)."""
-    from pcatmd_control.model.complete_model import PAPER_GAINS
-    from pcatmd_sim.bags.synth import write_response_bag
-    from pcatmd_sim.ground_motions.library import load_record
-    from pcatmd_sim.plant.offline import simulate_all
-
-    from pcatmd_msgs_json import run_metadata
     from pcatmd_sim import cli
 
-    gm = load_record("el_centro", 300.0, specimen.dt)
-    n = 2000
-    res = simulate_all(specimen, gm.accel[:n], PAPER_GAINS, None, None, cases=("uncontrolled", "pca_atmd"))
-    for case in ("uncontrolled", "pca_atmd"):
-        md = run_metadata(
-            run_id=case, specimen_name=specimen.name, specimen_parameters={}, record_key="el_centro",
-            substitute_for=None, provenance=None, pga_gal=300.0, case=case,
-            gains=None if case == "uncontrolled" else {"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga},
-            filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=specimen.dt,
-            duration_s=gm.accel.size * specimen.dt, played_duration_s=n * specimen.dt,
-            experiment_id="x", specimen_limits=specimen.limits.as_dict())
-        write_response_bag(tmp_path / case, res[case], md)
+    _pair_bags(specimen, tmp_path, pga_gal=300.0, whole_record=True)
     assert cli.main(["analyze", str(tmp_path), "--csv"]) == 4  # a run beyond the stroke limit failed
     out, err = capsys.readouterr()
     assert out.startswith("record,pga_gal,") and "warning" not in out
@@ -261,30 +244,38 @@ def test_passive_fallback_and_deadline_misses_are_warned(specimen, tmp_path):
     assert not any("passive TMD" in w or "deadline" in w for w in load_run(clean).warnings)
 
 
-def _pair(specimen, tmp_path, n: int = 2000):
-    """An uncontrolled + pca_atmd pair of bags of the first ``n`` samples of El Centro (the whole
-    record as far as the metadata say), loaded."""
+def _pair_bags(specimen, tmp_path, n: int = 2000, pga_gal: float = 65.0, whole_record: bool = False):
+    """Bags of an uncontrolled + pca_atmd pair at the paper's gains, the first ``n`` samples of El
+    Centro at ``pga_gal``: the metadata's record duration that of those samples, or with
+    ``whole_record`` the record's (a run that played part of it)."""
     from pcatmd_control.model.complete_model import PAPER_GAINS
-    from pcatmd_sim.bags.analysis import load_run
     from pcatmd_sim.bags.synth import write_response_bag
     from pcatmd_sim.ground_motions.library import load_record
     from pcatmd_sim.plant.offline import simulate_all
 
     from pcatmd_msgs_json import run_metadata
 
-    gm = load_record("el_centro", 65.0, specimen.dt)
+    gm = load_record("el_centro", pga_gal, specimen.dt)
     res = simulate_all(specimen, gm.accel[:n], PAPER_GAINS, None, None, cases=("uncontrolled", "pca_atmd"))
-    runs = []
+    bags = []
     for case in ("uncontrolled", "pca_atmd"):
         md = run_metadata(
             run_id=case, specimen_name=specimen.name, specimen_parameters={}, record_key="el_centro",
-            substitute_for=None, provenance=None, pga_gal=65.0, case=case,
+            substitute_for=None, provenance=None, pga_gal=pga_gal, case=case,
             gains=None if case == "uncontrolled" else {"Ga": PAPER_GAINS.Ga, "ga": PAPER_GAINS.ga},
             filter_sos=None, clock="lockstep", actuator="force", noise=None, dt_s=specimen.dt,
-            duration_s=n * specimen.dt, played_duration_s=n * specimen.dt, experiment_id="x",
-            specimen_limits=specimen.limits.as_dict())
-        runs.append(load_run(write_response_bag(tmp_path / case, res[case], md)))
-    return runs
+            duration_s=(gm.accel.size if whole_record else n) * specimen.dt,
+            played_duration_s=n * specimen.dt, experiment_id="x", specimen_limits=specimen.limits.as_dict())
+        bags.append(write_response_bag(tmp_path / case, res[case], md))
+    return bags
+
+
+def _pair(specimen, tmp_path, n: int = 2000):
+    """An uncontrolled + pca_atmd pair of bags of the first ``n`` samples of El Centro (the whole
+    record as far as the metadata say), loaded."""
+    from pcatmd_sim.bags.analysis import load_run
+
+    return [load_run(bag) for bag in _pair_bags(specimen, tmp_path, n)]
 
 
 def test_gaps_in_a_bag_are_not_called_a_shorter_run(specimen, tmp_path):
