@@ -36,7 +36,7 @@ class FilterProbe:
 
     def __init__(self, ns: str) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
+        from pcatmd_control.nodes.qos import EVENTS_QOS, data_qos
         from sensor_msgs.msg import Imu
         from std_msgs.msg import String
 
@@ -66,7 +66,7 @@ class FilterProbe:
             self.ex.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
 
     def imu(self, stamp_ns: int, x: float):
-        from pcatmd_control.nodes.common import ns_stamp
+        from pcatmd_control.nodes.base import ns_stamp
         from sensor_msgs.msg import Imu
 
         m = Imu()

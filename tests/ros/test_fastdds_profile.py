@@ -67,7 +67,7 @@ def _listening_ports_of_a_node(profile: str | None, tmp_path: Path, expect_some:
 
 
 def test_a_node_on_the_profile_opens_no_shared_memory_port(tmp_path):
-    # The node's own choice (no profile in the environment): common.use_fast_discovery.
+    # The node's own choice (no profile in the environment): spin.use_fast_discovery.
     assert _listening_ports_of_a_node(None, tmp_path) == set()
 
 

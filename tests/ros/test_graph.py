@@ -112,7 +112,7 @@ class _Watch:
     """A probe node on the run's namespace: the plant's events and the controller's commands."""
 
     def __init__(self, ns: str) -> None:
-        from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
+        from pcatmd_control.nodes.qos import EVENTS_QOS, data_qos
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 

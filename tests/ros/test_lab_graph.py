@@ -59,7 +59,7 @@ def test_the_default_filter_takes_a_best_effort_imu_driver_and_a_reliable_writer
     matched -- the reader turns best effort and says so in one line -- and a reliable writer on the
     same topic stays matched: samples of both are filtered. With ``sensor_qos:=reliable`` the
     driver is not matched and the filter names the parameter that takes it."""
-    from pcatmd_control.nodes.common import stamp_ns
+    from pcatmd_control.nodes.base import stamp_ns
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu
 
@@ -168,7 +168,7 @@ def test_stamps_that_jump_back_reset_the_filter_and_say_warn_a_stray_old_one_is_
     (equal to a new IirFilter), the jump counted and logged, and the status WARN."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from pcatmd_control.filter.iir_filter import IirFilter
-    from pcatmd_control.nodes.common import sample_ns
+    from pcatmd_control.nodes.base import sample_ns
 
     ns = _ns()
     probe = _Probe(ns)
@@ -317,7 +317,8 @@ def test_an_atmd_node_set_s_names_follow_its_namespace_and_remap_one_level_each(
     """A filter of the 3-ATMD config (``atmd:=floor8``) in its namespace ``atmd_floor8``, its input
     remapped with ``-r acceleration:=/imu/floor8``: it reads the driver's topic and publishes
     ``<run>/atmd_floor8/acceleration/filtered`` (no floor or atmd level repeated)."""
-    from pcatmd_control.nodes.common import data_qos, sample_ns
+    from pcatmd_control.nodes.base import sample_ns
+    from pcatmd_control.nodes.qos import data_qos
     from sensor_msgs.msg import Imu
 
     class Remapped(Launcher):

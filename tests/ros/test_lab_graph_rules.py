@@ -59,7 +59,7 @@ class _Logger:
 
 
 def test_rejected_inputs_are_counted_each_and_logged_once_per_reason_past_a_rate():
-    from pcatmd_control.nodes.common import RejectCounter
+    from pcatmd_control.nodes.diagnostics import RejectCounter
 
     log = _Logger()
     rc = RejectCounter(log, "command")
@@ -100,7 +100,7 @@ def test_a_force_mode_run_neither_records_nor_waits_for_velocity_reference(tmp_p
 def test_the_bag_metadata_says_jazzy_and_keeps_the_offered_qos(tmp_path):
     """metadata.yaml in rosbag2 Jazzy's format: ``ros_distro: jazzy``, and each topic's offered
     QoS profiles (transient-local metadata, a command writer's liveliness lease)."""
-    from pcatmd_control.nodes.common import METADATA_QOS, command_qos
+    from pcatmd_control.nodes.qos import METADATA_QOS, command_qos
     from pcatmd_sim.bags.writer import BagWriter
     from pcatmd_sim.nodes.bag_recorder_node import contract_offered_qos, rclpy_bag_qos
     from rosbags.highlevel import AnyReader
@@ -202,7 +202,7 @@ def test_a_negative_force_limit_n_at_start_is_one_line_and_exit_2():
 def test_diagnostics_level_is_the_highest_of_state_and_conditions_and_figures_are_values(ros_context):
     """A stroke WARN while the node's state is ERROR (passive fallback) still says ERROR; the
     condition is listed in values[], with the figures, never in the message."""
-    from pcatmd_control.nodes.common import ERROR, OK, WARN
+    from pcatmd_control.nodes.diagnostics import ERROR, OK, WARN
     from pcatmd_control.nodes.filter_node import FilterNode
 
     node = FilterNode(context=ros_context)

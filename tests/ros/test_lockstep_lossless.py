@@ -6,7 +6,7 @@ A recorder whose Fast DDS receive thread is not scheduled (a loaded machine) ove
 socket buffer and the kernel drops datagrams (measured: up to 3e5 drops at the recorder's sockets
 in one el_centro run); a reliable writer can resend only what its history still holds. With the
 loop writers 1000 deep (0.15-0.5 s of a lock-step run) the el_centro bags lacked up to 7088 of
-6 x 10744 samples composed; with :data:`~pcatmd_control.nodes.common.LOCKSTEP_PUBLISHER_DEPTH`
+6 x 10744 samples composed; with :data:`~pcatmd_control.nodes.qos.LOCKSTEP_PUBLISHER_DEPTH`
 (as deep as the recorder's reader) none.
 
 Pinned here, at the extreme of that load: the recorder is SIGSTOPped as the run starts and kept
@@ -67,7 +67,7 @@ def _rel(got: np.ndarray, want: np.ndarray) -> float:
 def test_lockstep_writers_keep_what_a_recorder_may_still_need():
     """Lock-step loop writers are as deep as the recorder's reader; real time keeps 1000 (a stale
     sample must not queue) and its subscriptions the newest 2."""
-    from pcatmd_control.nodes.common import (
+    from pcatmd_control.nodes.qos import (
         LOCKSTEP_PUBLISHER_DEPTH,
         PUBLISHER_DEPTH,
         REALTIME_DEPTH,

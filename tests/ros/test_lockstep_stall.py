@@ -17,7 +17,7 @@ from helpers.wait import stall
 sources_first_on_pythonpath()
 
 from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
-from pcatmd_control.nodes.common import COMMAND_LIVELINESS_S  # noqa: E402
+from pcatmd_control.nodes.qos import COMMAND_LIVELINESS_S  # noqa: E402
 from pcatmd_sim.experiment import processes  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, load_result, wait_for_exit, wait_list  # noqa: E402
 from pcatmd_sim.experiment.probe import GraphProbe  # noqa: E402

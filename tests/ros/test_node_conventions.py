@@ -131,7 +131,7 @@ def test_realtime_filter_drops_stale_samples_reports_stale_input_and_exits_on_ru
         last_input = time.monotonic()
         probe.spin_until(lambda: probe.last_value("stale_samples_dropped") == str(dropped + 1), 30,
                          "the stale sample dropped and counted", proc)
-        from pcatmd_control.nodes.common import stamp_ns
+        from pcatmd_control.nodes.base import stamp_ns
 
         assert old_ns not in {stamp_ns(m.header.stamp) for m in probe.out}  # never answered
         probe.spin_until(lambda: any(st.level == DiagnosticStatus.STALE for t, st in probe.diag
@@ -198,7 +198,7 @@ def _run_recorded(paper_config, tmp_path, clock: str) -> tuple[object, str, int]
     np.save(tmp_path / "rec.npy", np.sin(np.arange(300) * 0.05))
     sim = clock == "lockstep"
     probe = _Probe(ns)
-    from pcatmd_control.nodes.common import data_qos
+    from pcatmd_control.nodes.qos import data_qos
     from sensor_msgs.msg import JointState
 
     # The plant waits for this reader too, so the probe has discovered the plant before it plays.

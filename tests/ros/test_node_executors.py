@@ -18,7 +18,7 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from helpers.wait import wait_until  # noqa: E402
 from pcatmd_control.model.complete_model import PAPER_GAINS  # noqa: E402
-from pcatmd_control.nodes.common import DEFAULT_EXECUTOR  # noqa: E402
+from pcatmd_control.nodes.spin import DEFAULT_EXECUTOR  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, run_graph, wait_for_exit  # noqa: E402
 from pcatmd_sim.plant import offline  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

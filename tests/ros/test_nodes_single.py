@@ -20,7 +20,8 @@ from pcatmd_control.filter.iir_filter import IirFilter  # noqa: E402
 from pcatmd_control.law.phase_control import PhaseControlLaw  # noqa: E402
 from pcatmd_control.law.velocity_predictor import VelocityPredictor  # noqa: E402
 from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains  # noqa: E402
-from pcatmd_control.nodes.common import data_qos, ns_stamp, sample_ns, stamp_ns  # noqa: E402
+from pcatmd_control.nodes.base import ns_stamp, sample_ns, stamp_ns  # noqa: E402
+from pcatmd_control.nodes.qos import data_qos  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec  # noqa: E402
 from rcl_interfaces.msg import Parameter as ParamMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
@@ -265,7 +266,7 @@ def test_a_hand_started_controller_runs_its_atmds_block_of_the_designed_gains(tm
 def test_gains_origin_names_a_specimen_without_gains():
     """The controller's start-up log says where its gains came from; '' (then a warning) when they
     are the repo's paper-specimen default under another specimen's parameters."""
-    from pcatmd_control.nodes.common import PcatmdNode
+    from pcatmd_control.nodes.base import PcatmdNode
 
     assert PcatmdNode.gains_origin({"specimen.name": "x"}) == ""
     assert PcatmdNode.gains_origin({"gains.Ga": 1.0, "gains.ga": 2.0}) == "given (gains.Ga, gains.ga)"

@@ -195,7 +195,7 @@ def test_a_recorder_whose_samples_never_come_says_how_many_the_bag_lacks(paper_c
     keep coming -- the late one is in the bag -- then (none for GIVE_UP_S) closes the bag by itself
     and names the shortfall: in its log, in its last line and in the bag's recorder_stopped event."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from pcatmd_control.nodes.common import EVENTS_QOS, data_qos
+    from pcatmd_control.nodes.qos import EVENTS_QOS, data_qos
     from pcatmd_sim.bags.reader import decode_strings, load_bag
     from pcatmd_sim.experiment.launcher import Launcher, NodeSpec, wait_for_exit
     from sensor_msgs.msg import JointState

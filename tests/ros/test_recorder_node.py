@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from helpers.bags import durable_messages
 from helpers.paths import REPO
 from helpers.wait import wait_until
-from pcatmd_control.nodes.common import METADATA_QOS
+from pcatmd_control.nodes.qos import METADATA_QOS
 from pcatmd_sim.bags.analysis import analyze_paths, load_run
 from pcatmd_sim.bags.reader import decode_imu, decode_joint_state, load_bag
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy

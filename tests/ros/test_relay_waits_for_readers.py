@@ -13,7 +13,8 @@ sources_first_on_pythonpath()
 
 import rclpy  # noqa: E402
 from pcatmd_control.filter.iir_filter import IirFilter  # noqa: E402
-from pcatmd_control.nodes.common import data_qos, ns_stamp  # noqa: E402
+from pcatmd_control.nodes.base import ns_stamp  # noqa: E402
+from pcatmd_control.nodes.qos import data_qos  # noqa: E402
 from pcatmd_sim.experiment.launcher import Launcher, NodeSpec  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import sys
 
-from pcatmd_control.nodes.common import spin_nodes
+from pcatmd_control.nodes.spin import spin_nodes
 
 #: The option (before ``--ros-args``) that adds the velocity predictor to the set.
 WITH_PREDICTOR = "--with-predictor"

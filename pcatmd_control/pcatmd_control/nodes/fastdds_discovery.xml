@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- pcatmd node processes (Fast DDS 2.14, the Jazzy default RMW). Used only where the user has not
-     set FASTRTPS_DEFAULT_PROFILES_FILE (pcatmd_control.nodes.common.use_fast_discovery).
+     set FASTRTPS_DEFAULT_PROFILES_FILE (pcatmd_control.nodes.spin.use_fast_discovery).
 
      1. Announce this participant every 0.1 s instead of every 3 s. With
         ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST discovery is unicast, and a participant that joins

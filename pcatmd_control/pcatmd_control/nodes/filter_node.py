@@ -21,39 +21,34 @@ the reader cannot match is one warning line).
 
 from __future__ import annotations
 
-import math
-import struct
 import sys
 
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from pcatmd_control.filter.iir_filter import IirFilter
-from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import OK, WARN, PcatmdNode, spin_node, writer_qos
-from pcatmd_control.nodes.imu_cdr import ImuWriter, frame_id_of, read_imu
+from pcatmd_control.nodes.base import RelayNode
+from pcatmd_control.nodes.imu_cdr import ImuWriter, imu_sample
+from pcatmd_control.nodes.qos import writer_qos
+from pcatmd_control.nodes.relay import Input
+from pcatmd_control.nodes.spin import spin_node
 
 
-class FilterNode(PcatmdNode):
+class FilterNode(RelayNode):
     PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, prm.ATMD,
               prm.SENSOR_QOS, prm.LATE_TOLERANCE)
+    REJECTED_TEXT = "rejected non-finite samples"
 
     def __init__(self, **kwargs) -> None:
         super().__init__("filter_node", **kwargs)
         spec = self.specimen()
         self.filter = IirFilter(spec.filter.sos)
         floor = spec.atmd.floor
-        self.realtime = self.p("clock") == "realtime"
-        self._late_ns = self.late_tolerance_ns(spec.dt)
-        self.health = {"samples": 0, "rejected_samples": 0, "retransmissions": 0, "stale_samples_dropped": 0,
-                       "time_jumps_back": 0, "out_of_order_dropped": 0}
-        self._back: BackStamps[tuple[int, int, bytes, float]] = BackStamps()
-        self._last_ns = -1
-        self._last_out: bytes | None = None
+        self.health = {"samples": 0}
         self._writer = ImuWriter()
         topic_in = self.atmd_topic("acceleration", floor)
-        self.pub = self.create_publisher(Imu, self.atmd_topic("filtered", floor), writer_qos(self.p("clock")))
+        self.start_relay(spec.dt, self.create_publisher(Imu, self.atmd_topic("filtered", floor),
+                                                        writer_qos(self.p("clock"))))
         # raw=True: the CDR bytes are read and written directly (imu_cdr: rclpy's Imu <-> Python
         # conversion was the largest per-sample cost of this node).
         self.sub = self.create_loop_subscription(Imu, topic_in, self._on_raw)
@@ -62,56 +57,19 @@ class FilterNode(PcatmdNode):
 
     def _on_raw(self, raw: bytes) -> None:
         self.input_arrived()
-        try:
-            sec, nsec, x = read_imu(raw)
-            frame = frame_id_of(raw)
-        except (ValueError, struct.error):  # not little-endian CDR: let rclpy convert it
-            msg = deserialize_message(raw, Imu)
-            sec, nsec, x = msg.header.stamp.sec, msg.header.stamp.nanosec, msg.linear_acceleration.x
-            frame = msg.header.frame_id.encode()
-        self._on_sample(sec, nsec, frame, x)
+        sec, nsec, x, frame = imu_sample(raw)
+        self.relay(Input(sec * 1_000_000_000 + nsec, (x,), (sec, nsec, frame, x)))
 
-    def _on_sample(self, sec: int, nsec: int, frame: bytes, x: float) -> None:
-        ns = sec * 1_000_000_000 + nsec
-        now = self.get_clock().now().nanoseconds if self.realtime else None
-        kind = classify_stamp(ns, self._last_ns, now, self._late_ns)
-        if kind == REPEAT:
-            if self._last_out is not None:
-                self.health["retransmissions"] += 1
-                self.pub.publish(self._last_out)
-            return
-        if kind == BACK:
-            series = self._back.back(ns, (sec, nsec, frame, x))
-            if series is None:
-                return  # a stray old sample, or the first of a jump back: the next one tells
-            self.time_jumped_back(series[0][0], self._last_ns)
-            self.filter.reset()
-            self._last_ns, self._last_out = -1, None
-            for _, item in series:
-                self._on_sample(*item)
-            return
-        if self._back.pending:
-            self.health["out_of_order_dropped"] += self._back.new()
-        if kind == LATE:
-            self.health["stale_samples_dropped"] += 1  # answering it would miss its deadline anyway
-            self.count_input(False)
-            return
+    def take(self, inp: Input[tuple[int, int, bytes, float]]) -> None:
         if not self.readers_ready(self.pub):
             return  # the plant re-sends this sample (handshake); registers untouched
-        if not math.isfinite(x):
-            self.health["rejected_samples"] += 1
-            self.health["last_rejected_t_s"] = ns * 1e-9
-            self.count_input(False)
-            self.set_status(WARN, "rejected non-finite samples")
-            return
-        self.count_input(True)
+        sec, nsec, frame, x = inp.item
         self._writer.set_frame_id(frame)
         out = self._writer.bytes(sec, nsec, self.filter.step(x))  # same header as the sample
-        self._last_ns, self._last_out = ns, out
-        self.health["samples"] += 1
-        self.pub.publish(out)
-        if self.level != OK and self.health["samples"] % 200 == 0 and not self.inputs_stale:
-            self.set_status(OK, "ok")
+        self.ok_again(self.publish_answer(inp.ns, out, "samples"))
+
+    def reset_state(self) -> None:
+        self.filter.reset()
 
 
 def main(args: list[str] | None = None) -> int:

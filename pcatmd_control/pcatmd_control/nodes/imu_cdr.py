@@ -48,6 +48,22 @@ def frame_id_of(raw: bytes | bytearray) -> bytes:
     return bytes(raw[16:16 + n - 1]) if n else b""
 
 
+def imu_sample(raw: bytes | bytearray) -> tuple[int, int, float, bytes]:
+    """(stamp.sec, stamp.nanosec, linear_acceleration.x in m/s², frame_id) of any serialised Imu:
+    read from the bytes (:func:`read_imu`), or, where they are not little-endian CDR, converted
+    by rclpy."""
+    try:
+        sec, nsec, x = read_imu(raw)
+        return sec, nsec, x, frame_id_of(raw)
+    except (ValueError, struct.error):
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import Imu
+
+        msg = deserialize_message(bytes(raw), Imu)
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.linear_acceleration.x,
+                msg.header.frame_id.encode())
+
+
 def unknown_orientation_imu(frame_id: str = ""):
     """The Imu every pcatmd node publishes before its stamp and ``linear_acceleration.x`` are set:
     orientation and angular velocity are not measured, which REP-145 says with element 0 of their

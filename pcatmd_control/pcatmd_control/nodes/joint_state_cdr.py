@@ -75,6 +75,22 @@ def read_joint_state(raw: bytes | bytearray) -> tuple[int, int, tuple[float, ...
     return sec, nsec, out[0], out[1], out[2]
 
 
+def joint_state_sample(raw: bytes | bytearray) -> tuple[int, int, tuple[float, ...], tuple[float, ...],
+                                                        tuple[float, ...]]:
+    """``(stamp.sec, stamp.nanosec, position, velocity, effort)`` of any serialised JointState:
+    read from the bytes (:func:`read_joint_state`), or, where they are not little-endian CDR,
+    converted by rclpy."""
+    try:
+        return read_joint_state(raw)
+    except (ValueError, struct.error):
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+
+        msg = deserialize_message(bytes(raw), JointState)
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.position), tuple(msg.velocity),
+                tuple(msg.effort))
+
+
 class JointStateWriter:
     """CDR bytes of JointStates with fixed ``names`` and fixed lengths of position, velocity and
     effort; :meth:`bytes` patches the stamp and the values into the template."""

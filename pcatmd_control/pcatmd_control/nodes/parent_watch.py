@@ -2,7 +2,7 @@
 that started it.
 
 Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` asks the kernel to send SIGTERM when the parent dies;
-the node's own SIGTERM handler (``nodes.common.StopOnSignal``) then ends it cleanly, so a recorder
+the node's own SIGTERM handler (``nodes.spin.StopOnSignal``) then ends it cleanly, so a recorder
 still closes its bag. The setting survives ``execve``, and it refers to the parent *thread* that
 forked the child: a launcher must start its children from a thread that outlives them.
 

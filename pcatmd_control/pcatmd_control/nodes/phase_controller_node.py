@@ -39,17 +39,14 @@ B·G·V`` of the specimen is not Schur-stable. An input pair still incomplete af
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import time
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from pcatmd_control.errors import PcatmdError, UnstableError
-from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
 from pcatmd_control.law.interlock import (
     DEFAULT_ACCEL_BOUND,
     DEFAULT_GUARD_FRACTION,
@@ -62,21 +59,13 @@ from pcatmd_control.law.interlock import (
 from pcatmd_control.law.phase_control import PhaseControlLaw
 from pcatmd_control.model.complete_model import CompleteModel, PhaseGains
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import (
-    APPLIED_GAINS_QOS,
-    ERROR,
-    EVENTS_QOS,
-    EVENTS_TOPIC,
-    METADATA_QOS,
-    OK,
-    RUN_METADATA_TOPIC,
-    STALE,
-    WARN,
-    PcatmdNode,
-    spin_node,
-)
-from pcatmd_control.nodes.imu_cdr import read_imu
-from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, read_joint_state
+from pcatmd_control.nodes.base import RelayNode
+from pcatmd_control.nodes.diagnostics import ERROR, OK, STALE, WARN
+from pcatmd_control.nodes.imu_cdr import imu_sample
+from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, joint_state_sample
+from pcatmd_control.nodes.qos import APPLIED_GAINS_QOS
+from pcatmd_control.nodes.relay import Input
+from pcatmd_control.nodes.spin import spin_node
 from pcatmd_msgs_json import applied_gains, event
 
 MAX_PENDING = 200
@@ -114,7 +103,7 @@ def check_gains(model: CompleteModel, gains: PhaseGains) -> None:
                             f"(spectral radius {rho:.6f} >= 1)")
 
 
-class PhaseControllerNode(PcatmdNode):
+class PhaseControllerNode(RelayNode):
     PARAMS = (prm.CLOCK, prm.MIN_SUBSCRIBERS, prm.STALE_TIMEOUT, prm.EXIT_ON_RUN_END, FORCE_LIMIT, INTERLOCK,
               STROKE_FRACTION, ACCEL_BOUND, REARM, GUARD_WINDOW, GUARD_FRACTION, prm.ATMD, prm.SENSOR_QOS,
               prm.LATE_TOLERANCE)
@@ -127,15 +116,13 @@ class PhaseControllerNode(PcatmdNode):
         topic_acc = self.atmd_topic("filtered", floor)
         topic_joint = self.atmd_topic("joint_states", floor)
         clock = self.p("clock")
-        self.realtime = clock == "realtime"
         self._period_ns = round(self.spec.dt * 1e9)
-        self._late_ns = self.late_tolerance_ns(self.spec.dt)
         self.stale_timeout = float(self.p("stale_timeout_s"))
         # Subscriptions first: they match with the plant and the filter (DDS discovery, in the
         # background) while the model below is built.
         # Offers the liveliness the plant watches in lock-step (a stalled controller is waited for,
         # a dead one is not).
-        self.pub = self.create_command_publisher(JointState, self.atmd_topic("force_command", floor), clock)
+        pub = self.create_command_publisher(JointState, self.atmd_topic("force_command", floor), clock)
         # raw=True: only the stamps and two floats are read, from the CDR bytes (imu_cdr,
         # joint_state_cdr: faster than rclpy's conversion to Python messages).
         self.create_loop_subscription(Imu, topic_acc, self._on_accel)
@@ -152,9 +139,9 @@ class PhaseControllerNode(PcatmdNode):
         limit = self.interlock.settings.force_limit_n
         self.guard = DeadlineGuard(int(self.p("deadline_guard_window")),
                                    float(self.p("deadline_guard_fraction")))
-        self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
+        self.pub_events = self.create_events_publisher()
         self._run_id = ""
-        self.create_subscription(String, RUN_METADATA_TOPIC, self._on_metadata, METADATA_QOS)
+        self.subscribe_run_metadata(self._on_metadata)
         from std_srvs.srv import Trigger
 
         self.create_service(Trigger, self.atmd_topic("rearm_interlock", floor), self._on_rearm)
@@ -165,16 +152,12 @@ class PhaseControllerNode(PcatmdNode):
         # The first command computed with a gain set announces it (with that sample's stamp).
         self._gains_reason: str | None = "start"
         self._log_gains_origin(Ga, ga)
-        self.health = {"commands": 0, "saturated": 0, "retransmissions": 0, "rejected_samples": 0,
-                       "stale_events": 0, "stale_samples_dropped": 0, "refused_parameter_sets": 0,
-                       "time_jumps_back": 0, "out_of_order_dropped": 0,
+        self.health = {"commands": 0, "saturated": 0, "stale_events": 0, "refused_parameter_sets": 0,
                        "Ga": Ga, "ga": ga, "force_limit_n": limit, "deadline_guard_misses": 0}
         self.health.update(self.interlock.status())
+        self.start_relay(self.spec.dt, pub)
         self._acc: dict[int, float] = {}
         self._vel: dict[int, float] = {}
-        self._back: BackStamps[tuple[float, dict[int, float]]] = BackStamps()
-        self._last_ns = -1
-        self._last_out: bytes | None = None
         self._out = JointStateWriter([f"atmd{floor}"], 0, 0, 1)
         self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self._pair_stale = False
@@ -322,21 +305,12 @@ class PhaseControllerNode(PcatmdNode):
     # --- the loop -------------------------------------------------------------------------
     def _on_accel(self, raw: bytes) -> None:
         self.input_arrived()
-        try:
-            sec, nsec, x = read_imu(raw)
-        except (ValueError, struct.error):  # not little-endian CDR: let rclpy convert it
-            msg = deserialize_message(raw, Imu)
-            sec, nsec, x = msg.header.stamp.sec, msg.header.stamp.nanosec, msg.linear_acceleration.x
-        self._on_input(sec * 1_000_000_000 + nsec, x, self._acc)
+        sec, nsec, x, _ = imu_sample(raw)
+        self.relay(Input(sec * 1_000_000_000 + nsec, (x,), (x, self._acc), answers=False))
 
     def _on_joint(self, raw: bytes) -> None:
         self.input_arrived()
-        try:
-            sec, nsec, pos, vel, _ = read_joint_state(raw)
-        except (ValueError, struct.error):
-            msg = deserialize_message(raw, JointState)
-            sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
-            pos, vel = tuple(msg.position), tuple(msg.velocity)
+        sec, nsec, pos, vel, _ = joint_state_sample(raw)
         if not vel:
             self.health["rejected_samples"] += 1
             return
@@ -346,40 +320,11 @@ class PhaseControllerNode(PcatmdNode):
         self._pos[ns] = float(pos[0]) if pos else 0.0
         if len(self._pos) > MAX_PENDING:
             self._pos.pop(min(self._pos))
-        self._on_input(ns, vel[0], self._vel)
+        # A repeat of the joint state (the plant's re-send) is answered from the cache.
+        self.relay(Input(ns, (vel[0],), (vel[0], self._vel)))
 
-    def _on_input(self, ns: int, value: float, store: dict[int, float]) -> None:
-        now = self.get_clock().now().nanoseconds if self.realtime else None
-        kind = classify_stamp(ns, self._last_ns, now, self._late_ns)
-        if kind == REPEAT:
-            if self._last_out is not None and store is self._vel:
-                self.health["retransmissions"] += 1
-                self.pub.publish(self._last_out)
-            return
-        if kind == BACK:
-            series = self._back.back(ns, (value, store))
-            if series is None:
-                return  # a stray old input, or the first of a jump back: the next one tells
-            self.time_jumped_back(series[0][0], self._last_ns)
-            self._acc.clear()
-            self._vel.clear()
-            self._last_ns, self._last_out, self._pending_since = -1, None, None
-            for ns_i, (value_i, store_i) in series:
-                self._on_input(ns_i, value_i, store_i)
-            return
-        if self._back.pending:
-            self.health["out_of_order_dropped"] += self._back.new()
-        if kind == LATE:
-            self.health["stale_samples_dropped"] += 1
-            self.count_input(False)
-            return
-        if not math.isfinite(value):
-            self.health["rejected_samples"] += 1
-            self.health["last_rejected_t_s"] = ns * 1e-9
-            self.count_input(False)
-            self.set_status(WARN, "rejected non-finite input")
-            return
-        self.count_input(True)
+    def take(self, inp: Input[tuple[float, dict[int, float]]]) -> None:
+        ns, (value, store) = inp.ns, inp.item
         store[ns] = value
         if ns in self._acc and ns in self._vel:
             if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the pair
@@ -388,6 +333,11 @@ class PhaseControllerNode(PcatmdNode):
             self._pending_since = time.monotonic()
         elif len(store) > MAX_PENDING:
             store.pop(min(store))
+
+    def reset_state(self) -> None:
+        self._acc.clear()
+        self._vel.clear()
+        self._pending_since = None
 
     def _answer(self, ns: int) -> None:
         y_f, v_rel = self._acc.pop(ns), self._vel.pop(ns)
@@ -411,11 +361,9 @@ class PhaseControllerNode(PcatmdNode):
             self._announce_gains(ns)
         # The stamp of the pair (same sec/nanosec as its inputs).
         out = self._out.bytes(ns // 1_000_000_000, ns % 1_000_000_000, effort=(u,))
-        self.pub.publish(out)
-        self._last_ns, self._last_out = ns, out
+        commands = self.publish_answer(ns, out, "commands")
         self._pending_since = None if not (self._acc or self._vel) else time.monotonic()
-        self.health["commands"] += 1
-        if self.health["commands"] % 20 == 0 or saturated:
+        if commands % 20 == 0 or saturated:
             self.health.update(self.interlock.status())
         if self.interlock.tripped:
             return  # ERROR stays until re-armed
@@ -425,14 +373,13 @@ class PhaseControllerNode(PcatmdNode):
             if "force_limit" not in self.conditions:
                 self.get_logger().warning(f"command clamped: motor force limit {limit:g} N at "
                                           f"t={ns * 1e-9:.3f} s")
-            self._saturated_at = self.health["commands"]
+            self._saturated_at = commands
             self.set_condition("force_limit", WARN, f"command clamped: motor force limit {limit:g} N")
-        elif self.health["commands"] % 200 == 0:
-            if "force_limit" in self.conditions and self.health["commands"] - self._saturated_at >= 200:
+        elif commands % self.OK_EVERY == 0:
+            if "force_limit" in self.conditions and commands - self._saturated_at >= self.OK_EVERY:
                 self.get_logger().info("force limit: commands back inside the motor force limit")
                 self.clear_condition("force_limit")
-            if self.level != OK and not self.inputs_stale and not self._pair_stale:
-                self.set_status(OK, "ok")
+            self.ok_again(commands, also=not self._pair_stale)
 
     def _guard(self, ns: int) -> None:
         """Real time: every sample since the last answered one that got no command, and this one
@@ -441,7 +388,8 @@ class PhaseControllerNode(PcatmdNode):
         of sample 0 are not misses)."""
         if not self.p("interlock"):
             return
-        tripped = self.guard.answer(ns, self._last_ns, self.get_clock().now().nanoseconds, self._period_ns)
+        tripped = self.guard.answer(ns, self.rule.last_ns, self.get_clock().now().nanoseconds,
+                                    self._period_ns)
         self.health["deadline_guard_misses"] = self.guard.misses
         if tripped and not self.interlock.tripped:
             g = self.guard

@@ -57,7 +57,7 @@ def _qos(depth: int) -> QoSProfile:
 
 #: Publishers and the sink (the project's ``writer_qos``); loop subscriptions (its ``loop_qos`` of the
 #: clock mode). ``--pub-depth`` / ``--sub-depth`` set them to what the project's nodes use (the
-#: benchmark reads them from ``pcatmd_control.nodes.common``).
+#: benchmark reads them from ``pcatmd_control.nodes.qos``).
 QOS = _qos(1000)
 SUB_QOS = _qos(1000)
 TOPICS = {

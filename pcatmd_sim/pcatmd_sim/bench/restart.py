@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: The start-up trace lines the nodes log with ``PCATMD_STARTUP_TRACE=1`` (nodes.common.startup_trace).
+#: The start-up trace lines the nodes log with ``PCATMD_STARTUP_TRACE=1`` (nodes.spin.startup_trace).
 #: Environment that changes what is measured, echoed with the figures.
 ENV_SHOWN = ("FASTRTPS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION")
 TRACE_RE = re.compile(r"startup-trace (?P<what>.+?) wall=(?P<wall>[0-9.]+)")

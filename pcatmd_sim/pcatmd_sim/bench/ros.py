@@ -193,11 +193,11 @@ def split_segments(latency_s: Any, sent_wall_s: Any, segments: int, dt: float, c
 def project_qos_depths(clock: str) -> tuple[int, int]:
     """(publisher depth, loop-subscription depth) the project's nodes use in ``clock`` mode, read
     from their own QoS helpers, so the bare chain keeps the same QoS when the nodes change it."""
-    from pcatmd_control.nodes import common
+    from pcatmd_control.nodes import qos
 
-    writer_qos = getattr(common, "writer_qos", None)  # per clock mode (lock-step deep), where present
-    pub = writer_qos(clock).depth if writer_qos else common.data_qos().depth
-    loop_qos = getattr(common, "loop_qos", None)  # per clock mode, where the nodes have it
+    writer_qos = getattr(qos, "writer_qos", None)  # per clock mode (lock-step deep), where present
+    pub = writer_qos(clock).depth if writer_qos else qos.data_qos().depth
+    loop_qos = getattr(qos, "loop_qos", None)  # per clock mode, where the nodes have it
     return pub, (loop_qos(clock).depth if loop_qos else pub)
 
 

@@ -94,7 +94,7 @@ def _probe(items: list[ProbeItem], node: Any) -> list[dict[str, float]]:
     """Spawn the processes of ``items`` together (a list of one: the process alone) and give each
     its spawn -> first match (s), CPU until then (s), and peak RSS (bytes) at least 0.3 s after
     its match."""
-    from pcatmd_control.nodes.common import with_liveliness
+    from pcatmd_control.nodes.qos import with_liveliness
     from rclpy.qos import QoSProfile
 
     # Offering the command writers' liveliness lease matches every reader (the plant's command

@@ -80,9 +80,9 @@ def run_composed(params_file: str | Path, plant_params: dict[str, Any],
             return run_composed(params_file, plant_params, controller_params, namespace, executor,
                                 timeout_s, extra_nodes, own, linger_until, linger_s, atmds, relay_params,
                                 kill_controller)
-    from pcatmd_control.nodes.common import use_fast_discovery
     from pcatmd_control.nodes.filter_node import FilterNode
     from pcatmd_control.nodes.phase_controller_node import PhaseControllerNode
+    from pcatmd_control.nodes.spin import use_fast_discovery
     from pcatmd_control.nodes.velocity_predictor_node import VelocityPredictorNode
 
     from pcatmd_sim.nodes.plant_node import PlantNode
@@ -149,7 +149,7 @@ def run_composed(params_file: str | Path, plant_params: dict[str, Any],
             for node in nodes[:-1]:
                 node.share_clock_of(plant)
         # Everything built so far lives for the whole run: out of the collector's generations, so
-        # a full collection never pauses the loop (the node processes do the same, nodes.common).
+        # a full collection never pauses the loop (the node processes do the same, nodes.spin).
         gc.collect()
         gc.freeze()
         deadline = time.monotonic() + timeout_s

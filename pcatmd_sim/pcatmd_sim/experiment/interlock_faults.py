@@ -57,7 +57,7 @@ FLOOD = r"""
 import math, sys, uuid, rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
-from pcatmd_control.nodes.common import command_qos
+from pcatmd_control.nodes.qos import command_qos
 ns = sys.argv[1]
 rclpy.init()
 # Outside the run's namespace (a run refuses a namespace already in use); its publisher is made

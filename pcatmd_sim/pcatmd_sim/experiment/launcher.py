@@ -426,7 +426,7 @@ class GraphRun:
                  executor: str | None = None, ros2: str | bool | None = None,
                  atmds: list[tuple[str, int]] | None = None,
                  controller_params: dict[str, Any] | None = None, node_sets: bool = False) -> None:
-        from pcatmd_control.nodes.common import use_fast_discovery
+        from pcatmd_control.nodes.spin import use_fast_discovery
 
         from pcatmd_sim.experiment.run_claim import claim_run
 

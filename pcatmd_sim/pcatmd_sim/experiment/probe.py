@@ -66,7 +66,7 @@ class GraphProbe:
     def on_raw(self, topic: str, msg_type: Any, callback: Callable[[bytes], None], qos: Any = None) -> None:
         """Subscribe ``callback`` to the serialised messages on ``topic`` (default QoS: the
         loop's, reliable keep-last 1000)."""
-        from pcatmd_control.nodes.common import data_qos
+        from pcatmd_control.nodes.qos import data_qos
 
         self.node.create_subscription(msg_type, topic, callback, qos or data_qos(), raw=True)
 

@@ -314,7 +314,7 @@ def _run_composed(common: dict, bag: Any, md: str, run_dir: Any, namespace: str 
     ``kill``: (ATMD name, n): its controller node stops (leaves the executor) after n commands
     (:func:`~pcatmd_sim.experiment.composed.run_composed`); the result's ``meta`` then has
     ``controller_killed``, as the per-process kill's."""
-    from pcatmd_control.nodes.common import use_fast_discovery
+    from pcatmd_control.nodes.spin import use_fast_discovery
 
     from pcatmd_sim.experiment.composed import run_composed
     from pcatmd_sim.experiment.console import node_console_to

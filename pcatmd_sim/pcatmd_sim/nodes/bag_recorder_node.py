@@ -58,19 +58,19 @@ import time
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.graph.topic_names import atmd_topic, is_applied_gains_topic, own_topic_key
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import (
+from pcatmd_control.nodes.base import PcatmdNode, run_end_event
+from pcatmd_control.nodes.diagnostics import ERROR, OK, WARN
+from pcatmd_control.nodes.qos import (
     APPLIED_GAINS_QOS,
     APPLIED_GAINS_TOPIC,
-    ERROR,
+    EVENTS_QOS,
     EVENTS_TOPIC,
     METADATA_QOS,
-    OK,
     RUN_METADATA_TOPIC,
-    WARN,
-    PcatmdNode,
-    run_end_event,
-    spin_node,
+    command_qos,
+    writer_qos,
 )
+from pcatmd_control.nodes.spin import spin_node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pcatmd_msgs_json import SchemaError, decode, event
@@ -95,7 +95,7 @@ GLOBAL_TOPICS: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
 }
 DEFAULT_TOPICS = [*CONTRACT_TOPICS, "/diagnostics"]
-#: A pcatmd node's /diagnostics status is named "pcatmd: <its full name>" (nodes/common.py).
+#: A pcatmd node's /diagnostics status is named "pcatmd: <its full name>" (nodes/diagnostics.py).
 STATUS_PREFIX = "pcatmd: "
 #: With exit_on_run_end: once the run has ended and the bag holds every sample the plant says it
 #: played, close when nothing arrived for this long (s) ...
@@ -169,8 +169,6 @@ def default_topics(namespace: str) -> dict[str, str]:
 def contract_offered_qos(rel: str, clock: str) -> QoSProfile | None:
     """What pcatmd's writer of topic ``rel`` (relative to the run's namespace; ``/diagnostics``,
     ``/clock`` absolute) offers in ``clock`` mode; None for a topic that is not in the contract."""
-    from pcatmd_control.nodes.common import EVENTS_QOS, command_qos, writer_qos
-
     base = _one_atmd_name(rel)
     if base == RUN_METADATA_TOPIC:
         return METADATA_QOS

@@ -58,7 +58,6 @@ from __future__ import annotations
 import collections
 import json
 import math
-import struct
 import sys
 import time
 from pathlib import Path
@@ -70,27 +69,14 @@ from pcatmd_control.errors import ConfigError, PcatmdError
 from pcatmd_control.graph.stamps import periods_without_a_sample, within
 from pcatmd_control.graph.topic_names import run_topic
 from pcatmd_control.nodes import parameters as prm
-from pcatmd_control.nodes.common import (
-    COMMAND_LIVELINESS_S,
-    ERROR,
-    EVENTS_QOS,
-    EVENTS_TOPIC,
-    METADATA_QOS,
-    OK,
-    RUN_METADATA_TOPIC,
-    WARN,
-    PcatmdNode,
-    RejectCounter,
-    sample_ns,
-    spin_node,
-    with_liveliness,
-    writer_qos,
-)
+from pcatmd_control.nodes.base import PcatmdNode, sample_ns
+from pcatmd_control.nodes.diagnostics import ERROR, OK, WARN, RejectCounter
 from pcatmd_control.nodes.imu_cdr import ImuWriter
-from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, read_joint_state
+from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, clock_bytes, joint_state_sample
+from pcatmd_control.nodes.qos import COMMAND_LIVELINESS_S, EVENTS_TOPIC, with_liveliness, writer_qos
+from pcatmd_control.nodes.spin import spin_node
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
@@ -346,7 +332,7 @@ class PlantNode(PcatmdNode):
         self.atmd_health = [{"name": nm, "floor": f, "passive_fallback_samples": 0, "fallback_events": 0}
                             for nm, f in zip(self.names, self.floors, strict=True)]
         # Deep publisher history: a recorder that falls behind must not lose samples (lock-step:
-        # as deep as the recorder's reader, common.LOCKSTEP_PUBLISHER_DEPTH).
+        # as deep as the recorder's reader, qos.LOCKSTEP_PUBLISHER_DEPTH).
         qos = writer_qos(self.clock_mode)
         self.pub_ground = self.create_publisher(Imu, "ground/acceleration", qos)
         self.pub_accs = [self.create_publisher(Imu, run_topic("acceleration", f, p), qos)
@@ -355,11 +341,11 @@ class PlantNode(PcatmdNode):
                            for p, f in zip(self.prefixes, self.floors, strict=True)]
         self.pub_acc, self.pub_joint = self.pub_accs[0], self.pub_joints[0]
         self.pub_truth = self.create_publisher(JointState, "structure/response", qos)
-        self.pub_events = self.create_publisher(String, EVENTS_TOPIC, EVENTS_QOS)
+        self.pub_events = self.create_events_publisher()
         # Each ATMD's node set hears the run's events in its own namespace (no topic between sets).
-        self.pub_atmd_events = [self.create_publisher(String, f"{p}{EVENTS_TOPIC}", EVENTS_QOS)
-                                for p in self.prefixes] if self.list_form else []
-        self.pub_metadata = self.create_publisher(String, RUN_METADATA_TOPIC, METADATA_QOS)
+        self.pub_atmd_events = ([self.create_events_publisher(p) for p in self.prefixes]
+                                if self.list_form else [])
+        self.pub_metadata = self.create_run_metadata_publisher()
         # /clock as rclcpp's ClockQoS: keep the newest, best effort (the subscribers' TimeSource asks
         # for that); lock-step only -- in real time the node clocks are the system clock.
         self.pub_clock = None
@@ -802,12 +788,7 @@ class PlantNode(PcatmdNode):
         self.health["rejected_command_reasons"] = dict(self.rejects.counts)
 
     def _on_command(self, raw: bytes, i: int = 0) -> None:
-        try:
-            sec, nsec, *fields = read_joint_state(raw)
-        except (ValueError, struct.error):  # not little-endian CDR: let rclpy convert it
-            msg = deserialize_message(raw, JointState)
-            sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
-            fields = [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
+        sec, nsec, *fields = joint_state_sample(raw)
         if self._state == "preflight":
             self._preflight_answer(sec * 1_000_000_000 + nsec, i, time.monotonic())
             return

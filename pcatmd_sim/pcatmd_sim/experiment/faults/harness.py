@@ -131,7 +131,7 @@ class Observer:
         self.hooks: list[Callable[[int, bytes], bool]] = []
         topic = f"{namespace}/floor{floor}/acceleration"
         self.probe.on_raw(topic, Imu, self._on_sample)
-        from pcatmd_control.nodes.common import data_qos
+        from pcatmd_control.nodes.qos import data_qos
 
         self.sensor = self.probe.node.create_publisher(Imu, topic, data_qos())
 
