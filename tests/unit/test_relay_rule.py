@@ -22,6 +22,7 @@ from pcatmd_control.nodes.relay import (
     TAKE,
     Input,
     RelayRule,
+    SampleInputs,
 )
 
 MS = 1_000_000  # ns
@@ -122,6 +123,34 @@ def test_the_counters_start_at_zero_beside_the_nodes_own_and_keep_a_given_value(
     RelayRule(5 * MS, health)
     assert health == {"samples": 3, "rejected_samples": 2, "retransmissions": 0, "stale_samples_dropped": 0,
                       "time_jumps_back": 0, "out_of_order_dropped": 0}
+
+
+def test_a_sample_of_several_inputs_is_complete_once_each_input_of_its_stamp_came():
+    inputs = SampleInputs(("filtered", "joint_states"))
+    assert inputs.put("filtered", 10, (0.5,)) is False
+    assert inputs.put("joint_states", 5, (0.1,)) is False  # another stamp: no pair
+    assert inputs.waiting() == ["filtered", "joint_states"]
+    assert inputs.put("joint_states", 10, (0.2,)) is True
+    assert inputs.take(10) == {"filtered": (0.5,), "joint_states": (0.2,)}
+
+
+def test_taking_a_complete_sample_drops_the_older_inputs_that_can_never_complete():
+    inputs = SampleInputs(("a", "b"))
+    inputs.put("a", 5, (1.0,))
+    inputs.put("b", 15, (3.0,))
+    inputs.put("a", 10, (2.0,))
+    inputs.put("b", 10, (2.0,))
+    inputs.take(10)
+    assert inputs.stores == {"a": {}, "b": {15: (3.0,)}}  # 5 is gone, 15 still waits for its a
+
+
+def test_an_input_keeps_at_most_max_pending_stamps_the_oldest_goes_first():
+    inputs = SampleInputs(("a", "b"), max_pending=3)
+    for ns in range(5):
+        inputs.put("a", ns, (float(ns),))
+    assert sorted(inputs.stores["a"]) == [2, 3, 4]
+    inputs.clear()
+    assert inputs.waiting() == []
 
 
 def test_the_relay_rule_imports_without_rclpy():

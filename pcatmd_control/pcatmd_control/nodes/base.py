@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -44,6 +44,8 @@ from pcatmd_control.config.specimen import (
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.diagnostics import OK, STALE, WARN, DiagnosticsNode
+from pcatmd_control.nodes.imu_cdr import imu_sample
+from pcatmd_control.nodes.joint_state_cdr import joint_state_sample
 from pcatmd_control.nodes.parameters import ParameterError, ParamSpec
 from pcatmd_control.nodes.qos import (
     COMMAND_LIVELINESS_S,
@@ -63,11 +65,14 @@ from pcatmd_control.nodes.relay import (
     TAKE,
     Input,
     RelayRule,
+    SampleInputs,
 )
 from pcatmd_control.nodes.spin import STARTUP_TRACE, startup_trace
 
 #: A time jump back keeps the node's status at WARN this long (s) after the last one.
 TIME_JUMP_WARN_S = 5.0
+#: The value fields of a JointState, in message order.
+JOINT_STATE_FIELDS = ("position", "velocity", "effort")
 
 
 # --- stamps ------------------------------------------------------------------------------------------
@@ -408,9 +413,12 @@ class RelayNode(PcatmdNode):
     take / answer again / drop stale / reject non-finite / hold / jump back) and this class
     carries out its verdict: the cached answer published again, a jump back logged, said as WARN
     and the node's state reset (:meth:`reset_state`), stale and non-finite inputs counted as
-    dropped for the share /diagnostics judges. The node says only what it computes: :meth:`take`
-    gets each admitted input and answers with :meth:`publish_answer`. The counters are the rule's
-    (:data:`~pcatmd_control.nodes.relay.COUNTERS`, in ``self.health``), the same names for the three.
+    dropped for the share /diagnostics judges. The node says only what it computes: with one
+    input it overrides :meth:`take` (each admitted input) and answers with :meth:`publish_answer`;
+    with several (``inputs`` of :meth:`start_relay`) it implements :meth:`answer`, which gets
+    each sample once all its inputs came (:class:`~pcatmd_control.nodes.relay.SampleInputs`). The
+    counters are the rule's (:data:`~pcatmd_control.nodes.relay.COUNTERS`, in ``self.health``),
+    the same names for the three.
     Subclasses declare ``min_subscribers``, ``clock`` and ``late_tolerance_s``.
     """
 
@@ -420,13 +428,22 @@ class RelayNode(PcatmdNode):
     #: says OK again: a WARN for a rejected or stale input outlives it by at most this many samples.
     OK_EVERY = 200
 
-    def start_relay(self, dt: float, pub: Any) -> None:
-        """Start the rule for samples ``dt`` (s) apart, answering on ``pub``; after ``self.health``
-        holds the node's own counters (the rule adds its own)."""
+    def start_relay(self, dt: float, pub: Any, inputs: Sequence[str] = ()) -> None:
+        """Start the rule for samples ``dt`` (s) apart, answering on ``pub``, a sample made of the
+        ``inputs`` named (none: :meth:`take` is the node's); after ``self.health`` holds the
+        node's own counters (the rule adds its own)."""
         self.pub = pub
         self.realtime = self.p("clock") == "realtime"
         self._readers_ready = int(self.p("min_subscribers")) <= 0
         self.rule: RelayRule[Any] = RelayRule(self.late_tolerance_ns(dt), self.health)
+        self.inputs = SampleInputs(inputs)
+
+    def relay_imu(self, raw: bytes, name: str, answers: bool = False) -> None:
+        """An Imu (CDR bytes) as input ``name`` (its ``linear_acceleration.x``, m/s²) of the sample
+        of its stamp; ``answers``: a repeat of it is answered from the cache."""
+        self.input_arrived()
+        sec, nsec, x, _ = imu_sample(raw)
+        self.relay(Input(sec * 1_000_000_000 + nsec, (x,), name, answers))
 
     def relay(self, inp: Input[Any]) -> None:
         """Carry out the rule's verdict on ``inp``: admitted, it goes to :meth:`take`."""
@@ -450,13 +467,34 @@ class RelayNode(PcatmdNode):
             self.set_status(WARN, self.REJECTED_TEXT)
         # IGNORE_REPEAT, HOLD: nothing to do (the next input tells a stray from a jump back)
 
+    def joint_state_input(self, raw: bytes, *needed: str
+                          ) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
+        """A JointState (CDR bytes) arrived: (stamp in ns, position, velocity, effort), or None when
+        one of the ``needed`` fields (``position``, ``velocity``, ``effort``) is empty -- a message
+        the node cannot use, counted in ``rejected_samples``."""
+        self.input_arrived()
+        sec, nsec, *fields = joint_state_sample(raw)
+        pos, vel, eff = fields
+        if any(not fields[JOINT_STATE_FIELDS.index(name)] for name in needed):
+            self.health["rejected_samples"] += 1
+            return None
+        return sec * 1_000_000_000 + nsec, pos, vel, eff
+
     def take(self, inp: Input[Any]) -> None:
-        """Compute with an admitted input (stamp, values, item); answer with :meth:`publish_answer`."""
+        """An admitted input (``item``: its name): kept by stamp; once every input of its sample
+        came and the node's readers are matched, :meth:`answer` (else kept: the plant's re-send of
+        the sample completes it again)."""
+        if self.inputs.put(inp.item, inp.ns, inp.values) and self.readers_ready(self.pub):
+            self.answer(inp.ns, self.inputs.take(inp.ns))
+
+    def answer(self, ns: int, got: dict[str, tuple[float, ...]]) -> None:
+        """Answer the sample stamped ``ns`` (ns) from its inputs' values by name (:meth:`take`)."""
         raise NotImplementedError
 
     def reset_state(self) -> None:
-        """After a jump back: forget the node's state (filter registers, pending inputs)."""
-        raise NotImplementedError
+        """After a jump back: forget the node's state (the kept inputs; a node with more state
+        extends this)."""
+        self.inputs.clear()
 
     def publish_answer(self, ns: int, out: bytes, counter: str) -> int:
         """Publish ``out``, the answer to the sample stamped ``ns`` (ns): the rule answers a repeat

@@ -61,14 +61,11 @@ from pcatmd_control.model.complete_model import CompleteModel, PhaseGains
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.base import RelayNode
 from pcatmd_control.nodes.diagnostics import ERROR, OK, STALE, WARN
-from pcatmd_control.nodes.imu_cdr import imu_sample
-from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, joint_state_sample
+from pcatmd_control.nodes.joint_state_cdr import JointStateWriter
 from pcatmd_control.nodes.qos import APPLIED_GAINS_QOS
-from pcatmd_control.nodes.relay import Input
+from pcatmd_control.nodes.relay import MAX_PENDING, Input
 from pcatmd_control.nodes.spin import spin_node
 from pcatmd_msgs_json import applied_gains, event
-
-MAX_PENDING = 200
 
 FORCE_LIMIT = prm.ParamSpec("force_limit_n", 0.0, "double",
                           "clamp (N) of |u| and of the motor's whole force |u + kd·stroke + cd·v_rel|; "
@@ -125,7 +122,7 @@ class PhaseControllerNode(RelayNode):
         pub = self.create_command_publisher(JointState, self.atmd_topic("force_command", floor), clock)
         # raw=True: only the stamps and two floats are read, from the CDR bytes (imu_cdr,
         # joint_state_cdr: faster than rclpy's conversion to Python messages).
-        self.create_loop_subscription(Imu, topic_acc, self._on_accel)
+        self.create_loop_subscription(Imu, topic_acc, lambda raw: self.relay_imu(raw, "filtered"))
         self.create_loop_subscription(JointState, topic_joint, self._on_joint)
         self.model = self.spec.complete_model()
         Ga, ga = float(self.p("gains.Ga")), float(self.p("gains.ga"))
@@ -155,9 +152,7 @@ class PhaseControllerNode(RelayNode):
         self.health = {"commands": 0, "saturated": 0, "stale_events": 0, "refused_parameter_sets": 0,
                        "Ga": Ga, "ga": ga, "force_limit_n": limit, "deadline_guard_misses": 0}
         self.health.update(self.interlock.status())
-        self.start_relay(self.spec.dt, pub)
-        self._acc: dict[int, float] = {}
-        self._vel: dict[int, float] = {}
+        self.start_relay(self.spec.dt, pub, ("filtered", "joint_states"))
         self._out = JointStateWriter([f"atmd{floor}"], 0, 0, 1)
         self._pending_since: float | None = None  # when the oldest unpaired input arrived
         self._pair_stale = False
@@ -303,49 +298,30 @@ class PhaseControllerNode(RelayNode):
         return SetParametersResult(successful=False, reason=reason)
 
     # --- the loop -------------------------------------------------------------------------
-    def _on_accel(self, raw: bytes) -> None:
-        self.input_arrived()
-        sec, nsec, x, _ = imu_sample(raw)
-        self.relay(Input(sec * 1_000_000_000 + nsec, (x,), (x, self._acc), answers=False))
-
     def _on_joint(self, raw: bytes) -> None:
-        self.input_arrived()
-        sec, nsec, pos, vel, _ = joint_state_sample(raw)
-        if not vel:
-            self.health["rejected_samples"] += 1
+        got = self.joint_state_input(raw, "velocity")
+        if got is None:
             return
-        ns = sec * 1_000_000_000 + nsec
+        ns, pos, vel, _ = got
         # The stroke (the interlock's): 0 when a writer sends none (the stroke interlock and the
         # clamp's spring term then see no stroke).
         self._pos[ns] = float(pos[0]) if pos else 0.0
         if len(self._pos) > MAX_PENDING:
             self._pos.pop(min(self._pos))
         # A repeat of the joint state (the plant's re-send) is answered from the cache.
-        self.relay(Input(ns, (vel[0],), (vel[0], self._vel)))
+        self.relay(Input(ns, (vel[0],), "joint_states", answers=True))
 
-    def take(self, inp: Input[tuple[float, dict[int, float]]]) -> None:
-        ns, (value, store) = inp.ns, inp.item
-        store[ns] = value
-        if ns in self._acc and ns in self._vel:
-            if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the pair
-                self._answer(ns)
-        elif self._pending_since is None:
+    def take(self, inp: Input[str]) -> None:
+        super().take(inp)  # paired by stamp (answered once complete)
+        if self._pending_since is None and self.inputs.waiting():
             self._pending_since = time.monotonic()
-        elif len(store) > MAX_PENDING:
-            store.pop(min(store))
 
     def reset_state(self) -> None:
-        self._acc.clear()
-        self._vel.clear()
+        super().reset_state()
         self._pending_since = None
 
-    def _answer(self, ns: int) -> None:
-        y_f, v_rel = self._acc.pop(ns), self._vel.pop(ns)
-        # Anything older than the pair just answered can never be paired any more.
-        if self._acc or self._vel:
-            for store in (self._acc, self._vel):
-                for old in [s for s in store if s < ns]:
-                    del store[old]
+    def answer(self, ns: int, got: dict[str, tuple[float, ...]]) -> None:
+        (y_f,), (v_rel,) = got["filtered"], got["joint_states"]
         stroke = self._pos.pop(ns, 0.0)
         for old in [s for s in self._pos if s < ns]:
             del self._pos[old]
@@ -362,7 +338,7 @@ class PhaseControllerNode(RelayNode):
         # The stamp of the pair (same sec/nanosec as its inputs).
         out = self._out.bytes(ns // 1_000_000_000, ns % 1_000_000_000, effort=(u,))
         commands = self.publish_answer(ns, out, "commands")
-        self._pending_since = None if not (self._acc or self._vel) else time.monotonic()
+        self._pending_since = time.monotonic() if self.inputs.waiting() else None
         if commands % 20 == 0 or saturated:
             self.health.update(self.interlock.status())
         if self.interlock.tripped:
@@ -414,7 +390,7 @@ class PhaseControllerNode(RelayNode):
         if stale and not self._pair_stale:
             self._pair_stale = True
             self.health["stale_events"] += 1
-            missing = "atmd/joint_states" if self._acc else "filtered acceleration"
+            missing = "atmd/joint_states" if "filtered" in self.inputs.waiting() else "filtered acceleration"
             self.get_logger().error(f"stale input: no {missing} to pair with within {self.stale_timeout:g} s")
             self.set_status(ERROR, f"stale input: no {missing} to pair with")
         elif not stale and self._pair_stale:

@@ -30,6 +30,10 @@ one of:
     a NaN or inf value: it never enters the node's state (one bad sample would poison every later
     output of an IIR filter). Counted ``rejected_samples`` (and ``last_rejected_t_s``, s), WARN.
 
+A node whose sample comes on several topics (the controller: filtered acceleration and joint
+state; the predictor: acceleration, joint state and force command) keeps each taken input by stamp
+in :class:`SampleInputs` until every input of that stamp came.
+
 The counters are the node's /diagnostics values (docs/nodes.md); their names are the same for the
 three nodes. The ROS side (publishing, logging, the status) is :class:`pcatmd_control.nodes.base.RelayNode`.
 """
@@ -37,7 +41,7 @@ three nodes. The ROS side (publishing, logging, the status) is :class:`pcatmd_co
 from __future__ import annotations
 
 import math
-from collections.abc import MutableMapping
+from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -138,3 +142,43 @@ class RelayRule(Generic[T]):
     def forget(self) -> None:
         """No sample answered yet (after a jump back: every stamp is new again)."""
         self.last_ns, self.last_out = -1, None
+
+
+#: Stamps a node keeps per input while it waits for the other inputs of those samples.
+MAX_PENDING = 200
+
+
+class SampleInputs:
+    """The inputs of a sample that come on several topics, kept by stamp until each of ``names``
+    has that stamp; at most ``max_pending`` stamps per input (the oldest goes first)."""
+
+    def __init__(self, names: Sequence[str], max_pending: int = MAX_PENDING) -> None:
+        self.stores: dict[str, dict[int, tuple[float, ...]]] = {name: {} for name in names}
+        self.max_pending = max_pending
+
+    def put(self, name: str, ns: int, values: tuple[float, ...]) -> bool:
+        """Keep input ``name`` of the sample stamped ``ns`` (ns); whether the sample is complete."""
+        store = self.stores[name]
+        store[ns] = values
+        if all(ns in other for other in self.stores.values()):
+            return True
+        if len(store) > self.max_pending:
+            store.pop(min(store))
+        return False
+
+    def take(self, ns: int) -> dict[str, tuple[float, ...]]:
+        """The inputs of the complete sample stamped ``ns`` (ns), by name; every input older than it
+        goes too (it can never be completed any more)."""
+        got = {name: store.pop(ns) for name, store in self.stores.items()}
+        for store in self.stores.values():
+            for old in [t for t in store if t < ns]:
+                del store[old]
+        return got
+
+    def waiting(self) -> list[str]:
+        """The inputs with a stamp kept (waiting for the others of its sample)."""
+        return [name for name, store in self.stores.items() if store]
+
+    def clear(self) -> None:
+        for store in self.stores.values():
+            store.clear()

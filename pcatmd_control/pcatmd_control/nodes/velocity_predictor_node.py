@@ -13,19 +13,15 @@ restarts from the measured velocity instead of extrapolating an old prediction.
 from __future__ import annotations
 
 import sys
-from typing import Any
 
 from sensor_msgs.msg import Imu, JointState
 
 from pcatmd_control.law.velocity_predictor import VelocityPredictor
 from pcatmd_control.nodes import parameters as prm
 from pcatmd_control.nodes.base import RelayNode
-from pcatmd_control.nodes.imu_cdr import imu_sample
-from pcatmd_control.nodes.joint_state_cdr import JointStateWriter, joint_state_sample
+from pcatmd_control.nodes.joint_state_cdr import JointStateWriter
 from pcatmd_control.nodes.relay import Input
 from pcatmd_control.nodes.spin import spin_node
-
-MAX_PENDING = 200
 
 
 class VelocityPredictorNode(RelayNode):
@@ -44,61 +40,34 @@ class VelocityPredictorNode(RelayNode):
         # Offers the liveliness the plant watches in lock-step (servo mode: it takes its commands here).
         pub = self.create_command_publisher(JointState, self.atmd_topic("velocity_reference", floor),
                                             self.p("clock"))
-        self.create_loop_subscription(Imu, topic_acc, self._on_accel)
+        self.create_loop_subscription(Imu, topic_acc, lambda raw: self.relay_imu(raw, "acceleration"))
         self.create_loop_subscription(JointState, topic_joint, self._on_joint)
         self.create_loop_subscription(JointState, topic_force, self._on_force)
         self.predictor = VelocityPredictor(spec.atmd, spec.dt)
         self.health = {"references": 0, "restarts": 0}
-        self.start_relay(spec.dt, pub)
-        self._acc: dict[int, float] = {}
-        self._joint: dict[int, tuple[float, float]] = {}
-        self._force: dict[int, float] = {}
+        self.start_relay(spec.dt, pub, ("acceleration", "joint_states", "force_command"))
         self._out = JointStateWriter([f"atmd{floor}"], 0, 1, 0)
         self.watch_inputs([topic_acc, topic_joint, topic_force], self.p("stale_timeout_s"))
         self.exit_on_run_end()
 
-    def _on_accel(self, raw: bytes) -> None:
-        self.input_arrived()
-        sec, nsec, x, _ = imu_sample(raw)
-        self.relay(Input(sec * 1_000_000_000 + nsec, (x,), (x, self._acc), answers=False))
-
     def _on_joint(self, raw: bytes) -> None:
-        self.input_arrived()
-        sec, nsec, pos, vel, _ = joint_state_sample(raw)
-        if not pos or not vel:
-            self.health["rejected_samples"] += 1
-            return
-        value = (pos[0], vel[0])
-        self.relay(Input(sec * 1_000_000_000 + nsec, value, (value, self._joint), answers=False))
+        got = self.joint_state_input(raw, "position", "velocity")
+        if got is not None:
+            ns, pos, vel, _ = got
+            self.relay(Input(ns, (pos[0], vel[0]), "joint_states", answers=False))
 
     def _on_force(self, raw: bytes) -> None:
-        self.input_arrived()
-        sec, nsec, _, _, eff = joint_state_sample(raw)
-        if not eff:
-            self.health["rejected_samples"] += 1
-            return
-        # The force command completes a sample: its repeat (the plant's re-send) is answered again.
-        self.relay(Input(sec * 1_000_000_000 + nsec, (eff[0],), (eff[0], self._force)))
-
-    def take(self, inp: Input[tuple[Any, dict[int, Any]]]) -> None:
-        ns, (value, store) = inp.ns, inp.item
-        store[ns] = value
-        if ns in self._acc and ns in self._joint and ns in self._force:
-            if self.readers_ready(self.pub):  # else kept: the re-sent sample completes the set
-                self._answer(ns)
-        elif len(store) > MAX_PENDING:
-            store.pop(min(store))
+        got = self.joint_state_input(raw, "effort")
+        if got is not None:
+            # The force command completes a sample: its repeat (the plant's re-send) is answered again.
+            self.relay(Input(got[0], (got[3][0],), "force_command", answers=True))
 
     def reset_state(self) -> None:
-        for pending in (self._acc, self._joint, self._force):
-            pending.clear()
+        super().reset_state()
         self.predictor.reset()
 
-    def _answer(self, ns: int) -> None:
-        a, (stroke, v_meas), u = self._acc.pop(ns), self._joint.pop(ns), self._force.pop(ns)
-        for store in (self._acc, self._joint, self._force):
-            for old in [s for s in store if s < ns]:
-                del store[old]
+    def answer(self, ns: int, got: dict[str, tuple[float, ...]]) -> None:
+        (a,), (stroke, v_meas), (u,) = got["acceleration"], got["joint_states"], got["force_command"]
         last_ns = self.rule.last_ns
         if last_ns >= 0 and ns - last_ns > 1.5 * self._period_ns:
             self.predictor.reset()  # a gap: the old prediction is not this sample's velocity
