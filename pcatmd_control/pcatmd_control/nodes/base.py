@@ -448,17 +448,17 @@ class RelayNode(PcatmdNode):
     def relay(self, inp: Input[Any]) -> None:
         """Carry out the rule's verdict on ``inp``: admitted, it goes to :meth:`take`."""
         now = self.get_clock().now().nanoseconds if self.realtime else None
-        decision = self.rule.decide(inp, now)
-        verdict = decision.verdict
+        verdict = self.rule.decide(inp, now)
         if verdict == TAKE:
             self.count_input(True)
             self.take(inp)
         elif verdict == ANSWER_AGAIN:
-            self.pub.publish(decision.out)
+            self.pub.publish(self.rule.last_out)
         elif verdict == JUMP_BACK:
-            self.time_jumped_back(decision.series[0].ns, decision.from_ns)
+            series = self.rule.series
+            self.time_jumped_back(series[0].ns, self.rule.jumped_from_ns)
             self.reset_state()
-            for again in decision.series:
+            for again in series:
                 self.relay(again)
         elif verdict == DROP_STALE:
             self.count_input(False)  # answering it would miss its deadline anyway

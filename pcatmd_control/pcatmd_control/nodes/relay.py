@@ -21,7 +21,7 @@ one of:
 ``jump_back``
     the second stamp in a row behind the last answered one (a restarted source, a looped bag, a
     clock set back: :class:`~pcatmd_control.graph.stamps.BackStamps`): the node resets its state,
-    says WARN and takes :attr:`Decision.series` in order. Counted ``time_jumps_back`` (and
+    says WARN and takes :attr:`RelayRule.series` in order. Counted ``time_jumps_back`` (and
     ``last_time_jump_back_s``, s).
 ``drop_stale``
     (real time) older than the node clock by more than the tolerance: its answer would miss its
@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import MutableMapping, Sequence
-from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 from pcatmd_control.graph.stamps import BACK, LATE, REPEAT, BackStamps, classify_stamp
@@ -63,34 +62,34 @@ COUNTERS = ("rejected_samples", "retransmissions", "stale_samples_dropped", "tim
             "out_of_order_dropped")
 
 
-@dataclass(frozen=True)
 class Input(Generic[T]):
     """One input sample of a relay node: its stamp ``ns`` (ns), the ``values`` that must be finite
     (m/s², m/s, m, N: whatever the input carries), what the node takes (``item``), and whether a
     repeat of its stamp is answered from the cache (``answers``: the input that completes a sample
-    -- the filter's only one, the controller's joint state, the predictor's force command)."""
+    -- the filter's only one, the controller's joint state, the predictor's force command).
 
-    ns: int
-    values: tuple[float, ...]
-    item: T
-    answers: bool = True
+    A plain class with slots, not a dataclass: one is built per received message, and a frozen
+    dataclass costs several times as much to build on the loop's hot path."""
 
+    __slots__ = ("answers", "item", "ns", "values")
 
-@dataclass(frozen=True)
-class Decision(Generic[T]):
-    """What the rule says of one input: ``verdict`` (one of the module's constants); with
-    ``answer_again`` the cached answer ``out``; with ``jump_back`` the ``series`` of inputs to take
-    after the reset, in order, and ``from_ns`` (ns), the last answered stamp they jumped back from."""
+    def __init__(self, ns: int, values: tuple[float, ...], item: T, answers: bool = True) -> None:
+        self.ns = ns
+        self.values = values
+        self.item = item
+        self.answers = answers
 
-    verdict: str
-    out: bytes | None = None
-    series: tuple[Input[T], ...] = ()
-    from_ns: int = -1
+    def __repr__(self) -> str:
+        return f"Input(ns={self.ns}, values={self.values}, item={self.item!r}, answers={self.answers})"
 
 
 class RelayRule(Generic[T]):
     """The relay rule of one node: the last answered stamp and answer, the strays held back, and
     the counters (kept in ``counts``, the node's /diagnostics values: :data:`COUNTERS`).
+
+    :meth:`decide` returns the verdict (a module constant); with ``answer_again`` the answer to
+    send is :attr:`last_out`, with ``jump_back`` the inputs to take after the reset, in order, are
+    :attr:`series` and the last answered stamp they jumped back from :attr:`jumped_from_ns` (ns).
 
     ``late_ns`` (ns): in real time an input older than the node clock by more than this is stale
     (``drop_stale``); in lock-step :meth:`decide` is given no clock and nothing is stale.
@@ -103,36 +102,40 @@ class RelayRule(Generic[T]):
             self.counts.setdefault(key, 0)
         self.last_ns = -1
         self.last_out: bytes | None = None
+        self.series: tuple[Input[T], ...] = ()
+        self.jumped_from_ns = -1
         self._back: BackStamps[Input[T]] = BackStamps()
 
-    def decide(self, inp: Input[T], now_ns: int | None = None) -> Decision[T]:
+    def decide(self, inp: Input[T], now_ns: int | None = None) -> str:
         """The verdict on ``inp`` (module docstring), counted; ``now_ns`` (ns): the node clock in
         real time, None in lock-step."""
         kind = classify_stamp(inp.ns, self.last_ns, now_ns, self.late_ns)
         if kind == REPEAT:
             if inp.answers and self.last_out is not None:
                 self.counts["retransmissions"] += 1
-                return Decision(ANSWER_AGAIN, out=self.last_out)
-            return Decision(IGNORE_REPEAT)
+                return ANSWER_AGAIN
+            return IGNORE_REPEAT
         if kind == BACK:
             series = self._back.back(inp.ns, inp)
             if series is None:
-                return Decision(HOLD)  # a stray old input, or the first of a jump back: the next one tells
-            from_ns = self.last_ns
+                return HOLD  # a stray old input, or the first of a jump back: the next one tells
+            self.jumped_from_ns = self.last_ns
             self.counts["time_jumps_back"] += 1
-            self.counts["last_time_jump_back_s"] = round((from_ns - series[0][0]) * 1e-9, 6)
+            self.counts["last_time_jump_back_s"] = round((self.last_ns - series[0][0]) * 1e-9, 6)
             self.forget()
-            return Decision(JUMP_BACK, series=tuple(i for _, i in series), from_ns=from_ns)
+            self.series = tuple(i for _, i in series)
+            return JUMP_BACK
         if self._back.pending:
             self.counts["out_of_order_dropped"] += self._back.new()
         if kind == LATE:
             self.counts["stale_samples_dropped"] += 1
-            return Decision(DROP_STALE)
-        if not all(math.isfinite(v) for v in inp.values):
-            self.counts["rejected_samples"] += 1
-            self.counts["last_rejected_t_s"] = inp.ns * 1e-9
-            return Decision(REJECT_NON_FINITE)
-        return Decision(TAKE)
+            return DROP_STALE
+        for v in inp.values:
+            if not math.isfinite(v):
+                self.counts["rejected_samples"] += 1
+                self.counts["last_rejected_t_s"] = inp.ns * 1e-9
+                return REJECT_NON_FINITE
+        return TAKE
 
     def answered(self, ns: int, out: bytes) -> None:
         """The node answered the sample stamped ``ns`` (ns) with ``out`` (the bytes published):
