@@ -318,7 +318,7 @@ def test_docs_inputs_example_messages_are_what_the_loader_prints(tmp_path, monke
 
 #: Where each command's work starts: the edge-value test stops there (an accepted value).
 _WORK = {
-    "design": ["pcatmd_sim.cli.design.design_phase_gains"],
+    "design": ["pcatmd_sim.cli.design.design_gains"],
     "records": ["pcatmd_sim.ground_motions.spectrum.response_spectrum"],
     "simulate": ["pcatmd_sim.cli.simulate.resolve_gains"],
     "experiment": ["pcatmd_sim.plant.run_inputs.resolve_gains", "pcatmd_sim.cli.experiment.run_one"],

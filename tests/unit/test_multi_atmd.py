@@ -86,16 +86,28 @@ def test_one_atmd_config_is_a_list_of_one_atmd_with_its_filter_and_gains(specime
 
 
 def test_design_gains_chooses_the_strategy_by_the_number_of_atmds(specimen, three, monkeypatch):
-    from pcatmd_control.design import decentralised_design
+    """One entry point, one typed result: the strategy follows from the specimen (a list of one ATMD
+    is the one-ATMD search), and the result says which ran."""
+    from pcatmd_control.design import gains as entry
 
     calls = []
-    monkeypatch.setattr(decentralised_design, "design_phase_gains",
-                        lambda s, *a, **k: calls.append(("one", s.n_atmds)) or "one-ATMD design")
-    monkeypatch.setattr(decentralised_design, "design_decentralised_gains",
-                        lambda s, *a, **k: calls.append(("all at once", s.n_atmds)) or "decentralised")
-    assert decentralised_design.design_gains(specimen) == "one-ATMD design"
-    assert decentralised_design.design_gains(three, robust=False) == "decentralised"
-    assert calls == [("one", 1), ("all at once", 3)]
+
+    def record(strategy):
+        def stand_in(s, *a, **k):
+            calls.append((strategy, s.n_atmds))
+            raise _ChosenError(strategy)
+        return stand_in
+
+    monkeypatch.setattr(entry, "design_phase_gains", record("phase"))
+    monkeypatch.setattr(entry, "design_decentralised_gains", record("decentralised"))
+    for s in (specimen, three):
+        with pytest.raises(_ChosenError):
+            entry.design_gains(s, robust=False)
+    assert calls == [("phase", 1), ("decentralised", 3)]
+
+
+class _ChosenError(Exception):
+    pass
 
 
 def _params(repo_root) -> dict:
@@ -342,7 +354,7 @@ def test_design_and_simulate_commands_on_three_atmds(capsys, tmp_path, repo_root
     assert out["lqr"]["h2_roof_abs_acc"] == pytest.approx(out["h2_roof_abs_acc"]["pca"], rel=1e-6)
     # Robust by default (issue 10's margins imposed), and the design plots for three ATMDs.
     assert out["design"] == "robust" and out["robustness"]["all_held"]
-    plots = {"frf_displacement.png", "frf_acceleration.png", "atmd_phase.png", "stability_sweeps.png",
+    plots = {"frf_displacement.png", "frf_acceleration.png", "atmd_phase.png", "stability_Ga.png", "stability_ga.png",
              "stability_map.png", "filter_bode.png"}
     assert plots <= set(out["files"]) and all((tmp_path / f).stat().st_size > 10_000 for f in plots)
     assert all(set(a["stable_range_pct"]) == {"Ga", "ga"} for a in out["atmds"])

@@ -45,8 +45,6 @@ from scipy.optimize import minimize
 from pcatmd_control.config.specimen import Specimen
 from pcatmd_control.design.gain_design import (
     DesignError,
-    PhaseDesign,
-    design_phase_gains,
     design_problem,
     robust_scenarios,
 )
@@ -335,26 +333,6 @@ def robustness_report(specimen: Specimen, gains: tuple[PhaseGains, ...],
              "within_limit": bool(max(radii) <= lim)}
     held = all(x["stable"] for x in scalings) and check["within_limit"] and delay["within_limit"]
     return {"all_held": held, "gain_scaling": scalings, "check_set": check, "command_delay": delay}
-
-
-def design_gains(specimen: Specimen, start: PhaseGains | None = None, margin: Margin | None = None, *,
-                 robust: bool = True) -> PhaseDesign | DecentralisedDesign:
-    """The gains of Eq. 12 for every ATMD of ``specimen``, minimising J of Sec. 4.5 (Eq. A11)
-    inside ``margin`` (default: the specimen's ``design`` margin) and, with ``robust`` (the
-    default; ``--nominal``: False), subject to the margins of ``design.robustness``. The one design
-    entry point; the strategy is chosen here: one ATMD, direct output feedback on (Ga, ga) from
-    ``start`` (:func:`pcatmd_control.design.gain_design.design_phase_gains`, the Appendix); several, all
-    2m gains at once with a block-diagonal G (:func:`design_decentralised_gains`, module
-    docstring; ``start`` is its own). Both results carry ``all_gains``, one pair per ATMD
-    (N·s/m, s), and ``cost_J``.
-
-    Raises:
-        DesignError: no gains meet the margins; UnstableError: the passive structure is already
-            outside the margin (several ATMDs); PcatmdError: the search ends outside it.
-    """
-    if specimen.n_atmds == 1:
-        return design_phase_gains(specimen, start, margin, robust=robust)
-    return design_decentralised_gains(specimen, margin, robust=robust)
 
 
 def design_decentralised_gains(specimen: Specimen, margin: Margin | None = None,

@@ -2,7 +2,7 @@
 the specimen's content and the code that designs them. Pure: no rclpy, no scipy.
 
 Why: ``pcatmd simulate`` and ``pcatmd experiment`` run with gains designed for the specimen
-(:func:`pcatmd_control.design.gain_design.design_phase_gains`, robust by default). That design is about
+(:func:`pcatmd_control.design.gains.design_gains`, robust by default). That design is about
 0.4 s of CPU on the paper specimen and pulls in ``scipy.optimize`` (another 0.3 s of import),
 about two thirds of ``simulate --record all``. The result depends only on the specimen
 and the code, so it is computed once and read back afterwards.
@@ -224,14 +224,14 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
                    kind: str | None = None,
                    ) -> tuple[tuple[PhaseGains, ...], Path | None]:
     """Every ATMD's gains of the default (robust) design of ``specimen``, from the cache or from
-    ``design`` (default :func:`pcatmd_control.design.decentralised_design.design_gains`); and the cache
+    ``design`` (default :func:`pcatmd_control.design.gains.design_gains`); and the cache
     file they came from.
     A design that fails raises as the design does and is not cached. ``check`` (raising
     ValueError) is applied to gains read from the cache: an entry that fails it is ignored with
     the warning and replaced, as any unreadable one (a file that held unstable gains would
     otherwise stop every later run with "unstable gains" and never be redesigned). ``kind``
     names the design (default: ``"phase_gains"`` for one ATMD, ``"decentralised_gains"`` for
-    several, the two strategies of :func:`pcatmd_control.design.decentralised_design.design_gains`), so
+    several, the two strategies of :func:`pcatmd_control.design.gains.design_gains`), so
     two designs of one specimen never share an entry."""
     from pcatmd_control.model.complete_model import PhaseGains
 
@@ -242,7 +242,7 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
         with reporting_unless_active("pcatmd: designing the gains"), stage("robust design"):
             if design is not None:
                 return tuple(design())
-            from pcatmd_control.design.decentralised_design import design_gains
+            from pcatmd_control.design.gains import design_gains
 
             return tuple(design_gains(specimen).all_gains)
 

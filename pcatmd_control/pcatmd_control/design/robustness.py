@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,22 +220,30 @@ def _db(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def gains_robustness(specimen: Specimen, gains: PhaseGains, stack: ModelStack,
+def gains_robustness(specimen: Specimen, gains: PhaseGains | Sequence[PhaseGains], stack: ModelStack,
                      max_pct: float = 10_000.0) -> dict:
-    """Margins of one gain set: gain margins (dB, down/up, exact) on the nominal model, and the
-    worst spectral radius and smallest damping ratio over the check set, with their models.
+    """Margins of one gain set (one ``(Ga, ga)`` per ATMD, N·s/m and s; one PhaseGains stands for a
+    one-ATMD specimen's): gain margins (dB, down/up, exact) of each ATMD's Ga and ga on the nominal
+    model, the other gains fixed, and the worst spectral radius and smallest damping ratio over the
+    check set, with their models.
 
-    ``down`` is None when stable down to zero gain (-inf dB), ``up`` None when stable beyond
-    ``max_pct`` (the search limit); both None with ``stable: false`` when the point is unstable.
-    ``min_damping_ratio`` is taken over the models of the check set that are stable.
+    ``gain_margin_db`` is keyed as the gain-scaling margins are named
+    (:func:`pcatmd_control.design.gain_design.gain_scalings`): ``Ga``, ``ga`` for one ATMD,
+    ``Ga[i]``, ``ga[i]`` (i from 1) for several. ``down`` is None when stable down to zero gain
+    (-inf dB), ``up`` None when stable beyond ``max_pct`` (the search limit); both None with
+    ``stable: false`` when the point is unstable. ``min_damping_ratio`` is taken over the models of
+    the check set that are stable.
     """
     model = specimen.complete_model()
+    m = model.n_atmds
     gm = {}
-    for which in ("Ga", "ga"):
-        r = stable_range(model, gains, which, max_pct=max_pct)
-        down, up = r.gain_margin_db() if r.stable else (float("nan"), float("nan"))
-        gm[which] = {"down": _db(down), "up": _db(up), "stable": r.stable,
-                     "stable_range_pct": [_db(r.lo_pct), _db(r.hi_pct)]}
+    for i in range(m):
+        tag = "" if m == 1 else f"[{i + 1}]"
+        for which in ("Ga", "ga"):
+            r = stable_range(model, gains, which, max_pct=max_pct, atmd=i)
+            down, up = r.gain_margin_db() if r.stable else (float("nan"), float("nan"))
+            gm[which + tag] = {"down": _db(down), "up": _db(up), "stable": r.stable,
+                               "stable_range_pct": [_db(r.lo_pct), _db(r.hi_pct)]}
     K = model.local_gain_matrix(gains)
     out: dict = {"gain_margin_db": gm}
     if len(stack):

@@ -1,25 +1,24 @@
-"""``pcatmd design``: design the PCA-ATMD gains for a specimen and report on them.
+"""``pcatmd design``: design the PCA-ATMD gains of every ATMD of a specimen and report on them.
 
-By default the gains are *robust*: J minimised subject to the margins of the config's
-``design.robustness`` (Ga stable when scaled over [0, k_Ga], ga over [0, k_ga], every model of
-the error set stable); ``--nominal`` gives the unconstrained optimum. Writes
-``DIR/gains.yaml`` (a ROS 2 ``--params-file``), ``DIR/report.txt`` and PNG plots (FRFs, ATMD
-phase, stability sweeps, the 2-D stability map, filter Bode). ``--json`` prints one JSON object.
-``--check-robustness N`` adds a Monte Carlo check over N drawn models (their simulations:
-:mod:`pcatmd_sim.plant.robustness_check`, imported only then).
+One path for any number of ATMDs (one ATMD is N = 1): the gains come from the one design entry
+point, :func:`pcatmd_control.design.gains.design_gains` (the strategy chosen there from the
+specimen: the Appendix's direct output feedback on (Ga, ga) for one ATMD, all 2m gains at once with
+a block-diagonal G for several). By default the gains are *robust*: J minimised subject to the
+margins of the config's ``design.robustness`` (each Ga scaled over [0, k_Ga], each ga over
+[0, k_ga], every model of the error set, the command held up to D samples); ``--nominal`` gives the
+unconstrained optimum.
 
-A config that lists its ATMDs (``specimen.atmds``, any number) takes the same command: every
-ATMD's ``(Ga, ga)`` at once with the decentralised structure
-(:func:`pcatmd_control.design.decentralised_design.design_decentralised_gains`; each ATMD's filter
-is the config's, or designed by the loader for its target mode), robust by default, ``--nominal``
-the unconstrained optimum, the response limits of ``design.response_limits`` constraints of both;
-then the centralised H2-matched LQR baseline, each ATMD's stable ranges, ``--check-robustness N``
-(stable fractions and roof/worst-floor RL1/RL2 on El Centro at 65 gal), ``DIR/gains.yaml``
-(``gains: {<name>: {Ga, ga}}``, read by ``simulate --gains`` and the list-form loader),
-``DIR/report.txt`` and the plots with one panel or line per ATMD. The steps every specimen shares
-(arguments, ``--out``, the stability margin, BLAS threads, progress, plots, report and JSON
-output) are this module's one path; the design and its report are the paper's one-ATMD phase
-design (Sec. 4.5, with the paper's gains beside it) or the decentralised one.
+Then, per ATMD: its stable ranges (Figs. 13-14), its stability map over its own (Ga, ga), the
+others at theirs, its stroke phase at the first mode (Fig. 12), its filter (Fig. 9); for the whole
+specimen: the gain margins and error-set figures of the designed gains beside the nominal
+optimum's, the delay margin, the response limits, the full-state LQR H2-matched to the PCA-ATMDs
+(Sec. 4.6), the H2 norms and FRF peaks (Figs. 10-11) and ``--check-robustness N`` (stable fractions
+and roof / worst-floor RL1/RL2 on El Centro at 65 gal over N drawn models). The paper's gains
+(Ga = 420.7233 N·s/m, ga = 0.9026 s) are one ATMD's: on a one-ATMD specimen they are an extra row
+of every table. Writes ``DIR/gains.yaml`` (a ROS 2 ``--params-file``: ``gains: {Ga, ga}`` for one
+ATMD, ``gains: {<name>: {Ga, ga}}`` for several), ``DIR/report.txt`` and the PNG plots (one panel
+or line per ATMD); ``--json`` prints one JSON object (per-ATMD rows in ``atmds``; a one-ATMD
+specimen's row also under the keys of the one-ATMD form, ``gains``, ``stable_range_pct``, ...).
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,18 +42,14 @@ from pcatmd_control.config.specimen import (
     is_paper_specimen,
     load_specimen,
 )
-from pcatmd_control.design.decentralised_design import (
-    DecentralisedDesign,
-    centralised_lqr,
-    design_decentralised_gains,
-    robustness_report,
-)
-from pcatmd_control.design.gain_design import NEUTRAL_GAINS, PhaseDesign, design_phase_gains
-from pcatmd_control.design.lqr import matched_lqr
+from pcatmd_control.design.decentralised_design import centralised_lqr, robustness_report
+from pcatmd_control.design.gain_design import NEUTRAL_GAINS
+from pcatmd_control.design.gains import STRATEGY_TEXT, GainDesign, design_gains
 from pcatmd_control.design.output_feedback import Margin
 from pcatmd_control.design.progress import report as report_progress
 from pcatmd_control.design.progress import stage
 from pcatmd_control.design.robustness import (
+    ModelStack,
     check_models,
     draw_models,
     error_set_description,
@@ -64,6 +59,7 @@ from pcatmd_control.design.robustness import (
 from pcatmd_control.design.stability import (
     MAX_PCT,
     StabilityMap,
+    StableRange,
     plot_resolution,
     stability_map,
     stable_ranges,
@@ -75,9 +71,7 @@ from pcatmd_control.model.complete_model import PAPER_GAINS, PhaseGains
 from pcatmd_control.model.frequency_response import (
     CASE_LABELS,
     LoopCase,
-    all_cases,
     atmd_phase_deg,
-    h2_norm,
     lqr_case,
     passive_case,
     pca_case,
@@ -128,62 +122,18 @@ def _gains_dict(g: PhaseGains) -> dict[str, float]:
     return {"Ga": g.Ga, "ga": g.ga}
 
 
-def _robustness_section(specimen: Any, design: PhaseDesign, stack: Any, paper_ok: bool) -> dict[str, Any]:
-    """``robustness`` of the JSON: the designed gains' margins at the top level, the
-    nominal optimum's and the paper's beside them, the constraints and the error set."""
-    spec = specimen.design.robustness
-    mine = gains_robustness(specimen, design.gains, stack)
-    nominal = design.nominal or design
-    sections: dict[str, Any] = {
-        "design": "robust" if design.robust else "nominal",
-        "gains": _gains_dict(design.gains),
-        "cost_J": design.cost_J,
-        **mine,
-        "cost_of_robustness_pct": design.cost_of_robustness_pct,
-        "required": {"Ga_scale": spec.Ga_scale, "ga_scale": spec.ga_scale,
-                     "Ga_up_db": 20 * math.log10(spec.Ga_scale), "ga_up_db": 20 * math.log10(spec.ga_scale),
-                     "command_delay_samples": spec.command_delay_samples},
-        "active_constraints": list(design.active),
-        "constraints": [{"name": c.name, "value": c.value, "limit": c.limit, "active": c.active}
-                        for c in design.constraints],
-        "decided_by": design.margin_reason,
-        "nominal_optimum": {"gains": _gains_dict(nominal.gains), "cost_J": nominal.cost_J,
-                            "margin_reason": nominal.margin_reason,
-                            **(mine if nominal is design
-                               else gains_robustness(specimen, nominal.gains, stack))},
-        "paper_gains": {"gains": _gains_dict(PAPER_GAINS), "stable": paper_ok,
-                        "cost_J": _finite(design.cost_J_paper_gains),
-                        **gains_robustness(specimen, PAPER_GAINS, stack)},
-        "error_set": error_set_description(specimen, spec, stack),
-    }
-    return sections
+def _gains_list(names: tuple[str, ...], gains: tuple[PhaseGains, ...]) -> list[dict[str, Any]]:
+    return [{"name": n, "Ga": g.Ga, "ga": g.ga} for n, g in zip(names, gains, strict=True)]
 
 
-def _map_section(smap: StabilityMap, points: dict[str, PhaseGains]) -> dict[str, Any]:
-    return {**smap.as_dict(), "points": {k: _gains_dict(v) for k, v in points.items()}}
+def _gains_json(names: tuple[str, ...], gains: tuple[PhaseGains, ...]
+                ) -> dict[str, float] | list[dict[str, Any]]:
+    """One gain set in the JSON: ``{Ga, ga}`` for one ATMD (the one-ATMD form), else one row per ATMD."""
+    return _gains_dict(gains[0]) if len(gains) == 1 else _gains_list(names, gains)
 
 
-def _monte_carlo(specimen: Any, gains: dict[str, PhaseGains], n: int, seed: int) -> dict[str, Any]:
-    """The ``--check-robustness`` result: stability and RL1/RL2 from the offline simulator
-    (:func:`pcatmd_sim.plant.robustness_check.monte_carlo`, imported only when asked for)."""
-    from pcatmd_sim.plant.robustness_check import monte_carlo
-
-    return monte_carlo(specimen, gains, n, seed)
-
-
-def _limits_section(specimen: Any, G: np.ndarray, margin: Margin) -> dict[str, Any] | None:
-    """``response_limits`` of the JSON: the config's limits and, per limit, the RMS at the designed
-    gains under the design excitation and the peak it implies (None without the section)."""
-    lim = specimen.design.response_limits
-    if lim is None:
-        return None
-    from pcatmd_control.design.gain_design import design_problem
-
-    problem = design_problem(specimen, margin=margin)
-    rows = [{"name": o.name, "rms": float(r), "rms_limit": o.limit, "peak": float(r) * lim.peak_factor,
-             "peak_limit": o.limit * lim.peak_factor}
-            for o, r in zip(problem.output_limits, problem.output_rms(G), strict=True)]
-    return {**lim.as_dict(), "designed": rows}
+def _ranges_dict(r: StableRange) -> list[float | None]:
+    return [_finite(x) for x in r.as_list()]
 
 
 def margin_from_args(args: argparse.Namespace, specimen: Any) -> tuple[Margin, float, float]:
@@ -238,188 +188,308 @@ def _run(args: argparse.Namespace) -> int:
 
         _progress("designing the filter for the building's modes ...")
         specimen, filter_design = specimen_with_designed_filter(specimen)
-    if specimen.list_form:  # several ATMDs: all gains at once, decentralised
-        return _run_atmds(args, specimen, Path(config))
     margin, rho_max, zeta_min = margin_from_args(args, specimen)
+    n = specimen.n_atmds
+    if args.start != "neutral" and n != 1:
+        raise ConfigError("--start: only 'neutral' for several ATMDs (the paper's gains are for one)")
     start = PAPER_GAINS if args.start == "paper" else NEUTRAL_GAINS
-
-    building = specimen.system.building
-    freqs = building.natural_frequencies_hz()
-    part = building.modal_participation_pct()
-
-    kind = "nominal (unconstrained)" if args.nominal else "robust"
-    _progress(f"designing {kind} gains from the {args.start} start ...")
+    kind = "nominal" if args.nominal else "robust"
+    how = f"from the {args.start} start" if n == 1 else f"of the {n} ATMDs at once"
+    _progress(f"designing {'nominal (unconstrained)' if args.nominal else 'robust'} gains {how} ...")
     t = time.perf_counter()
-    with stage(f"{kind} design"):
-        design = design_phase_gains(specimen, start, margin, robust=not args.nominal)
+    with stage(f"{kind} design" + ("" if n == 1 else f" ({n} ATMDs)")):
+        design = design_gains(specimen, start, margin, robust=not args.nominal)
     t_design = time.perf_counter() - t
-    gains = design.gains
-    paper_ok = design.paper_gains_stable
-
-    model = specimen.complete_model()
-    t = time.perf_counter()
     _progress(f"J = {design.cost_J:.8g} after {design.iterations} iterations ({t_design:.1f} s); "
-              "stable ranges, robustness check and stability map ...")
-    n_states = model.A.shape[0]
-    n_curve = plot_resolution(n_states, 241, 61)
-    ranges = {"designed_gains": stable_ranges(model, gains, n_curve)}
-    if paper_ok:
-        ranges["paper_gains"] = stable_ranges(model, PAPER_GAINS, n_curve)
-    stack = design.check_set if design.check_set is not None else check_models(specimen)
-    robustness = _robustness_section(specimen, design, stack, paper_ok)
-    nominal = design.nominal or design
-    delay = delay_margin_section(model, {
-        "designed": gains, "nominal_optimum": nominal.gains,
-        "paper_gains": PAPER_GAINS if paper_ok and is_paper_specimen(specimen) else None,
-    }, specimen.design.robustness.command_delay_samples)
-    points = {"paper": PAPER_GAINS, "nominal_optimum": nominal.gains, "designed": gains}
-    rs = specimen.design.robustness
-    # Wide enough to show the Ga and ga boundaries past every point and the robustness segments.
-    Ga_top = 1.4 * max(rs.Ga_scale * gains.Ga, nominal.gains.Ga, PAPER_GAINS.Ga)
-    ga_top = 2.0 * max(rs.ga_scale * gains.ga, nominal.gains.ga, PAPER_GAINS.ga)
-    smap = stability_map(model, Ga_top, ga_top, plot_resolution(n_states, 81, 21, 2),
-                         plot_resolution(n_states, 61, 16, 2))
+              "stable ranges, robustness check and stability maps ...")
+    t = time.perf_counter()
+    sec = _sections(specimen, design)
     t_sweep = time.perf_counter() - t
 
     t = time.perf_counter()
-    _progress("LQR matched to the PCA-ATMD's H2 norm, FRFs and peaks ...")
-    lqr = matched_lqr(specimen, gains)
-    cases = all_cases(specimen, gains, lqr.K)
+    _progress("LQR matched to the PCA-ATMDs' H2 norm, FRFs and peaks ...")
+    lqr = centralised_lqr(specimen, design.gains)
+    t_lqr = time.perf_counter() - t
+    sm = specimen.structure_model()
+    cases = {"uncontrolled": uncontrolled_case(specimen), "passive": passive_case(specimen, sm),
+             "pca": pca_case(specimen, design.gains),  # type: ignore[arg-type]
+             "lqr": lqr_case(specimen, lqr.K, sm)}
     table_cases = dict(cases)
-    if paper_ok:
+    if sec.paper_ok:
         table_cases["pca_paper_gains"] = pca_case(specimen, PAPER_GAINS)
     table = response_table(table_cases)
-    f1 = float(freqs[0])
-    phase = float(atmd_phase_deg(cases["pca"], np.array([f1]))[0])
-    phase_paper = None
-    if paper_ok:
-        phase_paper = float(atmd_phase_deg(table_cases["pca_paper_gains"], np.array([f1]))[0])
+    f1 = float(specimen.system.building.natural_frequencies_hz()[0])
+    phases = [_phase_at(_atmd_phase_cases(specimen, table_cases, i), f1) for i in range(n)]
     t_frf = time.perf_counter() - t
 
     mc = None
     t_mc = 0.0
     if args.check_robustness:
-        n = args.check_robustness
-        _progress(f"Monte Carlo over {n} models drawn from the error set (seed {args.seed}) ...")
+        m = args.check_robustness
+        _progress(f"Monte Carlo over {m} models drawn from the error set (seed {args.seed}) ...")
         t = time.perf_counter()
-        mc = _monte_carlo(specimen, {"designed": gains, "paper": PAPER_GAINS}, n, args.seed)
+        sets: dict[str, tuple[PhaseGains, ...]] = {"designed": design.gains}
+        if design.nominal_gains != design.gains:
+            sets["nominal_optimum"] = design.nominal_gains
+        if sec.paper_row:
+            sets["paper"] = (PAPER_GAINS,)
+        mc = _monte_carlo(specimen, sets, m, args.seed)
         t_mc = time.perf_counter() - t
 
-    paper_note = (f"J at the paper's gains {design.cost_J_paper_gains:.8g}" if paper_ok
-                  else "the paper's gains are unstable on this specimen")
-    comment = (f"PCA-ATMD gains designed by `pcatmd design` ({kind}) for {specimen.name}\n"
-               f"J = {design.cost_J:.8g} ({paper_note}); {design.margin_reason}")
-    (out / "gains.yaml").write_text(gains_parameter_file_text(gains, comment))
-
+    _write_gains(specimen, design, kind, out)
     plots: list[str] = []
     t_plot = 0.0
     if not args.no_plots:
         t = time.perf_counter()
-        _progress(f"writing plots to {out}/ ...")
-        from pcatmd_sim.plots import design as dp
-
-        plots += [p.name for p in dp.plot_frfs(cases, out)]
-        plots.append(dp.plot_atmd_phase(cases, out, f1).name)
-        plots += [p.name for p in dp.plot_stability(ranges["designed_gains"], out, "designed gains")]
-        plots.append(dp.plot_stability_map(smap, points, out, (rs.Ga_scale, rs.ga_scale)).name)
-        plots.append(dp.plot_filter_bode(specimen.filter, specimen.dt, out).name)
+        plots = _plots(specimen, design, sec, cases, out)
         t_plot = time.perf_counter() - t
-    elapsed = time.perf_counter() - t_start
 
-    result: dict[str, Any] = {
-        "specimen": specimen.name,
-        "config": str(config),
-        "natural_frequencies_hz": [float(x) for x in freqs],
-        "modal_participation_pct": [float(x) for x in part],
-        "design": robustness["design"],
-        "gains": _gains_dict(gains),
-        "paper_gains": _gains_dict(PAPER_GAINS),
-        "paper_gains_stable": paper_ok,
-        "start": args.start,
-        "cost_J": design.cost_J,
-        "cost_J_paper_gains": _finite(design.cost_J_paper_gains),
-        "cost_J_nominal_optimum": nominal.cost_J,
-        "spectral_radius": design.spectral_radius,
-        "margin": {"max_spectral_radius": rho_max, "min_damping_ratio": zeta_min},
-        "margin_active": design.margin_active,
-        "margin_reason": design.margin_reason,
-        "relative_gradient": design.rel_grad,
-        "iterations": design.iterations,
-        "design_time_s": t_design,
-        "optimiser_time_s": design.elapsed_s,
-        "robustness": robustness,
-        "delay_margin": delay,
-        "stable_range_pct": {
-            k: {g: [_finite(x) for x in r.as_list()] for g, r in v.items()} for k, v in ranges.items()
-        },
-        "stability_map": _map_section(smap, points),
-        "h2_norms": {k: {"roof_disp": v["h2_disp"], "roof_abs_acc": v["h2_acc"]} for k, v in table.items()},
-        "frf_peaks": {k: {"roof_disp": v["peak_disp"], "roof_disp_hz": v["peak_disp_hz"],
-                          "roof_abs_acc": v["peak_acc"], "roof_abs_acc_hz": v["peak_acc_hz"]}
-                      for k, v in table.items()},
-        "lqr": {"q_scale": lqr.q_scale, "h2_roof_abs_acc": lqr.h2, "matched_to": lqr.h2_target},
-        "atmd_phase_first_mode_deg": phase,
-        "atmd_phase_first_mode_deg_paper_gains": phase_paper,
-        "out_dir": str(out),
-        "files": ["gains.yaml", "report.txt", *plots],
-        "elapsed_s": elapsed,
-    }
-    if not paper_ok:
-        result["stable_range_pct"]["paper_gains"] = None
+    result = _result(args, specimen, Path(config), design, sec, table, lqr, phases, t_design)
+    result.update({"margin": {"max_spectral_radius": rho_max, "min_damping_ratio": zeta_min},
+                   "out_dir": str(out), "files": ["gains.yaml", "report.txt", *plots]})
+    result["lqr"]["time_s"] = t_lqr
     if mc is not None:
         result["monte_carlo"] = mc
     if filter_design is not None:
         result["filter_design"] = filter_design.as_dict()
-    limits = _limits_section(specimen, design.G, margin)
-    if limits is not None:  # design.response_limits (none on the paper's specimen: JSON unchanged)
-        result["response_limits"] = limits
-    b, a = specimen.filter.transfer_function()
-    if limits is not None:
-        report_limits = [f"response limits (design.response_limits; white ground acceleration G0 = "
-                         f"{limits['ground_psd_m2_s3']:g} m²/s³, peak factor {limits['peak_factor']:g}):"]
-        report_limits += [f"  {x['name']:<18} RMS {x['rms']:.4g} -> peak {x['peak']:.4g} "
-                          f"(limit {x['peak_limit']:.4g})" for x in limits["designed"]]
-    report = _report_text(result, table, b, a,
-                          {"design": t_design, "sweeps+robustness+map": t_sweep, "lqr+frf": t_frf,
-                           "monte carlo": t_mc, "plots": t_plot})
-    if limits is not None:
-        report = report.replace("\nstable ranges", "\n" + "\n".join(report_limits) + "\n\nstable ranges", 1)
+    timing = {"design": t_design, "sweeps+robustness+map": t_sweep, "lqr+frf": t_frf,
+              "monte carlo": t_mc, "plots": t_plot}
+    result["timing_s"] = timing
+    result["elapsed_s"] = time.perf_counter() - t_start
+    report = _report_text(specimen, result, table)
     if filter_design is not None:
         # The gains above were designed with this filter (the config's was replaced).
         report = "\n".join(["filter (--design-filter; the config's filter replaced):",
                             *(f"  {line}" for line in filter_design.report_lines()), "", report])
     (out / "report.txt").write_text(report)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(report)
+    print(json.dumps(result) if args.json else report)
     return 0
 
 
-def _range(v: list | None) -> str:
-    if v is None or v[0] is None:
-        return "unstable"
-    hi = "inf" if v[1] is None else f"{v[1]:.1f}"
-    return f"{v[0]:.1f}..{hi}"
+def _phase_at(cases: dict[str, LoopCase], f1: float) -> dict[str, float]:
+    """The ATMD's stroke phase against its floor at ``f1`` (Hz), deg, per case that has a stroke."""
+    return {k: float(atmd_phase_deg(c, np.array([f1]))[0]) for k, c in cases.items()}
 
 
-def _db_text(x: float | None, none: str) -> str:
-    return none if x is None else f"{x:+.2f}"
+@dataclass(frozen=True)
+class _Sections:
+    """What the report, the JSON and the plots share, computed once for any number of ATMDs.
+
+    ``paper_row``: the specimen has one ATMD, so the paper's gains are a row of every table;
+    ``paper_ok``: they also give a stable loop there. ``ranges``, ``maps``, ``points``: per ATMD."""
+
+    paper_row: bool
+    paper_ok: bool
+    ranges: list[dict[str, StableRange]]
+    paper_ranges: dict[str, StableRange] | None
+    stack: ModelStack
+    robustness: dict[str, Any]
+    nominal_robustness: dict[str, Any]
+    delay: dict[str, Any]
+    maps: list[StabilityMap]
+    points: list[dict[str, PhaseGains]]
 
 
-def _cell_range(m: dict[str, Any]) -> str:
-    return _range(m["stable_range_pct"]) if m["stable"] else "unstable"
+def _sections(specimen: Specimen, design: GainDesign) -> _Sections:
+    model = specimen.complete_model()
+    n = specimen.n_atmds
+    n_states = model.A.shape[0]
+    paper_row = n == 1
+    paper_ok = paper_row and design.paper_gains_stable
+    n_curve = plot_resolution(n_states, 241, 61)
+    ranges = []
+    for i in range(n):
+        ranges.append(stable_ranges(model, design.gains, n_curve, atmd=i))
+        report_progress("stable ranges", i + 1, unit="ATMD")
+    paper_ranges = stable_ranges(model, PAPER_GAINS, n_curve) if paper_ok else None
+    stack = design.check_set if design.check_set is not None else check_models(specimen)
+    robustness = {**_robustness_section(specimen, design, stack, paper_row, paper_ok),
+                  **robustness_report(specimen, design.gains, stack)}
+    nominal_robustness = (robustness if design.nominal_gains == design.gains
+                          else robustness_report(specimen, design.nominal_gains, stack))
+    delay_sets: dict[str, Any] = {"designed": design.gains, "nominal_optimum": design.nominal_gains}
+    if paper_row:
+        delay_sets["paper_gains"] = PAPER_GAINS if paper_ok and is_paper_specimen(specimen) else None
+    delay = delay_margin_section(model, delay_sets, specimen.design.robustness.command_delay_samples)
+    rs = specimen.design.robustness
+    maps, points = [], []
+    for i, (g, gn) in enumerate(zip(design.gains, design.nominal_gains, strict=True)):
+        pts = {"paper": PAPER_GAINS} if paper_row else {}
+        pts.update({"nominal_optimum": gn, "designed": g})
+        # Wide enough to show the Ga and ga boundaries past every point and the robustness segments.
+        Ga_top = 1.4 * max(rs.Ga_scale * g.Ga, *(p.Ga for p in pts.values()))
+        ga_top = 2.0 * max(rs.ga_scale * g.ga, *(p.ga for p in pts.values()))
+        maps.append(stability_map(model, Ga_top, ga_top, plot_resolution(n_states, 81, 21, 2),
+                                  plot_resolution(n_states, 61, 16, 2), design.gains, atmd=i))
+        points.append(pts)
+    return _Sections(paper_row, paper_ok, ranges, paper_ranges, stack, robustness, nominal_robustness,
+                     delay, maps, points)
 
 
-def _cell_db(m: dict[str, Any]) -> str:
-    return f"{_db_text(m['down'], '-inf')} / {_db_text(m['up'], '>+80')}" if m["stable"] else "-"
+def _robustness_section(specimen: Specimen, design: GainDesign, stack: ModelStack, paper_row: bool,
+                        paper_ok: bool) -> dict[str, Any]:
+    """``robustness`` of the JSON: the designed gains' margins at the top level, the nominal
+    optimum's (and on a one-ATMD specimen the paper's) beside them, the constraints and the error
+    set; :func:`robustness_report`'s verdict is merged in by the caller."""
+    spec = specimen.design.robustness
+    names = specimen.names
+    mine = gains_robustness(specimen, design.gains, stack)
+    same = design.nominal_gains == design.gains
+    sections: dict[str, Any] = {
+        "design": "robust" if design.robust else "nominal",
+        "gains": _gains_json(names, design.gains),
+        "cost_J": design.cost_J,
+        **mine,
+        "cost_of_robustness_pct": design.cost_of_robustness_pct,
+        "required": {"Ga_scale": spec.Ga_scale, "ga_scale": spec.ga_scale,
+                     "Ga_up_db": 20 * math.log10(spec.Ga_scale), "ga_up_db": 20 * math.log10(spec.ga_scale),
+                     "command_delay_samples": spec.command_delay_samples},
+        "active_constraints": list(design.active),
+        "constraints": [{"name": c.name, "value": c.value, "limit": c.limit, "active": c.active}
+                        for c in design.constraints],
+        "decided_by": design.decided_by,
+        "nominal_optimum": {"gains": _gains_json(names, design.nominal_gains),
+                            "cost_J": design.cost_J_nominal, "margin_reason": design.nominal_decided_by,
+                            **(mine if same else gains_robustness(specimen, design.nominal_gains, stack))},
+        "error_set": error_set_description(specimen, spec, stack),
+    }
+    if paper_row:
+        sections["paper_gains"] = {"gains": _gains_dict(PAPER_GAINS), "stable": paper_ok,
+                                   "cost_J": _finite(design.cost_J_paper_gains),
+                                   **gains_robustness(specimen, PAPER_GAINS, stack)}
+    return sections
+
+
+def _map_section(smap: StabilityMap, points: dict[str, PhaseGains]) -> dict[str, Any]:
+    return {**smap.as_dict(), "points": {k: _gains_dict(v) for k, v in points.items()}}
+
+
+def _limits_section(specimen: Specimen, design: GainDesign) -> dict[str, Any] | None:
+    """``response_limits`` of the JSON: the config's limits and, per limit, the RMS under the
+    design excitation and the peak it implies (RMS · peak factor), designed and nominal (None
+    without the section)."""
+    lim = specimen.design.response_limits
+    if lim is None:
+        return None
+
+    def rows(rms: tuple[tuple[str, float, float], ...]) -> list[dict[str, Any]]:
+        return [{"name": n, "rms": r, "rms_limit": lv, "peak": r * lim.peak_factor,
+                 "peak_limit": lv * lim.peak_factor} for n, r, lv in rms]
+
+    return {**lim.as_dict(), "designed": rows(design.response_rms),
+            "nominal_optimum": rows(design.nominal_response_rms)}
+
+
+def _write_gains(specimen: Specimen, design: GainDesign, kind: str, out: Path) -> None:
+    """``DIR/gains.yaml``: the one-ATMD form ``gains: {Ga, ga}`` for one ATMD, ``gains: {<name>:
+    {Ga, ga}}`` for several (both read by the loader and ``simulate --gains``)."""
+    if design.paper_gains_stable:
+        note = f"J at the paper's gains {design.cost_J_paper_gains:.8g}"
+    elif specimen.n_atmds == 1:
+        note = "the paper's gains are unstable on this specimen"
+    else:
+        note = f"passive {design.cost_J_passive:.8g}"
+    comment = (f"PCA-ATMD gains designed by `pcatmd design` ({kind}) for {specimen.name}\n"
+               f"J = {design.cost_J:.8g} ({note}); {design.decided_by}")
+    text = (gains_parameter_file_text(design.gains[0], comment) if not specimen.list_form
+            else atmd_gains_parameter_file_text(specimen.names, design.gains, comment))
+    (out / "gains.yaml").write_text(text)
+
+
+def _result(args: argparse.Namespace, specimen: Specimen, config: Path, design: GainDesign, sec: _Sections,
+            table: dict[str, dict[str, float]], lqr: Any, phases: list[dict[str, float]],
+            t_design: float) -> dict[str, Any]:
+    """The JSON object, any number of ATMDs: per-ATMD rows in ``atmds``; for one ATMD its row
+    again under the keys of the one-ATMD form (``gains``, ``stable_range_pct``, ``stability_map``,
+    ``atmd_phase_first_mode_deg``) with the paper's gains beside it."""
+    building = specimen.system.building
+    rs = specimen.design.robustness
+    atmds = []
+    for i, e in enumerate(specimen.entries):
+        g = design.gains[i]
+        atmds.append({
+            "name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
+            "filter_designed": bool(e.filter_designed), "filter_sos": e.filter.sos.reshape(-1).tolist(),
+            "Ga": g.Ga, "ga": g.ga, "velocity_loop_fraction": design.velocity_loop_fraction[i],
+            "stable_range_pct": {k: _ranges_dict(v) for k, v in sec.ranges[i].items()},
+            "atmd_phase_first_mode_deg": phases[i].get("pca"),
+            "stability_map": _map_section(sec.maps[i], sec.points[i]),
+        })
+    result: dict[str, Any] = {
+        "specimen": specimen.name,
+        "config": str(config),
+        "natural_frequencies_hz": [float(x) for x in building.natural_frequencies_hz()],
+        "modal_participation_pct": [float(x) for x in building.modal_participation_pct()],
+        "design": "robust" if design.robust else "nominal",
+        "strategy": design.strategy,
+        "structure": STRATEGY_TEXT[design.strategy],
+        "start": args.start,
+        "atmds": atmds,
+        "cost_J": design.cost_J,
+        "cost_J_passive": _finite(design.cost_J_passive),
+        "cost_J_nominal_optimum": design.cost_J_nominal,
+        "cost_of_robustness_pct": design.cost_of_robustness_pct,
+        "spectral_radius": design.spectral_radius,
+        "min_damping_ratio": design.min_damping_ratio,
+        "margin_active": design.margin_active,
+        "margin_reason": design.decided_by,
+        "decided_by": design.decided_by,
+        "active_constraints": list(design.active),
+        "constraints": [{"name": c.name, "value": c.value, "limit": c.limit, "active": c.active}
+                        for c in design.constraints],
+        "relative_gradient": design.relative_gradient,
+        "iterations": design.iterations,
+        "evaluations": design.evaluations,
+        "design_time_s": t_design,
+        "optimiser_time_s": design.elapsed_s,
+        "robustness": sec.robustness,
+        "required": {"Ga_scale": rs.Ga_scale, "ga_scale": rs.ga_scale,
+                     "command_delay_samples": rs.command_delay_samples},
+        "delay_margin": sec.delay,
+        "nominal_optimum": {"gains": _gains_list(specimen.names, design.nominal_gains),
+                            "cost_J": design.cost_J_nominal, "decided_by": design.nominal_decided_by,
+                            "robustness": sec.nominal_robustness},
+        "h2_norms": {k: {"roof_disp": v["h2_disp"], "roof_abs_acc": v["h2_acc"]} for k, v in table.items()},
+        "h2_roof_abs_acc": {k: v["h2_acc"] for k, v in table.items()},
+        "frf_peaks": {k: {"roof_disp": v["peak_disp"], "roof_disp_hz": v["peak_disp_hz"],
+                          "roof_abs_acc": v["peak_acc"], "roof_abs_acc_hz": v["peak_acc_hz"]}
+                      for k, v in table.items()},
+        "lqr": {"structure": "full state, every ATMD", "q_scale": lqr.q_scale, "h2_roof_abs_acc": lqr.h2,
+                "matched_to": lqr.h2_target},
+    }
+    limits = _limits_section(specimen, design)
+    if limits is not None:  # design.response_limits (none on the paper's specimen: JSON unchanged)
+        result["response_limits"] = limits
+    if sec.paper_row:
+        # The one ATMD's row under the one-ATMD form's keys, the paper's gains beside it.
+        result.update({
+            "gains": _gains_dict(design.gains[0]),
+            "paper_gains": _gains_dict(PAPER_GAINS),
+            "paper_gains_stable": sec.paper_ok,
+            "cost_J_paper_gains": _finite(design.cost_J_paper_gains),
+            "stable_range_pct": {
+                "designed_gains": atmds[0]["stable_range_pct"],
+                "paper_gains": (None if sec.paper_ranges is None
+                                else {k: _ranges_dict(v) for k, v in sec.paper_ranges.items()}),
+            },
+            "stability_map": atmds[0]["stability_map"],
+            "atmd_phase_first_mode_deg": phases[0]["pca"],
+            "atmd_phase_first_mode_deg_paper_gains": phases[0].get("pca_paper_gains"),
+        })
+    return result
 
 
 def _robustness_lines(r: dict[str, Any]) -> list[str]:
-    """The designed gains' margins beside the nominal optimum's and the paper's."""
+    """The designed gains' margins beside the nominal optimum's (and the paper's, one ATMD): one
+    block of gain and gain-margin rows per ATMD, then the check set's figures."""
     rb = r["robustness"]
-    cols = [rb, rb["nominal_optimum"], rb["paper_gains"]]
+    cols = [rb, rb["nominal_optimum"]]
+    heads = ["designed", "nominal opt."]
+    if "paper_gains" in rb:
+        cols.append(rb["paper_gains"])
+        heads.append("paper gains")
     req, es = rb["required"], rb["error_set"]
+    n = len(r["atmds"])
 
     def worst(c: dict[str, Any]) -> str:
         return f"{c['worst_case_spectral_radius']['value']:.6f}" if c["worst_case_spectral_radius"] else "-"
@@ -433,12 +503,24 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
     def frac(c: dict[str, Any]) -> str:
         return "-" if c["stable_fraction"] is None else f"{100 * c['stable_fraction']:.1f} %"
 
-    rows: list[tuple[str, Any]] = [
-        ("Ga, ga", lambda c: f"{c['gains']['Ga']:.1f}, {c['gains']['ga']:.4f}"),
-        ("Ga stable range (% of the point)", lambda c: _cell_range(c["gain_margin_db"]["Ga"])),
-        ("Ga gain margin down / up (dB)", lambda c: _cell_db(c["gain_margin_db"]["Ga"])),
-        ("ga stable range (% of the point)", lambda c: _cell_range(c["gain_margin_db"]["ga"])),
-        ("ga gain margin down / up (dB)", lambda c: _cell_db(c["gain_margin_db"]["ga"])),
+    def pair(c: dict[str, Any], i: int) -> str:
+        g = c["gains"] if isinstance(c["gains"], dict) else c["gains"][i]
+        return f"{g['Ga']:.1f}, {g['ga']:.4f}"
+
+    def margin(key: str, cell: Any) -> Any:
+        return lambda c: cell(c["gain_margin_db"][key])
+
+    rows: list[tuple[str, Any]] = []
+    for i in range(n):
+        tag = "" if n == 1 else f"[{i + 1}]"
+        rows += [
+            (f"Ga, ga{tag}", lambda c, i=i: pair(c, i)),
+            (f"Ga{tag} stable range (% of the point)", margin(f"Ga{tag}", _cell_range)),
+            (f"Ga{tag} gain margin down / up (dB)", margin(f"Ga{tag}", _cell_db)),
+            (f"ga{tag} stable range (% of the point)", margin(f"ga{tag}", _cell_range)),
+            (f"ga{tag} gain margin down / up (dB)", margin(f"ga{tag}", _cell_db)),
+        ]
+    rows += [
         ("worst spectral radius (check set)", worst),
         ("min damping ratio (check set)", zeta),
         ("models of the check set stable", frac),
@@ -453,12 +535,14 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
     # Columns at least 16 wide and always a space apart: "217401.0, 5.3719" (the tall building's
     # gains) filled 16 and ran into the next column.
     width = max(16, *(len(cell(c)) + 2 for _, cell in rows for c in cols))
-    heads = ("designed", "nominal opt.", "paper gains")
-    lines.append(f"  {'':34s}" + "".join(f"{h:>{width}s}" for h in heads))
-    lines += [f"  {label:34s}" + "".join(f"{cell(c):>{width}s}" for c in cols) for label, cell in rows]
+    label_w = max(34, *(len(label) + 1 for label, _ in rows))
+    lines.append(f"  {'':{label_w}s}" + "".join(f"{h:>{width}s}" for h in heads))
+    lines += [f"  {label:{label_w}s}" + "".join(f"{cell(c):>{width}s}" for c in cols) for label, cell in rows]
     lines += [
         f"  cost of robustness: J {rb['cost_of_robustness_pct']:+.4f} % against the nominal optimum",
         f"  decided by: {rb['decided_by']}",
+        f"  margins of design.robustness ({'imposed' if rb['design'] == 'robust' else 'checked'}): "
+        + _robust_line(rb),
     ]
     w = rb["worst_case_spectral_radius"]
     if w and w["value"] >= 1.0 - 1e-6:
@@ -467,7 +551,7 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
                      "circle: that model is at best marginally stable, with no stability margin (the "
                      "spectral-radius limit allows it: keep --max-spectral-radius / "
                      "design.max_spectral_radius below 1)")
-    for name, c in zip(("designed", "nominal opt.", "paper gains"), cols, strict=True):
+    for name, c in zip(heads, cols, strict=True):
         if c["worst_case_spectral_radius"]:
             lines.append(f"  worst model ({name}): {c['worst_case_spectral_radius']['model']}")
     lines.append(
@@ -478,159 +562,19 @@ def _robustness_lines(r: dict[str, Any]) -> list[str]:
     lines.append(f"    checked on {es['models_checked']} models: {es['corners_checked']} corners"
                  f"{' (all)' if es['all_corners'] else ' (random)'} + {es['random_samples']} random, "
                  f"seed {es['seed']}")
-    if not r["paper_gains_stable"]:
+    if "paper_gains" in rb and not r["paper_gains_stable"]:
         lines.append("  the paper's gains (Ga = 420.7233, ga = 0.9026) are UNSTABLE on this specimen")
     return lines
 
 
-def _monte_carlo_lines(mc: dict[str, Any]) -> list[str]:
-    lines = ["", f"Monte Carlo check: {mc['n_models']} models drawn uniformly from the error set "
-                 f"(seed {mc['seed']})"]
-    if "simulation" in mc:
-        lines.append(f"  RL1/RL2: {mc['simulation']}")
-    else:
-        lines.append(f"  RL1/RL2 on {mc['record']} at {mc['pga_gal']:g} gal over the stable models (offline "
-                     f"simulator, sampled-data loop, noise seed {mc['noise']['seed']})")
-    for name in ("designed", "paper"):
-        m = mc[name]
-        lines.append(f"  {name + ' gains':15s} stable {100 * m['stable_fraction']:.1f} % "
-                     f"({m['stable_count']}/{mc['n_models']}); worst spectral radius "
-                     f"{m['worst_spectral_radius']:.6f}")
-        for key in ("RL1_pct", "RL2_pct"):
-            v = m.get(key)
-            if not v:
-                continue
-            nominal = m.get("nominal_model")
-            tail = f" (nominal model {nominal[key]:.1f})" if nominal else ""
-            lines.append(f"    {key[:3]} %: min {v['min']:.1f}, median {v['median']:.1f}, "
-                         f"max {v['max']:.1f}{tail}")
-    lines.append(f"  time: {mc['elapsed_s']:.1f} s")
-    return lines
-
-
-def _report_text(r: dict[str, Any], table: dict[str, dict[str, float]], b: np.ndarray, a: np.ndarray,
-                 timing: dict[str, float]) -> str:
-    fmt = lambda xs, f="{:.4f}": ", ".join(f.format(x) for x in xs)  # noqa: E731
-    J_paper = (f"{r['cost_J_paper_gains']:.10g}" if r["cost_J_paper_gains"] is not None
-               else "- (the paper's gains are unstable on this specimen)")
-    lines = [
-        f"PCA-ATMD design -- {r['specimen']}",
-        f"config: {r['config']}",
-        "",
-        f"natural frequencies (Hz): {fmt(r['natural_frequencies_hz'])}",
-        f"modal mass participation (%): {fmt(r['modal_participation_pct'], '{:.2f}')}",
-        f"filter (direct form it implies): b = [{fmt(b, '{:.7e}')}]",
-        f"                                 a = [{fmt(a, '{:.8f}')}]",
-        "",
-        f"designed gains ({r['design']}, start: {r['start']}): Ga = {r['gains']['Ga']:.4f} N·s/m, "
-        f"ga = {r['gains']['ga']:.6f} s",
-        f"paper gains:                    Ga = {r['paper_gains']['Ga']:.4f} N·s/m, "
-        f"ga = {r['paper_gains']['ga']:.6f} s",
-        f"J at designed gains = {r['cost_J']:.10g}; J at paper gains = {J_paper}; "
-        f"J at the nominal optimum = {r['cost_J_nominal_optimum']:.10g}",
-        f"spectral radius of A+BGV = {r['spectral_radius']:.7f}; "
-        f"relative gradient {r['relative_gradient']:.2e}; "
-        f"{r['iterations']} iterations",
-        f"margin (max spectral radius {r['margin']['max_spectral_radius']}, min damping ratio "
-        f"{r['margin']['min_damping_ratio']}): {'ACTIVE' if r['margin_active'] else 'not active'}",
-        f"  {r['margin_reason']}",
-        "",
-        *_robustness_lines(r),
-        "",
-        *delay_margin_lines(r["delay_margin"]),
-        "",
-        "stable ranges (% of the point, other gain fixed):",
-    ]
-    for k, v in r["stable_range_pct"].items():
-        if v is None:
-            lines.append(f"  {k:15s} unstable at the point itself")
-            continue
-        # None: stable up to where the sweep stops (stability.MAX_PCT), not "inf" -- the
-        # robustness table's exact ranges can end above it (e.g. 4996.8 %).
-        rg = lambda x: f">{MAX_PCT:g}" if x is None else f"{x:.1f}"  # noqa: E731
-        lines.append(f"  {k:15s} Ga: {rg(v['Ga'][0])} .. {rg(v['Ga'][1])} %   "
-                     f"ga: {rg(v['ga'][0])} .. {rg(v['ga'][1])} %")
-    paper_phase = r["atmd_phase_first_mode_deg_paper_gains"]
-    lines += [
-        "",
-        f"ATMD phase (stroke vs floor) at {r['natural_frequencies_hz'][0]:.3f} Hz: "
-        f"{r['atmd_phase_first_mode_deg']:.1f} deg "
-        f"(paper gains: {'unstable' if paper_phase is None else f'{paper_phase:.1f} deg'})",
-        "",
-        # Per m/s² of ground acceleration: displacement in s² (m per m/s²), acceleration as a ratio.
-        "ground acceleration -> roof   H2 disp (s²)  H2 abs acc   "
-        "peak |disp| s² (at Hz)  peak |abs acc| (at Hz)",
-    ]
-    lq = r["lqr"]
-    matched = abs(lq["h2_roof_abs_acc"] - lq["matched_to"]) <= 1e-3 * abs(lq["matched_to"])
-    labels = dict(CASE_LABELS, pca=f"PCA-ATMD ({r['design']})", pca_paper_gains="PCA-ATMD (paper gains)")
-    if not matched:
-        labels["lqr"] = "LQR ATMD (not H2-matched)"
-    for k, v in table.items():
-        lines.append(
-            f"  {labels.get(k, k):28s} {v['h2_disp']:.5f}      {v['h2_acc']:.4f}      "
-            f"{v['peak_disp']:.4f} ({v['peak_disp_hz']:.3f})    {v['peak_acc']:.3f} ({v['peak_acc_hz']:.3f})"
-        )
-    lines.append(
-        f"  LQR weight scale q = {lq['q_scale']:.5g} (H2 of roof abs. acceleration matched to the "
-        "designed PCA-ATMD's)" if matched else
-        f"  warning: LQR weight scale q = {lq['q_scale']:.5g}, the end of its range 1e-6..1e8: the LQR "
-        f"is not H2-matched (H2 of roof abs. acceleration {lq['h2_roof_abs_acc']:.4f} against the "
-        f"PCA-ATMD's {lq['matched_to']:.4f})")
-    if "monte_carlo" in r:
-        lines += _monte_carlo_lines(r["monte_carlo"])
-    lines += [
-        "",
-        "timing (s): " + ", ".join(f"{k} {v:.3f}" for k, v in timing.items())
-        + f"; total {r['elapsed_s']:.2f}",
-        f"files: {', '.join(r['files'])}",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-# Several ATMDs (a config that lists them): the decentralised design and its report.
-
-def _gains_list(names: tuple[str, ...], gains: tuple[PhaseGains, ...]) -> list[dict[str, Any]]:
-    return [{"name": n, "Ga": g.Ga, "ga": g.ga} for n, g in zip(names, gains, strict=True)]
-
-
-def _atmds_limits_section(specimen: Specimen, design: DecentralisedDesign) -> dict[str, Any] | None:
-    """``response_limits`` of the JSON: the config's limits and, per limit, the RMS under the
-    design excitation and the peak it implies (RMS · peak factor), designed and nominal."""
-    lim = specimen.design.response_limits
-    if lim is None:
-        return None
-
-    def rows(rms: tuple[tuple[str, float, float], ...]) -> list[dict[str, Any]]:
-        return [{"name": n, "rms": r, "rms_limit": lv, "peak": r * lim.peak_factor,
-                 "peak_limit": lv * lim.peak_factor} for n, r, lv in rms]
-
-    return {**lim.as_dict(), "designed": rows(design.response_rms),
-            "nominal_optimum": rows(design.nominal_response_rms)}
-
-
-def _atmd_phase_cases(specimen: Specimen, cases: dict[str, LoopCase], i: int) -> dict[str, LoopCase]:
-    """The cases with ATMD ``i``'s stroke and floor as the phase outputs (Fig. 12 for that ATMD)."""
-    sm = specimen.structure_model()
-    stroke, floor = sm.stroke_row(i), sm.displacement_row(specimen.system.atmds[i].floor)
-    out = {}
-    for k, c in cases.items():
-        if c.C_stroke is None:
-            continue
-        pad = np.zeros(c.A.shape[0] - stroke.size)
-        out[k] = replace(c, C_stroke=np.concatenate([stroke, pad]), C_floor=np.concatenate([floor, pad]))
-    return out
-
-
-def _atmds_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ...]], n: int,
-                       seed: int, record: str = "el_centro", pga_gal: float = 65.0) -> dict[str, Any]:
-    """``--check-robustness N`` for several ATMDs: N models drawn uniformly from the error set
-    (:func:`pcatmd_control.design.robustness.draw_models`), per gain set the fraction with a Schur-stable
-    loop and the worst spectral radius; with pcatmd_sim installed also roof and worst-floor RL1/RL2
-    on ``record`` at ``pga_gal`` over the stable models (its offline N-ATMD simulator, the
-    sampled-data loop, accelerometer noise seed 0 as ``pcatmd simulate``), each against that
-    model's own uncontrolled response."""
-
+def _monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ...]], n: int,
+                 seed: int, record: str = "el_centro", pga_gal: float = 65.0) -> dict[str, Any]:
+    """``--check-robustness N``: N models drawn uniformly from the error set
+    (:func:`pcatmd_control.design.robustness.draw_models`), per gain set (one ``(Ga, ga)`` per
+    ATMD) the fraction with a Schur-stable loop and the worst spectral radius, and roof and
+    worst-floor RL1/RL2 (Eqs. 19-20) on ``record`` at ``pga_gal`` over the stable models (the
+    offline simulator, the sampled-data loop, accelerometer noise seed 0 as ``pcatmd simulate``),
+    each against that model's own uncontrolled response."""
     t = time.perf_counter()
     stack = draw_models(specimen, n, seed)
     stab = stability_fractions(specimen, stack, gains)  # type: ignore[arg-type]
@@ -660,160 +604,76 @@ def _atmds_monte_carlo(specimen: Specimen, gains: dict[str, tuple[PhaseGains, ..
     return out
 
 
-def _ranges_dict(r: Any) -> list[float | None]:
-    return [None if not np.isfinite(x) else float(x) for x in r.as_list()]
+def _monte_carlo_lines(mc: dict[str, Any]) -> list[str]:
+    lines = ["", f"Monte Carlo check: {mc['n_models']} models drawn uniformly from the error set "
+                 f"(seed {mc['seed']})",
+             f"  RL1/RL2 on {mc['record']} at {mc['pga_gal']:g} gal over the stable models (offline "
+             f"simulator, sampled-data loop, noise seed {mc['noise']['seed']})"]
+    for name in ("designed", "nominal_optimum", "paper"):
+        if name not in mc:
+            continue
+        m = mc[name]
+        label = "paper gains" if name == "paper" else name.replace("_", " ")
+        lines.append(f"  {label:15s} stable {100 * m['stable_fraction']:.1f} % "
+                     f"({m['stable_count']}/{mc['n_models']}); worst spectral radius "
+                     f"{m['worst_spectral_radius']:.6f}")
+        for key in ("RL1_pct", "RL2_pct", "worst_floor_RL1_pct"):
+            v = m.get(key)
+            if v:
+                lines.append(f"    {key[:-4]} %: min {v['min']:.1f}, median {v['median']:.1f}, "
+                             f"max {v['max']:.1f}")
+    lines.append(f"  time: {mc['elapsed_s']:.1f} s")
+    return lines
 
 
-def _run_atmds(args: argparse.Namespace, specimen: Specimen, config: Path) -> int:
-    t_start = time.perf_counter()
-    margin, rho_max, zeta_min = margin_from_args(args, specimen)
-    if args.start != "neutral":
-        raise ConfigError("--start: only 'neutral' for several ATMDs (the paper's gains are for one)")
-    out: Path = args.out
-    prepare_output_dir(out)
-    kind = "nominal" if args.nominal else "robust"
-    _progress(f"{specimen.n_atmds} ATMDs, all gains at once (decentralised, {kind}) ...")
-    with stage(f"decentralised search ({kind}, {specimen.n_atmds} ATMDs)"):
-        design = design_decentralised_gains(specimen, margin, robust=not args.nominal)
-    _progress(f"J = {design.cost_J:.8g} ({design.elapsed_s:.1f} s); centralised LQR matched to "
-              "the PCA-ATMDs' H2 norm ...")
-    t = time.perf_counter()
-    lqr = centralised_lqr(specimen, design.gains)
-    t_lqr = time.perf_counter() - t
-    sm = specimen.structure_model()
-    cases = {"uncontrolled": uncontrolled_case(specimen), "passive": passive_case(specimen, sm),
-             "pca": pca_case(specimen, design.gains),  # type: ignore[arg-type]
-             "lqr": lqr_case(specimen, lqr.K, sm)}
-    h2 = {k: h2_norm(c, "acc") for k, c in cases.items()}
-    model = specimen.complete_model()
-    t = time.perf_counter()
-    _progress(f"stable ranges of the {specimen.n_atmds} ATMDs ...")
-    ranges = []
-    for i in range(specimen.n_atmds):
-        ranges.append(stable_ranges(model, design.gains, 121, atmd=i))
-        report_progress("stable ranges", i + 1, unit="ATMD")
-    t_ranges = time.perf_counter() - t
-    nominal_rob = (design.robustness if not design.robust or design.nominal_gains == design.gains
-                   else robustness_report(specimen, design.nominal_gains, design.check_set))
-    mc = None
-    if args.check_robustness:
-        n = args.check_robustness
-        _progress(f"Monte Carlo over {n} models drawn from the error set (seed {args.seed}) ...")
-        sets = {"designed": design.gains}
-        if design.nominal_gains != design.gains:
-            sets["nominal_optimum"] = design.nominal_gains
-        mc = _atmds_monte_carlo(specimen, sets, n, args.seed)
-    comment = (f"PCA-ATMD gains designed by `pcatmd design` ({kind}) for {specimen.name}\n"
-               f"decentralised, all {specimen.n_atmds} at once: J = {design.cost_J:.8g} "
-               f"(passive {design.cost_J_passive:.8g}); {design.decided_by}")
-    (out / "gains.yaml").write_text(atmd_gains_parameter_file_text(specimen.names, design.gains, comment))
-    plots: list[str] = []
-    t = time.perf_counter()
-    if not args.no_plots:
-        plots = _atmds_plots(specimen, design, cases, ranges, out)
-    t_plots = time.perf_counter() - t
-    building = specimen.system.building
-    rs = specimen.design.robustness
-    result: dict[str, Any] = {
-        "specimen": specimen.name,
-        "config": str(config),
-        "design": kind,
-        "natural_frequencies_hz": [float(x) for x in building.natural_frequencies_hz()],
-        "modal_participation_pct": [float(x) for x in building.modal_participation_pct()],
-        "atmds": [{"name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
-                   "filter_designed": bool(e.filter_designed),
-                   "filter_sos": e.filter.sos.reshape(-1).tolist(),
-                   "Ga": g.Ga, "ga": g.ga, "velocity_loop_fraction": f,
-                   "stable_range_pct": {k: _ranges_dict(v) for k, v in r.items()}}
-                  for e, g, f, r in zip(specimen.entries, design.gains, design.velocity_loop_fraction, ranges,
-                                        strict=True)],
-        "structure": "decentralised (block-diagonal G: u_i sees only its own floor and stroke)",
-        "cost_J": design.cost_J,
-        "cost_J_passive": design.cost_J_passive,
-        "cost_J_nominal_optimum": design.cost_J_nominal,
-        "cost_of_robustness_pct": design.cost_of_robustness_pct,
-        "spectral_radius": design.spectral_radius,
-        "min_damping_ratio": design.min_damping_ratio,
-        "margin": {"max_spectral_radius": rho_max, "min_damping_ratio": zeta_min},
-        "decided_by": design.decided_by,
-        "active_constraints": list(design.active),
-        "constraints": [{"name": c.name, "value": c.value, "limit": c.limit, "active": c.active}
-                        for c in design.constraints],
-        "response_limits": _atmds_limits_section(specimen, design),
-        "robustness": design.robustness,
-        "required": {"Ga_scale": rs.Ga_scale, "ga_scale": rs.ga_scale,
-                     "command_delay_samples": rs.command_delay_samples},
-        "delay_margin": delay_margin_section(model, {"designed": design.gains,
-                                                     "nominal_optimum": design.nominal_gains},
-                                             rs.command_delay_samples),
-        "nominal_optimum": {"gains": _gains_list(specimen.names, design.nominal_gains),
-                            "cost_J": design.cost_J_nominal, "decided_by": design.nominal_decided_by,
-                            "robustness": nominal_rob},
-        "iterations": design.iterations,
-        "evaluations": design.evaluations,
-        "design_time_s": design.elapsed_s,
-        "lqr": {"structure": "centralised full state, every ATMD", "q_scale": lqr.q_scale,
-                "h2_roof_abs_acc": lqr.h2, "matched_to": lqr.h2_target, "time_s": t_lqr},
-        "h2_roof_abs_acc": h2,
-        "out_dir": str(out),
-        "files": ["gains.yaml", "report.txt", *plots],
-        "timing_s": {"design": design.elapsed_s, "lqr": t_lqr, "stable_ranges": t_ranges, "plots": t_plots,
-                     "monte_carlo": 0.0 if mc is None else mc["elapsed_s"]},
-    }
-    if mc is not None:
-        result["monte_carlo"] = mc
-    result["elapsed_s"] = time.perf_counter() - t_start
-    report = _atmds_report(result)
-    (out / "report.txt").write_text(report)
-    print(json.dumps(result) if args.json else report)
-    return 0
-
-
-def _atmds_plots(specimen: Specimen, design: DecentralisedDesign, cases: dict[str, LoopCase],
-           ranges: list[dict[str, Any]], out: Path) -> list[str]:
-    """The design plots for several ATMDs: the roof FRFs, and one figure per kind with one panel
-    (or line) per ATMD: its phase, its stability sweeps, its stability map (its own (Ga, ga), the
-    others at theirs) and its filter's Bode plot."""
-    from pcatmd_sim.plots import design as dp
-
-    _progress(f"writing plots to {out}/ ...")
-    files = [p.name for p in dp.plot_frfs(cases, out)]
-    model = specimen.complete_model()
-    f1 = float(specimen.system.building.natural_frequencies_hz()[0])
-    rs = specimen.design.robustness
-    labels = [f"{e.name} (floor {e.atmd.floor})" for e in specimen.entries]
-    phases = [(lb, _atmd_phase_cases(specimen, cases, i)) for i, lb in enumerate(labels)]
-    files.append(dp.plot_atmd_phases(phases, out, f1).name)
-    files.append(dp.plot_stability_atmds(ranges, labels, out).name)
-    smaps = [stability_map(model, 1.4 * max(rs.Ga_scale * g.Ga, gn.Ga), 2.0 * max(rs.ga_scale * g.ga, gn.ga),
-                           31, 25, design.gains, atmd=i)
-             for i, (g, gn) in enumerate(zip(design.gains, design.nominal_gains, strict=True))]
-    points = [{"nominal_optimum": gn, "designed": g} for g, gn in zip(design.gains, design.nominal_gains,
-                                                                     strict=True)]
-    files.append(dp.plot_stability_maps(smaps, points, labels, out, (rs.Ga_scale, rs.ga_scale)).name)
-    files.append(dp.plot_filter_bodes(list(specimen.filters), labels, specimen.dt, out).name)
-    return files
-
-
-def _atmds_report(r: dict[str, Any]) -> str:
-    lines = [f"PCA-ATMD design (decentralised, {len(r['atmds'])} ATMDs at once, {r['design']}) -- "
-             f"{r['specimen']}",
-             f"config: {r['config']}", "",
-             "natural frequencies (Hz): " + ", ".join(f"{x:.4f}" for x in r["natural_frequencies_hz"]), ""]
-    for a in r["atmds"]:
-        sr = a["stable_range_pct"]
-        lines.append(f"  {a['name']:<10} floor {a['floor']:>2}  mode {a['target_mode']}  "
-                     f"Ga = {a['Ga']:.6g} N·s/m"
-                     f"  ga = {a['ga']:.5g} s  Ga·Δt/(md+mi) = {a['velocity_loop_fraction']:.3g}"
-                     f"  filter {'designed' if a['filter_designed'] else 'from the config'}")
-        lines.append(f"  {'':<10} stable ranges (% of the point, the other gains fixed): "
-                     f"Ga {_range_text(sr['Ga'])}, ga {_range_text(sr['ga'])}")
-    lines += ["", f"J = {r['cost_J']:.10g} (passive, u = 0: {r['cost_J_passive']:.10g}; nominal optimum "
-              f"{r['cost_J_nominal_optimum']:.10g}, cost of robustness "
-              f"{r['cost_of_robustness_pct']:+.4f} %); spectral radius {r['spectral_radius']:.7f}, "
-              f"smallest damping ratio {r['min_damping_ratio']:.4g}",
-              f"  {r['decided_by']}"]
-    lim = r["response_limits"]
+def _report_text(specimen: Specimen, r: dict[str, Any], table: dict[str, dict[str, float]]) -> str:
+    fmt = lambda xs, f="{:.4f}": ", ".join(f.format(x) for x in xs)  # noqa: E731
+    n = len(r["atmds"])
+    lines = [
+        f"PCA-ATMD design -- {r['specimen']}",
+        f"config: {r['config']}",
+        "",
+        f"natural frequencies (Hz): {fmt(r['natural_frequencies_hz'])}",
+        f"modal mass participation (%): {fmt(r['modal_participation_pct'], '{:.2f}')}",
+    ]
+    for e in specimen.entries:
+        b, a = e.filter.transfer_function()
+        label = ("filter (direct form it implies): " if n == 1
+                 else f"filter of {e.name} ({'designed' if e.filter_designed else 'from the config'}): ")
+        lines += [f"{label}b = [{fmt(b, '{:.7e}')}]", f"{'':{len(label)}s}a = [{fmt(a, '{:.8f}')}]"]
+    lines.append("")
+    start = f"start: {r['start']}" if n == 1 else r["structure"].split(" (")[0]
+    for row in r["atmds"]:
+        tag = "" if n == 1 else f" {row['name']} (floor {row['floor']}, mode {row['target_mode']})"
+        lines.append(f"designed gains ({r['design']}, {start}){tag}: Ga = {row['Ga']:.4f} N·s/m, "
+                     f"ga = {row['ga']:.6f} s; Ga·Δt/(md+mi) = {row['velocity_loop_fraction']:.3g}")
+    J_parts = [f"J at designed gains = {r['cost_J']:.10g}"]
+    if "paper_gains" in r:
+        lines.append(f"paper gains:                    Ga = {r['paper_gains']['Ga']:.4f} N·s/m, "
+                     f"ga = {r['paper_gains']['ga']:.6f} s")
+        J_parts.append("J at paper gains = " + (
+            f"{r['cost_J_paper_gains']:.10g}" if r["cost_J_paper_gains"] is not None
+            else "- (the paper's gains are unstable on this specimen)"))
+    J_parts.append(f"J at the nominal optimum = {r['cost_J_nominal_optimum']:.10g}")
+    if r["cost_J_passive"] is not None:
+        J_parts.append(f"passive (u = 0) {r['cost_J_passive']:.10g}")
+    effort = (f"relative gradient {r['relative_gradient']:.2e}; " if r["relative_gradient"] is not None
+              else "") + f"{r['iterations']} iterations" + (
+        f", {r['evaluations']} evaluations" if r["evaluations"] else "")
+    lines += [
+        "; ".join(J_parts),
+        f"spectral radius of A+BGV = {r['spectral_radius']:.7f}; smallest damping ratio "
+        f"{r['min_damping_ratio']:.4g}; {effort}",
+        f"margin (max spectral radius {r['margin']['max_spectral_radius']}, min damping ratio "
+        f"{r['margin']['min_damping_ratio']}): {'ACTIVE' if r['margin_active'] else 'not active'}",
+        f"  {r['margin_reason']}",
+        "",
+        *_robustness_lines(r),
+        "",
+        *delay_margin_lines(r["delay_margin"]),
+        "",
+    ]
+    lim = r.get("response_limits")
     if lim is not None:
         lines.append(f"response limits (design.response_limits; white ground acceleration G0 = "
                      f"{lim['ground_psd_m2_s3']:g} m²/s³, peak factor {lim['peak_factor']:g}):")
@@ -822,42 +682,113 @@ def _atmds_report(r: dict[str, Any]) -> str:
                     "m/s" if row["name"].startswith("velocity") else "N")
             lines.append(f"  {row['name']:<18} RMS {row['rms']:.4g} {unit} -> peak {row['peak']:.4g} {unit} "
                          f"(limit {row['peak_limit']:.4g} {unit})")
-    lines += [f"robust margins (design.robustness, {'imposed' if r['design'] == 'robust' else 'checked'}): "
-              + _robust_line(r["robustness"])]
-    nom = r["nominal_optimum"]
-    if r["design"] == "robust":
-        lines.append("  nominal optimum: " + "; ".join(f"{g['name']} Ga {g['Ga']:.6g}, ga {g['ga']:.5g}"
-                                                       for g in nom["gains"])
-                     + " -- " + _robust_line(nom["robustness"]))
-    lines += delay_margin_lines(r["delay_margin"])
-    lines.append(f"  {r['iterations']} iterations, {r['evaluations']} evaluations, "
-                 f"{r['design_time_s']:.2f} s")
-    lines += ["", "H2 norm ground -> roof absolute acceleration: " + ", ".join(
-                  f"{k} {v:.4f}" for k, v in r["h2_roof_abs_acc"].items()),
-              f"  centralised LQR weight scale q = {r['lqr']['q_scale']:.5g} (matched to the PCA-ATMDs')"]
-    mc = r.get("monte_carlo")
-    if mc is not None:
-        lines += ["", f"Monte Carlo check: {mc['n_models']} models drawn uniformly from the error set "
-                      f"(seed {mc['seed']})"]
-        if "simulation" in mc:
-            lines.append(f"  RL1/RL2: {mc['simulation']}")
-        else:
-            lines.append(f"  RL1/RL2 on {mc['record']} at {mc['pga_gal']:g} gal over the stable models "
-                         "(offline N-ATMD simulator, sampled-data loop, noise seed 0)")
-        for name in ("designed", "nominal_optimum"):
-            if name not in mc:
-                continue
-            m = mc[name]
-            lines.append(f"  {name:16s} stable {100 * m['stable_fraction']:.1f} % ({m['stable_count']}/"
-                         f"{mc['n_models']}); worst spectral radius {m['worst_spectral_radius']:.6f}")
-            for key in ("RL1_pct", "RL2_pct", "worst_floor_RL1_pct"):
-                v = m.get(key)
-                if v:
-                    lines.append(f"    {key[:-4]} %: min {v['min']:.1f}, median {v['median']:.1f}, "
-                                 f"max {v['max']:.1f}")
-    lines += ["", "timing (s): " + ", ".join(f"{k} {v:.2f}" for k, v in r["timing_s"].items())
-              + f"; total {r['elapsed_s']:.2f}", f"files: {', '.join(r['files'])}"]
+        lines.append("")
+    lines.append("stable ranges (% of the point, other gain fixed):")
+    # None: stable up to where the sweep stops (stability.MAX_PCT), not "inf" -- the robustness
+    # table's exact ranges can end above it (e.g. 4996.8 %).
+    rg = lambda x: f">{MAX_PCT:g}" if x is None else f"{x:.1f}"  # noqa: E731
+    range_rows = [("designed_gains" if n == 1 else row["name"], row["stable_range_pct"])
+                  for row in r["atmds"]]
+    if "paper_gains" in r:
+        range_rows.append(("paper_gains", r["stable_range_pct"]["paper_gains"]))
+    for k, v in range_rows:
+        if v is None:
+            lines.append(f"  {k:15s} unstable at the point itself")
+            continue
+        lines.append(f"  {k:15s} Ga: {rg(v['Ga'][0])} .. {rg(v['Ga'][1])} %   "
+                     f"ga: {rg(v['ga'][0])} .. {rg(v['ga'][1])} %")
+    f1 = r["natural_frequencies_hz"][0]
+    lines.append("")
+    for row in r["atmds"]:
+        tag = "" if n == 1 else f" {row['name']}"
+        text = f"ATMD{tag} phase (stroke vs floor) at {f1:.3f} Hz: {row['atmd_phase_first_mode_deg']:.1f} deg"
+        if "paper_gains" in r:
+            paper_phase = r["atmd_phase_first_mode_deg_paper_gains"]
+            text += f" (paper gains: {'unstable' if paper_phase is None else f'{paper_phase:.1f} deg'})"
+        lines.append(text)
+    lines += [
+        "",
+        # Per m/s² of ground acceleration: displacement in s² (m per m/s²), acceleration as a ratio.
+        "ground acceleration -> roof   H2 disp (s²)  H2 abs acc   "
+        "peak |disp| s² (at Hz)  peak |abs acc| (at Hz)",
+    ]
+    lq = r["lqr"]
+    matched = abs(lq["h2_roof_abs_acc"] - lq["matched_to"]) <= 1e-3 * abs(lq["matched_to"])
+    labels = dict(CASE_LABELS, pca=f"PCA-ATMD ({r['design']})", pca_paper_gains="PCA-ATMD (paper gains)")
+    if not matched:
+        labels["lqr"] = "LQR ATMD (not H2-matched)"
+    for k, v in table.items():
+        lines.append(
+            f"  {labels.get(k, k):28s} {v['h2_disp']:.5f}      {v['h2_acc']:.4f}      "
+            f"{v['peak_disp']:.4f} ({v['peak_disp_hz']:.3f})    {v['peak_acc']:.3f} ({v['peak_acc_hz']:.3f})"
+        )
+    lines.append(
+        f"  LQR weight scale q = {lq['q_scale']:.5g} (H2 of roof abs. acceleration matched to the "
+        "designed PCA-ATMD's)" if matched else
+        f"  warning: LQR weight scale q = {lq['q_scale']:.5g}, the end of its range 1e-6..1e8: the LQR "
+        f"is not H2-matched (H2 of roof abs. acceleration {lq['h2_roof_abs_acc']:.4f} against the "
+        f"PCA-ATMD's {lq['matched_to']:.4f})")
+    if "monte_carlo" in r:
+        lines += _monte_carlo_lines(r["monte_carlo"])
+    lines += [
+        "",
+        "timing (s): " + ", ".join(f"{k} {v:.3f}" for k, v in r["timing_s"].items())
+        + f"; total {r['elapsed_s']:.2f}",
+        f"files: {', '.join(r['files'])}",
+    ]
     return "\n".join(lines) + "\n"
+
+
+def _plots(specimen: Specimen, design: GainDesign, sec: _Sections, cases: dict[str, LoopCase],
+           out: Path) -> list[str]:
+    """The design plots, one panel (or line) per ATMD: the roof FRFs (Figs. 10-11), each ATMD's
+    stroke phase (Fig. 12), its Ga and ga sweeps (Figs. 13-14), its stability map (its own
+    (Ga, ga), the others at theirs) and its filter (Fig. 9)."""
+    from pcatmd_sim.plots import design as dp
+
+    _progress(f"writing plots to {out}/ ...")
+    files = [p.name for p in dp.plot_frfs(cases, out)]
+    f1 = float(specimen.system.building.natural_frequencies_hz()[0])
+    rs = specimen.design.robustness
+    labels = [f"{e.name} (floor {e.atmd.floor})" for e in specimen.entries]
+    phases = [(lb, _atmd_phase_cases(specimen, cases, i)) for i, lb in enumerate(labels)]
+    files.append(dp.plot_atmd_phases(phases, out, f1).name)
+    files += [p.name for p in dp.plot_stability(sec.ranges, labels, out)]
+    files.append(dp.plot_stability_maps(sec.maps, sec.points, labels, out, (rs.Ga_scale, rs.ga_scale)).name)
+    files.append(dp.plot_filter_bodes(list(specimen.filters), labels, specimen.dt, out).name)
+    return files
+
+
+def _range(v: list | None) -> str:
+    if v is None or v[0] is None:
+        return "unstable"
+    hi = "inf" if v[1] is None else f"{v[1]:.1f}"
+    return f"{v[0]:.1f}..{hi}"
+
+
+def _db_text(x: float | None, none: str) -> str:
+    return none if x is None else f"{x:+.2f}"
+
+
+def _cell_range(m: dict[str, Any]) -> str:
+    return _range(m["stable_range_pct"]) if m["stable"] else "unstable"
+
+
+def _cell_db(m: dict[str, Any]) -> str:
+    return f"{_db_text(m['down'], '-inf')} / {_db_text(m['up'], '>+80')}" if m["stable"] else "-"
+
+
+def _atmd_phase_cases(specimen: Specimen, cases: dict[str, LoopCase], i: int) -> dict[str, LoopCase]:
+    """The cases with ATMD ``i``'s stroke and floor as the phase outputs (Fig. 12 for that ATMD)."""
+    sm = specimen.structure_model()
+    stroke, floor = sm.stroke_row(i), sm.displacement_row(specimen.system.atmds[i].floor)
+    out = {}
+    for k, c in cases.items():
+        if c.C_stroke is None:
+            continue
+        pad = np.zeros(c.A.shape[0] - stroke.size)
+        out[k] = replace(c, C_stroke=np.concatenate([stroke, pad]), C_floor=np.concatenate([floor, pad]))
+    return out
 
 
 def _range_text(v: list[float | None]) -> str:

@@ -45,7 +45,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
     The one rule: the ``gains:`` block of the config file is what the nodes run when a user starts
     them by hand with that file; the commands run what ``--gains`` names, and use the config's
     block only for ``--gains config``. The block is validated in every case (the nodes read it).
-    ``designed``: :func:`pcatmd_control.design.decentralised_design.design_gains` (one ATMD: the
+    ``designed``: :func:`pcatmd_control.design.gains.design_gains` (one ATMD: the
     one-ATMD design; several: all at once, decentralised), read back from the design cache when
     the specimen and the code are unchanged (the design is most of a run's time)."""
     m = specimen.n_atmds
@@ -62,7 +62,7 @@ def resolve_gains(specimen: Specimen, spec: str | None, config: str | Path | Non
 
         def design() -> tuple[PhaseGains, ...]:
             # Imported here: a run that reads the gains from the cache loads no optimiser (scipy).
-            from pcatmd_control.design.decentralised_design import design_gains
+            from pcatmd_control.design.gains import design_gains
 
             if m > 1:
                 print(f"pcatmd: designing the gains of the {m} ATMDs at once (decentralised; --gains "

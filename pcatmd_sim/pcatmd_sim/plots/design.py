@@ -41,88 +41,10 @@ def plot_frfs(cases: dict[str, LoopCase], out_dir: Path, f_max: float = 10.0) ->
     return paths
 
 
-def plot_atmd_phase(cases: dict[str, LoopCase], out_dir: Path, f1_hz: float) -> Path:
-    """Fig. 12: phase of the ATMD stroke relative to its floor's absolute displacement."""
-    f = np.linspace(0.3, 8.0, 1500)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, case in cases.items():
-        if case.C_stroke is not None:
-            ax.plot(f, atmd_phase_deg(case, f), label=CASE_LABELS.get(name, name))
-    ax.axvline(f1_hz, color="k", lw=0.8, ls=":")
-    ax.axhline(-90, color="k", lw=0.8, ls="--")
-    ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("ATMD phase relative to floor (deg)")
-    ax.set_ylim(-180, 180)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    return _save(fig, out_dir / "atmd_phase.png")
-
-
-def plot_stability(ranges: dict[str, StableRange], out_dir: Path, label: str) -> list[Path]:
-    """Figs. 13-14: spectral radius of A + BGV while one gain is swept (% of design point)."""
-    paths = []
-    for which, r in ranges.items():
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot(r.pct, r.rho)
-        ax.axhline(1.0, color="r", lw=0.8)
-        if np.isfinite(r.hi_pct):
-            ax.axvline(r.hi_pct, color="k", lw=0.8, ls="--", label=f"stable to {r.hi_pct:.1f} %")
-            ax.legend()
-        ax.set_xlabel(f"{which} (% of {label})")
-        ax.set_ylabel("spectral radius of A+BGV")
-        ax.grid(True, alpha=0.3)
-        paths.append(_save(fig, out_dir / f"stability_{which}.png"))
-    return paths
-
-
-def plot_filter_bode(filt: IirFilter, dt: float, out_dir: Path) -> Path:
-    """Fig. 9: the accelerometer filter's gain and phase."""
-    f = np.geomspace(0.05, 0.5 / dt * 0.999, 2000)
-    h = filt.frequency_response(f, dt)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    a1.semilogx(f, 20 * np.log10(np.maximum(np.abs(h), 1e-12)))
-    a1.set_ylabel("gain (dB)")
-    a2.semilogx(f, np.degrees(np.unwrap(np.angle(h))))
-    a2.set_ylabel("phase (deg)")
-    a2.set_xlabel("frequency (Hz)")
-    for a in (a1, a2):
-        a.grid(True, which="both", alpha=0.3)
-    return _save(fig, out_dir / "filter_bode.png")
-
-
-def plot_stability_map(smap: StabilityMap, points: dict[str, PhaseGains], out_dir: Path,
-                       scales: tuple[float, float] | None = None) -> Path:
-    """Spectral radius of A + BGV over (Ga, ga): colour = log10(1 - ρ) where stable, grey where
-    not; contours at ρ = 0.999, 0.9999 and 1; the design points; with ``scales = (k_Ga, k_ga)``
-    the robustness segments Ga x [0, k_Ga] and ga x [0, k_ga] from the designed point."""
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    rho = np.where(np.isfinite(smap.rho), smap.rho, 2.0)
-    gap = np.ma.masked_where(rho >= 1.0, np.log10(np.maximum(1.0 - rho, 1e-7)))
-    ax.set_facecolor("0.6")
-    mesh = ax.pcolormesh(smap.Ga, smap.ga, gap, shading="auto", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="log10(1 - spectral radius)  (grey: unstable)")
-    cs = ax.contour(smap.Ga, smap.ga, rho, levels=[0.999, 0.9999, 1.0], colors=["w", "w", "k"],
-                    linewidths=[0.7, 0.7, 1.4])
-    ax.clabel(cs, fmt="%.4g", fontsize=7)
-    styles = {"paper": ("s", "paper"), "nominal_optimum": ("^", "nominal optimum"),
-              "designed": ("o", "designed")}
-    for key, g in points.items():
-        marker, label = styles.get(key, ("x", key))
-        ax.plot([g.Ga], [g.ga], marker, color="k", mfc="w", ms=8, label=f"{label} ({g.Ga:.0f}, {g.ga:.3f})")
-    if scales and "designed" in points:
-        g = points["designed"]
-        ax.plot([0, scales[0] * g.Ga], [g.ga, g.ga], "w--", lw=1, label=f"Ga x [0, {scales[0]:g}]")
-        ax.plot([g.Ga, g.Ga], [0, scales[1] * g.ga], "w:", lw=1.2, label=f"ga x [0, {scales[1]:g}]")
-    ax.set_xlabel("Ga (N·s/m)")
-    ax.set_ylabel("ga (s)")
-    ax.set_title("stability map of A+BGV (black line: spectral radius 1)")
-    ax.legend(loc="upper right", fontsize=7)
-    return _save(fig, out_dir / "stability_map.png")
-
-
-# --- several ATMDs: one figure per kind, one panel (or one line) per ATMD --------------------------
+# --- one figure per kind, one panel (or one line) per ATMD (one ATMD: one panel) ---------------
 def plot_atmd_phases(per_atmd: list[tuple[str, dict[str, LoopCase]]], out_dir: Path, f1_hz: float) -> Path:
-    """Fig. 12 for every ATMD of several: one panel each (its stroke against its floor)."""
+    """Fig. 12 for every ATMD: one panel each, the phase of its stroke relative to its floor's
+    absolute displacement."""
     f = np.linspace(0.3, 8.0, 800)
     fig, axes = plt.subplots(len(per_atmd), 1, figsize=(7, 2.6 * len(per_atmd)), sharex=True, squeeze=False)
     for ax, (label, cases) in zip(axes[:, 0], per_atmd, strict=True):
@@ -139,28 +61,33 @@ def plot_atmd_phases(per_atmd: list[tuple[str, dict[str, LoopCase]]], out_dir: P
     return _save(fig, out_dir / "atmd_phase.png")
 
 
-def plot_stability_atmds(ranges: list[dict[str, StableRange]], labels: list[str], out_dir: Path) -> Path:
-    """Figs. 13-14 for every ATMD of several: row i = ATMD i, columns Ga and ga swept (% of its
-    designed value, every other gain fixed)."""
-    fig, axes = plt.subplots(len(ranges), 2, figsize=(9, 2.6 * len(ranges)), squeeze=False)
-    for row, (rr, label) in enumerate(zip(ranges, labels, strict=True)):
-        for col, which in enumerate(("Ga", "ga")):
-            ax, r = axes[row, col], rr[which]
+def plot_stability(ranges: list[dict[str, StableRange]], labels: list[str], out_dir: Path) -> list[Path]:
+    """Figs. 13-14: the spectral radius of A + BGV while one gain of one ATMD is swept (% of its
+    designed value, every other gain fixed): ``stability_Ga.png`` and ``stability_ga.png``, one
+    panel per ATMD."""
+    paths = []
+    for which in ("Ga", "ga"):
+        fig, axes = plt.subplots(len(ranges), 1, figsize=(6, 1.0 + 3.0 * len(ranges)), squeeze=False)
+        for ax, rr, label in zip(axes[:, 0], ranges, labels, strict=True):
+            r = rr[which]
             ax.plot(r.pct, r.rho)
             ax.axhline(1.0, color="r", lw=0.8)
             if np.isfinite(r.hi_pct):
                 ax.axvline(r.hi_pct, color="k", lw=0.8, ls="--", label=f"stable to {r.hi_pct:.1f} %")
                 ax.legend(fontsize=7)
             ax.set_xlabel(f"{which} of {label} (% of designed)", fontsize=8)
-            ax.set_ylabel("spectral radius", fontsize=8)
+            ax.set_ylabel("spectral radius of A+BGV", fontsize=8)
             ax.grid(True, alpha=0.3)
-    return _save(fig, out_dir / "stability_sweeps.png")
+        paths.append(_save(fig, out_dir / f"stability_{which}.png"))
+    return paths
 
 
 def plot_stability_maps(smaps: list[StabilityMap], points: list[dict[str, PhaseGains]], labels: list[str],
                         out_dir: Path, scales: tuple[float, float] | None = None) -> Path:
-    """The stability map of every ATMD of several over its own (Ga, ga), the others at their gains:
-    one panel each, as :func:`plot_stability_map`."""
+    """The spectral radius of A + BGV over each ATMD's own (Ga, ga), the others at their gains, one
+    panel each: colour = log10(1 - ρ) where stable, grey where not, the line ρ = 1; the design
+    points; with ``scales = (k_Ga, k_ga)`` the robustness segments Ga x [0, k_Ga] and ga x [0, k_ga]
+    from the designed point."""
     n = len(smaps)
     fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.2), squeeze=False)
     for ax, smap, pts, label in zip(axes[0], smaps, points, labels, strict=True):
@@ -171,7 +98,7 @@ def plot_stability_maps(smaps: list[StabilityMap], points: list[dict[str, PhaseG
         if np.any(rho >= 1.0) and np.any(rho < 1.0):
             ax.contour(smap.Ga, smap.ga, rho, levels=[1.0], colors="k", linewidths=1.4)
         for key, g in pts.items():
-            marker = {"nominal_optimum": "^", "designed": "o"}.get(key, "x")
+            marker = {"paper": "s", "nominal_optimum": "^", "designed": "o"}.get(key, "x")
             ax.plot([g.Ga], [g.ga], marker, color="k", mfc="w", ms=7, label=f"{key} ({g.Ga:.4g}, {g.ga:.4g})")
         if scales and "designed" in pts:
             g = pts["designed"]
@@ -186,7 +113,7 @@ def plot_stability_maps(smaps: list[StabilityMap], points: list[dict[str, PhaseG
 
 
 def plot_filter_bodes(filters: list[IirFilter], labels: list[str], dt: float, out_dir: Path) -> Path:
-    """Fig. 9 for every ATMD's filter of several, one line each."""
+    """Fig. 9: every ATMD's accelerometer filter, gain and phase, one line each."""
     f = np.geomspace(0.05, 0.5 / dt * 0.999, 1500)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for filt, label in zip(filters, labels, strict=True):
