@@ -204,14 +204,14 @@ def test_the_multi_design_says_it_is_designing_before_it_starts(monkeypatch, cap
     decentralised design without a line; now the command says what it is doing first."""
     monkeypatch.setenv("PCATMD_CACHE_DIR", str(tmp_path / "cache"))  # designs, not reads it back
     from pcatmd_control.config.specimen import load_specimen
-    from pcatmd_control.design import decentralised_design
+    from pcatmd_control.design import gains as design_entry
     from pcatmd_control.errors import PcatmdError
     from pcatmd_sim.plant.run_inputs import resolve_gains
 
     def stop(_specimen, *_args, **_kwargs):
         raise PcatmdError("stopped by the test")
 
-    monkeypatch.setattr(decentralised_design, "design_decentralised_gains", stop)
+    monkeypatch.setattr(design_entry, "design_decentralised_gains", stop)
     with pytest.raises(PcatmdError):
         resolve_gains(load_specimen(TALL3), None)
     assert "designing the gains of the 3 ATMDs at once" in capsys.readouterr().err

@@ -170,24 +170,22 @@ def test_designed_gains_from_the_cache_equal_the_design(specimen, cache) -> None
 
 def test_simulate_reads_the_cache_and_prints_the_same(cache, capsys, monkeypatch) -> None:
     from pcatmd_sim.cli import main
-    from pcatmd_sim.plant import run_inputs
 
     args = ["simulate", "--record", "el_centro", "--json"]
-    monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})  # this process's memo of K: not what is tested
     assert main(args) == 0
     cold = capsys.readouterr()
-    run_inputs._LQR_CACHE.clear()
     assert main(args) == 0
     warm = capsys.readouterr()
-    assert "read from the design cache" not in cold.err and "read from the design cache" in warm.err
+    assert "read from the design cache" not in cold.err
+    assert warm.err.count("read from the design cache") == 2  # gains and the LQR, in the one cache
     a, b = json.loads(cold.out), json.loads(warm.out)
     assert b[0]["gains"]["source"].startswith("designed for the specimen")
-    for obj in (a, b):
+    for obj in (a, b):  # where the gains and K came from (designed, or the cache file) apart
         obj[0]["gains"].pop("source")
+        obj[0].pop("lqr_design")
     assert a == b
     for path in cache.glob("*.json"):
         path.write_text("garbage")
-    run_inputs._LQR_CACHE.clear()
     assert main(args) == 0
     bad = capsys.readouterr()
     assert bad.err.count("ignoring the unreadable design cache file") == 2  # gains and LQR
@@ -221,7 +219,6 @@ def test_a_cached_lqr_gain_that_does_not_stabilise_the_structure_is_redesigned(s
     from pcatmd_control.design.gain_design import design_phase_gains
     from pcatmd_sim.plant import run_inputs
 
-    monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})
     gains = design_phase_gains(specimen).gains
     K, _ = run_inputs.resolve_lqr(specimen, (gains,))
     (path,) = cache.glob("matched_lqr-*.json")
@@ -242,9 +239,8 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
     one-ATMD design is: the second `simulate` of the same config designs nothing."""
     from types import SimpleNamespace
 
-    from pcatmd_control.design import decentralised_design
+    from pcatmd_control.design import gains as design_entry
     from pcatmd_sim.cli import main
-    from pcatmd_sim.plant import run_inputs
 
     calls = []
 
@@ -254,19 +250,17 @@ def test_a_second_list_form_simulate_reads_the_n_atmd_design_from_the_cache(cach
         gains = (PhaseGains(100.0, 1.0),) * specimen.n_atmds
         return SimpleNamespace(gains=gains, all_gains=gains, decided_by="stand-in")
 
-    monkeypatch.setattr(decentralised_design, "design_decentralised_gains", design)
-    monkeypatch.setattr(run_inputs, "_LQR_CACHE", {})  # this process's memo of K: not what is tested
+    monkeypatch.setattr(design_entry, "design_gains", design)
     args = ["simulate", "--config", str(repo_root / "config" / "sadek_10storey_3atmd.yaml"),
             "--record", "el_centro", "--json"]
     assert main(args) == 0
     cold = capsys.readouterr()
-    run_inputs._LQR_CACHE.clear()
     assert main(args) == 0
     warm = capsys.readouterr()
     assert calls == [3]
     assert "read from the design cache" not in cold.err
-    assert warm.err.count("read from the design cache") == 2  # gains and the centralised LQR
-    assert {p.name.split("-")[0] for p in cache.glob("*.json")} == {"decentralised_gains", "centralised_lqr"}
+    assert warm.err.count("read from the design cache") == 2  # gains and the full-state LQR
+    assert {p.name.split("-")[0] for p in cache.glob("*.json")} == {"decentralised_gains", "matched_lqr"}
     a, b = json.loads(cold.out), json.loads(warm.out)
     assert a[0]["pca_atmd"] == b[0]["pca_atmd"]
 
@@ -310,3 +304,39 @@ def test_a_cache_file_of_nested_brackets_is_not_a_traceback(tmp_path, monkeypatc
     capsys.readouterr()
     assert resolve_gains(specimen, "designed")[0] == designed  # RecursionError escaped before
     assert "ignoring the unreadable design cache file" in capsys.readouterr().err
+
+
+def test_a_second_list_form_simulate_reads_every_design_and_writes_no_cache_file(cache, repo_root) -> None:
+    """`simulate` of a list-form config, run twice: the second run starts from the cache -- it
+    says it read both designs (the gains and the LQR) from it, rewrites no cache file and adds
+    none, imports no optimiser, and prints the same tables."""
+    import os
+    import subprocess
+    import sys
+
+    cfg = str(repo_root / "config" / "sadek_10storey_3atmd.yaml")
+    # The gains entry seeded with small stable stand-in gains: the real 3-ATMD design takes
+    # minutes under load, and what is counted here is what the runs read and write.
+    specimen = load_specimen(cfg)
+    design_cache.designed_gains(specimen, design=lambda: (PhaseGains(100.0, 1.0),) * specimen.n_atmds)
+    (seeded,) = cache.glob("decentralised_gains-*.json")
+    code = ("import sys; from pcatmd_sim.cli import main; "
+            f"main(['simulate', '--config', {cfg!r}, '--record', 'el_centro', '--no-plots']); "
+            "print(sorted(m for m in sys.modules if m.startswith('scipy.optimize') "
+            "or m.startswith('pcatmd_control.design.') and m.endswith(('_design', 'gains', 'lqr'))), "
+            "file=sys.stderr)")
+    env = {**os.environ, "PCATMD_CACHE_DIR": str(cache.parent)}
+
+    def run() -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                              check=True, timeout=600)
+
+    first = run()
+    assert first.stderr.count("read from the design cache") == 1  # the gains; the LQR designed here
+    files = {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in cache.glob("*.json")}
+    assert seeded.name in files and len(files) == 2  # the gains and the LQR, one entry each
+    second = run()
+    assert second.stderr.count("read from the design cache") == 2  # the gains and the LQR
+    assert {p.name: (p.stat().st_mtime_ns, p.stat().st_size) for p in cache.glob("*.json")} == files
+    assert second.stderr.splitlines()[-1] == "[]"  # no optimiser, no design module imported
+    assert second.stdout == first.stdout

@@ -354,7 +354,8 @@ def test_design_and_simulate_commands_on_three_atmds(capsys, tmp_path, repo_root
     assert out["lqr"]["h2_roof_abs_acc"] == pytest.approx(out["h2_roof_abs_acc"]["pca"], rel=1e-6)
     # Robust by default (issue 10's margins imposed), and the design plots for three ATMDs.
     assert out["design"] == "robust" and out["robustness"]["all_held"]
-    plots = {"frf_displacement.png", "frf_acceleration.png", "atmd_phase.png", "stability_Ga.png", "stability_ga.png",
+    plots = {"frf_displacement.png", "frf_acceleration.png", "atmd_phase.png", "stability_Ga.png",
+             "stability_ga.png",
              "stability_map.png", "filter_bode.png"}
     assert plots <= set(out["files"]) and all((tmp_path / f).stat().st_size > 10_000 for f in plots)
     assert all(set(a["stable_range_pct"]) == {"Ga", "ga"} for a in out["atmds"])

@@ -116,16 +116,16 @@ def test_a_binding_stroke_limit_holds_in_the_design_and_in_a_white_noise_run(tal
 
 
 def test_the_one_atmd_tall_design_keeps_its_motor_force_limit(tall):
-    from pcatmd_control.design.output_feedback import Margin
+    from pcatmd_control.design.gains import design_gains
     from pcatmd_sim.cli.design import _limits_section
 
-    d = design_phase_gains(tall)
+    d = design_gains(tall)
     p = design_problem(tall)
     rms = p.output_rms(d.G)
     assert rms[0] <= 1.0 / 3.0 and rms[1] == pytest.approx(218000.0 / 3.0, rel=1e-6)
-    assert d.margin_reason.startswith("constraint decided: RMS motor force floor10")
+    assert d.decided_by.startswith("constraint decided: RMS motor force floor10")
     # What `pcatmd design` on this config puts in its JSON (response_limits).
-    section = _limits_section(tall, d.G, Margin(tall.design.max_spectral_radius, 0.0, tall.dt))
+    section = _limits_section(tall, d)
     force = section["designed"][1]
     assert force["name"] == "motor force floor10" and force["peak"] == pytest.approx(218000.0, rel=1e-6)
 

@@ -263,19 +263,19 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
                   lambda gs: [{"Ga": g.Ga, "ga": g.ga} for g in gs], decode, warn)
 
 
-def matched_lqr_gain(specimen: Specimen, gains: PhaseGains | tuple[PhaseGains, ...], shape: tuple[int, int],
+def matched_lqr_gain(specimen: Specimen, gains: tuple[PhaseGains, ...], shape: tuple[int, int],
                      compute: Callable[[], tuple[np.ndarray, float]],
                      warn: Callable[[str], None] = _stderr,
                      check: Callable[[np.ndarray], None] | None = None,
                      kind: str = "matched_lqr",
                      ) -> tuple[tuple[np.ndarray, float], Path | None]:
     """``(K, q_scale)`` of :func:`pcatmd_control.design.lqr.matched_lqr` for ``specimen`` at the PCA-ATMD
-    ``gains``, from the cache or ``compute()``; ``shape`` is K's (ATMDs × structure states).
-    ``check`` (raising ValueError) is applied to a K read from the cache, as in
-    :func:`designed_gains`: a finite K of the right shape can still be one that does not
-    stabilise the structure, and would run as "the LQR" without a word. ``kind``:
-    ``"centralised_lqr"`` for the full-state LQR of several ATMDs
-    (:func:`pcatmd_control.design.decentralised_design.centralised_lqr`)."""
+    ``gains`` (one ``(Ga, ga)`` per ATMD), from the cache or ``compute()``; ``shape`` is K's (ATMDs ×
+    structure states). One kind for any number of ATMDs: the full-state LQR driving every ATMD,
+    keyed on the specimen and the gains as the gains are on the specimen. ``check`` (raising
+    ValueError) is applied to a K read from the cache, as in :func:`designed_gains`: a finite K of
+    the right shape can still be one that does not stabilise the structure, and would run as "the
+    LQR" without a word."""
 
     def decode(v: Any) -> tuple[np.ndarray, float]:
         K = np.array(v["K"], dtype=float)
@@ -285,5 +285,5 @@ def matched_lqr_gain(specimen: Specimen, gains: PhaseGains | tuple[PhaseGains, .
             check(K)
         return K, finite_float(v["q_scale"], "q_scale")
 
-    return cached(kind, (specimen, gains), compute,
+    return cached(kind, (specimen, tuple(gains)), compute,
                   lambda r: {"K": np.atleast_2d(r[0]).tolist(), "q_scale": float(r[1])}, decode, warn)

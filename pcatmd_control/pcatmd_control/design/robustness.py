@@ -236,6 +236,7 @@ def gains_robustness(specimen: Specimen, gains: PhaseGains | Sequence[PhaseGains
     """
     model = specimen.complete_model()
     m = model.n_atmds
+    gains = (gains,) if isinstance(gains, PhaseGains) else tuple(gains)
     gm = {}
     for i in range(m):
         tag = "" if m == 1 else f"[{i + 1}]"

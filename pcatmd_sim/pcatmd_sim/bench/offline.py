@@ -205,7 +205,6 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
     )
 
     def ours_full() -> None:  # model assembly (expm) + simulation + Response objects, as simulate does
-        offline.LAST_LOOPS.clear()
         simulate_all(specimen, xg, PAPER_GAINS, K, noise)
 
     def each(fn: Callable[[LinearLoop], object]) -> Callable[[], None]:

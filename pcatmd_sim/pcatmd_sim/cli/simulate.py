@@ -294,7 +294,7 @@ def _run(args: argparse.Namespace, config: Path, specimen: Specimen) -> int:
     record_s = {id(gm): s for gm, s in loaded}
     all_gains, gains_src = resolve_gains(specimen, args.gains, config)
     check_stable(specimen, all_gains)
-    K, lqr_src = resolve_lqr(specimen, all_gains, (str(config.resolve()), config.stat().st_mtime, all_gains))
+    K, lqr_src = resolve_lqr(specimen, all_gains)
     (gains,) = all_gains
     seed = None if args.no_noise else args.noise_seed
     floor = reference_floor(args.noise_std if seed is not None else None)
@@ -399,7 +399,7 @@ def _run_per_floor(args: argparse.Namespace, specimen: Specimen, config: Path) -
             gains = failed_gains(gains, ms.names, args.fail_unit)
             gains_src += f"; {args.fail_unit} failed: its u = 0 (--fail-unit)"
     check_stable(ms, gains)
-    K, lqr_src = resolve_lqr(ms, gains, (str(config.resolve()), config.stat().st_mtime, gains))
+    K, lqr_src = resolve_lqr(ms, gains)
     seed = None if args.no_noise else args.noise_seed
     log = sys.stderr
     shown = ", ".join(f"{n}: Ga = {g.Ga:.6g} N·s/m, ga = {g.ga:.4f} s" for n, g in zip(ms.names, gains,

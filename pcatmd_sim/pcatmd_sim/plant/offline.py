@@ -565,8 +565,7 @@ def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[Phase
     ``saturate`` as :func:`simulate`.
 
     The closed loops depend on the specimen, the gains and K only: ``loops`` from
-    :func:`closed_loops` builds them once for many records; without it the set of the last call
-    is kept for the next call with the same specimen, gains and K."""
+    :func:`closed_loops` builds them once for many records; without it they are built here."""
     run = tuple(c for c in cases if not (c == "lqr" and lqr_gain is None))
     bad = [c for c in run if c not in CASES]
     if bad:
@@ -574,28 +573,12 @@ def simulate_all(specimen: Specimen, ground_accel: object, gains: Sequence[Phase
     xg = _ground_array(specimen, ground_accel)
     if loops is None:
         needs_gains = "pca_atmd" in run and gains is None
-        loops = {} if needs_gains else _cached_loops(specimen, gains, lqr_gain, run)
+        # Built per call: the loops cost about 2 ms against 0.1-0.3 s of simulation per record
+        # (measured on the paper specimen and the 3-ATMD building), so no memo is kept.
+        g = None if gains is None else _gains_tuple(gains, specimen.n_atmds)
+        loops = {} if needs_gains else closed_loops(specimen, g, lqr_gain, run)
     return {c: simulate(specimen, xg, c, gains, lqr_gain, noise, force_limit, loops.get(c), interlock,
                         end_stop_m, saturate) for c in run}
-
-
-# The loops of the last simulate_all call, for the next record of the same run. Keyed on the
-# specimen's identity (it is a frozen dataclass, and the entry holds it, so the id stays its own),
-# the gains and K's bytes.
-LAST_LOOPS: list[tuple[tuple, Specimen, dict[str, LinearLoop]]] = []
-
-
-def _cached_loops(specimen: Specimen, gains: Sequence[PhaseGains] | PhaseGains | None,
-                  lqr_gain: np.ndarray | None, cases: tuple[str, ...]) -> dict[str, LinearLoop]:
-    g = None if gains is None else _gains_tuple(gains, specimen.n_atmds)
-    k = None if lqr_gain is None else np.asarray(lqr_gain, dtype=float)
-    key = (id(specimen), None if g is None else tuple((float(x.Ga), float(x.ga)) for x in g),
-           None if k is None else (k.shape, k.tobytes()), cases)
-    if LAST_LOOPS and LAST_LOOPS[0][0] == key and LAST_LOOPS[0][1] is specimen:
-        return LAST_LOOPS[0][2]
-    loops = closed_loops(specimen, g, lqr_gain, cases)
-    LAST_LOOPS[:] = [(key, specimen, loops)]
-    return loops
 
 
 def run_loop(loop: LinearLoop, xg: np.ndarray, noise: np.ndarray, dt: float,

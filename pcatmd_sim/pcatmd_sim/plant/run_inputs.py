@@ -112,29 +112,20 @@ def gains_note(specimen: Specimen, spec: str | None, config: str | Path | None =
             "--gains config runs it)")
 
 
-_LQR_CACHE: dict[tuple, tuple[np.ndarray, str]] = {}
-
-
-def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...], key: tuple | None = None
-                ) -> tuple[np.ndarray, str]:
+def resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.ndarray, str]:
     """K (m × n_s) of the LQR baseline ``u = -K z_s``: full state, every ATMD driven, H2-matched to
-    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.design.lqr.matched_lqr`, Sec. 4.6) when present,
-    otherwise a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in).
+    the PCA-ATMDs at ``gains`` (:func:`pcatmd_control.design.lqr.matched_lqr`, Sec. 4.6), for any
+    number of ATMDs; a plain discrete LQR with Sec. 4.5's Q (structure) and R (stand-in) when the
+    LQR module is not in this build.
 
-    The matched design takes seconds (a bisection on H2 norms): it is in the design cache, and
-    kept per ``key`` (config file, its mtime, the gains) for repeated runs in one process."""
-    if key is not None and key in _LQR_CACHE:
-        return _LQR_CACHE[key]
-    out = _resolve_lqr(specimen, tuple(gains))
-    if key is not None:
-        _LQR_CACHE[key] = out
-    return out
-
-
-def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.ndarray, str]:
+    The matched design takes seconds (a bisection on H2 norms), so it is a design like the gains:
+    in the design cache (:func:`pcatmd_control.design.design_cache.matched_lqr_gain`, keyed on the
+    specimen, the gains, the code and the BLAS kernels), the one memo of it. A K read back is
+    checked to stabilise the structure (else redesigned, with a warning)."""
     from pcatmd_control.design.design_cache import matched_lqr_gain
     from pcatmd_control.model.blas import one_blas_thread
 
+    gains = tuple(gains)
     m = specimen.n_atmds
 
     def compute() -> tuple[np.ndarray, float]:
@@ -143,7 +134,7 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
         # One BLAS thread (tens of states, pcatmd_control.model.blas): faster beside other work, and the
         # cached K does not depend on the thread count.
         with one_blas_thread():
-            design = matched_lqr(specimen, gains[0] if m == 1 else gains)
+            design = matched_lqr(specimen, gains)  # type: ignore[arg-type]
         return np.atleast_2d(design.K), float(design.q_scale)
 
     shape = (m, 2 * specimen.system.n_dof)
@@ -155,16 +146,13 @@ def _resolve_lqr(specimen: Specimen, gains: tuple[PhaseGains, ...]) -> tuple[np.
             raise ValueError(f"K: the structure's loop A - B·K has spectral radius {rho:.6g} >= 1")
 
     try:
-        (K, q_scale), cached_in = matched_lqr_gain(specimen, gains if m > 1 else gains[0], shape, compute,
-                                                   check=stabilises,
-                                                   kind="matched_lqr" if m == 1 else "centralised_lqr")
+        (K, q_scale), cached_in = matched_lqr_gain(specimen, gains, shape, compute, check=stabilises)
     except ModuleNotFoundError as err:  # the LQR module (or one it needs) is not in this build
         return plain_lqr(specimen), f"plain DLQR, Sec. 4.5 Q and R ({err.name} not available)"
-    if m == 1:
-        return K, f"matched_lqr (H2 of roof accel. matched to the PCA-ATMD, q_scale {q_scale:.3g})"
     where = "" if cached_in is None else f", read from the design cache {cached_in}"
-    return np.atleast_2d(K), (f"centralised full-state LQR driving all {m} ATMDs (H2 of roof accel. "
-                              f"matched to the PCA-ATMDs, q_scale {q_scale:.3g}{where})")
+    driven = "the ATMD" if m == 1 else f"all {m} ATMDs"
+    return np.atleast_2d(K), (f"matched_lqr: full state, driving {driven} (H2 of roof accel. matched to the "
+                              f"PCA-ATMD{'' if m == 1 else 's'}, q_scale {q_scale:.3g}{where})")
 
 
 def plain_lqr(specimen: Specimen) -> np.ndarray:

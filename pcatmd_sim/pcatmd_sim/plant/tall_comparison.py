@@ -46,7 +46,7 @@ def run_config(config: str | Path) -> list[dict[str, Any]]:
     records = [load_input(ms, c.key, c.pga_gal) for c in PAPER_CASES]
     gains, _ = resolve_gains(ms, None, path)
     check_stable(ms, gains)
-    K, _ = resolve_lqr(ms, gains, (str(path.resolve()), path.stat().st_mtime, gains))
+    K, _ = resolve_lqr(ms, gains)
     results = simulate_records(ms, records, gains, K, 0, DEFAULT_NOISE_STD)
     atmd_gains = [{"name": e.name, "floor": int(e.atmd.floor), "target_mode": int(e.target_mode),
                    "Ga": g.Ga, "ga": g.ga} for e, g in zip(ms.entries, gains, strict=True)]
