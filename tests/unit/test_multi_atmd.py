@@ -110,6 +110,27 @@ class _ChosenError(Exception):
     pass
 
 
+def test_the_design_entry_point_answers_one_typed_result_for_one_and_for_three_atmds(
+        specimen, three, three_design, monkeypatch):
+    """The one-ATMD search's numbers come back unchanged in the one result type; the decentralised
+    design's too (its search stood in by the session's design), and each says which strategy ran."""
+    from pcatmd_control.design import gains as entry
+
+    one = entry.design_gains(specimen, robust=False)
+    alone = design_phase_gains(specimen, robust=False)
+    assert isinstance(one, entry.GainDesign) and one.strategy == "phase" and one.n_atmds == 1
+    assert one.gains == alone.all_gains and one.cost_J == alone.cost_J
+    assert one.decided_by == alone.margin_reason
+    assert one.paper_gains_stable and one.cost_J_paper_gains == alone.cost_J_paper_gains
+    assert one.cost_J < one.cost_J_passive and one.relative_gradient == alone.rel_grad
+    monkeypatch.setattr(entry, "design_decentralised_gains", lambda s, *a, **k: three_design)
+    several = entry.design_gains(three)
+    assert isinstance(several, entry.GainDesign) and several.strategy == "decentralised"
+    assert several.gains == three_design.gains and several.cost_J == three_design.cost_J
+    assert several.n_atmds == 3 and not several.paper_gains_stable and several.relative_gradient is None
+    assert several.cost_of_robustness_pct == three_design.cost_of_robustness_pct
+
+
 def _params(repo_root) -> dict:
     return read_parameter_file(repo_root / "config" / "sadek_10storey_2atmd.yaml")
 

@@ -4,16 +4,19 @@ and N-ATMD code paths became one: designed gains (Ga in N·s/m, ga in s, Eq. 12)
 (Eq. A11) at them and at the paper's gains, the spectral radius of the sampled-data loop, and per
 record (the paper's seven, Table 4) and case the Table 5 figures and RL1/RL2 (Eqs. 19-20).
 
-Regression pins of this project's outputs (not the paper's), written as decimals, held to 1e-5
-relative: a change of any of them is a change of
-the numerics and must be explained, not re-pinned. The folding of the one-ATMD and N-ATMD paths
-was checked against them at 1e-12 on one machine; the bands here are what the BLAS kernels of this
-machine kind leave: with OPENBLAS_CORETYPE=Haswell on an AMD EPYC the robust design's ga moves
-1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD design's first Ga 2e-6 (J is flat there: an
-optimiser's stopping point moves with the last bits of its gradients), and the time histories
-follow their gains. A changed formula moves these numbers by far more. The design
-cache is the test's own (a design another process cached, with other kernels or threads, would
-be read back instead of made).
+Regression pins of this project's outputs (not the paper's), written as decimals: a change of any
+of them is a change of the numerics and must be explained, not re-pinned. The folding of the
+one-ATMD and N-ATMD paths was checked against them at 1e-12 on one machine; the bands here are
+what the BLAS kernels of this machine kind leave. J = tr(H·Z0) (Eq. A11) at every design, at the
+paper's gains and with u = 0 is held to 1e-10 (:data:`RTOL_J`): with OPENBLAS_CORETYPE=Haswell on
+an AMD EPYC it agrees with SkylakeX to about 3e-15, because where the optimiser stops on a flat J
+a kernel moves the gains but J only to second order. The gains, the spectral radius at them and
+the time histories stay at 1e-5 (:data:`RTOL`, :data:`RTOL_HISTORY`): the same kernel change
+moves the robust design's ga 1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD design's first
+Ga 2e-6 (an optimiser's stopping point moves with the last bits of its gradients), the spectral
+radius follows its gains to first order, and the time histories follow both. A changed formula
+moves these numbers by far more. The design cache is the test's own (a design another process
+cached, with other kernels or threads, would be read back instead of made).
 Row layout (:data:`CASE_KEYS`, then :data:`ATMD_KEYS` for each ATMD of an N-ATMD output).
 """
 
@@ -34,6 +37,13 @@ ATMD_KEYS = ("peak_stroke_m", "rms_force_N", "peak_motor_force_N")  # m, N, N
 #: forces, strokes) are held exactly.
 RTOL = 1e-5
 RTOL_HISTORY = 1e-5
+#: Relative tolerance of J (Eq. A11) at the designs, at the paper's gains and with u = 0 (module
+#: docstring: J agrees across BLAS kernels to about 3e-15 where the gains do not).
+RTOL_J = 1e-10
+#: Positions of the J figures in :data:`DESIGN` / :data:`DESIGN_NOMINAL` (cost_J, cost_J_paper_gains)
+#: and in :data:`DESIGN_TALL` (cost_J, cost_J_passive); the rest are gains and spectral radii.
+J_AT = (2, 3)
+J_AT_TALL = (6, 7)
 
 # --- the pins (computed on the code before the twins were folded) ---------------------------
 DESIGN = (
@@ -719,9 +729,17 @@ def _design_pins(d: dict) -> tuple[float, ...]:
     return (d["gains"]["Ga"], d["gains"]["ga"], d["cost_J"], d["cost_J_paper_gains"], d["spectral_radius"])
 
 
+def _same_design(got: tuple[float, ...], want: tuple[float, ...], j_at: tuple[int, ...], what: str) -> None:
+    """J figures (positions ``j_at``) to :data:`RTOL_J`, the gains and spectral radius to :data:`RTOL`."""
+    assert len(got) == len(want), what
+    _same([got[i] for i in j_at], [want[i] for i in j_at], f"{what} J {j_at}", RTOL_J)
+    rest = [i for i in range(len(want)) if i not in j_at]
+    _same([got[i] for i in rest], [want[i] for i in rest], f"{what} gains / spectral radius {rest}")
+
+
 def test_paper_specimen_designed_gains_and_J_are_the_pinned_ones(paper_designs):
-    _same(_design_pins(paper_designs["robust"]["json"]), DESIGN, "design")
-    _same(_design_pins(paper_designs["nominal"]["json"]), DESIGN_NOMINAL, "design --nominal")
+    _same_design(_design_pins(paper_designs["robust"]["json"]), DESIGN, J_AT, "design")
+    _same_design(_design_pins(paper_designs["nominal"]["json"]), DESIGN_NOMINAL, J_AT, "design --nominal")
 
 
 def test_paper_specimen_seven_records_with_designed_gains_are_the_pinned_ones(capsys):
@@ -750,6 +768,6 @@ def test_tall_building_with_three_atmds_design_and_records_are_the_pinned_ones(c
     d = _json(capsys, "design", "--json", "--no-plots", "--config", cfg, "--out", str(tmp_path))
     got = (*(x for a in d["atmds"] for x in (a["Ga"], a["ga"])),
            d["cost_J"], d["cost_J_passive"], d["spectral_radius"])
-    _same(got, DESIGN_TALL, "design (3 ATMDs)")
+    _same_design(got, DESIGN_TALL, J_AT_TALL, "design (3 ATMDs)")
     objs = _json(capsys, *SIMULATE, "--config", cfg, "--gains", str(tmp_path / "gains.yaml"))
     _same_rows(_rows(objs), SIMULATE_TALL, "simulate (3 ATMDs)")
