@@ -8,15 +8,16 @@ Regression pins of this project's outputs (not the paper's), written as decimals
 of them is a change of the numerics and must be explained, not re-pinned. The folding of the
 one-ATMD and N-ATMD paths was checked against them at 1e-12 on one machine; the bands here are
 what the BLAS kernels of this machine kind leave. J = tr(H·Z0) (Eq. A11) at every design, at the
-paper's gains and with u = 0 is held to 1e-10 (:data:`RTOL_J`): with OPENBLAS_CORETYPE=Haswell on
-an AMD EPYC it agrees with SkylakeX to about 3e-15, because where the optimiser stops on a flat J
-a kernel moves the gains but J only to second order. The gains, the spectral radius at them and
-the time histories stay at 1e-5 (:data:`RTOL`, :data:`RTOL_HISTORY`): the same kernel change
-moves the robust design's ga 1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD design's first
-Ga 2e-6 (an optimiser's stopping point moves with the last bits of its gradients), the spectral
-radius follows its gains to first order, and the time histories follow both. A changed formula
-moves these numbers by far more. The design cache is the test's own (a design another process
-cached, with other kernels or threads, would be read back instead of made).
+paper's gains and with u = 0 is held to 1e-10 (:data:`RTOL_J`): OPENBLAS_CORETYPE=Haswell against
+SkylakeX on an AMD EPYC moves it 5e-13 at the robust design, 3e-13 at the nominal optimum and at
+the paper's gains, 1e-11 with u = 0 (measured on the paper specimen): where the optimiser stops
+on a flat J a kernel moves the gains, but J only to second order. The gains, the spectral radius
+at them and the time histories stay at 1e-5 (:data:`RTOL`, :data:`RTOL_HISTORY`): the same kernel
+change moves the robust design's ga 1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD
+design's first Ga 2e-6 (an optimiser's stopping point moves with the last bits of its
+gradients), the spectral radius follows its gains, and the time histories follow both. A changed
+formula moves these numbers by far more. The design cache is the test's own (a design another
+process cached, with other kernels or threads, would be read back instead of made).
 Row layout (:data:`CASE_KEYS`, then :data:`ATMD_KEYS` for each ATMD of an N-ATMD output).
 """
 
@@ -38,7 +39,7 @@ ATMD_KEYS = ("peak_stroke_m", "rms_force_N", "peak_motor_force_N")  # m, N, N
 RTOL = 1e-5
 RTOL_HISTORY = 1e-5
 #: Relative tolerance of J (Eq. A11) at the designs, at the paper's gains and with u = 0 (module
-#: docstring: J agrees across BLAS kernels to about 3e-15 where the gains do not).
+#: docstring: J agrees across BLAS kernels to 1e-11 or better where the gains do not).
 RTOL_J = 1e-10
 #: Positions of the J figures in :data:`DESIGN` / :data:`DESIGN_NOMINAL` (cost_J, cost_J_paper_gains)
 #: and in :data:`DESIGN_TALL` (cost_J, cost_J_passive); the rest are gains and spectral radii.
