@@ -10,7 +10,8 @@ one-ATMD and N-ATMD paths was checked against them at 1e-12 on one machine; the 
 what the BLAS kernels of this machine kind leave. J = tr(H·Z0) (Eq. A11) at every design, at the
 paper's gains and with u = 0 is held to 1e-10 (:data:`RTOL_J`): OPENBLAS_CORETYPE=Haswell against
 SkylakeX on an AMD EPYC moves it 5e-13 at the robust design, 3e-13 at the nominal optimum and at
-the paper's gains, 1e-11 with u = 0 (measured on the paper specimen): where the optimiser stops
+the paper's gains, 1e-11 with u = 0 on the paper specimen, 1e-11 at the 3-ATMD design and 2e-12
+with u = 0 there (measured, while its gains moved 3e-6): where the optimiser stops
 on a flat J a kernel moves the gains, but J only to second order. The gains, the spectral radius
 at them and the time histories stay at 1e-5 (:data:`RTOL`, :data:`RTOL_HISTORY`): the same kernel
 change moves the robust design's ga 1e-10, the nominal optimum's Ga 1.2e-6 and the 3-ATMD
