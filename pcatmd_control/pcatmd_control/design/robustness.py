@@ -241,7 +241,8 @@ def gains_robustness(specimen: Specimen, gains: PhaseGains | Sequence[PhaseGains
     for i in range(m):
         tag = "" if m == 1 else f"[{i + 1}]"
         for which in ("Ga", "ga"):
-            r = stable_range(model, gains, which, max_pct=max_pct, atmd=i)
+            # Only the ends are read: a two-point curve spares an eigenvalue problem per curve point.
+            r = stable_range(model, gains, which, max_pct=max_pct, n_curve=2, atmd=i)
             down, up = r.gain_margin_db() if r.stable else (float("nan"), float("nan"))
             gm[which + tag] = {"down": _db(down), "up": _db(up), "stable": r.stable,
                                "stable_range_pct": [_db(r.lo_pct), _db(r.hi_pct)]}
