@@ -2,7 +2,7 @@
 the specimen's content and the code that designs them. Pure: no rclpy, no scipy.
 
 Why: ``pcatmd simulate`` and ``pcatmd experiment`` run with gains designed for the specimen
-(:func:`pcatmd_control.design.gain_design.design_phase_gains`, robust by default). That design is about
+(:func:`pcatmd_control.design.gains.design_gains`, robust by default). That design is about
 0.4 s of CPU on the paper specimen and pulls in ``scipy.optimize`` (another 0.3 s of import),
 about two thirds of ``simulate --record all``. The result depends only on the specimen
 and the code, so it is computed once and read back afterwards.
@@ -224,14 +224,14 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
                    kind: str | None = None,
                    ) -> tuple[tuple[PhaseGains, ...], Path | None]:
     """Every ATMD's gains of the default (robust) design of ``specimen``, from the cache or from
-    ``design`` (default :func:`pcatmd_control.design.decentralised_design.design_gains`); and the cache
+    ``design`` (default :func:`pcatmd_control.design.gains.design_gains`); and the cache
     file they came from.
     A design that fails raises as the design does and is not cached. ``check`` (raising
     ValueError) is applied to gains read from the cache: an entry that fails it is ignored with
     the warning and replaced, as any unreadable one (a file that held unstable gains would
     otherwise stop every later run with "unstable gains" and never be redesigned). ``kind``
     names the design (default: ``"phase_gains"`` for one ATMD, ``"decentralised_gains"`` for
-    several, the two strategies of :func:`pcatmd_control.design.decentralised_design.design_gains`), so
+    several, the two strategies of :func:`pcatmd_control.design.gains.design_gains`), so
     two designs of one specimen never share an entry."""
     from pcatmd_control.model.complete_model import PhaseGains
 
@@ -242,7 +242,7 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
         with reporting_unless_active("pcatmd: designing the gains"), stage("robust design"):
             if design is not None:
                 return tuple(design())
-            from pcatmd_control.design.decentralised_design import design_gains
+            from pcatmd_control.design.gains import design_gains
 
             return tuple(design_gains(specimen).all_gains)
 
@@ -263,19 +263,19 @@ def designed_gains(specimen: Specimen, design: Callable[[], tuple[PhaseGains, ..
                   lambda gs: [{"Ga": g.Ga, "ga": g.ga} for g in gs], decode, warn)
 
 
-def matched_lqr_gain(specimen: Specimen, gains: PhaseGains | tuple[PhaseGains, ...], shape: tuple[int, int],
+def matched_lqr_gain(specimen: Specimen, gains: tuple[PhaseGains, ...], shape: tuple[int, int],
                      compute: Callable[[], tuple[np.ndarray, float]],
                      warn: Callable[[str], None] = _stderr,
                      check: Callable[[np.ndarray], None] | None = None,
                      kind: str = "matched_lqr",
                      ) -> tuple[tuple[np.ndarray, float], Path | None]:
     """``(K, q_scale)`` of :func:`pcatmd_control.design.lqr.matched_lqr` for ``specimen`` at the PCA-ATMD
-    ``gains``, from the cache or ``compute()``; ``shape`` is K's (ATMDs × structure states).
-    ``check`` (raising ValueError) is applied to a K read from the cache, as in
-    :func:`designed_gains`: a finite K of the right shape can still be one that does not
-    stabilise the structure, and would run as "the LQR" without a word. ``kind``:
-    ``"centralised_lqr"`` for the full-state LQR of several ATMDs
-    (:func:`pcatmd_control.design.decentralised_design.centralised_lqr`)."""
+    ``gains`` (one ``(Ga, ga)`` per ATMD), from the cache or ``compute()``; ``shape`` is K's (ATMDs ×
+    structure states). One kind for any number of ATMDs: the full-state LQR driving every ATMD,
+    keyed on the specimen and the gains as the gains are on the specimen. ``check`` (raising
+    ValueError) is applied to a K read from the cache, as in :func:`designed_gains`: a finite K of
+    the right shape can still be one that does not stabilise the structure, and would run as "the
+    LQR" without a word."""
 
     def decode(v: Any) -> tuple[np.ndarray, float]:
         K = np.array(v["K"], dtype=float)
@@ -285,5 +285,5 @@ def matched_lqr_gain(specimen: Specimen, gains: PhaseGains | tuple[PhaseGains, .
             check(K)
         return K, finite_float(v["q_scale"], "q_scale")
 
-    return cached(kind, (specimen, gains), compute,
+    return cached(kind, (specimen, tuple(gains)), compute,
                   lambda r: {"K": np.atleast_2d(r[0]).tolist(), "q_scale": float(r[1])}, decode, warn)
