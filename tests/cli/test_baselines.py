@@ -184,3 +184,36 @@ def test_a_run_over_the_configs_limits_is_marked_and_exits_non_zero() -> None:
                   or (active and lim.force_peak_n is not None and p["peak_command_n"] > lim.force_peak_n))
         assert (k in over) == beyond
     assert {"h2_optimal_limited", "md_only_limited"} <= set(rows)
+
+
+def test_ctrl_c_stops_a_run_on_two_processes_with_one_line_and_exit_130(tmp_path) -> None:
+    """A real SIGINT to `baselines --record all` on the 10-storey building once its workers run:
+    exit 130, one "interrupted" line and no traceback, and every worker process ended (counted
+    by PID)."""
+    import os
+    import sys
+
+    from helpers.procs import interrupted_command
+
+    gains = tmp_path / "gains.yaml"
+    gains.write_text("gains: {Ga: 10.0, ga: 1.0}\n")  # small stable gains: no design in the way
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "PCATMD_WORKERS": "2"}
+    workers: list[int] = []
+
+    def workers_running(proc, _err_lines: list[str]) -> None:
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+            workers.extend(int(p) for p in f.read().split())
+        assert len(workers) == 2  # the pool lives until the last active row: still running
+
+    rc, err_lines = interrupted_command(
+        [sys.executable, "-m", "pcatmd_sim.cli", "baselines", "--config",
+         str(REPO / "config" / "sadek_10storey.yaml"), "--record", "all", "--gains", str(gains)],
+        env, REPO, lambda ln: ln.startswith("pcatmd baselines: 7 records on 2 processes"), 600,
+        workers_running)
+    assert rc == 130
+    assert err_lines[-1] == "pcatmd baselines: interrupted"
+    assert sum("interrupted" in ln for ln in err_lines) == 1
+    assert not any("Traceback" in ln for ln in err_lines)
+    for pid in workers:  # killed and reaped by the parent before it exited
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)

@@ -124,11 +124,17 @@ def run(args: argparse.Namespace) -> int:
     def progress(line: str) -> None:
         print(f"pcatmd baselines: {line}", file=sys.stderr, flush=True)
 
+    from pcatmd_control.design.progress import reporting_unless_active
+
     from pcatmd_sim.plant.baseline_report import baseline_report
 
-    report = baseline_report(specimen, config, records, args.gains, args.passive_only,
-                             None if args.tradeoff is None else Path(args.tradeoff), progress=progress,
-                             design_psd=g0)
+    # Records × families on every core (pcatmd_sim.plant.workers); each search step and passive
+    # record a progress line once the work has run 2 s (at most one a second); Ctrl-C ends the
+    # workers and the command with one line (exit 130).
+    with reporting_unless_active("pcatmd baselines"):
+        report = baseline_report(specimen, config, records, args.gains, args.passive_only,
+                                 None if args.tradeoff is None else Path(args.tradeoff), progress=progress,
+                                 design_psd=g0)
     rows, pairs = report["rows"], report["paired"]
     over = [r for r in rows if r["exceeds"]]
     # Two checks, one exit: the design's limits (design.response_limits: each row's "exceeds",

@@ -109,9 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     except PcatmdError as err:  # a bad PCATMD_NETWORK
         print(f"pcatmd: error: {_one_line(err)}", file=sys.stderr)
         return 2
-    if argv[:1] == ["simulate"] and "numpy" not in sys.modules:
+    if argv[:1] in (["simulate"], ["baselines"]) and "numpy" not in sys.modules:
         # Its matrices are small (the specimen's closed loops have 16 states): OpenBLAS's second
-        # thread, started when numpy loads, only spins -- half the command's CPU time.
+        # thread, started when numpy loads, only spins -- half the command's CPU time (and
+        # baselines' parent waits beside its workers, which keep one thread each).
         # Set before numpy loads, the only time OpenBLAS reads it; plant.offline.blas_threads_for
         # raises the count again for a large building.
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

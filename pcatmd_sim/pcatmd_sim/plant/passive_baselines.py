@@ -107,7 +107,7 @@ def device_force(resp: Any, system: BuildingWithAtmds) -> np.ndarray:
 def uncontrolled(specimen: Specimen, records: Sequence[tuple[str, Any]], simulate: Callable[..., Any]
                  ) -> dict[str, Any]:
     """The uncontrolled reference (sliders locked) of every record, by name: simulated once for
-    every row and curve of a comparison."""
+    every curve of a trade-off (the rows need only its :func:`reference_of`)."""
     return {name: simulate(specimen, xg, "uncontrolled") for name, xg in records}
 
 
@@ -115,23 +115,120 @@ def _rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(x), axis=0))
 
 
-def record_row(resp: Any, unc: Any, system: BuildingWithAtmds) -> dict[str, float]:
+@dataclass(frozen=True)
+class Reference:
+    """What :func:`record_row` divides by: the uncontrolled run's (sliders locked) peak and RMS
+    absolute acceleration (m/s²) of the roof and of each floor (floor 1 first)."""
+
+    roof_peak: float
+    roof_rms: float
+    floors_peak: np.ndarray
+    floors_rms: np.ndarray
+
+
+def reference_of(unc: Any) -> Reference:
+    """:class:`Reference` of one uncontrolled response (:func:`uncontrolled`)."""
+    return Reference(np.max(np.abs(unc.roof_abs_accel)), _rms(unc.roof_abs_accel),
+                     np.max(np.abs(unc.floor_abs_accel), axis=0), _rms(unc.floor_abs_accel))
+
+
+def record_row(resp: Any, ref: Reference, system: BuildingWithAtmds) -> dict[str, float]:
     """RL1/RL2 (%) of the roof's absolute acceleration and of the worst floor's (the smallest
-    reduction over floors), peak stroke (m), peak commanded force u (N) and peak whole device force
-    (N, :func:`device_force`) of one record."""
-    roof, roof_u = resp.roof_abs_accel, unc.roof_abs_accel
-    floors, floors_u = resp.floor_abs_accel, unc.floor_abs_accel
-    rl1_f = 100.0 * (1.0 - np.max(np.abs(floors), axis=0) / np.max(np.abs(floors_u), axis=0))
-    rl2_f = 100.0 * (1.0 - _rms(floors) / _rms(floors_u))
+    reduction over floors) against the uncontrolled ``ref`` (:func:`reference_of`), peak stroke
+    (m), peak commanded force u (N) and peak whole device force (N, :func:`device_force`) of one
+    record."""
+    roof, floors = resp.roof_abs_accel, resp.floor_abs_accel
+    rl1_f = 100.0 * (1.0 - np.max(np.abs(floors), axis=0) / ref.floors_peak)
+    rl2_f = 100.0 * (1.0 - _rms(floors) / ref.floors_rms)
     return {
-        "roof_rl1_pct": float(100.0 * (1.0 - np.max(np.abs(roof)) / np.max(np.abs(roof_u)))),
-        "roof_rl2_pct": float(100.0 * (1.0 - _rms(roof) / _rms(roof_u))),
+        "roof_rl1_pct": float(100.0 * (1.0 - np.max(np.abs(roof)) / ref.roof_peak)),
+        "roof_rl2_pct": float(100.0 * (1.0 - _rms(roof) / ref.roof_rms)),
         "worst_floor_rl1_pct": float(np.min(rl1_f)),
         "worst_floor_rl2_pct": float(np.min(rl2_f)),
         "peak_stroke_m": float(np.max(np.abs(resp.stroke))),
         "peak_command_n": float(np.max(np.abs(resp.force))),
         "peak_device_force_n": float(np.max(np.abs(device_force(resp, system)))),
     }
+
+
+@dataclass(frozen=True)
+class RecordSet:
+    """What every worker of a comparison holds (sent once): the specimen and the records' names
+    and ground motions (m/s² at the specimen's Δt)."""
+
+    specimen: Specimen
+    names: tuple[str, ...]
+    motions: tuple[Any, ...]
+
+
+def reference_job(records: RecordSet, i: int) -> Reference:
+    """:func:`reference_of` the uncontrolled run of record ``i`` (a job of :class:`RecordRuns`)."""
+    from pcatmd_sim.plant.offline import simulate
+
+    return reference_of(simulate(records.specimen, records.motions[i], "uncontrolled"))
+
+
+def record_job(records: RecordSet, job: tuple) -> dict[str, Any]:
+    """One ``(record index, specimen or None for the comparison's, case, simulate's keyword
+    arguments, Reference)`` through the offline simulator (a job of :class:`RecordRuns`): only
+    figures travel back, never histories: ``row`` (:func:`record_row`), ``u_sq`` (Σ u_i² over the
+    samples, N², per ATMD) and ``samples`` (for an RMS command over every record)."""
+    from pcatmd_sim.plant.offline import simulate
+
+    i, specimen, case, kwargs, ref = job
+    spec = specimen or records.specimen
+    resp = simulate(spec, records.motions[i], case, **kwargs)
+    return {"row": record_row(resp, ref, spec.system), "u_sq": np.sum(np.square(resp.force), axis=0),
+            "samples": int(resp.force.shape[0])}
+
+
+#: Simulations of every record that a full comparison runs, roughly: the reference, the passive
+#: variants, the PCA-ATMD, four equal-effort searches (about 25 steps each) and the H2-matched LQR
+#: (for :func:`pcatmd_sim.plant.workers.default_workers`).
+FULL_RUNS = 1 + len(VARIANTS) + 1 + 4 * 25 + 1
+
+
+class RecordRuns:
+    """Every record of a comparison through one case at a time, the records spread over
+    ``workers`` processes (:class:`pcatmd_sim.plant.workers.ProcessPool`, one BLAS thread each;
+    1: this process): each row and each step of an equal-effort search is one :meth:`run`.
+    The results do not depend on ``workers``: the same jobs, combined in record order.
+    ``with RecordRuns(...) as runs:`` ends the workers on leaving."""
+
+    def __init__(self, specimen: Specimen, records: Sequence[tuple[str, Any]], workers: int = 1) -> None:
+        from pcatmd_sim.plant.workers import ProcessPool
+
+        self.names = [n for n, _ in records]
+        self.pool = ProcessPool(min(workers, len(self.names)),
+                                RecordSet(specimen, tuple(self.names), tuple(xg for _, xg in records)))
+        try:
+            self.refs = self.pool.map(reference_job, range(len(self.names)))
+        except BaseException:
+            self.pool.close()
+            raise
+
+    @property
+    def workers(self) -> int:
+        """Processes the records run on."""
+        return self.pool.workers
+
+    def __enter__(self) -> RecordRuns:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.pool.close()
+
+    def run(self, case: str, specimen: Specimen | None = None,
+            on_result: Callable[[int], None] | None = None, **kwargs: Any) -> list[dict[str, Any]]:
+        """:func:`record_job` of every record in order (``specimen``: a variant of the
+        comparison's; ``kwargs``: :func:`pcatmd_sim.plant.offline.simulate`'s, e.g. ``gains``,
+        ``lqr_gain``); ``on_result(k)`` as the k-th result arrives."""
+        jobs = [(i, specimen, case, kwargs, ref) for i, ref in enumerate(self.refs)]
+        return self.pool.map(record_job, jobs, on_result)
+
+    def rows(self, figures: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+        """Each record's :func:`record_row`, by name, of one :meth:`run`."""
+        return {n: f["row"] for n, f in zip(self.names, figures, strict=True)}
 
 
 #: Figures of :func:`record_row` that are a reduction RL (%): their dispersion is that of the
@@ -162,16 +259,16 @@ def summary(per: dict[str, dict[str, float]]) -> dict[str, dict[str, float | Non
     return stats
 
 
-def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarray]],
-                      simulate: Callable[..., Any], unc: dict[str, Any],
+def passive_baselines(specimen: Specimen, runs: RecordRuns,
                       progress: Callable[[str], None] | None = None, design_psd: float | None = None
                       ) -> list[dict[str, Any]]:
     """One row per variant: its devices' tunings, H2 cost, per-record figures and their mean,
-    median and standard deviation over ``records`` (``(name, ground acceleration m/s² at the
-    specimen's Δt)``) against ``unc`` (:func:`uncontrolled`). ``simulate(specimen, xg, case)`` is
-    the offline simulator. ``design_psd`` (m²/s³, one-sided): the design excitation the stroke limit
+    median and standard deviation over the records of ``runs`` (:class:`RecordRuns`, against
+    their uncontrolled runs). ``design_psd`` (m²/s³, one-sided): the design excitation the stroke limit
     is imposed under, in place of the config's ``ground_psd_m2_s3`` (a suite at a design level:
     :func:`pcatmd_sim.ground_motions.suite.design_psd`)."""
+    from pcatmd_control.design.progress import report
+
     system = specimen.system
     f1 = float(system.building.natural_frequencies_hz()[0])
     limits = specimen.design.response_limits
@@ -181,9 +278,9 @@ def passive_baselines(specimen: Specimen, records: Sequence[tuple[str, np.ndarra
     rows = []
     for v in found:
         if progress is not None:
-            progress(f"{VARIANTS[v.key]}: {len(records)} records")
-        spec_v = replace(specimen, system=v.system)
-        per = {name: record_row(simulate(spec_v, xg, "passive"), unc[name], v.system) for name, xg in records}
+            progress(f"{VARIANTS[v.key]}: {len(runs.names)} records")
+        per = runs.rows(runs.run("passive", replace(specimen, system=v.system),
+                                 on_result=lambda k, label=VARIANTS[v.key]: report(label, k, unit="record")))
         devices = [{"floor": a.floor, "slider_mass_kg": a.slider_mass, "inertial_mass_kg": a.inertial_mass,
                     "frequency_ratio": tuning_of(a).frequency_hz / f1,
                     "damping_ratio": tuning_of(a).damping_ratio} for a in v.system.atmds]

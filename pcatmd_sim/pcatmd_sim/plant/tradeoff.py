@@ -29,7 +29,7 @@ from pcatmd_control.design.passive_tuning import Tuning, energy_weight, optimal_
 from pcatmd_control.errors import PcatmdError
 from pcatmd_control.model.complete_model import PhaseGains
 
-from pcatmd_sim.plant.passive_baselines import record_row
+from pcatmd_sim.plant.passive_baselines import record_row, reference_of
 
 #: Scales of each family's parameter around its reference point (1 = the reference).
 PASSIVE_ZETA_SCALES = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
@@ -44,7 +44,7 @@ COLUMNS = ("family", "parameter", "value", "roof_rl1_pct", "roof_rl2_pct", "wors
 
 def _point(family: str, parameter: str, value: float, specimen: Specimen, resp: dict[str, Any],
            unc: dict[str, Any]) -> dict[str, Any]:
-    per = [record_row(resp[n], unc[n], specimen.system) for n in resp]
+    per = [record_row(resp[n], reference_of(unc[n]), specimen.system) for n in resp]
     drift = [float(np.max(np.abs(resp[n].drift)) / np.max(np.abs(unc[n].drift))) for n in resp]
     roof = [float(np.max(np.abs(resp[n].floor_disp[:, -1])) / np.max(np.abs(unc[n].floor_disp[:, -1])))
             for n in resp]

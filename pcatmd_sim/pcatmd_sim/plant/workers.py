@@ -1,13 +1,15 @@
 """Offline campaigns on every core: a ``map`` over child interpreters, each on one BLAS thread.
 
 Used by the campaigns that run one simulation per record and/or model (``pcatmd simulate`` over a
-record suite, the ``--check-robustness`` Monte Carlo). Processes, not threads: the simulator is
+record suite, the ``--check-robustness`` Monte Carlo, ``pcatmd baselines`` over records × baseline
+families and the steps of its equal-effort searches). Processes, not threads: the simulator is
 numpy matrix products, and two BLAS thread pools (or one pool of two threads beside a second
 process) fighting over two cores made one run 12x slower than one thread (measured on the
 Monte Carlo). So every worker is a fresh ``python -c`` with ``OPENBLAS_NUM_THREADS=1`` (read when
 a process loads numpy; no multiprocessing: its spawn mode re-runs the caller's ``__main__``, which
 ``python -m pcatmd_sim.cli`` does not guard). Arguments and results travel pickled over the
-pipes; the workers ignore SIGINT, so Ctrl-C reaches the parent alone, which kills them and ends
+pipes (a :class:`ProcessPool` sends its shared object once and keeps its workers for several
+maps); the workers ignore SIGINT, so Ctrl-C reaches the parent alone, which kills them and ends
 with its one line. Pure (no rclpy).
 """
 
@@ -58,67 +60,139 @@ def simulation_work_s(n_samples: int, n_states: int, n_runs: int) -> float:
     return n_runs * n_samples * n_states**2 / SAMPLE_STATES2_PER_S
 
 
-def process_map(func: Callable[[Any], Any], args: Sequence[Any], workers: int,
-                on_result: Callable[[int], None] | None = None) -> list[Any]:
-    """``[func(a) for a in args]`` over ``workers`` child interpreters (module docstring), in the
-    order of ``args``. ``func`` must be importable (a module-level function). ``on_result(k)``
-    is called as each of the ``k`` results so far arrives (a progress bar)."""
-    args = list(args)
-    if workers <= 1 or len(args) <= 1:
-        out = []
-        for a in args:
-            out.append(func(a))
-            if on_result:
-                on_result(len(out))
-        return out
-    workers = min(workers, len(args))
-    env = {**os.environ, **ONE_THREAD}
-    code = "from pcatmd_sim.plant.workers import worker_main; worker_main()"
-    # Job k goes to worker k % workers; each worker returns its results one by one, in order.
-    shares = [list(range(k, len(args), workers)) for k in range(workers)]
-    procs = [subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              env=env) for _ in shares]
-    results: list[Any] = [None] * len(args)
-    # One reader thread per worker drains its pipe as results come (a worker blocked on a full
-    # pipe would otherwise idle while the parent waits on another); the parent takes them in
-    # arrival order from the queue.
-    arrivals: queue.Queue = queue.Queue()
+class ProcessPool:
+    """``workers`` child interpreters (module docstring) kept for several :meth:`map` calls over
+    one ``shared`` object, pickled to each worker once: a search that runs one batch of
+    simulations per step (the equal-effort weights of ``pcatmd baselines``) pays the workers'
+    start and the records' transfer once, not per step. With ``workers`` <= 1 everything runs in
+    this process, through the same job functions. ``with ProcessPool(...) as pool:`` ends the
+    workers on leaving (killed and reaped on an exception or Ctrl-C)."""
 
-    def drain(w: int, p: subprocess.Popen) -> None:
-        assert p.stdout is not None
-        for i in shares[w]:
+    def __init__(self, workers: int, shared: Any = None) -> None:
+        self.shared = shared
+        self.procs: list[subprocess.Popen] = []
+        if workers <= 1:
+            return
+        env = {**os.environ, **ONE_THREAD}
+        code = "from pcatmd_sim.plant.workers import worker_main; worker_main()"
+        try:
+            for _ in range(workers):
+                self.procs.append(subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                                                   stdout=subprocess.PIPE, env=env))
+            payload = pickle.dumps(shared)
+            for p in self.procs:
+                assert p.stdin is not None
+                p.stdin.write(payload)
+                p.stdin.flush()
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def workers(self) -> int:
+        """Processes the jobs run on (1: this one)."""
+        return max(1, len(self.procs))
+
+    def __enter__(self) -> ProcessPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the workers: killed (an idle worker holds nothing worth a clean exit) and reaped."""
+        procs, self.procs = self.procs, []
+        for p in procs:
             try:
-                ok, value = pickle.load(p.stdout)
-            except Exception:
-                arrivals.put((w, i, False, None))
-                return
-            arrivals.put((w, i, ok, value))
-
-    try:
-        for p, share in zip(procs, shares, strict=True):
-            assert p.stdin is not None
-            p.stdin.write(pickle.dumps((func, [args[i] for i in share])))
-            p.stdin.close()
-        for w, p in enumerate(procs):
-            threading.Thread(target=drain, args=(w, p), daemon=True).start()
-        for done in range(1, len(args) + 1):
-            w, i, ok, value = _get(arrivals)
-            if not ok:
-                if value is None:
-                    procs[w].wait()
-                    raise PcatmdError(f"a simulation worker ended early (exit code {procs[w].returncode})")
-                raise PcatmdError(f"a simulation worker failed: {value}")
-            results[i] = value
-            if on_result:
-                on_result(done)
-        for p in procs:
-            p.wait()
-        return results
-    finally:
-        for p in procs:
+                if p.stdin is not None:
+                    p.stdin.close()
+            except OSError:
+                pass
             if p.poll() is None:
                 p.kill()
-                p.wait()
+            p.wait()
+
+    def map(self, func: Callable[[Any, Any], Any], args: Sequence[Any],
+            on_result: Callable[[int], None] | None = None) -> list[Any]:
+        """``[func(shared, a) for a in args]``, in the order of ``args``; ``func`` must be
+        importable (a module-level function). ``on_result(k)`` is called as each of the ``k``
+        results so far arrives (a progress bar). A job's exception is raised here once every
+        result of the call is in (the workers stay usable); the first in job order, as one
+        process would raise it."""
+        args = list(args)
+        if not self.procs:
+            out = []
+            for a in args:
+                out.append(func(self.shared, a))
+                if on_result:
+                    on_result(len(out))
+            return out
+        try:
+            results, failed = self._map(func, args, on_result)
+        except BaseException:
+            # A worker that died, or Ctrl-C: the pipes are out of step; no worker is left behind.
+            self.close()
+            raise
+        if failed:
+            raise failed[min(failed)]
+        return results
+
+    def _map(self, func: Callable[[Any, Any], Any], args: list[Any],
+             on_result: Callable[[int], None] | None) -> tuple[list[Any], dict[int, BaseException]]:
+        """(results, each failed job's exception by index) of one :meth:`map` on the workers."""
+        # Job k goes to worker k % workers; each worker returns its results one by one, in order.
+        shares = [list(range(k, len(args), len(self.procs))) for k in range(len(self.procs))]
+        results: list[Any] = [None] * len(args)
+        failed: dict[int, BaseException] = {}
+        # One reader thread per worker drains its pipe as results come (a worker blocked on a full
+        # pipe would otherwise idle while the parent waits on another); the parent takes them in
+        # arrival order from the queue.
+        arrivals: queue.Queue = queue.Queue()
+
+        def drain(w: int, p: subprocess.Popen) -> None:
+            assert p.stdout is not None
+            for i in shares[w]:
+                try:
+                    ok, value = pickle.load(p.stdout)
+                except Exception:
+                    arrivals.put((w, i, None, None))
+                    return
+                arrivals.put((w, i, ok, value))
+
+        for w, p in enumerate(self.procs):
+            threading.Thread(target=drain, args=(w, p), daemon=True).start()
+        for p, share in zip(self.procs, shares, strict=True):
+            assert p.stdin is not None
+            p.stdin.write(pickle.dumps((func, [args[i] for i in share])))
+            p.stdin.flush()
+        for done in range(1, len(args) + 1):
+            w, i, ok, value = _get(arrivals)
+            if ok is None:
+                self.procs[w].wait()
+                raise PcatmdError(f"a simulation worker ended early (exit code {self.procs[w].returncode})")
+            if ok:
+                results[i] = value
+            else:
+                failed[i] = value
+            if on_result:
+                on_result(done)
+        return results, failed
+
+
+def _apply(func: Callable[[Any], Any], a: Any) -> Any:
+    """A job of :func:`process_map`: its function is the pool's shared object."""
+    return func(a)
+
+
+def process_map(func: Callable[[Any], Any], args: Sequence[Any], workers: int,
+                on_result: Callable[[int], None] | None = None) -> list[Any]:
+    """``[func(a) for a in args]`` over ``workers`` child interpreters (a :class:`ProcessPool` for
+    one call), in the order of ``args``. ``func`` must be importable (a module-level function).
+    ``on_result(k)`` is called as each of the ``k`` results so far arrives (a progress bar)."""
+    args = list(args)
+    n = min(workers, len(args)) if len(args) > 1 else 1
+    with ProcessPool(n, shared=func) as pool:
+        return pool.map(_apply, args, on_result)
 
 
 def _get(q: queue.Queue) -> Any:
@@ -130,16 +204,34 @@ def _get(q: queue.Queue) -> Any:
             continue
 
 
+def _portable(err: Exception) -> BaseException:
+    """``err`` if it survives pickling (the parent raises it as one process would), else a
+    :class:`PcatmdError` with its one line."""
+    try:
+        pickle.loads(pickle.dumps(err))
+        return err
+    except Exception:
+        return PcatmdError(f"a simulation worker failed: {type(err).__name__}: {err}")
+
+
 def worker_main() -> None:
-    """Child side of :func:`process_map`: read (func, args) from stdin, write each result (or the
-    error's one line) to stdout as it is done."""
+    """Child side of :class:`ProcessPool`: read the shared object from stdin, then each
+    (func, args) batch until EOF, writing each result (or its exception) to stdout as it is done.
+    What a job prints goes to stderr: stdout carries the results."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends us
-    func, share = pickle.loads(sys.stdin.buffer.read())
-    out = sys.stdout.buffer
-    for a in share:
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    inp = sys.stdin.buffer
+    shared = pickle.load(inp)
+    while True:
         try:
-            item = (True, func(a))
-        except Exception as err:
-            item = (False, f"{type(err).__name__}: {err}")
-        pickle.dump(item, out)
-        out.flush()
+            func, share = pickle.load(inp)
+        except EOFError:
+            return
+        for a in share:
+            try:
+                item: tuple[bool, Any] = (True, func(shared, a))
+            except Exception as err:
+                item = (False, _portable(err))
+            pickle.dump(item, out)
+            out.flush()
