@@ -146,3 +146,14 @@ def test_design_benchmark_json_has_the_scaling_table_designs_and_campaign(capfd,
         _check_comparisons({"row": row, "machine_before": part["machine_before"],
                             "machine_after": part["machine_after"]}, 1)
     assert part["campaign"]["workers"] >= 2
+    # The baselines' record × family work on every core gives one process's figures.
+    assert part["baselines"]["workers"] >= 2 and part["baselines"]["same_figures"] is True
+    assert ".baselines" in paths
+    # The O(n³) kernels beside each evaluation, with their own exponent; the designs' kernel time
+    # is a part of the whole design's.
+    for row in rows:
+        assert row["kernels"]["median"] > 0 and row["rest_s"] >= 0
+    assert math.isfinite(part["scaling"]["kernel_exponent"]) and part["scaling"]["why"]
+    for row in part["design_scaling"]["rows"]:
+        assert 0 < row["kernels_s"] < row["design_s"]
+    assert math.isfinite(part["design_scaling"]["exponent"])

@@ -4,9 +4,15 @@ Figures, each beside a same-run baseline (:mod:`pcatmd_sim.bench.stats`):
 
 * scaling: one evaluation of J and its gradient (Eqs. A9-A11: the Schur factorisation of the
   closed loop, H, L, the gradient; :meth:`OutputFeedbackProblem.evaluate`) on uniform frames
-  (``pcatmd_control.config.generated_configs``) of n = 16 ... 150 states, against one
-  ``scipy.linalg.solve_discrete_lyapunov(method="bilinear")`` of the same closed loop; a table,
-  the exponent of ``time ∝ n^p`` fitted to both by least squares on log-log, and a log-log PNG;
+  (``pcatmd_control.config.generated_configs``) of n = 16 ... 300 states, against one
+  ``scipy.linalg.solve_discrete_lyapunov(method="bilinear")`` of the same closed loop, and beside
+  it its O(n³) kernels alone (the factorisation of the loop and the two Lyapunov solves of
+  Eqs. A9/A10, :class:`pcatmd_control.design.output_feedback.SchurLoop`); a table, the exponent
+  of ``time ∝ n^p`` fitted to each by least squares on log-log (all n, and n >= 96 where the n³
+  work dominates), and a log-log PNG. Why the evaluation's exponent is below 3 over small n:
+  :data:`WHY_SUB_CUBIC`;
+* design scaling: the nominal design of uniform frames of 17 ... 129 states, whole, and the
+  time its SchurLoop kernels take inside it (:func:`kernel_clock`), each with its fitted exponent;
 * designs: the nominal design of the 30- and 60-storey uniform frames (one ATMD on the roof),
   the robust (default) design of the 30-storey one, and the nominal decentralised design of 10
   ATMDs on the Sadek 10-storey building (``config/sadek_10storey_10atmd.yaml``), each against
@@ -14,11 +20,16 @@ Figures, each beside a same-run baseline (:mod:`pcatmd_sim.bench.stats`):
   "the design costs this many Lyapunov solves");
 * campaign: ``simulate`` of the paper's seven records × three noise seeds on the 30-storey frame
   in one process against :func:`pcatmd_sim.plant.workers.process_map` on every CPU (higher
-  ratio = speed-up).
+  ratio = speed-up);
+* baselines: ``pcatmd baselines --suite farfield``'s record × family work (the 44 far-field
+  components at Sa(T1) = 0.3 g on the Sadek 10-storey building: the uncontrolled references,
+  every passive row and one equal-effort LQR search) on one process against a
+  :class:`pcatmd_sim.plant.passive_baselines.RecordRuns` on every CPU (higher ratio = speed-up).
 
 Every figure runs ``repeats`` times (``quick``: the 30-storey nominal design only, the table to
-64 states, four records). Wall times (s) in this process, BLAS on one thread; the designs' CPU
-times beside them (on a loaded machine wall time is CPU time times the load's share).
+64 states, the design scaling to 33 states, four records; four suite components, passive rows
+only). Wall times (s) in this process, BLAS on one thread; the designs' CPU times beside them (on
+a loaded machine wall time is CPU time times the load's share).
 """
 
 from __future__ import annotations
@@ -40,9 +51,20 @@ from scipy.linalg import solve_discrete_lyapunov
 from pcatmd_sim.bench import stats
 
 #: Target state counts of the scaling table (the nearest uniform frame is used).
-SCALING_STATES = (16, 24, 32, 48, 64, 96, 128, 150)
+SCALING_STATES = (16, 24, 32, 48, 64, 96, 128, 150, 200, 300)
 #: Smallest state count of the second exponent fit (the n³ work dominates from about here).
-LARGE_STATES = 48
+LARGE_STATES = 96
+#: Target state counts of the nominal designs of the design-scaling fit (the 30- and 60-storey
+#: frames of the design figures are 69 and 129 states).
+DESIGN_STATES = (16, 32, 64, 128)
+#: What the benchmark says about the exponent (docs/speed.md has the measured figures).
+WHY_SUB_CUBIC = (
+    "an evaluation is its O(n³) kernels (the loop's eigen/Schur factorisation and the two "
+    "Lyapunov solves, LAPACK/BLAS) plus work that grows more slowly: per-call Python and numpy "
+    "overhead (about constant, dozens of small calls) and matrix products that BLAS-3 runs near "
+    "peak speed; below about 50 states that rest is most of the time, so a fit from n = 16 "
+    "reads 2.3-2.8; the kernels alone, and everything from n >= 96, grow as n³ (LAPACK's own "
+    "fixed costs and the cache regime make even the kernels sub-cubic below about 50 states)")
 
 
 def _frame(n_storeys: int) -> Any:
@@ -63,43 +85,145 @@ def fitted_exponent(n: list[int], t: list[float]) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
+def kernel_clock() -> Any:
+    """A context manager that yields a one-item list accumulating the seconds spent in
+    :class:`pcatmd_control.design.output_feedback.SchurLoop`'s factorisation and Lyapunov solves
+    (``__init__``, ``solve``, ``solve_adjoint`` and the Schur form; a nested call counts once),
+    the O(n³) kernels of a design, while inside: the methods are wrapped with a clock for the
+    block, restored after."""
+    import contextlib
+
+    from pcatmd_control.design.output_feedback import SchurLoop
+
+    @contextlib.contextmanager
+    def clock() -> Any:
+        spent = [0.0]
+        depth = [0]
+        names = ("__init__", "solve", "solve_adjoint", "_schur_form")
+        originals = {name: getattr(SchurLoop, name) for name in names}
+
+        def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
+            def timed_call(*args: Any, **kwargs: Any) -> Any:
+                depth[0] += 1
+                t0 = time.perf_counter()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    depth[0] -= 1
+                    if depth[0] == 0:
+                        spent[0] += time.perf_counter() - t0
+            return timed_call
+
+        for name, fn in originals.items():
+            setattr(SchurLoop, name, wrap(fn))
+        try:
+            yield spent
+        finally:
+            for name, fn in originals.items():
+                setattr(SchurLoop, name, fn)
+
+    return clock()
+
+
+def _frame_of_states(target: int) -> tuple[Any, int]:
+    """(the first uniform frame of >= ``target`` states, its storeys)."""
+    probe = _states(_frame(2)) - 2  # a frame's states: 2 per storey + 2 (the ATMD) + the filter's
+    storeys = max(2, math.ceil((target - probe) / 2) + 1)
+    return _frame(storeys), storeys
+
+
+def _fits(n: list[int], rows: list[dict[str, Any]], keys: tuple[str, ...], large: int) -> dict[str, Any]:
+    """Fitted exponents of each ``rows[k][key]`` (seconds) over all n and over n >= ``large``."""
+    out: dict[str, Any] = {}
+    big = [k for k, x in enumerate(n) if x >= large]
+    for key in keys:
+        t = [r[key] for r in rows]
+        out[key] = fitted_exponent(n, t)
+        out[f"{key}_large_n"] = (fitted_exponent([n[k] for k in big], [t[k] for k in big])
+                                 if len(big) >= 2 else math.nan)
+    return out
+
+
 def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[str, Any]:
+    from pcatmd_control.design.output_feedback import SchurLoop
+
     rows = []
     targets = SCALING_STATES[:5] if quick else SCALING_STATES
-    probe = _states(_frame(2)) - 2  # a frame's states: 2 per storey + 2 (the ATMD) + the filter's
     print_fn(f"J + gradient evaluation (Schur, Eqs. A9-A11) vs one scipy bilinear Lyapunov solve, "
-             f"{repeats} repeats")
-    print_fn(f"  {'states':>6} {'storeys':>7} {'evaluation':>12} {'bilinear':>12} {'ratio':>7}")
+             f"{repeats} repeats; beside it its O(n³) kernels alone (factorisation + the Lyapunov "
+             f"pair, Eqs. A9/A10) and the rest")
+    print_fn(f"  {'states':>6} {'storeys':>7} {'evaluation':>12} {'kernels':>12} {'rest':>12} "
+             f"{'bilinear':>12} {'ratio':>7}")
     for target in targets:
-        storeys = max(2, math.ceil((target - probe) / 2) + 1)  # the first frame of >= target states
-        spec = _frame(storeys)
+        spec, storeys = _frame_of_states(target)
         problem = design_problem(spec)
         G = spec.complete_model().phase_gain_matrix(NEUTRAL_GAINS)
         Acl = problem.closed_loop(G)
+        K = G @ problem.V
+        Qbar = problem.Q + K.T @ problem.R @ K
 
         def evaluate(problem: Any = problem, G: np.ndarray = G) -> None:
             problem.forget_loops()  # a new closed loop every time, as in a line search
             problem.evaluate(G)
 
+        def kernels(Acl: np.ndarray = Acl, Qbar: np.ndarray = Qbar, Z0: np.ndarray = problem.Z0) -> None:
+            loop = SchurLoop(Acl)  # what evaluate factorises and solves, nothing else
+            loop.solve_adjoint(Qbar)
+            loop.solve(Z0)
+
         ev = stats.repeat(stats.timed(evaluate), repeats)
+        kn = stats.repeat(stats.timed(kernels), repeats)
         bl = stats.repeat(stats.timed(_bilinear(Acl, problem.Z0)), repeats)
         c = stats.compare(ev, bl, "s", False, f"J + gradient at {Acl.shape[0]} states",
                           "one scipy solve_discrete_lyapunov(method='bilinear') of the same loop")
-        rows.append({"states": int(Acl.shape[0]), "storeys": storeys, **c})
+        ker = stats.summary(kn, "s")
+        rest = max(c["figure"]["median"] - ker["median"], 0.0)
+        rows.append({"states": int(Acl.shape[0]), "storeys": storeys, **c, "kernels": ker, "rest_s": rest})
         print_fn(f"  {Acl.shape[0]:>6} {storeys:>7} {c['figure']['median'] * 1e3:>9.2f} ms "
+                 f"{ker['median'] * 1e3:>9.2f} ms {rest * 1e3:>9.2f} ms "
                  f"{c['baseline']['median'] * 1e3:>9.2f} ms {c['ratio']:>7.2f}")
     n = [r["states"] for r in rows]
-    p_ours = fitted_exponent(n, [r["figure"]["median"] for r in rows])
-    p_base = fitted_exponent(n, [r["baseline"]["median"] for r in rows])
-    print_fn(f"  fitted exponent (time ∝ n^p): evaluation p = {p_ours:.2f}, bilinear p = {p_base:.2f} "
-             f"(n = {n[0]} ... {n[-1]})")
-    # Below about 48 states a call's fixed cost (Python, LAPACK set-up) hides the n³ work.
-    large = [k for k, r in enumerate(rows) if r["states"] >= LARGE_STATES]
-    p_large = math.nan
-    if len(large) >= 2:
-        p_large = fitted_exponent([n[k] for k in large], [rows[k]["figure"]["median"] for k in large])
-        print_fn(f"  fitted exponent on n >= {LARGE_STATES}: evaluation p = {p_large:.2f}")
-    return {"rows": rows, "exponent": p_ours, "baseline_exponent": p_base, "exponent_large_n": p_large}
+    times = [{"evaluation": r["figure"]["median"], "kernels": r["kernels"]["median"],
+              "bilinear": r["baseline"]["median"], "rest": max(r["rest_s"], 1e-9)} for r in rows]
+    fits = _fits(n, times, ("evaluation", "kernels", "rest", "bilinear"), LARGE_STATES)
+    print_fn(f"  fitted exponent (time ∝ n^p), n = {n[0]} ... {n[-1]}: "
+             f"evaluation p = {fits['evaluation']:.2f}, its O(n³) kernels p = {fits['kernels']:.2f}, "
+             f"the rest p = {fits['rest']:.2f}, "
+             f"bilinear p = {fits['bilinear']:.2f}")
+    if math.isfinite(fits["evaluation_large_n"]):
+        print_fn(f"  fitted exponent on n >= {LARGE_STATES}: "
+                 f"evaluation p = {fits['evaluation_large_n']:.2f}, "
+                 f"kernels p = {fits['kernels_large_n']:.2f}, bilinear p = {fits['bilinear_large_n']:.2f}")
+    print_fn(f"  why below 3 over small n: {WHY_SUB_CUBIC}")
+    return {"rows": rows, "exponent": fits["evaluation"], "baseline_exponent": fits["bilinear"],
+            "exponent_large_n": fits["evaluation_large_n"], "kernel_exponent": fits["kernels"],
+            "kernel_exponent_large_n": fits["kernels_large_n"], "rest_exponent": fits["rest"],
+            "baseline_exponent_large_n": fits["bilinear_large_n"], "why": WHY_SUB_CUBIC}
+
+
+def _design_scaling(print_fn: Callable[..., None], quick: bool) -> dict[str, Any]:
+    """The nominal design of uniform frames of :data:`DESIGN_STATES` (once each): wall time, the
+    time in its SchurLoop kernels (:func:`kernel_clock`), evaluations; exponents of both."""
+    rows = []
+    targets = DESIGN_STATES[:2] if quick else DESIGN_STATES
+    print_fn("nominal design against states: whole design and its O(n³) kernels (SchurLoop) inside it")
+    print_fn(f"  {'states':>6} {'storeys':>7} {'design':>10} {'kernels':>10} {'share':>6}")
+    for target in targets:
+        spec, storeys = _frame_of_states(target)
+        with kernel_clock() as spent:
+            t0 = time.perf_counter()
+            result = design_phase_gains(spec, robust=False)
+            wall = time.perf_counter() - t0
+        n = _states(spec)
+        rows.append({"states": n, "storeys": storeys, "design_s": wall, "kernels_s": spent[0],
+                     "cost_J": float(getattr(result, "cost_J", math.nan))})
+        print_fn(f"  {n:>6} {storeys:>7} {wall:>8.2f} s {spent[0]:>8.2f} s {spent[0] / wall:>6.0%}")
+    n = [r["states"] for r in rows]
+    times = [{"design": r["design_s"], "kernels": r["kernels_s"]} for r in rows]
+    fits = _fits(n, times, ("design", "kernels"), LARGE_STATES)
+    print_fn(f"  fitted exponent, n = {n[0]} ... {n[-1]}: whole design p = {fits['design']:.2f} "
+             f"(iterations differ per frame), its kernels p = {fits['kernels']:.2f}")
+    return {"rows": rows, "exponent": fits["design"], "kernel_exponent": fits["kernels"]}
 
 
 def _plot(scaling: dict[str, Any], out: Path) -> Path | None:
@@ -116,6 +240,8 @@ def _plot(scaling: dict[str, Any], out: Path) -> Path | None:
     base = np.array([r["baseline"]["median"] for r in rows])
     fig, ax = plt.subplots(figsize=(6, 4.5))
     ax.loglog(n, ours, "o-", label=f"J + gradient (Schur), p = {scaling['exponent']:.2f}")
+    kern = np.array([r["kernels"]["median"] for r in rows])
+    ax.loglog(n, kern, "^-", label=f"its O(n³) kernels alone, p = {scaling['kernel_exponent']:.2f}")
     ax.loglog(n, base, "s--", label=f"scipy bilinear Lyapunov, p = {scaling['baseline_exponent']:.2f}")
     ax.loglog(n, ours[0] * (n / n[0]) ** 3, ":", color="grey", label="n³")
     ax.set_xlabel("closed-loop states n")
@@ -229,6 +355,63 @@ def _campaign(print_fn: Callable[..., None], quick: bool, repeats: int, root: Pa
     return c
 
 
+#: Design level of the baselines figure (g, 5 %-damped Sa at the building's first period).
+BASELINES_SA_G = 0.3
+
+
+def _baselines(print_fn: Callable[..., None], quick: bool, repeats: int, root: Path) -> dict[str, Any]:
+    """``baselines --suite farfield``'s record × family work on one process against every CPU.
+
+    The work (module docstring): :class:`pcatmd_sim.plant.passive_baselines.RecordRuns` over the
+    suite (its workers' start and the uncontrolled references included), every passive row
+    (:func:`pcatmd_sim.plant.passive_baselines.passive_baselines`, the H2 tunings in this process)
+    and one LQR search for the configured device's peak force
+    (:func:`pcatmd_sim.plant.active_baselines.equal_effort`). Same jobs either way; the figures
+    of the two runs are checked equal (to 1e-12 relative) before the times count."""
+    from pcatmd_sim.ground_motions.suite import design_level_suite
+    from pcatmd_sim.plant.active_baselines import equal_effort, lqr_family, peak_motor_force
+    from pcatmd_sim.plant.passive_baselines import VARIANTS, RecordRuns, passive_baselines
+
+    spec = load_specimen(root / "config" / "sadek_10storey.yaml")
+    t1 = 1.0 / float(spec.system.with_atmds_locked().natural_frequencies_hz()[0])
+    records = [(gm.name, gm) for gm in design_level_suite(t1, BASELINES_SA_G, spec.dt, "farfield")]
+    if quick:
+        records = records[:4]
+    workers = max(2, os.cpu_count() or 1)
+    found: dict[int, list[Any]] = {}
+
+    def work(n_workers: int) -> Callable[[], None]:
+        def go() -> None:
+            with RecordRuns(spec, records, n_workers) as runs:
+                rows = passive_baselines(spec, runs)
+                found[n_workers] = [r["records"] for r in rows]
+                if not quick:
+                    target = max(p["peak_device_force_n"] for p in rows[0]["records"].values())
+                    figs = equal_effort(lambda K: runs.run("lqr", lqr_gain=K), lqr_family(spec),
+                                        peak_motor_force, target)[3]
+                    found[n_workers].append(runs.rows(figs))
+        return go
+
+    one = stats.repeat(stats.timed(work(1)), repeats)
+    many = stats.repeat(stats.timed(work(workers)), repeats)
+    same = all(_same_figures(a, b) for a, b in zip(found[1], found[workers], strict=True))
+    c = stats.compare([1.0 / t for t in many], [1.0 / t for t in one], "runs/s", True,
+                      f"baselines --suite farfield work ({len(records)} records: references, "
+                      f"{len(VARIANTS)} passive rows{'' if quick else ', one equal-effort LQR search'}) "
+                      f"on {workers} processes",
+                      "the same jobs in one process")
+    c.update(workers=workers, records=len(records), same_figures=same)
+    print_fn(stats.line(c) + f" (speed-up {c['ratio']:.2f}x; figures equal to one process's: {same})")
+    return c
+
+
+def _same_figures(a: dict[str, dict[str, float]], b: dict[str, dict[str, float]]) -> bool:
+    """Every record's figures of ``a`` within 1e-12 relative of ``b``'s (same records, same keys)."""
+    return a.keys() == b.keys() and all(
+        a[n].keys() == b[n].keys() and all(math.isclose(a[n][k], b[n][k], rel_tol=1e-12, abs_tol=0.0)
+                                           for k in a[n]) for n in a)
+
+
 def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, repeats: int = 3,
                   out: Path | None = None) -> dict[str, Any]:
     """Every figure of the module docstring (JSON-ready); the PNG goes to ``out``."""
@@ -243,9 +426,13 @@ def run_benchmark(print_fn: Callable[..., None] = print, quick: bool = False, re
         png = _plot(scaling, out or Path("out") / "benchmark")
         if png is not None:
             print_fn(f"  log-log plot: {png}")
+        design_scaling = _design_scaling(print_fn, quick)
         designs = _designs(print_fn, quick, root, repeats)
     campaign = _campaign(print_fn, quick, repeats, root)
+    with one_blas_thread():  # as the command's process runs (cli.main), its workers likewise
+        baselines = _baselines(print_fn, quick, repeats, root)
     after = stats.machine_state()
     print_fn(f"  ({stats.load_text(after)} at the end)")
-    return {"scaling": scaling, "plot": None if png is None else str(png), "designs": designs,
-            "campaign": campaign, "machine_before": state, "machine_after": after}
+    return {"scaling": scaling, "plot": None if png is None else str(png), "design_scaling": design_scaling,
+            "designs": designs, "campaign": campaign, "baselines": baselines, "machine_before": state,
+            "machine_after": after}
