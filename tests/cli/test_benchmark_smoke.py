@@ -152,7 +152,7 @@ def test_design_benchmark_json_has_the_scaling_table_designs_and_campaign(capfd,
     # The O(n³) kernels beside each evaluation, with their own exponent; the designs' kernel time
     # is a part of the whole design's.
     for row in rows:
-        assert row["kernels"]["median"] > 0 and row["rest_s"] >= 0
+        assert row["kernels"]["median"] > 0 and row["rest"]["min"] >= 0
     assert math.isfinite(part["scaling"]["kernel_exponent"]) and part["scaling"]["why"]
     for row in part["design_scaling"]["rows"]:
         assert 0 < row["kernels_s"] < row["design_s"]

@@ -57,14 +57,16 @@ LARGE_STATES = 96
 #: Target state counts of the nominal designs of the design-scaling fit (the 30- and 60-storey
 #: frames of the design figures are 69 and 129 states).
 DESIGN_STATES = (16, 32, 64, 128)
-#: What the benchmark says about the exponent (docs/speed.md has the measured figures).
+#: What the benchmark says about the exponent (docs/design.md has the measured figures).
 WHY_SUB_CUBIC = (
-    "an evaluation is its O(n³) kernels (the loop's eigen/Schur factorisation and the two "
-    "Lyapunov solves, LAPACK/BLAS) plus work that grows more slowly: per-call Python and numpy "
-    "overhead (about constant, dozens of small calls) and matrix products that BLAS-3 runs near "
-    "peak speed; below about 50 states that rest is most of the time, so a fit from n = 16 "
-    "reads 2.3-2.8; the kernels alone, and everything from n >= 96, grow as n³ (LAPACK's own "
-    "fixed costs and the cache regime make even the kernels sub-cubic below about 50 states)")
+    "the flops are n³ (no Kronecker path: that would read 6), and the O(n³) kernels are 70-96 % "
+    "of an evaluation at every n (the Python-level rest, about 0.5 ms at n = 17, grows as n^2); "
+    "but LAPACK's eig/Schur/SVD on one thread do not run at a fixed flop rate at these sizes: "
+    "their rate still grows with n (per-call set-up and BLAS-2 work dominate small n, blocking pays "
+    "more as n grows), so even the bare kernels fit n^2.4-2.8 over 17-300, as scipy's bilinear "
+    "solve does; from about 97 states the L solve's eigenvector residual misses its 1e-9 check and "
+    "L takes the Schur recursion (a second factorisation and a column loop), a step up that a fit "
+    "spanning it reads as a steeper slope")
 
 
 def _frame(n_storeys: int) -> Any:
@@ -86,24 +88,26 @@ def fitted_exponent(n: list[int], t: list[float]) -> float:
 
 
 def kernel_clock() -> Any:
-    """A context manager that yields a one-item list accumulating the seconds spent in
-    :class:`pcatmd_control.design.output_feedback.SchurLoop`'s factorisation and Lyapunov solves
-    (``__init__``, ``solve``, ``solve_adjoint`` and the Schur form; a nested call counts once),
-    the O(n³) kernels of a design, while inside: the methods are wrapped with a clock for the
-    block, restored after."""
+    """A context manager that yields ``{"s": seconds, "factorisations": count}`` accumulating
+    the time spent in :class:`pcatmd_control.design.output_feedback.SchurLoop`'s factorisation and
+    Lyapunov solves (``__init__``, ``solve``, ``solve_adjoint`` and the Schur form; a nested call
+    counts once), the O(n³) kernels of a design, and the loops factorised, while inside: the
+    methods are wrapped with a clock for the block, restored after."""
     import contextlib
 
     from pcatmd_control.design.output_feedback import SchurLoop
 
     @contextlib.contextmanager
     def clock() -> Any:
-        spent = [0.0]
+        spent = {"s": 0.0, "factorisations": 0}
         depth = [0]
         names = ("__init__", "solve", "solve_adjoint", "_schur_form")
         originals = {name: getattr(SchurLoop, name) for name in names}
 
-        def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
+        def wrap(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
             def timed_call(*args: Any, **kwargs: Any) -> Any:
+                if name == "__init__":
+                    spent["factorisations"] += 1
                 depth[0] += 1
                 t0 = time.perf_counter()
                 try:
@@ -111,11 +115,11 @@ def kernel_clock() -> Any:
                 finally:
                     depth[0] -= 1
                     if depth[0] == 0:
-                        spent[0] += time.perf_counter() - t0
+                        spent["s"] += time.perf_counter() - t0
             return timed_call
 
         for name, fn in originals.items():
-            setattr(SchurLoop, name, wrap(fn))
+            setattr(SchurLoop, name, wrap(name, fn))
         try:
             yield spent
         finally:
@@ -145,13 +149,11 @@ def _fits(n: list[int], rows: list[dict[str, Any]], keys: tuple[str, ...], large
 
 
 def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[str, Any]:
-    from pcatmd_control.design.output_feedback import SchurLoop
-
     rows = []
     targets = SCALING_STATES[:5] if quick else SCALING_STATES
     print_fn(f"J + gradient evaluation (Schur, Eqs. A9-A11) vs one scipy bilinear Lyapunov solve, "
-             f"{repeats} repeats; beside it its O(n³) kernels alone (factorisation + the Lyapunov "
-             f"pair, Eqs. A9/A10) and the rest")
+             f"{repeats} repeats; inside each evaluation the time of its O(n³) kernels (the loop's "
+             f"factorisation and the Lyapunov pair of Eqs. A9/A10, SchurLoop) and of the rest")
     print_fn(f"  {'states':>6} {'storeys':>7} {'evaluation':>12} {'kernels':>12} {'rest':>12} "
              f"{'bilinear':>12} {'ratio':>7}")
     for target in targets:
@@ -159,55 +161,55 @@ def _scaling(print_fn: Callable[..., None], repeats: int, quick: bool) -> dict[s
         problem = design_problem(spec)
         G = spec.complete_model().phase_gain_matrix(NEUTRAL_GAINS)
         Acl = problem.closed_loop(G)
-        K = G @ problem.V
-        Qbar = problem.Q + K.T @ problem.R @ K
-
-        def evaluate(problem: Any = problem, G: np.ndarray = G) -> None:
+        ev, kn = [], []
+        for _ in range(repeats):
             problem.forget_loops()  # a new closed loop every time, as in a line search
-            problem.evaluate(G)
-
-        def kernels(Acl: np.ndarray = Acl, Qbar: np.ndarray = Qbar, Z0: np.ndarray = problem.Z0) -> None:
-            loop = SchurLoop(Acl)  # what evaluate factorises and solves, nothing else
-            loop.solve_adjoint(Qbar)
-            loop.solve(Z0)
-
-        ev = stats.repeat(stats.timed(evaluate), repeats)
-        kn = stats.repeat(stats.timed(kernels), repeats)
+            with kernel_clock() as spent:
+                t0 = time.perf_counter()
+                problem.evaluate(G)
+                ev.append(time.perf_counter() - t0)
+            kn.append(spent["s"])
         bl = stats.repeat(stats.timed(_bilinear(Acl, problem.Z0)), repeats)
         c = stats.compare(ev, bl, "s", False, f"J + gradient at {Acl.shape[0]} states",
                           "one scipy solve_discrete_lyapunov(method='bilinear') of the same loop")
         ker = stats.summary(kn, "s")
-        rest = max(c["figure"]["median"] - ker["median"], 0.0)
-        rows.append({"states": int(Acl.shape[0]), "storeys": storeys, **c, "kernels": ker, "rest_s": rest})
+        rest = stats.summary([e - k for e, k in zip(ev, kn, strict=True)], "s")
+        rows.append({"states": int(Acl.shape[0]), "storeys": storeys, **c, "kernels": ker, "rest": rest})
         print_fn(f"  {Acl.shape[0]:>6} {storeys:>7} {c['figure']['median'] * 1e3:>9.2f} ms "
-                 f"{ker['median'] * 1e3:>9.2f} ms {rest * 1e3:>9.2f} ms "
+                 f"{ker['median'] * 1e3:>9.2f} ms {rest['median'] * 1e3:>9.2f} ms "
                  f"{c['baseline']['median'] * 1e3:>9.2f} ms {c['ratio']:>7.2f}")
     n = [r["states"] for r in rows]
     times = [{"evaluation": r["figure"]["median"], "kernels": r["kernels"]["median"],
-              "bilinear": r["baseline"]["median"], "rest": max(r["rest_s"], 1e-9)} for r in rows]
+              "rest": r["rest"]["median"], "bilinear": r["baseline"]["median"]} for r in rows]
     fits = _fits(n, times, ("evaluation", "kernels", "rest", "bilinear"), LARGE_STATES)
+    share = [t["kernels"] / t["evaluation"] for t in times]
     print_fn(f"  fitted exponent (time ∝ n^p), n = {n[0]} ... {n[-1]}: "
              f"evaluation p = {fits['evaluation']:.2f}, its O(n³) kernels p = {fits['kernels']:.2f}, "
-             f"the rest p = {fits['rest']:.2f}, "
-             f"bilinear p = {fits['bilinear']:.2f}")
+             f"the rest p = {fits['rest']:.2f}, bilinear p = {fits['bilinear']:.2f}; the kernels' "
+             f"share of an evaluation {share[0]:.0%} at n = {n[0]}, {share[-1]:.0%} at n = {n[-1]}")
     if math.isfinite(fits["evaluation_large_n"]):
         print_fn(f"  fitted exponent on n >= {LARGE_STATES}: "
                  f"evaluation p = {fits['evaluation_large_n']:.2f}, "
                  f"kernels p = {fits['kernels_large_n']:.2f}, bilinear p = {fits['bilinear_large_n']:.2f}")
-    print_fn(f"  why below 3 over small n: {WHY_SUB_CUBIC}")
+    print_fn(f"  why the fit reads below 3: {WHY_SUB_CUBIC}")
     return {"rows": rows, "exponent": fits["evaluation"], "baseline_exponent": fits["bilinear"],
             "exponent_large_n": fits["evaluation_large_n"], "kernel_exponent": fits["kernels"],
             "kernel_exponent_large_n": fits["kernels_large_n"], "rest_exponent": fits["rest"],
-            "baseline_exponent_large_n": fits["bilinear_large_n"], "why": WHY_SUB_CUBIC}
+            "baseline_exponent_large_n": fits["bilinear_large_n"], "kernel_share": share,
+            "why": WHY_SUB_CUBIC}
 
 
 def _design_scaling(print_fn: Callable[..., None], quick: bool) -> dict[str, Any]:
     """The nominal design of uniform frames of :data:`DESIGN_STATES` (once each): wall time, the
-    time in its SchurLoop kernels (:func:`kernel_clock`), evaluations; exponents of both."""
+    time in its SchurLoop kernels (:func:`kernel_clock`) and the loops it factorised; exponents
+    of the whole design, of its kernels and of the time per factorisation (a design's iteration
+    count differs from frame to frame, so only the last is one kernel's cost against n)."""
     rows = []
     targets = DESIGN_STATES[:2] if quick else DESIGN_STATES
-    print_fn("nominal design against states: whole design and its O(n³) kernels (SchurLoop) inside it")
-    print_fn(f"  {'states':>6} {'storeys':>7} {'design':>10} {'kernels':>10} {'share':>6}")
+    print_fn("nominal design against states: whole design, its O(n³) kernels (SchurLoop) inside it, "
+             "the loops it factorised")
+    print_fn(f"  {'states':>6} {'storeys':>7} {'design':>10} {'kernels':>10} {'share':>6} {'loops':>6} "
+             f"{'per loop':>10}")
     for target in targets:
         spec, storeys = _frame_of_states(target)
         with kernel_clock() as spent:
@@ -215,15 +217,20 @@ def _design_scaling(print_fn: Callable[..., None], quick: bool) -> dict[str, Any
             result = design_phase_gains(spec, robust=False)
             wall = time.perf_counter() - t0
         n = _states(spec)
-        rows.append({"states": n, "storeys": storeys, "design_s": wall, "kernels_s": spent[0],
+        loops = max(int(spent["factorisations"]), 1)
+        rows.append({"states": n, "storeys": storeys, "design_s": wall, "kernels_s": spent["s"],
+                     "factorisations": int(spent["factorisations"]), "per_factorisation_s": wall / loops,
                      "cost_J": float(getattr(result, "cost_J", math.nan))})
-        print_fn(f"  {n:>6} {storeys:>7} {wall:>8.2f} s {spent[0]:>8.2f} s {spent[0] / wall:>6.0%}")
+        print_fn(f"  {n:>6} {storeys:>7} {wall:>8.2f} s {spent['s']:>8.2f} s {spent['s'] / wall:>6.0%} "
+                 f"{loops:>6} {wall / loops * 1e3:>7.2f} ms")
     n = [r["states"] for r in rows]
-    times = [{"design": r["design_s"], "kernels": r["kernels_s"]} for r in rows]
-    fits = _fits(n, times, ("design", "kernels"), LARGE_STATES)
-    print_fn(f"  fitted exponent, n = {n[0]} ... {n[-1]}: whole design p = {fits['design']:.2f} "
-             f"(iterations differ per frame), its kernels p = {fits['kernels']:.2f}")
-    return {"rows": rows, "exponent": fits["design"], "kernel_exponent": fits["kernels"]}
+    times = [{"design": r["design_s"], "kernels": r["kernels_s"], "per_loop": r["per_factorisation_s"]}
+             for r in rows]
+    fits = _fits(n, times, ("design", "kernels", "per_loop"), LARGE_STATES)
+    print_fn(f"  fitted exponent, n = {n[0]} ... {n[-1]}: whole design p = {fits['design']:.2f}, its kernels "
+             f"p = {fits['kernels']:.2f}, design time per factorised loop p = {fits['per_loop']:.2f}")
+    return {"rows": rows, "exponent": fits["design"], "kernel_exponent": fits["kernels"],
+            "per_factorisation_exponent": fits["per_loop"]}
 
 
 def _plot(scaling: dict[str, Any], out: Path) -> Path | None:
