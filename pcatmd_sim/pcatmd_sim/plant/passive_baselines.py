@@ -201,11 +201,9 @@ class RecordRuns:
         self.names = [n for n, _ in records]
         self.pool = ProcessPool(min(workers, len(self.names)),
                                 RecordSet(specimen, tuple(self.names), tuple(xg for _, xg in records)))
-        try:
-            self.refs = self.pool.map(reference_job, range(len(self.names)))
-        except BaseException:
-            self.pool.close()
-            raise
+        # The uncontrolled references are the first run's first batch (the workers start while
+        # the caller tunes the passive devices).
+        self._refs: list[Reference] | None = None
 
     @property
     def workers(self) -> int:
@@ -223,7 +221,9 @@ class RecordRuns:
         """:func:`record_job` of every record in order (``specimen``: a variant of the
         comparison's; ``kwargs``: :func:`pcatmd_sim.plant.offline.simulate`'s, e.g. ``gains``,
         ``lqr_gain``); ``on_result(k)`` as the k-th result arrives."""
-        jobs = [(i, specimen, case, kwargs, ref) for i, ref in enumerate(self.refs)]
+        if self._refs is None:
+            self._refs = self.pool.map(reference_job, range(len(self.names)))
+        jobs = [(i, specimen, case, kwargs, ref) for i, ref in enumerate(self._refs)]
         return self.pool.map(record_job, jobs, on_result)
 
     def rows(self, figures: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:

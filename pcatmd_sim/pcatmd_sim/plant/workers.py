@@ -71,22 +71,36 @@ class ProcessPool:
     def __init__(self, workers: int, shared: Any = None) -> None:
         self.shared = shared
         self.procs: list[subprocess.Popen] = []
+        self._feeders: list[threading.Thread] = []
+        self._feed_failed: list[BaseException] = []
         if workers <= 1:
             return
         env = {**os.environ, **ONE_THREAD}
         code = "from pcatmd_sim.plant.workers import worker_main; worker_main()"
         try:
+            payload = pickle.dumps(shared)
             for _ in range(workers):
                 self.procs.append(subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
                                                    stdout=subprocess.PIPE, env=env))
-            payload = pickle.dumps(shared)
-            for p in self.procs:
-                assert p.stdin is not None
-                p.stdin.write(payload)
-                p.stdin.flush()
         except BaseException:
             self.close()
             raise
+        # The shared object goes to each worker from a thread of its own: a worker reads it only
+        # once its interpreter, numpy and scipy are up (about 0.5 s of CPU each, many times that
+        # on a loaded machine), and the caller's own work (the H2 tunings of the baselines) runs
+        # meanwhile; the first map waits for the sending to end.
+        for p in self.procs:
+            t = threading.Thread(target=self._feed, args=(p, payload), daemon=True)
+            t.start()
+            self._feeders.append(t)
+
+    def _feed(self, p: subprocess.Popen, payload: bytes) -> None:
+        try:
+            assert p.stdin is not None
+            p.stdin.write(payload)
+            p.stdin.flush()
+        except Exception as err:  # a worker that died before reading: reported by the first map
+            self._feed_failed.append(err)
 
     @property
     def workers(self) -> int:
@@ -103,14 +117,18 @@ class ProcessPool:
         """End the workers: killed (an idle worker holds nothing worth a clean exit) and reaped."""
         procs, self.procs = self.procs, []
         for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        for t in self._feeders:  # a write to a killed worker ends with a broken pipe
+            t.join(5.0)
+        self._feeders = []
+        for p in procs:
             try:
                 if p.stdin is not None:
                     p.stdin.close()
             except OSError:
                 pass
-            if p.poll() is None:
-                p.kill()
-            p.wait()
 
     def map(self, func: Callable[[Any, Any], Any], args: Sequence[Any],
             on_result: Callable[[int], None] | None = None) -> list[Any]:
@@ -140,6 +158,12 @@ class ProcessPool:
     def _map(self, func: Callable[[Any, Any], Any], args: list[Any],
              on_result: Callable[[int], None] | None) -> tuple[list[Any], dict[int, BaseException]]:
         """(results, each failed job's exception by index) of one :meth:`map` on the workers."""
+        for t in self._feeders:
+            while t.is_alive():
+                t.join(0.2)  # short waits, so that Ctrl-C is taken at once
+        self._feeders = []
+        if self._feed_failed:
+            raise PcatmdError(f"a simulation worker ended before its first job ({self._feed_failed[0]})")
         # Job k goes to worker k % workers; each worker returns its results one by one, in order.
         shares = [list(range(k, len(args), len(self.procs))) for k in range(len(self.procs))]
         results: list[Any] = [None] * len(args)
