@@ -387,8 +387,13 @@ def _baselines(print_fn: Callable[..., None], quick: bool, repeats: int, root: P
     workers = max(2, os.cpu_count() or 1)
     found: dict[int, list[Any]] = {}
 
+    cpu: dict[int, list[tuple[float, float]]] = {}
+
     def work(n_workers: int) -> Callable[[], None]:
         def go() -> None:
+            import resource
+
+            c0, r0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
             with RecordRuns(spec, records, n_workers) as runs:
                 rows = passive_baselines(spec, runs)
                 found[n_workers] = [r["records"] for r in rows]
@@ -397,6 +402,9 @@ def _baselines(print_fn: Callable[..., None], quick: bool, repeats: int, root: P
                     figs = equal_effort(lambda K: runs.run("lqr", lqr_gain=K), lqr_family(spec),
                                         peak_motor_force, target)[3]
                     found[n_workers].append(runs.rows(figs))
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, reaped with the block
+            cpu.setdefault(n_workers, []).append(
+                (time.process_time() - c0, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime))
         return go
 
     one = stats.repeat(stats.timed(work(1)), repeats)
@@ -407,8 +415,17 @@ def _baselines(print_fn: Callable[..., None], quick: bool, repeats: int, root: P
                       f"{len(VARIANTS)} passive rows{'' if quick else ', one equal-effort LQR search'}) "
                       f"on {workers} processes",
                       "the same jobs in one process")
-    c.update(workers=workers, records=len(records), same_figures=same)
-    print_fn(stats.line(c) + f" (speed-up {c['ratio']:.2f}x; figures equal to one process's: {same})")
+    # CPU seconds (median over the repeats): this process's and the workers'. On a loaded machine
+    # the wall ratio says how the run shared the cores; the CPU split says what the parallel
+    # run costs and how much of it is serial (this process's part).
+    parent = stats.summary([a for a, _ in cpu[workers]], "s")["median"]
+    kids = stats.summary([b for _, b in cpu[workers]], "s")["median"]
+    alone = stats.summary([a + b for a, b in cpu[1]], "s")["median"]
+    c.update(workers=workers, records=len(records), same_figures=same,
+             cpu_one_process_s=alone, cpu_parent_s=parent, cpu_workers_s=kids)
+    print_fn(stats.line(c) + f" (speed-up {c['ratio']:.2f}x; figures equal to one process's: {same}); "
+             f"CPU {alone:.1f} s in one process, {parent:.1f} s in this process + {kids:.1f} s in the "
+             f"{workers} workers")
     return c
 
 
