@@ -92,16 +92,50 @@ def test_the_check_of_the_published_numbers_flags_a_figure_moved_past_its_tolera
     assert len(bad) == 2 and all("paper/1atmd/configured/" in b for b in bad)
 
 
+#: What CI re-computes from scratch against the published JSON: every row of the paper set (its
+#: seven records) on each config, and the README's tall rows. The FEMA P695 suite's rows (44
+#: records per config, four fifths of the study's time) are the same code on other records: `pcatmd
+#: study tall` regenerates them, and the published page and JSON are held to each other above.
+FRESH_SUBSET = (*(f"paper/{key}" for key in tall_study.CONFIGS), "readme")
+
+
+def _fresh(part: str) -> dict:
+    """The study's JSON restricted to ``part`` (``paper/<config>`` or ``readme``), computed now
+    exactly as :func:`tall_study.run_study` computes it (without the trade-off figure's points,
+    which no published number depends on)."""
+    if part == "readme":
+        from pcatmd_sim.plant.tall_comparison import TALL_CONFIGS, comparison_rows, run_config
+
+        return {"sets": {}, "readme_table": comparison_rows({c: run_config(REPO / c) for c in TALL_CONFIGS})}
+    from pcatmd_control.config.specimen import load_specimen
+    from pcatmd_sim.plant.baseline_report import baseline_report
+
+    set_name, key = part.split("/")
+    config = REPO / tall_study.CONFIGS[key]
+    specimen = load_specimen(config)
+    rep = baseline_report(specimen, config, tall_study.record_sets(specimen, None)[set_name])
+    rep.pop("tradeoff")
+    return {"sets": {set_name: {key: rep}}, "readme_table": None}
+
+
+def _published_part(published: dict, part: str) -> dict:
+    if part == "readme":
+        return {"sets": {}, "readme_table": published["readme_table"]}
+    set_name, key = part.split("/")
+    return {"sets": {set_name: {key: published["sets"][set_name][key]}}, "readme_table": None}
+
+
 @pytest.mark.full
-def test_a_fresh_study_reproduces_the_published_numbers(tmp_path, published) -> None:
-    # Every mean and median of every row, set and config, and the README rows' averages, within
+@pytest.mark.parametrize("part", FRESH_SUBSET)
+def test_a_fresh_study_reproduces_the_published_numbers(part, published) -> None:
+    # Every mean and median of every row of the part, and the README rows' averages, within
     # tall_study.TOLERANCE_POINTS (RL, points) or TOLERANCE_REL (strokes, forces).
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("PCATMD_ROOT", str(REPO))
-        rc, _out, err = run_pcatmd("study", "tall", "--out", str(tmp_path))
-    assert rc in (0, 4), err
-    fresh = json.loads((tmp_path / "tall_building.json").read_text())
-    assert tall_study.check_published(fresh, published) == []
+        fresh = _fresh(part)
+    want = _published_part(published, part)
+    assert tall_study.flat_numbers(want), part  # the part is published: the check compares something
+    assert tall_study.check_published(fresh, want) == []
 
 
 @pytest.mark.parametrize("argv, names", [(("--records", "0"), "--records"), (("--records", "x"), "--records"),
