@@ -124,6 +124,9 @@ def test_ctrl_c_stops_every_node_process(tmp_path):
     assert not [k for k in kids if Path(f"/proc/{k}").exists()], "orphaned node processes"
 
 
+# The whole first command (every case over El Centro): the default run's experiments above are
+# the same code path on a shorter run; the README's block is held to this one in CI (`full`).
+@pytest.mark.full
 def test_the_readme_shows_what_the_first_command_prints(tmp_path):
     """The README's block is the first command's real output (stderr, then stdout), only the wall
     times, loop rates, experiment id and date-time replaced. After a change of the default gains
