@@ -75,7 +75,31 @@ SLOW_FILES = {"test_lifecycle.py", "test_faults.py", "test_lockstep_lossless.py"
               "test_multi_nodes.py", "test_ros2_cli.py"}
 
 
+#: The longest test files (seconds of their own, default and full run), in the order they are
+#: handed out: pytest-xdist's `--dist loadfile` gives whole files to the workers in collection
+#: order, so a long file collected last keeps one worker busy while the other has finished. Sent
+#: first, the long files are shared out while the short ones fill the gaps (longest first).
+LONG_FILES_FIRST = ("tests/cli/test_study.py", "tests/ros/test_faults.py",
+                    "tests/cli/test_benchmark_smoke.py", "tests/ros/test_lifecycle.py",
+                    "tests/ros/test_interlock_faults.py", "tests/cli/test_input_fuzz.py",
+                    "tests/ros/test_ros2_cli.py", "tests/ros/test_nodes_experiment.py",
+                    "tests/unit/test_multi_atmd.py")
+
+
+def _long_first(items: list) -> None:
+    """Reorder ``items`` (stable): the files of :data:`LONG_FILES_FIRST` first, in that order."""
+    rank = {name: i for i, name in enumerate(LONG_FILES_FIRST)}
+
+    def key(item) -> int:
+        path = Path(str(item.fspath)).resolve()
+        rel = path.relative_to(REPO).as_posix() if path.is_relative_to(REPO) else ""
+        return rank.get(rel, len(rank))
+
+    items.sort(key=key)
+
+
 def pytest_collection_modifyitems(config, items) -> None:
+    _long_first(items)
     # The folder says what a test needs: tests/ros/ a live ROS graph (marker `ros`).
     for item in items:
         path = Path(str(item.fspath))
