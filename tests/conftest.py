@@ -77,8 +77,9 @@ SLOW_FILES = {"test_lifecycle.py", "test_faults.py", "test_lockstep_lossless.py"
 
 #: The longest test files (seconds of their own, default and full run), in the order they are
 #: handed out: pytest-xdist's `--dist loadfile` gives whole files to the workers in collection
-#: order, so a long file collected last keeps one worker busy while the other has finished. Sent
-#: first, the long files are shared out while the short ones fill the gaps (longest first).
+#: order (scripts/test passes --no-loadscope-reorder to keep it), so a long file collected last
+#: keeps one worker busy while the other has finished. Sent first, the long files are shared out
+#: while the short ones fill the gaps (longest first).
 LONG_FILES_FIRST = ("tests/cli/test_study.py", "tests/ros/test_faults.py",
                     "tests/cli/test_benchmark_smoke.py", "tests/ros/test_lifecycle.py",
                     "tests/ros/test_interlock_faults.py", "tests/cli/test_input_fuzz.py",
