@@ -80,11 +80,13 @@ SLOW_FILES = {"test_lifecycle.py", "test_faults.py", "test_lockstep_lossless.py"
 #: order (scripts/test passes --no-loadscope-reorder to keep it), so a long file collected last
 #: keeps one worker busy while the other has finished. Sent first, the long files are shared out
 #: while the short ones fill the gaps (longest first).
-LONG_FILES_FIRST = ("tests/cli/test_study.py", "tests/ros/test_faults.py",
-                    "tests/cli/test_benchmark_smoke.py", "tests/ros/test_lifecycle.py",
-                    "tests/ros/test_interlock_faults.py", "tests/cli/test_input_fuzz.py",
-                    "tests/ros/test_ros2_cli.py", "tests/ros/test_nodes_experiment.py",
-                    "tests/unit/test_multi_atmd.py")
+LONG_FILES_FIRST = ("tests/cli/test_study.py", "tests/ros/test_faults.py", "tests/cli/test_multi_campaign.py",
+                    "tests/ros/test_nodes_experiment.py", "tests/ros/test_lifecycle.py",
+                    "tests/cli/test_input_fuzz.py", "tests/ros/test_run_claim.py",
+                    "tests/cli/test_design_command.py", "tests/ros/test_ros2_cli.py",
+                    "tests/unit/test_multi_atmd.py", "tests/cli/test_benchmark_smoke.py",
+                    "tests/ros/test_interlock_faults.py", "tests/ros/test_network_hosts.py",
+                    "tests/ros/test_recorder_node.py")
 
 
 def _long_first(items: list) -> None:
