@@ -1,7 +1,9 @@
-"""The fault table (issue 8, point 10): `pcatmd faults --json` runs once for this module (about
-90 s: five short real-time runs, one process per node, recorder on) and each row is pinned by a
-test of what the system did. Time-to-detect figures are measured, not asserted (they move with
-the load of this machine); what is asserted is what must hold whatever the load."""
+"""The fault table: `pcatmd faults --json` runs once for this module (six real-time runs, one
+process per node, recorder on: about 140 s quiet, 560 s beside 4 busy loops) and each row is
+pinned by a test of what the system did. Time-to-detect figures are measured, not asserted (they
+move with the load of this machine); what is asserted is what must hold whatever the load: a
+loaded machine drops late commands and the plant falls back and resumes by itself, so whether
+control goes on is counted (controlled samples after a fault), never bounded in samples."""
 
 from __future__ import annotations
 
@@ -15,11 +17,16 @@ import uuid
 import numpy as np
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
+from helpers.wait import wait_until
 from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
 from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
 
 MARKER = f"test-faults-{uuid.uuid4().hex[:8]}"
+#: The longest the table may go without a line on its stderr (s) -- each run says when it is
+#: done: a bound on a hang, counted per run, not on the whole table, whose length follows the
+#: load (its loop run took 211 s beside 4 busy loops at load 25).
+RUN_HANG_S = 420.0
 #: The interlock rows have their own module (tests/ros/test_interlock_faults.py).
 ROWS = tuple(r for r in ALL_ROWS if r not in INTERLOCK_ROWS)
 
@@ -32,12 +39,30 @@ def table(tmp_path_factory) -> dict[str, dict]:
     env = dict(os.environ)
     sources_first_on_pythonpath(env)
     env[RUN_MARKER_ENV] = MARKER
-    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
-                        "--out", str(out)],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
-    (out / "table.json").write_text(p.stdout)  # every row's details, for a failure's reader
-    rows = {r["key"]: r for r in json.loads(p.stdout)}
+    err_path, json_path = out.parent / "stderr.log", out.parent / "table.json"
+
+    def lines() -> int:
+        return len(err_path.read_text().splitlines())
+
+    with err_path.open("w") as err, json_path.open("w") as js:
+        p = subprocess.Popen([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only",
+                              ",".join(ROWS), "--out", str(out)], cwd=REPO, env=env, stdout=js, stderr=err)
+        try:
+            seen = 0
+            while p.poll() is None:
+                wait_until(lambda n=seen: p.poll() is not None or lines() > n, RUN_HANG_S,
+                           f"fault table: no progress on its stderr ({err_path})")
+                seen = lines()
+        finally:
+            if p.poll() is None:
+                p.terminate()  # the table stops its node groups on SIGTERM
+                try:
+                    p.wait(60)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    assert p.returncode == 0, err_path.read_text()[-3000:]
+    rows = {r["key"]: r for r in json.loads(json_path.read_text())}  # every row's details
     assert list(rows) == list(ROWS)
     return rows
 
@@ -46,6 +71,13 @@ def table(tmp_path_factory) -> dict[str, dict]:
 def test_the_fault_table_leaves_no_process_behind(table):
     left = marked_processes(MARKER)
     assert not left, describe(left)
+
+
+def _control_went_on(c: dict) -> bool:
+    """Whether a fault window's control counts (``control_counts``) show control going on: some
+    controlled samples, and if any went without a command, controlled ones after the first."""
+    return c["controlled"] > 0 and (c["longest_uncontrolled_stretch"] == 0
+                                    or c["controlled_after_first_uncontrolled"] > 0)
 
 
 def _bag_ok(row: dict) -> None:
@@ -150,8 +182,9 @@ def test_a_nan_sample_is_rejected_by_the_filter_and_control_goes_on(table):
     # Real-time stamps: the NaN was stamped after the real sample it followed, and named the next one.
     assert r["details"]["stamp_ns"] > r["details"]["after_stamp_ns"] and r["details"]["k"] > 200
     # A NaN inside the loop would end control for the rest of the run (non-finite commands are
-    # refused by the plant): hundreds of samples. A loaded machine may lose a few on its own.
-    assert r["uncontrolled_samples"] <= 10
+    # refused by the plant): no controlled sample after it. A loaded machine drops late commands
+    # on its own (seen: 255 of 554 samples at load 25), and control comes back.
+    assert _control_went_on(r["details"]["control"]), r["details"]
     _bag_ok(r)
 
 
@@ -169,9 +202,9 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     assert check["max_abs_diff"] <= 1e-12
     # The duplicate never makes a second command for stamp k (none, if sample k itself came late).
     assert d["commands_at_k"] <= 1, (r["action"], d["attempts"], d["stamps_tried_ns"])
-    # Control goes on: no stretch without commands as long as 1 s (a NaN in the loop would end it).
-    c = d["control"]
-    assert c["controlled"] > 0 and c["longest_uncontrolled_stretch"] < 1.0 / 0.005, c
+    # Control goes on (a sample that entered the loop twice or out of order would not end it, but
+    # a NaN would): controlled samples after the first one without a command.
+    assert _control_went_on(d["control"]), d
     _bag_ok(r)
 
 
@@ -182,10 +215,9 @@ def test_a_second_node_set_on_the_namespace_is_refused(table):
     assert d["exit_code"] == 2 and not d["bag_created"]
     assert "is in use by" in r["action"] and "stop them or pass --namespace" in r["action"]
     # Refused before it started a node: the running set keeps control. Starting a second Python
-    # launcher on a loaded 2-core machine costs late commands (seen: 30; 163 under load 15), in
-    # short stretches; a set that lost control would show one long one and none controlled after.
-    c = d["control"]
-    assert c["controlled"] > 0 and c["longest_uncontrolled_stretch"] < 1.0 / 0.005, c
+    # launcher on a loaded 2-core machine costs late commands (seen: 30; 163 under load 15); a
+    # set that lost control would show none controlled after its first sample without one.
+    assert _control_went_on(d["control"]), d
 
 
 @pytest.mark.full

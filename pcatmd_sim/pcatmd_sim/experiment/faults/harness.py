@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 import uuid
 from collections import deque
 from collections.abc import Callable
@@ -36,10 +37,19 @@ NAN_WAIT_S = 1.5
 #: retransmissions counter on its 1 Hz /diagnostics); the row reports the last one tried.
 DUP_ATTEMPTS = 4
 DUP_WAIT_S = 2.5
-#: How long the loop run waits for a restarted controller to take control (s): a restart is
-#: `ros2 run`, Python start-up and imports, about a second on a quiet 2-core machine and several
-#: on a busy one; the wait is a deadline on the counted event, not a pause.
-RESTART_WAIT_S = 10.0
+#: Samples the loop run keeps for its last fault (filter SIGKILL, the rest of the run): the wait
+#: for a restarted controller to take control ends at the latest when only these are left to
+#: play. A restart is `ros2 run`, Python start-up and imports: about a second on a quiet 2-core
+#: machine, 9 s beside 4 busy loops; the wait is counted in the run's samples, not in seconds.
+FILTER_ROW_SAMPLES = 1000
+#: How long a fault that stops control waits at most for the plant to be controlled before it is
+#: injected (s): a bound on a hang. On a loaded machine the plant falls back to the passive TMD
+#: by itself now and then (commands that come a period late are dropped) and resumes when they
+#: are back; a fault injected while it is already passive would show no fallback of its own.
+CONTROL_WAIT_S = 20.0
+#: How long the filter SIGKILL waits at most for both of its signs (the plant's fallback event
+#: and the controller's stale-input status, 1 Hz) (s): a bound on a hang, not an expected time.
+FILTER_DETECT_WAIT_S = 10.0
 #: How long the loop run waits at most for control to come back after SIGCONT (s): a bound on a
 #: hang, not an expected time (real-time readers keep the newest 2 samples, so control comes back
 #: within a few periods on an idle machine); the run goes on as soon as the plant's
@@ -162,6 +172,23 @@ class Observer:
         if ns > self.newest_ns and math.isfinite(x):
             self.recent.append((ns, bytes(raw)))
         self.hooks = [h for h in self.hooks if not h(ns, bytes(raw))]
+
+    def plant_controlled(self) -> bool:
+        """Whether the plant applies the controller's commands, as its own events have it: its
+        latest ``fallback_passive`` / ``control_resumed`` event is not a fallback (none yet: it
+        starts controlled)."""
+        modes = [e.get("event") for _w, e in self.probe.events
+                 if e.get("event") in ("fallback_passive", "control_resumed")]
+        return not modes or modes[-1] == "control_resumed"
+
+    def wait_for_control(self, stop: StopSignals | None = None) -> float | None:
+        """Spin until :meth:`plant_controlled` (at most :data:`CONTROL_WAIT_S`): the seconds it
+        took, None if the plant stayed passive. Callbacks run only while this observer spins, so
+        any fallback after the return arrives after the caller's next ``time.monotonic()``."""
+        t0 = time.monotonic()
+        if not self.spin_until(self.plant_controlled, CONTROL_WAIT_S, stop):
+            return None
+        return time.monotonic() - t0
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, stop: StopSignals | None = None) -> bool:
         return self.probe.spin_until(done, timeout_s, stop, what="fault table")

@@ -22,10 +22,11 @@ from pcatmd_sim.experiment.faults.harness import (
     DT,
     DUP_ATTEMPTS,
     DUP_WAIT_S,
+    FILTER_DETECT_WAIT_S,
+    FILTER_ROW_SAMPLES,
     NAN_ATTEMPTS,
     NAN_LEAD_NS,
     NAN_WAIT_S,
-    RESTART_WAIT_S,
     RESUME_WAIT_S,
     ROWS,
     FaultRow,
@@ -54,6 +55,16 @@ class LoopRun:
     stop: StopSignals
     rows: dict[str, FaultRow] = field(default_factory=dict)
     marks: dict[str, int] = field(default_factory=dict)
+
+
+def _window_ends_controlled(f: LoopRun, key: str) -> None:
+    """End the window of a fault that must leave control alone once the plant is controlled (its
+    own events): a loaded machine drops late commands and the plant resumes when they are back,
+    so whether control goes on is counted (controlled samples after the fault's first sample
+    without a command), not timed. A fault that ended control leaves the wait at its deadline
+    and the window without a controlled sample after it. ``control_back_s``: the wait (s), None
+    if control did not come back."""
+    f.rows[key].details["control_back_s"] = f.obs.wait_for_control(f.stop)
 
 
 def nan_sample(f: LoopRun) -> None:
@@ -98,6 +109,7 @@ def nan_sample(f: LoopRun) -> None:
         {"stamp_ns": sent["ns"], "after_stamp_ns": sent["after_ns"], "filter_status": status,
          "attempts": len(tries), "stamps_tried_ns": [x["ns"] for x in tries]})
     obs.spin_for(0.5, stop)
+    _window_ends_controlled(f, "nan_sample")
 
 
 def duplicate_out_of_order(f: LoopRun) -> None:
@@ -151,6 +163,7 @@ def duplicate_out_of_order(f: LoopRun) -> None:
         if t_seen else "nothing reported", "", None, None, "",
         {"stamp_ns": dup["ns"], "old_stamp_ns": dup["old_ns"], "attempts": len(dup_tries),
          "stamps_tried_ns": dup_tries})
+    _window_ends_controlled(f, "duplicate_out_of_order")
 
 
 def second_node_set(f: LoopRun) -> None:
@@ -183,13 +196,16 @@ def second_node_set(f: LoopRun) -> None:
         {"exit_code": second.returncode, "stderr": err[-500:], "bag_created": out2.exists(),
          "window_stamps_ns": [k2, k2_end]})
     obs.spin_for(0.5, stop)
+    _window_ends_controlled(f, "second_node_set")
 
 
 def controller_sigstop(f: LoopRun) -> None:
     """The controller SIGSTOPped for 2 s, then SIGCONT: the plant falls back to the passive TMD and
     control resumes."""
     obs, stop, rows, marks, la = f.obs, f.stop, f.rows, f.marks, f.run.launcher
-    # Controller SIGSTOP for 2 s, then SIGCONT.
+    # Controller SIGSTOP for 2 s, then SIGCONT, into a controlled loop (a plant already passive
+    # would show no fallback of its own).
+    waited = obs.wait_for_control(stop)
     t_stop = time.monotonic()
     marks["controller_sigstop"] = obs.stamps[-1]
     la.signal("phase_controller_node", signal.SIGSTOP)
@@ -203,14 +219,16 @@ def controller_sigstop(f: LoopRun) -> None:
     rows["controller_sigstop"] = FaultRow(
         "controller_sigstop", "controller SIGSTOP for 2 s, then SIGCONT",
         None if fb is None else fb - t_stop, "plant_node fallback_passive event" if fb else "nothing",
-        "", None, None, "", {"resumed_after_sigcont_s": None if resumed is None else resumed - t_cont})
+        "", None, None, "", {"resumed_after_sigcont_s": None if resumed is None else resumed - t_cont,
+                             "control_wait_s": waited})
     obs.spin_for(1.0, stop)
 
 
 def controller_sigkill_restart(f: LoopRun) -> None:
     """The controller SIGKILLed and restarted 0.5 s later: passive TMD until the new one takes control."""
     run, obs, stop, rows, marks, la = f.run, f.obs, f.stop, f.rows, f.marks, f.run.launcher
-    # Controller SIGKILL, restarted 0.5 s later.
+    # Controller SIGKILL, restarted 0.5 s later, into a controlled loop.
+    waited = obs.wait_for_control(stop)
     t_kill = time.monotonic()
     marks["controller_sigkill_restart"] = obs.stamps[-1]
     la.kill("phase_controller_node")
@@ -226,7 +244,10 @@ def controller_sigkill_restart(f: LoopRun) -> None:
                 node_started.append(time.monotonic() - age)
         return obs.event_after(t_restart, "control_resumed") is not None
 
-    obs.spin_until(resumed_seen, RESTART_WAIT_S, stop)
+    # Until the new controller takes control or only the filter row's samples are left: a
+    # deadline counted in the run's samples (the hang bound is the run's own).
+    last_k = run.n_samples - FILTER_ROW_SAMPLES
+    obs.spin_until(lambda: resumed_seen() or obs.last_k >= last_k, run.timeout_s, stop)
     fb = obs.event_after(t_kill, "fallback_passive")
     resumed = obs.event_after(t_restart, "control_resumed")
     rows["controller_sigkill_restart"] = FaultRow(
@@ -235,19 +256,22 @@ def controller_sigkill_restart(f: LoopRun) -> None:
         "", None, None, "", {"restart_to_control_s": None if resumed is None else resumed - t_restart,
                        # the node process's own start: after the `ros2 run` wrapper's start-up
                        "node_start_to_control_s": None if resumed is None or not node_started
-                       else resumed - max(node_started[0], t_restart)})
+                       else resumed - max(node_started[0], t_restart), "control_wait_s": waited})
     obs.spin_for(0.5, stop)
 
 
 def filter_sigkill(f: LoopRun) -> None:
     """The filter SIGKILLed, not restarted: passive TMD for the rest of the run."""
     obs, stop, rows, marks, la = f.obs, f.stop, f.rows, f.marks, f.run.launcher
-    # Filter SIGKILL, not restarted: the rest of the run.
+    # Filter SIGKILL, not restarted: the rest of the run, into a controlled loop. Both signs
+    # come whatever the load (the plant's command timeout, the controller's 1 Hz status); the
+    # first of them detected it.
+    waited = obs.wait_for_control(stop)
     t_f = time.monotonic()
     marks["filter_sigkill"] = obs.stamps[-1]
     la.kill("filter_node")
     obs.spin_until(lambda: obs.event_after(t_f, "fallback_passive") is not None
-                   and obs.diag_after(t_f, "phase_controller_node") is not None, 1.5, stop)
+                   and obs.diag_after(t_f, "phase_controller_node") is not None, FILTER_DETECT_WAIT_S, stop)
     fb = obs.event_after(t_f, "fallback_passive")
     stale = obs.diag_after(t_f, "phase_controller_node")
     first = min((t for t in (fb, stale) if t is not None), default=None)
@@ -256,7 +280,8 @@ def filter_sigkill(f: LoopRun) -> None:
     rows["filter_sigkill"] = FaultRow(
         "filter_sigkill", "filter SIGKILL (not restarted)", None if first is None else first - t_f, by,
         "", None, None, "", {"fallback_after_s": None if fb is None else fb - t_f,
-                       "controller_non_ok_after_s": None if stale is None else stale - t_f})
+                       "controller_non_ok_after_s": None if stale is None else stale - t_f,
+                       "control_wait_s": waited})
 
 
 #: The loop faults in the order the loop run injects them (each in a window of its own).
@@ -354,7 +379,8 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         "passive TMD (u = 0); the new controller took control "
         + (f"{r_det['restart_to_control_s']:.2f} s after it was started"
            + (f" ({own:.2f} s after its node process started)" if own is not None else "")
-           if r_det["restart_to_control_s"] is not None else f"NOT within {RESTART_WAIT_S:g} s of its start"))
+           if r_det["restart_to_control_s"] is not None
+           else f"NOT before the run's last {FILTER_ROW_SAMPLES} samples"))
     k_f = ks["filter_sigkill"]
     rows["filter_sigkill"].action = (f"passive TMD (u = 0) for the rest of the run "
                                      f"({(controlled.size - k_f) * DT:.1f} s)")
