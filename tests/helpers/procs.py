@@ -74,3 +74,34 @@ def interrupted_command(argv: list[str], env: dict[str, str], cwd: Any, started:
             proc.wait()
     reader.join(10)
     return rc, err_lines
+
+
+def run_while_progressing(argv: list[str], *, cwd: Any, env: dict[str, str], idle_s: float, what: str,
+                          out_dir: Path) -> tuple[int, str, str]:
+    """Run ``argv`` to its end as long as it makes progress: fail (AssertionError naming ``what``)
+    only when its stderr grew by nothing for ``idle_s`` (s) -- a bound on a hang, not on the
+    whole command, whose length follows the machine's load (CPU-bound start-up, runs, plots).
+    stdout and stderr go to files in ``out_dir`` (no pipe to fill); returns (exit code, stdout,
+    stderr). The command is stopped (SIGTERM, then SIGKILL) if it is left running."""
+    import subprocess
+
+    from helpers.wait import wait_until
+
+    out_path, err_path = out_dir / f"{what}.stdout", out_dir / f"{what}.stderr"
+    with out_path.open("w") as out, err_path.open("w") as err:
+        proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=out, stderr=err)
+        try:
+            size = 0
+            while proc.poll() is None:
+                wait_until(lambda n=size: proc.poll() is not None or err_path.stat().st_size > n, idle_s,
+                           f"{what}: nothing new on its stderr ({err_path})")
+                size = err_path.stat().st_size
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+    return proc.returncode, out_path.read_text(), err_path.read_text()

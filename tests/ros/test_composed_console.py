@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
 import sys
 import uuid
 
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
+from helpers.procs import run_while_progressing
 from pcatmd_sim.experiment.console import node_console_to
 
 #: An rcutils console line: ``[SEVERITY] [stamp] [logger]: message``.
@@ -56,15 +56,19 @@ def test_the_block_restores_descriptor_2_when_its_body_raises(tmp_path):
 @pytest.mark.ros
 def test_experiment_launch_composed_prints_no_node_log_lines(tmp_path):
     env = sources_first_on_pythonpath(dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
-    p = subprocess.run([sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
-                        "--pga-gal", "65", "--gains", "paper", "--no-noise", "--duration", "0.5",
-                        "--launch", "composed", "--json", "--out", str(tmp_path / "bags"),
-                        "--namespace", f"/cc_{uuid.uuid4().hex[:8]}"],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
-    assert p.returncode == 0, p.stderr[-2000:]
-    lines = p.stderr.splitlines()
+    # Start-up, the two cases, the analysis and its plots are CPU work whose length follows the load
+    # (211 s in all beside 4 busy loops at load 20, the longest gap between two stderr lines
+    # 115 s: the plots): the deadline bounds a hang, a stretch without a new line.
+    rc, _out, err = run_while_progressing(
+        [sys.executable, "-m", "pcatmd_sim.cli", "experiment", "--record", "el_centro",
+         "--pga-gal", "65", "--gains", "paper", "--no-noise", "--duration", "0.5",
+         "--launch", "composed", "--json", "--out", str(tmp_path / "bags"),
+         "--namespace", f"/cc_{uuid.uuid4().hex[:8]}"],
+        cwd=REPO, env=env, idle_s=240, what="experiment", out_dir=tmp_path)
+    assert rc == 0, err[-2000:]
+    lines = err.splitlines()
     assert [ln for ln in lines if ROS_LOG_LINE.match(ln)] == []
     # what the per-process launch says: the gains, then one line per case
     assert lines[0].startswith("gains: ")
     for case in ("uncontrolled", "pca_atmd"):
-        assert sum(ln.startswith(f"  {case}: 100 samples in ") for ln in lines) == 1, p.stderr
+        assert sum(ln.startswith(f"  {case}: 100 samples in ") for ln in lines) == 1, err

@@ -10,14 +10,13 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
 import sys
 import uuid
 
 import numpy as np
 import pytest
 from helpers.paths import REPO, sources_first_on_pythonpath
-from helpers.wait import wait_until
+from helpers.procs import run_while_progressing
 from pcatmd_sim.experiment.faults import INTERLOCK_ROWS
 from pcatmd_sim.experiment.faults import ROWS as ALL_ROWS
 from pcatmd_sim.experiment.processes import RUN_MARKER_ENV, describe, marked_processes
@@ -39,30 +38,13 @@ def table(tmp_path_factory) -> dict[str, dict]:
     env = dict(os.environ)
     sources_first_on_pythonpath(env)
     env[RUN_MARKER_ENV] = MARKER
-    err_path, json_path = out.parent / "stderr.log", out.parent / "table.json"
-
-    def lines() -> int:
-        return len(err_path.read_text().splitlines())
-
-    with err_path.open("w") as err, json_path.open("w") as js:
-        p = subprocess.Popen([sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only",
-                              ",".join(ROWS), "--out", str(out)], cwd=REPO, env=env, stdout=js, stderr=err)
-        try:
-            seen = 0
-            while p.poll() is None:
-                wait_until(lambda n=seen: p.poll() is not None or lines() > n, RUN_HANG_S,
-                           f"fault table: no progress on its stderr ({err_path})")
-                seen = lines()
-        finally:
-            if p.poll() is None:
-                p.terminate()  # the table stops its node groups on SIGTERM
-                try:
-                    p.wait(60)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-    assert p.returncode == 0, err_path.read_text()[-3000:]
-    rows = {r["key"]: r for r in json.loads(json_path.read_text())}  # every row's details
+    # SIGTERM, if it must be stopped: the table stops its node groups. Its stdout (the JSON, every
+    # row's details) is kept beside the runs for a failure's reader.
+    rc, table_json, err = run_while_progressing(
+        [sys.executable, "-m", "pcatmd_sim.cli", "faults", "--json", "--only", ",".join(ROWS),
+         "--out", str(out)], cwd=REPO, env=env, idle_s=RUN_HANG_S, what="fault_table", out_dir=out.parent)
+    assert rc == 0, err[-3000:]
+    rows = {r["key"]: r for r in json.loads(table_json)}
     assert list(rows) == list(ROWS)
     return rows
 
