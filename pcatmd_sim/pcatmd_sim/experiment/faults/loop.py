@@ -96,7 +96,11 @@ def nan_sample(f: LoopRun) -> None:
         if not obs.spin_until(lambda: "t" in tries[-1], 5, stop):
             raise RuntimeError(f"loop run: no floor sample for the NaN (logs in {run.run_dir})")
         sent = tries[-1]
-        marks.setdefault("nan_sample", sent["ns"])  # the window starts at the first try
+        # The window starts after the real sample the first try followed, as this observer saw it:
+        # not at the NaN's own stamp, which is ahead of this node's clock, and that clock is
+        # seconds ahead of the samples seen when this process lags under load (seen: 8 s), which
+        # put the NaN's window after the next fault's.
+        marks.setdefault("nan_sample", sent["after_ns"] + 1)
         if obs.spin_until(lambda t0=sent["t"]: obs.diag_after(t0, "filter_node", 1, "non-finite")
                           is not None, NAN_WAIT_S, stop):
             det = obs.diag_after(sent["t"], "filter_node", 1, "non-finite")
@@ -336,7 +340,7 @@ def loop_run(s: Settings, stop: StopSignals, log: Callable[[str], None]) -> list
         row.details.update(window_samples=[k0, k1], bag=facts, control=control_counts(controlled, k0, k1))
     w = rows["second_node_set"].details.pop("window_stamps_ns")
     rows["second_node_set"].details["window"] = [sample_index(stamps, w[0]), sample_index(stamps, w[1])]
-    # The NaN's k: the first real sample stamped after it (the NaN came between k-1 and k).
+    # The NaN's k: the first real sample after the one it followed (as the observer saw them).
     nan_k = rows["nan_sample"].details["k"] = ks["nan_sample"]
     n_try = rows["nan_sample"].details["attempts"]
     rows["nan_sample"].details["filter_counters"] = {
