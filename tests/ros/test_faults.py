@@ -179,7 +179,10 @@ def test_duplicated_and_old_samples_advance_the_filter_once(table):
     # the filter took the original k-5 at all is the machine's: under load it drops samples that
     # come a period late (seen: 3589 of 7200, every one of 4 tries' k-5), so the count is at
     # most one; an old sample taken out of order would also shift every later output (below).
-    assert d["filtered_at_k"] in (1, 2) and d["duplicate_answers_equal"], r["action"]
+    # The same for sample k itself (seen: 0 filtered messages for k after 4 tries at load 6-16):
+    # then the row says so, and the registers' check below still covers every injected sample.
+    assert d["filtered_at_k"] in (0, 1, 2) and d["duplicate_answers_equal"], r["action"]
+    assert d["filtered_at_k"] > 0 or "never took sample k" in r["action"], r["action"]
     assert d["filtered_at_k_minus_5"] <= 1, r["action"]
     # Every filter output equals the offline filter run once over the samples in stamp order.
     check = d["filter_vs_offline"]
